@@ -1,0 +1,661 @@
+//! Controllers `dtau = -k J# grad(phi)` and their prioritized ("subject-to") composition.
+//!
+//! # The controller
+//! A primitive controller `c(phi, sigma, tau)` evaluates its potential on the feedback `sigma`
+//! (against a reference, for Hooke's law), giving `grad = d(phi)/d(sigma)` in the error space of
+//! `sigma`, and maps it to the effector through the task Jacobian `J = d(sigma)/d(tau)` (the
+//! identity when the effector *is* the feedback's configuration):
+//!
+//! `dtau = -gain * J# grad`, with `J#` the damped least-squares pseudoinverse (see [`Damping`]).
+//!
+//! For Hooke's law this is the resolved-rate step that removes a fraction `gain` of the error per
+//! cycle; for potentials on a configuration it is gradient descent.
+//!
+//! # Composition
+//! A control law lists controllers from the most superior to the most inferior. Each controller's
+//! step is projected into the nullspace of *all* superior ones before it is added:
+//!
+//! `dtau = sum_k N_{<k} dtau_k`, `N_{<k} = I - B_k^T B_k` with `B_k` an orthonormal basis of the
+//! rows that the superiors of `k` constrain.
+//!
+//! Two choices of those rows ([`Projection`]): the paper's equation 1 uses each superior's
+//! potential gradient in motor space, `d(phi)/d(tau) = grad^T J` (one row: an inferior cannot change
+//! a superior's *potential* to first order); the strict task-space projection uses every row of
+//! each superior's task Jacobian `J` (an inferior cannot change a superior's *signal* to first
+//! order). Because the basis is built across all superiors, the property holds n levels deep, not
+//! just between neighbours. The projector is exact (Gram–Schmidt with re-orthogonalization, not the
+//! damped inverse), so superior motion is untouched to rounding.
+//!
+//! Controllers on disjoint effectors act on disjoint columns of the motor space, so the projection
+//! leaves them independent: they run concurrently.
+//!
+//! After composition the step is scaled down uniformly to respect `max_step` (which keeps the
+//! direction, and so the priorities) and clamped to the joint limits of each effector.
+
+use serde::{Deserialize, Serialize};
+
+use crate::kinematics::{Chain, JointRange};
+use crate::math::{DMatrix, DVector};
+use crate::potential::{self, Evaluation, PotentialKind};
+use crate::predicate::{PhiDot, Predicate, PredicateConfig, State};
+use crate::resource::{ControllerSpec, EffectorMap, ResourceName, ResourceSet, TypeError, TypedController};
+use crate::signal::Signal;
+
+/// Why settings were refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SettingsError {
+    #[error("{name} must be a finite number above zero, got {value}")]
+    NotPositive { name: &'static str, value: f64 },
+    #[error("the damping maximum ({max}) must be at least the damping threshold ({threshold})")]
+    DampingBelowThreshold { threshold: f64, max: f64 },
+}
+
+fn positive(name: &'static str, value: f64) -> Result<f64, SettingsError> {
+    if value > 0.0 && value.is_finite() {
+        Ok(value)
+    } else {
+        Err(SettingsError::NotPositive { name, value })
+    }
+}
+
+/// The damping rule of the least-squares pseudoinverse.
+///
+/// With `s` the smallest singular value of `J` (the square root of the smallest eigenvalue of
+/// `J J^T`, or of `J^T J` when `J` has more rows than columns):
+///
+/// `lambda^2 = 0` when `s >= threshold`, else `lambda^2 = (1 - (s / threshold)^2) * max^2`
+///
+/// (Nakamura & Hanafusa's rule, on the singular value as Maciejewski & Klein do), and
+/// `J# = J^T (J J^T + lambda^2 I)^-1`. Far from singularities this is the exact pseudoinverse; at
+/// them the damping reaches `max`.
+///
+/// **Invariant**: `0 < threshold <= max`, both finite. With it, every singular value's gain
+/// `s / (s^2 + lambda^2)` is at most `1 / threshold`, so `|J# g| <= |g| / threshold` everywhere,
+/// singular or not.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "DampingFields")]
+pub struct Damping {
+    threshold: f64,
+    max: f64,
+}
+
+#[derive(Deserialize)]
+struct DampingFields {
+    threshold: f64,
+    max: f64,
+}
+
+impl TryFrom<DampingFields> for Damping {
+    type Error = SettingsError;
+    fn try_from(f: DampingFields) -> Result<Self, SettingsError> {
+        Damping::new(f.threshold, f.max)
+    }
+}
+
+impl Damping {
+    pub fn new(threshold: f64, max: f64) -> Result<Self, SettingsError> {
+        let threshold = positive("the damping threshold", threshold)?;
+        let max = positive("the damping maximum", max)?;
+        if max < threshold {
+            return Err(SettingsError::DampingBelowThreshold { threshold, max });
+        }
+        Ok(Self { threshold, max })
+    }
+
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    pub fn max(&self) -> f64 {
+        self.max
+    }
+
+    /// `lambda^2` for smallest singular value `s`.
+    pub fn lambda_squared(&self, s: f64) -> f64 {
+        if s >= self.threshold {
+            0.0
+        } else {
+            let r = s / self.threshold;
+            (1.0 - r * r) * self.max * self.max
+        }
+    }
+}
+
+impl Default for Damping {
+    /// 0.05 and 0.1: a 7-DOF arm's translational Jacobian has singular values of order 0.1–1 m/rad
+    /// in its workspace, so damping starts only close to a singularity.
+    fn default() -> Self {
+        Self {
+            threshold: 0.05,
+            max: 0.1,
+        }
+    }
+}
+
+/// `J# g` by damped least squares (see [`Damping`]). Never NaN for finite input.
+pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DVector<f64> {
+    let (m, n) = j.shape();
+    let wide = m <= n;
+    let gram = if wide { j * j.transpose() } else { j.transpose() * j };
+    let eig = gram.symmetric_eigen();
+    let smallest = eig.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min).max(0.0);
+    let l2 = damping.lambda_squared(smallest.sqrt());
+    let rhs = if wide { g.clone() } else { j.transpose() * g };
+    let mut y = eig.eigenvectors.transpose() * rhs;
+    for (yi, &ev) in y.iter_mut().zip(eig.eigenvalues.iter()) {
+        // ev.max(0) + l2 > 0: l2 is zero only when every eigenvalue is at least threshold^2.
+        *yi /= ev.max(0.0) + l2;
+    }
+    let x = eig.eigenvectors * y;
+    if wide { j.transpose() * x } else { x }
+}
+
+/// Which rows the superiors of a controller constrain (see the module documentation).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Projection {
+    /// Equation 1 of the paper: the nullspace of each superior's potential gradient `d(phi)/d(tau)`.
+    #[default]
+    Gradient,
+    /// The nullspace of every superior's task Jacobian `d(sigma)/d(tau)`.
+    Task,
+}
+
+/// An orthonormal basis of constrained directions in motor space.
+#[derive(Clone, Debug)]
+pub struct RowBasis {
+    dim: usize,
+    rows: Vec<DVector<f64>>,
+}
+
+impl RowBasis {
+    /// Rows whose part outside the basis is below this norm, or below `1e-9` of their own norm,
+    /// add nothing (a superior at its goal has a zero gradient and constrains nothing).
+    pub const TOLERANCE: f64 = 1e-12;
+
+    pub fn new(dim: usize) -> Self {
+        Self { dim, rows: Vec::new() }
+    }
+
+    pub fn rank(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// `v <- (I - B^T B) v`, with one re-orthogonalization pass ("twice is enough").
+    pub fn project_out(&self, v: &mut DVector<f64>) {
+        for _ in 0..2 {
+            for b in &self.rows {
+                let c = b.dot(v);
+                v.axpy(-c, b, 1.0);
+            }
+        }
+    }
+
+    /// Adds `row` to the constrained directions.
+    pub fn add(&mut self, row: DVector<f64>) {
+        debug_assert_eq!(row.len(), self.dim);
+        if self.rows.len() == self.dim {
+            return;
+        }
+        let norm = row.norm();
+        let mut r = row;
+        self.project_out(&mut r);
+        let rest = r.norm();
+        if rest > Self::TOLERANCE && rest > 1e-9 * norm {
+            r /= rest;
+            self.rows.push(r);
+        }
+    }
+}
+
+/// How a task's Jacobian sits in the motor space.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TaskJacobian {
+    /// `d(sigma)/d(tau)` is the identity on the columns `offset .. offset + gradient.len()`.
+    Identity { offset: usize },
+    /// A full-width matrix (zero outside the task's effector).
+    Matrix(DMatrix<f64>),
+}
+
+/// One controller's contribution to a composite step, in motor space of dimension `n`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Task {
+    /// `d(phi)/d(sigma)`, in the error space of the feedback.
+    pub gradient: DVector<f64>,
+    pub jacobian: TaskJacobian,
+    pub gain: f64,
+}
+
+impl Task {
+    /// `-gain * J# grad`, full width.
+    pub fn step(&self, n: usize, damping: &Damping) -> DVector<f64> {
+        match &self.jacobian {
+            TaskJacobian::Identity { offset } => {
+                let l2 = damping.lambda_squared(1.0);
+                let mut out = DVector::zeros(n);
+                out.rows_mut(*offset, self.gradient.len())
+                    .axpy(-self.gain / (1.0 + l2), &self.gradient, 0.0);
+                out
+            }
+            TaskJacobian::Matrix(j) => damped_solve(j, &self.gradient, damping) * -self.gain,
+        }
+    }
+
+    /// `d(phi)/d(tau) = grad^T J`, as a column.
+    pub fn gradient_row(&self, n: usize) -> DVector<f64> {
+        match &self.jacobian {
+            TaskJacobian::Identity { offset } => {
+                let mut out = DVector::zeros(n);
+                out.rows_mut(*offset, self.gradient.len()).copy_from(&self.gradient);
+                out
+            }
+            TaskJacobian::Matrix(j) => j.tr_mul(&self.gradient),
+        }
+    }
+
+    /// The task's first-order motion `J dtau` (what the non-interference property is about).
+    pub fn motion(&self, dtau: &DVector<f64>) -> DVector<f64> {
+        match &self.jacobian {
+            TaskJacobian::Identity { offset } => dtau.rows(*offset, self.gradient.len()).into_owned(),
+            TaskJacobian::Matrix(j) => j * dtau,
+        }
+    }
+
+    fn constrain(&self, n: usize, projection: Projection, basis: &mut RowBasis) {
+        match (projection, &self.jacobian) {
+            (Projection::Gradient, _) => basis.add(self.gradient_row(n)),
+            (Projection::Task, TaskJacobian::Identity { offset }) => {
+                for i in 0..self.gradient.len() {
+                    let mut e = DVector::zeros(n);
+                    e[offset + i] = 1.0;
+                    basis.add(e);
+                }
+            }
+            (Projection::Task, TaskJacobian::Matrix(j)) => {
+                for r in 0..j.nrows() {
+                    basis.add(j.row(r).transpose());
+                }
+            }
+        }
+    }
+}
+
+/// Composes tasks by priority (index 0 is the most superior) into one motor step of dimension `n`,
+/// before step bounds and joint limits.
+pub fn compose(tasks: &[Task], n: usize, projection: Projection, damping: &Damping) -> DVector<f64> {
+    let mut basis = RowBasis::new(n);
+    let mut dtau = DVector::zeros(n);
+    for (k, task) in tasks.iter().enumerate() {
+        let mut step = task.step(n, damping);
+        basis.project_out(&mut step);
+        dtau += step;
+        if k + 1 < tasks.len() {
+            task.constrain(n, projection, &mut basis);
+        }
+    }
+    dtau
+}
+
+/// Scales `dtau` so that no component exceeds `max_step` in magnitude.
+pub fn bound_step(dtau: &mut DVector<f64>, max_step: f64) {
+    let largest = dtau.amax();
+    if largest > max_step {
+        *dtau *= max_step / largest;
+    }
+}
+
+/// Settings shared by the controllers of a law.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StepSettings {
+    /// Fraction of the (damped) Newton step taken per cycle, for controllers without their own.
+    pub gain: f64,
+    /// Largest change of any motor variable in one cycle (radians or metres).
+    pub max_step: f64,
+    pub damping: Damping,
+    pub predicates: PredicateConfig,
+}
+
+impl Default for StepSettings {
+    fn default() -> Self {
+        Self {
+            gain: 0.3,
+            max_step: 0.05,
+            damping: Damping::default(),
+            predicates: PredicateConfig::default(),
+        }
+    }
+}
+
+/// One controller of a law, with an optional gain of its own.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LawEntry {
+    #[serde(flatten)]
+    pub controller: ControllerSpec,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<f64>,
+}
+
+impl From<ControllerSpec> for LawEntry {
+    fn from(controller: ControllerSpec) -> Self {
+        Self { controller, gain: None }
+    }
+}
+
+/// A control law: controllers in decreasing priority (`controllers[1]` subject-to
+/// `controllers[0]`, and so on). A plain value: edit it and [`BoundLaw::rebind`] between steps.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ControlLaw {
+    pub controllers: Vec<LawEntry>,
+    #[serde(default)]
+    pub projection: Projection,
+    #[serde(default)]
+    pub settings: StepSettings,
+}
+
+impl ControlLaw {
+    /// A law of these controllers, most superior first, with default settings.
+    pub fn prioritized(controllers: impl IntoIterator<Item = ControllerSpec>) -> Self {
+        Self {
+            controllers: controllers.into_iter().map(LawEntry::from).collect(),
+            ..Self::default()
+        }
+    }
+}
+
+/// Why a law could not be bound.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum LawError {
+    #[error("a control law needs at least one controller")]
+    Empty,
+    #[error("controller {index} ({spec}): {source}")]
+    Type {
+        index: usize,
+        spec: ControllerSpec,
+        source: TypeError,
+    },
+    #[error("controller {index} appears twice in the law")]
+    Repeated { index: usize },
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+}
+
+/// What the robot provides each cycle. Implemented by simulators, by the actor layer over live
+/// sensors, and by tests.
+pub trait Plant {
+    /// The current value of a sensor; `None` when its stimulus is absent or its data is lost.
+    fn signal(&self, name: &ResourceName) -> Option<&Signal>;
+    /// `d(signal)/d(effector)` now, `error_dim x dim`, for a declared mapping; `None` when it
+    /// cannot be had this cycle (the controller then reads as absent).
+    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<DMatrix<f64>>;
+    /// The effector's current position and joint ranges; `None` when it is not reachable.
+    fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>>;
+    /// The kinematic chain an effector drives (for conditioning potentials).
+    fn chain(&self, _effector: &ResourceName) -> Option<&Chain> {
+        None
+    }
+}
+
+/// An effector's state as a plant reports it.
+#[derive(Clone, Copy, Debug)]
+pub struct EffectorState<'a> {
+    pub position: &'a [f64],
+    pub ranges: &'a [JointRange],
+}
+
+/// Why a step could not be computed: the plant broke its contract. Missing data is not an
+/// error (the controllers concerned read as absent); inconsistent data is.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StepError {
+    #[error("`{name}`: {reason}")]
+    Plant { name: ResourceName, reason: String },
+    #[error("the step period must be a finite number above zero, got {0}")]
+    Period(f64),
+}
+
+/// One controller's outcome in a step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControllerReport {
+    pub controller: ControllerSpec,
+    /// `None` when the stimulus was absent.
+    pub phi: Option<f64>,
+    pub phidot: f64,
+    pub predicate: Predicate,
+}
+
+/// A position reference for one effector.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EffectorCommand {
+    pub effector: ResourceName,
+    pub position: Vec<f64>,
+}
+
+/// The outcome of one control cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    /// Commands for every effector that was reachable (those with no active controller hold).
+    pub commands: Vec<EffectorCommand>,
+    pub controllers: Vec<ControllerReport>,
+    pub state: State,
+}
+
+#[derive(Clone, Debug)]
+struct Motor {
+    name: ResourceName,
+    offset: usize,
+    dim: usize,
+}
+
+/// A control law bound to a resource set: type-checked, with its motor space laid out and the
+/// `phidot` history of each controller.
+#[derive(Clone, Debug)]
+pub struct BoundLaw {
+    law: ControlLaw,
+    controllers: Vec<TypedController>,
+    motors: Vec<Motor>,
+    dim: usize,
+    phidot: Vec<PhiDot>,
+}
+
+impl BoundLaw {
+    pub fn bind(law: ControlLaw, resources: &ResourceSet) -> Result<Self, LawError> {
+        if law.controllers.is_empty() {
+            return Err(LawError::Empty);
+        }
+        let s = &law.settings;
+        positive("the gain", s.gain)?;
+        positive("the step bound", s.max_step)?;
+        positive("the quiescence threshold", s.predicates.epsilon)?;
+        let mut controllers = Vec::with_capacity(law.controllers.len());
+        let mut motors: Vec<Motor> = Vec::new();
+        let mut dim = 0;
+        for (index, entry) in law.controllers.iter().enumerate() {
+            if let Some(g) = entry.gain {
+                positive("a controller's gain", g)?;
+            }
+            if law.controllers[..index].iter().any(|e| e.controller == entry.controller) {
+                return Err(LawError::Repeated { index });
+            }
+            let typed = resources.check(&entry.controller).map_err(|source| LawError::Type {
+                index,
+                spec: entry.controller.clone(),
+                source,
+            })?;
+            if !motors.iter().any(|m| m.name == typed.spec.effector) {
+                let d = typed.effector_ty.dim();
+                motors.push(Motor {
+                    name: typed.spec.effector.clone(),
+                    offset: dim,
+                    dim: d,
+                });
+                dim += d;
+            }
+            controllers.push(typed);
+        }
+        let phidot = vec![PhiDot::new(); controllers.len()];
+        Ok(Self { law, controllers, motors, dim, phidot })
+    }
+
+    /// Replaces the law between steps; controllers that stay keep their `phidot` history.
+    pub fn rebind(&mut self, law: ControlLaw, resources: &ResourceSet) -> Result<(), LawError> {
+        let mut next = Self::bind(law, resources)?;
+        for (i, c) in next.controllers.iter().enumerate() {
+            if let Some(j) = self.controllers.iter().position(|o| o.spec == c.spec) {
+                next.phidot[i] = self.phidot[j].clone();
+            }
+        }
+        *self = next;
+        Ok(())
+    }
+
+    pub fn law(&self) -> &ControlLaw {
+        &self.law
+    }
+
+    /// The dimension of the motor space (all effectors of the law).
+    pub fn motor_dim(&self) -> usize {
+        self.dim
+    }
+
+    fn motor(&self, name: &ResourceName) -> &Motor {
+        self.motors
+            .iter()
+            .find(|m| &m.name == name)
+            .expect("every controller's effector is in the motor space (built by bind)")
+    }
+
+    /// Evaluates controller `i` on the plant: `None` when its stimulus, effector or Jacobian is
+    /// not available this cycle.
+    fn task(&self, i: usize, plant: &dyn Plant) -> Result<Option<(Evaluation, Task)>, StepError> {
+        let c = &self.controllers[i];
+        let spec = &c.spec;
+        let bad = |name: &ResourceName, reason: String| StepError::Plant { name: name.clone(), reason };
+        let Some(feedback) = plant.signal(&spec.feedback) else { return Ok(None) };
+        if feedback.ty() != &c.feedback_ty {
+            return Err(bad(&spec.feedback, format!("the plant gave a {} signal for a {} sensor", feedback.ty(), c.feedback_ty)));
+        }
+        let reference = match &spec.reference {
+            None => None,
+            Some(r) => match plant.signal(r) {
+                None => return Ok(None),
+                Some(s) if s.ty() != &c.feedback_ty => {
+                    return Err(bad(r, format!("the plant gave a {} signal for a {} reference", s.ty(), c.feedback_ty)));
+                }
+                Some(s) => Some(s),
+            },
+        };
+        let Some(effector) = plant.effector(&spec.effector) else { return Ok(None) };
+        let motor = self.motor(&spec.effector);
+        check_effector(&spec.effector, &effector, motor.dim)?;
+        let eval = match (spec.potential, reference) {
+            (PotentialKind::Hooke, Some(r)) => potential::hooke_between(feedback, r),
+            (PotentialKind::JointCentring, _) => {
+                if effector.ranges.len() != feedback.values().len() {
+                    return Err(bad(&spec.effector, "its ranges do not match the feedback configuration".into()));
+                }
+                potential::joint_centring(feedback.values(), effector.ranges)
+            }
+            (PotentialKind::Manipulability, _) => {
+                let chain = plant
+                    .chain(&spec.effector)
+                    .ok_or_else(|| bad(&spec.effector, "the plant has no kinematic chain for it".into()))?;
+                potential::manipulability(chain, feedback.values()).map_err(|e| bad(&spec.feedback, e.to_string()))?
+            }
+            (PotentialKind::Hooke, None) => unreachable!("the type check requires Hooke's reference"),
+        };
+        let jacobian = match c.map {
+            EffectorMap::Direct => TaskJacobian::Identity { offset: motor.offset },
+            EffectorMap::Jacobian => {
+                let Some(j) = plant.jacobian(&spec.feedback, &spec.effector) else { return Ok(None) };
+                let m = c.feedback_ty.error_dim();
+                if j.shape() != (m, motor.dim) {
+                    return Err(bad(&spec.feedback, format!("its Jacobian is {}x{}, expected {m}x{}", j.nrows(), j.ncols(), motor.dim)));
+                }
+                if j.iter().any(|v| !v.is_finite()) {
+                    return Err(bad(&spec.feedback, "its Jacobian is not finite".into()));
+                }
+                let mut full = DMatrix::zeros(m, self.dim);
+                full.view_mut((0, motor.offset), (m, motor.dim)).copy_from(&j);
+                TaskJacobian::Matrix(full)
+            }
+        };
+        let gain = self.law.controllers[i].gain.unwrap_or(self.law.settings.gain);
+        let gradient = eval.gradient.clone();
+        Ok(Some((eval, Task { gradient, jacobian, gain })))
+    }
+
+    /// Runs one control cycle `dt` seconds after the previous one.
+    pub fn step(&mut self, plant: &dyn Plant, dt: f64) -> Result<Step, StepError> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(StepError::Period(dt));
+        }
+        let settings = self.law.settings;
+        let mut tasks = Vec::with_capacity(self.controllers.len());
+        let mut phis = Vec::with_capacity(self.controllers.len());
+        for i in 0..self.controllers.len() {
+            match self.task(i, plant)? {
+                Some((eval, task)) => {
+                    phis.push(Some(eval.phi));
+                    tasks.push(task);
+                }
+                None => phis.push(None),
+            }
+        }
+        let mut dtau = compose(&tasks, self.dim, self.law.projection, &settings.damping);
+        bound_step(&mut dtau, settings.max_step);
+
+        let mut commands = Vec::with_capacity(self.motors.len());
+        for motor in &self.motors {
+            let Some(state) = plant.effector(&motor.name) else { continue };
+            check_effector(&motor.name, &state, motor.dim)?;
+            let position = state
+                .position
+                .iter()
+                .zip(state.ranges)
+                .zip(dtau.rows(motor.offset, motor.dim).iter())
+                .map(|((q, r), d)| r.clamp(q + d))
+                .collect();
+            commands.push(EffectorCommand { effector: motor.name.clone(), position });
+        }
+
+        let mut reports = Vec::with_capacity(self.controllers.len());
+        for (i, phi) in phis.into_iter().enumerate() {
+            let estimator = &mut self.phidot[i];
+            let predicate = match phi {
+                Some(phi) => {
+                    estimator.update(phi, dt, &settings.predicates);
+                    estimator.predicate(&settings.predicates)
+                }
+                None => {
+                    estimator.reset();
+                    Predicate::Absent
+                }
+            };
+            reports.push(ControllerReport {
+                controller: self.controllers[i].spec.clone(),
+                phi,
+                phidot: estimator.rate(),
+                predicate,
+            });
+        }
+        let state = State(reports.iter().map(|r| r.predicate).collect());
+        Ok(Step { commands, controllers: reports, state })
+    }
+}
+
+fn check_effector(name: &ResourceName, state: &EffectorState<'_>, dim: usize) -> Result<(), StepError> {
+    let reason = if state.position.len() != dim || state.ranges.len() != dim {
+        format!("the plant reported {} positions and {} ranges for an effector of {dim}", state.position.len(), state.ranges.len())
+    } else if state.position.iter().any(|v| !v.is_finite()) {
+        "its position is not finite".to_string()
+    } else {
+        return Ok(());
+    };
+    Err(StepError::Plant { name: name.clone(), reason })
+}
+
+#[cfg(test)]
+mod tests;

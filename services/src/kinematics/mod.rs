@@ -1,0 +1,429 @@
+//! Serial kinematic chains: forward kinematics, geometric Jacobians and their derivatives.
+//!
+//! A [`Chain`] is the path of joints from a base link to a tip link of a [`RobotModel`] (read from
+//! URDF). Fixed joints are folded into the origin of the next moving joint when the chain is built,
+//! so a cycle of forward kinematics costs two 3x3 products per moving joint and nothing per fixed
+//! one. Jacobians are geometric, in the world (base) frame, linear rows first.
+
+mod urdf;
+
+pub use urdf::RobotModel;
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::{DMatrix, DVector, Isometry3, Jacobian, Matrix3, Rotation3, Vector3};
+
+/// Why a kinematic model or query was refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum KinematicsError {
+    #[error("cannot read `{path}`: {reason}")]
+    Read { path: String, reason: String },
+    #[error("invalid URDF: {0}")]
+    Urdf(String),
+    #[error("unknown link `{link}`; the links are: {known}")]
+    UnknownLink { link: String, known: String },
+    #[error("link `{base}` is not an ancestor of link `{tip}`")]
+    NotAncestor { base: String, tip: String },
+    #[error("joint `{joint}` is of type {kind}, which a serial chain does not support")]
+    UnsupportedJoint { joint: String, kind: String },
+    #[error("joint `{joint}` has a zero axis")]
+    ZeroAxis { joint: String },
+    #[error("joint `{joint}` has lower limit {lower} above upper limit {upper}")]
+    BadLimits { joint: String, lower: f64, upper: f64 },
+    #[error("the chain has {expected} joints, got {got} joint values")]
+    JointCount { expected: usize, got: usize },
+    #[error("joint value {index} is not finite ({value})")]
+    NotFinite { index: usize, value: f64 },
+}
+
+/// The range a joint may move in.
+///
+/// **Invariant**: `lower <= upper`; either bound may be infinite (continuous joints).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointRange {
+    lower: f64,
+    upper: f64,
+}
+
+impl JointRange {
+    /// A range; `None` when `lower > upper` or either bound is NaN.
+    pub fn new(lower: f64, upper: f64) -> Option<Self> {
+        (lower <= upper).then_some(Self { lower, upper })
+    }
+
+    /// No bounds at all.
+    pub const UNBOUNDED: Self = Self {
+        lower: f64::NEG_INFINITY,
+        upper: f64::INFINITY,
+    };
+
+    pub fn lower(&self) -> f64 {
+        self.lower
+    }
+
+    pub fn upper(&self) -> f64 {
+        self.upper
+    }
+
+    /// Whether both bounds are finite.
+    pub fn is_bounded(&self) -> bool {
+        self.lower.is_finite() && self.upper.is_finite()
+    }
+
+    pub fn clamp(&self, q: f64) -> f64 {
+        q.clamp(self.lower, self.upper)
+    }
+}
+
+/// What a moving joint does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointKind {
+    Revolute,
+    Continuous,
+    Prismatic,
+}
+
+impl JointKind {
+    fn rotates(self) -> bool {
+        self != Self::Prismatic
+    }
+}
+
+/// A moving joint of a chain, as a user sees it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointInfo {
+    pub name: String,
+    pub kind: JointKind,
+    pub range: JointRange,
+}
+
+/// A rigid transform kept as a rotation matrix and a translation (cheaper to chain than
+/// quaternions for the products forward kinematics does).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Frame {
+    rot: Matrix3<f64>,
+    pos: Vector3<f64>,
+}
+
+impl Frame {
+    const IDENTITY: Self = Self {
+        rot: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        pos: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    fn from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Self {
+        Self {
+            rot: *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix(),
+            pos: Vector3::from(xyz),
+        }
+    }
+
+    fn then(&self, next: &Frame) -> Frame {
+        Frame {
+            rot: self.rot * next.rot,
+            pos: self.pos + self.rot * next.pos,
+        }
+    }
+}
+
+/// One moving joint with everything forward kinematics needs precomputed.
+///
+/// For a revolute joint with origin rotation `R` and unit axis `a` (skew matrix `K`), the rotation
+/// of its child frame relative to its parent is `R (c I + s K + (1 - c) a a^T)` (Rodrigues), kept as
+/// the three matrices `R`, `R K` and `R a a^T`.
+#[derive(Clone, Debug)]
+struct Segment {
+    origin: Frame,
+    rot_k: Matrix3<f64>,
+    rot_aa: Matrix3<f64>,
+    axis: Vector3<f64>,
+    kind: JointKind,
+}
+
+/// A serial chain of moving joints from a base link to a tip link.
+#[derive(Clone, Debug)]
+pub struct Chain {
+    base: String,
+    tip: String,
+    joints: Vec<JointInfo>,
+    segments: Vec<Segment>,
+    tip_offset: Frame,
+}
+
+/// Forward kinematics and the geometric Jacobian of a chain at one configuration.
+///
+/// Reused across cycles so that a control step allocates nothing for kinematics.
+#[derive(Clone, Debug)]
+pub struct Kinematics {
+    rotation: Matrix3<f64>,
+    position: Vector3<f64>,
+    jacobian: Jacobian,
+    /// World-frame axis and origin of each moving joint.
+    axes: Vec<Vector3<f64>>,
+    origins: Vec<Vector3<f64>>,
+}
+
+impl Kinematics {
+    /// A workspace for a chain of `dof` moving joints.
+    pub fn new(dof: usize) -> Self {
+        Self {
+            rotation: Matrix3::identity(),
+            position: Vector3::zeros(),
+            jacobian: Jacobian::zeros(dof),
+            axes: vec![Vector3::zeros(); dof],
+            origins: vec![Vector3::zeros(); dof],
+        }
+    }
+
+    /// The tip pose in the base frame.
+    pub fn pose(&self) -> Isometry3<f64> {
+        let rot = Rotation3::from_matrix_unchecked(self.rotation);
+        Isometry3::from_parts(self.position.into(), rot.into())
+    }
+
+    pub fn position(&self) -> &Vector3<f64> {
+        &self.position
+    }
+
+    pub fn rotation(&self) -> &Matrix3<f64> {
+        &self.rotation
+    }
+
+    /// 6 x dof, linear rows first, world frame.
+    pub fn jacobian(&self) -> &Jacobian {
+        &self.jacobian
+    }
+}
+
+/// Which rows of the Jacobian the manipulability measure is taken over.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ManipulabilityRows {
+    /// The translational rows: how well the tip can move in position (the usual choice for reach).
+    #[default]
+    Position,
+    /// All six rows.
+    Full,
+}
+
+impl Chain {
+    fn build(base: String, tip: String, path: Vec<PathJoint>) -> Result<Self, KinematicsError> {
+        let mut pending = Frame::IDENTITY;
+        let mut joints = Vec::new();
+        let mut segments = Vec::new();
+        for joint in path {
+            let origin = pending.then(&joint.origin);
+            let Some(kind) = joint.kind else {
+                pending = origin;
+                continue;
+            };
+            pending = Frame::IDENTITY;
+            let norm = joint.axis.norm();
+            if !(norm > 1e-12) {
+                return Err(KinematicsError::ZeroAxis { joint: joint.name });
+            }
+            let a = joint.axis / norm;
+            let k = Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0);
+            segments.push(Segment {
+                rot_k: origin.rot * k,
+                rot_aa: origin.rot * (a * a.transpose()),
+                origin,
+                axis: a,
+                kind,
+            });
+            joints.push(JointInfo {
+                name: joint.name,
+                kind,
+                range: joint.range,
+            });
+        }
+        Ok(Self {
+            base,
+            tip,
+            joints,
+            segments,
+            tip_offset: pending,
+        })
+    }
+
+    pub fn base(&self) -> &str {
+        &self.base
+    }
+
+    pub fn tip(&self) -> &str {
+        &self.tip
+    }
+
+    /// The number of moving joints.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    pub fn joints(&self) -> &[JointInfo] {
+        &self.joints
+    }
+
+    /// The joint ranges, in chain order.
+    pub fn ranges(&self) -> Vec<JointRange> {
+        self.joints.iter().map(|j| j.range).collect()
+    }
+
+    /// Checks that `q` has one finite value per joint.
+    pub fn check(&self, q: &[f64]) -> Result<(), KinematicsError> {
+        if q.len() != self.dof() {
+            return Err(KinematicsError::JointCount {
+                expected: self.dof(),
+                got: q.len(),
+            });
+        }
+        match q.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            Some((index, &value)) => Err(KinematicsError::NotFinite { index, value }),
+            None => Ok(()),
+        }
+    }
+
+    /// Forward kinematics and the Jacobian at `q`, written into `out` (made by
+    /// [`Kinematics::new`] with this chain's dof).
+    pub fn compute(&self, q: &[f64], out: &mut Kinematics) -> Result<(), KinematicsError> {
+        self.check(q)?;
+        if out.axes.len() != self.dof() {
+            *out = Kinematics::new(self.dof());
+        }
+        let mut rot = Matrix3::identity();
+        let mut pos = Vector3::zeros();
+        for (i, (seg, &qi)) in self.segments.iter().zip(q).enumerate() {
+            pos += rot * seg.origin.pos;
+            if seg.kind.rotates() {
+                let (s, c) = qi.sin_cos();
+                let local = seg.origin.rot * c + seg.rot_k * s + seg.rot_aa * (1.0 - c);
+                out.axes[i] = rot * (seg.origin.rot * seg.axis);
+                out.origins[i] = pos;
+                rot *= local;
+            } else {
+                rot *= seg.origin.rot;
+                let axis = rot * seg.axis;
+                out.axes[i] = axis;
+                out.origins[i] = pos;
+                pos += axis * qi;
+            }
+        }
+        pos += rot * self.tip_offset.pos;
+        rot *= self.tip_offset.rot;
+        out.rotation = rot;
+        out.position = pos;
+        for (i, seg) in self.segments.iter().enumerate() {
+            let z = out.axes[i];
+            let mut col = out.jacobian.column_mut(i);
+            if seg.kind.rotates() {
+                let v = z.cross(&(pos - out.origins[i]));
+                col.copy_from_slice(&[v.x, v.y, v.z, z.x, z.y, z.z]);
+            } else {
+                col.copy_from_slice(&[z.x, z.y, z.z, 0.0, 0.0, 0.0]);
+            }
+        }
+        Ok(())
+    }
+
+    /// The tip pose at `q`.
+    pub fn forward(&self, q: &[f64]) -> Result<Isometry3<f64>, KinematicsError> {
+        let mut k = Kinematics::new(self.dof());
+        self.compute(q, &mut k)?;
+        Ok(k.pose())
+    }
+
+    /// The geometric Jacobian of the tip at `q` (6 x dof, linear rows first, world frame).
+    pub fn jacobian(&self, q: &[f64]) -> Result<Jacobian, KinematicsError> {
+        let mut k = Kinematics::new(self.dof());
+        self.compute(q, &mut k)?;
+        Ok(k.jacobian)
+    }
+
+    /// `dJ/dq_i` for every joint `i`, from the kinematics at one configuration (analytic: for a
+    /// revolute joint `i`, columns at or after `i` turn with `z_i`; columns before it see the tip
+    /// move by `J_i`).
+    pub fn jacobian_derivatives(&self, k: &Kinematics) -> Vec<Jacobian> {
+        let n = self.dof();
+        let lin = |j: usize| -> Vector3<f64> { k.jacobian.fixed_view::<3, 1>(0, j).into_owned() };
+        (0..n)
+            .map(|i| {
+                let zi = k.axes[i];
+                let mut d = Jacobian::zeros(n);
+                for j in 0..n {
+                    let zj = k.axes[j];
+                    let (dv, dw) = match (self.joints[i].kind.rotates(), self.joints[j].kind.rotates(), j >= i) {
+                        (true, true, true) => (zi.cross(&lin(j)), zi.cross(&zj)),
+                        (true, false, true) => (zi.cross(&zj), Vector3::zeros()),
+                        (true, true, false) => (zj.cross(&lin(i)), Vector3::zeros()),
+                        (false, true, false) => (zj.cross(&zi), Vector3::zeros()),
+                        _ => continue,
+                    };
+                    d.column_mut(j).copy_from_slice(&[dv.x, dv.y, dv.z, dw.x, dw.y, dw.z]);
+                }
+                d
+            })
+            .collect()
+    }
+
+    /// The manipulability `w = sqrt(det(J J^T))` over the chosen rows at `q`, and its gradient
+    /// with respect to `q`.
+    ///
+    /// The gradient is taken through the singular values (`w` is their product, and
+    /// `d(sigma_k)/dq_i = u_k^T dJ/dq_i v_k`), so it stays defined at singular configurations
+    /// where `w = 0` and the `det`-based formula divides by zero.
+    pub fn manipulability(
+        &self,
+        q: &[f64],
+        rows: ManipulabilityRows,
+    ) -> Result<(f64, DVector<f64>), KinematicsError> {
+        let mut k = Kinematics::new(self.dof());
+        self.compute(q, &mut k)?;
+        let m = match rows {
+            ManipulabilityRows::Position => 3,
+            ManipulabilityRows::Full => 6,
+        };
+        let n = self.dof();
+        let j = DMatrix::from_fn(m, n, |r, c| k.jacobian[(r, c)]);
+        let r = m.min(n);
+        let svd = j.svd(true, true);
+        let (Some(u), Some(vt)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
+            unreachable!("SVD was asked for U and V^T")
+        };
+        let sigma = &svd.singular_values;
+        // With more rows than joints J J^T is singular: w is 0 and so is its gradient.
+        if m > n {
+            return Ok((0.0, DVector::zeros(n)));
+        }
+        let w: f64 = sigma.iter().take(r).product();
+        let derivs = self.jacobian_derivatives(&k);
+        let grad = DVector::from_iterator(
+            n,
+            derivs.iter().map(|dj| {
+                let dj = dj.rows(0, m);
+                (0..r)
+                    .map(|kk| {
+                        let others: f64 = (0..r).filter(|&o| o != kk).map(|o| sigma[o]).product();
+                        let dsigma = (u.column(kk).transpose() * dj * vt.row(kk).transpose())[(0, 0)];
+                        others * dsigma
+                    })
+                    .sum::<f64>()
+            }),
+        );
+        Ok((w, grad))
+    }
+}
+
+/// A joint on the path from base to tip, before fixed joints are folded.
+#[derive(Clone, Debug)]
+struct PathJoint {
+    name: String,
+    /// `None` for a fixed joint.
+    kind: Option<JointKind>,
+    origin: Frame,
+    axis: Vector3<f64>,
+    range: JointRange,
+}
+
+#[cfg(test)]
+mod tests;

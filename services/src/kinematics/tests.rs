@@ -1,0 +1,215 @@
+use proptest::prelude::*;
+
+use super::*;
+
+const PANDA: &str = include_str!("../../../models/panda.urdf");
+const MIXED: &str = include_str!("../../../models/mixed.urdf");
+
+fn panda() -> Chain {
+    RobotModel::from_urdf_str(PANDA).unwrap().chain("panda_hand").unwrap()
+}
+
+fn mixed(tip: &str) -> Chain {
+    RobotModel::from_urdf_str(MIXED).unwrap().chain(tip).unwrap()
+}
+
+/// The same chain computed by the `k` crate: tip pose and Jacobian.
+fn reference(file: &str, tip: &str, q: &[f64]) -> (Isometry3<f64>, DMatrix<f64>) {
+    let path = format!("{}/../models/{file}", env!("CARGO_MANIFEST_DIR"));
+    let chain = k::Chain::<f64>::from_urdf_file(path).unwrap();
+    let end = chain.find_link(tip).unwrap();
+    let serial = k::SerialChain::from_end(end);
+    serial.set_joint_positions(q).unwrap();
+    serial.update_transforms();
+    let t = serial.end_transform();
+    let j = k::jacobian(&serial);
+    // k builds on another nalgebra version: move the numbers over by hand.
+    let iso = Isometry3::from_parts(
+        Translation3::new(t.translation.x, t.translation.y, t.translation.z),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            t.rotation.w,
+            t.rotation.i,
+            t.rotation.j,
+            t.rotation.k,
+        )),
+    );
+    (iso, DMatrix::from_fn(j.nrows(), j.ncols(), |r, c| j[(r, c)]))
+}
+
+use crate::math::{Translation3, UnitQuaternion};
+
+fn q_strategy(chain: &Chain) -> impl Strategy<Value = Vec<f64>> + use<> {
+    let ranges: Vec<(f64, f64)> = chain
+        .joints()
+        .iter()
+        .map(|j| {
+            let r = j.range;
+            if r.is_bounded() { (r.lower(), r.upper()) } else { (-3.0, 3.0) }
+        })
+        .collect();
+    ranges.into_iter().map(|(lo, hi)| lo..=hi).collect::<Vec<_>>()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn panda_matches_the_k_crate(q in q_strategy(&panda())) {
+        check_against_k("panda.urdf", "panda_hand", &panda(), &q);
+    }
+
+    #[test]
+    fn mixed_matches_the_k_crate(q in q_strategy(&mixed("tool"))) {
+        check_against_k("mixed.urdf", "tool", &mixed("tool"), &q);
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences(q in q_strategy(&panda())) {
+        check_finite_differences(&panda(), &q);
+    }
+
+    #[test]
+    fn mixed_jacobian_matches_finite_differences(q in q_strategy(&mixed("tool"))) {
+        check_finite_differences(&mixed("tool"), &q);
+    }
+
+    #[test]
+    fn jacobian_derivatives_match_finite_differences(q in q_strategy(&mixed("tool"))) {
+        for chain in [mixed("tool"), panda()] {
+            let q: Vec<f64> = q.iter().cycle().take(chain.dof()).copied().collect();
+            let mut k = Kinematics::new(chain.dof());
+            chain.compute(&q, &mut k).unwrap();
+            let derivs = chain.jacobian_derivatives(&k);
+            for (i, d) in derivs.iter().enumerate() {
+                let h = 1e-6;
+                let mut qp = q.clone();
+                qp[i] += h;
+                let mut qm = q.clone();
+                qm[i] -= h;
+                let fd = (chain.jacobian(&qp).unwrap() - chain.jacobian(&qm).unwrap()) / (2.0 * h);
+                prop_assert!((d - &fd).abs().max() < 1e-6, "joint {i}: {d} vs {fd}");
+            }
+        }
+    }
+
+    #[test]
+    fn manipulability_gradient_matches_finite_differences(q in q_strategy(&panda())) {
+        let chain = panda();
+        for rows in [ManipulabilityRows::Position, ManipulabilityRows::Full] {
+            let (w, grad) = chain.manipulability(&q, rows).unwrap();
+            prop_assert!(w >= 0.0);
+            let h = 1e-6;
+            for i in 0..chain.dof() {
+                let mut qp = q.clone();
+                qp[i] += h;
+                let mut qm = q.clone();
+                qm[i] -= h;
+                let fd = (chain.manipulability(&qp, rows).unwrap().0 - chain.manipulability(&qm, rows).unwrap().0) / (2.0 * h);
+                prop_assert!((grad[i] - fd).abs() < 1e-6 * (1.0 + fd.abs()), "{rows:?} joint {i}: {} vs {fd}", grad[i]);
+            }
+        }
+    }
+}
+
+fn check_against_k(file: &str, tip: &str, chain: &Chain, q: &[f64]) {
+    let (pose, j) = reference(file, tip, q);
+    let ours = chain.forward(q).unwrap();
+    assert!((ours.translation.vector - pose.translation.vector).norm() < 1e-9);
+    assert!(ours.rotation.angle_to(&pose.rotation) < 1e-9);
+    let jac = chain.jacobian(q).unwrap();
+    let jac = DMatrix::from_fn(6, chain.dof(), |r, c| jac[(r, c)]);
+    assert!((jac - j).abs().max() < 1e-9);
+}
+
+fn check_finite_differences(chain: &Chain, q: &[f64]) {
+    let j = chain.jacobian(q).unwrap();
+    let h = 1e-6;
+    for i in 0..chain.dof() {
+        let mut qp = q.to_vec();
+        qp[i] += h;
+        let mut qm = q.to_vec();
+        qm[i] -= h;
+        let (tp, tm) = (chain.forward(&qp).unwrap(), chain.forward(&qm).unwrap());
+        let dv = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+        let dw = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
+        let col = j.column(i);
+        assert!((col.fixed_rows::<3>(0) - dv).norm() < 1e-6, "linear column {i}");
+        assert!((col.fixed_rows::<3>(3) - dw).norm() < 1e-6, "angular column {i}");
+    }
+}
+
+#[test]
+fn fixed_joints_are_folded_and_limits_kept() {
+    let chain = panda();
+    assert_eq!(chain.dof(), 7);
+    assert_eq!(chain.base(), "panda_link0");
+    assert_eq!(chain.joints()[3].range, JointRange::new(-3.0718, -0.0698).unwrap());
+    // At zero the Panda's flange hangs 0.107 m past joint 7, which sits 0.088 m forward.
+    let pose = chain.forward(&[0.0; 7]).unwrap();
+    let p = pose.translation.vector;
+    assert!((p - Vector3::new(0.088, 0.0, 0.333 + 0.316 + 0.384 - 0.107)).norm() < 1e-9, "{p}");
+    let m = mixed("tool");
+    assert_eq!(m.joints().iter().map(|j| j.kind).collect::<Vec<_>>(), vec![JointKind::Continuous, JointKind::Prismatic, JointKind::Revolute, JointKind::Revolute]);
+    assert!(!m.joints()[0].range.is_bounded());
+    let camera = mixed("camera");
+    assert_eq!(camera.dof(), 1);
+}
+
+#[test]
+fn any_link_has_a_chain_and_bad_queries_are_refused() {
+    let model = RobotModel::from_urdf_str(MIXED).unwrap();
+    assert_eq!(model.root(), "base");
+    assert_eq!(model.leaves(), vec!["tool", "camera"]);
+    assert_eq!(model.chain("base").unwrap().dof(), 0);
+    let mid = model.chain_between("slider", "tool").unwrap();
+    assert_eq!(mid.dof(), 2);
+    assert!(matches!(model.chain("nope"), Err(KinematicsError::UnknownLink { .. })));
+    assert!(matches!(model.chain_between("tool", "camera"), Err(KinematicsError::NotAncestor { .. })));
+    let chain = model.chain("tool").unwrap();
+    assert_eq!(chain.forward(&[0.0; 3]).unwrap_err(), KinematicsError::JointCount { expected: 4, got: 3 });
+    assert!(matches!(chain.jacobian(&[0.0, f64::NAN, 0.0, 0.0]), Err(KinematicsError::NotFinite { index: 1, .. })));
+}
+
+#[test]
+fn bad_urdf_is_refused_with_a_reason() {
+    let err = |xml: &str| RobotModel::from_urdf_str(xml).unwrap_err().to_string();
+    assert!(err("<robot name=\"x\"><link name=\"a\"").starts_with("invalid URDF"));
+    assert!(err("not xml at all").starts_with("invalid URDF"));
+    let two_roots = r#"<robot name="r"><link name="a"/><link name="b"/></robot>"#;
+    assert!(err(two_roots).contains("2 root links"), "{}", err(two_roots));
+    let unknown = r#"<robot name="r"><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="zz"/></joint></robot>"#;
+    assert!(err(unknown).contains("unknown link `zz`"));
+    let floating = r#"<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="floating"><parent link="a"/><child link="b"/></joint></robot>"#;
+    let model = RobotModel::from_urdf_str(floating).unwrap();
+    assert!(matches!(model.chain("b"), Err(KinematicsError::UnsupportedJoint { .. })));
+    let limits = r#"<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/><limit lower="1" upper="-1" effort="1" velocity="1"/></joint></robot>"#;
+    let model = RobotModel::from_urdf_str(limits).unwrap();
+    assert!(matches!(model.chain("b"), Err(KinematicsError::BadLimits { .. })));
+    let missing = RobotModel::from_urdf_file("/definitely/not/here.urdf").unwrap_err();
+    assert!(missing.to_string().contains("/definitely/not/here.urdf"));
+}
+
+/// Yaw, shoulder pitch and elbow pitch, links along x: stretched out (elbow at 0) it cannot move
+/// along its own length.
+const ELBOW: &str = r#"<robot name="elbow">
+  <link name="l0"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="tip"/>
+  <joint name="yaw" type="revolute"><parent link="l0"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="shoulder" type="revolute"><parent link="l1"/><child link="l2"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="elbow" type="revolute"><origin xyz="0.5 0 0"/><parent link="l2"/><child link="l3"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="hand" type="fixed"><origin xyz="0.4 0 0"/><parent link="l3"/><child link="tip"/></joint>
+</robot>"#;
+
+#[test]
+fn manipulability_is_zero_with_a_usable_gradient_at_a_singularity() {
+    let chain = RobotModel::from_urdf_str(ELBOW).unwrap().chain("tip").unwrap();
+    let q = [0.2, -0.3, 0.0];
+    let (w, grad) = chain.manipulability(&q, ManipulabilityRows::Position).unwrap();
+    assert!(w < 1e-12, "{w}");
+    assert!(grad.iter().all(|g| g.is_finite()));
+    assert!(grad.norm() > 1e-3, "the gradient points out of the singularity: {grad}");
+    let q2: Vec<f64> = q.iter().zip(grad.iter()).map(|(q, g)| q + 1e-2 * g).collect();
+    assert!(chain.manipulability(&q2, ManipulabilityRows::Position).unwrap().0 > 1e-6);
+}

@@ -1,0 +1,184 @@
+//! Robot models read from URDF (through `urdf-rs`): the link tree, from which chains are cut.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use super::{Chain, Frame, JointKind, JointRange, KinematicsError, PathJoint};
+use crate::math::Vector3;
+
+/// The kinematic tree of a robot.
+///
+/// **Invariant**: link names are unique, every joint connects two known links, every link but the
+/// root has exactly one parent joint, and there is exactly one root (so the tree has no cycle).
+#[derive(Clone, Debug)]
+pub struct RobotModel {
+    name: String,
+    root: String,
+    links: Vec<String>,
+    /// For each link but the root, the joint whose child it is.
+    parent: HashMap<String, urdf_rs::Joint>,
+}
+
+impl RobotModel {
+    /// Reads a URDF document.
+    pub fn from_urdf_str(xml: &str) -> Result<Self, KinematicsError> {
+        let robot =
+            urdf_rs::read_from_string(xml).map_err(|e| KinematicsError::Urdf(e.to_string()))?;
+        Self::from_urdf(robot)
+    }
+
+    /// Reads a URDF file.
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, KinematicsError> {
+        let path = path.as_ref();
+        let xml = std::fs::read_to_string(path).map_err(|e| KinematicsError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_urdf_str(&xml)
+    }
+
+    fn from_urdf(robot: urdf_rs::Robot) -> Result<Self, KinematicsError> {
+        let invalid = |msg: String| Err(KinematicsError::Urdf(msg));
+        let mut links: Vec<String> = Vec::with_capacity(robot.links.len());
+        for link in &robot.links {
+            if links.contains(&link.name) {
+                return invalid(format!("link `{}` is defined twice", link.name));
+            }
+            links.push(link.name.clone());
+        }
+        let mut parent = HashMap::new();
+        for joint in robot.joints {
+            for end in [&joint.parent.link, &joint.child.link] {
+                if !links.contains(end) {
+                    return invalid(format!("joint `{}` names unknown link `{end}`", joint.name));
+                }
+            }
+            let child = joint.child.link.clone();
+            if let Some(other) = parent.insert(child.clone(), joint) {
+                return invalid(format!("link `{child}` is the child of two joints (`{}` and another)", other.name));
+            }
+        }
+        let roots: Vec<&String> = links.iter().filter(|l| !parent.contains_key(*l)).collect();
+        let root = match roots.as_slice() {
+            [root] => (*root).clone(),
+            [] => return invalid("the links form a cycle: no link is the root".into()),
+            many => {
+                let names: Vec<&str> = many.iter().map(|s| s.as_str()).collect();
+                return invalid(format!("the robot has {} root links: {}", many.len(), names.join(", ")));
+            }
+        };
+        // Every link must reach the root (one root and one parent each still allows a detached cycle).
+        for link in &links {
+            let mut at = link;
+            for _ in 0..=links.len() {
+                match parent.get(at) {
+                    Some(j) => at = &j.parent.link,
+                    None => break,
+                }
+            }
+            if at != &root {
+                return invalid(format!("link `{link}` is on a cycle"));
+            }
+        }
+        Ok(Self {
+            name: robot.name,
+            root,
+            links,
+            parent,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The link no joint moves.
+    pub fn root(&self) -> &str {
+        &self.root
+    }
+
+    pub fn links(&self) -> &[String] {
+        &self.links
+    }
+
+    /// Links that are no joint's parent, in document order.
+    pub fn leaves(&self) -> Vec<&str> {
+        self.links
+            .iter()
+            .filter(|l| !self.parent.values().any(|j| &j.parent.link == *l))
+            .map(String::as_str)
+            .collect()
+    }
+
+    /// The chain from the root to `tip`.
+    pub fn chain(&self, tip: &str) -> Result<Chain, KinematicsError> {
+        self.chain_between(&self.root.clone(), tip)
+    }
+
+    /// The chain from `base` to `tip`; `base` must be an ancestor of `tip` (or `tip` itself).
+    pub fn chain_between(&self, base: &str, tip: &str) -> Result<Chain, KinematicsError> {
+        for link in [base, tip] {
+            if !self.links.iter().any(|l| l == link) {
+                return Err(KinematicsError::UnknownLink {
+                    link: link.to_string(),
+                    known: self.links.join(", "),
+                });
+            }
+        }
+        let mut path = Vec::new();
+        let mut at = tip;
+        while at != base {
+            let Some(joint) = self.parent.get(at) else {
+                return Err(KinematicsError::NotAncestor {
+                    base: base.to_string(),
+                    tip: tip.to_string(),
+                });
+            };
+            path.push(path_joint(joint)?);
+            at = &joint.parent.link;
+        }
+        path.reverse();
+        Chain::build(base.to_string(), tip.to_string(), path)
+    }
+}
+
+fn path_joint(joint: &urdf_rs::Joint) -> Result<PathJoint, KinematicsError> {
+    use urdf_rs::JointType as T;
+    let kind = match joint.joint_type {
+        T::Revolute => Some(JointKind::Revolute),
+        T::Continuous => Some(JointKind::Continuous),
+        T::Prismatic => Some(JointKind::Prismatic),
+        T::Fixed => None,
+        ref other => {
+            return Err(KinematicsError::UnsupportedJoint {
+                joint: joint.name.clone(),
+                kind: format!("{other:?}").to_lowercase(),
+            });
+        }
+    };
+    let range = match kind {
+        Some(JointKind::Continuous) | None => JointRange::UNBOUNDED,
+        Some(_) => {
+            let (lower, upper) = (joint.limit.lower, joint.limit.upper);
+            JointRange::new(lower, upper).ok_or_else(|| KinematicsError::BadLimits {
+                joint: joint.name.clone(),
+                lower,
+                upper,
+            })?
+        }
+    };
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !finite(&joint.origin.xyz.0) || !finite(&joint.origin.rpy.0) || !finite(&joint.axis.xyz.0) {
+        return Err(KinematicsError::Urdf(format!(
+            "joint `{}` has a non-finite origin or axis",
+            joint.name
+        )));
+    }
+    Ok(PathJoint {
+        name: joint.name.clone(),
+        kind,
+        origin: Frame::from_xyz_rpy(joint.origin.xyz.0, joint.origin.rpy.0),
+        axis: Vector3::from(joint.axis.xyz.0),
+        range,
+    })
+}

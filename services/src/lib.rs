@@ -1,0 +1,38 @@
+//! The control basis: typed resources, kinematics, potentials, controllers, prioritized
+//! composition and predicates — the mathematics of the Control Basis API (Hart, Sen, Ou, Grupen),
+//! as a pure, synchronous library. No I/O beyond reading a URDF file on request, no async, no
+//! middleware: the actor layer (`cb-actors`) runs these pieces live.
+//!
+//! # Layout
+//! - [`signal`]: signal spaces ([`SignalType`]) and checked values ([`Signal`]).
+//! - [`resource`]: named, typed resources, the type check of `c(phi, sigma, tau)` and the
+//!   enumeration of every legal controller ([`ResourceSet`]).
+//! - [`kinematics`]: serial chains from URDF, forward kinematics, geometric Jacobians and their
+//!   derivatives ([`RobotModel`], [`Chain`]).
+//! - [`potential`]: Hooke's law, manipulability, joint-range centring, each with its gradient.
+//! - [`control`]: the damped least-squares controller, n-fold subject-to composition, control laws
+//!   bound to resources and stepped against a [`Plant`] ([`ControlLaw`], [`BoundLaw`]).
+//! - [`predicate`]: `phidot` estimation and the predicates `X - 0 1` that form the discrete state.
+//! - [`stereo`]: triangulation of a point from two camera headings.
+//! - [`math`]: the nalgebra aliases used throughout.
+//!
+//! # Entry points
+//! Build a [`ResourceSet`] for a robot, write a [`ControlLaw`] (or pick from
+//! [`ResourceSet::legal_controllers`]), bind it with [`BoundLaw::bind`], then call
+//! [`BoundLaw::step`] once per cycle with the robot's current state as a [`Plant`].
+
+pub mod control;
+pub mod kinematics;
+pub mod math;
+pub mod potential;
+pub mod predicate;
+pub mod resource;
+pub mod signal;
+pub mod stereo;
+
+pub use control::{BoundLaw, ControlLaw, Damping, Plant, Projection, Step, StepSettings};
+pub use kinematics::{Chain, Kinematics, RobotModel};
+pub use potential::PotentialKind;
+pub use predicate::{Predicate, State};
+pub use resource::{ControllerSpec, Resource, ResourceName, ResourceSet, Role};
+pub use signal::{Signal, SignalType};

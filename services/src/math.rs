@@ -1,0 +1,12 @@
+//! The nalgebra aliases the control basis computes with (all `f64`).
+
+pub use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion,
+    Vector3,
+};
+
+/// A unit vector in R^3 (joint axes, camera rays).
+pub type UnitVector3 = Unit<Vector3<f64>>;
+
+/// A geometric Jacobian: 6 rows (linear velocity first, then angular), one column per joint.
+pub type Jacobian = nalgebra::Matrix6xX<f64>;

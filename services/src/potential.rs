@@ -1,0 +1,217 @@
+//! Potential functions `phi(sigma)` and their gradients.
+//!
+//! Every potential is evaluated in the *error space* of its input signal: it returns `phi` and
+//! `grad = d(phi)/d(sigma)`, which a controller maps to motor variables through the task Jacobian.
+//! Potentials are minimized; conditioning objectives that are maximized (manipulability) are
+//! negated so that every controller descends.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::kinematics::{Chain, JointRange, KinematicsError, ManipulabilityRows};
+use crate::math::DVector;
+use crate::signal::{Signal, SignalType};
+
+/// The potential functions of the control basis (the set Omega_phi).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum PotentialKind {
+    /// Hooke's law, `phi = 1/2 e^T e` with `e = sigma - sigma_ref`, on any signal type.
+    Hooke,
+    /// Kinematic conditioning: `phi = -sqrt(det(J J^T))` of a chain's translational Jacobian.
+    Manipulability,
+    /// Joint-range centring: `phi = 1/2 sum(((q_i - c_i) / h_i)^2)` with `c_i` the middle and `h_i`
+    /// the half-width of joint `i`'s range; unbounded joints do not count.
+    JointCentring,
+}
+
+impl PotentialKind {
+    pub const ALL: [PotentialKind; 3] = [Self::Hooke, Self::Manipulability, Self::JointCentring];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Hooke => "hooke",
+            Self::Manipulability => "manipulability",
+            Self::JointCentring => "joint_centring",
+        }
+    }
+
+    /// Whether the potential takes feedback of this type.
+    pub fn accepts(self, ty: &SignalType) -> bool {
+        match self {
+            Self::Hooke => true,
+            Self::Manipulability | Self::JointCentring => {
+                matches!(ty, SignalType::Configuration { .. })
+            }
+        }
+    }
+
+    /// What [`accepts`](Self::accepts) takes, for error messages.
+    pub fn input_description(self) -> &'static str {
+        match self {
+            Self::Hooke => "any signal",
+            Self::Manipulability | Self::JointCentring => "a configuration",
+        }
+    }
+
+    /// Whether the potential compares its feedback against a reference signal.
+    pub fn needs_reference(self) -> bool {
+        self == Self::Hooke
+    }
+
+    /// Whether the effector must be the very configuration the potential is defined on (no
+    /// Jacobian mapping): conditioning and centring are properties of the effector's own joints.
+    pub fn needs_direct_effector(self) -> bool {
+        !matches!(self, Self::Hooke)
+    }
+}
+
+impl fmt::Display for PotentialKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A potential's value and gradient (in the error space of its input).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    pub phi: f64,
+    pub gradient: DVector<f64>,
+}
+
+/// Hooke's law on an error vector: `phi = 1/2 |e|^2`, gradient `e`.
+pub fn hooke(error: DVector<f64>) -> Evaluation {
+    Evaluation {
+        phi: 0.5 * error.norm_squared(),
+        gradient: error,
+    }
+}
+
+/// Hooke's law between a feedback and a reference of the same type.
+pub fn hooke_between(feedback: &Signal, reference: &Signal) -> Evaluation {
+    hooke(feedback.ty().error(feedback, reference))
+}
+
+/// Joint-range centring at `q` for `ranges` (same length as `q`; unbounded joints weigh nothing).
+pub fn joint_centring(q: &[f64], ranges: &[JointRange]) -> Evaluation {
+    let mut phi = 0.0;
+    let gradient = DVector::from_iterator(
+        q.len(),
+        q.iter().zip(ranges).map(|(&qi, r)| {
+            if !r.is_bounded() || r.upper() <= r.lower() {
+                return 0.0;
+            }
+            let half = 0.5 * (r.upper() - r.lower());
+            let d = (qi - 0.5 * (r.upper() + r.lower())) / half;
+            phi += 0.5 * d * d;
+            d / half
+        }),
+    );
+    Evaluation { phi, gradient }
+}
+
+/// Kinematic conditioning of `chain` at `q`: `phi = -w`, `w = sqrt(det(J J^T))` over the
+/// translational rows.
+pub fn manipulability(chain: &Chain, q: &[f64]) -> Result<Evaluation, KinematicsError> {
+    let (w, grad) = chain.manipulability(q, ManipulabilityRows::Position)?;
+    Ok(Evaluation {
+        phi: -w,
+        gradient: -grad,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::signal::HeadingFrame;
+
+    fn fd_check(f: impl Fn(&[f64]) -> Evaluation, x: &[f64]) {
+        let g = f(x).gradient;
+        let h = 1e-6;
+        for i in 0..x.len() {
+            let mut xp = x.to_vec();
+            xp[i] += h;
+            let mut xm = x.to_vec();
+            xm[i] -= h;
+            let fd = (f(&xp).phi - f(&xm).phi) / (2.0 * h);
+            assert!((g[i] - fd).abs() < 1e-6 * (1.0 + fd.abs()), "component {i}: {} vs {fd}", g[i]);
+        }
+    }
+
+    fn types() -> Vec<SignalType> {
+        vec![
+            SignalType::configuration("arm", 4),
+            SignalType::Position,
+            SignalType::Force,
+            SignalType::Heading { frame: HeadingFrame::PanTilt },
+            SignalType::Heading { frame: HeadingFrame::ImagePlane },
+            SignalType::Contact { points: 3 },
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn hooke_gradient_matches_finite_differences(
+            x in prop::collection::vec(-1.5f64..1.5, 4),
+            r in prop::collection::vec(-1.5f64..1.5, 4),
+        ) {
+            for ty in types() {
+                let n = ty.dim();
+                let reference = Signal::new(ty.clone(), &r[..n]).unwrap();
+                let f = |v: &[f64]| hooke_between(&Signal::new(ty.clone(), v).unwrap(), &reference);
+                fd_check(f, &x[..n]);
+            }
+        }
+
+        #[test]
+        fn orientation_hooke_gradient_matches_finite_differences(
+            a in prop::array::uniform3(-1.0f64..1.0),
+            b in prop::array::uniform3(-1.0f64..1.0),
+        ) {
+            // Perturb the feedback by a small world-frame rotation vector: the gradient of phi with
+            // respect to that vector is the error itself (to first order, for errors below pi).
+            use crate::math::{UnitQuaternion, Vector3};
+            let qf = UnitQuaternion::from_scaled_axis(Vector3::from(a));
+            let qr = UnitQuaternion::from_scaled_axis(Vector3::from(b));
+            let reference = Signal::orientation(&qr);
+            let f = |v: &[f64]| {
+                let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2])) * qf;
+                hooke_between(&Signal::orientation(&q), &reference)
+            };
+            let e = f(&[0.0; 3]);
+            prop_assume!(e.gradient.norm() < 2.5);
+            // The exact gradient of 1/2|log(dR R_f R_r^-1)|^2 at dR = I is J_l^-T e with J_l the left
+            // Jacobian of SO(3); J_l^T e = e because e is J_l's axis. So the gradient is e.
+            fd_check(f, &[0.0; 3]);
+        }
+
+        #[test]
+        fn centring_gradient_matches_finite_differences(q in prop::collection::vec(-2.0f64..2.0, 4)) {
+            let ranges = [
+                JointRange::new(-1.0, 2.0).unwrap(),
+                JointRange::new(-3.0, -0.5).unwrap(),
+                JointRange::UNBOUNDED,
+                JointRange::new(0.0, 0.0).unwrap(),
+            ];
+            fd_check(|v| joint_centring(v, &ranges), &q);
+        }
+    }
+
+    #[test]
+    fn centring_is_zero_in_the_middle() {
+        let ranges = [JointRange::new(-1.0, 3.0).unwrap()];
+        assert_eq!(joint_centring(&[1.0], &ranges).phi, 0.0);
+        assert_eq!(joint_centring(&[3.0], &ranges).phi, 0.5);
+    }
+
+    #[test]
+    fn manipulability_gradient_matches_finite_differences() {
+        let model = crate::kinematics::RobotModel::from_urdf_str(include_str!("../../models/panda.urdf")).unwrap();
+        let chain = model.chain("panda_hand").unwrap();
+        fd_check(|q| manipulability(&chain, q).unwrap(), &[0.3, -0.4, 0.2, -1.8, 0.1, 1.6, 0.5]);
+    }
+}

@@ -1,0 +1,210 @@
+//! Controller state: predicates `p in {X, -, 0, 1}` from the dynamics `(phi, phidot)`.
+//!
+//! `phidot` is estimated from successive values of `phi` by a backward difference smoothed with a
+//! first-order low-pass filter (time constant `tau`): a single noisy or clamped step does not flip
+//! the predicate. A running controller whose stimulus is present is quiescent (`1`) when
+//! `|phidot| < epsilon` after at least `warmup` samples, and active (`0`) otherwise.
+//!
+//! Defaults, and why: `epsilon = 1e-5` potential units per second resolves the last millimetre of
+//! a Cartesian reach (`phi = |e|^2 / 2` is 5e-7 m^2 at 1 mm, and a reach converging at a rate of a
+//! few per second moves `phi` by 1e-6 per second there), while a controller pinned at a constrained
+//! minimum (an inferior objective in a superior's nullspace) also settles below it — quiescence is
+//! "lack of progress", not "phi = 0", as in the paper. `tau = 0.05 s` spans a few control cycles at
+//! 100 Hz; `warmup = 3` samples keeps a just-started controller from reading as converged before
+//! the filter holds a real derivative.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+/// The status of one controller.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum Predicate {
+    /// "Don't know": the controller is not running.
+    #[serde(rename = "X")]
+    Unknown,
+    /// The target stimulus is absent from the feedback (or the feedback is lost).
+    #[serde(rename = "-")]
+    Absent,
+    /// Active and unconverged.
+    #[serde(rename = "0")]
+    Active,
+    /// Quiescent: `|phidot| < epsilon`.
+    #[serde(rename = "1")]
+    Converged,
+}
+
+impl Predicate {
+    pub fn symbol(self) -> char {
+        match self {
+            Self::Unknown => 'X',
+            Self::Absent => '-',
+            Self::Active => '0',
+            Self::Converged => '1',
+        }
+    }
+
+    pub fn from_symbol(c: char) -> Option<Self> {
+        Some(match c {
+            'X' => Self::Unknown,
+            '-' => Self::Absent,
+            '0' => Self::Active,
+            '1' => Self::Converged,
+            _ => return None,
+        })
+    }
+}
+
+impl fmt::Display for Predicate {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.symbol())
+    }
+}
+
+/// The discrete state: one predicate per controller, shown as e.g. `X10-`.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
+pub struct State(pub Vec<Predicate>);
+
+impl fmt::Display for State {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.0.iter().try_for_each(|p| write!(f, "{p}"))
+    }
+}
+
+impl From<State> for String {
+    fn from(s: State) -> String {
+        s.to_string()
+    }
+}
+
+impl TryFrom<String> for State {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.chars()
+            .map(|c| Predicate::from_symbol(c).ok_or_else(|| format!("`{c}` is not a predicate (X, -, 0 or 1)")))
+            .collect::<Result<_, _>>()
+            .map(State)
+    }
+}
+
+/// Thresholds of the quiescence test (see the module documentation for the defaults).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PredicateConfig {
+    /// Quiescence threshold on `|phidot|`, potential units per second.
+    pub epsilon: f64,
+    /// Time constant of the `phidot` low-pass filter, seconds.
+    pub tau: f64,
+    /// Samples before a controller may read as quiescent.
+    pub warmup: u32,
+}
+
+impl Default for PredicateConfig {
+    fn default() -> Self {
+        Self {
+            epsilon: 1e-5,
+            tau: 0.05,
+            warmup: 3,
+        }
+    }
+}
+
+/// Filtered `phidot` of one controller.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PhiDot {
+    last: Option<f64>,
+    rate: f64,
+    samples: u32,
+}
+
+impl PhiDot {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Takes a new `phi` after `dt` seconds; returns the filtered `phidot`. A non-positive or
+    /// non-finite `dt`, or a non-finite `phi`, leaves the estimate unchanged.
+    pub fn update(&mut self, phi: f64, dt: f64, config: &PredicateConfig) -> f64 {
+        if !(dt > 0.0 && dt.is_finite() && phi.is_finite()) {
+            return self.rate;
+        }
+        if let Some(last) = self.last {
+            let raw = (phi - last) / dt;
+            let alpha = dt / (config.tau.max(0.0) + dt);
+            self.rate = if self.samples <= 1 { raw } else { self.rate + alpha * (raw - self.rate) };
+        }
+        self.last = Some(phi);
+        self.samples = self.samples.saturating_add(1);
+        self.rate
+    }
+
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
+    /// Forgets the history (the stimulus was lost, or the controller restarted).
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// The predicate of a running controller whose stimulus is present.
+    pub fn predicate(&self, config: &PredicateConfig) -> Predicate {
+        if self.samples >= config.warmup.max(2) && self.rate.abs() < config.epsilon {
+            Predicate::Converged
+        } else {
+            Predicate::Active
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponential_convergence_becomes_quiescent() {
+        let config = PredicateConfig::default();
+        let mut d = PhiDot::new();
+        let mut phi = 1.0;
+        let mut seen = Vec::new();
+        for _ in 0..400 {
+            d.update(phi, 0.01, &config);
+            seen.push(d.predicate(&config));
+            phi *= 0.95;
+        }
+        assert_eq!(seen[0], Predicate::Active, "a fresh controller is not converged");
+        assert_eq!(*seen.last().unwrap(), Predicate::Converged);
+        // Once converged on a monotone decay, it stays converged.
+        let first = seen.iter().position(|p| *p == Predicate::Converged).unwrap();
+        assert!(seen[first..].iter().all(|p| *p == Predicate::Converged));
+    }
+
+    #[test]
+    fn a_constant_potential_is_quiescent_after_warmup() {
+        let config = PredicateConfig::default();
+        let mut d = PhiDot::new();
+        let states: Vec<_> = (0..4).map(|_| { d.update(2.0, 0.01, &config); d.predicate(&config) }).collect();
+        assert_eq!(states, [Predicate::Active, Predicate::Active, Predicate::Converged, Predicate::Converged]);
+    }
+
+    #[test]
+    fn bad_samples_are_ignored() {
+        let config = PredicateConfig::default();
+        let mut d = PhiDot::new();
+        d.update(1.0, 0.01, &config);
+        d.update(0.5, 0.01, &config);
+        let rate = d.rate();
+        assert_eq!(d.update(f64::NAN, 0.01, &config), rate);
+        assert_eq!(d.update(0.1, 0.0, &config), rate);
+        assert_eq!(d.update(0.1, f64::INFINITY, &config), rate);
+    }
+
+    #[test]
+    fn state_round_trips_through_its_text() {
+        let s: State = "X10-".to_string().try_into().unwrap();
+        assert_eq!(s.0, vec![Predicate::Unknown, Predicate::Converged, Predicate::Active, Predicate::Absent]);
+        assert_eq!(serde_json::to_string(&s).unwrap(), "\"X10-\"");
+        assert!(State::try_from("X2".to_string()).is_err());
+    }
+}
