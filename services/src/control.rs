@@ -30,7 +30,9 @@
 //! leaves them independent: they run concurrently.
 //!
 //! After composition the step is scaled down uniformly to respect `max_step` (which keeps the
-//! direction, and so the priorities) and clamped to the joint limits of each effector.
+//! direction, and so the priorities). A joint the step would drive past a limit is locked at the
+//! limit and removed from every task, and the step is composed again without it (see
+//! `BoundLaw::step`), so the law does not stall against a limit while other joints could move.
 
 use serde::{Deserialize, Serialize};
 
@@ -152,13 +154,19 @@ pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DV
 }
 
 /// Which rows the superiors of a controller constrain (see the module documentation).
+///
+/// The paper's projection leaves an inferior free in every direction that does not change a
+/// superior's potential to first order, which includes moving *across* a superior's error. With
+/// steps of finite size that costs the superior at second order: a persistent inferior holds it at
+/// an offset of the order of the inferior's step (centimetres for a reach under joint centring at
+/// the default step bound). The strict projection has no such offset, and is the default.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Projection {
     /// Equation 1 of the paper: the nullspace of each superior's potential gradient `d(phi)/d(tau)`.
-    #[default]
     Gradient,
     /// The nullspace of every superior's task Jacobian `d(sigma)/d(tau)`.
+    #[default]
     Task,
 }
 
@@ -259,6 +267,26 @@ impl Task {
         match &self.jacobian {
             TaskJacobian::Identity { offset } => dtau.rows(*offset, self.gradient.len()).into_owned(),
             TaskJacobian::Matrix(j) => j * dtau,
+        }
+    }
+
+    /// Removes the locked motor variables from the task (their columns become zero).
+    fn lock(&mut self, locked: &[Option<f64>]) {
+        match &mut self.jacobian {
+            TaskJacobian::Identity { offset } => {
+                for (k, g) in self.gradient.iter_mut().enumerate() {
+                    if locked[*offset + k].is_some() {
+                        *g = 0.0;
+                    }
+                }
+            }
+            TaskJacobian::Matrix(j) => {
+                for (c, l) in locked.iter().enumerate() {
+                    if l.is_some() {
+                        j.column_mut(c).fill(0.0);
+                    }
+                }
+            }
         }
     }
 
@@ -587,6 +615,43 @@ impl BoundLaw {
         Ok(Some((eval, Task { gradient, jacobian, gain })))
     }
 
+    /// Composes the tasks, bounds the step, and handles joint limits by locking: a joint the step
+    /// would drive past a limit moves to the limit and drops out of every task, and the rest is
+    /// composed again, so the other joints take over its share instead of the law stalling against
+    /// the limit. At most one pass per motor variable.
+    fn limited_step(&self, tasks: &[Task], states: &[Option<EffectorState<'_>>]) -> DVector<f64> {
+        let settings = &self.law.settings;
+        let mut locked = vec![None::<f64>; self.dim];
+        let mut tasks = tasks.to_vec();
+        loop {
+            let mut dtau = compose(&tasks, self.dim, self.law.projection, &settings.damping);
+            for (i, m) in locked.iter().enumerate() {
+                if let Some(m) = m {
+                    dtau[i] = *m;
+                }
+            }
+            bound_step(&mut dtau, settings.max_step);
+            let mut newly = false;
+            for (motor, state) in self.motors.iter().zip(states) {
+                let Some(state) = state else { continue };
+                for (k, (q, r)) in state.position.iter().zip(state.ranges).enumerate() {
+                    let i = motor.offset + k;
+                    let target = q + dtau[i];
+                    if locked[i].is_none() && r.clamp(target) != target {
+                        locked[i] = Some(r.clamp(target) - q);
+                        newly = true;
+                    }
+                }
+            }
+            if !newly {
+                return dtau;
+            }
+            for task in &mut tasks {
+                task.lock(&locked);
+            }
+        }
+    }
+
     /// Runs one control cycle `dt` seconds after the previous one.
     pub fn step(&mut self, plant: &dyn Plant, dt: f64) -> Result<Step, StepError> {
         if !(dt > 0.0 && dt.is_finite()) {
@@ -604,22 +669,31 @@ impl BoundLaw {
                 None => phis.push(None),
             }
         }
-        let mut dtau = compose(&tasks, self.dim, self.law.projection, &settings.damping);
-        bound_step(&mut dtau, settings.max_step);
-
-        let mut commands = Vec::with_capacity(self.motors.len());
+        let mut states = Vec::with_capacity(self.motors.len());
         for motor in &self.motors {
-            let Some(state) = plant.effector(&motor.name) else { continue };
-            check_effector(&motor.name, &state, motor.dim)?;
-            let position = state
-                .position
-                .iter()
-                .zip(state.ranges)
-                .zip(dtau.rows(motor.offset, motor.dim).iter())
-                .map(|((q, r), d)| r.clamp(q + d))
-                .collect();
-            commands.push(EffectorCommand { effector: motor.name.clone(), position });
+            let state = plant.effector(&motor.name);
+            if let Some(state) = &state {
+                check_effector(&motor.name, state, motor.dim)?;
+            }
+            states.push(state);
         }
+        let dtau = self.limited_step(&tasks, &states);
+        let commands = self
+            .motors
+            .iter()
+            .zip(&states)
+            .filter_map(|(motor, state)| {
+                let state = state.as_ref()?;
+                let position = state
+                    .position
+                    .iter()
+                    .zip(state.ranges)
+                    .zip(dtau.rows(motor.offset, motor.dim).iter())
+                    .map(|((q, r), d)| r.clamp(q + d))
+                    .collect();
+                Some(EffectorCommand { effector: motor.name.clone(), position })
+            })
+            .collect();
 
         let mut reports = Vec::with_capacity(self.controllers.len());
         for (i, phi) in phis.into_iter().enumerate() {

@@ -13,6 +13,7 @@
 //! - [`control`]: the damped least-squares controller, n-fold subject-to composition, control laws
 //!   bound to resources and stepped against a [`Plant`] ([`ControlLaw`], [`BoundLaw`]).
 //! - [`predicate`]: `phidot` estimation and the predicates `X - 0 1` that form the discrete state.
+//! - [`plant`]: [`ChainPlant`], one chain in pure kinematic simulation (tests, benchmarks, examples).
 //! - [`stereo`]: triangulation of a point from two camera headings.
 //! - [`math`]: the nalgebra aliases used throughout.
 //!
@@ -24,6 +25,7 @@
 pub mod control;
 pub mod kinematics;
 pub mod math;
+pub mod plant;
 pub mod potential;
 pub mod predicate;
 pub mod resource;
@@ -32,6 +34,7 @@ pub mod stereo;
 
 pub use control::{BoundLaw, ControlLaw, Damping, Plant, Projection, Step, StepSettings};
 pub use kinematics::{Chain, Kinematics, RobotModel};
+pub use plant::ChainPlant;
 pub use potential::PotentialKind;
 pub use predicate::{Predicate, State};
 pub use resource::{ControllerSpec, Resource, ResourceName, ResourceSet, Role};

@@ -1,1 +1,342 @@
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
 
+use super::*;
+use crate::kinematics::RobotModel;
+use crate::math::{UnitQuaternion, Vector3};
+use crate::plant::ChainPlant;
+use crate::potential::PotentialKind;
+use crate::resource::ControllerSpec;
+use crate::signal::Signal;
+
+fn config(cases: u32) -> Config {
+    Config {
+        cases,
+        rng_seed: RngSeed::Fixed(0xCB),
+        ..Config::default()
+    }
+}
+
+fn name(s: &str) -> ResourceName {
+    ResourceName::new(s).unwrap()
+}
+
+fn panda_plant(q: &[f64]) -> ChainPlant {
+    let model = RobotModel::from_urdf_str(include_str!("../../../models/panda.urdf")).unwrap();
+    ChainPlant::new(model.chain("panda_hand").unwrap(), "arm", q).unwrap()
+}
+
+fn reach(goal: &str) -> ControllerSpec {
+    ControllerSpec {
+        potential: PotentialKind::Hooke,
+        feedback: name("arm/position"),
+        reference: Some(name(goal)),
+        effector: name("arm"),
+    }
+}
+
+fn orient(goal: &str) -> ControllerSpec {
+    ControllerSpec {
+        potential: PotentialKind::Hooke,
+        feedback: name("arm/orientation"),
+        reference: Some(name(goal)),
+        effector: name("arm"),
+    }
+}
+
+fn centring() -> ControllerSpec {
+    ControllerSpec {
+        potential: PotentialKind::JointCentring,
+        feedback: name("arm/joints"),
+        reference: None,
+        effector: name("arm"),
+    }
+}
+
+/// Joint values in the middle 80% of the Panda's ranges.
+fn panda_q() -> impl Strategy<Value = Vec<f64>> {
+    let chain = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]).chain().clone();
+    chain
+        .joints()
+        .iter()
+        .map(|j| {
+            let (lo, hi) = (j.range.lower(), j.range.upper());
+            let pad = 0.1 * (hi - lo);
+            (lo + pad)..=(hi - pad)
+        })
+        .collect::<Vec<_>>()
+}
+
+/// A random full-width task: `m` rows over `n` motor variables.
+fn task_strategy(n: usize) -> impl Strategy<Value = Task> {
+    (1usize..=4, 0.1f64..1.0).prop_flat_map(move |(m, gain)| {
+        (
+            prop::collection::vec(-1.0f64..1.0, m * n),
+            prop::collection::vec(-1.0f64..1.0, m),
+        )
+            .prop_map(move |(j, g)| Task {
+                gradient: DVector::from_vec(g),
+                jacobian: TaskJacobian::Matrix(DMatrix::from_row_slice(m, n, &j)),
+                gain,
+            })
+    })
+}
+
+fn tasks_strategy() -> impl Strategy<Value = (usize, Vec<Task>)> {
+    (2usize..=9).prop_flat_map(|n| (Just(n), prop::collection::vec(task_strategy(n), 2..=4)))
+}
+
+/// What the superior `k` sees of a step: its task motion (strict) or its potential's rate (paper).
+fn seen_by(task: &Task, n: usize, projection: Projection, dtau: &DVector<f64>) -> DVector<f64> {
+    match projection {
+        Projection::Task => task.motion(dtau),
+        Projection::Gradient => DVector::from_element(1, task.gradient_row(n).dot(dtau)),
+    }
+}
+
+proptest! {
+    #![proptest_config(config(256))]
+
+    /// (a) Inferior objectives do not change any superior's first-order motion, n levels deep, in
+    /// both projections: adding the inferiors below level k leaves what level k sees unchanged.
+    #[test]
+    fn inferiors_do_not_disturb_superiors((n, tasks) in tasks_strategy(), strict in any::<bool>()) {
+        let projection = if strict { Projection::Task } else { Projection::Gradient };
+        let damping = Damping::default();
+        let all = compose(&tasks, n, projection, &damping);
+        for k in 0..tasks.len() {
+            let upto = compose(&tasks[..=k], n, projection, &damping);
+            for j in 0..=k {
+                let (a, b) = (seen_by(&tasks[j], n, projection, &all), seen_by(&tasks[j], n, projection, &upto));
+                prop_assert!((&a - &b).norm() < 1e-9 * (1.0 + b.norm()), "level {j} moved: {a} vs {b}");
+            }
+        }
+    }
+
+    /// (a) on the 7-DOF arm: position, orientation and centring in strict mode.
+    #[test]
+    fn strict_mode_on_the_arm(q in panda_q(), goal in panda_q()) {
+        let mut plant = panda_plant(&q);
+        let target = panda_plant(&goal);
+        plant.set_reference("goal/position", Signal::position(target.kinematics().position()).unwrap()).unwrap();
+        plant.set_reference("goal/orientation", Signal::orientation(&UnitQuaternion::from_matrix(target.kinematics().rotation()))).unwrap();
+        let mut law = ControlLaw::prioritized([reach("goal/position"), orient("goal/orientation"), centring()]);
+        law.projection = Projection::Task;
+        let bound = BoundLaw::bind(law, &plant.resources()).unwrap();
+        let tasks: Vec<Task> = (0..3).map(|i| bound.task(i, &plant).unwrap().unwrap().1).collect();
+        let d = Damping::default();
+        let all = compose(&tasks, 7, Projection::Task, &d);
+        let first = compose(&tasks[..1], 7, Projection::Task, &d);
+        let two = compose(&tasks[..2], 7, Projection::Task, &d);
+        prop_assert!((tasks[0].motion(&all) - tasks[0].motion(&first)).norm() < 1e-9);
+        prop_assert!((tasks[1].motion(&all) - tasks[1].motion(&two)).norm() < 1e-9);
+    }
+
+    /// (b) No NaN or inf, and `|J# g| <= |g| / threshold`, on rank-deficient Jacobians.
+    #[test]
+    fn damped_solve_is_bounded_on_singular_jacobians(
+        n in 2usize..=8,
+        rows in prop::collection::vec(prop::collection::vec(-1.0f64..1.0, 8), 1..=3),
+        g in prop::collection::vec(-10.0f64..10.0, 6),
+        copies in 1usize..=2,
+    ) {
+        // Repeat rows (exactly dependent), so J is singular whenever copies > 1 or m > n.
+        let base: Vec<&Vec<f64>> = rows.iter().flat_map(|r| std::iter::repeat_n(r, copies)).collect();
+        let m = base.len();
+        let j = DMatrix::from_fn(m, n, |r, c| base[r][c]);
+        let g = DVector::from_iterator(m, g.iter().copied().cycle().take(m));
+        let d = Damping::default();
+        let x = damped_solve(&j, &g, &d);
+        prop_assert!(x.iter().all(|v| v.is_finite()));
+        prop_assert!(x.norm() <= g.norm() / d.threshold() * (1.0 + 1e-9), "{} > {}", x.norm(), g.norm() / d.threshold());
+    }
+}
+
+/// (b) At an exact singularity (the arm stretched straight) and with zero gradients, every step is
+/// finite and within the step bound.
+#[test]
+fn stretched_arm_and_zero_gradients_give_finite_bounded_steps() {
+    let model = RobotModel::from_urdf_str(include_str!("../../../models/elbow.urdf")).unwrap();
+    let mut plant = ChainPlant::new(model.chain("tip").unwrap(), "arm", &[0.2, -0.3, 0.0]).unwrap();
+    let j = plant.jacobian(&name("arm/position"), &name("arm")).unwrap();
+    assert!(j.svd(false, false).singular_values.min() < 1e-12, "the stretched arm is singular");
+    // Goals along the singular direction (out of reach), across it, and exactly here.
+    let here = *plant.kinematics().position();
+    let outward = here * 1.5;
+    let across = here + Vector3::new(0.0, 0.0, 0.3);
+    for (k, goal) in [outward, across, here].iter().enumerate() {
+        plant.set_reference(&format!("goal{k}"), Signal::position(goal).unwrap()).unwrap();
+    }
+    for k in 0..3 {
+        for projection in [Projection::Gradient, Projection::Task] {
+            let mut law = ControlLaw::prioritized([reach(&format!("goal{k}")), centring()]);
+            law.projection = projection;
+            let mut bound = BoundLaw::bind(law, &plant.resources()).unwrap();
+            let step = bound.step(&plant, 0.01).unwrap();
+            let q = &step.commands[0].position;
+            assert!(q.iter().all(|v| v.is_finite()), "{q:?}");
+            for (a, b) in q.iter().zip(plant.q()) {
+                assert!((a - b).abs() <= bound.law().settings.max_step + 1e-12);
+            }
+            assert!(step.controllers.iter().all(|c| c.phi.is_some_and(f64::is_finite)));
+        }
+    }
+    // A Jacobian of zeros (a stimulus the effector cannot move) gives a zero step.
+    let zero = Task { gradient: DVector::from_element(3, 1.0), jacobian: TaskJacobian::Matrix(DMatrix::zeros(3, 7)), gain: 1.0 };
+    assert_eq!(zero.step(7, &Damping::default()), DVector::zeros(7));
+}
+
+/// Equation 1 of the paper: with two controllers, the composite is the superior's step plus the
+/// inferior's projected by `I - J_sup# J_sup`, `J_sup` the superior's gradient row.
+#[test]
+fn gradient_mode_is_equation_one() {
+    let n = 5;
+    let sup = Task { gradient: DVector::from_vec(vec![0.3, -0.2]), jacobian: TaskJacobian::Matrix(DMatrix::from_fn(2, n, |r, c| ((r * 7 + c * 3) % 5) as f64 - 2.0)), gain: 0.5 };
+    let inf = Task { gradient: DVector::from_vec(vec![1.0, 0.5, -0.5, 0.2, 0.1]), jacobian: TaskJacobian::Identity { offset: 0 }, gain: 0.2 };
+    let d = Damping::default();
+    let row = sup.gradient_row(n);
+    let pinv = &row / row.norm_squared();
+    let nullspace = DMatrix::identity(n, n) - &pinv * row.transpose();
+    let expected = sup.step(n, &d) + nullspace * inf.step(n, &d);
+    let got = compose(&[sup, inf], n, Projection::Gradient, &d);
+    assert!((got - expected).norm() < 1e-12);
+}
+
+/// Controllers on disjoint effectors do not constrain each other.
+#[test]
+fn disjoint_effectors_run_concurrently() {
+    let a = Task { gradient: DVector::from_vec(vec![1.0, 2.0]), jacobian: TaskJacobian::Identity { offset: 0 }, gain: 0.5 };
+    let b = Task { gradient: DVector::from_vec(vec![-1.0, 0.5, 3.0]), jacobian: TaskJacobian::Identity { offset: 2 }, gain: 0.5 };
+    let d = Damping::default();
+    for projection in [Projection::Gradient, Projection::Task] {
+        let both = compose(&[a.clone(), b.clone()], 5, projection, &d);
+        assert!((both - (a.step(5, &d) + b.step(5, &d))).norm() < 1e-12);
+    }
+}
+
+/// Runs a law on a plant until every controller is quiescent or `max` steps pass.
+fn run(plant: &mut ChainPlant, law: ControlLaw, max: usize) -> (BoundLaw, Vec<Step>) {
+    let mut bound = BoundLaw::bind(law, &plant.resources()).unwrap();
+    let mut steps = Vec::new();
+    for _ in 0..max {
+        let step = bound.step(plant, 0.01).unwrap();
+        plant.apply(&step).unwrap();
+        let done = step.controllers.iter().all(|c| c.predicate == Predicate::Converged);
+        steps.push(step);
+        if done {
+            break;
+        }
+    }
+    (bound, steps)
+}
+
+proptest! {
+    #![proptest_config(config(24))]
+
+    /// (c) A 7-DOF reach converges to within 1 mm from random starts, and joint centring
+    /// subject-to it (strict projection) leaves the arm better centred than the reach alone.
+    #[test]
+    fn reach_converges_and_centring_improves(start in panda_q(), goal in panda_q()) {
+        let target = *panda_plant(&goal).kinematics().position();
+        let mut results = Vec::new();
+        for with_centring in [false, true] {
+            let mut plant = panda_plant(&start);
+            plant.set_reference("goal/position", Signal::position(&target).unwrap()).unwrap();
+            let mut law = if with_centring { ControlLaw::prioritized([reach("goal/position"), centring()]) } else { ControlLaw::prioritized([reach("goal/position")]) };
+            law.projection = Projection::Task;
+            let (_, steps) = run(&mut plant, law, 1500);
+            let error = (plant.kinematics().position() - target).norm();
+            prop_assert!(error < 1e-3, "reach ended {error} m away after {} steps", steps.len());
+            prop_assert_eq!(steps.last().unwrap().controllers[0].predicate, Predicate::Converged);
+            let ranges = plant.chain().ranges();
+            results.push(crate::potential::joint_centring(plant.q(), &ranges).phi);
+        }
+        prop_assert!(results[1] < results[0], "centring {} is not below reach alone {}", results[1], results[0]);
+    }
+}
+
+#[test]
+fn bad_laws_and_bad_plant_data_are_refused() {
+    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
+    plant.set_reference("goal/position", Signal::position(&Vector3::new(0.4, 0.0, 0.5)).unwrap()).unwrap();
+    let resources = plant.resources();
+    assert_eq!(BoundLaw::bind(ControlLaw::default(), &resources).unwrap_err(), LawError::Empty);
+    let twice = ControlLaw::prioritized([reach("goal/position"), reach("goal/position")]);
+    assert_eq!(BoundLaw::bind(twice, &resources).unwrap_err(), LawError::Repeated { index: 1 });
+    let ill = ControlLaw::prioritized([ControllerSpec { reference: None, ..reach("goal/position") }]);
+    let err = BoundLaw::bind(ill, &resources).unwrap_err().to_string();
+    assert!(err.starts_with("controller 0 (c(hooke, arm/position, arm)): potential hooke needs a reference"), "{err}");
+    let mut law = ControlLaw::prioritized([reach("goal/position")]);
+    law.settings.gain = f64::NAN;
+    assert!(matches!(BoundLaw::bind(law.clone(), &resources), Err(LawError::Settings(_))));
+    law.settings.gain = 0.3;
+    let mut bound = BoundLaw::bind(law.clone(), &resources).unwrap();
+    assert_eq!(bound.step(&plant, 0.0).unwrap_err(), StepError::Period(0.0));
+    assert!(bound.step(&plant, f64::NAN).is_err());
+    // Damping with max below threshold is refused, also when it arrives as JSON.
+    assert!(Damping::new(0.1, 0.05).is_err());
+    let json = r#"{"controllers":[],"settings":{"damping":{"threshold":0.1,"max":0.01}}}"#;
+    assert!(serde_json::from_str::<ControlLaw>(json).is_err());
+    // A lost reference makes the controller absent and holds the effector.
+    let mut lost = plant.clone();
+    lost.set_reference("goal/position", Signal::new(crate::signal::SignalType::Force, vec![0.0; 3]).unwrap()).unwrap();
+    let err = bound.step(&lost, 0.01).unwrap_err();
+    assert!(err.to_string().contains("the plant gave a force signal for a position reference"), "{err}");
+}
+
+/// A plant that has lost a sensor: the controller reads `-` and the effector holds.
+struct Blind<'a>(&'a ChainPlant);
+
+impl Plant for Blind<'_> {
+    fn signal(&self, name: &ResourceName) -> Option<&Signal> {
+        if name.as_str() == "arm/position" { None } else { self.0.signal(name) }
+    }
+    fn jacobian(&self, s: &ResourceName, e: &ResourceName) -> Option<DMatrix<f64>> {
+        self.0.jacobian(s, e)
+    }
+    fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>> {
+        self.0.effector(name)
+    }
+}
+
+#[test]
+fn a_lost_sensor_reads_absent_and_the_effector_holds() {
+    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
+    plant.set_reference("goal/position", Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap()).unwrap();
+    let law = ControlLaw::prioritized([reach("goal/position")]);
+    let mut bound = BoundLaw::bind(law, &plant.resources()).unwrap();
+    let step = bound.step(&Blind(&plant), 0.01).unwrap();
+    assert_eq!(step.state.to_string(), "-");
+    assert_eq!(step.controllers[0].phi, None);
+    assert_eq!(step.commands[0].position, plant.q());
+    let step = bound.step(&plant, 0.01).unwrap();
+    assert_eq!(step.state.to_string(), "0");
+}
+
+/// A law is a plain value: edit it between steps; controllers that stay keep their history.
+#[test]
+fn laws_can_change_while_running() {
+    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
+    plant.set_reference("goal/position", Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap()).unwrap();
+    let resources = plant.resources();
+    let law = ControlLaw::prioritized([reach("goal/position")]);
+    let json = serde_json::to_string(&law).unwrap();
+    assert_eq!(serde_json::from_str::<ControlLaw>(&json).unwrap(), law);
+    let mut bound = BoundLaw::bind(law, &resources).unwrap();
+    for _ in 0..5 {
+        let step = bound.step(&plant, 0.01).unwrap();
+        plant.apply(&step).unwrap();
+    }
+    let before = bound.phidot[0].clone();
+    let mut edited = bound.law().clone();
+    edited.controllers.push(centring().into());
+    edited.settings.gain = 0.5;
+    bound.rebind(edited, &resources).unwrap();
+    assert_eq!(bound.phidot[0], before);
+    let step = bound.step(&plant, 0.01).unwrap();
+    assert_eq!(step.controllers.len(), 2);
+    // A bad edit is refused and the running law is kept.
+    let bad = ControlLaw::prioritized([ControllerSpec { effector: name("nope"), ..centring() }]);
+    assert!(bound.rebind(bad, &resources).is_err());
+    assert_eq!(bound.law().controllers.len(), 2);
+}

@@ -1,0 +1,201 @@
+//! A kinematic plant: one chain whose joints follow their position references exactly.
+//!
+//! [`ChainPlant`] is pure kinematic simulation — no dynamics, no time — for the controller
+//! property tests, the benchmarks and `examples/reach`. It exposes, for an arm named `arm`:
+//!
+//! | resource          | role      | type                   |
+//! |-------------------|-----------|------------------------|
+//! | `arm`             | effector  | configuration(arm, n)  |
+//! | `arm/joints`      | feedback  | configuration(arm, n)  |
+//! | `arm/position`    | feedback  | position (of the tip)  |
+//! | `arm/orientation` | feedback  | orientation (of the tip) |
+//!
+//! with Jacobians declared from `arm` to the tip position (linear rows) and orientation (angular
+//! rows), plus any reference signals added with [`ChainPlant::set_reference`].
+
+use crate::control::{EffectorState, Plant, Step};
+use crate::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
+use crate::math::{DMatrix, UnitQuaternion};
+use crate::resource::{NameError, Resource, ResourceName, ResourceSet, Role};
+use crate::signal::{Signal, SignalType};
+
+/// Why a plant could not be made or changed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlantError {
+    #[error(transparent)]
+    Name(#[from] NameError),
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    #[error("`{0}` is one of the chain's own resources and cannot be a reference")]
+    Taken(ResourceName),
+}
+
+/// One chain in kinematic simulation (see the module documentation).
+#[derive(Clone, Debug)]
+pub struct ChainPlant {
+    chain: Chain,
+    effector: ResourceName,
+    joints: ResourceName,
+    position: ResourceName,
+    orientation: ResourceName,
+    q: Vec<f64>,
+    ranges: Vec<JointRange>,
+    kin: Kinematics,
+    /// Current values of the chain's own sensors, in the order joints, position, orientation.
+    own: [Signal; 3],
+    references: Vec<(ResourceName, Signal)>,
+}
+
+impl ChainPlant {
+    /// The chain under the name `name`, starting at `q` (clamped to the joint ranges).
+    pub fn new(chain: Chain, name: &str, q: &[f64]) -> Result<Self, PlantError> {
+        chain.check(q)?;
+        let ranges = chain.ranges();
+        let q: Vec<f64> = q.iter().zip(&ranges).map(|(v, r)| r.clamp(*v)).collect();
+        let effector = ResourceName::new(name)?;
+        let sub = |s: &str| ResourceName::new(format!("{name}/{s}"));
+        let mut kin = Kinematics::new(chain.dof());
+        chain.compute(&q, &mut kin)?;
+        let own = own_signals(&chain, &q, &kin);
+        Ok(Self {
+            joints: sub("joints")?,
+            position: sub("position")?,
+            orientation: sub("orientation")?,
+            effector,
+            chain,
+            q,
+            ranges,
+            kin,
+            own,
+            references: Vec::new(),
+        })
+    }
+
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+
+    pub fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kin
+    }
+
+    /// The names of the effector and of the joint, position and orientation sensors.
+    pub fn names(&self) -> [&ResourceName; 4] {
+        [&self.effector, &self.joints, &self.position, &self.orientation]
+    }
+
+    /// Sets (or adds) a reference signal.
+    pub fn set_reference(&mut self, name: &str, signal: Signal) -> Result<(), PlantError> {
+        let name = ResourceName::new(name)?;
+        if self.names().contains(&&name) {
+            return Err(PlantError::Taken(name));
+        }
+        match self.references.iter_mut().find(|(n, _)| n == &name) {
+            Some((_, s)) => *s = signal,
+            None => self.references.push((name, signal)),
+        }
+        Ok(())
+    }
+
+    /// The typed resources, with the Jacobian mappings declared.
+    pub fn resources(&self) -> ResourceSet {
+        let mut set = ResourceSet::new();
+        let config = self.own[0].ty().clone();
+        let mut add = |name: &ResourceName, role, ty| {
+            set.add(Resource::new(name.clone(), role, ty))
+                .expect("the plant's names are distinct (checked by set_reference)");
+        };
+        add(&self.effector, Role::Effector, config.clone());
+        add(&self.joints, Role::Feedback, config);
+        add(&self.position, Role::Feedback, SignalType::Position);
+        add(&self.orientation, Role::Feedback, SignalType::Orientation);
+        for (name, signal) in &self.references {
+            add(name, Role::Reference, signal.ty().clone());
+        }
+        for sensor in [&self.position, &self.orientation] {
+            set.declare_jacobian(sensor, &self.effector)
+                .expect("both resources were just added");
+        }
+        set
+    }
+
+    /// Moves the joints to `q` (clamped to the ranges).
+    pub fn set_q(&mut self, q: &[f64]) -> Result<(), PlantError> {
+        self.chain.check(q)?;
+        self.q = q.iter().zip(&self.ranges).map(|(v, r)| r.clamp(*v)).collect();
+        self.chain.compute(&self.q, &mut self.kin)?;
+        self.own = own_signals(&self.chain, &self.q, &self.kin);
+        Ok(())
+    }
+
+    /// Applies a step's command for this chain's effector: the ideal position servo.
+    pub fn apply(&mut self, step: &Step) -> Result<(), PlantError> {
+        match step.commands.iter().find(|c| c.effector == self.effector) {
+            Some(cmd) => {
+                let q = cmd.position.clone();
+                self.set_q(&q)
+            }
+            None => Ok(()),
+        }
+    }
+}
+
+fn own_signals(chain: &Chain, q: &[f64], kin: &Kinematics) -> [Signal; 3] {
+    let name = chain_name(chain);
+    let config = SignalType::configuration(name, chain.dof());
+    let rot = UnitQuaternion::from_matrix(kin.rotation());
+    [
+        Signal::new(config, q).expect("q was checked finite and of the chain's dof"),
+        Signal::position(kin.position()).expect("finite joint values give a finite tip position"),
+        Signal::orientation(&rot),
+    ]
+}
+
+fn chain_name(chain: &Chain) -> String {
+    format!("{}-{}", chain.base(), chain.tip())
+}
+
+impl Plant for ChainPlant {
+    fn signal(&self, name: &ResourceName) -> Option<&Signal> {
+        if name == &self.joints {
+            Some(&self.own[0])
+        } else if name == &self.position {
+            Some(&self.own[1])
+        } else if name == &self.orientation {
+            Some(&self.own[2])
+        } else {
+            self.references.iter().find(|(n, _)| n == name).map(|(_, s)| s)
+        }
+    }
+
+    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<DMatrix<f64>> {
+        if effector != &self.effector {
+            return None;
+        }
+        let row = if signal == &self.position {
+            0
+        } else if signal == &self.orientation {
+            3
+        } else {
+            return None;
+        };
+        let j = self.kin.jacobian();
+        Some(DMatrix::from_fn(3, j.ncols(), |r, c| j[(row + r, c)]))
+    }
+
+    fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>> {
+        (name == &self.effector).then_some(EffectorState {
+            position: &self.q,
+            ranges: &self.ranges,
+        })
+    }
+
+    fn chain(&self, effector: &ResourceName) -> Option<&Chain> {
+        (effector == &self.effector).then_some(&self.chain)
+    }
+}
