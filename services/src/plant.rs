@@ -15,7 +15,7 @@
 
 use crate::control::{EffectorState, Plant, Step};
 use crate::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
-use crate::math::{DMatrix, UnitQuaternion};
+use crate::math::DMatrix;
 use crate::resource::{NameError, Resource, ResourceName, ResourceSet, Role};
 use crate::signal::{Signal, SignalType};
 
@@ -148,7 +148,7 @@ impl ChainPlant {
 fn own_signals(chain: &Chain, q: &[f64], kin: &Kinematics) -> [Signal; 3] {
     let name = chain_name(chain);
     let config = SignalType::configuration(name, chain.dof());
-    let rot = UnitQuaternion::from_matrix(kin.rotation());
+    let rot = kin.orientation();
     [
         Signal::new(config, q).expect("q was checked finite and of the chain's dof"),
         Signal::position(kin.position()).expect("finite joint values give a finite tip position"),

@@ -119,7 +119,7 @@ proptest! {
         let mut plant = panda_plant(&q);
         let target = panda_plant(&goal);
         plant.set_reference("goal/position", Signal::position(target.kinematics().position()).unwrap()).unwrap();
-        plant.set_reference("goal/orientation", Signal::orientation(&UnitQuaternion::from_matrix(target.kinematics().rotation()))).unwrap();
+        plant.set_reference("goal/orientation", Signal::orientation(&target.kinematics().orientation())).unwrap();
         let mut law = ControlLaw::prioritized([reach("goal/position"), orient("goal/orientation"), centring()]);
         law.projection = Projection::Task;
         let bound = BoundLaw::bind(law, &plant.resources()).unwrap();

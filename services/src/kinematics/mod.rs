@@ -11,7 +11,7 @@ pub use urdf::RobotModel;
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{DMatrix, DVector, Isometry3, Jacobian, Matrix3, Rotation3, Vector3};
+use crate::math::{DMatrix, DVector, Isometry3, Jacobian, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// Why a kinematic model or query was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -189,6 +189,11 @@ impl Kinematics {
 
     pub fn rotation(&self) -> &Matrix3<f64> {
         &self.rotation
+    }
+
+    /// The tip orientation as a unit quaternion (a direct conversion, not an iterative fit).
+    pub fn orientation(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.rotation))
     }
 
     /// 6 x dof, linear rows first, world frame.
