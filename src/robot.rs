@@ -4,8 +4,8 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use cb_services::kinematics::{JointKind, Kinematics};
 use cb_services::RobotModel;
+use cb_services::kinematics::{JointKind, Kinematics};
 use clap::Subcommand;
 use serde::Serialize;
 
@@ -80,7 +80,9 @@ fn parse_q(text: &str) -> Result<Vec<f64>> {
     text.split(',')
         .map(|v| {
             let v = v.trim();
-            let x: f64 = v.parse().with_context(|| format!("`{v}` is not a number"))?;
+            let x: f64 = v
+                .parse()
+                .with_context(|| format!("`{v}` is not a number"))?;
             if !x.is_finite() {
                 bail!("joint value `{v}` is not finite");
             }
@@ -114,7 +116,14 @@ fn inspect(urdf: &std::path::Path, tip: Option<&str>, q: Option<&str>) -> Result
         .iter()
         .zip(&q)
         .filter(|(j, v)| j.range.clamp(**v) != **v)
-        .map(|(j, v)| format!("{v} is outside the range of joint `{}` [{}, {}]", j.name, j.range.lower(), j.range.upper()))
+        .map(|(j, v)| {
+            format!(
+                "{v} is outside the range of joint `{}` [{}, {}]",
+                j.name,
+                j.range.lower(),
+                j.range.upper()
+            )
+        })
         .collect();
     let rot = kin.orientation();
     let (r, p, y) = rot.euler_angles();
@@ -139,7 +148,9 @@ fn inspect(urdf: &std::path::Path, tip: Option<&str>, q: Option<&str>) -> Result
             quaternion: [rot.w, rot.i, rot.j, rot.k],
             rpy: [r, p, y],
         },
-        jacobian: (0..6).map(|row| jac.row(row).iter().copied().collect()).collect(),
+        jacobian: (0..6)
+            .map(|row| jac.row(row).iter().copied().collect())
+            .collect(),
         q,
         warnings,
     })
@@ -149,9 +160,23 @@ impl Report {
     fn table(&self) -> String {
         let mut out = String::new();
         let n = self.joints.len();
-        let _ = writeln!(out, "robot {}: chain {} -> {}, {n} moving joints", self.robot, self.base, self.tip);
-        let width = self.joints.iter().map(|j| j.name.len()).max().unwrap_or(5).max(5);
-        let _ = writeln!(out, "  {:>2}  {:<width$}  {:<10}  {:>9}  {:>9}  {:>9}", "#", "joint", "type", "lower", "upper", "q");
+        let _ = writeln!(
+            out,
+            "robot {}: chain {} -> {}, {n} moving joints",
+            self.robot, self.base, self.tip
+        );
+        let width = self
+            .joints
+            .iter()
+            .map(|j| j.name.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        let _ = writeln!(
+            out,
+            "  {:>2}  {:<width$}  {:<10}  {:>9}  {:>9}  {:>9}",
+            "#", "joint", "type", "lower", "upper", "q"
+        );
         let limit = |v: Option<f64>, inf: &str| v.map_or(inf.to_string(), |v| format!("{v:.4}"));
         for (i, (j, q)) in self.joints.iter().zip(&self.q).enumerate() {
             let kind = match j.kind {
@@ -172,9 +197,20 @@ impl Report {
         let _ = writeln!(out, "tip pose in the {} frame", self.base);
         let _ = writeln!(out, "  position    {}", v(&self.pose.position));
         let _ = writeln!(out, "  rpy         {}", v(&self.pose.rpy));
-        let _ = writeln!(out, "  quaternion  {}   (w x y z)", v(&self.pose.quaternion));
-        let _ = writeln!(out, "geometric Jacobian (6x{n}, {} frame, linear rows first)", self.base);
-        for (label, row) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().zip(&self.jacobian) {
+        let _ = writeln!(
+            out,
+            "  quaternion  {}   (w x y z)",
+            v(&self.pose.quaternion)
+        );
+        let _ = writeln!(
+            out,
+            "geometric Jacobian (6x{n}, {} frame, linear rows first)",
+            self.base
+        );
+        for (label, row) in ["vx", "vy", "vz", "wx", "wy", "wz"]
+            .iter()
+            .zip(&self.jacobian)
+        {
             let _ = writeln!(out, "  {label}  {}", v(row));
         }
         out
@@ -189,14 +225,27 @@ mod tests {
     fn joint_values_are_parsed_strictly() {
         assert_eq!(parse_q("0.1, -2,3e-1").unwrap(), vec![0.1, -2.0, 0.3]);
         assert!(parse_q("1,,2").is_err());
-        assert!(parse_q("1,abc").unwrap_err().to_string().contains("`abc` is not a number"));
+        assert!(
+            parse_q("1,abc")
+                .unwrap_err()
+                .to_string()
+                .contains("`abc` is not a number")
+        );
         assert!(parse_q("nan").is_err());
         assert!(parse_q("inf").is_err());
     }
 
     #[test]
     fn unbounded_limits_serialize_as_null() {
-        let row = JointRow { name: "yaw".into(), kind: JointKind::Continuous, lower: None, upper: None };
-        assert_eq!(serde_json::to_string(&row).unwrap(), r#"{"name":"yaw","kind":"continuous","lower":null,"upper":null}"#);
+        let row = JointRow {
+            name: "yaw".into(),
+            kind: JointKind::Continuous,
+            lower: None,
+            upper: None,
+        };
+        assert_eq!(
+            serde_json::to_string(&row).unwrap(),
+            r#"{"name":"yaw","kind":"continuous","lower":null,"upper":null}"#
+        );
     }
 }

@@ -19,7 +19,10 @@ fn inspect_prints_joints_pose_and_jacobian() {
     let out = cb(&["robot", "inspect", "models/panda.urdf"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(text.contains("chain panda_link0 -> panda_hand, 7 moving joints"), "{text}");
+    assert!(
+        text.contains("chain panda_link0 -> panda_hand, 7 moving joints"),
+        "{text}"
+    );
     assert!(text.contains("panda_joint4"));
     assert!(text.contains("-3.0718"));
     assert!(text.contains("geometric Jacobian (6x7"));
@@ -28,7 +31,16 @@ fn inspect_prints_joints_pose_and_jacobian() {
 #[test]
 fn inspect_json_agrees_with_the_library() {
     let q = "0.1,-0.2,0.3,-1.5,0.2,1.6,-0.4";
-    let out = cb(&["robot", "inspect", "models/panda.urdf", "--tip", "panda_hand", "--q", q, "--json"]);
+    let out = cb(&[
+        "robot",
+        "inspect",
+        "models/panda.urdf",
+        "--tip",
+        "panda_hand",
+        "--q",
+        q,
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let model = cb_services::RobotModel::from_urdf_file("models/panda.urdf").unwrap();
@@ -52,7 +64,14 @@ fn inspect_json_agrees_with_the_library() {
 
 #[test]
 fn continuous_joints_have_no_limits_in_json() {
-    let out = cb(&["robot", "inspect", "models/mixed.urdf", "--tip", "tool", "--json"]);
+    let out = cb(&[
+        "robot",
+        "inspect",
+        "models/mixed.urdf",
+        "--tip",
+        "tool",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["joints"][0]["lower"].is_null());
@@ -62,12 +81,27 @@ fn continuous_joints_have_no_limits_in_json() {
 #[test]
 fn inspect_errors_are_clear_and_exit_non_zero() {
     let cases: &[(&[&str], &str)] = &[
-        (&["robot", "inspect", "models/nope.urdf"], "cannot read `models/nope.urdf`"),
+        (
+            &["robot", "inspect", "models/nope.urdf"],
+            "cannot read `models/nope.urdf`",
+        ),
         (&["robot", "inspect", "Cargo.toml"], "invalid URDF"),
-        (&["robot", "inspect", "models/panda.urdf", "--tip", "paw"], "unknown link `paw`"),
-        (&["robot", "inspect", "models/panda.urdf", "--q", "1,2,3"], "the chain has 7 joints, got 3 joint values"),
-        (&["robot", "inspect", "models/panda.urdf", "--q", "1,x,3"], "`x` is not a number"),
-        (&["robot", "inspect", "models/mixed.urdf"], "2 leaf links (tool, camera); choose the tip with --tip"),
+        (
+            &["robot", "inspect", "models/panda.urdf", "--tip", "paw"],
+            "unknown link `paw`",
+        ),
+        (
+            &["robot", "inspect", "models/panda.urdf", "--q", "1,2,3"],
+            "the chain has 7 joints, got 3 joint values",
+        ),
+        (
+            &["robot", "inspect", "models/panda.urdf", "--q", "1,x,3"],
+            "`x` is not a number",
+        ),
+        (
+            &["robot", "inspect", "models/mixed.urdf"],
+            "2 leaf links (tool, camera); choose the tip with --tip",
+        ),
     ];
     for (args, expected) in cases {
         let out = cb(args);

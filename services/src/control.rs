@@ -40,7 +40,9 @@ use crate::kinematics::{Chain, JointRange};
 use crate::math::{DMatrix, DVector};
 use crate::potential::{self, Evaluation, PotentialKind};
 use crate::predicate::{PhiDot, Predicate, PredicateConfig, State};
-use crate::resource::{ControllerSpec, EffectorMap, ResourceName, ResourceSet, TypeError, TypedController};
+use crate::resource::{
+    ControllerSpec, EffectorMap, ResourceName, ResourceSet, TypeError, TypedController,
+};
 use crate::signal::Signal;
 
 /// Why settings were refused.
@@ -139,9 +141,18 @@ impl Default for Damping {
 pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DVector<f64> {
     let (m, n) = j.shape();
     let wide = m <= n;
-    let gram = if wide { j * j.transpose() } else { j.transpose() * j };
+    let gram = if wide {
+        j * j.transpose()
+    } else {
+        j.transpose() * j
+    };
     let eig = gram.symmetric_eigen();
-    let smallest = eig.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min).max(0.0);
+    let smallest = eig
+        .eigenvalues
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min)
+        .max(0.0);
     let l2 = damping.lambda_squared(smallest.sqrt());
     let rhs = if wide { g.clone() } else { j.transpose() * g };
     let mut y = eig.eigenvectors.transpose() * rhs;
@@ -183,7 +194,10 @@ impl RowBasis {
     pub const TOLERANCE: f64 = 1e-12;
 
     pub fn new(dim: usize) -> Self {
-        Self { dim, rows: Vec::new() }
+        Self {
+            dim,
+            rows: Vec::new(),
+        }
     }
 
     pub fn rank(&self) -> usize {
@@ -242,8 +256,11 @@ impl Task {
             TaskJacobian::Identity { offset } => {
                 let l2 = damping.lambda_squared(1.0);
                 let mut out = DVector::zeros(n);
-                out.rows_mut(*offset, self.gradient.len())
-                    .axpy(-self.gain / (1.0 + l2), &self.gradient, 0.0);
+                out.rows_mut(*offset, self.gradient.len()).axpy(
+                    -self.gain / (1.0 + l2),
+                    &self.gradient,
+                    0.0,
+                );
                 out
             }
             TaskJacobian::Matrix(j) => damped_solve(j, &self.gradient, damping) * -self.gain,
@@ -255,7 +272,8 @@ impl Task {
         match &self.jacobian {
             TaskJacobian::Identity { offset } => {
                 let mut out = DVector::zeros(n);
-                out.rows_mut(*offset, self.gradient.len()).copy_from(&self.gradient);
+                out.rows_mut(*offset, self.gradient.len())
+                    .copy_from(&self.gradient);
                 out
             }
             TaskJacobian::Matrix(j) => j.tr_mul(&self.gradient),
@@ -265,7 +283,9 @@ impl Task {
     /// The task's first-order motion `J dtau` (what the non-interference property is about).
     pub fn motion(&self, dtau: &DVector<f64>) -> DVector<f64> {
         match &self.jacobian {
-            TaskJacobian::Identity { offset } => dtau.rows(*offset, self.gradient.len()).into_owned(),
+            TaskJacobian::Identity { offset } => {
+                dtau.rows(*offset, self.gradient.len()).into_owned()
+            }
             TaskJacobian::Matrix(j) => j * dtau,
         }
     }
@@ -311,7 +331,12 @@ impl Task {
 
 /// Composes tasks by priority (index 0 is the most superior) into one motor step of dimension `n`,
 /// before step bounds and joint limits.
-pub fn compose(tasks: &[Task], n: usize, projection: Projection, damping: &Damping) -> DVector<f64> {
+pub fn compose(
+    tasks: &[Task],
+    n: usize,
+    projection: Projection,
+    damping: &Damping,
+) -> DVector<f64> {
     let mut basis = RowBasis::new(n);
     let mut dtau = DVector::zeros(n);
     for (k, task) in tasks.iter().enumerate() {
@@ -367,7 +392,10 @@ pub struct LawEntry {
 
 impl From<ControllerSpec> for LawEntry {
     fn from(controller: ControllerSpec) -> Self {
-        Self { controller, gain: None }
+        Self {
+            controller,
+            gain: None,
+        }
     }
 }
 
@@ -402,7 +430,7 @@ pub enum LawError {
     Type {
         index: usize,
         spec: ControllerSpec,
-        source: TypeError,
+        source: Box<TypeError>,
     },
     #[error("controller {index} appears twice in the law")]
     Repeated { index: usize },
@@ -504,14 +532,19 @@ impl BoundLaw {
             if let Some(g) = entry.gain {
                 positive("a controller's gain", g)?;
             }
-            if law.controllers[..index].iter().any(|e| e.controller == entry.controller) {
+            if law.controllers[..index]
+                .iter()
+                .any(|e| e.controller == entry.controller)
+            {
                 return Err(LawError::Repeated { index });
             }
-            let typed = resources.check(&entry.controller).map_err(|source| LawError::Type {
-                index,
-                spec: entry.controller.clone(),
-                source,
-            })?;
+            let typed = resources
+                .check(&entry.controller)
+                .map_err(|source| LawError::Type {
+                    index,
+                    spec: entry.controller.clone(),
+                    source: Box::new(source),
+                })?;
             if !motors.iter().any(|m| m.name == typed.spec.effector) {
                 let d = typed.effector_ty.dim();
                 motors.push(Motor {
@@ -524,7 +557,13 @@ impl BoundLaw {
             controllers.push(typed);
         }
         let phidot = vec![PhiDot::new(); controllers.len()];
-        Ok(Self { law, controllers, motors, dim, phidot })
+        Ok(Self {
+            law,
+            controllers,
+            motors,
+            dim,
+            phidot,
+        })
     }
 
     /// Replaces the law between steps; controllers that stay keep their `phidot` history.
@@ -560,59 +599,111 @@ impl BoundLaw {
     fn task(&self, i: usize, plant: &dyn Plant) -> Result<Option<(Evaluation, Task)>, StepError> {
         let c = &self.controllers[i];
         let spec = &c.spec;
-        let bad = |name: &ResourceName, reason: String| StepError::Plant { name: name.clone(), reason };
-        let Some(feedback) = plant.signal(&spec.feedback) else { return Ok(None) };
+        let bad = |name: &ResourceName, reason: String| StepError::Plant {
+            name: name.clone(),
+            reason,
+        };
+        let Some(feedback) = plant.signal(&spec.feedback) else {
+            return Ok(None);
+        };
         if feedback.ty() != &c.feedback_ty {
-            return Err(bad(&spec.feedback, format!("the plant gave a {} signal for a {} sensor", feedback.ty(), c.feedback_ty)));
+            return Err(bad(
+                &spec.feedback,
+                format!(
+                    "the plant gave a {} signal for a {} sensor",
+                    feedback.ty(),
+                    c.feedback_ty
+                ),
+            ));
         }
         let reference = match &spec.reference {
             None => None,
             Some(r) => match plant.signal(r) {
                 None => return Ok(None),
                 Some(s) if s.ty() != &c.feedback_ty => {
-                    return Err(bad(r, format!("the plant gave a {} signal for a {} reference", s.ty(), c.feedback_ty)));
+                    return Err(bad(
+                        r,
+                        format!(
+                            "the plant gave a {} signal for a {} reference",
+                            s.ty(),
+                            c.feedback_ty
+                        ),
+                    ));
                 }
                 Some(s) => Some(s),
             },
         };
-        let Some(effector) = plant.effector(&spec.effector) else { return Ok(None) };
+        let Some(effector) = plant.effector(&spec.effector) else {
+            return Ok(None);
+        };
         let motor = self.motor(&spec.effector);
         check_effector(&spec.effector, &effector, motor.dim)?;
         let eval = match (spec.potential, reference) {
             (PotentialKind::Hooke, Some(r)) => potential::hooke_between(feedback, r),
             (PotentialKind::JointCentring, _) => {
                 if effector.ranges.len() != feedback.values().len() {
-                    return Err(bad(&spec.effector, "its ranges do not match the feedback configuration".into()));
+                    return Err(bad(
+                        &spec.effector,
+                        "its ranges do not match the feedback configuration".into(),
+                    ));
                 }
                 potential::joint_centring(feedback.values(), effector.ranges)
             }
             (PotentialKind::Manipulability, _) => {
-                let chain = plant
-                    .chain(&spec.effector)
-                    .ok_or_else(|| bad(&spec.effector, "the plant has no kinematic chain for it".into()))?;
-                potential::manipulability(chain, feedback.values()).map_err(|e| bad(&spec.feedback, e.to_string()))?
+                let chain = plant.chain(&spec.effector).ok_or_else(|| {
+                    bad(
+                        &spec.effector,
+                        "the plant has no kinematic chain for it".into(),
+                    )
+                })?;
+                potential::manipulability(chain, feedback.values())
+                    .map_err(|e| bad(&spec.feedback, e.to_string()))?
             }
-            (PotentialKind::Hooke, None) => unreachable!("the type check requires Hooke's reference"),
+            (PotentialKind::Hooke, None) => {
+                unreachable!("the type check requires Hooke's reference")
+            }
         };
         let jacobian = match c.map {
-            EffectorMap::Direct => TaskJacobian::Identity { offset: motor.offset },
+            EffectorMap::Direct => TaskJacobian::Identity {
+                offset: motor.offset,
+            },
             EffectorMap::Jacobian => {
-                let Some(j) = plant.jacobian(&spec.feedback, &spec.effector) else { return Ok(None) };
+                let Some(j) = plant.jacobian(&spec.feedback, &spec.effector) else {
+                    return Ok(None);
+                };
                 let m = c.feedback_ty.error_dim();
                 if j.shape() != (m, motor.dim) {
-                    return Err(bad(&spec.feedback, format!("its Jacobian is {}x{}, expected {m}x{}", j.nrows(), j.ncols(), motor.dim)));
+                    return Err(bad(
+                        &spec.feedback,
+                        format!(
+                            "its Jacobian is {}x{}, expected {m}x{}",
+                            j.nrows(),
+                            j.ncols(),
+                            motor.dim
+                        ),
+                    ));
                 }
                 if j.iter().any(|v| !v.is_finite()) {
                     return Err(bad(&spec.feedback, "its Jacobian is not finite".into()));
                 }
                 let mut full = DMatrix::zeros(m, self.dim);
-                full.view_mut((0, motor.offset), (m, motor.dim)).copy_from(&j);
+                full.view_mut((0, motor.offset), (m, motor.dim))
+                    .copy_from(&j);
                 TaskJacobian::Matrix(full)
             }
         };
-        let gain = self.law.controllers[i].gain.unwrap_or(self.law.settings.gain);
+        let gain = self.law.controllers[i]
+            .gain
+            .unwrap_or(self.law.settings.gain);
         let gradient = eval.gradient.clone();
-        Ok(Some((eval, Task { gradient, jacobian, gain })))
+        Ok(Some((
+            eval,
+            Task {
+                gradient,
+                jacobian,
+                gain,
+            },
+        )))
     }
 
     /// Composes the tasks, bounds the step, and handles joint limits by locking: a joint the step
@@ -691,7 +782,10 @@ impl BoundLaw {
                     .zip(dtau.rows(motor.offset, motor.dim).iter())
                     .map(|((q, r), d)| r.clamp(q + d))
                     .collect();
-                Some(EffectorCommand { effector: motor.name.clone(), position })
+                Some(EffectorCommand {
+                    effector: motor.name.clone(),
+                    position,
+                })
             })
             .collect();
 
@@ -716,19 +810,34 @@ impl BoundLaw {
             });
         }
         let state = State(reports.iter().map(|r| r.predicate).collect());
-        Ok(Step { commands, controllers: reports, state })
+        Ok(Step {
+            commands,
+            controllers: reports,
+            state,
+        })
     }
 }
 
-fn check_effector(name: &ResourceName, state: &EffectorState<'_>, dim: usize) -> Result<(), StepError> {
+fn check_effector(
+    name: &ResourceName,
+    state: &EffectorState<'_>,
+    dim: usize,
+) -> Result<(), StepError> {
     let reason = if state.position.len() != dim || state.ranges.len() != dim {
-        format!("the plant reported {} positions and {} ranges for an effector of {dim}", state.position.len(), state.ranges.len())
+        format!(
+            "the plant reported {} positions and {} ranges for an effector of {dim}",
+            state.position.len(),
+            state.ranges.len()
+        )
     } else if state.position.iter().any(|v| !v.is_finite()) {
         "its position is not finite".to_string()
     } else {
         return Ok(());
     };
-    Err(StepError::Plant { name: name.clone(), reason })
+    Err(StepError::Plant {
+        name: name.clone(),
+        reason,
+    })
 }
 
 #[cfg(test)]

@@ -86,7 +86,12 @@ impl ChainPlant {
 
     /// The names of the effector and of the joint, position and orientation sensors.
     pub fn names(&self) -> [&ResourceName; 4] {
-        [&self.effector, &self.joints, &self.position, &self.orientation]
+        [
+            &self.effector,
+            &self.joints,
+            &self.position,
+            &self.orientation,
+        ]
     }
 
     /// Sets (or adds) a reference signal.
@@ -127,7 +132,11 @@ impl ChainPlant {
     /// Moves the joints to `q` (clamped to the ranges).
     pub fn set_q(&mut self, q: &[f64]) -> Result<(), PlantError> {
         self.chain.check(q)?;
-        self.q = q.iter().zip(&self.ranges).map(|(v, r)| r.clamp(*v)).collect();
+        self.q = q
+            .iter()
+            .zip(&self.ranges)
+            .map(|(v, r)| r.clamp(*v))
+            .collect();
         self.chain.compute(&self.q, &mut self.kin)?;
         self.own = own_signals(&self.chain, &self.q, &self.kin);
         Ok(())
@@ -169,7 +178,10 @@ impl Plant for ChainPlant {
         } else if name == &self.orientation {
             Some(&self.own[2])
         } else {
-            self.references.iter().find(|(n, _)| n == name).map(|(_, s)| s)
+            self.references
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, s)| s)
         }
     }
 

@@ -138,7 +138,11 @@ mod tests {
             let mut xm = x.to_vec();
             xm[i] -= h;
             let fd = (f(&xp).phi - f(&xm).phi) / (2.0 * h);
-            assert!((g[i] - fd).abs() < 1e-6 * (1.0 + fd.abs()), "component {i}: {} vs {fd}", g[i]);
+            assert!(
+                (g[i] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                "component {i}: {} vs {fd}",
+                g[i]
+            );
         }
     }
 
@@ -147,8 +151,12 @@ mod tests {
             SignalType::configuration("arm", 4),
             SignalType::Position,
             SignalType::Force,
-            SignalType::Heading { frame: HeadingFrame::PanTilt },
-            SignalType::Heading { frame: HeadingFrame::ImagePlane },
+            SignalType::Heading {
+                frame: HeadingFrame::PanTilt,
+            },
+            SignalType::Heading {
+                frame: HeadingFrame::ImagePlane,
+            },
             SignalType::Contact { points: 3 },
         ]
     }
@@ -210,8 +218,13 @@ mod tests {
 
     #[test]
     fn manipulability_gradient_matches_finite_differences() {
-        let model = crate::kinematics::RobotModel::from_urdf_str(include_str!("../../models/panda.urdf")).unwrap();
+        let model =
+            crate::kinematics::RobotModel::from_urdf_str(include_str!("../../models/panda.urdf"))
+                .unwrap();
         let chain = model.chain("panda_hand").unwrap();
-        fd_check(|q| manipulability(&chain, q).unwrap(), &[0.3, -0.4, 0.2, -1.8, 0.1, 1.6, 0.5]);
+        fd_check(
+            |q| manipulability(&chain, q).unwrap(),
+            &[0.3, -0.4, 0.2, -1.8, 0.1, 1.6, 0.5],
+        );
     }
 }

@@ -82,7 +82,10 @@ impl TryFrom<String> for State {
     type Error = String;
     fn try_from(s: String) -> Result<Self, String> {
         s.chars()
-            .map(|c| Predicate::from_symbol(c).ok_or_else(|| format!("`{c}` is not a predicate (X, -, 0 or 1)")))
+            .map(|c| {
+                Predicate::from_symbol(c)
+                    .ok_or_else(|| format!("`{c}` is not a predicate (X, -, 0 or 1)"))
+            })
             .collect::<Result<_, _>>()
             .map(State)
     }
@@ -132,7 +135,11 @@ impl PhiDot {
         if let Some(last) = self.last {
             let raw = (phi - last) / dt;
             let alpha = dt / (config.tau.max(0.0) + dt);
-            self.rate = if self.samples <= 1 { raw } else { self.rate + alpha * (raw - self.rate) };
+            self.rate = if self.samples <= 1 {
+                raw
+            } else {
+                self.rate + alpha * (raw - self.rate)
+            };
         }
         self.last = Some(phi);
         self.samples = self.samples.saturating_add(1);
@@ -173,10 +180,17 @@ mod tests {
             seen.push(d.predicate(&config));
             phi *= 0.95;
         }
-        assert_eq!(seen[0], Predicate::Active, "a fresh controller is not converged");
+        assert_eq!(
+            seen[0],
+            Predicate::Active,
+            "a fresh controller is not converged"
+        );
         assert_eq!(*seen.last().unwrap(), Predicate::Converged);
         // Once converged on a monotone decay, it stays converged.
-        let first = seen.iter().position(|p| *p == Predicate::Converged).unwrap();
+        let first = seen
+            .iter()
+            .position(|p| *p == Predicate::Converged)
+            .unwrap();
         assert!(seen[first..].iter().all(|p| *p == Predicate::Converged));
     }
 
@@ -184,8 +198,21 @@ mod tests {
     fn a_constant_potential_is_quiescent_after_warmup() {
         let config = PredicateConfig::default();
         let mut d = PhiDot::new();
-        let states: Vec<_> = (0..4).map(|_| { d.update(2.0, 0.01, &config); d.predicate(&config) }).collect();
-        assert_eq!(states, [Predicate::Active, Predicate::Active, Predicate::Converged, Predicate::Converged]);
+        let states: Vec<_> = (0..4)
+            .map(|_| {
+                d.update(2.0, 0.01, &config);
+                d.predicate(&config)
+            })
+            .collect();
+        assert_eq!(
+            states,
+            [
+                Predicate::Active,
+                Predicate::Active,
+                Predicate::Converged,
+                Predicate::Converged
+            ]
+        );
     }
 
     #[test]
@@ -203,7 +230,15 @@ mod tests {
     #[test]
     fn state_round_trips_through_its_text() {
         let s: State = "X10-".to_string().try_into().unwrap();
-        assert_eq!(s.0, vec![Predicate::Unknown, Predicate::Converged, Predicate::Active, Predicate::Absent]);
+        assert_eq!(
+            s.0,
+            vec![
+                Predicate::Unknown,
+                Predicate::Converged,
+                Predicate::Active,
+                Predicate::Absent
+            ]
+        );
         assert_eq!(serde_json::to_string(&s).unwrap(), "\"X10-\"");
         assert!(State::try_from("X2".to_string()).is_err());
     }

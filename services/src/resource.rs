@@ -14,6 +14,10 @@
 //!    motor coordinates), or the model declares a Jacobian from the effector to the feedback;
 //!    conditioning and centring potentials take only the first form.
 
+// Type errors carry the names and types their messages need (what mismatched, what would fit).
+// They arise when a controller is checked, never per control cycle, so their size costs nothing.
+#![allow(clippy::result_large_err)]
+
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
@@ -284,7 +288,8 @@ impl ResourceSet {
 
     /// The resource `name`, which must have `role` (a feedback sensor also serves as reference).
     fn require(&self, name: &ResourceName, role: Role) -> Result<&Resource, TypeError> {
-        let fits = |r: &Resource| r.role == role || (role == Role::Reference && r.role == Role::Feedback);
+        let fits =
+            |r: &Resource| r.role == role || (role == Role::Reference && r.role == Role::Feedback);
         match self.get(name) {
             None => Err(TypeError::Unknown {
                 name: name.clone(),
@@ -308,7 +313,12 @@ impl ResourceSet {
         })
     }
 
-    fn effector_map(&self, potential: PotentialKind, feedback: &Resource, effector: &Resource) -> Option<EffectorMap> {
+    fn effector_map(
+        &self,
+        potential: PotentialKind,
+        feedback: &Resource,
+        effector: &Resource,
+    ) -> Option<EffectorMap> {
         if effector.ty == feedback.ty {
             Some(EffectorMap::Direct)
         } else if !potential.needs_direct_effector() && self.maps(&feedback.name, &effector.name) {
@@ -328,7 +338,10 @@ impl ResourceSet {
                 expects: potential.input_description(),
                 feedback: feedback.name.clone(),
                 ty: feedback.ty.clone(),
-                fits: Self::names(self.with_role(Role::Feedback).filter(|r| potential.accepts(&r.ty))),
+                fits: Self::names(
+                    self.with_role(Role::Feedback)
+                        .filter(|r| potential.accepts(&r.ty)),
+                ),
             });
         }
         match (&spec.reference, potential.needs_reference()) {
@@ -394,7 +407,9 @@ impl ResourceSet {
         for &potential in potentials {
             for feedback in self.fits(potential) {
                 let references: Vec<Option<ResourceName>> = if potential.needs_reference() {
-                    self.references_for(feedback).map(|r| Some(r.name.clone())).collect()
+                    self.references_for(feedback)
+                        .map(|r| Some(r.name.clone()))
+                        .collect()
                 } else {
                     vec![None]
                 };
@@ -428,7 +443,9 @@ mod tests {
     /// Dexter's resources as the paper uses them.
     pub(crate) fn dexter() -> ResourceSet {
         let mut set = ResourceSet::new();
-        let heading = SignalType::Heading { frame: HeadingFrame::ImagePlane };
+        let heading = SignalType::Heading {
+            frame: HeadingFrame::ImagePlane,
+        };
         let arm = SignalType::configuration("right_arm", 7);
         let head = SignalType::configuration("head", 2);
         for (name, role, ty) in [
@@ -444,7 +461,8 @@ mod tests {
         ] {
             set.add(Resource::new(n(name), role, ty)).unwrap();
         }
-        set.declare_jacobian(&n("hand_position"), &n("right_arm")).unwrap();
+        set.declare_jacobian(&n("hand_position"), &n("right_arm"))
+            .unwrap();
         set.declare_jacobian(&n("hue_heading"), &n("head")).unwrap();
         set
     }
@@ -471,11 +489,26 @@ mod tests {
     #[test]
     fn the_papers_controllers_are_legal() {
         let set = dexter();
-        let track = spec(PotentialKind::Hooke, "hue_heading", Some("image_centre"), "head");
+        let track = spec(
+            PotentialKind::Hooke,
+            "hue_heading",
+            Some("image_centre"),
+            "head",
+        );
         assert_eq!(set.check(&track).unwrap().map, EffectorMap::Jacobian);
-        let reach = spec(PotentialKind::Hooke, "hand_position", Some("hue_position"), "right_arm");
+        let reach = spec(
+            PotentialKind::Hooke,
+            "hand_position",
+            Some("hue_position"),
+            "right_arm",
+        );
         assert_eq!(set.check(&reach).unwrap().map, EffectorMap::Jacobian);
-        let centre = spec(PotentialKind::JointCentring, "right_arm_joints", None, "right_arm");
+        let centre = spec(
+            PotentialKind::JointCentring,
+            "right_arm_joints",
+            None,
+            "right_arm",
+        );
         assert_eq!(set.check(&centre).unwrap().map, EffectorMap::Direct);
     }
 
@@ -483,53 +516,114 @@ mod tests {
     fn illegal_controllers_name_the_mismatch_and_what_fits() {
         let set = dexter();
         let err = set
-            .check(&spec(PotentialKind::Hooke, "hand_position", Some("hue_position"), "head"))
+            .check(&spec(
+                PotentialKind::Hooke,
+                "hand_position",
+                Some("hue_position"),
+                "head",
+            ))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("effector `head`") && err.contains("effectors that fit: right_arm"), "{err}");
+        assert!(
+            err.contains("effector `head`") && err.contains("effectors that fit: right_arm"),
+            "{err}"
+        );
 
         let err = set
-            .check(&spec(PotentialKind::Hooke, "hue_heading", Some("hue_position"), "head"))
+            .check(&spec(
+                PotentialKind::Hooke,
+                "hue_heading",
+                Some("hue_position"),
+                "head",
+            ))
             .unwrap_err()
             .to_string();
         assert!(err.contains("references that fit: image_centre"), "{err}");
 
         let err = set
-            .check(&spec(PotentialKind::Manipulability, "hand_position", None, "right_arm"))
+            .check(&spec(
+                PotentialKind::Manipulability,
+                "hand_position",
+                None,
+                "right_arm",
+            ))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("takes a configuration") && err.contains("feedback that fits: right_arm_joints"), "{err}");
+        assert!(
+            err.contains("takes a configuration")
+                && err.contains("feedback that fits: right_arm_joints"),
+            "{err}"
+        );
 
         let err = set
-            .check(&spec(PotentialKind::Hooke, "hand_position", None, "right_arm"))
+            .check(&spec(
+                PotentialKind::Hooke,
+                "hand_position",
+                None,
+                "right_arm",
+            ))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("needs a reference of type position; references that fit: hue_position"), "{err}");
+        assert!(
+            err.contains("needs a reference of type position; references that fit: hue_position"),
+            "{err}"
+        );
 
         let err = set
-            .check(&spec(PotentialKind::JointCentring, "right_arm_joints", Some("hue_position"), "right_arm"))
+            .check(&spec(
+                PotentialKind::JointCentring,
+                "right_arm_joints",
+                Some("hue_position"),
+                "right_arm",
+            ))
             .unwrap_err();
         assert!(matches!(err, TypeError::UnexpectedReference { .. }));
 
         let err = set
-            .check(&spec(PotentialKind::Hooke, "nowhere", Some("hue_position"), "right_arm"))
+            .check(&spec(
+                PotentialKind::Hooke,
+                "nowhere",
+                Some("hue_position"),
+                "right_arm",
+            ))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("no resource named `nowhere`") && err.contains("hand_position"), "{err}");
+        assert!(
+            err.contains("no resource named `nowhere`") && err.contains("hand_position"),
+            "{err}"
+        );
 
         let err = set
-            .check(&spec(PotentialKind::Hooke, "image_centre", Some("hue_heading"), "head"))
+            .check(&spec(
+                PotentialKind::Hooke,
+                "image_centre",
+                Some("hue_heading"),
+                "head",
+            ))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("is a reference resource, not a feedback one"), "{err}");
+        assert!(
+            err.contains("is a reference resource, not a feedback one"),
+            "{err}"
+        );
 
         // Centring must act on its own joints, not through a mapping.
         let err = set
-            .check(&spec(PotentialKind::JointCentring, "right_arm_joints", None, "head"))
+            .check(&spec(
+                PotentialKind::JointCentring,
+                "right_arm_joints",
+                None,
+                "head",
+            ))
             .unwrap_err();
         assert!(matches!(err, TypeError::Effector { .. }));
         assert!(matches!(
-            set.check(&spec(PotentialKind::Hooke, "hand_position", Some("hand_position"), "right_arm")),
+            set.check(&spec(
+                PotentialKind::Hooke,
+                "hand_position",
+                Some("hand_position"),
+                "right_arm"
+            )),
             Err(TypeError::Reference { .. })
         ));
     }
@@ -558,7 +652,12 @@ mod tests {
             for f in &names {
                 for r in names.iter().map(Some).chain([None]) {
                     for e in &names {
-                        let s = ControllerSpec { potential: p, feedback: f.clone(), reference: r.cloned(), effector: e.clone() };
+                        let s = ControllerSpec {
+                            potential: p,
+                            feedback: f.clone(),
+                            reference: r.cloned(),
+                            effector: e.clone(),
+                        };
                         if set.check(&s).is_ok() {
                             legal += 1;
                             assert!(all.contains(&s), "{s}");
@@ -575,7 +674,13 @@ mod tests {
         let mut set = dexter();
         let dup = Resource::new(n("head"), Role::Effector, SignalType::Position);
         assert_eq!(set.add(dup), Err(TypeError::Duplicate(n("head"))));
-        assert!(matches!(set.declare_jacobian(&n("head"), &n("right_arm")), Err(TypeError::WrongRole { .. })));
-        assert!(matches!(set.declare_jacobian(&n("hand_position"), &n("ghost")), Err(TypeError::Unknown { .. })));
+        assert!(matches!(
+            set.declare_jacobian(&n("head"), &n("right_arm")),
+            Err(TypeError::WrongRole { .. })
+        ));
+        assert!(matches!(
+            set.declare_jacobian(&n("hand_position"), &n("ghost")),
+            Err(TypeError::Unknown { .. })
+        ));
     }
 }

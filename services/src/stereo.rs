@@ -42,14 +42,23 @@ pub fn heading(p: &Vector3<f64>) -> (f64, f64) {
 }
 
 /// Triangulates from headings `(pan, tilt)` seen by two cameras at `poses` (camera to world).
-pub fn triangulate(poses: [&Isometry3<f64>; 2], headings: [(f64, f64); 2]) -> Result<Triangulation, StereoError> {
+pub fn triangulate(
+    poses: [&Isometry3<f64>; 2],
+    headings: [(f64, f64); 2],
+) -> Result<Triangulation, StereoError> {
     let finite = headings.iter().all(|(p, t)| p.is_finite() && t.is_finite())
-        && poses.iter().all(|p| p.translation.vector.iter().all(|v| v.is_finite()) && p.rotation.coords.iter().all(|v| v.is_finite()));
+        && poses.iter().all(|p| {
+            p.translation.vector.iter().all(|v| v.is_finite())
+                && p.rotation.coords.iter().all(|v| v.is_finite())
+        });
     if !finite {
         return Err(StereoError::NotFinite);
     }
     let o = [poses[0].translation.vector, poses[1].translation.vector];
-    let d = [poses[0].rotation * ray(headings[0].0, headings[0].1), poses[1].rotation * ray(headings[1].0, headings[1].1)];
+    let d = [
+        poses[0].rotation * ray(headings[0].0, headings[0].1),
+        poses[1].rotation * ray(headings[1].0, headings[1].1),
+    ];
     // Minimize |o0 + s d0 - (o1 + t d1)|: with unit d, b = d0.d1, w = o0 - o1,
     // s = (b (d1.w) - d0.w) / (1 - b^2), t = ((d1.w) - b (d0.w)) / (1 - b^2).
     let w = o[0] - o[1];
@@ -86,10 +95,17 @@ mod tests {
     /// Two cameras 12 cm apart looking along +x, as on a stereo head.
     fn rig(yaw: f64) -> [Isometry3<f64>; 2] {
         let rot = UnitQuaternion::from_euler_angles(0.0, 0.1, yaw);
-        [0.06, -0.06].map(|y| Isometry3::from_parts(Translation3::new(0.0, y, 1.2), rot) * Isometry3::translation(0.0, 0.0, 0.0))
+        [0.06, -0.06]
+            .map(|y| {
+                Isometry3::from_parts(Translation3::new(0.0, y, 1.2), rot)
+                    * Isometry3::translation(0.0, 0.0, 0.0)
+            })
             .map(|iso| {
                 let offset = rot * Vector3::new(0.0, iso.translation.y, 0.0);
-                Isometry3::from_parts(Translation3::from(Vector3::new(0.0, 0.0, 1.2) + offset), rot)
+                Isometry3::from_parts(
+                    Translation3::from(Vector3::new(0.0, 0.0, 1.2) + offset),
+                    rot,
+                )
             })
     }
 
@@ -127,9 +143,18 @@ mod tests {
     #[test]
     fn degenerate_rays_are_refused() {
         let cams = rig(0.0);
-        assert!(matches!(triangulate([&cams[0], &cams[1]], [(0.0, 0.0), (0.0, 0.0)]), Err(StereoError::Parallel { .. })));
+        assert!(matches!(
+            triangulate([&cams[0], &cams[1]], [(0.0, 0.0), (0.0, 0.0)]),
+            Err(StereoError::Parallel { .. })
+        ));
         // Diverging rays meet behind the cameras.
-        assert!(matches!(triangulate([&cams[0], &cams[1]], [(0.2, 0.0), (-0.2, 0.0)]), Err(StereoError::Behind { .. })));
-        assert_eq!(triangulate([&cams[0], &cams[1]], [(f64::NAN, 0.0), (0.0, 0.0)]), Err(StereoError::NotFinite));
+        assert!(matches!(
+            triangulate([&cams[0], &cams[1]], [(0.2, 0.0), (-0.2, 0.0)]),
+            Err(StereoError::Behind { .. })
+        ));
+        assert_eq!(
+            triangulate([&cams[0], &cams[1]], [(f64::NAN, 0.0), (0.0, 0.0)]),
+            Err(StereoError::NotFinite)
+        );
     }
 }

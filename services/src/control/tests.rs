@@ -3,7 +3,7 @@ use proptest::test_runner::{Config, RngSeed};
 
 use super::*;
 use crate::kinematics::RobotModel;
-use crate::math::{UnitQuaternion, Vector3};
+use crate::math::Vector3;
 use crate::plant::ChainPlant;
 use crate::potential::PotentialKind;
 use crate::resource::ControllerSpec;
@@ -55,7 +55,9 @@ fn centring() -> ControllerSpec {
 
 /// Joint values in the middle 80% of the Panda's ranges.
 fn panda_q() -> impl Strategy<Value = Vec<f64>> {
-    let chain = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]).chain().clone();
+    let chain = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
+        .chain()
+        .clone();
     chain
         .joints()
         .iter()
@@ -106,8 +108,8 @@ proptest! {
         let all = compose(&tasks, n, projection, &damping);
         for k in 0..tasks.len() {
             let upto = compose(&tasks[..=k], n, projection, &damping);
-            for j in 0..=k {
-                let (a, b) = (seen_by(&tasks[j], n, projection, &all), seen_by(&tasks[j], n, projection, &upto));
+            for (j, superior) in tasks[..=k].iter().enumerate() {
+                let (a, b) = (seen_by(superior, n, projection, &all), seen_by(superior, n, projection, &upto));
                 prop_assert!((&a - &b).norm() < 1e-9 * (1.0 + b.norm()), "level {j} moved: {a} vs {b}");
             }
         }
@@ -159,13 +161,18 @@ fn stretched_arm_and_zero_gradients_give_finite_bounded_steps() {
     let model = RobotModel::from_urdf_str(include_str!("../../../models/elbow.urdf")).unwrap();
     let mut plant = ChainPlant::new(model.chain("tip").unwrap(), "arm", &[0.2, -0.3, 0.0]).unwrap();
     let j = plant.jacobian(&name("arm/position"), &name("arm")).unwrap();
-    assert!(j.svd(false, false).singular_values.min() < 1e-12, "the stretched arm is singular");
+    assert!(
+        j.svd(false, false).singular_values.min() < 1e-12,
+        "the stretched arm is singular"
+    );
     // Goals along the singular direction (out of reach), across it, and exactly here.
     let here = *plant.kinematics().position();
     let outward = here * 1.5;
     let across = here + Vector3::new(0.0, 0.0, 0.3);
     for (k, goal) in [outward, across, here].iter().enumerate() {
-        plant.set_reference(&format!("goal{k}"), Signal::position(goal).unwrap()).unwrap();
+        plant
+            .set_reference(&format!("goal{k}"), Signal::position(goal).unwrap())
+            .unwrap();
     }
     for k in 0..3 {
         for projection in [Projection::Gradient, Projection::Task] {
@@ -178,11 +185,19 @@ fn stretched_arm_and_zero_gradients_give_finite_bounded_steps() {
             for (a, b) in q.iter().zip(plant.q()) {
                 assert!((a - b).abs() <= bound.law().settings.max_step + 1e-12);
             }
-            assert!(step.controllers.iter().all(|c| c.phi.is_some_and(f64::is_finite)));
+            assert!(
+                step.controllers
+                    .iter()
+                    .all(|c| c.phi.is_some_and(f64::is_finite))
+            );
         }
     }
     // A Jacobian of zeros (a stimulus the effector cannot move) gives a zero step.
-    let zero = Task { gradient: DVector::from_element(3, 1.0), jacobian: TaskJacobian::Matrix(DMatrix::zeros(3, 7)), gain: 1.0 };
+    let zero = Task {
+        gradient: DVector::from_element(3, 1.0),
+        jacobian: TaskJacobian::Matrix(DMatrix::zeros(3, 7)),
+        gain: 1.0,
+    };
     assert_eq!(zero.step(7, &Damping::default()), DVector::zeros(7));
 }
 
@@ -191,8 +206,18 @@ fn stretched_arm_and_zero_gradients_give_finite_bounded_steps() {
 #[test]
 fn gradient_mode_is_equation_one() {
     let n = 5;
-    let sup = Task { gradient: DVector::from_vec(vec![0.3, -0.2]), jacobian: TaskJacobian::Matrix(DMatrix::from_fn(2, n, |r, c| ((r * 7 + c * 3) % 5) as f64 - 2.0)), gain: 0.5 };
-    let inf = Task { gradient: DVector::from_vec(vec![1.0, 0.5, -0.5, 0.2, 0.1]), jacobian: TaskJacobian::Identity { offset: 0 }, gain: 0.2 };
+    let sup = Task {
+        gradient: DVector::from_vec(vec![0.3, -0.2]),
+        jacobian: TaskJacobian::Matrix(DMatrix::from_fn(2, n, |r, c| {
+            ((r * 7 + c * 3) % 5) as f64 - 2.0
+        })),
+        gain: 0.5,
+    };
+    let inf = Task {
+        gradient: DVector::from_vec(vec![1.0, 0.5, -0.5, 0.2, 0.1]),
+        jacobian: TaskJacobian::Identity { offset: 0 },
+        gain: 0.2,
+    };
     let d = Damping::default();
     let row = sup.gradient_row(n);
     let pinv = &row / row.norm_squared();
@@ -205,8 +230,16 @@ fn gradient_mode_is_equation_one() {
 /// Controllers on disjoint effectors do not constrain each other.
 #[test]
 fn disjoint_effectors_run_concurrently() {
-    let a = Task { gradient: DVector::from_vec(vec![1.0, 2.0]), jacobian: TaskJacobian::Identity { offset: 0 }, gain: 0.5 };
-    let b = Task { gradient: DVector::from_vec(vec![-1.0, 0.5, 3.0]), jacobian: TaskJacobian::Identity { offset: 2 }, gain: 0.5 };
+    let a = Task {
+        gradient: DVector::from_vec(vec![1.0, 2.0]),
+        jacobian: TaskJacobian::Identity { offset: 0 },
+        gain: 0.5,
+    };
+    let b = Task {
+        gradient: DVector::from_vec(vec![-1.0, 0.5, 3.0]),
+        jacobian: TaskJacobian::Identity { offset: 2 },
+        gain: 0.5,
+    };
     let d = Damping::default();
     for projection in [Projection::Gradient, Projection::Task] {
         let both = compose(&[a.clone(), b.clone()], 5, projection, &d);
@@ -221,7 +254,10 @@ fn run(plant: &mut ChainPlant, law: ControlLaw, max: usize) -> (BoundLaw, Vec<St
     for _ in 0..max {
         let step = bound.step(plant, 0.01).unwrap();
         plant.apply(&step).unwrap();
-        let done = step.controllers.iter().all(|c| c.predicate == Predicate::Converged);
+        let done = step
+            .controllers
+            .iter()
+            .all(|c| c.predicate == Predicate::Converged);
         steps.push(step);
         if done {
             break;
@@ -258,17 +294,39 @@ proptest! {
 #[test]
 fn bad_laws_and_bad_plant_data_are_refused() {
     let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
-    plant.set_reference("goal/position", Signal::position(&Vector3::new(0.4, 0.0, 0.5)).unwrap()).unwrap();
+    plant
+        .set_reference(
+            "goal/position",
+            Signal::position(&Vector3::new(0.4, 0.0, 0.5)).unwrap(),
+        )
+        .unwrap();
     let resources = plant.resources();
-    assert_eq!(BoundLaw::bind(ControlLaw::default(), &resources).unwrap_err(), LawError::Empty);
+    assert_eq!(
+        BoundLaw::bind(ControlLaw::default(), &resources).unwrap_err(),
+        LawError::Empty
+    );
     let twice = ControlLaw::prioritized([reach("goal/position"), reach("goal/position")]);
-    assert_eq!(BoundLaw::bind(twice, &resources).unwrap_err(), LawError::Repeated { index: 1 });
-    let ill = ControlLaw::prioritized([ControllerSpec { reference: None, ..reach("goal/position") }]);
+    assert_eq!(
+        BoundLaw::bind(twice, &resources).unwrap_err(),
+        LawError::Repeated { index: 1 }
+    );
+    let ill = ControlLaw::prioritized([ControllerSpec {
+        reference: None,
+        ..reach("goal/position")
+    }]);
     let err = BoundLaw::bind(ill, &resources).unwrap_err().to_string();
-    assert!(err.starts_with("controller 0 (c(hooke, arm/position, arm)): potential hooke needs a reference"), "{err}");
+    assert!(
+        err.starts_with(
+            "controller 0 (c(hooke, arm/position, arm)): potential hooke needs a reference"
+        ),
+        "{err}"
+    );
     let mut law = ControlLaw::prioritized([reach("goal/position")]);
     law.settings.gain = f64::NAN;
-    assert!(matches!(BoundLaw::bind(law.clone(), &resources), Err(LawError::Settings(_))));
+    assert!(matches!(
+        BoundLaw::bind(law.clone(), &resources),
+        Err(LawError::Settings(_))
+    ));
     law.settings.gain = 0.3;
     let mut bound = BoundLaw::bind(law.clone(), &resources).unwrap();
     assert_eq!(bound.step(&plant, 0.0).unwrap_err(), StepError::Period(0.0));
@@ -279,9 +337,17 @@ fn bad_laws_and_bad_plant_data_are_refused() {
     assert!(serde_json::from_str::<ControlLaw>(json).is_err());
     // A lost reference makes the controller absent and holds the effector.
     let mut lost = plant.clone();
-    lost.set_reference("goal/position", Signal::new(crate::signal::SignalType::Force, vec![0.0; 3]).unwrap()).unwrap();
+    lost.set_reference(
+        "goal/position",
+        Signal::new(crate::signal::SignalType::Force, vec![0.0; 3]).unwrap(),
+    )
+    .unwrap();
     let err = bound.step(&lost, 0.01).unwrap_err();
-    assert!(err.to_string().contains("the plant gave a force signal for a position reference"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("the plant gave a force signal for a position reference"),
+        "{err}"
+    );
 }
 
 /// A plant that has lost a sensor: the controller reads `-` and the effector holds.
@@ -289,7 +355,11 @@ struct Blind<'a>(&'a ChainPlant);
 
 impl Plant for Blind<'_> {
     fn signal(&self, name: &ResourceName) -> Option<&Signal> {
-        if name.as_str() == "arm/position" { None } else { self.0.signal(name) }
+        if name.as_str() == "arm/position" {
+            None
+        } else {
+            self.0.signal(name)
+        }
     }
     fn jacobian(&self, s: &ResourceName, e: &ResourceName) -> Option<DMatrix<f64>> {
         self.0.jacobian(s, e)
@@ -302,7 +372,12 @@ impl Plant for Blind<'_> {
 #[test]
 fn a_lost_sensor_reads_absent_and_the_effector_holds() {
     let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
-    plant.set_reference("goal/position", Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap()).unwrap();
+    plant
+        .set_reference(
+            "goal/position",
+            Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap(),
+        )
+        .unwrap();
     let law = ControlLaw::prioritized([reach("goal/position")]);
     let mut bound = BoundLaw::bind(law, &plant.resources()).unwrap();
     let step = bound.step(&Blind(&plant), 0.01).unwrap();
@@ -317,7 +392,12 @@ fn a_lost_sensor_reads_absent_and_the_effector_holds() {
 #[test]
 fn laws_can_change_while_running() {
     let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
-    plant.set_reference("goal/position", Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap()).unwrap();
+    plant
+        .set_reference(
+            "goal/position",
+            Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap(),
+        )
+        .unwrap();
     let resources = plant.resources();
     let law = ControlLaw::prioritized([reach("goal/position")]);
     let json = serde_json::to_string(&law).unwrap();
@@ -336,7 +416,10 @@ fn laws_can_change_while_running() {
     let step = bound.step(&plant, 0.01).unwrap();
     assert_eq!(step.controllers.len(), 2);
     // A bad edit is refused and the running law is kept.
-    let bad = ControlLaw::prioritized([ControllerSpec { effector: name("nope"), ..centring() }]);
+    let bad = ControlLaw::prioritized([ControllerSpec {
+        effector: name("nope"),
+        ..centring()
+    }]);
     assert!(bound.rebind(bad, &resources).is_err());
     assert_eq!(bound.law().controllers.len(), 2);
 }

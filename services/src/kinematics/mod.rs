@@ -11,7 +11,9 @@ pub use urdf::RobotModel;
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{DMatrix, DVector, Isometry3, Jacobian, Matrix3, Rotation3, UnitQuaternion, Vector3};
+use crate::math::{
+    DMatrix, DVector, Isometry3, Jacobian, Matrix3, Rotation3, UnitQuaternion, Vector3,
+};
 
 /// Why a kinematic model or query was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -30,7 +32,11 @@ pub enum KinematicsError {
     #[error("joint `{joint}` has a zero axis")]
     ZeroAxis { joint: String },
     #[error("joint `{joint}` has lower limit {lower} above upper limit {upper}")]
-    BadLimits { joint: String, lower: f64, upper: f64 },
+    BadLimits {
+        joint: String,
+        lower: f64,
+        upper: f64,
+    },
     #[error("the chain has {expected} joints, got {got} joint values")]
     JointCount { expected: usize, got: usize },
     #[error("joint value {index} is not finite ({value})")]
@@ -226,7 +232,7 @@ impl Chain {
             };
             pending = Frame::IDENTITY;
             let norm = joint.axis.norm();
-            if !(norm > 1e-12) {
+            if norm.is_nan() || norm <= 1e-12 {
                 return Err(KinematicsError::ZeroAxis { joint: joint.name });
             }
             let a = joint.axis / norm;
@@ -357,14 +363,19 @@ impl Chain {
                 let mut d = Jacobian::zeros(n);
                 for j in 0..n {
                     let zj = k.axes[j];
-                    let (dv, dw) = match (self.joints[i].kind.rotates(), self.joints[j].kind.rotates(), j >= i) {
+                    let (dv, dw) = match (
+                        self.joints[i].kind.rotates(),
+                        self.joints[j].kind.rotates(),
+                        j >= i,
+                    ) {
                         (true, true, true) => (zi.cross(&lin(j)), zi.cross(&zj)),
                         (true, false, true) => (zi.cross(&zj), Vector3::zeros()),
                         (true, true, false) => (zj.cross(&lin(i)), Vector3::zeros()),
                         (false, true, false) => (zj.cross(&zi), Vector3::zeros()),
                         _ => continue,
                     };
-                    d.column_mut(j).copy_from_slice(&[dv.x, dv.y, dv.z, dw.x, dw.y, dw.z]);
+                    d.column_mut(j)
+                        .copy_from_slice(&[dv.x, dv.y, dv.z, dw.x, dw.y, dw.z]);
                 }
                 d
             })
@@ -409,7 +420,8 @@ impl Chain {
                 (0..r)
                     .map(|kk| {
                         let others: f64 = (0..r).filter(|&o| o != kk).map(|o| sigma[o]).product();
-                        let dsigma = (u.column(kk).transpose() * dj * vt.row(kk).transpose())[(0, 0)];
+                        let dsigma =
+                            (u.column(kk).transpose() * dj * vt.row(kk).transpose())[(0, 0)];
                         others * dsigma
                     })
                     .sum::<f64>()

@@ -6,11 +6,17 @@ const PANDA: &str = include_str!("../../../models/panda.urdf");
 const MIXED: &str = include_str!("../../../models/mixed.urdf");
 
 fn panda() -> Chain {
-    RobotModel::from_urdf_str(PANDA).unwrap().chain("panda_hand").unwrap()
+    RobotModel::from_urdf_str(PANDA)
+        .unwrap()
+        .chain("panda_hand")
+        .unwrap()
 }
 
 fn mixed(tip: &str) -> Chain {
-    RobotModel::from_urdf_str(MIXED).unwrap().chain(tip).unwrap()
+    RobotModel::from_urdf_str(MIXED)
+        .unwrap()
+        .chain(tip)
+        .unwrap()
 }
 
 /// The same chain computed by the `k` crate: tip pose and Jacobian.
@@ -33,7 +39,10 @@ fn reference(file: &str, tip: &str, q: &[f64]) -> (Isometry3<f64>, DMatrix<f64>)
             t.rotation.k,
         )),
     );
-    (iso, DMatrix::from_fn(j.nrows(), j.ncols(), |r, c| j[(r, c)]))
+    (
+        iso,
+        DMatrix::from_fn(j.nrows(), j.ncols(), |r, c| j[(r, c)]),
+    )
 }
 
 use crate::math::{Translation3, UnitQuaternion};
@@ -44,10 +53,17 @@ fn q_strategy(chain: &Chain) -> impl Strategy<Value = Vec<f64>> + use<> {
         .iter()
         .map(|j| {
             let r = j.range;
-            if r.is_bounded() { (r.lower(), r.upper()) } else { (-3.0, 3.0) }
+            if r.is_bounded() {
+                (r.lower(), r.upper())
+            } else {
+                (-3.0, 3.0)
+            }
         })
         .collect();
-    ranges.into_iter().map(|(lo, hi)| lo..=hi).collect::<Vec<_>>()
+    ranges
+        .into_iter()
+        .map(|(lo, hi)| lo..=hi)
+        .collect::<Vec<_>>()
 }
 
 proptest! {
@@ -133,8 +149,14 @@ fn check_finite_differences(chain: &Chain, q: &[f64]) {
         let dv = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
         let dw = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
         let col = j.column(i);
-        assert!((col.fixed_rows::<3>(0) - dv).norm() < 1e-6, "linear column {i}");
-        assert!((col.fixed_rows::<3>(3) - dw).norm() < 1e-6, "angular column {i}");
+        assert!(
+            (col.fixed_rows::<3>(0) - dv).norm() < 1e-6,
+            "linear column {i}"
+        );
+        assert!(
+            (col.fixed_rows::<3>(3) - dw).norm() < 1e-6,
+            "angular column {i}"
+        );
     }
 }
 
@@ -143,13 +165,27 @@ fn fixed_joints_are_folded_and_limits_kept() {
     let chain = panda();
     assert_eq!(chain.dof(), 7);
     assert_eq!(chain.base(), "panda_link0");
-    assert_eq!(chain.joints()[3].range, JointRange::new(-3.0718, -0.0698).unwrap());
+    assert_eq!(
+        chain.joints()[3].range,
+        JointRange::new(-3.0718, -0.0698).unwrap()
+    );
     // At zero the Panda's flange hangs 0.107 m past joint 7, which sits 0.088 m forward.
     let pose = chain.forward(&[0.0; 7]).unwrap();
     let p = pose.translation.vector;
-    assert!((p - Vector3::new(0.088, 0.0, 0.333 + 0.316 + 0.384 - 0.107)).norm() < 1e-9, "{p}");
+    assert!(
+        (p - Vector3::new(0.088, 0.0, 0.333 + 0.316 + 0.384 - 0.107)).norm() < 1e-9,
+        "{p}"
+    );
     let m = mixed("tool");
-    assert_eq!(m.joints().iter().map(|j| j.kind).collect::<Vec<_>>(), vec![JointKind::Continuous, JointKind::Prismatic, JointKind::Revolute, JointKind::Revolute]);
+    assert_eq!(
+        m.joints().iter().map(|j| j.kind).collect::<Vec<_>>(),
+        vec![
+            JointKind::Continuous,
+            JointKind::Prismatic,
+            JointKind::Revolute,
+            JointKind::Revolute
+        ]
+    );
     assert!(!m.joints()[0].range.is_bounded());
     let camera = mixed("camera");
     assert_eq!(camera.dof(), 1);
@@ -163,11 +199,26 @@ fn any_link_has_a_chain_and_bad_queries_are_refused() {
     assert_eq!(model.chain("base").unwrap().dof(), 0);
     let mid = model.chain_between("slider", "tool").unwrap();
     assert_eq!(mid.dof(), 2);
-    assert!(matches!(model.chain("nope"), Err(KinematicsError::UnknownLink { .. })));
-    assert!(matches!(model.chain_between("tool", "camera"), Err(KinematicsError::NotAncestor { .. })));
+    assert!(matches!(
+        model.chain("nope"),
+        Err(KinematicsError::UnknownLink { .. })
+    ));
+    assert!(matches!(
+        model.chain_between("tool", "camera"),
+        Err(KinematicsError::NotAncestor { .. })
+    ));
     let chain = model.chain("tool").unwrap();
-    assert_eq!(chain.forward(&[0.0; 3]).unwrap_err(), KinematicsError::JointCount { expected: 4, got: 3 });
-    assert!(matches!(chain.jacobian(&[0.0, f64::NAN, 0.0, 0.0]), Err(KinematicsError::NotFinite { index: 1, .. })));
+    assert_eq!(
+        chain.forward(&[0.0; 3]).unwrap_err(),
+        KinematicsError::JointCount {
+            expected: 4,
+            got: 3
+        }
+    );
+    assert!(matches!(
+        chain.jacobian(&[0.0, f64::NAN, 0.0, 0.0]),
+        Err(KinematicsError::NotFinite { index: 1, .. })
+    ));
 }
 
 #[test]
@@ -176,15 +227,25 @@ fn bad_urdf_is_refused_with_a_reason() {
     assert!(err("<robot name=\"x\"><link name=\"a\"").starts_with("invalid URDF"));
     assert!(err("not xml at all").starts_with("invalid URDF"));
     let two_roots = r#"<robot name="r"><link name="a"/><link name="b"/></robot>"#;
-    assert!(err(two_roots).contains("2 root links"), "{}", err(two_roots));
+    assert!(
+        err(two_roots).contains("2 root links"),
+        "{}",
+        err(two_roots)
+    );
     let unknown = r#"<robot name="r"><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="zz"/></joint></robot>"#;
     assert!(err(unknown).contains("unknown link `zz`"));
     let floating = r#"<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="floating"><parent link="a"/><child link="b"/></joint></robot>"#;
     let model = RobotModel::from_urdf_str(floating).unwrap();
-    assert!(matches!(model.chain("b"), Err(KinematicsError::UnsupportedJoint { .. })));
+    assert!(matches!(
+        model.chain("b"),
+        Err(KinematicsError::UnsupportedJoint { .. })
+    ));
     let limits = r#"<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/><limit lower="1" upper="-1" effort="1" velocity="1"/></joint></robot>"#;
     let model = RobotModel::from_urdf_str(limits).unwrap();
-    assert!(matches!(model.chain("b"), Err(KinematicsError::BadLimits { .. })));
+    assert!(matches!(
+        model.chain("b"),
+        Err(KinematicsError::BadLimits { .. })
+    ));
     let missing = RobotModel::from_urdf_file("/definitely/not/here.urdf").unwrap_err();
     assert!(missing.to_string().contains("/definitely/not/here.urdf"));
 }
@@ -193,12 +254,30 @@ const ELBOW: &str = include_str!("../../../models/elbow.urdf");
 
 #[test]
 fn manipulability_is_zero_with_a_usable_gradient_at_a_singularity() {
-    let chain = RobotModel::from_urdf_str(ELBOW).unwrap().chain("tip").unwrap();
+    let chain = RobotModel::from_urdf_str(ELBOW)
+        .unwrap()
+        .chain("tip")
+        .unwrap();
     let q = [0.2, -0.3, 0.0];
-    let (w, grad) = chain.manipulability(&q, ManipulabilityRows::Position).unwrap();
+    let (w, grad) = chain
+        .manipulability(&q, ManipulabilityRows::Position)
+        .unwrap();
     assert!(w < 1e-12, "{w}");
     assert!(grad.iter().all(|g| g.is_finite()));
-    assert!(grad.norm() > 1e-3, "the gradient points out of the singularity: {grad}");
-    let q2: Vec<f64> = q.iter().zip(grad.iter()).map(|(q, g)| q + 1e-2 * g).collect();
-    assert!(chain.manipulability(&q2, ManipulabilityRows::Position).unwrap().0 > 1e-6);
+    assert!(
+        grad.norm() > 1e-3,
+        "the gradient points out of the singularity: {grad}"
+    );
+    let q2: Vec<f64> = q
+        .iter()
+        .zip(grad.iter())
+        .map(|(q, g)| q + 1e-2 * g)
+        .collect();
+    assert!(
+        chain
+            .manipulability(&q2, ManipulabilityRows::Position)
+            .unwrap()
+            .0
+            > 1e-6
+    );
 }

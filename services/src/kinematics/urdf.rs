@@ -55,7 +55,10 @@ impl RobotModel {
             }
             let child = joint.child.link.clone();
             if let Some(other) = parent.insert(child.clone(), joint) {
-                return invalid(format!("link `{child}` is the child of two joints (`{}` and another)", other.name));
+                return invalid(format!(
+                    "link `{child}` is the child of two joints (`{}` and another)",
+                    other.name
+                ));
             }
         }
         let roots: Vec<&String> = links.iter().filter(|l| !parent.contains_key(*l)).collect();
@@ -64,7 +67,11 @@ impl RobotModel {
             [] => return invalid("the links form a cycle: no link is the root".into()),
             many => {
                 let names: Vec<&str> = many.iter().map(|s| s.as_str()).collect();
-                return invalid(format!("the robot has {} root links: {}", many.len(), names.join(", ")));
+                return invalid(format!(
+                    "the robot has {} root links: {}",
+                    many.len(),
+                    names.join(", ")
+                ));
             }
         };
         // Every link must reach the root (one root and one parent each still allows a detached cycle).
