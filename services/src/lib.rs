@@ -21,6 +21,28 @@
 //! Build a [`ResourceSet`] for a robot, write a [`ControlLaw`] (or pick from
 //! [`ResourceSet::legal_controllers`]), bind it with [`BoundLaw::bind`], then call
 //! [`BoundLaw::step`] once per cycle with the robot's current state as a [`Plant`].
+//!
+//! ```
+//! use cb_services::{BoundLaw, ChainPlant, ControlLaw, ControllerSpec, PotentialKind, ResourceName, RobotModel, Signal};
+//! use cb_services::math::Vector3;
+//!
+//! let model = RobotModel::from_urdf_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/panda.urdf"))?;
+//! let mut arm = ChainPlant::new(model.chain("panda_hand")?, "arm", &[0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.7])?;
+//! arm.set_reference("goal", Signal::position(&Vector3::new(0.5, 0.2, 0.4))?)?;
+//! let name = |s: &str| ResourceName::new(s);
+//! // c(hooke, arm/position - goal, arm), then joint centring subject-to it.
+//! let law = ControlLaw::prioritized([
+//!     ControllerSpec { potential: PotentialKind::Hooke, feedback: name("arm/position")?, reference: Some(name("goal")?), effector: name("arm")? },
+//!     ControllerSpec { potential: PotentialKind::JointCentring, feedback: name("arm/joints")?, reference: None, effector: name("arm")? },
+//! ]);
+//! let mut bound = BoundLaw::bind(law, &arm.resources())?;
+//! for _ in 0..400 {
+//!     let step = bound.step(&arm, 0.01)?;
+//!     arm.apply(&step)?;
+//! }
+//! assert!((arm.kinematics().position() - Vector3::new(0.5, 0.2, 0.4)).norm() < 1e-3);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod control;
 pub mod kinematics;
