@@ -61,3 +61,13 @@ pub use potential::PotentialKind;
 pub use predicate::{Predicate, State};
 pub use resource::{ControllerSpec, Resource, ResourceName, ResourceSet, Role};
 pub use signal::{Signal, SignalType};
+
+/// Property tests run from a fixed seed, so a run is reproducible and a failure can be replayed.
+#[cfg(test)]
+pub(crate) fn test_config(cases: u32) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0xCB),
+        ..Default::default()
+    }
+}

@@ -162,6 +162,8 @@ mod tests {
     }
 
     proptest! {
+        #![proptest_config(crate::test_config(256))]
+
         #[test]
         fn hooke_gradient_matches_finite_differences(
             x in prop::collection::vec(-1.5f64..1.5, 4),

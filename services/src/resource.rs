@@ -151,13 +151,13 @@ impl fmt::Display for ControllerSpec {
 pub enum TypeError {
     #[error("a resource named `{0}` already exists")]
     Duplicate(ResourceName),
-    #[error("no resource named `{name}`{}", list(" the {role} resources are", .known))]
+    #[error("no resource named `{name}`{}", role_list(*.role, .known))]
     Unknown {
         name: ResourceName,
         role: Role,
         known: Vec<ResourceName>,
     },
-    #[error("`{name}` is a {actual} resource, not a {expected} one{}", list(" the {expected} resources are", .fits))]
+    #[error("`{name}` is a {actual} resource, not a {expected} one{}", role_list(*.expected, .fits))]
     WrongRole {
         name: ResourceName,
         expected: Role,
@@ -199,6 +199,10 @@ pub enum TypeError {
         feedback_ty: SignalType,
         fits: Vec<ResourceName>,
     },
+}
+
+fn role_list(role: Role, names: &[ResourceName]) -> String {
+    list(&format!(" the {role} resources are"), names)
 }
 
 fn list(prefix: &str, names: &[ResourceName]) -> String {

@@ -92,21 +92,13 @@ mod tests {
     use super::*;
     use crate::math::{Translation3, UnitQuaternion};
 
-    /// Two cameras 12 cm apart looking along +x, as on a stereo head.
+    /// Two cameras 12 cm apart at 1.2 m height, looking along +x turned by `yaw`, tilted down 0.1.
     fn rig(yaw: f64) -> [Isometry3<f64>; 2] {
         let rot = UnitQuaternion::from_euler_angles(0.0, 0.1, yaw);
-        [0.06, -0.06]
-            .map(|y| {
-                Isometry3::from_parts(Translation3::new(0.0, y, 1.2), rot)
-                    * Isometry3::translation(0.0, 0.0, 0.0)
-            })
-            .map(|iso| {
-                let offset = rot * Vector3::new(0.0, iso.translation.y, 0.0);
-                Isometry3::from_parts(
-                    Translation3::from(Vector3::new(0.0, 0.0, 1.2) + offset),
-                    rot,
-                )
-            })
+        [0.06, -0.06].map(|y| {
+            let centre = Vector3::new(0.0, 0.0, 1.2) + rot * Vector3::new(0.0, y, 0.0);
+            Isometry3::from_parts(Translation3::from(centre), rot)
+        })
     }
 
     fn seen(cam: &Isometry3<f64>, p: &Point3<f64>) -> (f64, f64) {
@@ -114,6 +106,8 @@ mod tests {
     }
 
     proptest! {
+        #![proptest_config(crate::test_config(256))]
+
         #[test]
         fn exact_headings_give_the_point(x in 0.4f64..2.0, y in -0.5f64..0.5, z in 0.5f64..1.5, yaw in -0.3f64..0.3) {
             let cams = rig(yaw);

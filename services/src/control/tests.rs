@@ -1,5 +1,4 @@
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
 
 use super::*;
 use crate::kinematics::RobotModel;
@@ -8,14 +7,6 @@ use crate::plant::ChainPlant;
 use crate::potential::PotentialKind;
 use crate::resource::ControllerSpec;
 use crate::signal::Signal;
-
-fn config(cases: u32) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(0xCB),
-        ..Config::default()
-    }
-}
 
 fn name(s: &str) -> ResourceName {
     ResourceName::new(s).unwrap()
@@ -97,7 +88,7 @@ fn seen_by(task: &Task, n: usize, projection: Projection, dtau: &DVector<f64>) -
 }
 
 proptest! {
-    #![proptest_config(config(256))]
+    #![proptest_config(crate::test_config(256))]
 
     /// (a) Inferior objectives do not change any superior's first-order motion, n levels deep, in
     /// both projections: adding the inferiors below level k leaves what level k sees unchanged.
@@ -267,7 +258,7 @@ fn run(plant: &mut ChainPlant, law: ControlLaw, max: usize) -> (BoundLaw, Vec<St
 }
 
 proptest! {
-    #![proptest_config(config(24))]
+    #![proptest_config(crate::test_config(24))]
 
     /// (c) A 7-DOF reach converges to within 1 mm from random starts, and joint centring
     /// subject-to it (strict projection) leaves the arm better centred than the reach alone.
@@ -335,14 +326,15 @@ fn bad_laws_and_bad_plant_data_are_refused() {
     assert!(Damping::new(0.1, 0.05).is_err());
     let json = r#"{"controllers":[],"settings":{"damping":{"threshold":0.1,"max":0.01}}}"#;
     assert!(serde_json::from_str::<ControlLaw>(json).is_err());
-    // A lost reference makes the controller absent and holds the effector.
-    let mut lost = plant.clone();
-    lost.set_reference(
-        "goal/position",
-        Signal::new(crate::signal::SignalType::Force, vec![0.0; 3]).unwrap(),
-    )
-    .unwrap();
-    let err = bound.step(&lost, 0.01).unwrap_err();
+    // A plant that gives a reference of the wrong type is an error, not a guess.
+    let mut mistyped = plant.clone();
+    mistyped
+        .set_reference(
+            "goal/position",
+            Signal::new(crate::signal::SignalType::Force, vec![0.0; 3]).unwrap(),
+        )
+        .unwrap();
+    let err = bound.step(&mistyped, 0.01).unwrap_err();
     assert!(
         err.to_string()
             .contains("the plant gave a force signal for a position reference"),

@@ -400,17 +400,17 @@ impl Chain {
             ManipulabilityRows::Full => 6,
         };
         let n = self.dof();
+        // With more rows than joints J J^T is singular: w is 0 and so is its gradient.
+        if m > n {
+            return Ok((0.0, DVector::zeros(n)));
+        }
         let j = DMatrix::from_fn(m, n, |r, c| k.jacobian[(r, c)]);
-        let r = m.min(n);
+        let r = m;
         let svd = j.svd(true, true);
         let (Some(u), Some(vt)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
             unreachable!("SVD was asked for U and V^T")
         };
         let sigma = &svd.singular_values;
-        // With more rows than joints J J^T is singular: w is 0 and so is its gradient.
-        if m > n {
-            return Ok((0.0, DVector::zeros(n)));
-        }
         let w: f64 = sigma.iter().take(r).product();
         let derivs = self.jacobian_derivatives(&k);
         let grad = DVector::from_iterator(

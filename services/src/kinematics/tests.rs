@@ -67,7 +67,7 @@ fn q_strategy(chain: &Chain) -> impl Strategy<Value = Vec<f64>> + use<> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(crate::test_config(64))]
 
     #[test]
     fn panda_matches_the_k_crate(q in q_strategy(&panda())) {

@@ -119,7 +119,7 @@ impl RobotModel {
 
     /// The chain from the root to `tip`.
     pub fn chain(&self, tip: &str) -> Result<Chain, KinematicsError> {
-        self.chain_between(&self.root.clone(), tip)
+        self.chain_between(&self.root, tip)
     }
 
     /// The chain from `base` to `tip`; `base` must be an ancestor of `tip` (or `tip` itself).
