@@ -1,0 +1,13 @@
+//! The middleware layer: CCR-style concurrency on Tokio — and, as it grows, DSS-style services over
+//! Zenoh. It knows nothing of the control basis.
+//!
+//! # Layout
+//! - [`ccr`]: ports, arbiters (receive, choice, join, multiple-item receive), interleaves, and
+//!   dispatcher queues with overload policies.
+//!
+//! # Entry points
+//! Make a [`ccr::DispatcherQueue`] with a [`ccr::Policy`], create [`ccr::Port`]s, and attach
+//! handlers with the functions of [`ccr`] ([`ccr::receive`], [`ccr::choice`], [`ccr::join`],
+//! [`ccr::receive_n`]) or an [`ccr::Interleave`].
+
+pub mod ccr;
