@@ -55,7 +55,7 @@ fn bench_step(c: &mut Criterion) {
     plant
         .set_reference(
             "goal/orientation",
-            Signal::orientation(&target.orientation()),
+            Signal::orientation(&target.orientation()).expect("finite"),
         )
         .expect("reference");
     let mut law = ControlLaw::prioritized([

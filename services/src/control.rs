@@ -29,10 +29,11 @@
 //! Controllers on disjoint effectors act on disjoint columns of the motor space, so the projection
 //! leaves them independent: they run concurrently.
 //!
-//! After composition the step is scaled down uniformly to respect `max_step` (which keeps the
-//! direction, and so the priorities). A joint the step would drive past a limit is locked at the
-//! limit and removed from every task, and the step is composed again without it (see
-//! `BoundLaw::step`), so the law does not stall against a limit while other joints could move.
+//! After composition the step is bounded by `max_step` per motor variable, by priority (keeping
+//! the priorities: each controller's contribution is scaled to fit what its superiors left, so an
+//! inferior never slows a superior). A joint the step would drive past a limit is locked — it
+//! does not move this cycle — and removed from every task, and the step is composed again without
+//! it, so the law does not stall against a limit while other joints could move.
 
 use serde::{Deserialize, Serialize};
 
@@ -140,6 +141,9 @@ impl Default for Damping {
 /// `J# g` by damped least squares (see [`Damping`]). Never NaN for finite input.
 pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DVector<f64> {
     let (m, n) = j.shape();
+    if m == 0 || n == 0 {
+        return DVector::zeros(n);
+    }
     let wide = m <= n;
     let gram = if wide {
         j * j.transpose()
@@ -236,8 +240,10 @@ impl RowBasis {
 pub enum TaskJacobian {
     /// `d(sigma)/d(tau)` is the identity on the columns `offset .. offset + gradient.len()`.
     Identity { offset: usize },
-    /// A full-width matrix (zero outside the task's effector).
-    Matrix(DMatrix<f64>),
+    /// `d(sigma)/d(tau)` is `block` on the columns `offset .. offset + block.ncols()` and zero
+    /// elsewhere. The pseudoinverse is taken of the block alone, so its damping does not depend
+    /// on which other effectors share the law.
+    Block { offset: usize, block: DMatrix<f64> },
 }
 
 /// One controller's contribution to a composite step, in motor space of dimension `n`.
@@ -252,32 +258,39 @@ pub struct Task {
 impl Task {
     /// `-gain * J# grad`, full width.
     pub fn step(&self, n: usize, damping: &Damping) -> DVector<f64> {
+        let mut out = DVector::zeros(n);
         match &self.jacobian {
             TaskJacobian::Identity { offset } => {
                 let l2 = damping.lambda_squared(1.0);
-                let mut out = DVector::zeros(n);
                 out.rows_mut(*offset, self.gradient.len()).axpy(
                     -self.gain / (1.0 + l2),
                     &self.gradient,
                     0.0,
                 );
-                out
             }
-            TaskJacobian::Matrix(j) => damped_solve(j, &self.gradient, damping) * -self.gain,
+            TaskJacobian::Block { offset, block } => {
+                let x = damped_solve(block, &self.gradient, damping);
+                out.rows_mut(*offset, block.ncols())
+                    .axpy(-self.gain, &x, 0.0);
+            }
         }
+        out
     }
 
     /// `d(phi)/d(tau) = grad^T J`, as a column.
     pub fn gradient_row(&self, n: usize) -> DVector<f64> {
+        let mut out = DVector::zeros(n);
         match &self.jacobian {
             TaskJacobian::Identity { offset } => {
-                let mut out = DVector::zeros(n);
                 out.rows_mut(*offset, self.gradient.len())
                     .copy_from(&self.gradient);
-                out
             }
-            TaskJacobian::Matrix(j) => j.tr_mul(&self.gradient),
+            TaskJacobian::Block { offset, block } => {
+                out.rows_mut(*offset, block.ncols())
+                    .copy_from(&block.tr_mul(&self.gradient));
+            }
         }
+        out
     }
 
     /// The task's first-order motion `J dtau` (what the non-interference property is about).
@@ -286,24 +299,24 @@ impl Task {
             TaskJacobian::Identity { offset } => {
                 dtau.rows(*offset, self.gradient.len()).into_owned()
             }
-            TaskJacobian::Matrix(j) => j * dtau,
+            TaskJacobian::Block { offset, block } => block * dtau.rows(*offset, block.ncols()),
         }
     }
 
     /// Removes the locked motor variables from the task (their columns become zero).
-    fn lock(&mut self, locked: &[Option<f64>]) {
+    fn lock(&mut self, locked: &[bool]) {
         match &mut self.jacobian {
             TaskJacobian::Identity { offset } => {
                 for (k, g) in self.gradient.iter_mut().enumerate() {
-                    if locked[*offset + k].is_some() {
+                    if locked[*offset + k] {
                         *g = 0.0;
                     }
                 }
             }
-            TaskJacobian::Matrix(j) => {
-                for (c, l) in locked.iter().enumerate() {
-                    if l.is_some() {
-                        j.column_mut(c).fill(0.0);
+            TaskJacobian::Block { offset, block } => {
+                for c in 0..block.ncols() {
+                    if locked[*offset + c] {
+                        block.column_mut(c).fill(0.0);
                     }
                 }
             }
@@ -320,42 +333,68 @@ impl Task {
                     basis.add(e);
                 }
             }
-            (Projection::Task, TaskJacobian::Matrix(j)) => {
-                for r in 0..j.nrows() {
-                    basis.add(j.row(r).transpose());
+            (Projection::Task, TaskJacobian::Block { offset, block }) => {
+                for r in 0..block.nrows() {
+                    let mut row = DVector::zeros(n);
+                    row.rows_mut(*offset, block.ncols())
+                        .tr_copy_from(&block.row(r));
+                    basis.add(row);
                 }
             }
         }
     }
 }
 
-/// Composes tasks by priority (index 0 is the most superior) into one motor step of dimension `n`,
-/// before step bounds and joint limits.
+/// Each task's contribution `N_{<k} dtau_k` (index 0 is the most superior), in motor space of
+/// dimension `n`.
+pub fn contributions(
+    tasks: &[Task],
+    n: usize,
+    projection: Projection,
+    damping: &Damping,
+) -> Vec<DVector<f64>> {
+    let mut basis = RowBasis::new(n);
+    let mut out = Vec::with_capacity(tasks.len());
+    for (k, task) in tasks.iter().enumerate() {
+        let mut step = task.step(n, damping);
+        basis.project_out(&mut step);
+        out.push(step);
+        if k + 1 < tasks.len() {
+            task.constrain(n, projection, &mut basis);
+        }
+    }
+    out
+}
+
+/// Composes tasks by priority into one motor step, before step bounds and joint limits.
 pub fn compose(
     tasks: &[Task],
     n: usize,
     projection: Projection,
     damping: &Damping,
 ) -> DVector<f64> {
-    let mut basis = RowBasis::new(n);
-    let mut dtau = DVector::zeros(n);
-    for (k, task) in tasks.iter().enumerate() {
-        let mut step = task.step(n, damping);
-        basis.project_out(&mut step);
-        dtau += step;
-        if k + 1 < tasks.len() {
-            task.constrain(n, projection, &mut basis);
-        }
-    }
-    dtau
+    contributions(tasks, n, projection, damping)
+        .into_iter()
+        .fold(DVector::zeros(n), |acc, c| acc + c)
 }
 
-/// Scales `dtau` so that no component exceeds `max_step` in magnitude.
-pub fn bound_step(dtau: &mut DVector<f64>, max_step: f64) {
-    let largest = dtau.amax();
-    if largest > max_step {
-        *dtau *= max_step / largest;
+/// Sums contributions in priority order so that no component exceeds `max_step`, by priority:
+/// each contribution is scaled by the largest `alpha` in `[0, 1]` that fits in what its superiors
+/// left. A superior is never slowed down to make room for an inferior.
+pub fn bounded_sum(contributions: &[DVector<f64>], n: usize, max_step: f64) -> DVector<f64> {
+    let mut sum = DVector::zeros(n);
+    for c in contributions {
+        let mut alpha: f64 = 1.0;
+        for (s, d) in sum.iter().zip(c.iter()) {
+            if *d > 0.0 {
+                alpha = alpha.min((max_step - s) / d);
+            } else if *d < 0.0 {
+                alpha = alpha.min((-max_step - s) / d);
+            }
+        }
+        sum.axpy(alpha.max(0.0), c, 1.0);
     }
+    sum
 }
 
 /// Settings shared by the controllers of a law.
@@ -470,6 +509,8 @@ pub enum StepError {
     Plant { name: ResourceName, reason: String },
     #[error("the step period must be a finite number above zero, got {0}")]
     Period(f64),
+    #[error("the step is not finite (a signal or Jacobian too large to compute with)")]
+    NotFinite,
 }
 
 /// One controller's outcome in a step.
@@ -686,10 +727,10 @@ impl BoundLaw {
                 if j.iter().any(|v| !v.is_finite()) {
                     return Err(bad(&spec.feedback, "its Jacobian is not finite".into()));
                 }
-                let mut full = DMatrix::zeros(m, self.dim);
-                full.view_mut((0, motor.offset), (m, motor.dim))
-                    .copy_from(&j);
-                TaskJacobian::Matrix(full)
+                TaskJacobian::Block {
+                    offset: motor.offset,
+                    block: j,
+                }
             }
         };
         let gain = self.law.controllers[i]
@@ -706,30 +747,25 @@ impl BoundLaw {
         )))
     }
 
-    /// Composes the tasks, bounds the step, and handles joint limits by locking: a joint the step
-    /// would drive past a limit moves to the limit and drops out of every task, and the rest is
+    /// Composes the tasks, bounds the step by priority, and handles joint limits by locking: a
+    /// joint the step would drive past a limit stops and drops out of every task, and the rest is
     /// composed again, so the other joints take over its share instead of the law stalling against
     /// the limit. At most one pass per motor variable.
     fn limited_step(&self, tasks: &[Task], states: &[Option<EffectorState<'_>>]) -> DVector<f64> {
         let settings = &self.law.settings;
-        let mut locked = vec![None::<f64>; self.dim];
+        let mut locked = vec![false; self.dim];
         let mut tasks = tasks.to_vec();
         loop {
-            let mut dtau = compose(&tasks, self.dim, self.law.projection, &settings.damping);
-            for (i, m) in locked.iter().enumerate() {
-                if let Some(m) = m {
-                    dtau[i] = *m;
-                }
-            }
-            bound_step(&mut dtau, settings.max_step);
+            let parts = contributions(&tasks, self.dim, self.law.projection, &settings.damping);
+            let dtau = bounded_sum(&parts, self.dim, settings.max_step);
             let mut newly = false;
             for (motor, state) in self.motors.iter().zip(states) {
                 let Some(state) = state else { continue };
                 for (k, (q, r)) in state.position.iter().zip(state.ranges).enumerate() {
                     let i = motor.offset + k;
                     let target = q + dtau[i];
-                    if locked[i].is_none() && r.clamp(target) != target {
-                        locked[i] = Some(r.clamp(target) - q);
+                    if !locked[i] && dtau[i] != 0.0 && r.clamp(target) != target {
+                        locked[i] = true;
                         newly = true;
                     }
                 }
@@ -769,6 +805,10 @@ impl BoundLaw {
             states.push(state);
         }
         let dtau = self.limited_step(&tasks, &states);
+        if dtau.iter().any(|v| !v.is_finite()) {
+            return Err(StepError::NotFinite);
+        }
+        let max_step = settings.max_step;
         let commands = self
             .motors
             .iter()
@@ -780,7 +820,7 @@ impl BoundLaw {
                     .iter()
                     .zip(state.ranges)
                     .zip(dtau.rows(motor.offset, motor.dim).iter())
-                    .map(|((q, r), d)| r.clamp(q + d))
+                    .map(|((q, r), d)| r.clamp(q + d).clamp(q - max_step, q + max_step))
                     .collect();
                 Some(EffectorCommand {
                     effector: motor.name.clone(),

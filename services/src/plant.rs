@@ -29,6 +29,8 @@ pub enum PlantError {
     Kinematics(#[from] KinematicsError),
     #[error("`{0}` is one of the chain's own resources and cannot be a reference")]
     Taken(ResourceName),
+    #[error("the chain to `{0}` has no moving joint")]
+    NoJoints(String),
 }
 
 /// One chain in kinematic simulation (see the module documentation).
@@ -50,6 +52,9 @@ pub struct ChainPlant {
 impl ChainPlant {
     /// The chain under the name `name`, starting at `q` (clamped to the joint ranges).
     pub fn new(chain: Chain, name: &str, q: &[f64]) -> Result<Self, PlantError> {
+        if chain.dof() == 0 {
+            return Err(PlantError::NoJoints(chain.tip().to_string()));
+        }
         chain.check(q)?;
         let ranges = chain.ranges();
         let q: Vec<f64> = q.iter().zip(&ranges).map(|(v, r)| r.clamp(*v)).collect();
@@ -161,7 +166,7 @@ fn own_signals(chain: &Chain, q: &[f64], kin: &Kinematics) -> [Signal; 3] {
     [
         Signal::new(config, q).expect("q was checked finite and of the chain's dof"),
         Signal::position(kin.position()).expect("finite joint values give a finite tip position"),
-        Signal::orientation(&rot),
+        Signal::orientation(&rot).expect("finite joint values give a finite orientation"),
     ]
 }
 

@@ -187,10 +187,10 @@ mod tests {
             use crate::math::{UnitQuaternion, Vector3};
             let qf = UnitQuaternion::from_scaled_axis(Vector3::from(a));
             let qr = UnitQuaternion::from_scaled_axis(Vector3::from(b));
-            let reference = Signal::orientation(&qr);
+            let reference = Signal::orientation(&qr).unwrap();
             let f = |v: &[f64]| {
                 let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2])) * qf;
-                hooke_between(&Signal::orientation(&q), &reference)
+                hooke_between(&Signal::orientation(&q).unwrap(), &reference)
             };
             let e = f(&[0.0; 3]);
             prop_assume!(e.gradient.norm() < 2.5);

@@ -151,6 +151,8 @@ impl fmt::Display for ControllerSpec {
 pub enum TypeError {
     #[error("a resource named `{0}` already exists")]
     Duplicate(ResourceName),
+    #[error("resource `{0}` has a type of dimension zero")]
+    Empty(ResourceName),
     #[error("no resource named `{name}`{}", role_list(*.role, .known))]
     Unknown {
         name: ResourceName,
@@ -245,6 +247,9 @@ impl ResourceSet {
     }
 
     pub fn add(&mut self, resource: Resource) -> Result<(), TypeError> {
+        if resource.ty.dim() == 0 {
+            return Err(TypeError::Empty(resource.name));
+        }
         if self.get(&resource.name).is_some() {
             return Err(TypeError::Duplicate(resource.name));
         }
@@ -323,7 +328,8 @@ impl ResourceSet {
         feedback: &Resource,
         effector: &Resource,
     ) -> Option<EffectorMap> {
-        if effector.ty == feedback.ty {
+        // Direct only where values and errors share a space (not for quaternion orientations).
+        if effector.ty == feedback.ty && feedback.ty.dim() == feedback.ty.error_dim() {
             Some(EffectorMap::Direct)
         } else if !potential.needs_direct_effector() && self.maps(&feedback.name, &effector.name) {
             Some(EffectorMap::Jacobian)

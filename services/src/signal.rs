@@ -168,11 +168,8 @@ impl Signal {
     }
 
     /// An orientation signal from a rotation.
-    pub fn orientation(q: &UnitQuaternion<f64>) -> Self {
-        Self {
-            ty: SignalType::Orientation,
-            values: vec![q.w, q.i, q.j, q.k],
-        }
+    pub fn orientation(q: &UnitQuaternion<f64>) -> Result<Self, SignalError> {
+        Self::new(SignalType::Orientation, vec![q.w, q.i, q.j, q.k])
     }
 
     /// A position signal from a vector (callers guarantee finiteness, e.g. forward kinematics of
@@ -264,7 +261,10 @@ mod tests {
         let qr = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
         let delta = Vector3::new(0.01, -0.02, 0.03);
         let qf = UnitQuaternion::from_scaled_axis(delta) * qr;
-        let e = SignalType::Orientation.error(&Signal::orientation(&qf), &Signal::orientation(&qr));
+        let e = SignalType::Orientation.error(
+            &Signal::orientation(&qf).unwrap(),
+            &Signal::orientation(&qr).unwrap(),
+        );
         assert!((Vector3::new(e[0], e[1], e[2]) - delta).norm() < 1e-12);
     }
 

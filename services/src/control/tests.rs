@@ -69,7 +69,10 @@ fn task_strategy(n: usize) -> impl Strategy<Value = Task> {
         )
             .prop_map(move |(j, g)| Task {
                 gradient: DVector::from_vec(g),
-                jacobian: TaskJacobian::Matrix(DMatrix::from_row_slice(m, n, &j)),
+                jacobian: TaskJacobian::Block {
+                    offset: 0,
+                    block: DMatrix::from_row_slice(m, n, &j),
+                },
                 gain,
             })
     })
@@ -112,7 +115,7 @@ proptest! {
         let mut plant = panda_plant(&q);
         let target = panda_plant(&goal);
         plant.set_reference("goal/position", Signal::position(target.kinematics().position()).unwrap()).unwrap();
-        plant.set_reference("goal/orientation", Signal::orientation(&target.kinematics().orientation())).unwrap();
+        plant.set_reference("goal/orientation", Signal::orientation(&target.kinematics().orientation()).unwrap()).unwrap();
         let mut law = ControlLaw::prioritized([reach("goal/position"), orient("goal/orientation"), centring()]);
         law.projection = Projection::Task;
         let bound = BoundLaw::bind(law, &plant.resources()).unwrap();
@@ -123,6 +126,18 @@ proptest! {
         let two = compose(&tasks[..2], 7, Projection::Task, &d);
         prop_assert!((tasks[0].motion(&all) - tasks[0].motion(&first)).norm() < 1e-9);
         prop_assert!((tasks[1].motion(&all) - tasks[1].motion(&two)).norm() < 1e-9);
+
+        // The same through a whole bounded step: the step bound never slows the superior down
+        // to make room for inferiors.
+        let resources = plant.resources();
+        let mut full = bound;
+        let mut alone = BoundLaw::bind(
+            ControlLaw { controllers: vec![reach("goal/position").into()], projection: Projection::Task, ..ControlLaw::default() },
+            &resources,
+        ).unwrap();
+        let moved = |step: &Step| DVector::from_iterator(7, step.commands[0].position.iter().zip(plant.q()).map(|(a, b)| a - b));
+        let (a, b) = (moved(&full.step(&plant, 0.01).unwrap()), moved(&alone.step(&plant, 0.01).unwrap()));
+        prop_assert!((tasks[0].motion(&a) - tasks[0].motion(&b)).norm() < 1e-9, "bounded superior motion changed");
     }
 
     /// (b) No NaN or inf, and `|J# g| <= |g| / threshold`, on rank-deficient Jacobians.
@@ -186,7 +201,10 @@ fn stretched_arm_and_zero_gradients_give_finite_bounded_steps() {
     // A Jacobian of zeros (a stimulus the effector cannot move) gives a zero step.
     let zero = Task {
         gradient: DVector::from_element(3, 1.0),
-        jacobian: TaskJacobian::Matrix(DMatrix::zeros(3, 7)),
+        jacobian: TaskJacobian::Block {
+            offset: 0,
+            block: DMatrix::zeros(3, 7),
+        },
         gain: 1.0,
     };
     assert_eq!(zero.step(7, &Damping::default()), DVector::zeros(7));
@@ -199,9 +217,10 @@ fn gradient_mode_is_equation_one() {
     let n = 5;
     let sup = Task {
         gradient: DVector::from_vec(vec![0.3, -0.2]),
-        jacobian: TaskJacobian::Matrix(DMatrix::from_fn(2, n, |r, c| {
-            ((r * 7 + c * 3) % 5) as f64 - 2.0
-        })),
+        jacobian: TaskJacobian::Block {
+            offset: 0,
+            block: DMatrix::from_fn(2, n, |r, c| ((r * 7 + c * 3) % 5) as f64 - 2.0),
+        },
         gain: 0.5,
     };
     let inf = Task {
@@ -244,6 +263,19 @@ fn run(plant: &mut ChainPlant, law: ControlLaw, max: usize) -> (BoundLaw, Vec<St
     let mut steps = Vec::new();
     for _ in 0..max {
         let step = bound.step(plant, 0.01).unwrap();
+        let max_step = bound.law().settings.max_step;
+        for ((cmd, q), j) in step.commands[0]
+            .position
+            .iter()
+            .zip(plant.q())
+            .zip(plant.chain().joints())
+        {
+            assert!(
+                (cmd - q).abs() <= max_step + 1e-12,
+                "a joint moved more than the step bound"
+            );
+            assert_eq!(j.range.clamp(*cmd), *cmd, "a command left the joint range");
+        }
         plant.apply(&step).unwrap();
         let done = step
             .controllers
@@ -414,4 +446,29 @@ fn laws_can_change_while_running() {
     }]);
     assert!(bound.rebind(bad, &resources).is_err());
     assert_eq!(bound.law().controllers.len(), 2);
+}
+
+/// Joint-limit locking: with the base joint at its limit, a reach that the base would make alone
+/// is taken over by the other joints, and the base stays within its range.
+#[test]
+fn joints_at_a_limit_are_locked_and_the_others_take_over() {
+    let upper = 2.8973;
+    let start = [upper, -0.3, 0.0, -2.0, 0.0, 1.8, 0.5];
+    let mut plant = panda_plant(&start);
+    let here = *plant.kinematics().position();
+    // Where turning the base 0.3 rad further (past its limit) would take the hand.
+    let goal = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3) * here;
+    plant
+        .set_reference("goal/position", Signal::position(&goal).unwrap())
+        .unwrap();
+    let law = ControlLaw::prioritized([reach("goal/position"), centring()]);
+    let (_, steps) = run(&mut plant, law, 2000);
+    assert!(plant.q()[0] <= upper);
+    let error = (plant.kinematics().position() - goal).norm();
+    let initial = (here - goal).norm();
+    assert!(
+        error < 0.2 * initial,
+        "the other joints did not take over: {error} of {initial} left after {} steps",
+        steps.len()
+    );
 }

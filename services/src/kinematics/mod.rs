@@ -45,17 +45,35 @@ pub enum KinematicsError {
 
 /// The range a joint may move in.
 ///
-/// **Invariant**: `lower <= upper`; either bound may be infinite (continuous joints).
+/// **Invariant**: `lower <= upper`, `lower < inf` and `upper > -inf`; either bound may be
+/// infinite (continuous joints). Deserializing checks it too.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "RangeFields")]
 pub struct JointRange {
     lower: f64,
     upper: f64,
 }
 
+#[derive(Deserialize)]
+struct RangeFields {
+    lower: f64,
+    upper: f64,
+}
+
+impl TryFrom<RangeFields> for JointRange {
+    type Error = String;
+    fn try_from(f: RangeFields) -> Result<Self, String> {
+        JointRange::new(f.lower, f.upper)
+            .ok_or_else(|| format!("[{}, {}] is not a joint range", f.lower, f.upper))
+    }
+}
+
 impl JointRange {
-    /// A range; `None` when `lower > upper` or either bound is NaN.
+    /// A range; `None` when `lower > upper`, either bound is NaN, or the range is empty at
+    /// infinity.
     pub fn new(lower: f64, upper: f64) -> Option<Self> {
-        (lower <= upper).then_some(Self { lower, upper })
+        (lower <= upper && lower < f64::INFINITY && upper > f64::NEG_INFINITY)
+            .then_some(Self { lower, upper })
     }
 
     /// No bounds at all.

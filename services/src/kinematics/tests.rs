@@ -113,7 +113,11 @@ proptest! {
         let chain = panda();
         for rows in [ManipulabilityRows::Position, ManipulabilityRows::Full] {
             let (w, grad) = chain.manipulability(&q, rows).unwrap();
-            prop_assert!(w >= 0.0);
+            let m = if rows == ManipulabilityRows::Position { 3 } else { 6 };
+            let j = chain.jacobian(&q).unwrap();
+            let j = DMatrix::from_fn(m, 7, |r, c| j[(r, c)]);
+            let det = (&j * j.transpose()).determinant().max(0.0);
+            prop_assert!((w - det.sqrt()).abs() < 1e-9 * (1.0 + w), "w = {w}, sqrt(det) = {}", det.sqrt());
             let h = 1e-6;
             for i in 0..chain.dof() {
                 let mut qp = q.clone();

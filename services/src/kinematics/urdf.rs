@@ -61,6 +61,9 @@ impl RobotModel {
                 ));
             }
         }
+        if links.is_empty() {
+            return invalid("the robot has no links".into());
+        }
         let roots: Vec<&String> = links.iter().filter(|l| !parent.contains_key(*l)).collect();
         let root = match roots.as_slice() {
             [root] => (*root).clone(),
