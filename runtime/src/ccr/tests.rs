@@ -198,19 +198,23 @@ async fn hold(q: &DispatcherQueue, gate: &Port<()>) {
     .await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn discard_policy_drops_the_oldest_waiting_task() {
-    let q = queue(Policy::Discard { depth: n(2) }, 1);
-    let (gate, out) = (Port::new(), Port::new());
-    hold(&q, &gate).await;
-    // Wait until the worker has started the holding task, so the queue is empty.
+/// Waits until the worker has started the holding task, so no task waits in the queue.
+async fn hold_started(q: &DispatcherQueue) {
     timeout(LIMIT, async {
         while q.waiting() > 0 {
             tokio::task::yield_now().await
         }
     })
     .await
-    .unwrap();
+    .expect("the worker starts the holding task");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn discard_policy_drops_the_oldest_waiting_task() {
+    let q = queue(Policy::Discard { depth: n(2) }, 1);
+    let (gate, out) = (Port::new(), Port::new());
+    hold(&q, &gate).await;
+    hold_started(&q).await;
     let mut outcomes = Vec::new();
     for i in 0..4 {
         let o = out.clone();
@@ -243,13 +247,7 @@ async fn throttle_policy_makes_the_poster_wait() {
     let q = queue(Policy::Throttle { depth: n(1) }, 1);
     let gate = Port::new();
     hold(&q, &gate).await;
-    timeout(LIMIT, async {
-        while q.waiting() > 0 {
-            tokio::task::yield_now().await
-        }
-    })
-    .await
-    .unwrap();
+    hold_started(&q).await;
     q.enqueue(async { Ok(()) }).await; // fills the one waiting place
     let q2 = q.clone();
     let mut blocked = tokio::spawn(async move { q2.enqueue(async { Ok(()) }).await });

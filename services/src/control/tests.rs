@@ -44,6 +44,14 @@ fn centring() -> ControllerSpec {
     }
 }
 
+/// The Panda at a comfortable posture with a position reference `goal/position`.
+fn arm_with_goal(goal: [f64; 3]) -> ChainPlant {
+    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
+    let goal = Signal::position(&Vector3::from(goal)).unwrap();
+    plant.set_reference("goal/position", goal).unwrap();
+    plant
+}
+
 /// Joint values in the middle 80% of the Panda's ranges.
 fn panda_q() -> impl Strategy<Value = Vec<f64>> {
     let chain = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
@@ -316,13 +324,7 @@ proptest! {
 
 #[test]
 fn bad_laws_and_bad_plant_data_are_refused() {
-    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
-    plant
-        .set_reference(
-            "goal/position",
-            Signal::position(&Vector3::new(0.4, 0.0, 0.5)).unwrap(),
-        )
-        .unwrap();
+    let plant = arm_with_goal([0.4, 0.0, 0.5]);
     let resources = plant.resources();
     assert_eq!(
         BoundLaw::bind(ControlLaw::default(), &resources).unwrap_err(),
@@ -395,13 +397,7 @@ impl Plant for Blind<'_> {
 
 #[test]
 fn a_lost_sensor_reads_absent_and_the_effector_holds() {
-    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
-    plant
-        .set_reference(
-            "goal/position",
-            Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap(),
-        )
-        .unwrap();
+    let plant = arm_with_goal([0.4, 0.1, 0.5]);
     let law = ControlLaw::prioritized([reach("goal/position")]);
     let mut bound = BoundLaw::bind(law, &plant.resources()).unwrap();
     let step = bound.step(&Blind(&plant), 0.01).unwrap();
@@ -415,13 +411,7 @@ fn a_lost_sensor_reads_absent_and_the_effector_holds() {
 /// A law is a plain value: edit it between steps; controllers that stay keep their history.
 #[test]
 fn laws_can_change_while_running() {
-    let mut plant = panda_plant(&[0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]);
-    plant
-        .set_reference(
-            "goal/position",
-            Signal::position(&Vector3::new(0.4, 0.1, 0.5)).unwrap(),
-        )
-        .unwrap();
+    let mut plant = arm_with_goal([0.4, 0.1, 0.5]);
     let resources = plant.resources();
     let law = ControlLaw::prioritized([reach("goal/position")]);
     let json = serde_json::to_string(&law).unwrap();
