@@ -2,6 +2,9 @@
 //! Zenoh. It knows nothing of the control basis.
 //!
 //! # Layout
+//! - [`wire`]: key expressions and the versioned JSON envelope (the one home of the wire format).
+//! - [`node`]: a Zenoh session on a runtime of its own, DSS-style services hosted through CCR
+//!   interleaves, calls (with an in-process fast path), subscriptions and the directory.
 //! - [`ccr`]: ports, arbiters (receive, choice, join, multiple-item receive), interleaves, and
 //!   dispatcher queues with overload policies.
 //!
@@ -11,3 +14,5 @@
 //! [`ccr::receive_n`]) or an [`ccr::Interleave`].
 
 pub mod ccr;
+pub mod node;
+pub mod wire;

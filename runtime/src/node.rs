@@ -1,0 +1,738 @@
+//! A node: one Zenoh session on a multi-thread Tokio runtime owned here, the services it hosts,
+//! and the client side (calls, subscriptions, directory lookups).
+//!
+//! Zenoh panics on a current-thread runtime, and actix's arbiters are current-thread, so the
+//! session never runs on the caller's runtime: every async method spawns its work on the node's
+//! own runtime and awaits the join handle, which works from any executor.
+//!
+//! Requests to a service are taken through a CCR [`Interleave`]: Get, Lookup and Subscribe run
+//! concurrently, Replace and Update exclusively, Drop as teardown. A payload that does not decode
+//! gets a structured error reply, is counted, and the service goes on serving. Calls to a service
+//! of the same node take a fast path: no bytes, no Zenoh.
+
+use std::collections::BTreeMap;
+use std::num::NonZeroUsize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError, RwLock};
+use std::time::Duration;
+
+use serde_json::Value;
+use tokio::runtime::Runtime;
+use tokio::task::JoinHandle;
+
+use crate::ccr::{DispatcherQueue, Interleave, Policy, Port};
+use crate::wire::{
+    self, Contract, ErrorBody, ErrorCode, Notification, Operation, Reply, Request, Segment,
+    ServiceInfo, Status, Uri,
+};
+
+/// How the node joins a Zenoh network.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Mode {
+    /// An embedded peer: a single machine needs no router.
+    #[default]
+    Peer,
+    /// A client of the routers in `connect`.
+    Client,
+}
+
+/// Everything needed to start a node.
+#[derive(Clone, Debug)]
+pub struct NodeConfig {
+    pub name: String,
+    pub mode: Mode,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` or `unixsock-stream//tmp/cb.sock`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Multicast scouting finds peers on the LAN; off unless asked for.
+    pub multicast_scouting: bool,
+    /// A Zenoh JSON5 configuration file (TLS, access control, …) applied first; the fields above
+    /// override it where set.
+    pub zenoh_config: Option<PathBuf>,
+    /// How long a call waits for a reply.
+    pub timeout: Duration,
+}
+
+impl NodeConfig {
+    /// A peer named `name` that listens on `listen` and connects to `connect`, scouting off.
+    pub fn new(name: &str, listen: &[&str], connect: &[&str]) -> Self {
+        Self {
+            name: name.to_string(),
+            mode: Mode::Peer,
+            listen: listen.iter().map(|s| s.to_string()).collect(),
+            connect: connect.iter().map(|s| s.to_string()).collect(),
+            multicast_scouting: false,
+            zenoh_config: None,
+            timeout: Duration::from_secs(5),
+        }
+    }
+
+    fn zenoh(&self) -> Result<zenoh::Config, NodeError> {
+        let bad = |e: zenoh::Error| NodeError::Config(e.to_string());
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?,
+            None => zenoh::Config::default(),
+        };
+        let mode = match self.mode {
+            Mode::Peer => "\"peer\"",
+            Mode::Client => "\"client\"",
+        };
+        config.insert_json5("mode", mode).map_err(bad)?;
+        let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
+        if !self.listen.is_empty() {
+            config
+                .insert_json5("listen/endpoints", &list(&self.listen))
+                .map_err(bad)?;
+        }
+        if !self.connect.is_empty() {
+            config
+                .insert_json5("connect/endpoints", &list(&self.connect))
+                .map_err(bad)?;
+        }
+        config
+            .insert_json5(
+                "scouting/multicast/enabled",
+                &self.multicast_scouting.to_string(),
+            )
+            .map_err(bad)?;
+        Ok(config)
+    }
+}
+
+/// Why a node, a service or a call failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum NodeError {
+    #[error("bad zenoh configuration: {0}")]
+    Config(String),
+    #[error("cannot start the node's runtime: {0}")]
+    Runtime(String),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error(transparent)]
+    Wire(#[from] wire::WireError),
+    #[error("`{0}` is already served by this node")]
+    Taken(Uri),
+    #[error("{uri}: {} ({:?})", .error.message, .error.code)]
+    Remote { uri: Uri, error: ErrorBody },
+    #[error("no service answered at `{0}`")]
+    NotFound(Uri),
+    #[error("the node is shutting down")]
+    Closed,
+}
+
+fn zerr(e: impl std::fmt::Display) -> NodeError {
+    NodeError::Zenoh(e.to_string())
+}
+
+/// A service's behaviour: its state as JSON and what it accepts. Only `get` and `replace` are
+/// required; `update` defaults to a JSON merge patch (RFC 7386) of the state through `replace`,
+/// so a refused patch leaves the state as it was.
+pub trait Service: Send + Sync + 'static {
+    fn contract(&self) -> Contract;
+    /// The type the service serves, for directory filters (for a sensor, its signal type).
+    fn type_name(&self) -> String;
+    fn get(&self) -> Value;
+    /// Replaces the state; an `Err` refuses it and keeps the old state.
+    fn replace(&mut self, state: Value) -> Result<(), String>;
+    fn update(&mut self, patch: Value) -> Result<(), String> {
+        let mut state = self.get();
+        merge_patch(&mut state, patch);
+        self.replace(state)
+    }
+    /// Called once when the service is dropped.
+    fn on_drop(&mut self) {}
+}
+
+/// RFC 7386: objects merge key by key, `null` deletes, anything else replaces.
+pub fn merge_patch(target: &mut Value, patch: Value) {
+    match patch {
+        Value::Object(p) => {
+            if !target.is_object() {
+                *target = Value::Object(Default::default());
+            }
+            let t = target.as_object_mut().expect("made an object above");
+            for (k, v) in p {
+                if v.is_null() {
+                    t.remove(&k);
+                } else {
+                    merge_patch(t.entry(k).or_insert(Value::Null), v);
+                }
+            }
+        }
+        other => *target = other,
+    }
+}
+
+/// A change applied to a service's state under its write lock.
+type Change<'a> = dyn Fn(&mut Box<dyn Service>) -> Result<(), String> + 'a;
+
+/// Checks a JSON state before it replaces the current one.
+type Validate = dyn Fn(&Value) -> Result<(), String> + Send + Sync;
+
+/// A service as hosted: the behaviour behind a lock, its notification sequence, its counters.
+struct Hosted {
+    uri: Uri,
+    service: RwLock<Box<dyn Service>>,
+    seq: AtomicU64,
+    dropped: AtomicBool,
+    bad_requests: AtomicU64,
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Hosted {
+    fn info(&self) -> ServiceInfo {
+        let s = self.service.read().unwrap_or_else(PoisonError::into_inner);
+        ServiceInfo {
+            uri: self.uri.clone(),
+            contract: s.contract(),
+            ty: s.type_name(),
+            status: if self.dropped.load(Ordering::SeqCst) {
+                Status::Dropped
+            } else {
+                Status::Running
+            },
+        }
+    }
+
+    /// Handles one operation; returns the reply and, after a change, the notification to publish.
+    fn handle(&self, op: Operation) -> (Reply, Option<Notification>) {
+        if self.dropped.load(Ordering::SeqCst) {
+            return (
+                Reply::error(ErrorCode::Dropped, format!("{} was dropped", self.uri)),
+                None,
+            );
+        }
+        let write = |f: &Change| {
+            let mut s = self.service.write().unwrap_or_else(PoisonError::into_inner);
+            match f(&mut s) {
+                Ok(()) => {
+                    let state = s.get();
+                    let seq = self.seq.fetch_add(1, Ordering::SeqCst) + 1;
+                    (
+                        Reply::ok(state.clone()),
+                        Some(Notification {
+                            v: wire::VERSION,
+                            seq,
+                            state,
+                        }),
+                    )
+                }
+                Err(e) => (Reply::error(ErrorCode::InvalidState, e), None),
+            }
+        };
+        match op {
+            Operation::Get => (
+                Reply::ok(
+                    self.service
+                        .read()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .get(),
+                ),
+                None,
+            ),
+            Operation::Replace { state } => write(&|s| s.replace(state.clone())),
+            Operation::Update { patch } => write(&|s| s.update(patch.clone())),
+            Operation::Subscribe => (Reply::ok(Value::from(self.uri.state_key())), None),
+            Operation::Lookup => (
+                Reply::ok(serde_json::to_value(self.info()).expect("info serializes")),
+                None,
+            ),
+            Operation::Drop => {
+                self.service
+                    .write()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .on_drop();
+                self.dropped.store(true, Ordering::SeqCst);
+                (Reply::ok(Value::Null), None)
+            }
+        }
+    }
+
+    async fn publish(&self, n: Option<Notification>) {
+        if let Some(n) = n
+            && let Err(e) = self.publisher.put(wire::encode(&n)).await
+        {
+            tracing::warn!(uri = %self.uri, "cannot publish a state change: {e}");
+        }
+    }
+}
+
+/// A request on its way through a service's interleave.
+struct Pending {
+    op: Operation,
+    query: zenoh::query::Query,
+}
+
+type Local = Arc<Mutex<BTreeMap<Uri, Arc<Hosted>>>>;
+
+/// A running node. Dropping it closes its session and stops its runtime.
+pub struct Node {
+    name: Segment,
+    timeout: Duration,
+    session: zenoh::Session,
+    local: Local,
+    queue: DispatcherQueue,
+    tasks: Vec<JoinHandle<()>>,
+    runtime: Option<Runtime>,
+}
+
+impl std::fmt::Debug for Node {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Node").field("name", &self.name).finish()
+    }
+}
+
+/// A hosted service; dropping it withdraws the service (its token, queryable and publisher).
+pub struct ServiceHandle {
+    uri: Uri,
+    hosted: Arc<Hosted>,
+    local: Local,
+    _interleave: Interleave,
+    _token: zenoh::liveliness::LivelinessToken,
+    receiver: JoinHandle<()>,
+}
+
+impl std::fmt::Debug for ServiceHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ServiceHandle")
+            .field("uri", &self.uri)
+            .finish()
+    }
+}
+
+impl ServiceHandle {
+    pub fn uri(&self) -> &Uri {
+        &self.uri
+    }
+
+    /// Requests refused because they did not decode.
+    pub fn bad_requests(&self) -> u64 {
+        self.hosted.bad_requests.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for ServiceHandle {
+    fn drop(&mut self) {
+        self.receiver.abort();
+        self.local
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .remove(&self.uri);
+    }
+}
+
+/// A stream of a service's state changes.
+pub struct Subscription {
+    subscriber:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+}
+
+impl std::fmt::Debug for Subscription {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Subscription").finish()
+    }
+}
+
+impl Subscription {
+    /// The next notification; notifications that do not decode are skipped with a warning.
+    pub async fn next(&self) -> Option<Notification> {
+        loop {
+            let sample = self.subscriber.recv_async().await.ok()?;
+            match serde_json::from_slice::<Notification>(&sample.payload().to_bytes()) {
+                Ok(n) => return Some(n),
+                Err(e) => tracing::warn!("skipping a notification that does not decode: {e}"),
+            }
+        }
+    }
+}
+
+/// Which services a lookup returns; `None` matches anything.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Filter {
+    pub kind: Option<String>,
+    pub ty: Option<String>,
+    pub name: Option<String>,
+}
+
+impl Filter {
+    fn matches(&self, info: &ServiceInfo) -> bool {
+        self.kind
+            .as_deref()
+            .is_none_or(|k| info.uri.kind.as_str() == k)
+            && self
+                .name
+                .as_deref()
+                .is_none_or(|n| info.uri.name.as_str() == n)
+            && self.ty.as_deref().is_none_or(|t| info.ty == t)
+    }
+}
+
+impl Node {
+    /// Starts a node: its runtime, its Zenoh session and its directory queryable. Blocks until the
+    /// session is open (call it from synchronous code, or from a blocking section).
+    pub fn start(config: &NodeConfig) -> Result<Self, NodeError> {
+        let name = Segment::new(&config.name)?;
+        let zconfig = config.zenoh()?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .thread_name(format!("cb-node-{name}"))
+            .enable_all()
+            .build()
+            .map_err(|e| NodeError::Runtime(e.to_string()))?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        runtime.spawn(async move {
+            let _ = tx.send(zenoh::open(zconfig).await);
+        });
+        let session = rx
+            .recv_timeout(Duration::from_secs(30))
+            .map_err(|_| NodeError::Zenoh("the session did not open within 30 s".into()))?
+            .map_err(zerr)?;
+        let queue = DispatcherQueue::new(
+            format!("node-{name}"),
+            Policy::Unconstrained,
+            NonZeroUsize::new(4).expect("4 is not zero"),
+            runtime.handle(),
+        );
+        let local: Local = Arc::default();
+        let mut node = Self {
+            name,
+            timeout: config.timeout,
+            session,
+            local,
+            queue,
+            tasks: Vec::new(),
+            runtime: Some(runtime),
+        };
+        let directory = node.spawn_directory()?;
+        node.tasks.push(directory);
+        Ok(node)
+    }
+
+    fn runtime(&self) -> &Runtime {
+        self.runtime.as_ref().expect("the runtime lives until drop")
+    }
+
+    /// Runs `f` on the node's runtime and waits for it from any executor.
+    async fn on_runtime<T: Send + 'static>(
+        &self,
+        f: impl Future<Output = T> + Send + 'static,
+    ) -> Result<T, NodeError> {
+        self.runtime().spawn(f).await.map_err(|_| NodeError::Closed)
+    }
+
+    /// Blocks on `f` on the node's runtime (for synchronous callers).
+    fn block<T: Send + 'static>(
+        &self,
+        f: impl Future<Output = T> + Send + 'static,
+    ) -> Result<T, NodeError> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        self.runtime().spawn(async move {
+            let _ = tx.send(f.await);
+        });
+        rx.recv().map_err(|_| NodeError::Closed)
+    }
+
+    pub fn name(&self) -> &Segment {
+        &self.name
+    }
+
+    /// The Zenoh session (for benchmarks and tools that speak raw Zenoh).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    fn spawn_directory(&self) -> Result<JoinHandle<()>, NodeError> {
+        let session = self.session.clone();
+        let key = wire::directory_key(&self.name);
+        let queryable = self
+            .block(async move { session.declare_queryable(key).await })?
+            .map_err(zerr)?;
+        let local = Arc::clone(&self.local);
+        Ok(self.runtime().spawn(async move {
+            while let Ok(query) = queryable.recv_async().await {
+                let infos: Vec<ServiceInfo> = local
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .values()
+                    .map(|h| h.info())
+                    .collect();
+                let body = wire::encode(&Reply::ok(
+                    serde_json::to_value(infos).expect("infos serialize"),
+                ));
+                if let Err(e) = query.reply(query.key_expr().clone(), body).await {
+                    tracing::warn!("cannot answer a directory query: {e}");
+                }
+            }
+        }))
+    }
+
+    /// Serves `service` at `cb/<node>/<kind>/<name>` until the handle is dropped.
+    pub fn serve(
+        &self,
+        kind: &str,
+        name: &str,
+        service: impl Service,
+    ) -> Result<ServiceHandle, NodeError> {
+        let uri = Uri::new(self.name.as_str(), kind, name)?;
+        if self
+            .local
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .contains_key(&uri)
+        {
+            return Err(NodeError::Taken(uri));
+        }
+        let session = self.session.clone();
+        let (key, state_key, live_key) = (uri.key(), uri.state_key(), uri.live_key());
+        let (queryable, publisher, token) = self
+            .block(async move {
+                let q = session.declare_queryable(key).await?;
+                let p = session.declare_publisher(state_key).await?;
+                let t = session.liveliness().declare_token(live_key).await?;
+                Ok::<_, zenoh::Error>((q, p, t))
+            })?
+            .map_err(zerr)?;
+        let hosted = Arc::new(Hosted {
+            uri: uri.clone(),
+            service: RwLock::new(Box::new(service)),
+            seq: AtomicU64::new(0),
+            dropped: AtomicBool::new(false),
+            bad_requests: AtomicU64::new(0),
+            publisher,
+        });
+
+        let (reads, writes, teardown) = (
+            Port::<Pending>::new(),
+            Port::<Pending>::new(),
+            Port::<Pending>::new(),
+        );
+        let answer = |h: Arc<Hosted>| {
+            move |p: Pending| {
+                let h = Arc::clone(&h);
+                async move {
+                    let (reply, change) = h.handle(p.op);
+                    h.publish(change).await;
+                    p.query
+                        .reply(p.query.key_expr().clone(), wire::encode(&reply))
+                        .await
+                        .map_err(|e| e.to_string().into())
+                }
+            }
+        };
+        let interleave = Interleave::builder(&self.queue)
+            .concurrent(&reads, answer(Arc::clone(&hosted)))
+            .exclusive(&writes, answer(Arc::clone(&hosted)))
+            .teardown(&teardown, answer(Arc::clone(&hosted)))
+            .activate();
+
+        let h = Arc::clone(&hosted);
+        let receiver = self.runtime().spawn(async move {
+            while let Ok(query) = queryable.recv_async().await {
+                let bytes = query
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
+                match wire::decode_request(&bytes) {
+                    Ok(Request { op, .. }) => {
+                        let port = match op {
+                            Operation::Replace { .. } | Operation::Update { .. } => &writes,
+                            Operation::Drop => &teardown,
+                            _ => &reads,
+                        };
+                        port.post(Pending { op, query });
+                    }
+                    Err(e) => {
+                        h.bad_requests.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(uri = %h.uri, "refused a request: {e}");
+                        let reply = wire::encode(&Reply::error(e.code(), e.to_string()));
+                        if let Err(e) = query.reply(query.key_expr().clone(), reply).await {
+                            tracing::warn!("cannot answer: {e}");
+                        }
+                    }
+                }
+            }
+        });
+        self.local
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .insert(uri.clone(), Arc::clone(&hosted));
+        Ok(ServiceHandle {
+            uri,
+            hosted,
+            local: Arc::clone(&self.local),
+            _interleave: interleave,
+            _token: token,
+            receiver,
+        })
+    }
+
+    /// Calls `op` on the service at `uri`: in process without encoding when this node hosts it,
+    /// over Zenoh otherwise.
+    pub async fn call(&self, uri: &Uri, op: Operation) -> Result<Value, NodeError> {
+        let local = self
+            .local
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .get(uri)
+            .cloned();
+        if let Some(hosted) = local {
+            let (reply, change) = hosted.handle(op);
+            let h = Arc::clone(&hosted);
+            self.on_runtime(async move { h.publish(change).await })
+                .await?;
+            return reply.into_result().map_err(|error| NodeError::Remote {
+                uri: uri.clone(),
+                error,
+            });
+        }
+        let bytes = wire::encode(&Request::new(op));
+        let reply = self.call_raw(uri, bytes).await?;
+        let reply = wire::decode_reply(&reply)?;
+        reply.into_result().map_err(|error| NodeError::Remote {
+            uri: uri.clone(),
+            error,
+        })
+    }
+
+    /// Sends raw bytes to `uri` and returns the raw reply (for clients testing the wire format).
+    pub async fn call_raw(&self, uri: &Uri, payload: Vec<u8>) -> Result<Vec<u8>, NodeError> {
+        let session = self.session.clone();
+        let (key, timeout) = (uri.key(), self.timeout);
+        let reply = self
+            .on_runtime(async move {
+                let replies = session.get(key).payload(payload).timeout(timeout).await?;
+                match replies.recv_async().await {
+                    Ok(reply) => Ok(Some(match reply.result() {
+                        Ok(sample) => sample.payload().to_bytes().into_owned(),
+                        Err(err) => err.payload().to_bytes().into_owned(),
+                    })),
+                    Err(_) => Ok::<_, zenoh::Error>(None),
+                }
+            })
+            .await?
+            .map_err(zerr)?;
+        reply.ok_or_else(|| NodeError::NotFound(uri.clone()))
+    }
+
+    /// Subscribes to the state changes of the service at `uri`.
+    pub async fn subscribe(&self, uri: &Uri) -> Result<Subscription, NodeError> {
+        let session = self.session.clone();
+        let key = uri.state_key();
+        let subscriber = self
+            .on_runtime(async move { session.declare_subscriber(key).await })
+            .await?
+            .map_err(zerr)?;
+        Ok(Subscription { subscriber })
+    }
+
+    /// The live services of every node that match `filter`, sorted by URI. A service is listed
+    /// only while its liveliness token stands, so a service of a crashed process is gone.
+    pub async fn lookup(&self, filter: &Filter) -> Result<Vec<ServiceInfo>, NodeError> {
+        let session = self.session.clone();
+        let timeout = self.timeout;
+        let (live, infos) = self
+            .on_runtime(async move {
+                let mut live = Vec::new();
+                let tokens = session.liveliness().get(wire::LIVE_ALL).timeout(timeout).await?;
+                while let Ok(reply) = tokens.recv_async().await {
+                    if let Ok(sample) = reply.result()
+                        && let Ok(uri) = Uri::from_live_key(sample.key_expr().as_str())
+                    {
+                        live.push(uri);
+                    }
+                }
+                let mut infos = Vec::new();
+                let replies = session.get(wire::DIRECTORY_ALL).timeout(timeout).await?;
+                while let Ok(reply) = replies.recv_async().await {
+                    let Ok(sample) = reply.result() else { continue };
+                    let parsed = wire::decode_reply(&sample.payload().to_bytes())
+                        .ok()
+                        .and_then(|r| r.into_result().ok())
+                        .and_then(|v| serde_json::from_value::<Vec<ServiceInfo>>(v).ok());
+                    match parsed {
+                        Some(list) => infos.extend(list),
+                        None => tracing::warn!(key = %sample.key_expr(), "skipping a directory reply that does not decode"),
+                    }
+                }
+                Ok::<_, zenoh::Error>((live, infos))
+            })
+            .await?
+            .map_err(zerr)?;
+        let mut out: Vec<ServiceInfo> = infos
+            .into_iter()
+            .filter(|i| live.contains(&i.uri) && filter.matches(i))
+            .collect();
+        out.sort_by(|a, b| a.uri.cmp(&b.uri));
+        out.dedup_by(|a, b| a.uri == b.uri);
+        Ok(out)
+    }
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+        if let Some(runtime) = self.runtime.take() {
+            let session = self.session.clone();
+            runtime.spawn(async move {
+                let _ = session.close().await;
+            });
+            runtime.shutdown_timeout(Duration::from_millis(200));
+        }
+    }
+}
+
+/// A service whose state is a JSON value checked by a validation function.
+pub struct JsonService {
+    contract: Contract,
+    ty: String,
+    state: Value,
+    validate: Box<Validate>,
+}
+
+impl std::fmt::Debug for JsonService {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("JsonService")
+            .field("contract", &self.contract)
+            .field("type", &self.ty)
+            .finish()
+    }
+}
+
+impl JsonService {
+    pub fn new(
+        contract: Contract,
+        ty: impl Into<String>,
+        state: Value,
+        validate: impl Fn(&Value) -> Result<(), String> + Send + Sync + 'static,
+    ) -> Self {
+        Self {
+            contract,
+            ty: ty.into(),
+            state,
+            validate: Box::new(validate),
+        }
+    }
+}
+
+impl Service for JsonService {
+    fn contract(&self) -> Contract {
+        self.contract.clone()
+    }
+    fn type_name(&self) -> String {
+        self.ty.clone()
+    }
+    fn get(&self) -> Value {
+        self.state.clone()
+    }
+    fn replace(&mut self, state: Value) -> Result<(), String> {
+        (self.validate)(&state)?;
+        self.state = state;
+        Ok(())
+    }
+}

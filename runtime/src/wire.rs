@@ -1,0 +1,488 @@
+//! The wire format: key expressions and the versioned JSON envelope of every message.
+//!
+//! This module is the one home of everything a client in another language must speak; it is
+//! documented, with examples, in `docs/PROTOCOL.md`. Payloads inside the envelope (service states)
+//! belong to the services; the envelope only carries them as JSON values.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// The envelope version this build speaks. A message with another `v` is refused.
+pub const VERSION: u32 = 1;
+
+/// The largest payload a service accepts, in bytes. Larger ones are refused unread.
+pub const MAX_PAYLOAD: usize = 1 << 20;
+
+/// The root of every key expression of the project.
+pub const ROOT: &str = "cb";
+
+/// A name segment of a URI (node, kind or name): ASCII letters, digits, `_`, `-`, `.`.
+///
+/// **Invariant**: 1 to 64 bytes of those characters, so it can stand in a key expression and
+/// contains none of its special characters (`/ * $ ? # @`).
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(transparent)]
+pub struct Segment(String);
+
+impl Segment {
+    pub fn new(s: impl Into<String>) -> Result<Self, WireError> {
+        let s = s.into();
+        let ok = !s.is_empty()
+            && s.len() <= 64
+            && s.chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+        if ok {
+            Ok(Self(s))
+        } else {
+            Err(WireError::BadSegment(s))
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl<'de> Deserialize<'de> for Segment {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Segment::new(String::deserialize(d)?).map_err(serde::de::Error::custom)
+    }
+}
+
+impl fmt::Display for Segment {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// The address of a service: `cb/<node>/<kind>/<name>`.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Uri {
+    pub node: Segment,
+    pub kind: Segment,
+    pub name: Segment,
+}
+
+impl Uri {
+    pub fn new(node: &str, kind: &str, name: &str) -> Result<Self, WireError> {
+        Ok(Self {
+            node: Segment::new(node)?,
+            kind: Segment::new(kind)?,
+            name: Segment::new(name)?,
+        })
+    }
+
+    /// Parses `cb/<node>/<kind>/<name>`.
+    pub fn parse(s: &str) -> Result<Self, WireError> {
+        match s.split('/').collect::<Vec<_>>().as_slice() {
+            [root, node, kind, name] if *root == ROOT => Self::new(node, kind, name),
+            _ => Err(WireError::BadUri(s.to_string())),
+        }
+    }
+
+    /// Where the service answers requests.
+    pub fn key(&self) -> String {
+        format!("{ROOT}/{}/{}/{}", self.node, self.kind, self.name)
+    }
+
+    /// Where the service publishes its state after every change.
+    pub fn state_key(&self) -> String {
+        format!("{}/@state", self.key())
+    }
+
+    /// The service's liveliness token.
+    pub fn live_key(&self) -> String {
+        format!("{ROOT}/@live/{}/{}/{}", self.node, self.kind, self.name)
+    }
+
+    /// Parses a liveliness token key back into the URI.
+    pub fn from_live_key(s: &str) -> Result<Self, WireError> {
+        match s.split('/').collect::<Vec<_>>().as_slice() {
+            [root, "@live", node, kind, name] if *root == ROOT => Self::new(node, kind, name),
+            _ => Err(WireError::BadUri(s.to_string())),
+        }
+    }
+}
+
+impl fmt::Display for Uri {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.key())
+    }
+}
+
+/// All liveliness tokens of the project.
+pub const LIVE_ALL: &str = "cb/@live/**";
+
+/// A node's directory queryable.
+pub fn directory_key(node: &Segment) -> String {
+    format!("{ROOT}/@dir/{node}")
+}
+
+/// Every node's directory queryable.
+pub const DIRECTORY_ALL: &str = "cb/@dir/*";
+
+/// The identity and version of a service's contract (what its state means).
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Contract {
+    pub name: String,
+    pub version: u32,
+}
+
+/// An operation on a service.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case")]
+pub enum Operation {
+    /// Read the state.
+    Get,
+    /// Replace the whole state.
+    Replace { state: Value },
+    /// Merge a JSON merge patch (RFC 7386) into the state.
+    Update { patch: Value },
+    /// Where state-change notifications are published.
+    Subscribe,
+    /// Contract, type and status.
+    Lookup,
+    /// Stop the service.
+    Drop,
+}
+
+impl Operation {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Get => "get",
+            Self::Replace { .. } => "replace",
+            Self::Update { .. } => "update",
+            Self::Subscribe => "subscribe",
+            Self::Lookup => "lookup",
+            Self::Drop => "drop",
+        }
+    }
+}
+
+/// A request: `{"v": 1, "op": "...", ...}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Request {
+    pub v: u32,
+    #[serde(flatten)]
+    pub op: Operation,
+}
+
+impl Request {
+    pub fn new(op: Operation) -> Self {
+        Self { v: VERSION, op }
+    }
+}
+
+/// The machine-readable kind of an error reply.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum ErrorCode {
+    /// The payload is not JSON (or not UTF-8, or has NaN/inf, which JSON cannot carry).
+    BadJson,
+    /// JSON, but not a request of this version's schema.
+    BadRequest,
+    /// The `op` is not one of the operations.
+    UnknownOp,
+    /// The `v` is not [`VERSION`].
+    UnsupportedVersion,
+    /// Larger than [`MAX_PAYLOAD`].
+    TooLarge,
+    /// The new state was refused (wrong shape, wrong dimension, out of range); the old one stays.
+    InvalidState,
+    /// No such service.
+    NotFound,
+    /// The service was dropped.
+    Dropped,
+    /// No answer in time.
+    Timeout,
+    /// The service failed while handling the request.
+    Internal,
+}
+
+/// An error reply's body.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    pub code: ErrorCode,
+    pub message: String,
+}
+
+/// A reply: `{"v": 1, "ok": <value>}` or `{"v": 1, "error": {"code": "...", "message": "..."}}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reply {
+    pub v: u32,
+    #[serde(flatten)]
+    pub outcome: Outcome,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Ok(Value),
+    Error(ErrorBody),
+}
+
+impl Reply {
+    pub fn ok(value: Value) -> Self {
+        Self {
+            v: VERSION,
+            outcome: Outcome::Ok(value),
+        }
+    }
+
+    pub fn error(code: ErrorCode, message: impl Into<String>) -> Self {
+        Self {
+            v: VERSION,
+            outcome: Outcome::Error(ErrorBody {
+                code,
+                message: message.into(),
+            }),
+        }
+    }
+
+    pub fn into_result(self) -> Result<Value, ErrorBody> {
+        match self.outcome {
+            Outcome::Ok(v) => Ok(v),
+            Outcome::Error(e) => Err(e),
+        }
+    }
+}
+
+/// A state-change notification on `<uri>/@state`: `{"v": 1, "seq": n, "state": <value>}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Notification {
+    pub v: u32,
+    /// Increases by one with every change of this service's state.
+    pub seq: u64,
+    pub state: Value,
+}
+
+/// What a service tells about itself (the `lookup` reply, and a directory entry).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ServiceInfo {
+    pub uri: Uri,
+    pub contract: Contract,
+    /// The type of what the service serves (for a sensor, its signal type), as the service names it.
+    #[serde(rename = "type")]
+    pub ty: String,
+    pub status: Status,
+}
+
+/// A service's status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    Running,
+    Dropped,
+}
+
+/// Why a message could not be read or an address could not be made.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum WireError {
+    #[error("payload of {size} bytes is larger than the limit of {MAX_PAYLOAD}")]
+    TooLarge { size: usize },
+    #[error("payload is not JSON: {0}")]
+    NotJson(String),
+    #[error("unknown operation `{0}`")]
+    UnknownOp(String),
+    #[error("unsupported envelope version {got}; this node speaks {VERSION}")]
+    Version { got: u64 },
+    #[error("not a valid message: {0}")]
+    Schema(String),
+    #[error("invalid URI segment `{0}`: 1 to 64 ASCII letters, digits, `_`, `-` or `.`")]
+    BadSegment(String),
+    #[error("invalid URI `{0}`: expected cb/<node>/<kind>/<name>")]
+    BadUri(String),
+}
+
+impl WireError {
+    pub fn code(&self) -> ErrorCode {
+        match self {
+            Self::TooLarge { .. } => ErrorCode::TooLarge,
+            Self::NotJson(_) => ErrorCode::BadJson,
+            Self::UnknownOp(_) => ErrorCode::UnknownOp,
+            Self::Version { .. } => ErrorCode::UnsupportedVersion,
+            Self::Schema(_) | Self::BadSegment(_) | Self::BadUri(_) => ErrorCode::BadRequest,
+        }
+    }
+}
+
+const OPS: [&str; 6] = ["get", "replace", "update", "subscribe", "lookup", "drop"];
+
+/// Decodes a request, checking size, JSON, version, operation and schema in that order, so the
+/// error names the first thing wrong.
+pub fn decode_request(bytes: &[u8]) -> Result<Request, WireError> {
+    let value = decode_value(bytes)?;
+    let Some(obj) = value.as_object() else {
+        return Err(WireError::Schema("a request is a JSON object".into()));
+    };
+    match obj.get("v").map(Value::as_u64) {
+        Some(Some(v)) if v == u64::from(VERSION) => {}
+        Some(Some(got)) => return Err(WireError::Version { got }),
+        _ => {
+            return Err(WireError::Schema(
+                "`v` must be the envelope version, a number".into(),
+            ));
+        }
+    }
+    match obj.get("op").and_then(Value::as_str) {
+        Some(op) if OPS.contains(&op) => {}
+        Some(op) => return Err(WireError::UnknownOp(op.to_string())),
+        None => return Err(WireError::Schema("`op` must be a string".into())),
+    }
+    serde_json::from_value(value).map_err(|e| WireError::Schema(e.to_string()))
+}
+
+/// Decodes any JSON message of at most [`MAX_PAYLOAD`] bytes.
+pub fn decode_value(bytes: &[u8]) -> Result<Value, WireError> {
+    if bytes.len() > MAX_PAYLOAD {
+        return Err(WireError::TooLarge { size: bytes.len() });
+    }
+    serde_json::from_slice(bytes).map_err(|e| WireError::NotJson(e.to_string()))
+}
+
+/// Decodes a reply (the client side).
+pub fn decode_reply(bytes: &[u8]) -> Result<Reply, WireError> {
+    let value = decode_value(bytes)?;
+    match value.get("v").and_then(Value::as_u64) {
+        Some(v) if v == u64::from(VERSION) => {}
+        Some(got) => return Err(WireError::Version { got }),
+        None => {
+            return Err(WireError::Schema(
+                "`v` must be the envelope version, a number".into(),
+            ));
+        }
+    }
+    serde_json::from_value(value).map_err(|e| WireError::Schema(e.to_string()))
+}
+
+/// Encodes any message.
+pub fn encode(message: &impl Serialize) -> Vec<u8> {
+    serde_json::to_vec(message).expect("wire messages are plain JSON values and always serialize")
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use serde_json::json;
+
+    use super::*;
+
+    fn value() -> impl Strategy<Value = Value> {
+        let leaf = prop_oneof![
+            Just(Value::Null),
+            any::<bool>().prop_map(Value::from),
+            any::<i64>().prop_map(Value::from),
+            (-1e9f64..1e9).prop_map(Value::from),
+            "[a-z0-9 ]{0,8}".prop_map(Value::from),
+        ];
+        leaf.prop_recursive(3, 16, 4, |inner| {
+            prop_oneof![
+                prop::collection::vec(inner.clone(), 0..4).prop_map(Value::from),
+                prop::collection::btree_map("[a-z]{1,4}", inner, 0..4)
+                    .prop_map(|m| Value::Object(m.into_iter().collect())),
+            ]
+        })
+    }
+
+    fn operation() -> impl Strategy<Value = Operation> {
+        prop_oneof![
+            Just(Operation::Get),
+            value().prop_map(|state| Operation::Replace { state }),
+            value().prop_map(|patch| Operation::Update { patch }),
+            Just(Operation::Subscribe),
+            Just(Operation::Lookup),
+            Just(Operation::Drop),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, rng_seed: proptest::test_runner::RngSeed::Fixed(0xCB), ..ProptestConfig::default() })]
+
+        #[test]
+        fn requests_round_trip(op in operation()) {
+            let r = Request::new(op);
+            prop_assert_eq!(decode_request(&encode(&r)).unwrap(), r);
+        }
+
+        #[test]
+        fn replies_and_notifications_round_trip(v in value(), ok in any::<bool>(), seq in any::<u64>()) {
+            let reply = if ok { Reply::ok(v.clone()) } else { Reply::error(ErrorCode::InvalidState, "no") };
+            prop_assert_eq!(decode_reply(&encode(&reply)).unwrap(), reply);
+            let n = Notification { v: VERSION, seq, state: v };
+            prop_assert_eq!(serde_json::from_slice::<Notification>(&encode(&n)).unwrap(), n);
+        }
+
+        /// The decoder never panics, whatever the bytes.
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+            let _ = decode_request(&bytes);
+            let _ = decode_reply(&bytes);
+        }
+
+        /// Nor does arbitrary JSON.
+        #[test]
+        fn arbitrary_json_never_panics(v in value()) {
+            let _ = decode_request(&encode(&v));
+        }
+    }
+
+    #[test]
+    fn each_bad_payload_gets_its_own_error() {
+        let code = |b: &[u8]| decode_request(b).unwrap_err().code();
+        assert_eq!(code(b"not json"), ErrorCode::BadJson);
+        assert_eq!(
+            code(b"{\"v\":1,\"op\":\"get\",\"x\":NaN}"),
+            ErrorCode::BadJson
+        );
+        assert_eq!(
+            code(b"{\"v\":1,\"op\":\"replace\",\"state\":1e999}"),
+            ErrorCode::BadJson
+        );
+        assert_eq!(code(&vec![b' '; MAX_PAYLOAD + 1]), ErrorCode::TooLarge);
+        assert_eq!(code(b"[1,2]"), ErrorCode::BadRequest);
+        assert_eq!(code(b"{\"op\":\"get\"}"), ErrorCode::BadRequest);
+        assert_eq!(
+            code(b"{\"v\":2,\"op\":\"get\"}"),
+            ErrorCode::UnsupportedVersion
+        );
+        assert_eq!(code(b"{\"v\":1,\"op\":\"explode\"}"), ErrorCode::UnknownOp);
+        assert_eq!(code(b"{\"v\":1,\"op\":\"replace\"}"), ErrorCode::BadRequest);
+        assert_eq!(
+            decode_request(br#"{"v":1,"op":"get"}"#).unwrap().op,
+            Operation::Get
+        );
+        assert_eq!(
+            encode(&Request::new(Operation::Update {
+                patch: json!({"a": 1})
+            })),
+            br#"{"v":1,"op":"update","patch":{"a":1}}"#
+        );
+        assert_eq!(
+            encode(&Reply::error(ErrorCode::NotFound, "x")),
+            br#"{"v":1,"error":{"code":"not_found","message":"x"}}"#
+        );
+    }
+
+    #[test]
+    fn uris_and_keys() {
+        let u = Uri::new("dexter", "sensor", "hand_position").unwrap();
+        assert_eq!(u.key(), "cb/dexter/sensor/hand_position");
+        assert_eq!(Uri::parse(&u.key()).unwrap(), u);
+        assert_eq!(Uri::from_live_key(&u.live_key()).unwrap(), u);
+        for bad in [
+            "cb/a/b",
+            "xx/a/b/c",
+            "cb/a/b/c/d",
+            "cb/a*/b/c",
+            "cb/a/@b/c",
+            "cb//b/c",
+        ] {
+            assert!(Uri::parse(bad).is_err(), "{bad}");
+        }
+        assert!(Segment::new("x".repeat(65)).is_err());
+    }
+}

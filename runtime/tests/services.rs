@@ -1,0 +1,246 @@
+//! Services over Zenoh between two nodes, and between two OS processes: discovery, Get, Update,
+//! Subscribe, bad payloads, and a service vanishing with its process.
+//!
+//! Hermetic: unix-socket or loopback links only, multicast scouting off, explicit connect, every
+//! await under a timeout. The client side runs on a current-thread runtime, as actix does.
+
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use cb_runtime::node::{Filter, JsonService, Node, NodeConfig, NodeError};
+use cb_runtime::wire::{Contract, ErrorCode, Operation, Uri};
+use serde_json::{Value, json};
+use tokio::time::timeout;
+
+const LIMIT: Duration = Duration::from_secs(10);
+
+fn socket(tag: &str) -> String {
+    let path = std::env::temp_dir().join(format!("cb-test-{}-{tag}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    format!("unixsock-stream/{}", path.display())
+}
+
+/// A current-thread runtime, as actix's arbiters are.
+fn block_on<F: Future>(f: F) -> F::Output {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(f)
+}
+
+/// A posture service: three finite numbers.
+fn posture(initial: Value) -> JsonService {
+    JsonService::new(
+        Contract {
+            name: "posture".into(),
+            version: 1,
+        },
+        "configuration(arm, 3)",
+        initial,
+        |v| {
+            let ok = v
+                .as_array()
+                .is_some_and(|a| a.len() == 3 && a.iter().all(Value::is_f64));
+            if ok {
+                Ok(())
+            } else {
+                Err(format!("a posture is 3 numbers, got {v}"))
+            }
+        },
+    )
+}
+
+/// Waits until `lookup` sees `n` services matching `filter` (discovery takes a moment).
+async fn wait_for(node: &Node, filter: &Filter, n: usize) -> Vec<cb_runtime::wire::ServiceInfo> {
+    timeout(LIMIT, async {
+        loop {
+            let found = node.lookup(filter).await.unwrap();
+            if found.len() == n {
+                return found;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("the directory never showed {n} services for {filter:?}"))
+}
+
+#[test]
+fn two_nodes_discover_get_update_subscribe_and_survive_bad_payloads() {
+    let link = socket("pair");
+    let server = Node::start(&NodeConfig::new("server", &[&link], &[])).unwrap();
+    let client = Node::start(&NodeConfig::new("client", &[], &[&link])).unwrap();
+    let service = server
+        .serve("reference", "posture", posture(json!([0.0, 0.5, 1.0])))
+        .unwrap();
+    let uri = service.uri().clone();
+    block_on(async {
+        let found = wait_for(
+            &client,
+            &Filter {
+                ty: Some("configuration(arm, 3)".into()),
+                ..Filter::default()
+            },
+            1,
+        )
+        .await;
+        assert_eq!(found[0].uri, uri);
+        assert_eq!(found[0].contract.name, "posture");
+        assert!(
+            wait_for(
+                &client,
+                &Filter {
+                    kind: Some("sensor".into()),
+                    ..Filter::default()
+                },
+                0
+            )
+            .await
+            .is_empty()
+        );
+
+        let call = |op| timeout(LIMIT, client.call(&uri, op));
+        assert_eq!(
+            call(Operation::Get).await.unwrap().unwrap(),
+            json!([0.0, 0.5, 1.0])
+        );
+
+        let changes = timeout(LIMIT, client.subscribe(&uri))
+            .await
+            .unwrap()
+            .unwrap();
+        // Subscriptions take a moment to reach the publisher: update until a notification comes.
+        let first = timeout(LIMIT, async {
+            let mut x = 0.0;
+            loop {
+                x += 1.0;
+                call(Operation::Replace {
+                    state: json!([x, 0.5, 1.0]),
+                })
+                .await
+                .unwrap()
+                .unwrap();
+                if let Ok(Some(n)) = timeout(Duration::from_millis(100), changes.next()).await {
+                    return n;
+                }
+            }
+        })
+        .await
+        .unwrap();
+        assert_eq!(first.state[1], json!(0.5));
+
+        // A refused state keeps the old one.
+        let err = call(Operation::Replace {
+            state: json!([1.0, "x", 2.0]),
+        })
+        .await
+        .unwrap()
+        .unwrap_err();
+        assert!(
+            matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::InvalidState),
+            "{err}"
+        );
+        let kept = call(Operation::Get).await.unwrap().unwrap();
+        assert_eq!(kept[1], json!(0.5));
+
+        // Bad payloads get structured errors, are counted, and the service keeps serving.
+        for (bytes, code) in [
+            (b"not json".to_vec(), "bad_json"),
+            (br#"{"v":1,"op":"explode"}"#.to_vec(), "unknown_op"),
+            (br#"{"v":7,"op":"get"}"#.to_vec(), "unsupported_version"),
+            (vec![b' '; cb_runtime::wire::MAX_PAYLOAD + 1], "too_large"),
+        ] {
+            let reply = timeout(LIMIT, client.call_raw(&uri, bytes))
+                .await
+                .unwrap()
+                .unwrap();
+            let reply: Value = serde_json::from_slice(&reply).unwrap();
+            assert_eq!(reply["error"]["code"], code, "{reply}");
+        }
+        assert_eq!(service.bad_requests(), 4);
+        assert_eq!(call(Operation::Get).await.unwrap().unwrap(), kept);
+
+        // Unknown URIs are a clear error.
+        let ghost = Uri::new("server", "reference", "ghost").unwrap();
+        let err = timeout(LIMIT, client.call(&ghost, Operation::Get))
+            .await
+            .unwrap()
+            .unwrap_err();
+        assert_eq!(err, NodeError::NotFound(ghost));
+    });
+    // The same node calls its own service on the fast path.
+    let local = block_on(server.call(
+        &uri,
+        Operation::Update {
+            patch: json!([9.0, 9.0, 9.0]),
+        },
+    ))
+    .unwrap();
+    assert_eq!(local, json!([9.0, 9.0, 9.0]));
+    // A withdrawn service leaves the directory.
+    drop(service);
+    block_on(async { wait_for(&client, &Filter::default(), 0).await });
+}
+
+/// A guard that kills the child process it holds.
+struct ChildGuard(Child);
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn a_service_of_another_process_is_found_used_and_gone_when_it_dies() {
+    let link = socket("process");
+    let child = Command::new(env!("CARGO_BIN_EXE_cb-runtime-serve"))
+        .args(["child", &link])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut child = ChildGuard(child);
+    // Wait for the child's `ready` line, so it listens before we connect.
+    let stdout = child.0.stdout.take().unwrap();
+    let ready = std::thread::spawn(move || {
+        let mut line = String::new();
+        std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line).map(|_| line)
+    });
+    let line = ready.join().unwrap().unwrap();
+    assert!(
+        line.starts_with("ready cb/child/reference/posture"),
+        "{line}"
+    );
+    let client = Node::start(&NodeConfig::new("parent", &[], &[&link])).unwrap();
+    block_on(async {
+        let found = wait_for(
+            &client,
+            &Filter {
+                name: Some("posture".into()),
+                ..Filter::default()
+            },
+            1,
+        )
+        .await;
+        let uri = found[0].uri.clone();
+        assert_eq!(uri.node.as_str(), "child");
+        let value = timeout(
+            LIMIT,
+            client.call(
+                &uri,
+                Operation::Update {
+                    patch: json!([4.0, 5.0, 6.0]),
+                },
+            ),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+        assert_eq!(value, json!([4.0, 5.0, 6.0]));
+        let _ = child.0.kill();
+        let _ = child.0.wait();
+        wait_for(&client, &Filter::default(), 0).await;
+    });
+}
