@@ -5,6 +5,7 @@
 //! - [`wire`]: key expressions and the versioned JSON envelope (the one home of the wire format).
 //! - [`node`]: a Zenoh session on a runtime of its own, DSS-style services hosted through CCR
 //!   interleaves, calls (with an in-process fast path), subscriptions and the directory.
+//! - [`telemetry`]: `RUST_LOG` filtering, JSON logs, Chrome/Perfetto trace files.
 //! - [`ccr`]: ports, arbiters (receive, choice, join, multiple-item receive), interleaves, and
 //!   dispatcher queues with overload policies.
 //!
@@ -15,4 +16,5 @@
 
 pub mod ccr;
 pub mod node;
+pub mod telemetry;
 pub mod wire;

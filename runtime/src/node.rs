@@ -22,9 +22,11 @@ use tokio::runtime::Runtime;
 use tokio::task::JoinHandle;
 
 use crate::ccr::{DispatcherQueue, Interleave, Policy, Port};
+use tracing::Instrument;
+
 use crate::wire::{
     self, Contract, ErrorBody, ErrorCode, Notification, Operation, Reply, Request, Segment,
-    ServiceInfo, Status, Uri,
+    ServiceInfo, Status, TraceContext, Uri,
 };
 
 /// How the node joins a Zenoh network.
@@ -265,6 +267,7 @@ impl Hosted {
 struct Pending {
     op: Operation,
     query: zenoh::query::Query,
+    trace: TraceContext,
 }
 
 type Local = Arc<Mutex<BTreeMap<Uri, Arc<Hosted>>>>;
@@ -513,6 +516,12 @@ impl Node {
         let answer = |h: Arc<Hosted>| {
             move |p: Pending| {
                 let h = Arc::clone(&h);
+                let span = tracing::info_span!(
+                    "cb.request",
+                    uri = %h.uri,
+                    op = p.op.name(),
+                    trace_id = %p.trace.trace_hex()
+                );
                 async move {
                     let (reply, change) = h.handle(p.op);
                     h.publish(change).await;
@@ -521,6 +530,7 @@ impl Node {
                         .await
                         .map_err(|e| e.to_string().into())
                 }
+                .instrument(span)
             }
         };
         let interleave = Interleave::builder(&self.queue)
@@ -538,12 +548,18 @@ impl Node {
                     .unwrap_or_default();
                 match wire::decode_request(&bytes) {
                     Ok(Request { op, .. }) => {
+                        let trace = query
+                            .attachment()
+                            .and_then(|a| {
+                                a.try_to_string().ok().and_then(|s| TraceContext::parse(&s))
+                            })
+                            .unwrap_or_else(TraceContext::new_root);
                         let port = match op {
                             Operation::Replace { .. } | Operation::Update { .. } => &writes,
                             Operation::Drop => &teardown,
                             _ => &reads,
                         };
-                        port.post(Pending { op, query });
+                        port.post(Pending { op, query, trace });
                     }
                     Err(e) => {
                         h.bad_requests.fetch_add(1, Ordering::Relaxed);
@@ -571,40 +587,70 @@ impl Node {
     }
 
     /// Calls `op` on the service at `uri`: in process without encoding when this node hosts it,
-    /// over Zenoh otherwise.
+    /// over Zenoh otherwise. Starts a new trace.
     pub async fn call(&self, uri: &Uri, op: Operation) -> Result<Value, NodeError> {
-        let local = self
-            .local
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .get(uri)
-            .cloned();
-        if let Some(hosted) = local {
-            let (reply, change) = hosted.handle(op);
-            let h = Arc::clone(&hosted);
-            self.on_runtime(async move { h.publish(change).await })
-                .await?;
-            return reply.into_result().map_err(|error| NodeError::Remote {
+        self.call_traced(uri, op, TraceContext::new_root()).await
+    }
+
+    /// [`call`](Self::call) within an existing trace: the request carries `trace` to the service.
+    pub async fn call_traced(
+        &self,
+        uri: &Uri,
+        op: Operation,
+        trace: TraceContext,
+    ) -> Result<Value, NodeError> {
+        let span = tracing::info_span!("cb.call", uri = %uri, op = op.name(), trace_id = %trace.trace_hex());
+        async move {
+            let local = self
+                .local
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .get(uri)
+                .cloned();
+            if let Some(hosted) = local {
+                let (reply, change) = hosted.handle(op);
+                let h = Arc::clone(&hosted);
+                self.on_runtime(async move { h.publish(change).await })
+                    .await?;
+                return reply.into_result().map_err(|error| NodeError::Remote {
+                    uri: uri.clone(),
+                    error,
+                });
+            }
+            let bytes = wire::encode(&Request::new(op));
+            let reply = self.get(uri, bytes, Some(trace.child())).await?;
+            let reply = wire::decode_reply(&reply)?;
+            reply.into_result().map_err(|error| NodeError::Remote {
                 uri: uri.clone(),
                 error,
-            });
+            })
         }
-        let bytes = wire::encode(&Request::new(op));
-        let reply = self.call_raw(uri, bytes).await?;
-        let reply = wire::decode_reply(&reply)?;
-        reply.into_result().map_err(|error| NodeError::Remote {
-            uri: uri.clone(),
-            error,
-        })
+        .instrument(span)
+        .await
     }
 
     /// Sends raw bytes to `uri` and returns the raw reply (for clients testing the wire format).
     pub async fn call_raw(&self, uri: &Uri, payload: Vec<u8>) -> Result<Vec<u8>, NodeError> {
+        self.get(uri, payload, None).await
+    }
+
+    async fn get(
+        &self,
+        uri: &Uri,
+        payload: Vec<u8>,
+        trace: Option<TraceContext>,
+    ) -> Result<Vec<u8>, NodeError> {
         let session = self.session.clone();
         let (key, timeout) = (uri.key(), self.timeout);
+        let attachment = trace.map(|t| t.to_traceparent());
         let reply = self
             .on_runtime(async move {
-                let replies = session.get(key).payload(payload).timeout(timeout).await?;
+                let replies = session
+                    .get(key)
+                    .payload(payload)
+                    .attachment(attachment)
+                    .timeout(timeout)
+                    .await?;
                 match replies.recv_async().await {
                     Ok(reply) => Ok(Some(match reply.result() {
                         Ok(sample) => sample.payload().to_bytes().into_owned(),

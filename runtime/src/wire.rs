@@ -278,6 +278,62 @@ pub enum Status {
     Dropped,
 }
 
+/// Trace context carried in a request's Zenoh attachment as a W3C `traceparent` string
+/// (`00-<32 hex trace id>-<16 hex parent span id>-01`), so that one request shows as one trace in
+/// every process it crosses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct TraceContext {
+    pub trace_id: u128,
+    pub span_id: u64,
+}
+
+impl TraceContext {
+    /// A new trace with fresh ids (random, from the standard library's hasher seeds).
+    pub fn new_root() -> Self {
+        use std::hash::{BuildHasher, Hasher};
+        let word = || {
+            let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+            h.write_u64(NEXT_TRACE.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
+            h.finish()
+        };
+        Self {
+            trace_id: (u128::from(word()) << 64) | u128::from(word()),
+            span_id: word(),
+        }
+    }
+
+    /// A child span of the same trace.
+    pub fn child(&self) -> Self {
+        Self {
+            trace_id: self.trace_id,
+            span_id: Self::new_root().span_id,
+        }
+    }
+
+    pub fn trace_hex(&self) -> String {
+        format!("{:032x}", self.trace_id)
+    }
+
+    pub fn to_traceparent(&self) -> String {
+        format!("00-{:032x}-{:016x}-01", self.trace_id, self.span_id)
+    }
+
+    /// Parses a `traceparent`; `None` when it is not one (the request is then traced on its own).
+    pub fn parse(s: &str) -> Option<Self> {
+        let parts: Vec<&str> = s.trim().split('-').collect();
+        match parts.as_slice() {
+            ["00", trace, span, _flags] if trace.len() == 32 && span.len() == 16 => {
+                let trace_id = u128::from_str_radix(trace, 16).ok()?;
+                let span_id = u64::from_str_radix(span, 16).ok()?;
+                (trace_id != 0 && span_id != 0).then_some(Self { trace_id, span_id })
+            }
+            _ => None,
+        }
+    }
+}
+
+static NEXT_TRACE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
 /// Why a message could not be read or an address could not be made.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -465,6 +521,22 @@ mod tests {
             encode(&Reply::error(ErrorCode::NotFound, "x")),
             br#"{"v":1,"error":{"code":"not_found","message":"x"}}"#
         );
+    }
+
+    #[test]
+    fn trace_context_round_trips_and_bad_ones_are_ignored() {
+        let t = TraceContext::new_root();
+        assert_eq!(TraceContext::parse(&t.to_traceparent()), Some(t));
+        assert_eq!(t.child().trace_id, t.trace_id);
+        assert_ne!(TraceContext::new_root().trace_id, t.trace_id);
+        for bad in [
+            "",
+            "00-xyz-abc-01",
+            "01-00000000000000000000000000000001-0000000000000001",
+            "00-00000000000000000000000000000000-0000000000000001-01",
+        ] {
+            assert_eq!(TraceContext::parse(bad), None, "{bad}");
+        }
     }
 
     #[test]
