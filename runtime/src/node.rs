@@ -122,6 +122,8 @@ pub enum NodeError {
     Remote { uri: Uri, error: ErrorBody },
     #[error("no service answered at `{0}`")]
     NotFound(Uri),
+    #[error("`{0}` did not answer in time")]
+    Timeout(Uri),
     #[error("the node is shutting down")]
     Closed,
 }
@@ -169,16 +171,74 @@ pub fn merge_patch(target: &mut Value, patch: Value) {
     }
 }
 
-/// A change applied to a service's state under its write lock.
-type Change<'a> = dyn Fn(&mut Box<dyn Service>) -> Result<(), String> + 'a;
-
 /// Checks a JSON state before it replaces the current one.
 type Validate = dyn Fn(&Value) -> Result<(), String> + Send + Sync;
 
-/// A service as hosted: the behaviour behind a lock, its notification sequence, its counters.
+/// A request to an actix actor that hosts a service: Get, Replace, Update or Drop (the node
+/// answers Subscribe and Lookup itself). The actor replies with the state after the operation,
+/// or an error body (`invalid_state` for a refused state).
+#[derive(Debug, actix::Message)]
+#[rtype(result = "Result<Value, ErrorBody>")]
+pub struct ServiceRequest(pub Operation);
+
+/// Any [`Service`] as an actix actor.
+#[derive(Debug)]
+pub struct ServiceActor<S: Service>(pub S);
+
+impl<S: Service + Unpin> actix::Actor for ServiceActor<S> {
+    type Context = actix::Context<Self>;
+}
+
+impl<S: Service + Unpin> actix::Handler<ServiceRequest> for ServiceActor<S> {
+    type Result = Result<Value, ErrorBody>;
+    fn handle(&mut self, request: ServiceRequest, _: &mut Self::Context) -> Self::Result {
+        apply(&mut self.0, request.0)
+    }
+}
+
+/// Applies Get, Replace, Update or Drop to a service.
+fn apply(service: &mut dyn Service, op: Operation) -> Result<Value, ErrorBody> {
+    let refused = |message: String| ErrorBody {
+        code: ErrorCode::InvalidState,
+        message,
+    };
+    match op {
+        Operation::Get => Ok(service.get()),
+        Operation::Replace { state } => service
+            .replace(state)
+            .map(|()| service.get())
+            .map_err(refused),
+        Operation::Update { patch } => service
+            .update(patch)
+            .map(|()| service.get())
+            .map_err(refused),
+        Operation::Drop => {
+            service.on_drop();
+            Ok(Value::Null)
+        }
+        Operation::Subscribe | Operation::Lookup => Err(ErrorBody {
+            code: ErrorCode::Internal,
+            message: "subscribe and lookup are answered by the node".into(),
+        }),
+    }
+}
+
+/// What answers a hosted service's requests.
+enum Backend {
+    /// A [`Service`] behind a lock, run by the node's own tasks.
+    Direct(RwLock<Box<dyn Service>>),
+    /// An actix actor, reached through its mailbox.
+    Actor {
+        recipient: actix::Recipient<ServiceRequest>,
+        contract: Contract,
+        ty: String,
+    },
+}
+
+/// A service as hosted: its backend, its notification sequence, its counters.
 struct Hosted {
     uri: Uri,
-    service: RwLock<Box<dyn Service>>,
+    backend: Backend,
     seq: AtomicU64,
     dropped: AtomicBool,
     bad_requests: AtomicU64,
@@ -187,70 +247,80 @@ struct Hosted {
 
 impl Hosted {
     fn info(&self) -> ServiceInfo {
-        let s = self.service.read().unwrap_or_else(PoisonError::into_inner);
+        let (contract, ty) = match &self.backend {
+            Backend::Direct(lock) => {
+                let s = lock.read().unwrap_or_else(PoisonError::into_inner);
+                (s.contract(), s.type_name())
+            }
+            Backend::Actor { contract, ty, .. } => (contract.clone(), ty.clone()),
+        };
+        let status = if self.dropped.load(Ordering::SeqCst) {
+            Status::Dropped
+        } else {
+            Status::Running
+        };
         ServiceInfo {
             uri: self.uri.clone(),
-            contract: s.contract(),
-            ty: s.type_name(),
-            status: if self.dropped.load(Ordering::SeqCst) {
-                Status::Dropped
-            } else {
-                Status::Running
-            },
+            contract,
+            ty,
+            status,
         }
     }
 
     /// Handles one operation; returns the reply and, after a change, the notification to publish.
-    fn handle(&self, op: Operation) -> (Reply, Option<Notification>) {
+    async fn handle(&self, op: Operation) -> (Reply, Option<Notification>) {
         if self.dropped.load(Ordering::SeqCst) {
             return (
                 Reply::error(ErrorCode::Dropped, format!("{} was dropped", self.uri)),
                 None,
             );
         }
-        let write = |f: &Change| {
-            let mut s = self.service.write().unwrap_or_else(PoisonError::into_inner);
-            match f(&mut s) {
-                Ok(()) => {
-                    let state = s.get();
-                    let seq = self.seq.fetch_add(1, Ordering::SeqCst) + 1;
-                    (
-                        Reply::ok(state.clone()),
-                        Some(Notification {
-                            v: wire::VERSION,
-                            seq,
-                            state,
-                        }),
+        let changes = matches!(op, Operation::Replace { .. } | Operation::Update { .. });
+        let drops = matches!(op, Operation::Drop);
+        let result = match (op, &self.backend) {
+            (Operation::Subscribe, _) => Ok(Value::from(self.uri.state_key())),
+            (Operation::Lookup, _) => {
+                Ok(serde_json::to_value(self.info()).expect("info serializes"))
+            }
+            (op, Backend::Direct(lock)) => {
+                if changes || drops {
+                    apply(
+                        &mut **lock.write().unwrap_or_else(PoisonError::into_inner),
+                        op,
                     )
+                } else {
+                    Ok(lock.read().unwrap_or_else(PoisonError::into_inner).get())
                 }
-                Err(e) => (Reply::error(ErrorCode::InvalidState, e), None),
             }
+            (op, Backend::Actor { recipient, .. }) => recipient
+                .send(ServiceRequest(op))
+                .await
+                .unwrap_or_else(|_| {
+                    Err(ErrorBody {
+                        code: ErrorCode::Internal,
+                        message: "the actor hosting the service has stopped".into(),
+                    })
+                }),
         };
-        match op {
-            Operation::Get => (
-                Reply::ok(
-                    self.service
-                        .read()
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .get(),
-                ),
-                None,
-            ),
-            Operation::Replace { state } => write(&|s| s.replace(state.clone())),
-            Operation::Update { patch } => write(&|s| s.update(patch.clone())),
-            Operation::Subscribe => (Reply::ok(Value::from(self.uri.state_key())), None),
-            Operation::Lookup => (
-                Reply::ok(serde_json::to_value(self.info()).expect("info serializes")),
-                None,
-            ),
-            Operation::Drop => {
-                self.service
-                    .write()
-                    .unwrap_or_else(PoisonError::into_inner)
-                    .on_drop();
-                self.dropped.store(true, Ordering::SeqCst);
-                (Reply::ok(Value::Null), None)
+        if drops && result.is_ok() {
+            self.dropped.store(true, Ordering::SeqCst);
+        }
+        match result {
+            Ok(state) => {
+                let note = changes.then(|| Notification {
+                    v: wire::VERSION,
+                    seq: self.seq.fetch_add(1, Ordering::SeqCst) + 1,
+                    state: state.clone(),
+                });
+                (Reply::ok(state), note)
             }
+            Err(e) => (
+                Reply {
+                    v: wire::VERSION,
+                    outcome: wire::Outcome::Error(e),
+                },
+                None,
+            ),
         }
     }
 
@@ -353,6 +423,24 @@ impl Subscription {
     }
 }
 
+/// How [`Node::partner`] finds the service it needs (DSS partner creation policies).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PartnerPolicy {
+    /// Use a live service of that kind and name on any node; fail if there is none.
+    UseExisting,
+    /// Use a live one if there is one, else create it on this node.
+    UseExistingOrCreate,
+    /// Create it on this node (fails if this node already serves that name).
+    CreateAlways,
+}
+
+/// A partner service: where it is, and the handle if this node created it.
+#[derive(Debug)]
+pub struct Partner {
+    pub uri: Uri,
+    pub created: Option<ServiceHandle>,
+}
+
 /// Which services a lookup returns; `None` matches anything.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Filter {
@@ -451,8 +539,9 @@ impl Node {
     fn spawn_directory(&self) -> Result<JoinHandle<()>, NodeError> {
         let session = self.session.clone();
         let key = wire::directory_key(&self.name);
+        let declare_key = key.clone();
         let queryable = self
-            .block(async move { session.declare_queryable(key).await })?
+            .block(async move { session.declare_queryable(declare_key).await })?
             .map_err(zerr)?;
         let local = Arc::clone(&self.local);
         Ok(self.runtime().spawn(async move {
@@ -466,14 +555,18 @@ impl Node {
                 let body = wire::encode(&Reply::ok(
                     serde_json::to_value(infos).expect("infos serialize"),
                 ));
-                if let Err(e) = query.reply(query.key_expr().clone(), body).await {
+                // Reply under this node's own key: replies to `cb/@dir/*` from different nodes must
+                // not share a key, or consolidation would keep only one of them.
+                if let Err(e) = query.reply(key.clone(), body).await {
                     tracing::warn!("cannot answer a directory query: {e}");
                 }
             }
         }))
     }
 
-    /// Serves `service` at `cb/<node>/<kind>/<name>` until the handle is dropped.
+    /// Serves `service` at `cb/<node>/<kind>/<name>` until the handle is dropped. Blocks until
+    /// the service is declared (call it from synchronous code; async code uses
+    /// [`serve_async`](Self::serve_async)).
     pub fn serve(
         &self,
         kind: &str,
@@ -481,32 +574,78 @@ impl Node {
         service: impl Service,
     ) -> Result<ServiceHandle, NodeError> {
         let uri = Uri::new(self.name.as_str(), kind, name)?;
-        if self
-            .local
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .contains_key(&uri)
-        {
+        let declared = self.block(declare(self.session.clone(), uri.clone()))?;
+        self.host(
+            uri,
+            Backend::Direct(RwLock::new(Box::new(service))),
+            declared,
+        )
+    }
+
+    /// [`serve`](Self::serve) for async callers.
+    pub async fn serve_async(
+        &self,
+        kind: &str,
+        name: &str,
+        service: impl Service,
+    ) -> Result<ServiceHandle, NodeError> {
+        let uri = Uri::new(self.name.as_str(), kind, name)?;
+        let declared = self
+            .on_runtime(declare(self.session.clone(), uri.clone()))
+            .await?;
+        self.host(
+            uri,
+            Backend::Direct(RwLock::new(Box::new(service))),
+            declared,
+        )
+    }
+
+    /// Serves a service hosted by an actix actor (for example a [`ServiceActor`]): requests reach
+    /// it through its mailbox, so its state lives in the actor and nowhere else.
+    pub async fn serve_actor(
+        &self,
+        kind: &str,
+        name: &str,
+        recipient: actix::Recipient<ServiceRequest>,
+        contract: Contract,
+        ty: &str,
+    ) -> Result<ServiceHandle, NodeError> {
+        let uri = Uri::new(self.name.as_str(), kind, name)?;
+        let declared = self
+            .on_runtime(declare(self.session.clone(), uri.clone()))
+            .await?;
+        self.host(
+            uri,
+            Backend::Actor {
+                recipient,
+                contract,
+                ty: ty.to_string(),
+            },
+            declared,
+        )
+    }
+
+    fn host(
+        &self,
+        uri: Uri,
+        backend: Backend,
+        declared: Result<Declared, zenoh::Error>,
+    ) -> Result<ServiceHandle, NodeError> {
+        let (queryable, publisher, token) = declared.map_err(zerr)?;
+        let mut local = self.local.lock().unwrap_or_else(PoisonError::into_inner);
+        if local.contains_key(&uri) {
             return Err(NodeError::Taken(uri));
         }
-        let session = self.session.clone();
-        let (key, state_key, live_key) = (uri.key(), uri.state_key(), uri.live_key());
-        let (queryable, publisher, token) = self
-            .block(async move {
-                let q = session.declare_queryable(key).await?;
-                let p = session.declare_publisher(state_key).await?;
-                let t = session.liveliness().declare_token(live_key).await?;
-                Ok::<_, zenoh::Error>((q, p, t))
-            })?
-            .map_err(zerr)?;
         let hosted = Arc::new(Hosted {
             uri: uri.clone(),
-            service: RwLock::new(Box::new(service)),
+            backend,
             seq: AtomicU64::new(0),
             dropped: AtomicBool::new(false),
             bad_requests: AtomicU64::new(0),
             publisher,
         });
+        local.insert(uri.clone(), Arc::clone(&hosted));
+        drop(local);
 
         let (reads, writes, teardown) = (
             Port::<Pending>::new(),
@@ -523,7 +662,7 @@ impl Node {
                     trace_id = %p.trace.trace_hex()
                 );
                 async move {
-                    let (reply, change) = h.handle(p.op);
+                    let (reply, change) = h.handle(p.op).await;
                     h.publish(change).await;
                     p.query
                         .reply(p.query.key_expr().clone(), wire::encode(&reply))
@@ -547,6 +686,15 @@ impl Node {
                     .map(|p| p.to_bytes().into_owned())
                     .unwrap_or_default();
                 match wire::decode_request(&bytes) {
+                    Ok(_) if h.dropped.load(Ordering::SeqCst) => {
+                        let reply = wire::encode(&Reply::error(
+                            ErrorCode::Dropped,
+                            format!("{} was dropped", h.uri),
+                        ));
+                        if let Err(e) = query.reply(query.key_expr().clone(), reply).await {
+                            tracing::warn!("cannot answer: {e}");
+                        }
+                    }
                     Ok(Request { op, .. }) => {
                         let trace = query
                             .attachment()
@@ -572,10 +720,6 @@ impl Node {
                 }
             }
         });
-        self.local
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .insert(uri.clone(), Arc::clone(&hosted));
         Ok(ServiceHandle {
             uri,
             hosted,
@@ -608,9 +752,12 @@ impl Node {
                 .get(uri)
                 .cloned();
             if let Some(hosted) = local {
-                let (reply, change) = hosted.handle(op);
-                let h = Arc::clone(&hosted);
-                self.on_runtime(async move { h.publish(change).await })
+                let reply = self
+                    .on_runtime(async move {
+                        let (reply, change) = hosted.handle(op).await;
+                        hosted.publish(change).await;
+                        reply
+                    })
                     .await?;
                 return reply.into_result().map_err(|error| NodeError::Remote {
                     uri: uri.clone(),
@@ -653,15 +800,27 @@ impl Node {
                     .await?;
                 match replies.recv_async().await {
                     Ok(reply) => Ok(Some(match reply.result() {
-                        Ok(sample) => sample.payload().to_bytes().into_owned(),
-                        Err(err) => err.payload().to_bytes().into_owned(),
+                        Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+                        // Zenoh's own error replies (a timeout) carry text, not our envelope.
+                        Err(err) => Err(err
+                            .payload()
+                            .try_to_string()
+                            .map(|s| s.into_owned())
+                            .unwrap_or_default()),
                     })),
                     Err(_) => Ok::<_, zenoh::Error>(None),
                 }
             })
             .await?
             .map_err(zerr)?;
-        reply.ok_or_else(|| NodeError::NotFound(uri.clone()))
+        match reply {
+            Some(Ok(bytes)) => Ok(bytes),
+            Some(Err(text)) if text.to_lowercase().contains("timeout") => {
+                Err(NodeError::Timeout(uri.clone()))
+            }
+            Some(Err(text)) => Err(NodeError::Zenoh(text)),
+            None => Err(NodeError::NotFound(uri.clone())),
+        }
     }
 
     /// Subscribes to the state changes of the service at `uri`.
@@ -673,6 +832,42 @@ impl Node {
             .await?
             .map_err(zerr)?;
         Ok(Subscription { subscriber })
+    }
+
+    /// Finds or creates the partner service `kind`/`name` by `policy`; `create` makes the service
+    /// when one must be created.
+    pub async fn partner<S: Service>(
+        &self,
+        kind: &str,
+        name: &str,
+        policy: PartnerPolicy,
+        create: impl FnOnce() -> S,
+    ) -> Result<Partner, NodeError> {
+        if policy != PartnerPolicy::CreateAlways {
+            let filter = Filter {
+                kind: Some(kind.into()),
+                name: Some(name.into()),
+                ty: None,
+            };
+            if let Some(found) = self.lookup(&filter).await?.into_iter().next() {
+                return Ok(Partner {
+                    uri: found.uri,
+                    created: None,
+                });
+            }
+            if policy == PartnerPolicy::UseExisting {
+                return Err(NodeError::NotFound(Uri::new(
+                    self.name.as_str(),
+                    kind,
+                    name,
+                )?));
+            }
+        }
+        let handle = self.serve_async(kind, name, create()).await?;
+        Ok(Partner {
+            uri: handle.uri().clone(),
+            created: Some(handle),
+        })
     }
 
     /// The live services of every node that match `filter`, sorted by URI. A service is listed
@@ -692,7 +887,12 @@ impl Node {
                     }
                 }
                 let mut infos = Vec::new();
-                let replies = session.get(wire::DIRECTORY_ALL).timeout(timeout).await?;
+                let replies = session
+                    .get(wire::DIRECTORY_ALL)
+                    .target(zenoh::query::QueryTarget::All)
+                    .consolidation(zenoh::query::ConsolidationMode::None)
+                    .timeout(timeout)
+                    .await?;
                 while let Ok(reply) = replies.recv_async().await {
                     let Ok(sample) = reply.result() else { continue };
                     let parsed = wire::decode_reply(&sample.payload().to_bytes())
@@ -716,6 +916,20 @@ impl Node {
         out.dedup_by(|a, b| a.uri == b.uri);
         Ok(out)
     }
+}
+
+/// What a hosted service declares on the session.
+type Declared = (
+    zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    zenoh::pubsub::Publisher<'static>,
+    zenoh::liveliness::LivelinessToken,
+);
+
+async fn declare(session: zenoh::Session, uri: Uri) -> Result<Declared, zenoh::Error> {
+    let q = session.declare_queryable(uri.key()).await?;
+    let p = session.declare_publisher(uri.state_key()).await?;
+    let t = session.liveliness().declare_token(uri.live_key()).await?;
+    Ok((q, p, t))
 }
 
 impl Drop for Node {

@@ -244,3 +244,83 @@ fn a_service_of_another_process_is_found_used_and_gone_when_it_dies() {
         wait_for(&client, &Filter::default(), 0).await;
     });
 }
+
+#[test]
+fn an_actor_hosts_a_service_and_partners_are_found_or_created() {
+    let link = socket("actor");
+    let server = Node::start(&NodeConfig::new("actors", &[&link], &[])).unwrap();
+    let client = Node::start(&NodeConfig::new("user", &[], &[&link])).unwrap();
+    let system = actix::System::new();
+    system.block_on(async {
+        use actix::Actor;
+        let addr = cb_runtime::node::ServiceActor(posture(json!([0.0, 0.0, 0.0]))).start();
+        let contract = Contract { name: "posture".into(), version: 1 };
+        let handle = server
+            .serve_actor("effector", "arm", addr.recipient(), contract, "configuration(arm, 3)")
+            .await
+            .unwrap();
+        let uri = handle.uri().clone();
+        // Remote calls reach the actor through its mailbox; its state lives there.
+        let found = wait_for(&client, &Filter { kind: Some("effector".into()), ..Filter::default() }, 1).await;
+        assert_eq!(found[0].ty, "configuration(arm, 3)");
+        let v = timeout(LIMIT, client.call(&uri, Operation::Replace { state: json!([1.0, 2.0, 3.0]) })).await.unwrap().unwrap();
+        assert_eq!(v, json!([1.0, 2.0, 3.0]));
+        let err = timeout(LIMIT, client.call(&uri, Operation::Update { patch: json!("no") })).await.unwrap().unwrap_err();
+        assert!(matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::InvalidState));
+        // The same node calls its actor on the fast path.
+        assert_eq!(timeout(LIMIT, server.call(&uri, Operation::Get)).await.unwrap().unwrap(), json!([1.0, 2.0, 3.0]));
+        let info = timeout(LIMIT, client.call(&uri, Operation::Lookup)).await.unwrap().unwrap();
+        assert_eq!(info["status"], "running");
+
+        // Partner policies.
+        use cb_runtime::node::PartnerPolicy::*;
+        let make = || posture(json!([0.0, 0.0, 0.0]));
+        let existing = timeout(LIMIT, client.partner("effector", "arm", UseExisting, make)).await.unwrap().unwrap();
+        assert_eq!(existing.uri, uri);
+        assert!(existing.created.is_none());
+        let missing = timeout(LIMIT, client.partner("effector", "leg", UseExisting, make)).await.unwrap();
+        assert!(matches!(missing, Err(NodeError::NotFound(_))));
+        let made = timeout(LIMIT, client.partner("effector", "leg", UseExistingOrCreate, make)).await.unwrap().unwrap();
+        assert_eq!(made.uri.node.as_str(), "user");
+        assert!(made.created.is_some());
+        let again = timeout(LIMIT, client.partner("effector", "leg", CreateAlways, make)).await.unwrap();
+        assert!(matches!(again, Err(NodeError::Taken(_))), "{again:?}");
+        // Drop is the teardown: later requests are refused as dropped.
+        timeout(LIMIT, client.call(&uri, Operation::Drop)).await.unwrap().unwrap();
+        let err = timeout(LIMIT, client.call(&uri, Operation::Get)).await.unwrap().unwrap_err();
+        assert!(matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::Dropped), "{err}");
+    });
+}
+
+#[test]
+fn zenoh_config_files_are_loaded_and_bad_ones_refused() {
+    let dir = std::env::temp_dir().join(format!("cb-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = dir.join("zenoh.json5");
+    let link = format!("unixsock-stream/{}", dir.join("cfg.sock").display());
+    std::fs::write(&good, format!("{{ mode: \"peer\", listen: {{ endpoints: [\"{link}\"] }}, scouting: {{ multicast: {{ enabled: false }} }} }}")).unwrap();
+    let mut config = NodeConfig::new("configured", &[], &[]);
+    config.zenoh_config = Some(good);
+    let node = Node::start(&config).unwrap();
+    let client = Node::start(&NodeConfig::new("probe", &[], &[&link])).unwrap();
+    let _s = node
+        .serve("sensor", "x", posture(json!([0.0, 0.0, 0.0])))
+        .unwrap();
+    block_on(async { wait_for(&client, &Filter::default(), 1).await });
+
+    let bad = dir.join("bad.json5");
+    std::fs::write(&bad, "{ mode: ").unwrap();
+    config.zenoh_config = Some(bad);
+    let err = Node::start(&config).unwrap_err();
+    assert!(
+        matches!(err, NodeError::Config(ref m) if m.contains("bad.json5")),
+        "{err}"
+    );
+    config.zenoh_config = Some(dir.join("missing.json5"));
+    assert!(matches!(Node::start(&config), Err(NodeError::Config(_))));
+    assert!(matches!(
+        Node::start(&NodeConfig::new("bad name!", &[], &[])),
+        Err(NodeError::Wire(_))
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+}
