@@ -531,6 +531,11 @@ impl Node {
         &self.name
     }
 
+    /// Runs a task on the node's runtime (where Zenoh may be used); it stops with the node.
+    pub fn spawn(&self, task: impl Future<Output = ()> + Send + 'static) -> JoinHandle<()> {
+        self.runtime().spawn(task)
+    }
+
     /// The Zenoh session (for benchmarks and tools that speak raw Zenoh).
     pub fn session(&self) -> &zenoh::Session {
         &self.session

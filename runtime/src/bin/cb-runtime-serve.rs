@@ -1,8 +1,11 @@
-//! `cb-runtime-serve <node> <listen-endpoint>`: serves one JSON state service, `posture` (three
-//! finite numbers, contract `posture` v1), at `cb/<node>/reference/posture` until killed.
+//! `cb-runtime-serve <node> <listen-endpoint> [--raw]`: serves one JSON state service, `posture`
+//! (three finite numbers, contract `posture` v1), at `cb/<node>/reference/posture` until killed.
 //!
 //! A minimal peer for clients in other languages and for tests across processes. It prints
-//! `ready <uri>` on standard output once the service is declared.
+//! `ready <uri>` on standard output once the service is declared. With `--raw` it also answers
+//! plain Zenoh on the same session, as the benchmark's baseline: a queryable at `bench/echo` that
+//! replies with the query's payload, and a subscriber on `bench/ping` that puts each sample back
+//! on `bench/pong`.
 
 use std::io::Write;
 
@@ -12,9 +15,13 @@ use serde_json::{Value, json};
 
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [node, listen] = args.as_slice() else {
-        eprintln!("usage: cb-runtime-serve <node> <listen-endpoint>");
-        return std::process::ExitCode::from(2);
+    let (node, listen, raw) = match args.as_slice() {
+        [node, listen] => (node, listen, false),
+        [node, listen, flag] if flag == "--raw" => (node, listen, true),
+        _ => {
+            eprintln!("usage: cb-runtime-serve <node> <listen-endpoint> [--raw]");
+            return std::process::ExitCode::from(2);
+        }
     };
     let started = Node::start(&NodeConfig::new(node, &[listen.as_str()], &[])).and_then(|node| {
         let service = JsonService::new(
@@ -36,6 +43,9 @@ fn main() -> std::process::ExitCode {
             },
         );
         let handle = node.serve("reference", "posture", service)?;
+        if raw {
+            raw_echo(&node)?;
+        }
         Ok((node, handle))
     });
     match started {
@@ -51,4 +61,48 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The plain-Zenoh baseline: echo queries on `bench/echo`, bounce `bench/ping` to `bench/pong`.
+fn raw_echo(node: &Node) -> Result<(), cb_runtime::node::NodeError> {
+    let session = node.session().clone();
+    let (tx, rx) = std::sync::mpsc::channel();
+    node.spawn(async move {
+        let setup = async {
+            let queryable = session.declare_queryable("bench/echo").await?;
+            let subscriber = session.declare_subscriber("bench/ping").await?;
+            let publisher = session.declare_publisher("bench/pong").await?;
+            Ok::<_, zenoh::Error>((queryable, subscriber, publisher))
+        };
+        let (queryable, subscriber, publisher) = match setup.await {
+            Ok(parts) => {
+                let _ = tx.send(Ok(()));
+                parts
+            }
+            Err(e) => {
+                let _ = tx.send(Err(e.to_string()));
+                return;
+            }
+        };
+        let echo = async {
+            while let Ok(q) = queryable.recv_async().await {
+                let payload = q
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
+                let _ = q.reply(q.key_expr().clone(), payload).await;
+            }
+        };
+        let bounce = async {
+            while let Ok(sample) = subscriber.recv_async().await {
+                let _ = publisher
+                    .put(sample.payload().to_bytes().into_owned())
+                    .await;
+            }
+        };
+        tokio::join!(echo, bounce);
+    });
+    rx.recv()
+        .map_err(|_| cb_runtime::node::NodeError::Closed)?
+        .map_err(cb_runtime::node::NodeError::Zenoh)
 }
