@@ -472,6 +472,17 @@ mod tests {
             prop_assert_eq!(serde_json::from_slice::<Notification>(&encode(&n)).unwrap(), n);
         }
 
+        #[test]
+        fn service_infos_round_trip(node in "[a-z]{1,8}", name in "[a-z_]{1,8}", version in any::<u32>(), running in any::<bool>()) {
+            let info = ServiceInfo {
+                uri: Uri::new(&node, "sensor", &name).unwrap(),
+                contract: Contract { name: name.clone(), version },
+                ty: "position".into(),
+                status: if running { Status::Running } else { Status::Dropped },
+            };
+            prop_assert_eq!(serde_json::from_slice::<ServiceInfo>(&encode(&info)).unwrap(), info);
+        }
+
         /// The decoder never panics, whatever the bytes.
         #[test]
         fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {

@@ -15,6 +15,7 @@
 //! - [`predicate`]: `phidot` estimation and the predicates `X - 0 1` that form the discrete state.
 //! - [`plant`]: [`ChainPlant`], one chain in pure kinematic simulation (tests, benchmarks, examples).
 //! - [`stereo`]: triangulation of a point from two camera headings.
+//! - [`harmonic`]: harmonic-function path planning on 2D and 3D grids ([`harmonic::solve`]).
 //! - [`math`]: the nalgebra aliases used throughout.
 //!
 //! # Entry points
@@ -45,6 +46,7 @@
 //! ```
 
 pub mod control;
+pub mod harmonic;
 pub mod kinematics;
 pub mod math;
 pub mod plant;

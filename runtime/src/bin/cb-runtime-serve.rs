@@ -14,6 +14,15 @@ use cb_runtime::wire::Contract;
 use serde_json::{Value, json};
 
 fn main() -> std::process::ExitCode {
+    // RUST_LOG, CB_LOG_FORMAT=json and CB_TRACE_CHROME=<file> apply (see cb_runtime::telemetry).
+    let _telemetry =
+        match cb_runtime::telemetry::init(&cb_runtime::telemetry::TelemetryConfig::from_env()) {
+            Ok(guard) => guard,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return std::process::ExitCode::FAILURE;
+            }
+        };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (node, listen, raw) = match args.as_slice() {
         [node, listen] => (node, listen, false),

@@ -1,0 +1,159 @@
+//! The harmonic planner against the baseline public planners use, in one run.
+//!
+//! - `harmonic_2d`: a 512 x 512 corridor maze (corridors 3 cells wide, walls 1, goal in a
+//!   corner); `harmonic_3d`: a 64^3 corridor maze (corridors 2 wide, walls 1).
+//! - `ours`: [`harmonic::solve`] from scratch; `ours_warm`: the same after the free cell of
+//!   median potential became an obstacle, warm-started from the potential before; `sor_500`: 500 sweeps of SOR with `omega = 1.9`
+//!   on the plain Dirichlet problem (the iCub planner's budget).
+//!
+//! After criterion's own report it prints the medians, the ratios ours / SOR, and for each
+//! solution its residual and the fraction of free cells whose gradient is usable (a neighbour
+//! is strictly lower). Run: `cargo bench -p cb-services --bench harmonic`.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+
+use cb_services::harmonic::{
+    self, CellState, Dims, Grid, Potential, SolverConfig, SorConfig, SorSolution,
+};
+use criterion::Criterion;
+
+struct Case {
+    group: &'static str,
+    grid: Grid,
+    changed: Grid,
+}
+
+fn cases(config: &SolverConfig) -> Vec<Case> {
+    let maze2 = harmonic::maps::maze(Dims::new_2d(512, 512).expect("dims"), 3, 1, 1).expect("maze");
+    let maze3 =
+        harmonic::maps::maze(Dims::new_3d(64, 64, 64).expect("dims"), 2, 1, 1).expect("maze");
+    [("harmonic_2d", maze2), ("harmonic_3d", maze3)]
+        .into_iter()
+        .map(|(group, grid)| {
+            // A small change of the world: the free cell of median potential becomes an
+            // obstacle (half the map lies beyond it and must be solved again).
+            let p = harmonic::solve(&grid, config, None).expect("solve");
+            let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
+                .filter(|&i| grid.cells()[i] == CellState::Free && p.values()[i].is_finite())
+                .map(|i| (p.values()[i], i))
+                .collect();
+            free.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let median = grid.dims().cell(free[free.len() / 2].1).expect("a cell");
+            let mut changed = grid.clone();
+            changed.set(median, CellState::Obstacle).expect("set");
+            Case {
+                group,
+                grid,
+                changed,
+            }
+        })
+        .collect()
+}
+
+fn median_ns(dir: &Path, group: &str, id: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(dir.join(group).join(id).join("new/estimates.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v["median"]["point_estimate"].as_f64()
+}
+
+/// The fraction of free cells where the plain harmonic function `u = 1 - exp(-phi)` is 1 in
+/// `f64`: where a plain Dirichlet solution has no gradient at all.
+fn flat_fraction(p: &Potential) -> f64 {
+    let cells = p.grid().cells();
+    let (mut free, mut flat) = (0usize, 0usize);
+    for (i, &phi) in p.values().iter().enumerate() {
+        if cells[i] == CellState::Free && phi.is_finite() {
+            free += 1;
+            flat += usize::from(1.0 - (-phi).exp() == 1.0);
+        }
+    }
+    flat as f64 / free.max(1) as f64
+}
+
+fn main() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/criterion");
+    let mut c = Criterion::default()
+        .output_directory(&dir)
+        .sample_size(10)
+        .configure_from_args();
+    let config = SolverConfig::default();
+    let sor_config = SorConfig::default();
+    let cases = cases(&config);
+    let mut results: Vec<(Potential, Potential, SorSolution)> = Vec::new();
+    for case in &cases {
+        let ours = harmonic::solve(&case.grid, &config, None).expect("solve");
+        let warm = harmonic::solve(&case.changed, &config, Some(&ours)).expect("warm solve");
+        let mut group = c.benchmark_group(case.group);
+        group.bench_function("ours", |b| {
+            b.iter(|| harmonic::solve(black_box(&case.grid), &config, None).expect("solve"))
+        });
+        group.bench_function("ours_warm", |b| {
+            b.iter(|| {
+                harmonic::solve(black_box(&case.changed), &config, Some(&ours)).expect("solve")
+            })
+        });
+        group.bench_function("sor_500", |b| {
+            b.iter(|| harmonic::sor(black_box(&case.grid), &sor_config))
+        });
+        group.finish();
+        let sor = harmonic::sor(&case.grid, &sor_config);
+        results.push((ours, warm, sor));
+    }
+    c.final_summary();
+
+    println!("\nmedians (ms):");
+    for case in &cases {
+        for id in ["ours", "ours_warm", "sor_500"] {
+            match median_ns(&dir, case.group, id) {
+                Some(ns) => println!("  {}/{id:<10} {:>10.2}", case.group, ns / 1e6),
+                None => println!("  {}/{id:<10} (not run)", case.group),
+            }
+        }
+    }
+    println!("\nratios and soundness:");
+    for (case, (ours, warm, sor)) in cases.iter().zip(&results) {
+        let g = case.group;
+        let shape = case.grid.dims().shape();
+        println!("  {g} {shape:?}:");
+        if let (Some(o), Some(s)) = (median_ns(&dir, g, "ours"), median_ns(&dir, g, "sor_500")) {
+            println!("    ours / sor_500          = {:.3}", o / s);
+        }
+        if let (Some(w), Some(o)) = (median_ns(&dir, g, "ours_warm"), median_ns(&dir, g, "ours")) {
+            println!("    ours_warm / ours        = {:.3}", w / o);
+        }
+        let st = ours.stats();
+        println!(
+            "    ours:    residual {:.1e} (relative {:.1e}), usable gradient in {:.4} of free cells; {} cycles over {} bands, work {:.2} x one solve",
+            ours.residual(),
+            ours.relative_residual(),
+            ours.usable_fraction(),
+            st.cycles,
+            st.bands,
+            st.work
+        );
+        println!(
+            "    warm:    {} cycles (cold: {}), {} cells kept, usable {:.4}",
+            warm.stats().cycles,
+            st.cycles,
+            warm.stats().kept,
+            warm.usable_fraction()
+        );
+        println!(
+            "    sor_500: residual {:.1e}, usable gradient in {:.4} of free cells",
+            sor.residual(),
+            sor.usable_fraction()
+        );
+        println!(
+            "    plain Dirichlet u is exactly 1 (flat) in f64 in {:.4} of free cells",
+            flat_fraction(ours)
+        );
+    }
+    if let Some(o) = median_ns(&dir, "harmonic_2d", "ours") {
+        println!(
+            "\n  2D: ours {:.3} s vs pyamg 0.5 s and scipy direct 0.22 s (measured on this machine, plain u) = {:.2} x pyamg (target: below 1)",
+            o / 1e9,
+            o / 1e9 / 0.5
+        );
+    }
+}

@@ -1,0 +1,488 @@
+//! The solver: a march over scaled Dirichlet sub-problems ("bands"), each solved by aggregation
+//! multigrid, that keeps every cell's relative accuracy (see the module documentation of
+//! [`crate::harmonic`] for the argument).
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use super::multigrid::{Csr, Multigrid};
+use super::{CellState, Dims, Grid, HarmonicError, Potential};
+
+/// Band values at or above this (relative to the band's largest boundary value, 1) are
+/// accepted: their absolute error, about the tolerance, is a relative error below `1e-7` of
+/// that.
+const ACCEPT: f64 = 1e-7;
+/// Frontier cells within this of the lowest potential seed a band (`ln(1 / ACCEPT)`): cells
+/// next to higher ones would fall below [`ACCEPT`] anyway.
+const SEED_WINDOW: f64 = 16.118_095_650_958_32;
+/// The smallest band depth tried, in cells from the frontier.
+const MIN_DEPTH: usize = 8;
+/// The first band depth tried.
+const START_DEPTH: usize = 32;
+
+/// Settings of [`solve`].
+///
+/// **Invariant**: `0 < tolerance <= 1e-10` and `max_cycles >= 1`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolverConfig {
+    tolerance: f64,
+    max_cycles: usize,
+}
+
+impl SolverConfig {
+    /// `tolerance` bounds the residual `max |w_i - mean of w over i's neighbours|` of each
+    /// scaled sub-problem, whose largest boundary value is 1; `max_cycles` bounds the multigrid
+    /// cycles of each. A band is cut where its values fall below `100 * tolerance` (at least
+    /// `1e-12`), and values below `1e-7` are left to the next band, so the relative accuracy of
+    /// `1 - u` is about `1e7 * tolerance` per band.
+    pub fn new(tolerance: f64, max_cycles: usize) -> Result<Self, HarmonicError> {
+        if !(tolerance > 0.0 && tolerance <= 1e-10) {
+            return Err(HarmonicError::InvalidSetting {
+                name: "the tolerance",
+                value: tolerance,
+            });
+        }
+        if max_cycles == 0 {
+            return Err(HarmonicError::InvalidSetting {
+                name: "the cycle budget",
+                value: 0.0,
+            });
+        }
+        Ok(Self {
+            tolerance,
+            max_cycles,
+        })
+    }
+
+    /// The residual tolerance of each scaled sub-problem.
+    pub fn tolerance(&self) -> f64 {
+        self.tolerance
+    }
+
+    /// The multigrid cycle budget of each scaled sub-problem.
+    pub fn max_cycles(&self) -> usize {
+        self.max_cycles
+    }
+
+    /// Where a band may be cut: its values next to the cut must be at most this.
+    fn cut(&self) -> f64 {
+        f64::max(1e-12, 100.0 * self.tolerance)
+    }
+}
+
+impl Default for SolverConfig {
+    /// `1e-14` and 100 cycles: within two orders of magnitude of rounding, and far more cycles
+    /// than a sub-problem takes (20 from scratch at most, on the maps of the tests and benches).
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-14,
+            max_cycles: 100,
+        }
+    }
+}
+
+/// What a solve did.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct SolveStats {
+    /// Multigrid cycles (outer Krylov iterations), summed over all bands.
+    pub cycles: usize,
+    /// Bands solved, retries with a deeper band included.
+    pub bands: usize,
+    /// Unknowns summed over all bands, per free cell connected to a goal: the work of the march
+    /// relative to one solve of the whole map.
+    pub work: f64,
+    /// Cells taken unchanged from the warm start (far enough from every change).
+    pub kept: usize,
+    /// The largest final residual of any band, relative to its scale.
+    pub max_band_residual: f64,
+}
+
+const UNKNOWN: u8 = 0;
+const KNOWN: u8 = 1;
+const OUTSIDE: u8 = 2;
+
+/// A frontier cell in the min-heap of potentials.
+#[derive(Clone, Copy, Debug)]
+struct Front {
+    phi: f64,
+    cell: u32,
+}
+
+impl PartialEq for Front {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+impl Eq for Front {}
+impl PartialOrd for Front {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Front {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // Reversed: the lowest potential on top.
+        other
+            .phi
+            .total_cmp(&self.phi)
+            .then(other.cell.cmp(&self.cell))
+    }
+}
+
+/// Solves for the harmonic potential of `grid` (see the module documentation of
+/// [`crate::harmonic`]).
+///
+/// With `warm_start`, a potential of a grid of the same shape (typically the same world before
+/// a small change): cells whose value the change cannot have moved by more than `1e-12`
+/// relative are kept as they are, and every band starts from the old values.
+pub fn solve(
+    grid: &Grid,
+    config: &SolverConfig,
+    warm_start: Option<&Potential>,
+) -> Result<Potential, HarmonicError> {
+    let dims = grid.dims();
+    if let Some(w) = warm_start
+        && w.grid().dims() != dims
+    {
+        return Err(HarmonicError::ShapeMismatch {
+            expected: dims.shape(),
+            got: w.grid().dims().shape(),
+        });
+    }
+    let mut march = March::new(grid, config);
+    if let Some(w) = warm_start {
+        march.keep_from(w, grid);
+    }
+    march.run()?;
+    let March { phi, mut stats, .. } = march;
+    let reachable = phi
+        .iter()
+        .zip(grid.cells())
+        .filter(|&(p, &c)| c == CellState::Free && p.is_finite())
+        .count();
+    stats.work = if reachable > 0 {
+        stats.work / reachable as f64
+    } else {
+        0.0
+    };
+    Ok(Potential::new(grid.clone(), phi, stats))
+}
+
+/// The state of the march: what is known, the frontier, the guesses for the rest.
+struct March<'a> {
+    dims: Dims,
+    config: &'a SolverConfig,
+    status: Vec<u8>,
+    phi: Vec<f64>,
+    guess: Vec<f64>,
+    unknown: usize,
+    heap: BinaryHeap<Front>,
+    stats: SolveStats,
+    /// The band index of each cell in the current band, `u32::MAX` elsewhere.
+    local: Vec<u32>,
+    depth_limit: usize,
+}
+
+impl<'a> March<'a> {
+    fn new(grid: &Grid, config: &'a SolverConfig) -> Self {
+        let dims = grid.dims();
+        let n = dims.len();
+        let reach = super::reachable(grid);
+        let mut status = vec![OUTSIDE; n];
+        let mut phi = vec![f64::INFINITY; n];
+        let mut unknown = 0;
+        for (i, &c) in grid.cells().iter().enumerate() {
+            if c == CellState::Goal {
+                status[i] = KNOWN;
+                phi[i] = 0.0;
+            } else if c == CellState::Free && reach[i] {
+                status[i] = UNKNOWN;
+                unknown += 1;
+            }
+        }
+        Self {
+            dims,
+            config,
+            status,
+            phi,
+            guess: vec![f64::INFINITY; n],
+            unknown,
+            heap: BinaryHeap::new(),
+            stats: SolveStats::default(),
+            local: vec![u32::MAX; n],
+            depth_limit: START_DEPTH,
+        }
+    }
+
+    /// Takes the old values as guesses, and keeps those the changes cannot have moved.
+    ///
+    /// With `v = 1 - u` (so `phi = -ln v`):
+    /// - New obstacles `C` lower `v` by a harmonic function bounded by the old `v` on `C`
+    ///   (maximum principle): the relative change at `x` is at most `exp(phi(x) - min_C phi)`.
+    /// - Removed obstacles `C` raise `v` at `x` by at most the largest new value on `C`. A walk
+    ///   from `c` in `C` that reaches a goal leaves `C` for the last time to an old free
+    ///   neighbour `j`, and then reaches the goal with probability `v(j)`; so the new value at
+    ///   `c` is at most the expected time the walk spends in `C`, times the largest such
+    ///   `v(j)`. That time is at most `|C|` times the expected visits to one cell, which is its
+    ///   degree times its effective resistance to the boundary: at most `2 * rank` times its
+    ///   distance to the outside of the grid, below the smallest extent.
+    /// - A changed goal can move everything.
+    ///
+    /// Cells whose bound is below the cut (`1e-12`) are kept, the others start from their old
+    /// values.
+    fn keep_from(&mut self, old: &Potential, grid: &Grid) {
+        let old_phi = old.values();
+        let mut added_low = f64::INFINITY;
+        let mut removed_low = f64::INFINITY;
+        let mut removed = 0usize;
+        for (i, (&was, &is)) in old.grid().cells().iter().zip(grid.cells()).enumerate() {
+            match (was, is) {
+                _ if was == is => {}
+                (CellState::Goal, _) | (_, CellState::Goal) => added_low = f64::NEG_INFINITY,
+                (CellState::Free, _) => added_low = added_low.min(old_phi[i]),
+                _ => {
+                    removed += 1;
+                    self.dims.for_each_neighbour(i, |_, j| {
+                        if old.grid().cells()[j] == CellState::Free {
+                            removed_low = removed_low.min(old_phi[j]);
+                        }
+                    });
+                }
+            }
+        }
+        let shape = self.dims.shape();
+        let smallest_extent = shape[..self.dims.rank()].iter().min().copied().unwrap_or(1);
+        let visits = (removed.max(1) * 2 * self.dims.rank() * smallest_extent) as f64;
+        let limit = added_low.min(removed_low - visits.ln());
+        let keep_below = limit + self.config.cut().ln();
+        for (i, &p) in old_phi.iter().enumerate() {
+            if self.status[i] != UNKNOWN || !p.is_finite() {
+                continue;
+            }
+            if p < keep_below {
+                self.status[i] = KNOWN;
+                self.phi[i] = p;
+                self.unknown -= 1;
+                self.stats.kept += 1;
+            } else {
+                self.guess[i] = p;
+            }
+        }
+    }
+
+    fn has_unknown_neighbour(&self, i: usize) -> bool {
+        let mut any = false;
+        self.dims
+            .for_each_neighbour(i, |_, j| any |= self.status[j] == UNKNOWN);
+        any
+    }
+
+    fn key(&self, i: usize) -> [u32; 3] {
+        let [nx, ny, _] = self.dims.shape();
+        [
+            (i % nx) as u32,
+            ((i / nx) % ny) as u32,
+            (i / (nx * ny)) as u32,
+        ]
+    }
+
+    fn run(&mut self) -> Result<(), HarmonicError> {
+        for i in 0..self.dims.len() {
+            if self.status[i] == KNOWN && self.has_unknown_neighbour(i) {
+                self.heap.push(Front {
+                    phi: self.phi[i],
+                    cell: i as u32,
+                });
+            }
+        }
+        let mut seeds = Vec::new();
+        let mut band = Band::default();
+        while self.unknown > 0 {
+            // The lowest frontier cell still next to unknown space sets the band's scale.
+            let phi_ref = loop {
+                let Some(top) = self.heap.peek().copied() else {
+                    return Err(HarmonicError::Internal {
+                        reason: "the frontier emptied before the potential was complete",
+                    });
+                };
+                if self.has_unknown_neighbour(top.cell as usize) {
+                    break top.phi;
+                }
+                self.heap.pop();
+            };
+            seeds.clear();
+            while let Some(top) = self.heap.peek().copied() {
+                if top.phi > phi_ref + SEED_WINDOW {
+                    break;
+                }
+                self.heap.pop();
+                if self.has_unknown_neighbour(top.cell as usize) {
+                    seeds.push(top.cell);
+                }
+            }
+            loop {
+                self.build_band(&seeds, phi_ref, &mut band);
+                self.solve_band(&mut band)?;
+                let felt = band
+                    .cells
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, _)| band.touches_cut[k])
+                    .fold(0.0, |m: f64, (k, _)| m.max(band.x[k]));
+                if felt <= self.config.cut() {
+                    break;
+                }
+                // Too shallow: the cut is still felt. Keep the values as a start, go deeper.
+                for (k, &i) in band.cells.iter().enumerate() {
+                    self.guess[i as usize] = log_guess(phi_ref, band.x[k]);
+                    self.local[i as usize] = u32::MAX;
+                }
+                self.depth_limit *= 2;
+            }
+            self.accept(&band, phi_ref, &seeds);
+        }
+        Ok(())
+    }
+
+    /// The band: unknown cells within `depth_limit` steps of a seed, and its scaled Dirichlet
+    /// problem (known neighbours at `exp(phi_ref - phi)`, the cut and obstacles at 0).
+    fn build_band(&mut self, seeds: &[u32], phi_ref: f64, band: &mut Band) {
+        band.cells.clear();
+        band.depth.clear();
+        for &c in seeds {
+            self.dims.for_each_neighbour(c as usize, |_, j| {
+                if self.status[j] == UNKNOWN && self.local[j] == u32::MAX {
+                    self.local[j] = band.cells.len() as u32;
+                    band.cells.push(j as u32);
+                    band.depth.push(1);
+                }
+            });
+        }
+        let mut head = 0;
+        while head < band.cells.len() {
+            let i = band.cells[head] as usize;
+            let d = band.depth[head];
+            head += 1;
+            if d as usize >= self.depth_limit {
+                continue;
+            }
+            self.dims.for_each_neighbour(i, |_, j| {
+                if self.status[j] == UNKNOWN && self.local[j] == u32::MAX {
+                    self.local[j] = band.cells.len() as u32;
+                    band.cells.push(j as u32);
+                    band.depth.push(d + 1);
+                }
+            });
+        }
+        let m = band.cells.len();
+        let degree = (2 * self.dims.rank()) as f64;
+        let mut a = Csr {
+            ptr: Vec::with_capacity(m + 1),
+            col: Vec::with_capacity(m * 2 * self.dims.rank()),
+            val: Vec::new(),
+            diag: vec![degree; m],
+            unit: true,
+        };
+        a.ptr.push(0);
+        band.b.clear();
+        band.touches_cut.clear();
+        band.x.clear();
+        for &i in &band.cells {
+            let mut b = 0.0;
+            let mut cut = false;
+            self.dims.for_each_neighbour(i as usize, |_, j| {
+                if self.local[j] != u32::MAX {
+                    a.col.push(self.local[j]);
+                } else if self.status[j] == KNOWN {
+                    b += (phi_ref - self.phi[j]).exp();
+                } else if self.status[j] == UNKNOWN {
+                    cut = true;
+                }
+            });
+            a.ptr.push(a.col.len() as u32);
+            band.b.push(b);
+            band.touches_cut.push(cut);
+            band.x
+                .push(f64::min(1.0, (phi_ref - self.guess[i as usize]).exp()));
+        }
+        band.matrix = a;
+    }
+
+    fn solve_band(&mut self, band: &mut Band) -> Result<(), HarmonicError> {
+        let degree = (2 * self.dims.rank()) as f64;
+        let keys = band.cells.iter().map(|&i| self.key(i as usize)).collect();
+        let mut mg = Multigrid::new(std::mem::take(&mut band.matrix), keys);
+        let outcome = mg.solve(
+            &band.b,
+            &mut band.x,
+            self.config.tolerance * degree,
+            self.config.max_cycles,
+        );
+        let residual = outcome.residual / degree;
+        self.stats.cycles += outcome.iterations;
+        self.stats.bands += 1;
+        self.stats.work += band.cells.len() as f64;
+        self.stats.max_band_residual = self.stats.max_band_residual.max(residual);
+        if residual <= 10.0 * self.config.tolerance {
+            Ok(())
+        } else {
+            Err(HarmonicError::NotConverged {
+                residual,
+                cycles: outcome.iterations,
+            })
+        }
+    }
+
+    /// Accepts what the band resolved, keeps the rest as a start for the next band, and moves
+    /// the frontier.
+    fn accept(&mut self, band: &Band, phi_ref: f64, seeds: &[u32]) {
+        let mut deepest_felt = 0u32;
+        for (k, &i) in band.cells.iter().enumerate() {
+            let i = i as usize;
+            let x = band.x[k];
+            self.local[i] = u32::MAX;
+            if x >= ACCEPT {
+                self.status[i] = KNOWN;
+                self.phi[i] = phi_ref - x.ln();
+                self.unknown -= 1;
+            } else {
+                self.guess[i] = log_guess(phi_ref, x);
+            }
+            if x > self.config.cut() {
+                deepest_felt = deepest_felt.max(band.depth[k]);
+            }
+        }
+        // The next band needs about as much depth as this one's values reached.
+        self.depth_limit = MIN_DEPTH.max((deepest_felt as usize * 3).div_ceil(2) + 2);
+        for &i in band.cells.iter().chain(seeds) {
+            let i = i as usize;
+            if self.status[i] == KNOWN && self.has_unknown_neighbour(i) {
+                self.heap.push(Front {
+                    phi: self.phi[i],
+                    cell: i as u32,
+                });
+            }
+        }
+    }
+}
+
+/// A band and its scaled problem.
+#[derive(Debug, Default)]
+struct Band {
+    cells: Vec<u32>,
+    depth: Vec<u32>,
+    touches_cut: Vec<bool>,
+    matrix: Csr,
+    b: Vec<f64>,
+    x: Vec<f64>,
+}
+
+/// The potential a band value stands for, as a guess: `+inf` (no guess) where rounding left the
+/// value at 0 or below.
+fn log_guess(phi_ref: f64, x: f64) -> f64 {
+    if x > 0.0 {
+        phi_ref - x.ln()
+    } else {
+        f64::INFINITY
+    }
+}
