@@ -2,11 +2,13 @@
 //!
 //! # Layout
 //! - `robot`: `cb robot inspect`, a chain's joints, tip pose and Jacobian from a URDF.
+//! - `plan`: `cb plan`, a harmonic-function plan on a 2D occupancy map.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod plan;
 mod robot;
 
 /// The Control Basis API: typed closed-loop controllers, prioritized composition, learned schemas.
@@ -24,12 +26,15 @@ enum Command {
         #[command(subcommand)]
         command: robot::RobotCommand,
     },
+    /// Plan a collision-free path with a harmonic potential on an occupancy map.
+    Plan(plan::PlanArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Robot { command } => robot::run(command),
+        Command::Plan(args) => plan::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

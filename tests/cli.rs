@@ -118,3 +118,151 @@ fn joint_values_outside_the_limits_warn() {
     assert!(out.status.success());
     assert!(stderr(&out).contains("warning: 0 is outside the range of joint `panda_joint4`"));
 }
+
+/// A 40x30 map: a border wall, an inner wall with one gap, an enclosed pocket, and grey unknown.
+fn write_map(dir: &std::path::Path, name: &str) -> std::path::PathBuf {
+    let mut img = image::GrayImage::from_pixel(40, 30, image::Luma([255]));
+    for x in 0..40 {
+        for y in 0..30 {
+            let border = x == 0 || y == 0 || x == 39 || y == 29;
+            let wall = x == 20 && y != 25;
+            let pocket = (30..=34).contains(&x)
+                && (3..=7).contains(&y)
+                && (x == 30 || x == 34 || y == 3 || y == 7);
+            if border || wall || pocket {
+                img.put_pixel(x, y, image::Luma([0]));
+            }
+        }
+    }
+    img.put_pixel(10, 10, image::Luma([128])); // unknown
+    let path = dir.join(name);
+    img.save(&path).unwrap();
+    path
+}
+
+fn temp_dir(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("cb-cli-{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn plan_finds_a_path_through_the_gap_and_draws_it() {
+    let dir = temp_dir("plan");
+    for name in ["map.png", "map.pgm"] {
+        let map = write_map(&dir, name);
+        let out = dir.join(format!("{name}.plan.png"));
+        let result = cb(&[
+            "plan",
+            "--map",
+            map.to_str().unwrap(),
+            "--goal",
+            "35,5",
+            "--start",
+            "5,5",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(result.status.success(), "{name}: {}", stderr(&result));
+        let v: serde_json::Value = serde_json::from_slice(&result.stdout).unwrap();
+        assert_eq!(v["usable_gradient"], 1.0);
+        let cells = v["path"]["cells"].as_array().unwrap();
+        assert_eq!(cells.first().unwrap(), &serde_json::json!([5, 5]));
+        assert_eq!(cells.last().unwrap(), &serde_json::json!([35, 5]));
+        // The path crosses the inner wall only through its gap, and never touches an obstacle.
+        let img = image::open(&map).unwrap().into_luma8();
+        for c in cells {
+            let (x, y) = (c[0].as_u64().unwrap() as u32, c[1].as_u64().unwrap() as u32);
+            assert_eq!(
+                img.get_pixel(x, y).0[0],
+                255,
+                "path cell ({x}, {y}) is not free"
+            );
+            if x == 20 {
+                assert_eq!(y, 25, "crossed the wall outside the gap");
+            }
+        }
+        assert!(
+            v["path"]["length"].as_f64().unwrap() > 30.0 + 2.0 * 19.0,
+            "the detour through the gap is long"
+        );
+        let picture = image::open(&out).unwrap();
+        assert_eq!((picture.width(), picture.height()), (40, 30));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn plan_errors_are_clear_and_exit_non_zero() {
+    let dir = temp_dir("plan-errors");
+    let map = write_map(&dir, "map.png");
+    let m = map.to_str().unwrap();
+    let not_image = dir.join("notes.png");
+    std::fs::write(&not_image, "this is not a picture").unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["plan", "--map", "nope.pgm", "--goal", "1,1"],
+            "cannot read map `nope.pgm`",
+        ),
+        (
+            &[
+                "plan",
+                "--map",
+                not_image.to_str().unwrap(),
+                "--goal",
+                "1,1",
+            ],
+            "is not a PGM or PNG image",
+        ),
+        (
+            &["plan", "--map", m, "--goal", "0,0"],
+            "goal (0, 0) is inside an obstacle",
+        ),
+        (
+            &["plan", "--map", m, "--goal", "10,10"],
+            "goal (10, 10) is inside an obstacle (or unknown space)",
+        ),
+        (
+            &["plan", "--map", m, "--goal", "99,5"],
+            "goal (99, 5) is outside the map",
+        ),
+        (
+            &["plan", "--map", m, "--goal", "5,5", "--start", "20,5"],
+            "start (20, 5) is inside an obstacle",
+        ),
+        (
+            &["plan", "--map", m, "--goal", "5,5", "--start", "32,5"],
+            "no path: start (32, 5) is cut off from the goal",
+        ),
+        (
+            &["plan", "--map", m, "--goal", "five,5"],
+            "is not a cell coordinate",
+        ),
+        (
+            &[
+                "plan",
+                "--map",
+                m,
+                "--goal",
+                "5,5",
+                "--free",
+                "0.9",
+                "--occupied",
+                "0.5",
+            ],
+            "thresholds must satisfy",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = cb(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = stderr(&out);
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    // Unknown space may be declared free.
+    let out = cb(&["plan", "--map", m, "--goal", "10,10", "--unknown", "free"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,307 @@
+//! `cb plan --map FILE --goal X,Y [--start X,Y] [--out FILE.png] [--json]`: a harmonic-function
+//! plan on a 2D occupancy map.
+//!
+//! Maps are images, as ROS `map_server` reads them: PGM or PNG (any colour depth, turned to grey).
+//! A pixel's occupancy is its darkness, `(255 - grey) / 255`: above `--occupied` (0.65) it is an
+//! obstacle, below `--free` (0.196) free, and in between unknown, which counts as an obstacle
+//! (`--unknown occupied`, the default: a plan never crosses space nobody has seen) or as free. Coordinates are cells: `x` the column from the left,
+//! `y` the row from the top.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use cb_services::harmonic::{self, Cell, Dims, Grid, HarmonicError, Potential, SolverConfig};
+use clap::Args;
+use serde::Serialize;
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// The occupancy map: a PGM or PNG image, dark = occupied.
+    #[arg(long)]
+    map: PathBuf,
+    /// The goal cell.
+    #[arg(long, value_name = "X,Y")]
+    goal: String,
+    /// A start cell: plan the path of steepest descent from it.
+    #[arg(long, value_name = "X,Y")]
+    start: Option<String>,
+    /// Write a picture of the potential (and the path) to this PNG file.
+    #[arg(long, value_name = "FILE.png")]
+    out: Option<PathBuf>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Darkness above which a pixel is occupied.
+    #[arg(long, default_value_t = 0.65)]
+    occupied: f64,
+    /// Darkness below which a pixel is free (between the two: unknown).
+    #[arg(long, default_value_t = 0.196)]
+    free: f64,
+    /// What unknown pixels count as.
+    #[arg(long, value_enum, default_value_t = Unknown::Occupied)]
+    unknown: Unknown,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Unknown {
+    Occupied,
+    Free,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    map: String,
+    width: usize,
+    height: usize,
+    free_cells: usize,
+    goal: [usize; 2],
+    solve_seconds: f64,
+    residual: f64,
+    relative_residual: f64,
+    /// Fraction of free cells connected to the goal whose gradient points downhill.
+    usable_gradient: f64,
+    /// The largest finite potential, `-ln(1 - u)`: how far below `f64`'s range plain `u` would be.
+    max_potential: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    path: Option<PathReport>,
+}
+
+#[derive(Debug, Serialize)]
+struct PathReport {
+    start: [usize; 2],
+    /// Cells from start to goal.
+    cells: Vec<[usize; 2]>,
+    /// Euclidean length in cells.
+    length: f64,
+}
+
+fn parse_cell(text: &str, what: &str) -> Result<Cell> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y] = parts.as_slice() else {
+        bail!("{what} `{text}` must be two cell coordinates X,Y");
+    };
+    let coord = |s: &str| -> Result<usize> {
+        s.parse().with_context(|| {
+            format!("{what} `{text}`: `{s}` is not a cell coordinate (a whole number from 0)")
+        })
+    };
+    Ok(Cell::xy(coord(x)?, coord(y)?))
+}
+
+/// Reads a map into an occupancy grid (`true` = obstacle), in `Dims::index` order.
+fn read_map(path: &Path, occupied: f64, free: f64, unknown: Unknown) -> Result<(Dims, Vec<bool>)> {
+    if !(0.0..=1.0).contains(&free) || !(0.0..=1.0).contains(&occupied) || free > occupied {
+        bail!("thresholds must satisfy 0 <= --free <= --occupied <= 1, got {free} and {occupied}");
+    }
+    let image = image::ImageReader::open(path)
+        .with_context(|| format!("cannot read map `{}`", path.display()))?
+        .with_guessed_format()
+        .with_context(|| format!("cannot read map `{}`", path.display()))?
+        .decode()
+        .with_context(|| format!("`{}` is not a PGM or PNG image", path.display()))?
+        .into_luma8();
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let dims = Dims::new_2d(w, h).with_context(|| format!("map `{}`", path.display()))?;
+    let mut occ = vec![true; dims.len()];
+    for (x, y, pixel) in image.enumerate_pixels() {
+        let darkness = (255.0 - f64::from(pixel.0[0])) / 255.0;
+        let cell = Cell::xy(x as usize, y as usize);
+        let i = dims
+            .index(cell)
+            .expect("pixels lie inside the map's own dims");
+        occ[i] = match unknown {
+            Unknown::Occupied => darkness >= free,
+            Unknown::Free => darkness > occupied,
+        };
+    }
+    Ok((dims, occ))
+}
+
+fn describe(e: HarmonicError, what: &str) -> anyhow::Error {
+    match e {
+        HarmonicError::OutOfBounds { cell } => {
+            anyhow::anyhow!("{what} {} is outside the map", xy(cell))
+        }
+        HarmonicError::GoalInObstacle { cell } | HarmonicError::InObstacle { cell } => {
+            anyhow::anyhow!(
+                "{what} {} is inside an obstacle (or unknown space)",
+                xy(cell)
+            )
+        }
+        HarmonicError::Unreachable { cell } => {
+            anyhow::anyhow!("no path: {what} {} is cut off from the goal", xy(cell))
+        }
+        other => anyhow::Error::new(other).context(format!("planning failed at the {what}")),
+    }
+}
+
+fn xy(cell: Cell) -> String {
+    let [x, y, _] = cell.coords();
+    format!("({x}, {y})")
+}
+
+pub fn run(args: PlanArgs) -> Result<()> {
+    let (dims, occ) = read_map(&args.map, args.occupied, args.free, args.unknown)?;
+    let goal = parse_cell(&args.goal, "goal")?;
+    let start = args
+        .start
+        .as_deref()
+        .map(|s| parse_cell(s, "start"))
+        .transpose()?;
+    if let Some(s) = start {
+        match dims.index(s) {
+            None => bail!("start {} is outside the map", xy(s)),
+            Some(i) if occ[i] => bail!("start {} is inside an obstacle (or unknown space)", xy(s)),
+            Some(_) => {}
+        }
+    }
+    let grid = Grid::from_occupancy(dims, &occ, &[goal]).map_err(|e| describe(e, "goal"))?;
+    let clock = Instant::now();
+    let potential =
+        harmonic::solve(&grid, &SolverConfig::default(), None).context("the solver failed")?;
+    let solve_seconds = clock.elapsed().as_secs_f64();
+    let path = match start {
+        Some(s) => Some(potential.descend(s).map_err(|e| describe(e, "start"))?),
+        None => None,
+    };
+    if let Some(out) = &args.out {
+        picture(&potential, path.as_deref(), out)?;
+    }
+    let flat = |c: &Cell| {
+        let [x, y, _] = c.coords();
+        [x, y]
+    };
+    let [w, h, _] = dims.shape();
+    let report = Report {
+        map: args.map.display().to_string(),
+        width: w,
+        height: h,
+        free_cells: occ.iter().filter(|o| !**o).count(),
+        goal: flat(&goal),
+        solve_seconds,
+        residual: potential.residual(),
+        relative_residual: potential.relative_residual(),
+        usable_gradient: potential.usable_fraction(),
+        max_potential: potential
+            .values()
+            .iter()
+            .copied()
+            .filter(|p| p.is_finite())
+            .fold(0.0, f64::max),
+        path: path.map(|cells| PathReport {
+            start: flat(&cells[0]),
+            length: cells
+                .windows(2)
+                .map(|p| {
+                    let (a, b) = (p[0].coords(), p[1].coords());
+                    let d = |i: usize| a[i] as f64 - b[i] as f64;
+                    (d(0).powi(2) + d(1).powi(2)).sqrt()
+                })
+                .sum(),
+            cells: cells.iter().map(flat).collect(),
+        }),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "map {} ({}x{}, {} free cells), goal ({}, {})",
+            report.map, w, h, report.free_cells, report.goal[0], report.goal[1]
+        );
+        println!(
+            "solved in {:.3} s: residual {:.2e} (relative {:.2e})",
+            solve_seconds, report.residual, report.relative_residual
+        );
+        println!(
+            "usable gradient in {:.2}% of the reachable free cells; potential up to {:.1}",
+            100.0 * report.usable_gradient,
+            report.max_potential
+        );
+        match &report.path {
+            Some(p) => println!(
+                "path from ({}, {}): {} cells, length {:.1}",
+                p.start[0],
+                p.start[1],
+                p.cells.len(),
+                p.length
+            ),
+            None => println!("no start given: no path"),
+        }
+        if let Some(out) = &args.out {
+            println!("picture written to {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+/// The potential as a picture: free cells shaded by the rank of their potential (dark near the
+/// goal, light far away — ranks, because the potential spans thousands of natural-log units),
+/// obstacles black, cells cut off from the goal dark red, the path red, the goal green.
+fn picture(potential: &Potential, path: Option<&[Cell]>, out: &Path) -> Result<()> {
+    let grid = potential.grid();
+    let dims = grid.dims();
+    let [w, h, _] = dims.shape();
+    let values = potential.values();
+    let mut order: Vec<usize> = (0..values.len())
+        .filter(|&i| values[i].is_finite())
+        .collect();
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    let mut rank = vec![f64::NAN; values.len()];
+    let last = order.len().saturating_sub(1).max(1) as f64;
+    for (r, &i) in order.iter().enumerate() {
+        rank[i] = r as f64 / last;
+    }
+    let mut img = image::RgbImage::new(w as u32, h as u32);
+    for (i, state) in grid.cells().iter().enumerate() {
+        let [x, y, _] = dims.cell(i).expect("index inside the grid").coords();
+        let colour = match state {
+            harmonic::CellState::Obstacle => [0, 0, 0],
+            harmonic::CellState::Goal => [0, 200, 0],
+            _ if rank[i].is_nan() => [90, 0, 0],
+            _ => shade(rank[i]),
+        };
+        img.put_pixel(x as u32, y as u32, image::Rgb(colour));
+    }
+    for c in path.unwrap_or_default() {
+        let [x, y, _] = c.coords();
+        img.put_pixel(x as u32, y as u32, image::Rgb([230, 30, 30]));
+    }
+    img.save_with_format(out, image::ImageFormat::Png)
+        .with_context(|| format!("cannot write the picture `{}`", out.display()))
+}
+
+/// A blue-to-yellow ramp for `t` in [0, 1].
+fn shade(t: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 4] = [
+        [30.0, 30.0, 110.0],
+        [40.0, 120.0, 160.0],
+        [120.0, 200.0, 110.0],
+        [250.0, 230.0, 90.0],
+    ];
+    let t = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (t.floor() as usize).min(STOPS.len() - 2);
+    let f = t - i as f64;
+    let mix = |k: usize| (STOPS[i][k] + (STOPS[i + 1][k] - STOPS[i][k]) * f).round() as u8;
+    [mix(0), mix(1), mix(2)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_parse_strictly() {
+        assert_eq!(parse_cell("3, 4", "goal").unwrap(), Cell::xy(3, 4));
+        for bad in ["3", "3,4,5", "-1,2", "a,b", "1.5,2", ""] {
+            assert!(parse_cell(bad, "goal").is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_ramp_spans_dark_to_light() {
+        assert_eq!(shade(0.0), [30, 30, 110]);
+        assert_eq!(shade(1.0), [250, 230, 90]);
+        assert_eq!(shade(f64::NAN.max(0.5)), shade(0.5));
+    }
+}
