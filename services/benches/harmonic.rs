@@ -51,6 +51,32 @@ fn cases(config: &SolverConfig) -> Vec<Case> {
         .collect()
 }
 
+/// Writes a case's grid as `<group>.cells` (one byte a cell in `Dims::index` order: 0 free,
+/// 1 obstacle, 2 goal) and `<group>.json` (shape, our median time and residual).
+fn export(dir: &Path, case: &Case, ours: &Potential, median: Option<f64>) {
+    let bytes: Vec<u8> = case
+        .grid
+        .cells()
+        .iter()
+        .map(|c| match c {
+            CellState::Free => 0,
+            CellState::Obstacle => 1,
+            CellState::Goal => 2,
+        })
+        .collect();
+    let meta = serde_json::json!({
+        "shape": case.grid.dims().shape(),
+        "ours_seconds": median.map(|ns| ns / 1e9),
+        "ours_residual": ours.residual(),
+        "ours_usable": ours.usable_fraction(),
+    });
+    let written = std::fs::write(dir.join(format!("{}.cells", case.group)), bytes)
+        .and_then(|()| std::fs::write(dir.join(format!("{}.json", case.group)), meta.to_string()));
+    if let Err(e) = written {
+        println!("  cannot export {}: {e}", case.group);
+    }
+}
+
 fn median_ns(dir: &Path, group: &str, id: &str) -> Option<f64> {
     let text = std::fs::read_to_string(dir.join(group).join(id).join("new/estimates.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
@@ -147,6 +173,17 @@ fn main() {
         println!(
             "    plain Dirichlet u is exactly 1 (flat) in f64 in {:.4} of free cells",
             flat_fraction(ours)
+        );
+    }
+    // The same grids for scripts/bench_harmonic.py (scipy and pyamg on the plain problem).
+    let maps = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/harmonic-maps");
+    if std::fs::create_dir_all(&maps).is_ok() {
+        for (case, (ours, _, _)) in cases.iter().zip(&results) {
+            export(&maps, case, ours, median_ns(&dir, case.group, "ours"));
+        }
+        println!(
+            "\n  grids written to {} for scripts/bench_harmonic.py",
+            maps.display()
         );
     }
     if let Some(o) = median_ns(&dir, "harmonic_2d", "ours") {
