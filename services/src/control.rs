@@ -9,7 +9,14 @@
 //! `dtau = -gain * J# grad`, with `J#` the damped least-squares pseudoinverse (see [`Damping`]).
 //!
 //! For Hooke's law this is the resolved-rate step that removes a fraction `gain` of the error per
-//! cycle; for potentials on a configuration it is gradient descent.
+//! cycle; for potentials on a configuration it is gradient descent. The harmonic potential's
+//! log-form gradient has about the same size anywhere far from its goal, so its controller uses
+//! the gradient's direction only: `grad` is replaced by the field's descent vector
+//! ([`HarmonicField::descent`]), of length `min(step, phi / |grad|)`. A hand then moves about
+//! `gain * step` per cycle far from the goal (one cell by default), and slows to the Newton step
+//! toward `phi = 0` near it. Where the plant has no field, or the feedback is outside the field's
+//! grid, in an occupied cell or cut off from the goal, the controller reads absent (`-`): it
+//! drives nothing, like a controller whose sensor is lost.
 //!
 //! # Composition
 //! A control law lists controllers from the most superior to the most inferior. Each controller's
@@ -37,6 +44,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::harmonic::HarmonicField;
 use crate::kinematics::{Chain, JointRange};
 use crate::math::{DMatrix, DVector};
 use crate::potential::{self, Evaluation, PotentialKind};
@@ -249,7 +257,8 @@ pub enum TaskJacobian {
 /// One controller's contribution to a composite step, in motor space of dimension `n`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Task {
-    /// `d(phi)/d(sigma)`, in the error space of the feedback.
+    /// `d(phi)/d(sigma)`, in the error space of the feedback (for the harmonic potential, the
+    /// field's descent vector along it).
     pub gradient: DVector<f64>,
     pub jacobian: TaskJacobian,
     pub gain: f64,
@@ -491,6 +500,11 @@ pub trait Plant {
     fn chain(&self, _effector: &ResourceName) -> Option<&Chain> {
         None
     }
+    /// The harmonic field planned over a position sensor's space (for the harmonic potential);
+    /// `None` when there is none this cycle (the controller then reads as absent).
+    fn field(&self, _feedback: &ResourceName) -> Option<&HarmonicField> {
+        None
+    }
 }
 
 /// An effector's state as a plant reports it.
@@ -679,8 +693,23 @@ impl BoundLaw {
         };
         let motor = self.motor(&spec.effector);
         check_effector(&spec.effector, &effector, motor.dim)?;
+        // The harmonic controller descends its field's direction by a bounded step, not along
+        // the log-form gradient itself (see `HarmonicField::descent`).
+        let mut descent = None;
         let eval = match (spec.potential, reference) {
             (PotentialKind::Hooke, Some(r)) => potential::hooke_between(feedback, r),
+            (PotentialKind::Harmonic, _) => {
+                let Some(field) = plant.field(&spec.feedback) else {
+                    return Ok(None);
+                };
+                // Outside the grid, in an occupied cell or cut off from the goal the field has
+                // no value: no stimulus, like a lost sensor.
+                let Ok(eval) = potential::harmonic(field, feedback.values()) else {
+                    return Ok(None);
+                };
+                descent = Some(field.descent(&eval));
+                eval
+            }
             (PotentialKind::JointCentring, _) => {
                 if effector.ranges.len() != feedback.values().len() {
                     return Err(bad(
@@ -736,7 +765,7 @@ impl BoundLaw {
         let gain = self.law.controllers[i]
             .gain
             .unwrap_or(self.law.settings.gain);
-        let gradient = eval.gradient.clone();
+        let gradient = descent.unwrap_or_else(|| eval.gradient.clone());
         Ok(Some((
             eval,
             Task {
@@ -880,5 +909,7 @@ fn check_effector(
     })
 }
 
+#[cfg(test)]
+mod harmonic_tests;
 #[cfg(test)]
 mod tests;

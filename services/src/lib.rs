@@ -9,13 +9,17 @@
 //!   enumeration of every legal controller ([`ResourceSet`]).
 //! - [`kinematics`]: serial chains from URDF, forward kinematics, geometric Jacobians and their
 //!   derivatives ([`RobotModel`], [`Chain`]).
-//! - [`potential`]: Hooke's law, manipulability, joint-range centring, each with its gradient.
+//! - [`potential`]: Hooke's law, manipulability, joint-range centring and the harmonic potential
+//!   of a planned field, each with its gradient.
 //! - [`control`]: the damped least-squares controller, n-fold subject-to composition, control laws
 //!   bound to resources and stepped against a [`Plant`] ([`ControlLaw`], [`BoundLaw`]).
 //! - [`predicate`]: `phidot` estimation and the predicates `X - 0 1` that form the discrete state.
 //! - [`plant`]: [`ChainPlant`], one chain in pure kinematic simulation (tests, benchmarks, examples).
 //! - [`stereo`]: triangulation of a point from two camera headings.
-//! - [`harmonic`]: harmonic-function path planning on 2D and 3D grids ([`harmonic::solve`]).
+//! - [`harmonic`]: harmonic-function path planning on 2D and 3D grids ([`harmonic::solve`]), and
+//!   the solved potential placed in the world ([`harmonic::HarmonicField`]).
+//! - [`world`]: the parry3d collision world of obstacles and coloured objects ([`world::World`])
+//!   and the occupancy of planning grids it gives ([`world::Occupancy`]).
 //! - [`math`]: the nalgebra aliases used throughout.
 //!
 //! # Entry points
@@ -55,6 +59,7 @@ pub mod predicate;
 pub mod resource;
 pub mod signal;
 pub mod stereo;
+pub mod world;
 
 pub use control::{BoundLaw, ControlLaw, Damping, Plant, Projection, Step, StepSettings};
 pub use kinematics::{Chain, Kinematics, RobotModel};

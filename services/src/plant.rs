@@ -11,9 +11,14 @@
 //! | `arm/orientation` | feedback  | orientation (of the tip) |
 //!
 //! with Jacobians declared from `arm` to the tip position (linear rows) and orientation (angular
-//! rows), plus any reference signals added with [`ChainPlant::set_reference`].
+//! rows), plus any reference signals added with [`ChainPlant::set_reference`]. A harmonic field
+//! set with [`ChainPlant::set_field`] is the field of `arm/position`, for
+//! `c(harmonic, arm/position, arm)`.
+
+use std::sync::Arc;
 
 use crate::control::{EffectorState, Plant, Step};
+use crate::harmonic::HarmonicField;
 use crate::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
 use crate::math::DMatrix;
 use crate::resource::{NameError, Resource, ResourceName, ResourceSet, Role};
@@ -47,6 +52,8 @@ pub struct ChainPlant {
     /// Current values of the chain's own sensors, in the order joints, position, orientation.
     own: [Signal; 3],
     references: Vec<(ResourceName, Signal)>,
+    /// The harmonic field over the tip position (shared: plants are cloned freely).
+    field: Option<Arc<HarmonicField>>,
 }
 
 impl ChainPlant {
@@ -74,6 +81,7 @@ impl ChainPlant {
             kin,
             own,
             references: Vec::new(),
+            field: None,
         })
     }
 
@@ -110,6 +118,16 @@ impl ChainPlant {
             None => self.references.push((name, signal)),
         }
         Ok(())
+    }
+
+    /// Sets the harmonic field of the tip position sensor (replacing any earlier one).
+    pub fn set_field(&mut self, field: impl Into<Arc<HarmonicField>>) {
+        self.field = Some(field.into());
+    }
+
+    /// Removes the harmonic field: harmonic controllers read absent.
+    pub fn clear_field(&mut self) {
+        self.field = None;
     }
 
     /// The typed resources, with the Jacobian mappings declared.
@@ -214,5 +232,13 @@ impl Plant for ChainPlant {
 
     fn chain(&self, effector: &ResourceName) -> Option<&Chain> {
         (effector == &self.effector).then_some(&self.chain)
+    }
+
+    fn field(&self, feedback: &ResourceName) -> Option<&HarmonicField> {
+        if feedback == &self.position {
+            self.field.as_deref()
+        } else {
+            None
+        }
     }
 }

@@ -4,13 +4,18 @@
 //! `grad = d(phi)/d(sigma)`, which a controller maps to motor variables through the task Jacobian.
 //! Potentials are minimized; conditioning objectives that are maximized (manipulability) are
 //! negated so that every controller descends.
+//!
+//! The harmonic potential is not a formula of its input: its field is planned around the world's
+//! obstacles ([`crate::world`], [`crate::harmonic`]) and supplied by the plant with
+//! [`crate::Plant::field`]; [`harmonic`] evaluates it.
 
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
+use crate::harmonic::{HarmonicError, HarmonicField};
 use crate::kinematics::{Chain, JointRange, KinematicsError, ManipulabilityRows};
-use crate::math::DVector;
+use crate::math::{DVector, Point3};
 use crate::signal::{Signal, SignalType};
 
 /// The potential functions of the control basis (the set Omega_phi).
@@ -25,16 +30,28 @@ pub enum PotentialKind {
     /// Joint-range centring: `phi = 1/2 sum(((q_i - c_i) / h_i)^2)` with `c_i` the middle and `h_i`
     /// the half-width of joint `i`'s range; unbounded joints do not count.
     JointCentring,
+    /// The collision-free harmonic potential (log form, `phi = -ln(1 - u)`) of a planned field
+    /// over Cartesian positions: a hand through its arm's Jacobian, or a base's position. No
+    /// reference: the goal is in the field, which the plant supplies ([`crate::Plant::field`];
+    /// without one the controller reads absent). The controller descends the field's direction
+    /// with a bounded step ([`HarmonicField::descent`]).
+    Harmonic,
 }
 
 impl PotentialKind {
-    pub const ALL: [PotentialKind; 3] = [Self::Hooke, Self::Manipulability, Self::JointCentring];
+    pub const ALL: [PotentialKind; 4] = [
+        Self::Hooke,
+        Self::Manipulability,
+        Self::JointCentring,
+        Self::Harmonic,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             Self::Hooke => "hooke",
             Self::Manipulability => "manipulability",
             Self::JointCentring => "joint_centring",
+            Self::Harmonic => "harmonic",
         }
     }
 
@@ -45,6 +62,7 @@ impl PotentialKind {
             Self::Manipulability | Self::JointCentring => {
                 matches!(ty, SignalType::Configuration { .. })
             }
+            Self::Harmonic => matches!(ty, SignalType::Position),
         }
     }
 
@@ -53,6 +71,7 @@ impl PotentialKind {
         match self {
             Self::Hooke => "any signal",
             Self::Manipulability | Self::JointCentring => "a configuration",
+            Self::Harmonic => "a position",
         }
     }
 
@@ -64,7 +83,7 @@ impl PotentialKind {
     /// Whether the effector must be the very configuration the potential is defined on (no
     /// Jacobian mapping): conditioning and centring are properties of the effector's own joints.
     pub fn needs_direct_effector(self) -> bool {
-        !matches!(self, Self::Hooke)
+        !matches!(self, Self::Hooke | Self::Harmonic)
     }
 }
 
@@ -110,6 +129,19 @@ pub fn joint_centring(q: &[f64], ranges: &[JointRange]) -> Evaluation {
         }),
     );
     Evaluation { phi, gradient }
+}
+
+/// The harmonic potential of `field` at a position signal's values `[x, y, z]` (world frame):
+/// `phi` and its gradient per metre. Refused outside the field's grid, in an occupied cell or in
+/// one cut off from the goal (see [`HarmonicField`]); never NaN.
+pub fn harmonic(field: &HarmonicField, position: &[f64]) -> Result<Evaluation, HarmonicError> {
+    let &[x, y, z] = position else {
+        return Err(HarmonicError::LengthMismatch {
+            expected: 3,
+            got: position.len(),
+        });
+    };
+    field.evaluate(&Point3::new(x, y, z))
 }
 
 /// Kinematic conditioning of `chain` at `q`: `phi = -w`, `w = sqrt(det(J J^T))` over the

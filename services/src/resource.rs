@@ -653,6 +653,7 @@ mod tests {
                 "c(hooke, hue_heading - image_centre, head)",
                 "c(manipulability, right_arm_joints, right_arm)",
                 "c(joint_centring, right_arm_joints, right_arm)",
+                "c(harmonic, hand_position, right_arm)",
             ]
         );
         // Exhaustively: nothing outside the list type-checks.
@@ -677,6 +678,79 @@ mod tests {
             }
         }
         assert_eq!(legal, all.len());
+    }
+
+    /// Issue 5: the harmonic potential takes a position, no reference, and an effector that is
+    /// the position itself or maps to it (the hand through the arm, not the head).
+    #[test]
+    fn harmonic_controllers_are_typed() {
+        let mut set = dexter();
+        let reach = spec(PotentialKind::Harmonic, "hand_position", None, "right_arm");
+        assert_eq!(set.check(&reach).unwrap().map, EffectorMap::Jacobian);
+        let err = set
+            .check(&spec(
+                PotentialKind::Harmonic,
+                "hand_position",
+                Some("hue_position"),
+                "right_arm",
+            ))
+            .unwrap_err();
+        assert!(
+            matches!(err, TypeError::UnexpectedReference { .. }),
+            "{err}"
+        );
+        let err = set
+            .check(&spec(
+                PotentialKind::Harmonic,
+                "right_arm_joints",
+                None,
+                "right_arm",
+            ))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("potential harmonic takes a position")
+                && err.contains("feedback that fits: hand_position, hue_position"),
+            "{err}"
+        );
+        let err = set
+            .check(&spec(
+                PotentialKind::Harmonic,
+                "hue_position",
+                None,
+                "right_arm",
+            ))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("effectors that fit: none"), "{err}");
+        // A mobile base commanded in position: the effector is the feedback's own space.
+        set.add(Resource::new(
+            n("base_position"),
+            Role::Feedback,
+            SignalType::Position,
+        ))
+        .unwrap();
+        set.add(Resource::new(
+            n("base"),
+            Role::Effector,
+            SignalType::Position,
+        ))
+        .unwrap();
+        let drive = spec(PotentialKind::Harmonic, "base_position", None, "base");
+        assert_eq!(set.check(&drive).unwrap().map, EffectorMap::Direct);
+        assert_eq!(
+            set.legal_controllers(&[PotentialKind::Harmonic]),
+            vec![
+                reach,
+                spec(PotentialKind::Harmonic, "hand_position", None, "base"),
+                spec(PotentialKind::Harmonic, "hue_position", None, "base"),
+                drive,
+            ]
+        );
+        assert_eq!(
+            serde_json::to_string(&PotentialKind::Harmonic).unwrap(),
+            "\"harmonic\""
+        );
     }
 
     #[test]

@@ -64,6 +64,12 @@
 //! [`Potential::descend`] reaches a goal from every such cell without revisiting one, and that
 //! no cell away from the boundary is a local extremum.
 //!
+//! # In the world
+//! A [`GridFrame`] places a grid in world coordinates (a volume, or a planar slab for a mobile
+//! base), and a [`HarmonicField`] couples a solved potential with its frame so a controller can
+//! evaluate `phi` and its gradient at a Cartesian position (`PotentialKind::Harmonic`). The
+//! occupancy of a frame's cells comes from a parry collision world (`crate::world`).
+//!
 //! # Replanning
 //! Given the potential before a small change, [`solve`] keeps the cells the change cannot have
 //! moved by more than `1e-12` relative (by fact 2, those far below it in `phi`) and starts the
@@ -84,6 +90,7 @@
 //! # Ok::<(), harmonic::HarmonicError>(())
 //! ```
 
+mod field;
 mod grid;
 pub mod maps;
 mod multigrid;
@@ -91,6 +98,7 @@ mod potential;
 mod solve;
 mod sor;
 
+pub use field::{GridFrame, HarmonicField};
 pub use grid::{Cell, CellState, Dims, Grid, MAX_CELLS};
 pub use potential::Potential;
 pub use solve::{SolveStats, SolverConfig, solve};
@@ -124,6 +132,15 @@ pub enum HarmonicError {
     ShapeMismatch {
         expected: [usize; 3],
         got: [usize; 3],
+    },
+    #[error(
+        "a {frame:?} frame of rank {frame_rank} does not fit a {grid:?} grid of rank {grid_rank}"
+    )]
+    FrameMismatch {
+        frame: [usize; 3],
+        frame_rank: usize,
+        grid: [usize; 3],
+        grid_rank: usize,
     },
     #[error("{name} is out of range, got {value}")]
     InvalidSetting { name: &'static str, value: f64 },
