@@ -2,7 +2,8 @@
 //!
 //! # Layout
 //! - `robot`: `cb robot inspect`, a chain's joints, tip pose and Jacobian from a URDF.
-//! - `plan`: `cb plan`, a harmonic-function plan on a 2D occupancy map.
+//! - `plan`: `cb plan`, a harmonic-function plan on a 2D occupancy map or a 3D scene.
+//! - `scene`: scene files (bodies of the collision world, and a planning grid) as JSON.
 
 use std::process::ExitCode;
 
@@ -10,6 +11,7 @@ use clap::{Parser, Subcommand};
 
 mod plan;
 mod robot;
+mod scene;
 
 /// The Control Basis API: typed closed-loop controllers, prioritized composition, learned schemas.
 #[derive(Debug, Parser)]

@@ -1,5 +1,7 @@
 //! `cb plan --map FILE --goal X,Y [--start X,Y] [--out FILE.png] [--json]`: a harmonic-function
-//! plan on a 2D occupancy map.
+//! plan on a 2D occupancy map; `cb plan --scene FILE --goal X,Y,Z [--start X,Y,Z] ...`: the same
+//! in 3D, on the grid a scene file's `plan` section lays over its bodies (see `scene`), with
+//! points in metres and the picture a horizontal slice through the goal.
 //!
 //! Maps are images, as ROS `map_server` reads them: PGM or PNG (any colour depth, turned to grey).
 //! A pixel's occupancy is its darkness, `(255 - grey) / 255`: above `--occupied` (0.65) it is an
@@ -11,20 +13,27 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use cb_services::harmonic::{self, Cell, Dims, Grid, HarmonicError, Potential, SolverConfig};
+use cb_services::harmonic::{
+    self, Cell, Dims, Grid, GridFrame, HarmonicError, Potential, SolverConfig,
+};
+use cb_services::math::Point3;
 use clap::Args;
 use serde::Serialize;
 
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["map", "scene"])))]
 pub struct PlanArgs {
     /// The occupancy map: a PGM or PNG image, dark = occupied.
     #[arg(long)]
-    map: PathBuf,
-    /// The goal cell.
-    #[arg(long, value_name = "X,Y")]
+    map: Option<PathBuf>,
+    /// A 3D scene file (JSON: bodies and a `plan` section with the grid).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// The goal: a cell X,Y on a map, a point X,Y,Z in metres in a scene.
+    #[arg(long, value_name = "X,Y[,Z]", allow_hyphen_values = true)]
     goal: String,
-    /// A start cell: plan the path of steepest descent from it.
-    #[arg(long, value_name = "X,Y")]
+    /// A start (cell or point, as the goal): plan the path of steepest descent from it.
+    #[arg(long, value_name = "X,Y[,Z]", allow_hyphen_values = true)]
     start: Option<String>,
     /// Write a picture of the potential (and the path) to this PNG file.
     #[arg(long, value_name = "FILE.png")]
@@ -142,7 +151,15 @@ fn xy(cell: Cell) -> String {
 }
 
 pub fn run(args: PlanArgs) -> Result<()> {
-    let (dims, occ) = read_map(&args.map, args.occupied, args.free, args.unknown)?;
+    match (&args.map, &args.scene) {
+        (Some(map), None) => run_map(&args, map),
+        (None, Some(scene)) => run_scene(&args, scene),
+        _ => bail!("give one of --map (a 2D occupancy image) and --scene (a 3D scene file)"),
+    }
+}
+
+fn run_map(args: &PlanArgs, map: &Path) -> Result<()> {
+    let (dims, occ) = read_map(map, args.occupied, args.free, args.unknown)?;
     let goal = parse_cell(&args.goal, "goal")?;
     let start = args
         .start
@@ -166,7 +183,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         None => None,
     };
     if let Some(out) = &args.out {
-        picture(&potential, path.as_deref(), out)?;
+        picture(&potential, path.as_deref(), 0, out)?;
     }
     let flat = |c: &Cell| {
         let [x, y, _] = c.coords();
@@ -174,7 +191,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     };
     let [w, h, _] = dims.shape();
     let report = Report {
-        map: args.map.display().to_string(),
+        map: map.display().to_string(),
         width: w,
         height: h,
         free_cells: occ.iter().filter(|o| !**o).count(),
@@ -235,10 +252,176 @@ pub fn run(args: PlanArgs) -> Result<()> {
     Ok(())
 }
 
+#[derive(Debug, Serialize)]
+struct SceneReport {
+    scene: String,
+    /// Cells along x, y and z.
+    shape: [usize; 3],
+    cell: f64,
+    margin: f64,
+    occupied_cells: usize,
+    goal: [f64; 3],
+    solve_seconds: f64,
+    residual: f64,
+    relative_residual: f64,
+    usable_gradient: f64,
+    max_potential: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    path: Option<ScenePath>,
+}
+
+#[derive(Debug, Serialize)]
+struct ScenePath {
+    start: [f64; 3],
+    /// Cell centres from the start's cell to the goal's, metres.
+    points: Vec<[f64; 3]>,
+    length: f64,
+}
+
+fn parse_point(text: &str, what: &str) -> Result<Point3<f64>> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y, z] = parts.as_slice() else {
+        bail!("{what} `{text}` must be a point X,Y,Z in metres");
+    };
+    let coord = |s: &str| -> Result<f64> {
+        let v: f64 = s
+            .parse()
+            .with_context(|| format!("{what} `{text}`: `{s}` is not a number"))?;
+        anyhow::ensure!(v.is_finite(), "{what} `{text}`: `{s}` is not finite");
+        Ok(v)
+    };
+    Ok(Point3::new(coord(x)?, coord(y)?, coord(z)?))
+}
+
+fn run_scene(args: &PlanArgs, path: &Path) -> Result<()> {
+    let scene = crate::scene::load(path)?;
+    let plan = scene.plan.with_context(|| {
+        format!(
+            "scene `{}` has no `plan` section: give the grid's `min`, `max`, `cell` and `margin`",
+            path.display()
+        )
+    })?;
+    let frame =
+        GridFrame::volume_covering(Point3::from(plan.min), Point3::from(plan.max), plan.cell)
+            .context("the scene's `plan` section")?;
+    let occupancy = scene
+        .world
+        .occupancy(frame, plan.margin)
+        .context("cannot lay the grid over the scene")?;
+    let goal = parse_point(&args.goal, "goal")?;
+    let start = args
+        .start
+        .as_deref()
+        .map(|s| parse_point(s, "start"))
+        .transpose()?;
+    let start_cell = match start {
+        Some(p) => {
+            let cell = frame
+                .cell_of(&p)
+                .with_context(|| format!("start {p:?} is outside the grid"))?;
+            if occupancy.is_occupied(cell) == Some(true) {
+                bail!(
+                    "start {:?} is inside an obstacle (inflated by {} m)",
+                    [p.x, p.y, p.z],
+                    plan.margin
+                );
+            }
+            Some(cell)
+        }
+        None => None,
+    };
+    let clock = Instant::now();
+    let field = occupancy.plan(&[goal], &SolverConfig::default())?;
+    let solve_seconds = clock.elapsed().as_secs_f64();
+    let potential = field.potential();
+    let cells = match start_cell {
+        Some(c) => Some(potential.descend(c).map_err(|e| describe(e, "start"))?),
+        None => None,
+    };
+    if let Some(out) = &args.out {
+        let layer = frame.cell_of(&goal).map_or(0, |c| c.coords()[2]);
+        picture(potential, cells.as_deref(), layer, out)?;
+    }
+    let at = |c: &Cell| {
+        let p = frame.centre(*c).expect("path cells lie in the grid");
+        [p.x, p.y, p.z]
+    };
+    let report = SceneReport {
+        scene: path.display().to_string(),
+        shape: frame.dims().shape(),
+        cell: plan.cell,
+        margin: plan.margin,
+        occupied_cells: occupancy.occupied_count(),
+        goal: [goal.x, goal.y, goal.z],
+        solve_seconds,
+        residual: potential.residual(),
+        relative_residual: potential.relative_residual(),
+        usable_gradient: potential.usable_fraction(),
+        max_potential: potential
+            .values()
+            .iter()
+            .copied()
+            .filter(|p| p.is_finite())
+            .fold(0.0, f64::max),
+        path: cells.map(|cells| {
+            let points: Vec<[f64; 3]> = cells.iter().map(at).collect();
+            let length = points
+                .windows(2)
+                .map(|w| {
+                    ((w[0][0] - w[1][0]).powi(2)
+                        + (w[0][1] - w[1][1]).powi(2)
+                        + (w[0][2] - w[1][2]).powi(2))
+                    .sqrt()
+                })
+                .sum();
+            let s = start.expect("a path has a start");
+            ScenePath {
+                start: [s.x, s.y, s.z],
+                points,
+                length,
+            }
+        }),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let [nx, ny, nz] = report.shape;
+        println!(
+            "scene {} ({nx}x{ny}x{nz} cells of {} m, margin {} m, {} occupied), goal {:?}",
+            report.scene, report.cell, report.margin, report.occupied_cells, report.goal
+        );
+        println!(
+            "solved in {:.3} s: residual {:.2e} (relative {:.2e})",
+            solve_seconds, report.residual, report.relative_residual
+        );
+        println!(
+            "usable gradient in {:.2}% of the reachable free cells; potential up to {:.1}",
+            100.0 * report.usable_gradient,
+            report.max_potential
+        );
+        match &report.path {
+            Some(p) => println!(
+                "path from {:?}: {} cells, length {:.3} m",
+                p.start,
+                p.points.len(),
+                p.length
+            ),
+            None => println!("no start given: no path"),
+        }
+        if let Some(out) = &args.out {
+            println!(
+                "picture (the slice through the goal) written to {}",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The potential as a picture: free cells shaded by the rank of their potential (dark near the
 /// goal, light far away — ranks, because the potential spans thousands of natural-log units),
 /// obstacles black, cells cut off from the goal dark red, the path red, the goal green.
-fn picture(potential: &Potential, path: Option<&[Cell]>, out: &Path) -> Result<()> {
+fn picture(potential: &Potential, path: Option<&[Cell]>, layer: usize, out: &Path) -> Result<()> {
     let grid = potential.grid();
     let dims = grid.dims();
     let [w, h, _] = dims.shape();
@@ -254,7 +437,10 @@ fn picture(potential: &Potential, path: Option<&[Cell]>, out: &Path) -> Result<(
     }
     let mut img = image::RgbImage::new(w as u32, h as u32);
     for (i, state) in grid.cells().iter().enumerate() {
-        let [x, y, _] = dims.cell(i).expect("index inside the grid").coords();
+        let [x, y, z] = dims.cell(i).expect("index inside the grid").coords();
+        if z != layer {
+            continue;
+        }
         let colour = match state {
             harmonic::CellState::Obstacle => [0, 0, 0],
             harmonic::CellState::Goal => [0, 200, 0],

@@ -266,3 +266,129 @@ fn plan_errors_are_clear_and_exit_non_zero() {
     assert!(out.status.success(), "{}", stderr(&out));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The wall scene of models/, on a coarse grid so the debug build plans it quickly.
+fn coarse_scene(dir: &std::path::Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string("models/wall_scene.json")
+        .unwrap()
+        .replace("\"cell\": 0.02", "\"cell\": 0.05")
+        .replace("\"margin\": 0.04", "\"margin\": 0.02");
+    let path = dir.join("scene.json");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn plan_in_a_scene_goes_around_the_wall() {
+    let dir = temp_dir("scene");
+    let scene = coarse_scene(&dir);
+    let out = dir.join("slice.png");
+    let result = cb(&[
+        "plan",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--goal",
+        "0.75,0,0.12",
+        "--start",
+        "0.25,0,0.12",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(result.status.success(), "{}", stderr(&result));
+    let v: serde_json::Value = serde_json::from_slice(&result.stdout).unwrap();
+    assert_eq!(v["usable_gradient"], 1.0);
+    let points = v["path"]["points"].as_array().unwrap();
+    for p in points {
+        let (x, y, z) = (
+            p[0].as_f64().unwrap(),
+            p[1].as_f64().unwrap(),
+            p[2].as_f64().unwrap(),
+        );
+        let in_wall = (x - 0.5).abs() <= 0.02 && y.abs() <= 0.35 && z <= 0.5;
+        assert!(
+            !in_wall && z > 0.0,
+            "path point ({x}, {y}, {z}) is inside an obstacle"
+        );
+    }
+    assert!(
+        v["path"]["length"].as_f64().unwrap() > 0.6,
+        "the path goes around, not through, the wall"
+    );
+    assert!(image::open(&out).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn plan_scene_errors_are_clear() {
+    let dir = temp_dir("scene-errors");
+    let scene = coarse_scene(&dir);
+    let s = scene.to_str().unwrap();
+    let bad_json = dir.join("bad.json");
+    std::fs::write(&bad_json, "{ \"bodies\": [ }").unwrap();
+    let no_plan = dir.join("noplan.json");
+    std::fs::write(&no_plan, r#"{"bodies": []}"#).unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["plan", "--scene", "nope.json", "--goal", "0,0,0"],
+            "cannot read scene `nope.json`",
+        ),
+        (
+            &[
+                "plan",
+                "--scene",
+                bad_json.to_str().unwrap(),
+                "--goal",
+                "0,0,0",
+            ],
+            "not a valid scene file",
+        ),
+        (
+            &[
+                "plan",
+                "--scene",
+                no_plan.to_str().unwrap(),
+                "--goal",
+                "0,0,0",
+            ],
+            "has no `plan` section",
+        ),
+        (
+            &["plan", "--scene", s, "--goal", "0.5,0,0.2"],
+            "inside an obstacle",
+        ),
+        (
+            &["plan", "--scene", s, "--goal", "5,0,0.2"],
+            "outside the grid",
+        ),
+        (
+            &[
+                "plan",
+                "--scene",
+                s,
+                "--goal",
+                "0.75,0,0.12",
+                "--start",
+                "9,9,9",
+            ],
+            "start [9.0, 9.0, 9.0] is outside the grid",
+        ),
+        (
+            &["plan", "--scene", s, "--goal", "0.75,0"],
+            "must be a point X,Y,Z",
+        ),
+        (&["plan", "--goal", "1,1"], "required"),
+        (
+            &["plan", "--map", "x.png", "--scene", s, "--goal", "1,1"],
+            "cannot be used with",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = cb(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = stderr(&out);
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
