@@ -65,6 +65,15 @@ struct Report {
     height: usize,
     free_cells: usize,
     goal: [usize; 2],
+    #[serde(flatten)]
+    solution: Solution,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    path: Option<PathReport>,
+}
+
+/// How a solve went, the same for maps and scenes.
+#[derive(Debug, Serialize)]
+struct Solution {
     solve_seconds: f64,
     residual: f64,
     relative_residual: f64,
@@ -72,8 +81,35 @@ struct Report {
     usable_gradient: f64,
     /// The largest finite potential, `-ln(1 - u)`: how far below `f64`'s range plain `u` would be.
     max_potential: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    path: Option<PathReport>,
+}
+
+impl Solution {
+    fn of(potential: &Potential, solve_seconds: f64) -> Self {
+        Self {
+            solve_seconds,
+            residual: potential.residual(),
+            relative_residual: potential.relative_residual(),
+            usable_gradient: potential.usable_fraction(),
+            max_potential: potential
+                .values()
+                .iter()
+                .copied()
+                .filter(|p| p.is_finite())
+                .fold(0.0, f64::max),
+        }
+    }
+
+    fn print(&self) {
+        println!(
+            "solved in {:.3} s: residual {:.2e} (relative {:.2e})",
+            self.solve_seconds, self.residual, self.relative_residual
+        );
+        println!(
+            "usable gradient in {:.2}% of the reachable free cells; potential up to {:.1}",
+            100.0 * self.usable_gradient,
+            self.max_potential
+        );
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -196,16 +232,7 @@ fn run_map(args: &PlanArgs, map: &Path) -> Result<()> {
         height: h,
         free_cells: occ.iter().filter(|o| !**o).count(),
         goal: flat(&goal),
-        solve_seconds,
-        residual: potential.residual(),
-        relative_residual: potential.relative_residual(),
-        usable_gradient: potential.usable_fraction(),
-        max_potential: potential
-            .values()
-            .iter()
-            .copied()
-            .filter(|p| p.is_finite())
-            .fold(0.0, f64::max),
+        solution: Solution::of(&potential, solve_seconds),
         path: path.map(|cells| PathReport {
             start: flat(&cells[0]),
             length: cells
@@ -226,15 +253,7 @@ fn run_map(args: &PlanArgs, map: &Path) -> Result<()> {
             "map {} ({}x{}, {} free cells), goal ({}, {})",
             report.map, w, h, report.free_cells, report.goal[0], report.goal[1]
         );
-        println!(
-            "solved in {:.3} s: residual {:.2e} (relative {:.2e})",
-            solve_seconds, report.residual, report.relative_residual
-        );
-        println!(
-            "usable gradient in {:.2}% of the reachable free cells; potential up to {:.1}",
-            100.0 * report.usable_gradient,
-            report.max_potential
-        );
+        report.solution.print();
         match &report.path {
             Some(p) => println!(
                 "path from ({}, {}): {} cells, length {:.1}",
@@ -261,11 +280,8 @@ struct SceneReport {
     margin: f64,
     occupied_cells: usize,
     goal: [f64; 3],
-    solve_seconds: f64,
-    residual: f64,
-    relative_residual: f64,
-    usable_gradient: f64,
-    max_potential: f64,
+    #[serde(flatten)]
+    solution: Solution,
     #[serde(skip_serializing_if = "Option::is_none")]
     path: Option<ScenePath>,
 }
@@ -353,16 +369,7 @@ fn run_scene(args: &PlanArgs, path: &Path) -> Result<()> {
         margin: plan.margin,
         occupied_cells: occupancy.occupied_count(),
         goal: [goal.x, goal.y, goal.z],
-        solve_seconds,
-        residual: potential.residual(),
-        relative_residual: potential.relative_residual(),
-        usable_gradient: potential.usable_fraction(),
-        max_potential: potential
-            .values()
-            .iter()
-            .copied()
-            .filter(|p| p.is_finite())
-            .fold(0.0, f64::max),
+        solution: Solution::of(potential, solve_seconds),
         path: cells.map(|cells| {
             let points: Vec<[f64; 3]> = cells.iter().map(at).collect();
             let length = points
@@ -390,15 +397,7 @@ fn run_scene(args: &PlanArgs, path: &Path) -> Result<()> {
             "scene {} ({nx}x{ny}x{nz} cells of {} m, margin {} m, {} occupied), goal {:?}",
             report.scene, report.cell, report.margin, report.occupied_cells, report.goal
         );
-        println!(
-            "solved in {:.3} s: residual {:.2e} (relative {:.2e})",
-            solve_seconds, report.residual, report.relative_residual
-        );
-        println!(
-            "usable gradient in {:.2}% of the reachable free cells; potential up to {:.1}",
-            100.0 * report.usable_gradient,
-            report.max_potential
-        );
+        report.solution.print();
         match &report.path {
             Some(p) => println!(
                 "path from {:?}: {} cells, length {:.3} m",

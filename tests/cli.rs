@@ -14,6 +14,17 @@ fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// Each `(args, expected)` exits non-zero with `expected` in its error and no panic.
+fn assert_each_fails(cases: &[(&[&str], &str)]) {
+    for (args, expected) in cases {
+        let out = cb(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = stderr(&out);
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
 #[test]
 fn inspect_prints_joints_pose_and_jacobian() {
     let out = cb(&["robot", "inspect", "models/panda.urdf"]);
@@ -103,13 +114,7 @@ fn inspect_errors_are_clear_and_exit_non_zero() {
             "2 leaf links (tool, camera); choose the tip with --tip",
         ),
     ];
-    for (args, expected) in cases {
-        let out = cb(args);
-        assert!(!out.status.success(), "{args:?} succeeded");
-        let err = stderr(&out);
-        assert!(err.contains(expected), "{args:?}: {err}");
-        assert!(!err.contains("panicked"), "{args:?}: {err}");
-    }
+    assert_each_fails(cases);
 }
 
 #[test]
@@ -254,13 +259,7 @@ fn plan_errors_are_clear_and_exit_non_zero() {
             "thresholds must satisfy",
         ),
     ];
-    for (args, expected) in cases {
-        let out = cb(args);
-        assert!(!out.status.success(), "{args:?} succeeded");
-        let err = stderr(&out);
-        assert!(err.contains(expected), "{args:?}: {err}");
-        assert!(!err.contains("panicked"), "{args:?}: {err}");
-    }
+    assert_each_fails(cases);
     // Unknown space may be declared free.
     let out = cb(&["plan", "--map", m, "--goal", "10,10", "--unknown", "free"]);
     assert!(out.status.success(), "{}", stderr(&out));
@@ -383,12 +382,6 @@ fn plan_scene_errors_are_clear() {
             "cannot be used with",
         ),
     ];
-    for (args, expected) in cases {
-        let out = cb(args);
-        assert!(!out.status.success(), "{args:?} succeeded");
-        let err = stderr(&out);
-        assert!(err.contains(expected), "{args:?}: {err}");
-        assert!(!err.contains("panicked"), "{args:?}: {err}");
-    }
+    assert_each_fails(cases);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -594,15 +594,8 @@ impl Node {
         name: &str,
         service: impl Service,
     ) -> Result<ServiceHandle, NodeError> {
-        let uri = Uri::new(self.name.as_str(), kind, name)?;
-        let declared = self
-            .on_runtime(declare(self.session.clone(), uri.clone()))
-            .await?;
-        self.host(
-            uri,
-            Backend::Direct(RwLock::new(Box::new(service))),
-            declared,
-        )
+        self.declare_and_host(kind, name, Backend::Direct(RwLock::new(Box::new(service))))
+            .await
     }
 
     /// Serves a service hosted by an actix actor (for example a [`ServiceActor`]): requests reach
@@ -615,19 +608,29 @@ impl Node {
         contract: Contract,
         ty: &str,
     ) -> Result<ServiceHandle, NodeError> {
-        let uri = Uri::new(self.name.as_str(), kind, name)?;
-        let declared = self
-            .on_runtime(declare(self.session.clone(), uri.clone()))
-            .await?;
-        self.host(
-            uri,
+        self.declare_and_host(
+            kind,
+            name,
             Backend::Actor {
                 recipient,
                 contract,
                 ty: ty.to_string(),
             },
-            declared,
         )
+        .await
+    }
+
+    async fn declare_and_host(
+        &self,
+        kind: &str,
+        name: &str,
+        backend: Backend,
+    ) -> Result<ServiceHandle, NodeError> {
+        let uri = Uri::new(self.name.as_str(), kind, name)?;
+        let declared = self
+            .on_runtime(declare(self.session.clone(), uri.clone()))
+            .await?;
+        self.host(uri, backend, declared)
     }
 
     fn host(
