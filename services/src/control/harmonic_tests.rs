@@ -10,9 +10,7 @@ use crate::potential::PotentialKind;
 use crate::resource::ControllerSpec;
 use crate::world::{Body, Occupancy, World, cuboid};
 
-fn name(s: &str) -> ResourceName {
-    ResourceName::new(s).unwrap()
-}
+use super::tests::{centring, name};
 
 fn harmonic(chain: &str) -> ControllerSpec {
     ControllerSpec {
@@ -20,15 +18,6 @@ fn harmonic(chain: &str) -> ControllerSpec {
         feedback: name(&format!("{chain}/position")),
         reference: None,
         effector: name(chain),
-    }
-}
-
-fn centring() -> ControllerSpec {
-    ControllerSpec {
-        potential: PotentialKind::JointCentring,
-        feedback: name("arm/joints"),
-        reference: None,
-        effector: name("arm"),
     }
 }
 

@@ -8,7 +8,7 @@ use crate::potential::PotentialKind;
 use crate::resource::ControllerSpec;
 use crate::signal::Signal;
 
-fn name(s: &str) -> ResourceName {
+pub(super) fn name(s: &str) -> ResourceName {
     ResourceName::new(s).unwrap()
 }
 
@@ -35,7 +35,7 @@ fn orient(goal: &str) -> ControllerSpec {
     }
 }
 
-fn centring() -> ControllerSpec {
+pub(super) fn centring() -> ControllerSpec {
     ControllerSpec {
         potential: PotentialKind::JointCentring,
         feedback: name("arm/joints"),

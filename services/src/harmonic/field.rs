@@ -296,14 +296,7 @@ impl HarmonicField {
             return Err(HarmonicError::Unreachable { cell });
         }
         let g = self.frame.to_grid(point);
-        let mut base = [0isize; 3];
-        let mut t = [0.0; 3];
-        for a in 0..rank {
-            let q = g[a] - 0.5;
-            let f = q.floor();
-            base[a] = f as isize;
-            t[a] = q - f;
-        }
+        let (base, t) = super::potential::corners(&g, rank);
         let values = self.potential.values();
         let mut phi = 0.0;
         let mut weight = 0.0;

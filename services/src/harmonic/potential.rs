@@ -139,14 +139,7 @@ impl Potential {
         let [x, y, z] = containing;
         self.check(Cell::new(x, y, z))?;
         // Corners: the cell centres around the point.
-        let mut base = [0isize; 3];
-        let mut t = [0.0; 3];
-        for a in 0..rank {
-            let q = point[a] - 0.5;
-            let f = q.floor();
-            base[a] = f as isize;
-            t[a] = q - f;
-        }
+        let (base, t) = corners(point, rank);
         let mut sum = Vector3::zeros();
         let mut weight = 0.0;
         for corner in 0..(1usize << rank) {
@@ -265,4 +258,18 @@ fn residuals(grid: &Grid, phi: &[f64]) -> (f64, f64) {
         absolute = absolute.max(r * (-phi[i]).exp());
     }
     (absolute, relative)
+}
+
+/// For a point in grid coordinates, the lowest of the cell centres around it (`base`) and the
+/// point's fractional position between them (`t`), along the first `rank` axes.
+pub(crate) fn corners(point: &Point3<f64>, rank: usize) -> ([isize; 3], [f64; 3]) {
+    let mut base = [0isize; 3];
+    let mut t = [0.0; 3];
+    for a in 0..rank {
+        let q = point[a] - 0.5;
+        let f = q.floor();
+        base[a] = f as isize;
+        t[a] = q - f;
+    }
+    (base, t)
 }
