@@ -346,7 +346,8 @@ type Local = Arc<Mutex<BTreeMap<Uri, Arc<Hosted>>>>;
 pub struct Node {
     name: Segment,
     timeout: Duration,
-    session: zenoh::Session,
+    /// Taken only by `drop`.
+    session: Option<zenoh::Session>,
     local: Local,
     queue: DispatcherQueue,
     tasks: Vec<JoinHandle<()>>,
@@ -364,8 +365,8 @@ pub struct ServiceHandle {
     uri: Uri,
     hosted: Arc<Hosted>,
     local: Local,
-    _interleave: Interleave,
-    _token: zenoh::liveliness::LivelinessToken,
+    /// What must be dropped outside an async context (see [`off_async`]).
+    parts: Option<(Interleave, zenoh::liveliness::LivelinessToken)>,
     receiver: JoinHandle<()>,
 }
 
@@ -386,22 +387,59 @@ impl ServiceHandle {
     pub fn bad_requests(&self) -> u64 {
         self.hosted.bad_requests.load(Ordering::Relaxed)
     }
+
+    /// Publishes `state` as the service's next state-change notification, for a service whose
+    /// state changes from within (a sensor's reading, a running law's status) rather than by a
+    /// request. Await it on the node's runtime (a task started with [`Node::spawn`]).
+    pub async fn notify(&self, state: Value) {
+        let note = Notification {
+            v: wire::VERSION,
+            seq: self.hosted.seq.fetch_add(1, Ordering::SeqCst) + 1,
+            state,
+        };
+        self.hosted.publish(Some(note)).await;
+    }
 }
 
 impl Drop for ServiceHandle {
     fn drop(&mut self) {
         self.receiver.abort();
-        self.local
+        let hosted = self
+            .local
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .remove(&self.uri);
+        let parts = self.parts.take();
+        off_async(move || drop((hosted, parts)));
+    }
+}
+
+/// Runs `f` (a drop of Zenoh objects or of a runtime) where it may block: on a plain thread when
+/// called from within a Tokio runtime, directly otherwise. Zenoh's synchronous undeclare panics
+/// on a current-thread runtime and Tokio refuses to drop a runtime from async code, so handles
+/// and nodes dropped in async code (an actix actor, a `block_on`) go through here.
+fn off_async(f: impl FnOnce() + Send) {
+    if tokio::runtime::Handle::try_current().is_ok() {
+        std::thread::scope(|scope| {
+            let _ = scope.spawn(f).join();
+        });
+    } else {
+        f();
     }
 }
 
 /// A stream of a service's state changes.
 pub struct Subscription {
-    subscriber:
+    subscriber: Option<
         zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    >,
+}
+
+impl Drop for Subscription {
+    fn drop(&mut self) {
+        let subscriber = self.subscriber.take();
+        off_async(move || drop(subscriber));
+    }
 }
 
 impl std::fmt::Debug for Subscription {
@@ -414,7 +452,8 @@ impl Subscription {
     /// The next notification; notifications that do not decode are skipped with a warning.
     pub async fn next(&self) -> Option<Notification> {
         loop {
-            let sample = self.subscriber.recv_async().await.ok()?;
+            let subscriber = self.subscriber.as_ref()?;
+            let sample = subscriber.recv_async().await.ok()?;
             match serde_json::from_slice::<Notification>(&sample.payload().to_bytes()) {
                 Ok(n) => return Some(n),
                 Err(e) => tracing::warn!("skipping a notification that does not decode: {e}"),
@@ -492,7 +531,7 @@ impl Node {
         let mut node = Self {
             name,
             timeout: config.timeout,
-            session,
+            session: Some(session),
             local,
             queue,
             tasks: Vec::new(),
@@ -501,6 +540,10 @@ impl Node {
         let directory = node.spawn_directory()?;
         node.tasks.push(directory);
         Ok(node)
+    }
+
+    fn zenoh(&self) -> &zenoh::Session {
+        self.session.as_ref().expect("the session lives until drop")
     }
 
     fn runtime(&self) -> &Runtime {
@@ -538,11 +581,11 @@ impl Node {
 
     /// The Zenoh session (for benchmarks and tools that speak raw Zenoh).
     pub fn session(&self) -> &zenoh::Session {
-        &self.session
+        self.zenoh()
     }
 
     fn spawn_directory(&self) -> Result<JoinHandle<()>, NodeError> {
-        let session = self.session.clone();
+        let session = self.zenoh().clone();
         let key = wire::directory_key(&self.name);
         let declare_key = key.clone();
         let queryable = self
@@ -579,7 +622,7 @@ impl Node {
         service: impl Service,
     ) -> Result<ServiceHandle, NodeError> {
         let uri = Uri::new(self.name.as_str(), kind, name)?;
-        let declared = self.block(declare(self.session.clone(), uri.clone()))?;
+        let declared = self.block(declare(self.zenoh().clone(), uri.clone()))?;
         self.host(
             uri,
             Backend::Direct(RwLock::new(Box::new(service))),
@@ -628,7 +671,7 @@ impl Node {
     ) -> Result<ServiceHandle, NodeError> {
         let uri = Uri::new(self.name.as_str(), kind, name)?;
         let declared = self
-            .on_runtime(declare(self.session.clone(), uri.clone()))
+            .on_runtime(declare(self.zenoh().clone(), uri.clone()))
             .await?;
         self.host(uri, backend, declared)
     }
@@ -732,8 +775,7 @@ impl Node {
             uri,
             hosted,
             local: Arc::clone(&self.local),
-            _interleave: interleave,
-            _token: token,
+            parts: Some((interleave, token)),
             receiver,
         })
     }
@@ -795,7 +837,7 @@ impl Node {
         payload: Vec<u8>,
         trace: Option<TraceContext>,
     ) -> Result<Vec<u8>, NodeError> {
-        let session = self.session.clone();
+        let session = self.zenoh().clone();
         let (key, timeout) = (uri.key(), self.timeout);
         let attachment = trace.map(|t| t.to_traceparent());
         let reply = self
@@ -833,13 +875,15 @@ impl Node {
 
     /// Subscribes to the state changes of the service at `uri`.
     pub async fn subscribe(&self, uri: &Uri) -> Result<Subscription, NodeError> {
-        let session = self.session.clone();
+        let session = self.zenoh().clone();
         let key = uri.state_key();
         let subscriber = self
             .on_runtime(async move { session.declare_subscriber(key).await })
             .await?
             .map_err(zerr)?;
-        Ok(Subscription { subscriber })
+        Ok(Subscription {
+            subscriber: Some(subscriber),
+        })
     }
 
     /// Finds or creates the partner service `kind`/`name` by `policy`; `create` makes the service
@@ -881,7 +925,7 @@ impl Node {
     /// The live services of every node that match `filter`, sorted by URI. A service is listed
     /// only while its liveliness token stands, so a service of a crashed process is gone.
     pub async fn lookup(&self, filter: &Filter) -> Result<Vec<ServiceInfo>, NodeError> {
-        let session = self.session.clone();
+        let session = self.zenoh().clone();
         let timeout = self.timeout;
         let (live, infos) = self
             .on_runtime(async move {
@@ -945,13 +989,19 @@ impl Drop for Node {
         for t in &self.tasks {
             t.abort();
         }
-        if let Some(runtime) = self.runtime.take() {
-            let session = self.session.clone();
-            runtime.spawn(async move {
-                let _ = session.close().await;
-            });
-            runtime.shutdown_timeout(Duration::from_millis(200));
-        }
+        let session = self.session.take();
+        let runtime = self.runtime.take();
+        off_async(move || {
+            if let Some(runtime) = runtime {
+                if let Some(session) = session.clone() {
+                    runtime.spawn(async move {
+                        let _ = session.close().await;
+                    });
+                }
+                runtime.shutdown_timeout(Duration::from_millis(200));
+            }
+            drop(session);
+        });
     }
 }
 

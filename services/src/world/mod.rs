@@ -15,7 +15,9 @@
 mod raster;
 
 use parry3d_f64::query::{self, Contact, Ray};
-use parry3d_f64::shape::{Shape, SharedShape};
+use parry3d_f64::shape::Shape;
+/// The shape type of bodies (parry's), for callers that keep probe shapes.
+pub use parry3d_f64::shape::SharedShape;
 
 pub use self::raster::{Occupancy, RasterError};
 use crate::math::{Isometry3, Point3, UnitVector3, Vector3};

@@ -1,0 +1,38 @@
+//! The control basis live: sensors, references, effectors, potentials, controllers, control laws
+//! and sequences as services on the runtime (`cb-runtime`), so a robot in one process is driven
+//! by laws composed in another and every piece is discoverable by URI.
+//!
+//! # Layout
+//! - [`contract`]: the control-basis payloads on the wire (sensor, effector, reference,
+//!   potential, controller and law states), defined once; resource addresses `<node>/<name>`.
+//! - [`robot`]: the [`Robot`] trait a simulated or real robot implements, and
+//!   [`serve_robot`], which serves each of its resources as a sensor, reference or effector
+//!   service, with the potentials' catalogue; [`ReferenceService`] for references a client sets.
+//! - [`law`]: [`LawRunner`] (one law's control cycle over services: gather with join semantics,
+//!   step with nullspace composition, command) and [`Law`], its supervisor (status and
+//!   controller services, live law changes, one-for-one restarts with a limit, clean stop).
+//! - [`sequence`]: laws run one after another, each until it quiesces or loses its stimulus.
+//! - [`syntax`]: the textual form of control laws, with the subject-to operator `<|`.
+//!
+//! # Entry points
+//! A robot process calls [`serve_robot`]; a client binds a law with [`Law::start`] (or steps a
+//! [`LawRunner`] itself), and reads the [`contract::LawStatus`] it publishes.
+
+pub mod contract;
+pub mod law;
+pub mod robot;
+pub mod sequence;
+pub mod syntax;
+
+pub use law::{BindError, Cycle, Law, LawConfig, LawRunner};
+pub use robot::{ReferenceService, Robot, RobotServices, Sensed, serve_potentials, serve_robot};
+
+/// Property tests run from a fixed seed, so a run is reproducible and a failure can be replayed.
+#[cfg(test)]
+pub(crate) fn test_config(cases: u32) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0xCB),
+        ..Default::default()
+    }
+}

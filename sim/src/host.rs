@@ -1,0 +1,117 @@
+//! Serving a simulation on a node: its resources as services ([`cb_actors::serve_robot`]) and a
+//! pacer that steps it against the wall clock.
+//!
+//! The pacer keeps simulated time at `factor` times wall time: every tick (a few milliseconds of
+//! wall time) it steps as many fixed steps as are owed, at most a second's worth at once (so a
+//! stalled process catches up without a burst that would starve the laws). In
+//! [`Pace::Lockstep`] nothing steps the simulation but its owner, through [`SimHost::step`]:
+//! the deterministic mode for learning, tests and benchmarks.
+
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Duration;
+
+use cb_actors::{RobotServices, serve_robot};
+use cb_runtime::node::{Node, NodeError};
+
+use crate::sim::Sim;
+
+/// How simulated time relates to wall time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pace {
+    /// One simulated second per wall second.
+    RealTime,
+    /// `factor` simulated seconds per wall second (above 1: faster than real time).
+    Fast { factor: f64 },
+    /// Stepped only by [`SimHost::step`].
+    Lockstep,
+}
+
+impl Pace {
+    /// The default for `cb sim`: ten times real time.
+    pub const FAST: Self = Self::Fast { factor: 10.0 };
+
+    fn factor(self) -> Option<f64> {
+        match self {
+            Self::RealTime => Some(1.0),
+            Self::Fast { factor } => Some(factor),
+            Self::Lockstep => None,
+        }
+    }
+}
+
+/// A simulation served on a node. Dropping it stops the pacer and withdraws the services.
+#[derive(Debug)]
+pub struct SimHost {
+    sim: Arc<Mutex<Sim>>,
+    _services: RobotServices,
+    pacer: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl SimHost {
+    /// Serves `sim` on `node` and paces it. A `Fast` factor must be a finite number above zero.
+    pub fn start(node: &Node, sim: Sim, pace: Pace) -> Result<Self, NodeError> {
+        if let Some(f) = pace.factor()
+            && !(f > 0.0 && f.is_finite())
+        {
+            return Err(NodeError::Config(format!(
+                "the simulation's speed factor must be above zero, got {f}"
+            )));
+        }
+        let dt = sim.config().dt;
+        let sim = Arc::new(Mutex::new(sim));
+        let services = serve_robot(node, &sim)?;
+        let pacer = pace.factor().map(|factor| {
+            let sim = Arc::clone(&sim);
+            node.spawn(pace_loop(sim, dt, factor))
+        });
+        Ok(Self {
+            sim,
+            _services: services,
+            pacer,
+        })
+    }
+
+    /// The simulation, shared with its services.
+    pub fn sim(&self) -> &Arc<Mutex<Sim>> {
+        &self.sim
+    }
+
+    /// Steps the simulation `n` times (the owner's clock, for [`Pace::Lockstep`]).
+    pub fn step(&self, n: u64) {
+        self.sim
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .step(n);
+    }
+
+    /// Runs `f` on the simulation.
+    pub fn with<T>(&self, f: impl FnOnce(&mut Sim) -> T) -> T {
+        f(&mut self.sim.lock().unwrap_or_else(PoisonError::into_inner))
+    }
+}
+
+impl Drop for SimHost {
+    fn drop(&mut self) {
+        if let Some(p) = self.pacer.take() {
+            p.abort();
+        }
+    }
+}
+
+async fn pace_loop(sim: Arc<Mutex<Sim>>, dt: f64, factor: f64) {
+    let tick = Duration::from_secs_f64((dt / factor).clamp(0.001, 0.01));
+    let mut ticks = tokio::time::interval(tick);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let start = tokio::time::Instant::now();
+    let mut done: u64 = 0;
+    let burst = (factor / dt).ceil().max(1.0) as u64;
+    loop {
+        ticks.tick().await;
+        let owed = (start.elapsed().as_secs_f64() * factor / dt) as u64;
+        let n = owed.saturating_sub(done).min(burst);
+        if n > 0 {
+            sim.lock().unwrap_or_else(PoisonError::into_inner).step(n);
+            done = if owed - done > burst { owed } else { done + n };
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! Simulated robots for the control basis: Dexter (two 7-DOF arms, three-finger hands, a pan/tilt
+//! stereo head) and uBot-5 (a planar mobile base, two 4-DOF arms, a pan/tilt camera head), each
+//! in a parry3d world of tables, obstacles and coloured objects, served over the runtime as
+//! sensor, reference and effector services with the same typed contracts (`cb-actors`).
+//!
+//! # Layout
+//! - [`model`]: the robots — URDF (`models/dexter.urdf`, `models/ubot5.urdf`), effectors (joint
+//!   groups and their drives), sensors, home poses and built-in scenes.
+//! - [`sim`]: [`Sim`], one robot in its world stepped at a fixed period: servo motors with joint
+//!   limits and a command watchdog; encoders, link positions with Jacobians, fingertip contacts,
+//!   cameras that see saturated hues (field of view and occlusion by ray casts), stereo
+//!   triangulation; seeded noise. Implements [`cb_actors::Robot`].
+//! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
+//!   by its owner (lockstep).
+//!
+//! # Invariants
+//! The simulator never reads the wall clock: its time is `steps * dt` and only [`Sim::step`]
+//! advances it, so a run is deterministic for a seed. Pacing against the wall clock is the
+//! host's, outside the simulation.
+
+pub mod host;
+pub mod model;
+pub mod sim;
+
+pub use host::{Pace, SimHost};
+pub use model::RobotKind;
+pub use sim::{Sim, SimConfig, SimError};
