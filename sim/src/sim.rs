@@ -11,8 +11,10 @@
 //! - link positions (a hand's grasp point), with their Jacobians to every effector whose joints
 //!   move them;
 //! - fingertip contacts, `contact(3)`: `stiffness * penetration` of each fingertip ball into the
-//!   objects (parry contacts), with the compliant-grasp Jacobian `stiffness * finger_length` on
-//!   the diagonal (closing a finger presses it in);
+//!   objects (parry contacts), and before contact minus `stiffness * gap` within a short range
+//!   (a proximity reading, so closing on an object is progress the predicates see), with the
+//!   compliant-grasp Jacobian `stiffness * finger_length` on the diagonal (closing a finger
+//!   presses it in);
 //! - cameras, `heading(image_plane)` per saturated hue: the normalized image coordinates
 //!   `(u, v) = (-y/x, -z/x)` of the nearest object of that hue in the camera frame, present only
 //!   when it is in the field of view and the ray from the camera reaches it first (parry ray
@@ -40,6 +42,8 @@ use crate::model::{ModelSpec, RobotKind, SensorSpec};
 
 /// Fingertip contact stiffness, N/m.
 pub const CONTACT_STIFFNESS: f64 = 500.0;
+/// How far before contact a fingertip senses the gap to an object, m.
+pub const CONTACT_RANGE: f64 = 0.03;
 /// Fingertip ball radius, m.
 pub const TIP_RADIUS: f64 = 0.01;
 /// Finger length (palm joint to tip), m, for the contact Jacobian.
@@ -668,19 +672,21 @@ impl Sim {
     }
 
     /// The contact magnitude at fingertip frame `f`: stiffness times its deepest penetration
-    /// into an object.
+    /// into an object; before contact, minus stiffness times the gap to the nearest object,
+    /// out to [`CONTACT_RANGE`] (so a closing hand sees its potential fall before it touches,
+    /// and a hand closing on nothing reads a constant, quiescent, `-stiffness * range`).
     fn tip_force(&self, f: usize) -> f64 {
         let pose = self.frames[f].kin.pose();
         let contacts = self
             .world
-            .contacts(self.tip_shape.as_ref(), &pose, 0.0)
+            .contacts(self.tip_shape.as_ref(), &pose, CONTACT_RANGE)
             .unwrap_or_default();
-        let depth = contacts
+        let gap = contacts
             .iter()
             .filter(|(b, _)| b.kind() == BodyKind::Object)
-            .map(|(_, c)| (-c.dist).max(0.0))
-            .fold(0.0, f64::max);
-        CONTACT_STIFFNESS * depth
+            .map(|(_, c)| c.dist)
+            .fold(CONTACT_RANGE, f64::min);
+        -CONTACT_STIFFNESS * gap
     }
 }
 

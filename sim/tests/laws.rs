@@ -119,3 +119,168 @@ fn track_centres_the_red_ball_in_the_left_camera() -> Result<()> {
         Ok(())
     })
 }
+
+/// Puts the head where both cameras see the red ball.
+fn look_at_ball(rig: &Rig) -> Result<()> {
+    rig.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
+    rig.host.step(1);
+    let seen = rig.host.with(|s| s.reading("stereo.red").cloned()).unwrap();
+    anyhow::ensure!(seen.value.is_some(), "both cameras see the ball");
+    Ok(())
+}
+
+fn ball(rig: &Rig) -> cb_services::math::Vector3<f64> {
+    rig.host
+        .with(|s| s.world().get("red_ball").unwrap().pose().translation.vector)
+}
+
+fn hand(rig: &Rig, sensor: &str) -> cb_services::math::Vector3<f64> {
+    let v = rig.host.with(|s| s.reading(sensor).cloned()).unwrap();
+    let v = v.value.unwrap();
+    let v = v.values();
+    cb_services::math::Vector3::new(v[0], v[1], v[2])
+}
+
+const REACH: &str = "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
+                     <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)";
+
+#[test]
+fn reach_to_the_triangulated_ball_with_centring_subject_to_it() -> Result<()> {
+    block_on(async {
+        let rig = rig(RobotKind::Dexter, "reach")?;
+        look_at_ball(&rig)?;
+        let state = timeout(LIMIT, rig.run(REACH, 3000, 2)).await??;
+        let miss = (hand(&rig, "right_hand.position") - ball(&rig)).norm();
+        assert!(
+            miss < 0.005,
+            "the hand is {miss} m from the ball (state {state})"
+        );
+        assert_eq!(state.0[0], cb_services::Predicate::Converged, "{state}");
+        Ok(())
+    })
+}
+
+#[test]
+fn grab_closes_the_fingers_to_the_reference_force() -> Result<()> {
+    block_on(async {
+        let mut rig = rig(RobotKind::Dexter, "grab")?;
+        look_at_ball(&rig)?;
+        timeout(LIMIT, rig.run(REACH, 3000, 2)).await??;
+        rig.reference(
+            "grip",
+            Signal::new(SignalType::Contact { points: 3 }, [1.0; 3])?,
+        )?;
+        let state = timeout(
+            LIMIT,
+            rig.run(
+                "hooke(dexter/right_hand.contact, dexter/grip, dexter/right_hand)",
+                2000,
+                2,
+            ),
+        )
+        .await??;
+        assert_eq!(state.to_string(), "1");
+        let f = rig
+            .host
+            .with(|s| s.reading("right_hand.contact").cloned())
+            .unwrap();
+        let f = f.value.unwrap();
+        assert!(
+            f.values().iter().all(|v| (v - 1.0).abs() < 0.05),
+            "forces {f:?}"
+        );
+        Ok(())
+    })
+}
+
+#[test]
+fn the_same_reach_binds_to_ubot5() -> Result<()> {
+    block_on(async {
+        let mut rig = rig(RobotKind::Ubot5, "ubot")?;
+        let target = ball(&rig);
+        rig.reference("target", Signal::position(&target)?)?;
+        let state = timeout(
+            LIMIT,
+            rig.run(
+                "joint_centring(ubot5/right_arm.joints, ubot5/right_arm) \
+                 <| hooke(ubot5/right_hand.position, ubot5/target, ubot5/right_arm)",
+                3000,
+                2,
+            ),
+        )
+        .await??;
+        let miss = (hand(&rig, "right_hand.position") - target).norm();
+        assert!(
+            miss < 0.005,
+            "the hand is {miss} m from the ball (state {state})"
+        );
+        Ok(())
+    })
+}
+
+#[test]
+fn out_of_view_the_tracker_reads_absent_and_the_head_holds() -> Result<()> {
+    block_on(async {
+        let mut rig = rig(RobotKind::Dexter, "lost")?;
+        let centre = Signal::new(
+            SignalType::Heading {
+                frame: HeadingFrame::ImagePlane,
+            },
+            [0.0, 0.0],
+        )?;
+        rig.reference("centre", centre)?;
+        let before = rig.host.with(|s| s.joints_of("head"))?;
+        let state = timeout(
+            LIMIT,
+            rig.run(
+                "hooke(dexter/left_camera.red, dexter/centre, dexter/head)",
+                50,
+                2,
+            ),
+        )
+        .await??;
+        assert_eq!(state.to_string(), "-");
+        assert_eq!(rig.host.with(|s| s.joints_of("head"))?, before);
+        Ok(())
+    })
+}
+
+#[test]
+fn ill_typed_and_unknown_resources_are_refused_at_bind_time() -> Result<()> {
+    block_on(async {
+        let mut rig = rig(RobotKind::Dexter, "refuse")?;
+        let centre = Signal::new(
+            SignalType::Heading {
+                frame: HeadingFrame::ImagePlane,
+            },
+            [0.0, 0.0],
+        )?;
+        rig.reference("centre", centre)?;
+        let bind = |text: &str| {
+            let node = Arc::clone(&rig.node);
+            let law = syntax::parse(text).unwrap();
+            async move {
+                timeout(LIMIT, LawRunner::bind(node, law, LawConfig::default()))
+                    .await
+                    .unwrap()
+                    .unwrap_err()
+                    .to_string()
+            }
+        };
+        let err = bind("hooke(dexter/right_hand.position, dexter/centre, dexter/right_arm)").await;
+        assert!(
+            err.contains("heading(image_plane)") && err.contains("position"),
+            "{err}"
+        );
+        let err = bind("hooke(dexter/left_camera.red, dexter/centre, dexter/right_hand)").await;
+        assert!(err.contains("right_hand"), "{err}");
+        let err = bind("hooke(dexter/nothing, dexter/centre, dexter/head)").await;
+        assert!(
+            err.contains("no sensor `dexter/nothing`") && err.contains("dexter/head.joints"),
+            "{err}"
+        );
+        let err = bind("hooke(elsewhere/eye, dexter/centre, dexter/head)").await;
+        assert!(err.contains("serves none"), "{err}");
+        Ok(())
+    })
+}

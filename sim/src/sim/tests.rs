@@ -34,3 +34,183 @@ fn dexter_has_its_resources() {
     assert!(!set.maps(&r("right_hand.position"), &r("left_arm")));
     assert!(set.maps(&r("left_camera.red"), &r("head")));
 }
+
+fn r(n: &str) -> ResourceName {
+    ResourceName::new(n).unwrap()
+}
+
+#[test]
+fn an_effector_without_commands_holds_after_the_watchdog() {
+    let mut sim = dexter();
+    let head = r("head");
+    sim.command(&head, &[0.5, 0.5]).unwrap();
+    sim.step(20); // 0.1 s: moving
+    let status = sim.effector(&head).unwrap();
+    assert!(!status.holding);
+    assert!(status.position[0] > 0.1 && status.position[0] < 0.5);
+    sim.step(100); // past the 0.5 s watchdog: holds where it was
+    let held = sim.effector(&head).unwrap();
+    assert!(held.holding);
+    assert_eq!(held.target, held.position);
+    let before = held.position.clone();
+    sim.step(50);
+    assert_eq!(sim.effector(&head).unwrap().position, before);
+}
+
+#[test]
+fn commands_are_checked_and_clamped() {
+    let mut sim = dexter();
+    let head = r("head");
+    let err = sim.command(&head, &[0.1]).unwrap_err();
+    assert!(err.contains("2 joints, got 1"), "{err}");
+    let err = sim.command(&head, &[0.1, f64::NAN]).unwrap_err();
+    assert!(err.contains("not finite"), "{err}");
+    assert!(
+        sim.command(&r("tail"), &[0.0])
+            .unwrap_err()
+            .contains("no effector")
+    );
+    sim.command(&head, &[10.0, 0.0]).unwrap();
+    assert_eq!(sim.effector(&head).unwrap().target[0], 2.5);
+}
+
+#[test]
+fn bad_settings_are_refused() {
+    for config in [
+        SimConfig {
+            dt: 0.0,
+            ..SimConfig::default()
+        },
+        SimConfig {
+            watchdog: f64::NAN,
+            ..SimConfig::default()
+        },
+        SimConfig {
+            camera_noise: -1.0,
+            ..SimConfig::default()
+        },
+    ] {
+        let err = Sim::new(RobotKind::Dexter, World::new(), config).unwrap_err();
+        assert!(matches!(err, SimError::Config(_)), "{err}");
+    }
+}
+
+#[test]
+fn a_seed_makes_a_run_repeat_bit_for_bit() {
+    let run = |seed| {
+        let config = SimConfig {
+            seed,
+            ..SimConfig::default()
+        };
+        let mut sim =
+            Sim::new(RobotKind::Dexter, RobotKind::Dexter.default_world(), config).unwrap();
+        sim.place("head", &[-0.35, 0.95]).unwrap();
+        sim.command(&r("right_arm"), &[0.1; 7]).unwrap();
+        sim.step(40);
+        ["right_arm.joints", "left_camera.red", "stereo.red"].map(|s| {
+            sim.reading(s)
+                .unwrap()
+                .value
+                .clone()
+                .unwrap()
+                .values()
+                .to_vec()
+        })
+    };
+    assert_eq!(run(7), run(7));
+    assert_ne!(run(7), run(8));
+}
+
+#[test]
+fn cameras_see_only_what_is_in_view_and_unoccluded() {
+    let mut sim = dexter();
+    assert!(
+        sim.reading("left_camera.red").unwrap().value.is_none(),
+        "out of view at home"
+    );
+    sim.place("head", &[-0.35, 0.95]).unwrap();
+    assert!(sim.reading("left_camera.red").unwrap().value.is_some());
+    // A screen between the head and the ball hides it.
+    let ball = sim
+        .world()
+        .get("red_ball")
+        .unwrap()
+        .pose()
+        .translation
+        .vector;
+    let camera = sim
+        .sensors
+        .iter()
+        .find_map(|s| match s.source {
+            Source::Camera { frame, .. } if s.name.as_str() == "left_camera.red" => Some(frame),
+            _ => None,
+        })
+        .unwrap();
+    let c = *sim.frames[camera].kin.position();
+    let mid = (c + ball) * 0.5;
+    let screen = world::Body::obstacle(
+        "screen",
+        world::cuboid(Vector3::new(0.1, 0.1, 0.1)).unwrap(),
+        cb_services::math::Isometry3::translation(mid.x, mid.y, mid.z),
+    )
+    .unwrap();
+    sim.world_mut().add(screen).unwrap();
+    sim.step(1);
+    assert!(
+        sim.reading("left_camera.red").unwrap().value.is_none(),
+        "occluded"
+    );
+    assert!(sim.reading("stereo.red").unwrap().value.is_none());
+}
+
+#[test]
+fn camera_jacobians_match_finite_differences() {
+    let mut sim = Sim::new(
+        RobotKind::Dexter,
+        RobotKind::Dexter.default_world(),
+        SimConfig {
+            camera_noise: 0.0,
+            encoder_noise: 0.0,
+            ..SimConfig::default()
+        },
+    )
+    .unwrap();
+    let q = [-0.3, 0.9];
+    sim.place("head", &q).unwrap();
+    let read = |sim: &Sim| sim.reading("left_camera.red").unwrap().clone();
+    let at = read(&sim);
+    let j = &at.jacobians[0].1;
+    let h = 1e-6;
+    for k in 0..2 {
+        let mut qk = q;
+        qk[k] += h;
+        sim.place("head", &qk).unwrap();
+        let moved = read(&sim).value.unwrap();
+        for row in 0..2 {
+            let fd = (moved.values()[row] - at.value.as_ref().unwrap().values()[row]) / h;
+            assert!(
+                (fd - j[(row, k)]).abs() < 1e-4,
+                "d{row}/dq{k}: {fd} vs {}",
+                j[(row, k)]
+            );
+        }
+    }
+}
+
+#[test]
+fn ubot5_drives_its_base_and_sees_with_one_camera() {
+    let mut sim = Sim::new(
+        RobotKind::Ubot5,
+        RobotKind::Ubot5.default_world(),
+        SimConfig::default(),
+    )
+    .unwrap();
+    let set = sim.resources();
+    assert!(set.maps(&r("right_hand.position"), &r("base")));
+    assert!(set.maps(&r("right_hand.position"), &r("right_arm")));
+    assert!(set.maps(&r("camera.red"), &r("base")));
+    sim.command(&r("base"), &[1.0, 0.0, 0.0]).unwrap();
+    sim.step(20); // 0.1 s at most 0.5 m/s
+    let x = sim.effector(&r("base")).unwrap().position[0];
+    assert!(x > 0.0 && x <= 0.05 + 1e-12, "{x}");
+}
