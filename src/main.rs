@@ -4,11 +4,13 @@
 //! - `robot`: `cb robot inspect`, a chain's joints, tip pose and Jacobian from a URDF.
 //! - `plan`: `cb plan`, a harmonic-function plan on a 2D occupancy map or a 3D scene.
 //! - `scene`: scene files (bodies of the collision world, and a planning grid) as JSON.
+//! - `live`: `cb sim`, `cb ls`, `cb run`, `cb stop` — robots and laws over Zenoh.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod live;
 mod plan;
 mod robot;
 mod scene;
@@ -30,6 +32,25 @@ enum Command {
     },
     /// Plan a collision-free path with a harmonic potential on an occupancy map.
     Plan(plan::PlanArgs),
+    /// Serve a simulated robot (Dexter or uBot-5) over Zenoh until Ctrl-C.
+    Sim(live::SimArgs),
+    /// List the sensors, references, effectors, potentials, controllers and laws being served.
+    Ls(live::LsArgs),
+    /// Compose a control law and run it, printing phi, phidot and the predicates live.
+    ///
+    /// The law is text or JSON. In text a controller is `potential(feedback, effector)`, or
+    /// `potential(feedback, reference, effector)` for Hooke's law; resources are named
+    /// `<node>/<name>` as `cb ls` prints them; `a <| b` (or `a ◁ b`) runs `a` subject-to `b`.
+    /// For example:
+    ///
+    ///   cb run 'joint_centring(dexter/right_arm.joints, dexter/right_arm) <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)'
+    ///
+    /// It runs until the law is quiescent (its superior controller converged), Ctrl-C, `cb stop`
+    /// or `--limit`; its effectors then hold where they are.
+    #[command(verbatim_doc_comment)]
+    Run(live::RunArgs),
+    /// Stop running laws (all, or those of one name); their effectors hold.
+    Stop(live::StopArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +58,10 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Robot { command } => robot::run(command),
         Command::Plan(args) => plan::run(args),
+        Command::Sim(args) => live::sim(args),
+        Command::Ls(args) => live::ls(args),
+        Command::Run(args) => live::run(args),
+        Command::Stop(args) => live::stop(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

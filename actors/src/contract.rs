@@ -157,8 +157,9 @@ pub struct SensorState {
     pub ty: SignalType,
     /// The current value; `null` when the stimulus is absent (an object out of view) or lost.
     pub value: Option<Vec<f64>>,
-    /// The robot's clock when the value was read, seconds.
-    pub time: f64,
+    /// The robot's clock when the value was read, seconds; `null` for a reference without a
+    /// clock (one a client set).
+    pub time: Option<f64>,
     /// The effectors (on the same node) this sensor's Jacobian is declared for.
     #[serde(default)]
     pub maps: Vec<String>,

@@ -53,6 +53,9 @@ pub struct LawConfig {
     pub period: Duration,
     /// How long a cycle waits for each resource before reading it as lost.
     pub call_timeout: Duration,
+    /// How long binding waits for each resource to answer (a peer that has just connected may
+    /// take a moment before its queries are routed).
+    pub bind_timeout: Duration,
     /// Restarts allowed per controller within `restart_window` cycles before it is removed.
     pub max_restarts: u32,
     pub restart_window: u64,
@@ -63,6 +66,7 @@ impl Default for LawConfig {
         Self {
             period: Duration::from_millis(10),
             call_timeout: Duration::from_millis(250),
+            bind_timeout: Duration::from_secs(3),
             max_restarts: 3,
             restart_window: 100,
         }
@@ -183,7 +187,7 @@ impl LawRunner {
         law: ControlLaw,
         config: LawConfig,
     ) -> Result<Self, BindError> {
-        let (set, resources) = resolve(&node, &law, config.call_timeout).await?;
+        let (set, resources) = resolve(&node, &law, config.bind_timeout).await?;
         let n = law.controllers.len();
         let bound = BoundLaw::bind(law, &set)?;
         Ok(Self {
@@ -230,7 +234,7 @@ impl LawRunner {
     /// Replaces the law between cycles (controllers added, reordered, removed); controllers that
     /// stay keep their `phidot` history and restart counts. On error the old law keeps running.
     pub async fn rebind(&mut self, law: ControlLaw) -> Result<(), BindError> {
-        let (set, resources) = resolve(&self.node, &law, self.config.call_timeout).await?;
+        let (set, resources) = resolve(&self.node, &law, self.config.bind_timeout).await?;
         let old: Vec<ControllerSpec> = self.specs();
         self.bound.rebind(law, &set)?;
         self.restarts = self
@@ -297,7 +301,9 @@ impl LawRunner {
         for (b, read) in reads {
             match read {
                 Read::Sensor(s) => {
-                    time = Some(time.map_or(s.time, |t: f64| t.max(s.time)));
+                    if let Some(st) = s.time {
+                        time = Some(time.map_or(st, |t: f64| t.max(st)));
+                    }
                     if let Err(reason) = self.take_sensor(&b, s, &mut snapshot) {
                         broken.push((b.name.clone(), reason));
                     }
@@ -319,9 +325,10 @@ impl LawRunner {
             let error = format!("`{name}`: {reason}");
             return self.fail(Some(&name), error).await;
         }
+        // Step with the robot's clock; a clock that went back is a robot that restarted.
         let dt = match (time, self.last_time) {
-            (Some(t), Some(last)) if t <= last => return Ok(Cycle::Idle),
-            (Some(t), Some(last)) => t - last,
+            (Some(t), Some(last)) if t == last => return Ok(Cycle::Idle),
+            (Some(t), Some(last)) if t > last => t - last,
             _ => self.config.period.as_secs_f64(),
         };
         if time.is_some() {
@@ -510,17 +517,27 @@ async fn resolve(
             Role::Feedback => &[kind::SENSOR, kind::REFERENCE],
             Role::Reference => &[kind::REFERENCE, kind::SENSOR],
         };
+        // A resource must answer within the bind timeout; a peer that has just connected may
+        // need a few tries before its queries are routed.
+        let deadline = tokio::time::Instant::now() + timeout;
         let mut found = None;
-        for &k in kinds {
-            let uri = address.uri(k);
-            match tokio::time::timeout(timeout, node.call(&uri, Operation::Get)).await {
-                Ok(Ok(value)) => {
-                    found = Some((k, uri, value));
-                    break;
+        'search: loop {
+            for &k in kinds {
+                let uri = address.uri(k);
+                match tokio::time::timeout_at(deadline, node.call(&uri, Operation::Get)).await {
+                    Ok(Ok(value)) => {
+                        found = Some((k, uri, value));
+                        break 'search;
+                    }
+                    Ok(Err(NodeError::NotFound(_))) => continue,
+                    Err(_) => break 'search,
+                    Ok(Err(e)) => return Err(e.into()),
                 }
-                Ok(Err(NodeError::NotFound(_))) | Err(_) => continue,
-                Ok(Err(e)) => return Err(e.into()),
             }
+            if tokio::time::Instant::now() >= deadline {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
         }
         let Some((k, uri, value)) = found else {
             let uri = address.uri(kinds[0]);

@@ -84,7 +84,7 @@ fn sensor_state(
     SensorState {
         ty: ty.clone(),
         value,
-        time,
+        time: Some(time),
         maps: maps.to_vec(),
         jacobians,
     }
@@ -171,7 +171,7 @@ impl Service for ReferenceService {
         to_json(&SensorState {
             ty: self.ty.clone(),
             value: self.value.as_ref().map(|s| s.values().to_vec()),
-            time: 0.0,
+            time: None,
             maps: Vec::new(),
             jacobians: Vec::new(),
         })

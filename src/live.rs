@@ -1,0 +1,534 @@
+//! The live commands, over Zenoh: `cb sim` serves a simulated robot, `cb ls` lists what is
+//! discovered, `cb run` composes and runs a control law, `cb stop` stops running laws.
+//!
+//! Processes find each other by explicit endpoints (multicast scouting stays off): `cb sim`
+//! listens on `tcp/127.0.0.1:7447` unless told otherwise, and the other commands connect there.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use cb_actors::contract::{LawPhase, LawStatus, SensorState, kind, role_of};
+use cb_actors::{Law, LawConfig, syntax};
+use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_runtime::wire::{Operation, ServiceInfo};
+use cb_services::{ControlLaw, PotentialKind, Resource, ResourceSet};
+use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use clap::{Args, ValueEnum};
+
+/// The endpoint `cb sim` listens on and the other commands connect to by default.
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// Where a command joins the Zenoh network.
+#[derive(Debug, Args)]
+pub struct Net {
+    /// Endpoints to listen on (repeatable), e.g. `tcp/127.0.0.1:7447` or `unixsock-stream//tmp/cb.sock`.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Endpoints to connect to (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A Zenoh JSON5 configuration file (TLS, access control), applied first.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
+    /// Seconds to wait for an answer.
+    #[arg(long, default_value_t = 2.0)]
+    timeout: f64,
+}
+
+impl Net {
+    /// A node named `name`; listens on `default_listen` and connects to `default_connect` when
+    /// no endpoint is given.
+    fn node(&self, name: &str, default_listen: &[&str], default_connect: &[&str]) -> Result<Node> {
+        let (listen, connect) = if self.listen.is_empty() && self.connect.is_empty() {
+            (
+                default_listen.iter().map(|s| s.to_string()).collect(),
+                default_connect.iter().map(|s| s.to_string()).collect(),
+            )
+        } else {
+            (self.listen.clone(), self.connect.clone())
+        };
+        anyhow::ensure!(
+            self.timeout > 0.0 && self.timeout.is_finite(),
+            "--timeout must be a number of seconds above zero"
+        );
+        let mut config = NodeConfig::new(name, &[], &[]);
+        config.listen = listen;
+        config.connect = connect;
+        config.zenoh_config = self.zenoh_config.clone();
+        config.timeout = Duration::from_secs_f64(self.timeout);
+        Node::start(&config).with_context(|| format!("cannot start node `{name}`"))
+    }
+
+    fn client(&self, name: &str) -> Result<Node> {
+        self.node(name, &[], &[DEFAULT_ENDPOINT])
+    }
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Robot {
+    Dexter,
+    Ubot5,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// The robot.
+    robot: Robot,
+    /// Pace simulated time to the wall clock (default: ten times faster).
+    #[arg(long)]
+    realtime: bool,
+    /// A JSON scene file (bodies: tables, obstacles, coloured objects) instead of the robot's own.
+    #[arg(long, value_name = "FILE")]
+    scene: Option<PathBuf>,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Seconds (simulated) without a command after which an effector holds.
+    #[arg(long, default_value_t = 0.5)]
+    watchdog: f64,
+    /// The node's name (default: the robot's).
+    #[arg(long)]
+    name: Option<String>,
+    #[command(flatten)]
+    net: Net,
+}
+
+/// `cb sim`: serves a simulated robot until Ctrl-C.
+pub fn sim(args: SimArgs) -> Result<()> {
+    let kind = match args.robot {
+        Robot::Dexter => RobotKind::Dexter,
+        Robot::Ubot5 => RobotKind::Ubot5,
+    };
+    let world = match &args.scene {
+        Some(path) => crate::scene::load(path)?.world,
+        None => kind.default_world(),
+    };
+    let config = SimConfig {
+        seed: args.seed,
+        watchdog: args.watchdog,
+        ..SimConfig::default()
+    };
+    let sim = Sim::new(kind, world, config).context("cannot build the simulation")?;
+    let name = args.name.as_deref().unwrap_or(kind.name());
+    let node = args.net.node(name, &[DEFAULT_ENDPOINT], &[])?;
+    let pace = if args.realtime {
+        Pace::RealTime
+    } else {
+        Pace::FAST
+    };
+    let host = SimHost::start(&node, sim, pace).context("cannot serve the simulation")?;
+    let resources = host.with(|s| cb_actors::Robot::resources(&*s));
+    println!(
+        "serving {} as node `{name}` ({}); Ctrl-C to stop",
+        kind.name(),
+        if args.realtime {
+            "real time"
+        } else {
+            "10x real time"
+        }
+    );
+    for r in resources.resources() {
+        println!(
+            "  {:<32} {:<9} {}",
+            format!("{name}/{}", r.name),
+            r.role.to_string(),
+            r.ty
+        );
+    }
+    wait_for_ctrl_c()?;
+    drop(host);
+    Ok(())
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("cannot start a runtime")
+}
+
+fn wait_for_ctrl_c() -> Result<()> {
+    runtime()?
+        .block_on(tokio::signal::ctrl_c())
+        .context("cannot wait for Ctrl-C")
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum Kind {
+    Sensor,
+    Reference,
+    Effector,
+    Potential,
+    Controller,
+    Law,
+}
+
+impl Kind {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Sensor => kind::SENSOR,
+            Self::Reference => kind::REFERENCE,
+            Self::Effector => kind::EFFECTOR,
+            Self::Potential => kind::POTENTIAL,
+            Self::Controller => kind::CONTROLLER,
+            Self::Law => kind::LAW,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct LsArgs {
+    /// Only services of this kind.
+    #[arg(long)]
+    kind: Option<Kind>,
+    /// Only resources of this signal type: its name (`position`, `heading`, `configuration`, …)
+    /// or its full form (`configuration(dexter.right_arm, 7)`).
+    #[arg(long = "type", value_name = "TYPE")]
+    ty: Option<String>,
+    /// Only the resources a controller on this potential can take as its feedback or reference.
+    #[arg(long, value_name = "POTENTIAL")]
+    fits: Option<String>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    net: Net,
+}
+
+/// `cb ls`: what the network serves, filtered like the paper's type boxes.
+pub fn ls(args: LsArgs) -> Result<()> {
+    let fits = args
+        .fits
+        .as_deref()
+        .map(|p| {
+            PotentialKind::ALL
+                .into_iter()
+                .find(|k| k.name() == p)
+                .with_context(|| {
+                    format!(
+                        "`{p}` is not a potential; the potentials are {}",
+                        PotentialKind::ALL.map(|k| k.name()).join(", ")
+                    )
+                })
+        })
+        .transpose()?;
+    let node = args.net.client(&format!("cb-ls-{}", std::process::id()))?;
+    let rt = runtime()?;
+    let filter = Filter {
+        kind: args.kind.map(|k| k.as_str().to_string()),
+        ..Filter::default()
+    };
+    let mut infos = rt
+        .block_on(discover(&node, &filter))
+        .context("cannot list services")?;
+    if let Some(ty) = &args.ty {
+        infos.retain(|i| i.ty == *ty || i.ty.split('(').next() == Some(ty.as_str()));
+    }
+    if let Some(potential) = fits {
+        let keep = rt.block_on(fitting(&node, &infos, potential))?;
+        infos.retain(|i| keep.contains(&i.uri.to_string()));
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&infos)?);
+        return Ok(());
+    }
+    if infos.is_empty() {
+        eprintln!("nothing found (is `cb sim` running, and are --connect/--listen right?)");
+    }
+    for i in &infos {
+        println!(
+            "{:<36} {:<10} {}",
+            format!("{}/{}", i.uri.node, i.uri.name),
+            i.uri.kind,
+            i.ty
+        );
+    }
+    Ok(())
+}
+
+/// Lookups until two agree (a peer that just connected may not have answered yet).
+async fn discover(node: &Node, filter: &Filter) -> Result<Vec<ServiceInfo>> {
+    let mut last = node.lookup(filter).await?;
+    for _ in 0..10 {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let now = node.lookup(filter).await?;
+        if now == last && !now.is_empty() {
+            break;
+        }
+        last = now;
+    }
+    Ok(last)
+}
+
+/// The URIs of the resources in `infos` that fit `potential` (by their full types).
+async fn fitting(
+    node: &Node,
+    infos: &[ServiceInfo],
+    potential: PotentialKind,
+) -> Result<Vec<String>> {
+    let mut set = ResourceSet::new();
+    let mut uris = Vec::new();
+    for i in infos {
+        let Some(role) = role_of(i.uri.kind.as_str()) else {
+            continue;
+        };
+        let value = node.call(&i.uri, Operation::Get).await?;
+        let ty = match role {
+            cb_services::Role::Effector => {
+                serde_json::from_value::<cb_actors::contract::EffectorStatus>(value)?.ty
+            }
+            _ => serde_json::from_value::<SensorState>(value)?.ty,
+        };
+        let name = cb_actors::contract::Address::of(&i.uri);
+        if set.add(Resource::new(name.clone(), role, ty)).is_ok() {
+            uris.push((name, i.uri.to_string()));
+        }
+    }
+    let references = set.resources().iter().filter(|r| {
+        r.role == cb_services::Role::Reference
+            && potential.needs_reference()
+            && potential.accepts(&r.ty)
+    });
+    let fit: Vec<String> = set
+        .fits(potential)
+        .into_iter()
+        .chain(references)
+        .map(|r| r.name.to_string())
+        .collect();
+    Ok(uris
+        .into_iter()
+        .filter(|(n, _)| fit.contains(&n.to_string()))
+        .map(|(_, u)| u)
+        .collect())
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The law: text (`a <| b`: a subject-to b; see `cb run --help`) or JSON (starting with `{`).
+    law: String,
+    /// The law's name (its URI is `cb/<node>/law/<name>`).
+    #[arg(long, default_value = "law")]
+    name: String,
+    /// This process's node name: the law is served here, and so are the `--ref` references.
+    #[arg(long, default_value = "run")]
+    node: String,
+    /// A reference this process serves, `NAME=v1,v2,...`, written `<node>/NAME` in the law
+    /// (`run/NAME` by default). Its type is that of the feedback it is compared with.
+    #[arg(long = "ref", value_name = "NAME=VALUES", allow_hyphen_values = true)]
+    refs: Vec<String>,
+    /// Keep running after quiescence, until Ctrl-C or `cb stop`.
+    #[arg(long)]
+    hold: bool,
+    /// Give up after this many seconds (wall clock).
+    #[arg(long, value_name = "SECONDS")]
+    limit: Option<f64>,
+    /// Print the law as JSON and exit without running it.
+    #[arg(long)]
+    print_json: bool,
+    /// Print every n-th status (cycles come at 100 Hz).
+    #[arg(long, default_value_t = 10)]
+    every: u64,
+    #[command(flatten)]
+    net: Net,
+}
+
+fn parse_law(text: &str) -> Result<ControlLaw> {
+    if text.trim_start().starts_with('{') {
+        serde_json::from_str(text).context("not a control law in JSON")
+    } else {
+        Ok(syntax::parse(text)?)
+    }
+}
+
+/// `cb run`: binds the law, runs it and prints its status until quiescence, Ctrl-C, `cb stop`
+/// or the time limit.
+pub fn run(args: RunArgs) -> Result<()> {
+    let law = parse_law(&args.law)?;
+    if args.print_json {
+        println!("{}", serde_json::to_string_pretty(&law)?);
+        return Ok(());
+    }
+    if let Some(l) = args.limit {
+        anyhow::ensure!(
+            l > 0.0 && l.is_finite(),
+            "--limit must be seconds above zero"
+        );
+    }
+    let node = Arc::new(args.net.client(&args.node)?);
+    let rt = runtime()?;
+    rt.block_on(async {
+        let _refs = serve_references(&node, &args, &law).await?;
+        let law = bind(&node, &args.name, law).await?;
+        println!(
+            "running {} as {}",
+            syntax::print(&law.status().law),
+            law.uri()
+        );
+        watch(law, &args).await
+    })
+}
+
+/// Serves each `--ref NAME=VALUES` with the type of the feedback the law compares it with.
+async fn serve_references(
+    node: &Node,
+    args: &RunArgs,
+    law: &ControlLaw,
+) -> Result<Vec<cb_runtime::node::ServiceHandle>> {
+    let mut handles = Vec::new();
+    for r in &args.refs {
+        let (name, values) = r
+            .split_once('=')
+            .with_context(|| format!("--ref `{r}`: write NAME=v1,v2,..."))?;
+        let values = values
+            .split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<Result<Vec<_>, _>>()
+            .with_context(|| format!("--ref `{r}`: the values must be numbers"))?;
+        let full = format!("{}/{name}", args.node);
+        let feedback = law
+            .controllers
+            .iter()
+            .find(|e| {
+                e.controller
+                    .reference
+                    .as_ref()
+                    .is_some_and(|n| n.as_str() == full)
+            })
+            .map(|e| e.controller.feedback.clone())
+            .with_context(|| format!("--ref `{name}`: no controller of the law uses `{full}`"))?;
+        let address = cb_actors::contract::Address::parse(&feedback)?;
+        let mut state = None;
+        for _ in 0..10 {
+            for k in [kind::SENSOR, kind::REFERENCE] {
+                if let Ok(v) = node.call(&address.uri(k), Operation::Get).await {
+                    state = Some(v);
+                    break;
+                }
+            }
+            if state.is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        let state =
+            state.with_context(|| format!("--ref `{name}`: no sensor `{feedback}` answers"))?;
+        let ty = serde_json::from_value::<SensorState>(state)
+            .with_context(|| format!("`{feedback}` is not a sensor"))?
+            .ty;
+        let signal =
+            cb_services::Signal::new(ty, values).with_context(|| format!("--ref `{name}`"))?;
+        let service = cb_actors::ReferenceService::new(signal.ty().clone(), Some(signal));
+        handles.push(node.serve_async(kind::REFERENCE, name, service).await?);
+    }
+    Ok(handles)
+}
+
+async fn bind(node: &Arc<Node>, name: &str, law: ControlLaw) -> Result<Law> {
+    Law::start(Arc::clone(node), name, law, LawConfig::default())
+        .await
+        .context("cannot bind the law")
+}
+
+async fn watch(mut law: Law, args: &RunArgs) -> Result<()> {
+    let limit = args.limit.map(Duration::from_secs_f64);
+    let started = tokio::time::Instant::now();
+    let mut last: Option<LawStatus> = None;
+    let outcome = loop {
+        let next = tokio::select! {
+            s = law.next_status() => s,
+            _ = tokio::signal::ctrl_c() => break "interrupted",
+        };
+        let Some(status) = next else { break "ended" };
+        let every = args.every.max(1);
+        if status.cycle % every == 0 || status.phase != LawPhase::Running {
+            print_status(&status, last.as_ref());
+        }
+        let phase = status.phase;
+        last = Some(status);
+        match phase {
+            LawPhase::Quiescent if !args.hold => break "quiescent",
+            LawPhase::Stopped => break "stopped",
+            LawPhase::Failed => break "failed",
+            _ => {}
+        }
+        if limit.is_some_and(|l| started.elapsed() > l) {
+            break "time limit";
+        }
+    };
+    law.stop().await;
+    let state = last.as_ref().map_or("?".to_string(), |s| s.state.clone());
+    println!("{outcome}: state {state}");
+    match outcome {
+        "quiescent" | "stopped" | "interrupted" => Ok(()),
+        "failed" => bail!(
+            "the law failed: {}",
+            last.and_then(|s| s.error).unwrap_or_default()
+        ),
+        other => bail!("the law ended unconverged ({other})"),
+    }
+}
+
+fn print_status(s: &LawStatus, previous: Option<&LawStatus>) {
+    let mut line = format!(
+        "cycle {:>5}  t {:>7.3}s  state {}",
+        s.cycle, s.time, s.state
+    );
+    for c in &s.controllers {
+        let phi = c.phi.map_or("-".to_string(), |p| format!("{p:.3e}"));
+        line.push_str(&format!(
+            "  | {} phi {phi} phidot {:+.2e} [{}]",
+            c.controller.potential.name(),
+            c.phidot,
+            c.predicate
+        ));
+    }
+    if let Some(e) = &s.error
+        && previous.and_then(|p| p.error.as_ref()) != Some(e)
+    {
+        line.push_str(&format!("  ! {e}"));
+    }
+    println!("{line}");
+}
+
+#[derive(Debug, Args)]
+pub struct StopArgs {
+    /// Only the laws of this name (default: every running law).
+    name: Option<String>,
+    #[command(flatten)]
+    net: Net,
+}
+
+/// `cb stop`: drops running laws; their effectors hold.
+pub fn stop(args: StopArgs) -> Result<()> {
+    let node = args
+        .net
+        .client(&format!("cb-stop-{}", std::process::id()))?;
+    let rt = runtime()?;
+    rt.block_on(async {
+        let filter = Filter {
+            kind: Some(kind::LAW.into()),
+            name: args.name.clone(),
+            ..Filter::default()
+        };
+        let laws = discover(&node, &filter).await?;
+        if laws.is_empty() {
+            bail!(
+                "no running law{} found",
+                args.name
+                    .as_deref()
+                    .map(|n| format!(" named `{n}`"))
+                    .unwrap_or_default()
+            );
+        }
+        for l in laws {
+            node.call(&l.uri, Operation::Drop)
+                .await
+                .with_context(|| format!("cannot stop {}", l.uri))?;
+            println!("stopped {}", l.uri);
+        }
+        Ok(())
+    })
+}

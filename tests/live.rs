@@ -1,0 +1,274 @@
+//! The live commands as a user runs them, across processes: `cb sim` in a child process, laws
+//! from `cb run` or from this process, `cb ls`, `cb stop`, bad input, and the simulator killed
+//! under a running law.
+//!
+//! Hermetic: each test's nodes meet on a unix socket of its own, multicast scouting is off,
+//! every wait is bounded, and every child is killed by a guard when the test ends.
+
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use cb_actors::contract::LawPhase;
+use cb_actors::{Law, LawConfig, ReferenceService, syntax};
+use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_services::{Signal, SignalType};
+
+const LIMIT: Duration = Duration::from_secs(30);
+
+fn socket(tag: &str) -> String {
+    let path = std::env::temp_dir().join(format!("cb-live-{}-{tag}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    format!("unixsock-stream/{}", path.display())
+}
+
+/// A child process, killed when dropped.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn cb() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cb"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+/// `cb sim <robot>` listening on `link`, once it serves.
+fn simulator(robot: &str, link: &str) -> Guard {
+    let child = cb()
+        .args(["sim", robot, "--listen", link])
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("cb sim starts");
+    let guard = Guard(child);
+    let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
+    let filter = Filter {
+        kind: Some("effector".into()),
+        ..Filter::default()
+    };
+    let start = Instant::now();
+    block_on(async {
+        while node.lookup(&filter).await.unwrap().is_empty() {
+            assert!(start.elapsed() < LIMIT, "the simulator did not come up");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    guard
+}
+
+fn block_on<F: Future>(f: F) -> F::Output {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(f)
+}
+
+fn run(args: &[&str]) -> Output {
+    let mut child = cb()
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("cb runs");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > LIMIT {
+            let _ = child.kill();
+            panic!("cb {args:?} did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn text(out: &[u8]) -> String {
+    String::from_utf8_lossy(out).into_owned()
+}
+
+#[test]
+fn a_law_from_cb_run_drives_the_simulator_in_another_process() {
+    let link = socket("run");
+    let _sim = simulator("dexter", &link);
+    let out = run(&[
+        "run",
+        "--connect",
+        &link,
+        "hooke(dexter/head.joints, run/look, dexter/head)",
+        "--ref",
+        "look=-0.35,0.95",
+        "--limit",
+        "20",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(stdout.contains("quiescent: state 1"), "{stdout}");
+    // Now the cameras see the ball, and stereo reads it.
+    let out = run(&[
+        "ls",
+        "--connect",
+        &link,
+        "--fits",
+        "hooke",
+        "--type",
+        "position",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        stdout.contains("dexter/stereo.red") && stdout.contains("dexter/right_hand.position"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("head.joints"), "{stdout}");
+}
+
+#[test]
+fn bad_laws_and_bad_input_get_clear_errors() {
+    let link = socket("bad");
+    let _sim = simulator("dexter", &link);
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &[
+                "run",
+                "--connect",
+                &link,
+                "hooke(dexter/nothing, dexter/stereo.red, dexter/right_arm)",
+            ],
+            "no sensor `dexter/nothing`",
+        ),
+        (
+            &[
+                "run",
+                "--connect",
+                &link,
+                "hooke(dexter/right_arm.joints, dexter/stereo.red, dexter/right_arm)",
+            ],
+            "position",
+        ),
+        (
+            &["run", "--connect", &link, "spring(a/b, a/c)"],
+            "not a potential",
+        ),
+        (
+            &["run", "--connect", &link, "{\"controllers\": 3}"],
+            "not a control law in JSON",
+        ),
+        (
+            &[
+                "run",
+                "--connect",
+                &link,
+                "hooke(dexter/head.joints, run/look, dexter/head)",
+                "--ref",
+                "look=a,b",
+            ],
+            "must be numbers",
+        ),
+        (
+            &[
+                "run",
+                "--connect",
+                &link,
+                "hooke(dexter/head.joints, run/look, dexter/head)",
+                "--ref",
+                "look=1,2,3",
+            ],
+            "2 values, got 3",
+        ),
+        (
+            &[
+                "run",
+                "--connect",
+                &link,
+                "hooke(dexter/head.joints, run/look, dexter/head)",
+                "--ref",
+                "other=1,2",
+            ],
+            "no controller of the law uses `run/other`",
+        ),
+        (&["stop", "--connect", &link], "no running law"),
+        (
+            &["ls", "--connect", &link, "--fits", "spring"],
+            "not a potential",
+        ),
+        (
+            &[
+                "sim",
+                "dexter",
+                "--scene",
+                "models/missing.json",
+                "--listen",
+                &link,
+            ],
+            "cannot read scene",
+        ),
+        (
+            &["sim", "dexter", "--watchdog", "0", "--listen", &link],
+            "watchdog must be above zero",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = run(args);
+        let err = text(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// The next status of `law` whose state is `state`.
+async fn wait_for(law: &mut Law, state: &str) -> cb_actors::contract::LawStatus {
+    let deadline = tokio::time::Instant::now() + LIMIT;
+    loop {
+        let s = tokio::time::timeout_at(deadline, law.next_status())
+            .await
+            .unwrap_or_else(|_| panic!("the law never read {state}"))
+            .expect("the law runs");
+        if s.state == state {
+            return s;
+        }
+    }
+}
+
+#[test]
+fn killing_the_simulator_turns_its_controllers_to_absent() {
+    let link = socket("kill");
+    let mut sim = simulator("dexter", &link);
+    let node = Arc::new(Node::start(&NodeConfig::new("test", &[], &[&link])).unwrap());
+    let config = LawConfig {
+        call_timeout: Duration::from_millis(300),
+        ..LawConfig::default()
+    };
+    block_on(async {
+        // A slow head sweep far out, so the law is still active when the simulator dies.
+        let ty = SignalType::configuration("dexter.head", 2);
+        let far = Signal::new(ty.clone(), [2.4, 1.2]).unwrap();
+        let _look = node
+            .serve_async("reference", "look", ReferenceService::new(ty, Some(far)))
+            .await
+            .unwrap();
+        let law = syntax::parse("hooke(dexter/head.joints, test/look, dexter/head)").unwrap();
+        let mut law =
+            tokio::time::timeout(LIMIT, Law::start(Arc::clone(&node), "sweep", law, config))
+                .await
+                .unwrap()
+                .unwrap();
+        wait_for(&mut law, "0").await;
+        sim.0.kill().unwrap();
+        sim.0.wait().unwrap();
+        let lost = wait_for(&mut law, "-").await;
+        assert_eq!(lost.phase, LawPhase::Lost);
+        assert!(lost.controllers[0].phi.is_none());
+        assert!(
+            !law.is_finished(),
+            "the law keeps running, without commanding"
+        );
+        law.stop().await;
+    });
+}
