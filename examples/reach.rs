@@ -1,101 +1,32 @@
-//! A 7-DOF reach with joint centring subject-to it, in pure kinematic simulation.
-//!
-//! The Panda arm starts folded; the law `c(joint_centring, arm/joints, arm) ◁ c(hooke,
-//! arm/position - goal/position, arm)` runs until both controllers are quiescent (state `11`).
-//! Each step prints `phi`, `phidot` and the predicate of both controllers. The example asserts
-//! that the hand ends within 1 mm of the goal and that the arm ends better centred than it
-//! started.
+//! Reach: simulated Dexter's right hand goes to the red ball's position as its stereo head
+//! triangulates it, with joint-range centring subject-to the reach:
+//! `joint_centring(right_arm.joints, right_arm) <| hooke(right_hand.position, stereo.red, right_arm)`.
 //!
 //! Run: `cargo run --release --example reach`
 
+#[path = "support/mod.rs"]
+mod support;
+
 use anyhow::{Context, Result, ensure};
-use cb_services::control::{ControlLaw, Projection};
-use cb_services::math::Vector3;
-use cb_services::potential::joint_centring;
-use cb_services::{
-    BoundLaw, ChainPlant, ControllerSpec, PotentialKind, Predicate, ResourceName, RobotModel,
-    Signal,
-};
+use cb_sim::RobotKind;
 
-const START: [f64; 7] = [0.0, -0.6, 0.0, -2.6, 0.0, 2.0, 0.8];
-const GOAL: [f64; 3] = [0.45, 0.3, 0.35];
-const DT: f64 = 0.01;
-
-fn name(s: &str) -> Result<ResourceName> {
-    ResourceName::new(s).context("resource name")
-}
+pub const REACH: &str = "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
+                         <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)";
 
 fn main() -> Result<()> {
-    let model = RobotModel::from_urdf_str(include_str!("../models/panda.urdf"))?;
-    let chain = model.chain("panda_hand")?;
-    let mut plant = ChainPlant::new(chain, "arm", &START)?;
-    let goal = Vector3::from(GOAL);
-    plant.set_reference("goal/position", Signal::position(&goal)?)?;
-
-    let reach = ControllerSpec {
-        potential: PotentialKind::Hooke,
-        feedback: name("arm/position")?,
-        reference: Some(name("goal/position")?),
-        effector: name("arm")?,
-    };
-    let centre = ControllerSpec {
-        potential: PotentialKind::JointCentring,
-        feedback: name("arm/joints")?,
-        reference: None,
-        effector: name("arm")?,
-    };
-    let mut law = ControlLaw::prioritized([reach, centre]);
-    law.projection = Projection::Task;
-    println!("law (JSON): {}", serde_json::to_string(&law)?);
-    let mut bound = BoundLaw::bind(law, &plant.resources())?;
-
-    let ranges = plant.chain().ranges();
-    let centring_start = joint_centring(plant.q(), &ranges).phi;
-    println!(
-        "{:>5}  {:>12} {:>12} {:>2}   {:>12} {:>12} {:>2}  state",
-        "step", "phi reach", "phidot", "p", "phi centre", "phidot", "p"
-    );
-    let mut steps = 0;
-    loop {
-        let step = bound.step(&plant, DT)?;
-        plant.apply(&step)?;
-        steps += 1;
-        let [r, c] = &step.controllers[..] else {
-            unreachable!("the law has two controllers")
-        };
-        println!(
-            "{steps:>5}  {:>12.4e} {:>12.4e} {:>2}   {:>12.4e} {:>12.4e} {:>2}  {}",
-            r.phi.unwrap_or(f64::NAN),
-            r.phidot,
-            r.predicate,
-            c.phi.unwrap_or(f64::NAN),
-            c.phidot,
-            c.predicate,
-            step.state
-        );
-        if step
-            .controllers
-            .iter()
-            .all(|c| c.predicate == Predicate::Converged)
-        {
-            break;
-        }
-        ensure!(steps < 5000, "the law did not quiesce in {steps} steps");
-    }
-
-    let error = (plant.kinematics().position() - goal).norm();
-    let centring_end = joint_centring(plant.q(), &ranges).phi;
-    println!(
-        "quiescent after {steps} steps ({:.2} s simulated)",
-        steps as f64 * DT
-    );
-    println!("hand is {:.4} mm from the goal", error * 1e3);
-    println!("joint centring potential {centring_start:.4} -> {centring_end:.4}");
-    ensure!(error < 1e-3, "the hand ended {error} m from the goal");
-    ensure!(
-        centring_end < centring_start,
-        "joint centring did not improve"
-    );
-    println!("ok: reached within 1 mm with the arm better centred");
+    let live = support::start(RobotKind::Dexter)?;
+    // The head looks at the table, where both cameras see the ball.
+    live.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
+    live.host.step(1);
+    let seen = live.read("stereo.red").context("the stereo head does not see the ball")?;
+    println!("stereo sees the red ball at {seen:.4?}");
+    let status = support::block_on(live.run("reach", REACH, 30.0))?;
+    let ball = live.body("red_ball")?;
+    let hand = live.read("right_hand.position").context("no hand position")?;
+    let miss = support::distance(&hand, &ball);
+    println!("the hand is {:.1} mm from the ball's centre", miss * 1e3);
+    ensure!(status.state.starts_with('1'), "reach ended in state {}", status.state);
+    ensure!(miss < 0.005, "the hand missed the ball by {miss} m");
+    println!("ok: the right hand reached the ball");
     Ok(())
 }
