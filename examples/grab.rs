@@ -18,7 +18,10 @@ const GRIP: f64 = 1.0;
 fn main() -> Result<()> {
     let mut live = support::start(RobotKind::Dexter)?;
     live.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
-    live.reference("grip", Signal::new(SignalType::Contact { points: 3 }, [GRIP; 3])?)?;
+    live.reference(
+        "grip",
+        Signal::new(SignalType::Contact { points: 3 }, [GRIP; 3])?,
+    )?;
     support::block_on(async {
         live.run("reach", REACH, 30.0).await?;
         let status = live
@@ -28,7 +31,9 @@ fn main() -> Result<()> {
                 30.0,
             )
             .await?;
-        let forces = live.read("right_hand.contact").context("no contact reading")?;
+        let forces = live
+            .read("right_hand.contact")
+            .context("no contact reading")?;
         println!("fingertip forces {forces:.3?} N (reference {GRIP} N each)");
         ensure!(status.state == "1", "grab ended in state {}", status.state);
         ensure!(

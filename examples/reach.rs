@@ -18,14 +18,22 @@ fn main() -> Result<()> {
     // The head looks at the table, where both cameras see the ball.
     live.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
     live.host.step(1);
-    let seen = live.read("stereo.red").context("the stereo head does not see the ball")?;
+    let seen = live
+        .read("stereo.red")
+        .context("the stereo head does not see the ball")?;
     println!("stereo sees the red ball at {seen:.4?}");
     let status = support::block_on(live.run("reach", REACH, 30.0))?;
     let ball = live.body("red_ball")?;
-    let hand = live.read("right_hand.position").context("no hand position")?;
+    let hand = live
+        .read("right_hand.position")
+        .context("no hand position")?;
     let miss = support::distance(&hand, &ball);
     println!("the hand is {:.1} mm from the ball's centre", miss * 1e3);
-    ensure!(status.state.starts_with('1'), "reach ended in state {}", status.state);
+    ensure!(
+        status.state.starts_with('1'),
+        "reach ended in state {}",
+        status.state
+    );
     ensure!(miss < 0.005, "the hand missed the ball by {miss} m");
     println!("ok: the right hand reached the ball");
     Ok(())

@@ -17,14 +17,23 @@ use cb_services::{Signal, SignalType};
 use cb_sim::RobotKind;
 
 const STEPS: [(&str, &str); 4] = [
-    ("search", "hooke(dexter/head.joints, dexter/glance, dexter/head)"),
-    ("track", "hooke(dexter/left_camera.red, dexter/centre, dexter/head)"),
+    (
+        "search",
+        "hooke(dexter/head.joints, dexter/glance, dexter/head)",
+    ),
+    (
+        "track",
+        "hooke(dexter/left_camera.red, dexter/centre, dexter/head)",
+    ),
     (
         "reach",
         "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
          <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)",
     ),
-    ("grab", "hooke(dexter/right_hand.contact, dexter/grip, dexter/right_hand)"),
+    (
+        "grab",
+        "hooke(dexter/right_hand.contact, dexter/grip, dexter/right_hand)",
+    ),
 ];
 
 fn main() -> Result<()> {
@@ -35,8 +44,14 @@ fn main() -> Result<()> {
         frame: HeadingFrame::ImagePlane,
     };
     live.reference("centre", Signal::new(image, [0.0, 0.0])?)?;
-    live.reference("grip", Signal::new(SignalType::Contact { points: 3 }, [1.0; 3])?)?;
-    ensure!(live.read("left_camera.red").is_none(), "the ball starts out of view");
+    live.reference(
+        "grip",
+        Signal::new(SignalType::Contact { points: 3 }, [1.0; 3])?,
+    )?;
+    ensure!(
+        live.read("left_camera.red").is_none(),
+        "the ball starts out of view"
+    );
     let laws = STEPS
         .iter()
         .map(|(_, text)| syntax::parse(text))
@@ -50,17 +65,30 @@ fn main() -> Result<()> {
     }
     ensure!(outcomes.len() == STEPS.len(), "the sequence stopped early");
     for ((name, _), o) in STEPS.iter().zip(&outcomes) {
-        ensure!(o.phase == LawPhase::Quiescent, "{name} did not quiesce: {o:?}");
+        ensure!(
+            o.phase == LawPhase::Quiescent,
+            "{name} did not quiesce: {o:?}"
+        );
     }
     let ball = live.body("red_ball")?;
-    let hand = live.read("right_hand.position").context("no hand position")?;
-    let forces = live.read("right_hand.contact").context("no contact reading")?;
+    let hand = live
+        .read("right_hand.position")
+        .context("no hand position")?;
+    let forces = live
+        .read("right_hand.contact")
+        .context("no contact reading")?;
     println!(
         "the hand is {:.1} mm from the ball, fingertip forces {forces:.3?} N",
         support::distance(&hand, &ball) * 1e3
     );
-    ensure!(support::distance(&hand, &ball) < 0.005, "the hand is not at the ball");
-    ensure!(forces.iter().all(|f| (f - 1.0).abs() < 0.05), "not grasped: {forces:?}");
+    ensure!(
+        support::distance(&hand, &ball) < 0.005,
+        "the hand is not at the ball"
+    );
+    ensure!(
+        forces.iter().all(|f| (f - 1.0).abs() < 0.05),
+        "not grasped: {forces:?}"
+    );
     println!("ok: searched, tracked, reached and grabbed");
     Ok(())
 }

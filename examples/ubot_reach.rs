@@ -20,10 +20,16 @@ fn main() -> Result<()> {
     let ball = live.body("red_ball")?;
     live.reference("target", Signal::position(&ball)?)?;
     let status = support::block_on(live.run("reach", REACH, 30.0))?;
-    let hand = live.read("right_hand.position").context("no hand position")?;
+    let hand = live
+        .read("right_hand.position")
+        .context("no hand position")?;
     let miss = support::distance(&hand, &ball);
     println!("the hand is {:.1} mm from the ball's centre", miss * 1e3);
-    ensure!(status.state.starts_with('1'), "reach ended in state {}", status.state);
+    ensure!(
+        status.state.starts_with('1'),
+        "reach ended in state {}",
+        status.state
+    );
     ensure!(miss < 0.005, "the hand missed the ball by {miss} m");
     println!("ok: uBot-5's right hand reached the ball");
     Ok(())

@@ -178,6 +178,8 @@ pub struct LawRunner {
     restarts: Vec<u32>,
     clean_cycles: u64,
     removed: Vec<String>,
+    /// Every controller was removed by the restart limit.
+    failed: bool,
 }
 
 impl LawRunner {
@@ -201,6 +203,7 @@ impl LawRunner {
             restarts: vec![0; n],
             clean_cycles: 0,
             removed: Vec::new(),
+            failed: false,
         })
     }
 
@@ -220,6 +223,11 @@ impl LawRunner {
     /// Controllers removed by the restart limit, with their last error.
     pub fn removed(&self) -> &[String] {
         &self.removed
+    }
+
+    /// Whether every controller was removed by the restart limit (the law cannot go on).
+    pub fn is_failed(&self) -> bool {
+        self.failed
     }
 
     /// The robot clock at the last cycle that stepped.
@@ -454,6 +462,7 @@ impl LawRunner {
             error: error.clone(),
         };
         if keep.is_empty() {
+            self.failed = true;
             return Ok(outcome);
         }
         let mut law = self.bound.law().clone();
@@ -832,9 +841,7 @@ impl Supervisor {
                     None
                 }
             };
-            let failed = self.runner.law().controllers.len() == self.runner.removed().len()
-                && !self.runner.removed().is_empty()
-                || self.runner.restarts().is_empty();
+            let failed = self.runner.is_failed();
             self.publish(phase, error.clone(), failed).await;
             if failed {
                 break;

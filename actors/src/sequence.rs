@@ -17,7 +17,8 @@ use crate::law::{BindError, Cycle, LawConfig, LawRunner, phase_of};
 pub struct Outcome {
     /// The law's predicates at the end (`X - 0 1`, most superior first).
     pub state: String,
-    /// `Quiescent`, `Lost`, or `Running` when the time limit ran out first.
+    /// `Quiescent`, `Lost`, `Failed` (every controller past its restart limit), or `Running`
+    /// when the time limit ran out first.
     pub phase: LawPhase,
     pub cycles: u64,
     /// Robot seconds the step took.
@@ -47,7 +48,12 @@ pub async fn run(
         let mut ticks = tokio::time::interval(config.period);
         loop {
             ticks.tick().await;
-            if let Cycle::Stepped(step) = runner.cycle().await? {
+            let cycle = runner.cycle().await?;
+            if runner.is_failed() {
+                outcome.phase = LawPhase::Failed;
+                break;
+            }
+            if let Cycle::Stepped(step) = cycle {
                 let t = runner.time().unwrap_or(0.0);
                 let t0 = *first.get_or_insert(t);
                 outcome.state = step.state.to_string();

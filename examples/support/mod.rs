@@ -88,7 +88,10 @@ impl Live {
 }
 
 pub fn print(s: &LawStatus) {
-    let mut line = format!("  cycle {:>4} t {:>6.2}s state {}", s.cycle, s.time, s.state);
+    let mut line = format!(
+        "  cycle {:>4} t {:>6.2}s state {}",
+        s.cycle, s.time, s.state
+    );
     for c in &s.controllers {
         let phi = c.phi.map_or("-".to_string(), |p| format!("{p:.3e}"));
         line.push_str(&format!(
