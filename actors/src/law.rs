@@ -116,12 +116,42 @@ struct Bound {
     role: Role,
 }
 
-/// A cycle's view of the robot, gathered from the services.
+/// A cycle's view of the robot: signals, Jacobians and effector states, as the law's [`Plant`].
+/// The runner gathers it from services; [`Snapshot::of_robot`] reads it straight from a robot
+/// in this process (the direct path, for benchmarks and fast loops).
 #[derive(Debug, Default)]
-struct Snapshot {
+pub struct Snapshot {
     signals: BTreeMap<ResourceName, Signal>,
     jacobians: BTreeMap<(ResourceName, ResourceName), DMatrix<f64>>,
     effectors: BTreeMap<ResourceName, (Vec<f64>, Vec<JointRange>)>,
+}
+
+impl Snapshot {
+    /// The current state of every resource in `resources` on `robot`, under the robot's own
+    /// (local) names; a resource the robot does not have is left out (it reads as absent).
+    pub fn of_robot(robot: &dyn crate::Robot, resources: &ResourceSet) -> Self {
+        let mut snapshot = Self::default();
+        for r in resources.resources() {
+            if r.role == Role::Effector {
+                if let Some(e) = robot.effector(&r.name)
+                    && let Ok(state) = effector_state(&e)
+                {
+                    snapshot.effectors.insert(r.name.clone(), state);
+                }
+                continue;
+            }
+            let Some(sensed) = robot.sense(&r.name) else {
+                continue;
+            };
+            if let Some(value) = sensed.value {
+                snapshot.signals.insert(r.name.clone(), value);
+            }
+            for (effector, j) in sensed.jacobians {
+                snapshot.jacobians.insert((r.name.clone(), effector), j);
+            }
+        }
+        snapshot
+    }
 }
 
 impl Plant for Snapshot {

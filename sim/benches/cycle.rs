@@ -1,0 +1,237 @@
+//! The control cycle, sensor -> control law -> effector, three ways on simulated Dexter running
+//! the reach law (`joint_centring <| hooke(hand, stereo.red, arm)`, 7 DOF):
+//!
+//! 1. direct: read the robot, step the bound law, command the robot — function calls only;
+//! 2. actors, one process: the law runner gathers every sensor and effector service through the
+//!    node (same-process fast path), steps, and commands the effector service;
+//! 3. actors, two processes: the same runner against the simulator served by a child process
+//!    over Zenoh (unix socket).
+//!
+//! Each cycle is timed on its own; the program prints the rate, p50 and p99, and the ratios
+//! against the direct call measured in the same run. The simulator steps between cycles
+//! (lockstep in 1 and 2; in 3 the child runs it ten times faster than real time, as `cb sim`
+//! does, and only cycles that found the robot's clock advanced are counted) and is not timed in 1
+//! and 2.
+//!
+//! Run: `cargo bench -p cb-sim --bench cycle`
+
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use cb_actors::law::Snapshot;
+use cb_actors::{Cycle, LawConfig, LawRunner, Robot, syntax};
+use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_services::BoundLaw;
+use cb_services::ResourceName;
+use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+
+const CYCLES: usize = 3000;
+const LOCAL: &str = "joint_centring(right_arm.joints, right_arm) \
+                     <| hooke(right_hand.position, stereo.red, right_arm)";
+
+fn law_on(node: &str) -> String {
+    format!(
+        "joint_centring({node}/right_arm.joints, {node}/right_arm) \
+         <| hooke({node}/right_hand.position, {node}/stereo.red, {node}/right_arm)"
+    )
+}
+
+fn dexter() -> Sim {
+    let mut sim = Sim::new(
+        RobotKind::Dexter,
+        RobotKind::Dexter.default_world(),
+        SimConfig::default(),
+    )
+    .expect("dexter builds");
+    sim.place("head", &[-0.35, 0.95]).expect("the head moves");
+    sim
+}
+
+/// Keeps the arm moving: the ball hops between two places every 200 cycles, so the law never
+/// rests on a converged posture.
+fn hop(sim: &mut Sim, i: usize) {
+    if i % 200 == 0 {
+        let y = if (i / 200) % 2 == 0 { -0.22 } else { -0.12 };
+        let pose = cb_services::math::Isometry3::translation(0.58, y, 0.74);
+        sim.world_mut()
+            .set_pose("red_ball", pose)
+            .expect("the ball exists");
+    }
+}
+
+struct Figures {
+    name: &'static str,
+    times: Vec<f64>,
+}
+
+impl Figures {
+    fn quantile(&self, q: f64) -> f64 {
+        let mut t = self.times.clone();
+        t.sort_by(f64::total_cmp);
+        t[((t.len() - 1) as f64 * q).round() as usize]
+    }
+    fn mean(&self) -> f64 {
+        self.times.iter().sum::<f64>() / self.times.len() as f64
+    }
+    fn print(&self, baseline: Option<&Figures>) {
+        let (p50, p99, mean) = (self.quantile(0.5), self.quantile(0.99), self.mean());
+        let ratio = baseline.map_or(String::new(), |b| {
+            format!("  ({:.1}x direct at p50)", p50 / b.quantile(0.5))
+        });
+        println!(
+            "{:<28} {:>9.0} cycles/s   p50 {:>8.1} us   p99 {:>8.1} us   jitter p99-p50 {:>8.1} us{ratio}",
+            self.name,
+            1.0 / mean,
+            p50 * 1e6,
+            p99 * 1e6,
+            (p99 - p50) * 1e6
+        );
+    }
+}
+
+fn direct() -> Figures {
+    let mut sim = dexter();
+    let resources = sim.resources();
+    let mut law = BoundLaw::bind(syntax::parse(LOCAL).unwrap(), &resources).unwrap();
+    let effector = ResourceName::new("right_arm").unwrap();
+    let mut times = Vec::with_capacity(CYCLES);
+    let mut stepping = Duration::ZERO;
+    for i in 0..CYCLES {
+        hop(&mut sim, i);
+        let t = Instant::now();
+        let snapshot = Snapshot::of_robot(&sim, &resources);
+        let step = law.step(&snapshot, 0.01).unwrap();
+        for c in &step.commands {
+            if c.effector == effector {
+                sim.command(&c.effector, &c.position).unwrap();
+            }
+        }
+        times.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        sim.step(2);
+        stepping += t.elapsed();
+    }
+    let per_step = stepping.as_secs_f64() / (2 * CYCLES) as f64;
+    println!(
+        "simulation step (Dexter, all sensors): {:.1} us, {:.0} simulated seconds per wall second",
+        per_step * 1e6,
+        sim.config().dt / per_step
+    );
+    Figures {
+        name: "direct function calls",
+        times,
+    }
+}
+
+fn block_on<F: Future>(f: F) -> F::Output {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(f)
+}
+
+fn socket(tag: &str) -> String {
+    let path = std::env::temp_dir().join(format!("cb-bench-{}-{tag}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    format!("unixsock-stream/{}", path.display())
+}
+
+fn in_process() -> Figures {
+    let node = Arc::new(Node::start(&NodeConfig::new("dexter", &[&socket("local")], &[])).unwrap());
+    let host = SimHost::start(&node, dexter(), Pace::Lockstep).unwrap();
+    let law = syntax::parse(&law_on("dexter")).unwrap();
+    let times = block_on(async {
+        let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
+            .await
+            .unwrap();
+        let mut times = Vec::with_capacity(CYCLES);
+        for i in 0..CYCLES {
+            host.with(|s| hop(s, i));
+            let t = Instant::now();
+            let cycle = runner.cycle().await.unwrap();
+            times.push(t.elapsed().as_secs_f64());
+            assert!(matches!(cycle, Cycle::Stepped(_)), "{cycle:?}");
+            host.step(2);
+        }
+        times
+    });
+    Figures {
+        name: "actors, one process",
+        times,
+    }
+}
+
+/// A child process, killed when dropped.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn across_processes() -> Figures {
+    let link = socket("remote");
+    let child = Command::new(std::env::current_exe().unwrap())
+        .args(["--serve", &link])
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("the simulator process starts");
+    let _guard = Guard(child);
+    let node = Arc::new(Node::start(&NodeConfig::new("bench", &[], &[&link])).unwrap());
+    let law = syntax::parse(&law_on("remote")).unwrap();
+    let times = block_on(async {
+        let filter = Filter {
+            kind: Some("effector".into()),
+            ..Filter::default()
+        };
+        let start = Instant::now();
+        while node.lookup(&filter).await.unwrap().is_empty() {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "the simulator did not come up"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
+            .await
+            .unwrap();
+        let mut times = Vec::with_capacity(CYCLES);
+        while times.len() < CYCLES {
+            let t = Instant::now();
+            let cycle = runner.cycle().await.unwrap();
+            let dt = t.elapsed().as_secs_f64();
+            if matches!(cycle, Cycle::Stepped(_)) {
+                times.push(dt);
+            }
+        }
+        times
+    });
+    Figures {
+        name: "actors, two processes",
+        times,
+    }
+}
+
+/// The child: Dexter served as node `remote`, ten times faster than real time (as `cb sim`).
+fn serve(link: &str) {
+    let node = Node::start(&NodeConfig::new("remote", &[link], &[])).unwrap();
+    let _host = SimHost::start(&node, dexter(), Pace::FAST).unwrap();
+    std::thread::sleep(Duration::from_secs(600));
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--serve") {
+        serve(&args[i + 1]);
+        return;
+    }
+    println!("control cycle, Dexter reach law (2 controllers, 7 DOF), {CYCLES} cycles each");
+    let d = direct();
+    d.print(None);
+    in_process().print(Some(&d));
+    across_processes().print(Some(&d));
+}
