@@ -118,7 +118,10 @@ pub fn sim(args: SimArgs) -> Result<()> {
     } else {
         Pace::FAST
     };
+    let node = Arc::new(node);
     let host = SimHost::start(&node, sim, pace).context("cannot serve the simulation")?;
+    let manager = cb_actors::LawManager::serve(&node, LawConfig::default())
+        .context("cannot serve the law manager")?;
     let resources = host.with(|s| cb_actors::Robot::resources(&*s));
     println!(
         "serving {} as node `{name}` ({}); Ctrl-C to stop",
@@ -137,7 +140,9 @@ pub fn sim(args: SimArgs) -> Result<()> {
             r.ty
         );
     }
+    println!("  cb/{name}/manager/laws (the law manager: start and stop laws on this node)");
     wait_for_ctrl_c()?;
+    drop(manager);
     drop(host);
     Ok(())
 }

@@ -34,6 +34,7 @@ pub mod names {
     pub const POTENTIAL: &str = "cb.potential";
     pub const CONTROLLER: &str = "cb.controller";
     pub const LAW: &str = "cb.law";
+    pub const LAW_MANAGER: &str = "cb.law_manager";
 }
 
 /// The version of every contract in this module.

@@ -11,6 +11,8 @@
 //! - [`law`]: [`LawRunner`] (one law's control cycle over services: gather with join semantics,
 //!   step with nullspace composition, command) and [`Law`], its supervisor (status and
 //!   controller services, live law changes, one-for-one restarts with a limit, clean stop).
+//! - [`manager`]: [`LawManager`], a service through which any client starts and stops laws on
+//!   a node (`cb/<node>/manager/laws`).
 //! - [`sequence`]: laws run one after another, each until it quiesces or loses its stimulus.
 //! - [`syntax`]: the textual form of control laws, with the subject-to operator `<|`.
 //!
@@ -20,11 +22,13 @@
 
 pub mod contract;
 pub mod law;
+pub mod manager;
 pub mod robot;
 pub mod sequence;
 pub mod syntax;
 
 pub use law::{BindError, Cycle, Law, LawConfig, LawRunner};
+pub use manager::LawManager;
 pub use robot::{ReferenceService, Robot, RobotServices, Sensed, serve_potentials, serve_robot};
 
 /// Property tests run from a fixed seed, so a run is reproducible and a failure can be replayed.

@@ -1,0 +1,147 @@
+"""A Python client of a simulated robot, written from docs/PROTOCOL.md: it lists the robot's
+typed resources, reads a sensor, starts a control law through the law manager, watches the
+law's status converge, and stops it; bad requests get clear errors.
+
+Starts `cb sim dexter` (path from $CB, default target/debug/cb) on a free loopback port and
+kills it at the end. Run: python -m unittest tests/python/test_live.py
+"""
+
+import json
+import os
+import socket
+import subprocess
+import time
+import unittest
+
+import zenoh
+
+TIMEOUT = 10.0
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Live(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        exe = os.environ.get("CB", "target/debug/cb")
+        cls.sim = subprocess.Popen(
+            [exe, "sim", "dexter", "--listen", endpoint, "--name", "pydexter"],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        line = cls.sim.stdout.readline()
+        assert line.startswith("serving dexter"), line
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        cls.session = zenoh.open(conf)
+        deadline = time.time() + TIMEOUT
+        while not cls.live_keys_of(cls.session, "effector"):
+            assert time.time() < deadline, "the simulator did not come up"
+            time.sleep(0.1)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.session.close()
+        cls.sim.kill()
+        cls.sim.wait()
+
+    @staticmethod
+    def live_keys_of(session, kind):
+        keys = [str(r.ok.key_expr) for r in session.liveliness().get("cb/@live/**", timeout=TIMEOUT) if r.ok]
+        return [k for k in keys if k.split("/")[3] == kind]
+
+    def request(self, key, payload):
+        replies = list(self.session.get(key, payload=json.dumps(payload).encode(), timeout=TIMEOUT))
+        self.assertEqual(len(replies), 1, key)
+        self.assertIsNotNone(replies[0].ok, key)
+        return json.loads(replies[0].ok.payload.to_bytes())
+
+    def get(self, key):
+        reply = self.request(key, {"v": 1, "op": "get"})
+        self.assertIn("ok", reply, reply)
+        return reply["ok"]
+
+    def test_lists_typed_resources_from_the_directory(self):
+        entries = []
+        for r in self.session.get("cb/@dir/*", timeout=TIMEOUT):
+            if r.ok:
+                entries += json.loads(r.ok.payload.to_bytes())["ok"]
+        by_uri = {(e["uri"]["kind"], e["uri"]["name"]): e for e in entries if e["uri"]["node"] == "pydexter"}
+        sensors = {e["uri"]["name"]: e["type"] for e in by_uri.values() if e["uri"]["kind"] == "sensor"}
+        self.assertEqual(sensors["right_hand.position"], "position")
+        self.assertEqual(sensors["right_arm.joints"], "configuration(dexter.right_arm, 7)")
+        effectors = [e for e in by_uri.values() if e["uri"]["kind"] == "effector"]
+        self.assertEqual({e["contract"]["name"] for e in effectors}, {"cb.effector"})
+        potentials = {e["uri"]["name"] for e in by_uri.values() if e["uri"]["kind"] == "potential"}
+        self.assertIn("hooke", potentials)
+
+    def test_reads_a_sensor_with_its_jacobian(self):
+        state = self.get("cb/pydexter/sensor/right_hand.position")
+        self.assertEqual(state["type"], {"kind": "position"})
+        self.assertEqual(len(state["value"]), 3)
+        self.assertEqual(state["maps"], ["right_arm"])
+        block = state["jacobians"][0]
+        self.assertEqual(block["effector"], "right_arm")
+        self.assertEqual((block["jacobian"]["rows"], block["jacobian"]["cols"]), (3, 7))
+        self.assertEqual(len(block["jacobian"]["data"]), 21)
+
+    def test_starts_a_law_watches_it_converge_and_stops_it(self):
+        manager = "cb/pydexter/manager/laws"
+        law = "joint_centring(pydexter/head.joints, pydexter/head)"
+        reply = self.request(manager, {"v": 1, "op": "update", "patch": {"start": {"name": "centre", "law": law}}})
+        self.assertIn("ok", reply, reply)
+        deadline = time.time() + TIMEOUT
+        status = None
+        while time.time() < deadline:
+            replies = list(self.session.get("cb/pydexter/law/centre", payload=json.dumps({"v": 1, "op": "get"}).encode(), timeout=TIMEOUT))
+            if replies and replies[0].ok:
+                status = json.loads(replies[0].ok.payload.to_bytes())["ok"]
+                if status["phase"] == "quiescent":
+                    break
+            time.sleep(0.05)
+        self.assertIsNotNone(status, "the law appeared")
+        self.assertEqual(status["phase"], "quiescent", status)
+        self.assertEqual(status["state"], "1")
+        self.assertEqual(status["text"], law)
+        head = self.get("cb/pydexter/sensor/head.joints")["value"]
+        # The tilt range is [-0.6, 1.3]: centred at 0.35; the pan range is symmetric.
+        self.assertAlmostEqual(head[0], 0.0, places=2)
+        self.assertAlmostEqual(head[1], 0.35, places=2)
+        self.assertIn("centre", self.get(manager)["laws"])
+        self.request(manager, {"v": 1, "op": "update", "patch": {"stop": "centre"}})
+        deadline = time.time() + TIMEOUT
+        while "centre" in self.get(manager)["laws"]:
+            self.assertLess(time.time(), deadline, "the law stopped")
+            time.sleep(0.05)
+
+    def test_bad_requests_get_clear_errors(self):
+        manager = "cb/pydexter/manager/laws"
+        reply = self.request(manager, {"v": 1, "op": "update", "patch": {"start": {"name": "x", "law": "spring(a/b, a/c)"}}})
+        self.assertEqual(reply["error"]["code"], "invalid_state")
+        self.assertIn("not a potential", reply["error"]["message"])
+        reply = self.request(manager, {"v": 1, "op": "update", "patch": {"launch": 1}})
+        self.assertEqual(reply["error"]["code"], "invalid_state")
+        # Ill-typed: a position cannot drive the head directly; the error shows in the manager.
+        law = "hooke(pydexter/right_hand.position, pydexter/stereo.red, pydexter/head)"
+        self.request(manager, {"v": 1, "op": "update", "patch": {"start": {"name": "bad", "law": law}}})
+        deadline = time.time() + TIMEOUT
+        while "bad" not in self.get(manager)["errors"]:
+            self.assertLess(time.time(), deadline)
+            time.sleep(0.05)
+        self.assertIn("head", self.get(manager)["errors"]["bad"])
+        # A command of the wrong dimension is refused, and the effector keeps serving.
+        reply = self.request("cb/pydexter/effector/head", {"v": 1, "op": "update", "patch": {"command": [0.1]}})
+        self.assertEqual(reply["error"]["code"], "invalid_state")
+        self.assertIn("2 joints, got 1", reply["error"]["message"])
+        self.assertEqual(len(self.get("cb/pydexter/effector/head")["position"]), 2)
+
+
+if __name__ == "__main__":
+    unittest.main()
