@@ -51,8 +51,12 @@ fn dexter() -> Sim {
 /// Keeps the arm moving: the ball hops between two places every 200 cycles, so the law never
 /// rests on a converged posture.
 fn hop(sim: &mut Sim, i: usize) {
-    if i % 200 == 0 {
-        let y = if (i / 200) % 2 == 0 { -0.22 } else { -0.12 };
+    if i.is_multiple_of(200) {
+        let y = if (i / 200).is_multiple_of(2) {
+            -0.22
+        } else {
+            -0.12
+        };
         let pose = cb_services::math::Isometry3::translation(0.58, y, 0.74);
         sim.world_mut()
             .set_pose("red_ball", pose)

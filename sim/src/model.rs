@@ -256,7 +256,6 @@ fn at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
 
 /// Dexter's table: top at z = 0.70 over x 0.35..1.05; a red ball within reach of the right
 /// hand, a blue block further left, a grey post at the back.
-
 fn dexter_world() -> Result<World, WorldError> {
     let mut w = World::new();
     w.add(Body::obstacle(

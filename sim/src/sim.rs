@@ -31,7 +31,7 @@ use cb_actors::contract::{EffectorStatus, Range};
 use cb_actors::{Robot, Sensed};
 use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
 use cb_services::math::{DMatrix, Point3, UnitVector3, Vector3};
-use cb_services::resource::{Resource, TypeError};
+use cb_services::resource::Resource;
 use cb_services::signal::HeadingFrame;
 use cb_services::world::{self, BodyKind, World};
 use cb_services::{ResourceName, ResourceSet, RobotModel, Role, Signal, SignalType, stereo};
@@ -108,8 +108,6 @@ impl Default for SimConfig {
 pub enum SimError {
     #[error(transparent)]
     Kinematics(#[from] KinematicsError),
-    #[error(transparent)]
-    Type(#[from] TypeError),
     #[error("the model names joint `{0}`, which the URDF does not move")]
     Joint(String),
     #[error("bad simulation settings: {0}")]
@@ -200,19 +198,20 @@ pub struct Sim {
 impl Sim {
     /// `kind` at home in `world`.
     pub fn new(kind: RobotKind, world: World, config: SimConfig) -> Result<Self, SimError> {
-        if !(config.dt > 0.0 && config.dt.is_finite()) {
+        if config.dt.is_nan() || config.dt <= 0.0 || config.dt.is_infinite() {
             return Err(SimError::Config(format!(
                 "dt must be above zero, got {}",
                 config.dt
             )));
         }
-        if !(config.watchdog > 0.0) {
+        if config.watchdog.is_nan() || config.watchdog <= 0.0 {
             return Err(SimError::Config(format!(
                 "the watchdog must be above zero, got {}",
                 config.watchdog
             )));
         }
-        if !(config.encoder_noise >= 0.0 && config.camera_noise >= 0.0) {
+        let noise_ok = |sd: f64| sd.is_finite() && sd >= 0.0;
+        if !noise_ok(config.encoder_noise) || !noise_ok(config.camera_noise) {
             return Err(SimError::Config("noise must be at least zero".into()));
         }
         let spec = kind.spec();
