@@ -5,11 +5,13 @@
 //! - `plan`: `cb plan`, a harmonic-function plan on a 2D occupancy map or a 3D scene.
 //! - `scene`: scene files (bodies of the collision world, and a planning grid) as JSON.
 //! - `live`: `cb sim`, `cb ls`, `cb run`, `cb stop` — robots and laws over Zenoh.
+//! - `learn`: `cb learn`, `cb schema` — the developmental assembler and the schema store.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod learn;
 mod live;
 mod plan;
 mod robot;
@@ -51,6 +53,15 @@ enum Command {
     Run(live::RunArgs),
     /// Stop running laws (all, or those of one name); their effectors hold.
     Stop(live::StopArgs),
+    /// Learn a schema with the developmental assembler, store it, plot its learning curve.
+    Learn(learn::LearnArgs),
+    /// The main job: Dexter learns SEARCHTRACK, stores it, transfers it, runs it, plots it.
+    Demo(learn::DemoArgs),
+    /// The schema store: list, show, graph, transfer, run, remove.
+    Schema {
+        #[command(subcommand)]
+        command: learn::SchemaCommand,
+    },
 }
 
 fn main() -> ExitCode {
@@ -62,6 +73,9 @@ fn main() -> ExitCode {
         Command::Ls(args) => live::ls(args),
         Command::Run(args) => live::run(args),
         Command::Stop(args) => live::stop(args),
+        Command::Learn(args) => learn::learn(args),
+        Command::Demo(args) => learn::demo(args),
+        Command::Schema { command } => learn::schema(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

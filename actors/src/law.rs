@@ -127,6 +127,12 @@ pub struct Snapshot {
 }
 
 impl Snapshot {
+    /// Adds (or replaces) a signal, for references that live with the caller rather than the
+    /// robot.
+    pub fn insert_signal(&mut self, name: ResourceName, signal: Signal) {
+        self.signals.insert(name, signal);
+    }
+
     /// The current state of every resource in `resources` on `robot`, under the robot's own
     /// (local) names; a resource the robot does not have is left out (it reads as absent).
     pub fn of_robot(robot: &dyn crate::Robot, resources: &ResourceSet) -> Self {

@@ -13,6 +13,11 @@
 //!   controller services, live law changes, one-for-one restarts with a limit, clean stop).
 //! - [`manager`]: [`LawManager`], a service through which any client starts and stops laws on
 //!   a node (`cb/<node>/manager/laws`).
+//! - [`memory`]: long-term memory — [`memory::Schema`] (a learned program: state and action
+//!   definitions, values, transition counts, provenance), [`memory::SchemaStore`] (one versioned
+//!   JSON file per schema, atomic writes), transfer by type-checked substitution.
+//! - [`assembler`]: the developmental assembler's loop — episodes in an
+//!   [`assembler::Environment`], rewards on goal states, training with greedy evaluation.
 //! - [`sequence`]: laws run one after another, each until it quiesces or loses its stimulus.
 //! - [`syntax`]: the textual form of control laws, with the subject-to operator `<|`.
 //!
@@ -20,9 +25,11 @@
 //! A robot process calls [`serve_robot`]; a client binds a law with [`Law::start`] (or steps a
 //! [`LawRunner`] itself), and reads the [`contract::LawStatus`] it publishes.
 
+pub mod assembler;
 pub mod contract;
 pub mod law;
 pub mod manager;
+pub mod memory;
 pub mod robot;
 pub mod sequence;
 pub mod syntax;

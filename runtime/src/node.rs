@@ -993,9 +993,11 @@ impl Drop for Node {
         let runtime = self.runtime.take();
         off_async(move || {
             if let Some(runtime) = runtime {
+                // Close the session before the runtime shuts down: a close still running during
+                // shutdown would start timers on a dying runtime, which panics.
                 if let Some(session) = session.clone() {
-                    runtime.spawn(async move {
-                        let _ = session.close().await;
+                    runtime.block_on(async move {
+                        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
                     });
                 }
                 runtime.shutdown_timeout(Duration::from_millis(200));

@@ -15,6 +15,8 @@
 //!   bound to resources and stepped against a [`Plant`] ([`ControlLaw`], [`BoundLaw`]).
 //! - [`predicate`]: `phidot` estimation and the predicates `X - 0 1` that form the discrete state.
 //! - [`plant`]: [`ChainPlant`], one chain in pure kinematic simulation (tests, benchmarks, examples).
+//! - [`learn`]: tabular Q-learning and SARSA(lambda) over predicate states, seeded, with
+//!   termination kept apart from truncation ([`learn::Learner`]).
 //! - [`stereo`]: triangulation of a point from two camera headings.
 //! - [`harmonic`]: harmonic-function path planning on 2D and 3D grids ([`harmonic::solve`]), and
 //!   the solved potential placed in the world ([`harmonic::HarmonicField`]).
@@ -52,6 +54,7 @@
 pub mod control;
 pub mod harmonic;
 pub mod kinematics;
+pub mod learn;
 pub mod math;
 pub mod plant;
 pub mod potential;

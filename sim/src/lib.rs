@@ -10,6 +10,8 @@
 //!   limits and a command watchdog; encoders, link positions with Jacobians, fingertip contacts,
 //!   cameras that see saturated hues (field of view and occlusion by ray casts), stereo
 //!   triangulation; seeded noise. Implements [`cb_actors::Robot`].
+//! - [`tasks`]: learning tasks on Dexter as environments of the developmental assembler
+//!   (SEARCHTRACK).
 //! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
 //!   by its owner (lockstep).
 //!
@@ -21,6 +23,7 @@
 pub mod host;
 pub mod model;
 pub mod sim;
+pub mod tasks;
 
 pub use host::{Pace, SimHost};
 pub use model::RobotKind;

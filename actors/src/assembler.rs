@@ -1,0 +1,345 @@
+//! The developmental assembler's loop: episodes of control actions in an [`Environment`],
+//! rewarded on goal states, learned by a [`Learner`], and evaluated greedily.
+//!
+//! An environment turns an action index into control: it runs that action (a law, a
+//! composition, a stored schema) until the state — the predicates of the controllers the task
+//! watches — changes, or until the action's time limit, and reports the state reached. A
+//! [`Task`] says which states are goals (reward, episode terminated) and how long an episode may
+//! run (truncated). Every episode is drawn from a seed, so a training run repeats bit for bit.
+
+use cb_services::State;
+use cb_services::learn::{End, LearnConfig, LearnError, Learner, Table};
+use serde::{Deserialize, Serialize};
+
+/// Why an episode could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    #[error("the environment failed: {0}")]
+    Environment(String),
+}
+
+/// Where episodes happen.
+pub trait Environment {
+    /// The number of actions.
+    fn actions(&self) -> usize;
+    /// Starts a fresh episode drawn from `seed`; returns its first state.
+    fn reset(&mut self, seed: u64) -> Result<State, String>;
+    /// Runs `action` until the state changes or the action's time limit; returns the state
+    /// reached.
+    fn act(&mut self, action: usize) -> Result<State, String>;
+}
+
+/// What an episode is for.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Task {
+    /// Goal states; `*` matches any predicate.
+    pub goals: Vec<String>,
+    /// Reward on reaching a goal (the episode terminates there).
+    pub goal_reward: f64,
+    /// Reward of every action (a cost when negative).
+    pub step_reward: f64,
+    /// Actions per episode before it is truncated.
+    pub max_actions: usize,
+}
+
+impl Task {
+    pub fn is_goal(&self, s: &State) -> bool {
+        let text = s.to_string();
+        self.goals.iter().any(|g| {
+            g.len() == text.len() && g.chars().zip(text.chars()).all(|(p, c)| p == '*' || p == c)
+        })
+    }
+}
+
+/// How one episode went.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    pub actions: usize,
+    pub ret: f64,
+    pub reached: bool,
+    /// The states visited, from the first.
+    pub states: Vec<String>,
+    /// The actions taken.
+    pub taken: Vec<usize>,
+}
+
+/// Runs one learning episode.
+pub fn learn_episode(
+    env: &mut dyn Environment,
+    learner: &mut Learner,
+    task: &Task,
+    seed: u64,
+) -> Result<Episode, EpisodeError> {
+    let mut s = env.reset(seed).map_err(EpisodeError::Environment)?;
+    let mut out = Episode {
+        actions: 0,
+        ret: 0.0,
+        reached: task.is_goal(&s),
+        states: vec![s.to_string()],
+        taken: Vec::new(),
+    };
+    if out.reached {
+        return Ok(out);
+    }
+    let mut a = learner.begin(&s, &[])?;
+    loop {
+        let next = env.act(a).map_err(EpisodeError::Environment)?;
+        out.actions += 1;
+        out.taken.push(a);
+        out.states.push(next.to_string());
+        let reached = task.is_goal(&next);
+        let reward = task.step_reward + if reached { task.goal_reward } else { 0.0 };
+        out.ret += reward;
+        let end = if reached {
+            End::Terminated
+        } else if out.actions >= task.max_actions {
+            End::Truncated
+        } else {
+            End::Continue
+        };
+        s = next;
+        match learner.observe(reward, &s, end, &[])? {
+            Some(next_action) => a = next_action,
+            None => {
+                out.reached = reached;
+                return Ok(out);
+            }
+        }
+    }
+}
+
+/// Runs the greedy policy of `table` for one episode, learning nothing.
+pub fn greedy_episode(
+    env: &mut dyn Environment,
+    table: &Table,
+    task: &Task,
+    seed: u64,
+) -> Result<Episode, EpisodeError> {
+    let mut s = env.reset(seed).map_err(EpisodeError::Environment)?;
+    let all: Vec<usize> = (0..table.actions).collect();
+    let mut out = Episode {
+        actions: 0,
+        ret: 0.0,
+        reached: task.is_goal(&s),
+        states: vec![s.to_string()],
+        taken: Vec::new(),
+    };
+    while !out.reached && out.actions < task.max_actions {
+        let a = table
+            .greedy(&s, &all)
+            .expect("the action space is not empty");
+        s = env.act(a).map_err(EpisodeError::Environment)?;
+        out.actions += 1;
+        out.taken.push(a);
+        out.states.push(s.to_string());
+        out.reached = task.is_goal(&s);
+        out.ret += task.step_reward + if out.reached { task.goal_reward } else { 0.0 };
+    }
+    Ok(out)
+}
+
+/// A training run: after each learning episode, the greedy policy's mean return over the
+/// evaluation seeds, and whether it is the optimal policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Curve {
+    pub seed: u64,
+    /// Greedy evaluation return after each episode.
+    pub returns: Vec<f64>,
+    /// Fraction of evaluation episodes that reached a goal, after each episode.
+    pub success: Vec<f64>,
+    /// Whether the greedy policy was optimal after each episode (by the task's own test).
+    pub optimal: Vec<bool>,
+}
+
+impl Curve {
+    /// The first episode (counting from 1) after which the greedy policy was optimal and stayed
+    /// so to the end of the run.
+    pub fn episodes_to_optimal_policy(&self) -> Option<usize> {
+        match self.optimal.iter().rposition(|o| !o) {
+            None if !self.optimal.is_empty() => Some(1),
+            None => None,
+            Some(i) if i + 1 < self.optimal.len() => Some(i + 2),
+            Some(_) => None,
+        }
+    }
+
+    /// The first episode (counting from 1) after which the greedy policy scored `optimal`
+    /// (within `tolerance`) and kept it to the end.
+    pub fn episodes_to_optimal(&self, optimal: f64, tolerance: f64) -> Option<usize> {
+        let ok = |r: &f64| (r - optimal).abs() <= tolerance || *r > optimal;
+        let last_bad = self.returns.iter().rposition(|r| !ok(r));
+        match last_bad {
+            None => Some(1),
+            Some(i) if i + 1 < self.returns.len() => Some(i + 2),
+            Some(_) => None,
+        }
+    }
+}
+
+/// Learns `episodes` episodes from `seed` (episode `k` is drawn from `seed * 1_000_003 + k`),
+/// evaluating the greedy policy on `evaluation` fixed seeds after each and testing it with
+/// `optimal`; `progress` is called after each episode.
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    env: &mut dyn Environment,
+    config: LearnConfig,
+    task: &Task,
+    seed: u64,
+    episodes: usize,
+    evaluation: &[u64],
+    optimal: &dyn Fn(&Table) -> bool,
+    mut progress: impl FnMut(usize, &Episode),
+) -> Result<(Table, Curve), EpisodeError> {
+    let mut learner = Learner::new(env.actions(), config, seed)?;
+    let mut curve = Curve {
+        seed,
+        returns: Vec::with_capacity(episodes),
+        success: Vec::with_capacity(episodes),
+        optimal: Vec::with_capacity(episodes),
+    };
+    for k in 0..episodes {
+        let episode = learn_episode(
+            env,
+            &mut learner,
+            task,
+            seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
+        )?;
+        progress(k, &episode);
+        let mut total = 0.0;
+        let mut reached = 0usize;
+        for &e in evaluation {
+            let g = greedy_episode(env, learner.table(), task, e)?;
+            total += g.ret;
+            reached += usize::from(g.reached);
+        }
+        let n = evaluation.len().max(1) as f64;
+        curve.returns.push(total / n);
+        curve.success.push(reached as f64 / n);
+        curve.optimal.push(optimal(learner.table()));
+    }
+    Ok((learner.into_table(), curve))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three states `-`, `0`, `1`: action 0 (search) takes `-` to `0` half the time (by seed),
+    /// action 1 (track) takes `0` to `1`; anything else stays.
+    struct Toy {
+        s: char,
+        rng: u64,
+    }
+
+    impl Environment for Toy {
+        fn actions(&self) -> usize {
+            2
+        }
+        fn reset(&mut self, seed: u64) -> Result<State, String> {
+            self.rng = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            self.s = if seed.is_multiple_of(2) { '-' } else { '0' };
+            State::try_from(self.s.to_string())
+        }
+        fn act(&mut self, action: usize) -> Result<State, String> {
+            self.rng = self
+                .rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let coin = (self.rng >> 33).is_multiple_of(2);
+            self.s = match (self.s, action) {
+                ('-', 0) if coin => '0',
+                ('0', 1) => '1',
+                (s, _) => s,
+            };
+            State::try_from(self.s.to_string())
+        }
+    }
+
+    fn task() -> Task {
+        Task {
+            goals: vec!["1".into()],
+            goal_reward: 1.0,
+            step_reward: -0.1,
+            max_actions: 10,
+        }
+    }
+
+    #[test]
+    fn the_toy_searchtrack_is_learned_and_repeats_for_a_seed() {
+        let mut env = Toy { s: '-', rng: 0 };
+        let run = |env: &mut Toy| {
+            let optimal = |t: &Table| {
+                let s = |x: &str| State::try_from(x.to_string()).unwrap();
+                t.greedy(&s("-"), &[0, 1]) == Some(0) && t.greedy(&s("0"), &[0, 1]) == Some(1)
+            };
+            train(
+                env,
+                LearnConfig::default(),
+                &task(),
+                5,
+                40,
+                &[1, 3, 5],
+                &optimal,
+                |_, _| {},
+            )
+            .unwrap()
+        };
+        let (table, curve) = run(&mut env);
+        let all = [0, 1];
+        assert_eq!(
+            table.greedy(&State::try_from("-".to_string()).unwrap(), &all),
+            Some(0)
+        );
+        assert_eq!(
+            table.greedy(&State::try_from("0".to_string()).unwrap(), &all),
+            Some(1)
+        );
+        // From `0` the optimum is one action: 1 - 0.1.
+        let optimal = 0.9;
+        assert!(
+            curve.episodes_to_optimal(optimal, 1e-9).is_some(),
+            "{:?}",
+            curve.returns
+        );
+        assert!(
+            curve.episodes_to_optimal_policy().is_some(),
+            "{:?}",
+            curve.optimal
+        );
+        let again = run(&mut env);
+        assert_eq!(again.1, curve, "bit for bit");
+        assert_eq!(again.0, table);
+    }
+
+    #[test]
+    fn goals_match_with_wildcards() {
+        let t = Task {
+            goals: vec!["*1".into()],
+            ..task()
+        };
+        assert!(t.is_goal(&State::try_from("-1".to_string()).unwrap()));
+        assert!(!t.is_goal(&State::try_from("10".to_string()).unwrap()));
+        assert!(!t.is_goal(&State::try_from("1".to_string()).unwrap()));
+    }
+
+    #[test]
+    fn episodes_to_optimal_needs_the_optimum_kept() {
+        let c = Curve {
+            seed: 0,
+            returns: vec![0.0, 0.9, 0.5, 0.9, 0.9],
+            success: vec![],
+            optimal: vec![false, true, false, true, true],
+        };
+        assert_eq!(c.episodes_to_optimal_policy(), Some(4));
+        assert_eq!(c.episodes_to_optimal(0.9, 1e-9), Some(4));
+        let never = Curve {
+            returns: vec![0.9, 0.0],
+            ..c.clone()
+        };
+        assert_eq!(never.episodes_to_optimal(0.9, 1e-9), None);
+    }
+}

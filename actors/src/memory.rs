@@ -1,0 +1,528 @@
+//! Long-term memory: schemas (learned programs) on disk, one human-readable, versioned JSON file
+//! per schema, and their transfer to other resources.
+//!
+//! A [`Schema`] holds what it was built from (the controllers whose predicates form its state,
+//! its actions — control laws or other schemas —, its goal states), what it learned (the action
+//! values and transition counts, [`Table`]) and where it came from ([`Provenance`]).
+//!
+//! [`SchemaStore`] keeps them in a directory as `<name>.schema.json`. Writes are atomic: the new
+//! file is written beside the old one under a hidden temporary name, flushed to disk, and renamed
+//! over it (then the directory is flushed), so a crash at any moment leaves the old schema or the
+//! new one, never a mix; leftover temporary files are ignored. A file that does not read (hand
+//! edits, another version) is listed with the reason and never touched.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use cb_runtime::wire::Segment;
+use cb_services::learn::{LearnConfig, Table};
+use cb_services::resource::TypeError;
+use cb_services::{ControlLaw, ControllerSpec, ResourceName, ResourceSet};
+use serde::{Deserialize, Serialize};
+
+/// The version of the schema file format.
+pub const SCHEMA_VERSION: u32 = 1;
+
+const SUFFIX: &str = ".schema.json";
+
+/// One action of a schema.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Action {
+    /// A control law (a primitive or a subject-to composition).
+    Law { name: String, law: ControlLaw },
+    /// Another stored schema, run as a temporally extended action.
+    Schema { name: String },
+}
+
+impl Action {
+    pub fn name(&self) -> &str {
+        match self {
+            Self::Law { name, .. } | Self::Schema { name } => name,
+        }
+    }
+}
+
+/// Where a schema came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    pub robot: String,
+    pub seed: u64,
+    pub episodes: u64,
+    pub config: LearnConfig,
+    /// The schema it was transferred from, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transferred_from: Option<String>,
+}
+
+/// A learned program (see the module documentation).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Schema {
+    pub version: u32,
+    pub name: String,
+    /// The controllers whose predicates, in this order, form the state.
+    pub state: Vec<ControllerSpec>,
+    pub actions: Vec<Action>,
+    /// Goal states (`1` converged, `0` active, `-` absent, `X` not running, `*` any).
+    pub goals: Vec<String>,
+    pub table: Table,
+    pub provenance: Provenance,
+}
+
+/// Why a schema could not be stored, read or transferred.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MemoryError {
+    #[error("`{0}` is not a schema name (1 to 64 of A-Z a-z 0-9 _ - .)")]
+    Name(String),
+    #[error("no schema `{0}` in the store")]
+    Missing(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a schema: {reason}")]
+    Corrupt { path: PathBuf, reason: String },
+    #[error("{path}: schema format version {found}, this program reads version {SCHEMA_VERSION}")]
+    Version { path: PathBuf, found: u32 },
+    #[error("`{name}`: its table has {table} actions but it defines {defined}")]
+    Shape {
+        name: String,
+        table: usize,
+        defined: usize,
+    },
+    #[error("transfer: controller {controller} does not fit its new resources: {source}")]
+    Transfer {
+        controller: String,
+        source: Box<TypeError>,
+    },
+}
+
+impl Schema {
+    /// Every resource the schema names.
+    pub fn bindings(&self) -> Vec<ResourceName> {
+        let mut names: Vec<ResourceName> = self
+            .controllers()
+            .flat_map(|c| {
+                [Some(&c.feedback), c.reference.as_ref(), Some(&c.effector)]
+                    .into_iter()
+                    .flatten()
+                    .cloned()
+            })
+            .collect();
+        names.sort();
+        names.dedup();
+        names
+    }
+
+    fn controllers(&self) -> impl Iterator<Item = &ControllerSpec> {
+        self.state
+            .iter()
+            .chain(self.actions.iter().flat_map(|a| match a {
+                Action::Law { law, .. } => law.controllers.iter().map(|e| &e.controller).collect(),
+                Action::Schema { .. } => Vec::new(),
+            }))
+    }
+
+    /// Checks what a file cannot promise: its version, and a table that fits its actions.
+    pub fn check(&self) -> Result<(), String> {
+        if self.version != SCHEMA_VERSION {
+            return Err(format!("version {} is not {SCHEMA_VERSION}", self.version));
+        }
+        Segment::new(&self.name).map_err(|e| e.to_string())?;
+        if self.table.actions != self.actions.len() {
+            return Err(format!(
+                "its table has {} actions but it defines {}",
+                self.table.actions,
+                self.actions.len()
+            ));
+        }
+        if let Some((s, _)) = self
+            .table
+            .values
+            .iter()
+            .find(|(s, v)| v.len() != self.actions.len() || s.0.len() != self.state.len())
+        {
+            return Err(format!("the values of state {s} do not fit the schema"));
+        }
+        Ok(())
+    }
+
+    /// The schema with its resources renamed by `map` (names not in it stay) and every
+    /// controller type-checked against `resources`: the same learned values on other resources,
+    /// or an error that names the controller that does not fit.
+    pub fn transfer(
+        &self,
+        name: &str,
+        map: &BTreeMap<ResourceName, ResourceName>,
+        resources: &ResourceSet,
+    ) -> Result<Schema, MemoryError> {
+        Segment::new(name).map_err(|_| MemoryError::Name(name.to_string()))?;
+        let rename = |n: &ResourceName| map.get(n).cloned().unwrap_or_else(|| n.clone());
+        let swap = |c: &ControllerSpec| ControllerSpec {
+            potential: c.potential,
+            feedback: rename(&c.feedback),
+            reference: c.reference.as_ref().map(rename),
+            effector: rename(&c.effector),
+        };
+        let mut out = self.clone();
+        out.name = name.to_string();
+        out.state = self.state.iter().map(swap).collect();
+        for a in &mut out.actions {
+            if let Action::Law { law, .. } = a {
+                for e in &mut law.controllers {
+                    e.controller = swap(&e.controller);
+                }
+            }
+        }
+        for c in out.controllers() {
+            resources.check(c).map_err(|source| MemoryError::Transfer {
+                controller: crate::syntax::print_controller(c),
+                source: Box::new(source),
+            })?;
+        }
+        out.provenance.transferred_from = Some(self.name.clone());
+        Ok(out)
+    }
+}
+
+/// A summary of a stored schema, or why its file does not read.
+#[derive(Debug)]
+pub struct Listed {
+    pub name: String,
+    pub path: PathBuf,
+    pub schema: Result<Schema, MemoryError>,
+}
+
+/// Schemas in a directory (see the module documentation).
+#[derive(Clone, Debug)]
+pub struct SchemaStore {
+    dir: PathBuf,
+}
+
+static NEXT_TEMP: AtomicU64 = AtomicU64::new(0);
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MemoryError + '_ {
+    move |source| MemoryError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+impl SchemaStore {
+    /// The store in `dir`, created if needed.
+    pub fn open(dir: impl Into<PathBuf>) -> Result<Self, MemoryError> {
+        let dir = dir.into();
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        Ok(Self { dir })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    fn path(&self, name: &str) -> Result<PathBuf, MemoryError> {
+        Segment::new(name).map_err(|_| MemoryError::Name(name.to_string()))?;
+        Ok(self.dir.join(format!("{name}{SUFFIX}")))
+    }
+
+    /// Saves `schema` atomically, replacing one of the same name.
+    pub fn save(&self, schema: &Schema) -> Result<PathBuf, MemoryError> {
+        self.save_with(schema, |file, bytes| file.write_all(bytes))
+    }
+
+    /// [`save`](Self::save) with the write itself injected (tests crash it half-way).
+    fn save_with(
+        &self,
+        schema: &Schema,
+        write: impl FnOnce(&mut std::fs::File, &[u8]) -> std::io::Result<()>,
+    ) -> Result<PathBuf, MemoryError> {
+        let path = self.path(&schema.name)?;
+        schema.check().map_err(|reason| MemoryError::Corrupt {
+            path: path.clone(),
+            reason,
+        })?;
+        let mut text = serde_json::to_string_pretty(schema).expect("schemas serialize");
+        text.push('\n');
+        let temp = self.dir.join(format!(
+            ".{}{SUFFIX}.tmp.{}.{}",
+            schema.name,
+            std::process::id(),
+            NEXT_TEMP.fetch_add(1, Ordering::Relaxed)
+        ));
+        let result = (|| {
+            let mut file = std::fs::File::create(&temp).map_err(io(&temp))?;
+            write(&mut file, text.as_bytes()).map_err(io(&temp))?;
+            file.sync_all().map_err(io(&temp))?;
+            std::fs::rename(&temp, &path).map_err(io(&path))?;
+            // The rename is durable once the directory is.
+            if let Ok(dir) = std::fs::File::open(&self.dir) {
+                let _ = dir.sync_all();
+            }
+            Ok(path.clone())
+        })();
+        if result.is_err() {
+            let _ = std::fs::remove_file(&temp);
+        }
+        result
+    }
+
+    /// Reads and checks one schema.
+    pub fn load(&self, name: &str) -> Result<Schema, MemoryError> {
+        let path = self.path(name)?;
+        if !path.exists() {
+            return Err(MemoryError::Missing(name.to_string()));
+        }
+        read(&path)
+    }
+
+    /// Every schema file, sorted by name, each read or with the reason it does not read.
+    pub fn list(&self) -> Result<Vec<Listed>, MemoryError> {
+        let mut out = Vec::new();
+        for entry in std::fs::read_dir(&self.dir).map_err(io(&self.dir))? {
+            let entry = entry.map_err(io(&self.dir))?;
+            let file = entry.file_name();
+            let Some(file) = file.to_str() else { continue };
+            // Hidden files are temporaries of saves in progress or interrupted.
+            let Some(name) = file.strip_suffix(SUFFIX).filter(|_| !file.starts_with('.')) else {
+                continue;
+            };
+            let path = entry.path();
+            out.push(Listed {
+                name: name.to_string(),
+                schema: read(&path),
+                path,
+            });
+        }
+        out.sort_by(|a, b| a.name.cmp(&b.name));
+        Ok(out)
+    }
+
+    /// Deletes a schema.
+    pub fn remove(&self, name: &str) -> Result<(), MemoryError> {
+        let path = self.path(name)?;
+        if !path.exists() {
+            return Err(MemoryError::Missing(name.to_string()));
+        }
+        std::fs::remove_file(&path).map_err(io(&path))
+    }
+}
+
+fn read(path: &Path) -> Result<Schema, MemoryError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    let corrupt = |reason: String| MemoryError::Corrupt {
+        path: path.to_path_buf(),
+        reason,
+    };
+    // The version first, so a file of another version says so rather than failing on a field.
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| corrupt(e.to_string()))?;
+    match value.get("version").and_then(serde_json::Value::as_u64) {
+        Some(v) if v == u64::from(SCHEMA_VERSION) => {}
+        Some(v) => {
+            return Err(MemoryError::Version {
+                path: path.to_path_buf(),
+                found: u32::try_from(v).unwrap_or(u32::MAX),
+            });
+        }
+        None => return Err(corrupt("it has no `version`".into())),
+    }
+    let schema: Schema = serde_json::from_value(value).map_err(|e| corrupt(e.to_string()))?;
+    schema.check().map_err(corrupt)?;
+    Ok(schema)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cb_services::learn::{End, Learner};
+    use cb_services::{PotentialKind, Resource, Role, SignalType, State};
+
+    fn name(s: &str) -> ResourceName {
+        ResourceName::new(s).unwrap()
+    }
+
+    fn reach(arm: &str) -> ControllerSpec {
+        ControllerSpec {
+            potential: PotentialKind::Hooke,
+            feedback: name(&format!("r/{arm}_hand.position")),
+            reference: Some(name("r/stereo.red")),
+            effector: name(&format!("r/{arm}_arm")),
+        }
+    }
+
+    fn schema(n: &str) -> Schema {
+        let mut learner = Learner::new(2, LearnConfig::default(), 3).unwrap();
+        let s = State::try_from("0".to_string()).unwrap();
+        learner.begin(&s, &[]).unwrap();
+        learner
+            .observe(
+                1.0,
+                &State::try_from("1".to_string()).unwrap(),
+                End::Terminated,
+                &[],
+            )
+            .unwrap();
+        Schema {
+            version: SCHEMA_VERSION,
+            name: n.to_string(),
+            state: vec![reach("right")],
+            actions: vec![
+                Action::Law {
+                    name: "reach".into(),
+                    law: ControlLaw::prioritized([reach("right")]),
+                },
+                Action::Schema {
+                    name: "searchtrack".into(),
+                },
+            ],
+            goals: vec!["1".into()],
+            table: learner.into_table(),
+            provenance: Provenance {
+                robot: "dexter".into(),
+                seed: 3,
+                episodes: 1,
+                config: LearnConfig::default(),
+                transferred_from: None,
+            },
+        }
+    }
+
+    fn temp_store(tag: &str) -> SchemaStore {
+        let dir = std::env::temp_dir().join(format!("cb-memory-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        SchemaStore::open(dir).unwrap()
+    }
+
+    #[test]
+    fn schemas_round_trip_through_the_store() {
+        let store = temp_store("round");
+        let s = schema("reachgrab");
+        let path = store.save(&s).unwrap();
+        assert!(path.ends_with("reachgrab.schema.json"));
+        assert_eq!(store.load("reachgrab").unwrap(), s);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            text.contains("\"version\": 1") && text.contains("\"robot\": \"dexter\""),
+            "human-readable"
+        );
+        let listed = store.list().unwrap();
+        assert_eq!(listed.len(), 1);
+        assert_eq!(listed[0].name, "reachgrab");
+        store.remove("reachgrab").unwrap();
+        assert!(matches!(
+            store.load("reachgrab"),
+            Err(MemoryError::Missing(_))
+        ));
+        assert!(matches!(
+            store.remove("reachgrab"),
+            Err(MemoryError::Missing(_))
+        ));
+        assert!(matches!(store.load("../etc"), Err(MemoryError::Name(_))));
+    }
+
+    #[test]
+    fn a_save_that_fails_half_way_leaves_the_old_schema() {
+        let store = temp_store("crash");
+        let old = schema("s");
+        store.save(&old).unwrap();
+        let mut new = schema("s");
+        new.provenance.episodes = 99;
+        let err = store
+            .save_with(&new, |file, bytes| {
+                file.write_all(&bytes[..bytes.len() / 2])?;
+                Err(std::io::Error::other("disk unplugged"))
+            })
+            .unwrap_err();
+        assert!(err.to_string().contains("disk unplugged"), "{err}");
+        assert_eq!(store.load("s").unwrap(), old);
+        // A temporary left by a process killed mid-save is not a schema.
+        std::fs::write(
+            store.dir().join(".s.schema.json.tmp.1.1"),
+            "{\"version\": 1, \"na",
+        )
+        .unwrap();
+        let listed = store.list().unwrap();
+        assert_eq!(listed.len(), 1);
+        assert_eq!(listed[0].schema.as_ref().unwrap(), &old);
+    }
+
+    #[test]
+    fn unreadable_files_are_listed_with_the_reason_and_kept() {
+        let store = temp_store("corrupt");
+        store.save(&schema("good")).unwrap();
+        let bad = store.dir().join("bad.schema.json");
+        std::fs::write(&bad, "{ not json").unwrap();
+        let mut future = serde_json::to_value(schema("future")).unwrap();
+        future["version"] = 2.into();
+        std::fs::write(store.dir().join("future.schema.json"), future.to_string()).unwrap();
+        let mut wrong = serde_json::to_value(schema("wrong")).unwrap();
+        wrong["table"]["actions"] = 5.into();
+        std::fs::write(store.dir().join("wrong.schema.json"), wrong.to_string()).unwrap();
+        let listed = store.list().unwrap();
+        let names: Vec<&str> = listed.iter().map(|l| l.name.as_str()).collect();
+        assert_eq!(names, ["bad", "future", "good", "wrong"]);
+        let err = |i: usize| listed[i].schema.as_ref().unwrap_err().to_string();
+        assert!(err(0).contains("not a schema"), "{}", err(0));
+        assert!(err(1).contains("version 2"), "{}", err(1));
+        assert!(listed[2].schema.is_ok());
+        assert!(err(3).contains("5 actions but it defines 2"), "{}", err(3));
+        assert!(bad.exists(), "an unreadable file is never touched");
+    }
+
+    #[test]
+    fn transfer_renames_resources_and_refuses_what_does_not_fit() {
+        let s = schema("rg");
+        let mut set = ResourceSet::new();
+        set.add(Resource::new(
+            name("r/left_hand.position"),
+            Role::Feedback,
+            SignalType::Position,
+        ))
+        .unwrap();
+        set.add(Resource::new(
+            name("r/stereo.red"),
+            Role::Reference,
+            SignalType::Position,
+        ))
+        .unwrap();
+        set.add(Resource::new(
+            name("r/left_arm"),
+            Role::Effector,
+            SignalType::configuration("left", 7),
+        ))
+        .unwrap();
+        set.add(Resource::new(
+            name("r/head"),
+            Role::Effector,
+            SignalType::configuration("head", 2),
+        ))
+        .unwrap();
+        set.declare_jacobian(&name("r/left_hand.position"), &name("r/left_arm"))
+            .unwrap();
+        let map: BTreeMap<_, _> = [
+            (name("r/right_hand.position"), name("r/left_hand.position")),
+            (name("r/right_arm"), name("r/left_arm")),
+        ]
+        .into();
+        let left = s.transfer("rg_left", &map, &set).unwrap();
+        assert_eq!(left.state[0].effector.as_str(), "r/left_arm");
+        assert_eq!(left.table, s.table, "the learned values go along");
+        assert_eq!(left.provenance.transferred_from.as_deref(), Some("rg"));
+        let bad: BTreeMap<_, _> = [
+            (name("r/right_hand.position"), name("r/left_hand.position")),
+            (name("r/right_arm"), name("r/head")),
+        ]
+        .into();
+        let err = s.transfer("rg_head", &bad, &set).unwrap_err().to_string();
+        assert!(
+            err.contains("does not fit") && err.contains("r/head"),
+            "{err}"
+        );
+    }
+}
