@@ -385,3 +385,135 @@ fn plan_scene_errors_are_clear() {
     assert_each_fails(cases);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn temp(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("cb-cli-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
+    let dir = temp("learn");
+    let store = dir.join("schemas");
+    let store = store.to_str().unwrap();
+    let out = dir.join("out");
+    let out = cb(&[
+        "learn",
+        "searchtrack",
+        "--seeds",
+        "3",
+        "--episodes",
+        "6",
+        "--quiet",
+        "--store",
+        store,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("episodes until the greedy policy is optimal, over 3 seeds"),
+        "{text}"
+    );
+    assert!(dir.join("out/searchtrack-curve.svg").exists());
+    let dot = std::fs::read_to_string(dir.join("out/searchtrack-policy.dot")).unwrap();
+    assert!(dot.contains("\"0\" -> \"1\" [label=\"track"), "{dot}");
+
+    let ls = cb(&["schema", "ls", "--store", store]);
+    assert!(String::from_utf8_lossy(&ls.stdout).contains("searchtrack"));
+    let show = cb(&["schema", "show", "searchtrack", "--store", store]);
+    let show = String::from_utf8_lossy(&show.stdout).into_owned();
+    assert!(
+        show.contains("in 0: track") && show.contains("in -: search"),
+        "{show}"
+    );
+    let t = cb(&[
+        "schema",
+        "transfer",
+        "searchtrack",
+        "--as",
+        "right",
+        "--robot",
+        "dexter",
+        "--map",
+        "dexter/left_camera.red=dexter/right_camera.red",
+        "--store",
+        store,
+    ]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let run = cb(&[
+        "schema",
+        "run",
+        "right",
+        "--episodes",
+        "3",
+        "--store",
+        store,
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("reached its goal in"));
+    // A file that does not read is listed with the reason and kept.
+    std::fs::write(dir.join("schemas/broken.schema.json"), "{").unwrap();
+    let ls = cb(&["schema", "ls", "--store", store]);
+    let ls = String::from_utf8_lossy(&ls.stdout).into_owned();
+    assert!(ls.contains("broken") && ls.contains("unreadable"), "{ls}");
+    assert!(dir.join("schemas/broken.schema.json").exists());
+    assert_each_fails(&[
+        (
+            &["schema", "show", "nothing", "--store", store],
+            "no schema `nothing`",
+        ),
+        (
+            &["schema", "show", "broken", "--store", store],
+            "not a schema",
+        ),
+        (
+            &["schema", "rm", "../x", "--store", store],
+            "is not a schema name",
+        ),
+        (
+            &[
+                "schema",
+                "transfer",
+                "searchtrack",
+                "--as",
+                "u",
+                "--robot",
+                "ubot5",
+                "--map",
+                "dexter/*=ubot5/*",
+                "--store",
+                store,
+            ],
+            "does not fit",
+        ),
+        (
+            &[
+                "schema",
+                "transfer",
+                "searchtrack",
+                "--as",
+                "u",
+                "--robot",
+                "dexter",
+                "--map",
+                "nonsense",
+                "--store",
+                store,
+            ],
+            "write FROM=TO",
+        ),
+        (
+            &["learn", "searchtrack", "--alpha", "2", "--store", store],
+            "alpha must be in (0, 1]",
+        ),
+        (
+            &["learn", "searchtrack", "--seeds", "0", "--store", store],
+            "above zero",
+        ),
+    ]);
+    let rm = cb(&["schema", "rm", "right", "--store", store]);
+    assert!(rm.status.success());
+}

@@ -129,9 +129,63 @@ fn a_law_from_cb_run_drives_the_simulator_in_another_process() {
 }
 
 #[test]
+fn cb_stop_stops_a_law_held_by_cb_run_in_another_process() {
+    let link = socket("stop");
+    let _sim = simulator("dexter", &link);
+    let held = cb()
+        .args([
+            "run",
+            "--connect",
+            &link,
+            "--hold",
+            "--name",
+            "held",
+            "hooke(dexter/head.joints, run/look, dexter/head)",
+            "--ref",
+            "look=0.3,0.5",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut held = Guard(held);
+    // Stop it once it is there.
+    let start = Instant::now();
+    let stopped = loop {
+        let out = run(&["stop", "held", "--connect", &link]);
+        if out.status.success() {
+            break text(&out.stdout);
+        }
+        assert!(
+            start.elapsed() < LIMIT,
+            "the law never appeared: {}",
+            text(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert!(stopped.contains("stopped cb/run/law/held"), "{stopped}");
+    let start = Instant::now();
+    while held.0.try_wait().unwrap().is_none() {
+        assert!(start.elapsed() < LIMIT, "cb run did not end");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = std::mem::replace(&mut held.0, cb().arg("--version").spawn().unwrap())
+        .wait_with_output()
+        .unwrap();
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(stdout.contains("stopped: state"), "{stdout}");
+}
+
+#[test]
 fn bad_laws_and_bad_input_get_clear_errors() {
     let link = socket("bad");
     let _sim = simulator("dexter", &link);
+    let bad_scene = std::env::temp_dir()
+        .join(format!("cb-live-{}-scene.json", std::process::id()))
+        .display()
+        .to_string();
+    std::fs::write(&bad_scene, r#"{"bodys": []}"#).unwrap();
     let cases: &[(&[&str], &str)] = &[
         (
             &[

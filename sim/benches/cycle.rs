@@ -13,6 +13,9 @@
 //! does, and only cycles that found the robot's clock advanced are counted) and is not timed in 1
 //! and 2.
 //!
+//! Then the learner: SEARCHTRACK learning episodes on Dexter in one process, as episodes and
+//! simulation steps per wall second and simulated time against wall time.
+//!
 //! Run: `cargo bench -p cb-sim --bench cycle`
 
 use std::process::{Child, Command, Stdio};
@@ -227,6 +230,34 @@ fn serve(link: &str) {
     std::thread::sleep(Duration::from_secs(600));
 }
 
+fn learning() {
+    use cb_actors::assembler::learn_episode;
+    use cb_services::learn::{LearnConfig, Learner};
+    use cb_sim::tasks::{SearchTrack, searchtrack_task};
+    let mut env = SearchTrack::new().expect("dexter builds");
+    let task = searchtrack_task();
+    let mut learner = Learner::new(2, LearnConfig::default(), 0).expect("valid settings");
+    let episodes = 300;
+    let mut actions = 0;
+    let t = Instant::now();
+    for k in 0..episodes {
+        actions += learn_episode(&mut env, &mut learner, &task, k)
+            .expect("episodes run")
+            .actions;
+    }
+    let wall = t.elapsed().as_secs_f64();
+    let steps = env.total_steps();
+    let simulated = steps as f64 * SimConfig::default().dt;
+    println!(
+        "SEARCHTRACK learning: {:.0} episodes/s, {:.0} actions/s, {:.0} simulation steps/s, \
+         {simulated:.0} s simulated in {wall:.2} s wall ({:.0}x real time)",
+        episodes as f64 / wall,
+        actions as f64 / wall,
+        steps as f64 / wall,
+        simulated / wall
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--serve") {
@@ -238,4 +269,5 @@ fn main() {
     d.print(None);
     in_process().print(Some(&d));
     across_processes().print(Some(&d));
+    learning();
 }
