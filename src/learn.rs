@@ -160,6 +160,20 @@ pub fn learn_searchtrack(args: &LearnArgs) -> Result<Learned> {
             },
         ],
         goals: task.goals.clone(),
+        references: vec![
+            cb_services::Resource::new(
+                ResourceName::new("dexter/centre")?,
+                cb_services::Role::Reference,
+                cb_services::SignalType::Heading {
+                    frame: cb_services::signal::HeadingFrame::ImagePlane,
+                },
+            ),
+            cb_services::Resource::new(
+                ResourceName::new("dexter/glance")?,
+                cb_services::Role::Reference,
+                cb_services::SignalType::configuration("dexter.head", 2),
+            ),
+        ],
         table,
         provenance: Provenance {
             robot: "dexter".into(),
@@ -336,8 +350,8 @@ pub enum SchemaCommand {
         #[arg(long, default_value = DEFAULT_STORE)]
         store: PathBuf,
     },
-    /// Rebind a schema's resources (`FROM=TO`, repeatable; `dexter/*=ubot5/*` renames a node)
-    /// and store it under a new name, type-checked against the target robot.
+    /// Rebind a schema's resources (`FROM=TO`, repeatable, applied in order; `dexter/*=ubot5/*`
+    /// renames a node) and store it under a new name, type-checked against the target robot.
     Transfer {
         name: String,
         /// The new schema's name.
@@ -447,7 +461,7 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
                 crate::live::Robot::Ubot5 => (cb_sim::RobotKind::Ubot5, "ubot5"),
             };
             let map = parse_maps(&maps, &s.bindings())?;
-            let resources = robot_resources(kind, node, &s, &map)?;
+            let resources = robot_resources(kind, node)?;
             let t = s.transfer(&new_name, &map, &resources)?;
             let path = store.save(&t)?;
             println!("saved {} ({} -> {})", path.display(), name, new_name);
@@ -495,17 +509,21 @@ fn parse_maps(
         }
         out.insert(ResourceName::new(from)?, ResourceName::new(to)?);
     }
+    // Later pairs apply to earlier results: `a/*=b/*` then `b/x=b/y` sends `a/x` to `b/y`.
+    let snapshot = out.clone();
+    for v in out.values_mut() {
+        for _ in 0..snapshot.len() {
+            match snapshot.get(v) {
+                Some(next) if next != v => *v = next.clone(),
+                _ => break,
+            }
+        }
+    }
     Ok(out)
 }
 
-/// The target robot's resources under `<node>/<name>`, plus the schema's references (kept
-/// with the types they had).
-fn robot_resources(
-    kind: cb_sim::RobotKind,
-    node: &str,
-    schema: &Schema,
-    map: &BTreeMap<ResourceName, ResourceName>,
-) -> Result<cb_services::ResourceSet> {
+/// The target robot's resources under `<node>/<name>`.
+fn robot_resources(kind: cb_sim::RobotKind, node: &str) -> Result<cb_services::ResourceSet> {
     let sim = cb_sim::Sim::new(kind, kind.default_world(), cb_sim::SimConfig::default())?;
     let own = sim.resources();
     let mut set = cb_services::ResourceSet::new();
@@ -524,39 +542,10 @@ fn robot_resources(
             }
         }
     }
-    // References the schema sets itself (centre, glance) travel with it, with their types.
-    for (n, ty) in schema_references(schema) {
-        let target = map.get(&n).cloned().unwrap_or(n);
-        if set.get(&target).is_none() {
-            set.add(cb_services::Resource::new(
-                target,
-                cb_services::Role::Reference,
-                ty,
-            ))?;
-        }
-    }
     if set.resources().is_empty() {
         bail!("the robot has no resources");
     }
     Ok(set)
-}
-
-/// The references a schema's laws use that no robot serves, with their types.
-fn schema_references(schema: &Schema) -> Vec<(ResourceName, cb_services::SignalType)> {
-    let image = cb_services::SignalType::Heading {
-        frame: cb_services::signal::HeadingFrame::ImagePlane,
-    };
-    let mut out = Vec::new();
-    for b in schema.bindings() {
-        match b.as_str().rsplit('/').next() {
-            Some("centre") => out.push((b, image.clone())),
-            Some("glance") => {
-                out.push((b, cb_services::SignalType::configuration("dexter.head", 2)))
-            }
-            _ => {}
-        }
-    }
-    out
 }
 
 /// Runs a stored SEARCHTRACK schema's greedy policy (on the camera it is bound to) on fresh
@@ -629,7 +618,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         &["dexter/left_camera.red=dexter/right_camera.red".into()],
         &schema.bindings(),
     )?;
-    let resources = robot_resources(cb_sim::RobotKind::Dexter, "dexter", &schema, &map)?;
+    let resources = robot_resources(cb_sim::RobotKind::Dexter, "dexter")?;
     let right = schema.transfer("searchtrack_right", &map, &resources)?;
     store.save(&right)?;
     let rate = evaluate_searchtrack(&right, &seeds)?;
@@ -645,14 +634,8 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         ],
         &schema.bindings(),
     )?;
-    let mut chained = map.clone();
-    for v in chained.values_mut() {
-        if v.as_str() == "ubot5/left_camera.red" {
-            *v = ResourceName::new("ubot5/camera.red")?;
-        }
-    }
-    let resources = robot_resources(cb_sim::RobotKind::Ubot5, "ubot5", &schema, &chained)?;
-    match schema.transfer("searchtrack_ubot5", &chained, &resources) {
+    let resources = robot_resources(cb_sim::RobotKind::Ubot5, "ubot5")?;
+    match schema.transfer("searchtrack_ubot5", &map, &resources) {
         Ok(t) => {
             store.save(&t)?;
             println!("   stored searchtrack_ubot5");

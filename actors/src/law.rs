@@ -23,7 +23,7 @@
 //! [`LawConfig::max_restarts`] times within [`LawConfig::restart_window`] cycles is removed from
 //! the law; a law with no controller left fails. Lost data is not a failure (see above).
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
@@ -990,9 +990,4 @@ impl Supervisor {
             handle.notify(value).await;
         }
     }
-}
-
-/// A set of laws' resources, for listing: every resource service `filter` matches.
-pub fn resource_names(set: &ResourceSet) -> BTreeSet<String> {
-    set.resources().iter().map(|r| r.name.to_string()).collect()
 }

@@ -19,7 +19,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use cb_runtime::wire::Segment;
 use cb_services::learn::{LearnConfig, Table};
 use cb_services::resource::TypeError;
-use cb_services::{ControlLaw, ControllerSpec, ResourceName, ResourceSet};
+use cb_services::{ControlLaw, ControllerSpec, Resource, ResourceName, ResourceSet};
 use serde::{Deserialize, Serialize};
 
 /// The version of the schema file format.
@@ -69,6 +69,10 @@ pub struct Schema {
     pub actions: Vec<Action>,
     /// Goal states (`1` converged, `0` active, `-` absent, `X` not running, `*` any).
     pub goals: Vec<String>,
+    /// The references the schema's laws set themselves (image centres, saccade targets), with
+    /// their types: they travel with the schema, and a transfer type-checks them too.
+    #[serde(default)]
+    pub references: Vec<Resource>,
     pub table: Table,
     pub provenance: Provenance,
 }
@@ -154,8 +158,9 @@ impl Schema {
     }
 
     /// The schema with its resources renamed by `map` (names not in it stay) and every
-    /// controller type-checked against `resources`: the same learned values on other resources,
-    /// or an error that names the controller that does not fit.
+    /// controller type-checked against `resources` plus the schema's own references: the same
+    /// learned values on other resources, or an error that names the controller that does not
+    /// fit.
     pub fn transfer(
         &self,
         name: &str,
@@ -164,6 +169,22 @@ impl Schema {
     ) -> Result<Schema, MemoryError> {
         Segment::new(name).map_err(|_| MemoryError::Name(name.to_string()))?;
         let rename = |n: &ResourceName| map.get(n).cloned().unwrap_or_else(|| n.clone());
+        let mut resources = resources.clone();
+        let references: Vec<Resource> = self
+            .references
+            .iter()
+            .map(|r| Resource::new(rename(&r.name), r.role, r.ty.clone()))
+            .collect();
+        for r in &references {
+            if resources.get(&r.name).is_none() {
+                resources
+                    .add(r.clone())
+                    .map_err(|e| MemoryError::Transfer {
+                        controller: r.name.to_string(),
+                        source: Box::new(e),
+                    })?;
+            }
+        }
         let swap = |c: &ControllerSpec| ControllerSpec {
             potential: c.potential,
             feedback: rename(&c.feedback),
@@ -172,6 +193,7 @@ impl Schema {
         };
         let mut out = self.clone();
         out.name = name.to_string();
+        out.references = references;
         out.state = self.state.iter().map(swap).collect();
         for a in &mut out.actions {
             if let Action::Law { law, .. } = a {
@@ -382,6 +404,7 @@ mod tests {
                 },
             ],
             goals: vec!["1".into()],
+            references: Vec::new(),
             table: learner.into_table(),
             provenance: Provenance {
                 robot: "dexter".into(),
