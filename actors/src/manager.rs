@@ -99,7 +99,6 @@ impl Service for ManagerService {
 pub struct LawManager {
     _service: ServiceHandle,
     task: tokio::task::JoinHandle<()>,
-    ops: mpsc::UnboundedSender<Op>,
 }
 
 impl std::fmt::Debug for Op {
@@ -121,23 +120,21 @@ impl LawManager {
             "laws",
             ManagerService {
                 state: Arc::clone(&state),
-                ops: ops.clone(),
+                ops,
             },
         )?;
         let task = node.spawn(run(Arc::clone(node), rx, state, config));
         Ok(Self {
             _service: service,
             task,
-            ops,
         })
     }
 }
 
 impl Drop for LawManager {
     fn drop(&mut self) {
-        // Closing the channel ends the task, which stops its laws; abort in case it is stuck.
-        let (closed, _) = mpsc::unbounded_channel();
-        self.ops = closed;
+        // The service holds a sender too, so the channel stays open: abort the task. Its laws
+        // are dropped with it, and each one's supervisor then stops and holds its effectors.
         self.task.abort();
     }
 }
