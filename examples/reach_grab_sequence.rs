@@ -38,7 +38,7 @@ const STEPS: [(&str, &str); 4] = [
 
 fn main() -> Result<()> {
     let mut live = support::start(RobotKind::Dexter)?;
-    let head = SignalType::configuration("dexter.head", 2);
+    let head = SignalType::configuration("pan_tilt", 2);
     live.reference("glance", Signal::new(head, [-0.35, 0.95])?)?;
     let image = SignalType::Heading {
         frame: HeadingFrame::ImagePlane,

@@ -1,16 +1,17 @@
 //! `cb learn` and `cb schema`: the developmental assembler from the command line, and the
 //! long-term memory it writes.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use cb_actors::assembler::{Curve, Environment, greedy_episode, train};
-use cb_actors::memory::{Action, Provenance, SCHEMA_VERSION, Schema, SchemaStore};
+use cb_actors::assembler::{Curve, greedy_episode, train};
+use cb_actors::memory::{Action, Element, Provenance, Schema, SchemaStore};
 use cb_actors::{Robot, syntax};
 use cb_services::learn::{Algorithm, Epsilon, LearnConfig};
-use cb_services::{ControlLaw, ResourceName};
-use cb_sim::tasks::{self, SearchTrack};
+use cb_services::{ResourceName, State};
+use cb_sim::RobotKind;
+use cb_sim::tasks::{self, Placement, SchemaEnv};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
@@ -18,10 +19,21 @@ use plotters::prelude::*;
 /// Where schemas live unless `--store` says otherwise.
 pub const DEFAULT_STORE: &str = "schemas";
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 pub enum Spec {
     /// SEARCHTRACK on Dexter: saccade to where the red cue was seen before, then track it.
     Searchtrack,
+    /// REACHGRAB on Dexter's right arm and hand, using the stored SEARCHTRACK as an action.
+    Reachgrab,
+}
+
+impl Spec {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Searchtrack => "searchtrack",
+            Self::Reachgrab => "reachgrab",
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -32,17 +44,20 @@ pub enum Rule {
 
 #[derive(Debug, Args)]
 pub struct LearnArgs {
-    /// What to learn.
+    /// What to learn (REACHGRAB needs a stored SEARCHTRACK).
     spec: Spec,
     /// Independent training runs (seeds 0..N), for the episodes-to-optimal statistics.
     #[arg(long, default_value_t = 20)]
     seeds: u64,
-    /// Learning episodes per run.
-    #[arg(long, default_value_t = 20)]
-    episodes: usize,
+    /// Learning episodes per run (default: 20 for SEARCHTRACK, 60 for REACHGRAB).
+    #[arg(long)]
+    episodes: Option<usize>,
     /// Greedy evaluation episodes after each learning episode.
     #[arg(long, default_value_t = 2)]
     evaluations: u64,
+    /// The deepest subject-to composition in the action space (1: one controller at a time).
+    #[arg(long, default_value_t = 2)]
+    depth: usize,
     #[arg(long, value_enum, default_value = "q")]
     algorithm: Rule,
     #[arg(long, default_value_t = 0.5)]
@@ -59,7 +74,7 @@ pub struct LearnArgs {
     /// The schema store (a directory).
     #[arg(long, default_value = DEFAULT_STORE)]
     store: PathBuf,
-    /// Where to write the learning curve (SVG) and the policy graph (DOT).
+    /// Where to write the learning curve (SVG) and the policy graph (DOT and SVG).
     #[arg(long, default_value = "target/cb-learn")]
     out: PathBuf,
     /// No progress bar.
@@ -74,8 +89,13 @@ pub struct Learned {
     pub to_optimal: Vec<Option<usize>>,
 }
 
-/// Trains `args.seeds` runs of SEARCHTRACK; the schema kept is seed 0's.
-pub fn learn_searchtrack(args: &LearnArgs) -> Result<Learned> {
+/// Trains `args.seeds` runs of the spec on simulated Dexter; the schema kept is seed 0's, with
+/// what its searches remember.
+pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
+    let episodes = args.episodes.unwrap_or(match args.spec {
+        Spec::Searchtrack => 20,
+        Spec::Reachgrab => 60,
+    });
     let config = LearnConfig {
         algorithm: match args.algorithm {
             Rule::Q => Algorithm::QLearning,
@@ -87,46 +107,98 @@ pub fn learn_searchtrack(args: &LearnArgs) -> Result<Learned> {
         epsilon: Epsilon {
             start: args.epsilon,
             end: args.epsilon_end,
-            episodes: u32::try_from(args.episodes).unwrap_or(u32::MAX),
+            episodes: u32::try_from(episodes).unwrap_or(u32::MAX),
         },
     };
     config.check().context("bad learning parameters")?;
     anyhow::ensure!(
-        args.seeds > 0 && args.episodes > 0,
+        args.seeds > 0 && episodes > 0,
         "--seeds and --episodes must be above zero"
     );
-    let task = tasks::searchtrack_task();
+    anyhow::ensure!((1..=4).contains(&args.depth), "--depth must be 1 to 4");
+    let kind = RobotKind::Dexter;
+    let (blank, task) = match args.spec {
+        Spec::Searchtrack => (
+            tasks::searchtrack_schema(kind, "left_camera"),
+            tasks::searchtrack_task(),
+        ),
+        Spec::Reachgrab => (
+            tasks::reachgrab_schema(args.depth).map_err(anyhow::Error::msg)?,
+            tasks::reachgrab_task(),
+        ),
+    };
+    let placement = placement(kind, &blank);
+    let lookup = lookup(store);
     let evaluation: Vec<u64> = (0..args.evaluations).map(|k| 1_000_000 + k).collect();
+    // SEARCHTRACK's optimal policy is known (search while nothing is in view, then track).
+    // REACHGRAB's depends on the simulated arm and hand, so a run is optimal once its greedy
+    // policy scores, on the same evaluation episodes, what a policy trained far longer scores.
+    let reference = match args.spec {
+        Spec::Searchtrack => None,
+        Spec::Reachgrab => {
+            anyhow::ensure!(
+                args.evaluations > 0,
+                "REACHGRAB needs --evaluations above zero"
+            );
+            let mut env = SchemaEnv::new(kind, &blank, &lookup, placement)?;
+            let long = REFERENCE_EPISODES.max(episodes * 4);
+            let (_, curve) = train(
+                &mut env,
+                config_for(config, long),
+                &task,
+                REFERENCE_SEED,
+                long,
+                &evaluation,
+                &|_| false,
+                |_, _| {},
+            )?;
+            let best = curve.returns.last().copied().unwrap_or(0.0);
+            if !args.quiet {
+                eprintln!(
+                    "reference: {long} episodes give a greedy return of {best:.3} on the {} evaluation episodes",
+                    evaluation.len()
+                );
+            }
+            Some(best)
+        }
+    };
+    let optimal: &dyn Fn(&cb_services::learn::Table) -> bool = match args.spec {
+        Spec::Searchtrack => &tasks::searchtrack_optimal,
+        Spec::Reachgrab => &|_| false,
+    };
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(args.seeds * args.episodes as u64)
+        ProgressBar::new(args.seeds * episodes as u64)
     };
     bar.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed})")
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    bar.set_message("learning SEARCHTRACK");
+    bar.set_message(format!("learning {}", args.spec.name().to_uppercase()));
     let mut curves = Vec::new();
     let mut kept = None;
     let mut steps = 0u64;
     let wall = std::time::Instant::now();
     for seed in 0..args.seeds {
-        let mut env = SearchTrack::new()?;
+        let mut env = SchemaEnv::new(kind, &blank, &lookup, placement)?;
         let (table, curve) = train(
             &mut env,
             config,
             &task,
             seed,
-            args.episodes,
+            episodes,
             &evaluation,
-            &tasks::searchtrack_optimal,
+            optimal,
             |_, _| bar.inc(1),
         )?;
         steps += env.total_steps();
         if seed == 0 {
-            kept = Some(table);
+            kept = Some(Schema {
+                table,
+                ..env.with_memory(&blank)
+            });
         }
         curves.push(curve);
     }
@@ -135,63 +207,86 @@ pub fn learn_searchtrack(args: &LearnArgs) -> Result<Learned> {
         let simulated = steps as f64 * cb_sim::SimConfig::default().dt;
         eprintln!(
             "{} episodes, {simulated:.0} s simulated in {:.1} s",
-            args.seeds * (args.episodes as u64) * (1 + args.evaluations),
+            args.seeds * (episodes as u64) * (1 + args.evaluations),
             wall.elapsed().as_secs_f64()
         );
     }
-    let table = kept.expect("at least one seed");
-    let local = |t: &str| -> ControlLaw { syntax::parse(t).expect("the task's laws parse") };
-    let schema = Schema {
-        version: SCHEMA_VERSION,
-        name: "searchtrack".into(),
-        state: local("hooke(dexter/left_camera.red, dexter/centre, dexter/head)")
-            .controllers
-            .into_iter()
-            .map(|e| e.controller)
-            .collect(),
-        actions: vec![
-            Action::Law {
-                name: "search".into(),
-                law: local("hooke(dexter/head.joints, dexter/glance, dexter/head)"),
-            },
-            Action::Law {
-                name: "track".into(),
-                law: local("hooke(dexter/left_camera.red, dexter/centre, dexter/head)"),
-            },
-        ],
-        goals: task.goals.clone(),
-        references: vec![
-            cb_services::Resource::new(
-                ResourceName::new("dexter/centre")?,
-                cb_services::Role::Reference,
-                cb_services::SignalType::Heading {
-                    frame: cb_services::signal::HeadingFrame::ImagePlane,
-                },
-            ),
-            cb_services::Resource::new(
-                ResourceName::new("dexter/glance")?,
-                cb_services::Role::Reference,
-                cb_services::SignalType::configuration("dexter.head", 2),
-            ),
-        ],
-        table,
-        provenance: Provenance {
-            robot: "dexter".into(),
-            seed: 0,
-            episodes: args.episodes as u64,
-            config,
-            transferred_from: None,
-        },
+    let mut schema = kept.expect("at least one seed");
+    schema.provenance = Provenance {
+        robot: kind.name().into(),
+        seed: 0,
+        episodes: episodes as u64,
+        config,
+        transferred_from: None,
     };
     let to_optimal = curves
         .iter()
-        .map(Curve::episodes_to_optimal_policy)
+        .map(|c| match reference {
+            None => c.episodes_to_optimal_policy(),
+            Some(best) => c.episodes_to_optimal(best, 1e-6),
+        })
         .collect();
     Ok(Learned {
         schema,
         curves,
         to_optimal,
     })
+}
+
+/// Episodes of the long reference run that REACHGRAB's runs are judged against, and its seed.
+const REFERENCE_EPISODES: usize = 240;
+const REFERENCE_SEED: u64 = 1_000_001;
+
+/// `config` with its exploration schedule stretched over `episodes`.
+fn config_for(config: LearnConfig, episodes: usize) -> LearnConfig {
+    LearnConfig {
+        epsilon: Epsilon {
+            episodes: u32::try_from(episodes).unwrap_or(u32::MAX),
+            ..config.epsilon
+        },
+        ..config
+    }
+}
+
+/// Loads the schemas a schema uses from `store`.
+fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, String> + '_ {
+    move |name: &str| {
+        store
+            .load(name)
+            .map_err(|e| format!("{e} (learn or transfer it first)"))
+    }
+}
+
+/// Where a schema's episodes put the ball: within the arm's span when it reaches.
+fn placement(kind: RobotKind, schema: &Schema) -> Placement {
+    let reaches = schema
+        .bindings()
+        .iter()
+        .any(|b| b.as_str().ends_with("_arm"));
+    Placement::for_task(kind, reaches)
+}
+
+/// The robot a schema's resources are on (`<robot>/<name>`).
+fn robot_of(schema: &Schema) -> Result<RobotKind> {
+    let bindings = schema.bindings();
+    let nodes: BTreeSet<&str> = bindings
+        .iter()
+        .filter_map(|b| b.as_str().split('/').next())
+        .collect();
+    match nodes.into_iter().collect::<Vec<_>>()[..] {
+        [node] => RobotKind::parse(node).with_context(|| {
+            format!(
+                "`{}` is bound to `{node}`, not a simulated robot",
+                schema.name
+            )
+        }),
+        ref many => bail!(
+            "`{}` is bound to {} robots ({}): a schema runs on one",
+            schema.name,
+            many.len(),
+            many.join(", ")
+        ),
+    }
 }
 
 /// Median, quartiles and range of the runs that reached the optimal policy.
@@ -220,22 +315,28 @@ pub fn summary(to_optimal: &[Option<usize>]) -> String {
 
 /// `cb learn`.
 pub fn learn(args: LearnArgs) -> Result<()> {
-    let learned = match args.spec {
-        Spec::Searchtrack => learn_searchtrack(&args)?,
-    };
-    println!("{}", summary(&learned.to_optimal));
     let store = SchemaStore::open(&args.store)?;
+    let learned = learn_schema(&args, &store)?;
+    println!("{}", summary(&learned.to_optimal));
     let path = store.save(&learned.schema)?;
     println!("saved {}", path.display());
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let curve = args.out.join(format!("{}-curve.svg", learned.schema.name));
+    write_figures(&learned, &args.out)
+}
+
+/// The learning curve (SVG) and the policy graph (DOT and SVG) of a learning run, in `out`.
+fn write_figures(learned: &Learned, out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let name = &learned.schema.name;
+    let curve = out.join(format!("{name}-curve.svg"));
     plot_curves(&learned.curves, &curve)?;
     println!("learning curve: {}", curve.display());
-    let dot = args.out.join(format!("{}-policy.dot", learned.schema.name));
+    let dot = out.join(format!("{name}-policy.dot"));
     std::fs::write(&dot, policy_dot(&learned.schema))
         .with_context(|| format!("cannot write {}", dot.display()))?;
-    println!("policy graph: {}", dot.display());
+    let svg = out.join(format!("{name}-policy.svg"));
+    std::fs::write(&svg, policy_svg(&learned.schema))
+        .with_context(|| format!("cannot write {}", svg.display()))?;
+    println!("policy graph: {} and {}", dot.display(), svg.display());
     Ok(())
 }
 
@@ -298,34 +399,185 @@ pub fn plot_curves(curves: &[Curve], path: &Path) -> Result<()> {
     draw().map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))
 }
 
-/// The greedy policy as a state-transition graph (the paper's Fig. 6): each state with its
-/// greedy action, and the observed probabilities of the states it led to.
-pub fn policy_dot(schema: &Schema) -> String {
-    let mut out = format!("digraph \"{}\" {{\n  rankdir=LR;\n", schema.name);
+/// The greedy policy's edges: from each state, its greedy action and the observed probability
+/// of each state it led to.
+fn policy_edges(schema: &Schema) -> Vec<(State, &str, State, f64)> {
     let all: Vec<usize> = (0..schema.actions.len()).collect();
+    let mut out = Vec::new();
     for state in schema.table.values.keys() {
-        let goal = schema.goals.iter().any(|g| g == &state.to_string());
-        out.push_str(&format!(
-            "  \"{state}\" [shape={}];\n",
-            if goal { "doublecircle" } else { "circle" }
-        ));
         let Some(a) = schema.table.greedy(state, &all) else {
             continue;
         };
         for (next, p) in schema.table.outcomes(state, a) {
-            out.push_str(&format!(
-                "  \"{state}\" -> \"{next}\" [label=\"{} {p:.2}\"];\n",
-                schema.actions[a].name()
-            ));
+            out.push((state.clone(), schema.actions[a].name(), next, p));
         }
     }
-    for g in &schema.goals {
-        if !schema.table.values.keys().any(|s| &s.to_string() == g) {
-            out.push_str(&format!("  \"{g}\" [shape=doublecircle];\n"));
-        }
+    out
+}
+
+fn is_goal(schema: &Schema, s: &State) -> bool {
+    cb_actors::assembler::Task {
+        goals: schema.goals.clone(),
+        goal_reward: 0.0,
+        step_reward: 0.0,
+        max_actions: 0,
+    }
+    .is_goal(s)
+}
+
+/// Every state of the policy graph: the table's and the ones its edges reach.
+fn policy_states(schema: &Schema, edges: &[(State, &str, State, f64)]) -> Vec<State> {
+    let mut states: BTreeSet<State> = schema.table.values.keys().cloned().collect();
+    states.extend(edges.iter().map(|e| e.2.clone()));
+    states.into_iter().collect()
+}
+
+/// The greedy policy as a state-transition graph (the paper's Fig. 6), in DOT: each state with
+/// its greedy action, and the observed probabilities of the states it led to.
+pub fn policy_dot(schema: &Schema) -> String {
+    let edges = policy_edges(schema);
+    let mut out = format!("digraph \"{}\" {{\n  rankdir=LR;\n", schema.name);
+    for state in policy_states(schema, &edges) {
+        out.push_str(&format!(
+            "  \"{state}\" [shape={}];\n",
+            if is_goal(schema, &state) {
+                "doublecircle"
+            } else {
+                "circle"
+            }
+        ));
+    }
+    for (from, action, to, p) in &edges {
+        out.push_str(&format!(
+            "  \"{from}\" -> \"{to}\" [label=\"{action} {p:.2}\"];\n"
+        ));
     }
     out.push_str("}\n");
     out
+}
+
+fn xml(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The same graph drawn as SVG: states in columns by their distance from the states no greedy
+/// edge leads to (the starts), goals double-circled, each edge labelled with the greedy action
+/// and its probability, loops drawn above their state.
+pub fn policy_svg(schema: &Schema) -> String {
+    let edges: Vec<_> = policy_edges(schema)
+        .into_iter()
+        .filter(|e| e.3 >= 0.01)
+        .collect();
+    let states = policy_states(schema, &edges);
+    // Columns: breadth-first from the states nothing else leads to.
+    let mut column: BTreeMap<&State, usize> = BTreeMap::new();
+    let mut frontier: Vec<&State> = states
+        .iter()
+        .filter(|s| !edges.iter().any(|e| &e.2 == *s && &e.0 != *s))
+        .collect();
+    if frontier.is_empty() {
+        frontier = states.iter().take(1).collect();
+    }
+    for s in &frontier {
+        column.insert(s, 0);
+    }
+    let mut depth = 0;
+    while !frontier.is_empty() {
+        depth += 1;
+        let mut next = Vec::new();
+        for s in &frontier {
+            for e in edges.iter().filter(|e| &e.0 == *s) {
+                if !column.contains_key(&e.2) {
+                    column.insert(&e.2, depth);
+                    next.push(&e.2);
+                }
+            }
+        }
+        frontier = next;
+    }
+    for s in &states {
+        column.entry(s).or_insert(0);
+    }
+    let (dx, dy, r) = (190.0, 110.0, 30.0);
+    let mut row: BTreeMap<usize, usize> = BTreeMap::new();
+    let mut at: BTreeMap<&State, (f64, f64)> = BTreeMap::new();
+    for s in &states {
+        let c = column[s];
+        let k = row.entry(c).or_insert(0);
+        at.insert(s, (90.0 + dx * c as f64, 90.0 + dy * *k as f64));
+        *k += 1;
+    }
+    let width = 180.0 + dx * column.values().max().copied().unwrap_or(0) as f64;
+    let height = 120.0 + dy * row.values().max().copied().unwrap_or(1) as f64;
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width:.0}\" height=\"{height:.0}\" \
+         font-family=\"sans-serif\" font-size=\"12\">\n\
+         <defs><marker id=\"arrow\" viewBox=\"0 0 10 10\" refX=\"10\" refY=\"5\" markerWidth=\"8\" \
+         markerHeight=\"8\" orient=\"auto-start-reverse\"><path d=\"M0,0 L10,5 L0,10 z\"/></marker></defs>\n\
+         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
+         <text x=\"12\" y=\"22\" font-size=\"15\">{} — greedy policy, observed transition probabilities</text>\n",
+        xml(&schema.name)
+    );
+    for (from, action, to, p) in &edges {
+        let (x0, y0) = at[from];
+        let (x1, y1) = at[to];
+        let label = format!("{} {p:.2}", xml(action));
+        if from == to {
+            svg.push_str(&format!(
+                "<path d=\"M{:.1},{:.1} C{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" fill=\"none\" \
+                 stroke=\"#555\" marker-end=\"url(#arrow)\"/>\n\
+                 <text x=\"{x0:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n",
+                x0 - 12.0,
+                y0 - r,
+                x0 - 40.0,
+                y0 - r - 45.0,
+                x0 + 40.0,
+                y0 - r - 45.0,
+                x0 + 12.0,
+                y0 - r,
+                y0 - r - 38.0
+            ));
+            continue;
+        }
+        let (ux, uy) = (x1 - x0, y1 - y0);
+        let len = (ux * ux + uy * uy).sqrt().max(1e-9);
+        let (ux, uy) = (ux / len, uy / len);
+        // Bend each edge a little to its left, so opposite edges do not overlap.
+        let (mx, my) = ((x0 + x1) / 2.0 - uy * 18.0, (y0 + y1) / 2.0 + ux * 18.0);
+        svg.push_str(&format!(
+            "<path d=\"M{:.1},{:.1} Q{mx:.1},{my:.1} {:.1},{:.1}\" fill=\"none\" stroke=\"#555\" \
+             marker-end=\"url(#arrow)\"/>\n\
+             <text x=\"{mx:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n",
+            x0 + ux * r,
+            y0 + uy * r,
+            x1 - ux * r,
+            y1 - uy * r,
+            my - 4.0
+        ));
+    }
+    for s in &states {
+        let (x, y) = at[s];
+        let goal = is_goal(schema, s);
+        svg.push_str(&format!(
+            "<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"{r}\" fill=\"{}\" stroke=\"black\"/>\n",
+            if goal { "#d8f0d8" } else { "#eef2ff" }
+        ));
+        if goal {
+            svg.push_str(&format!(
+                "<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"{}\" fill=\"none\" stroke=\"black\"/>\n",
+                r - 4.0
+            ));
+        }
+        svg.push_str(&format!(
+            "<text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"15\">{}</text>\n",
+            y + 5.0,
+            xml(&s.to_string())
+        ));
+    }
+    svg.push_str("</svg>\n");
+    svg
 }
 
 #[derive(Debug, Subcommand)]
@@ -344,14 +596,17 @@ pub enum SchemaCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Print a schema's policy graph as DOT.
+    /// Print a schema's policy graph as DOT (or SVG).
     Graph {
         name: String,
         #[arg(long, default_value = DEFAULT_STORE)]
         store: PathBuf,
+        #[arg(long)]
+        svg: bool,
     },
     /// Rebind a schema's resources (`FROM=TO`, repeatable, applied in order; `dexter/*=ubot5/*`
-    /// renames a node) and store it under a new name, type-checked against the target robot.
+    /// renames a node) and store it under a new name, type-checked against the target robot;
+    /// the schemas it uses go along as `<new name>.<used>`.
     Transfer {
         name: String,
         /// The new schema's name.
@@ -365,7 +620,8 @@ pub enum SchemaCommand {
         #[arg(long, default_value = DEFAULT_STORE)]
         store: PathBuf,
     },
-    /// Run a stored SEARCHTRACK schema's greedy policy on fresh episodes, without learning.
+    /// Run a stored schema's greedy policy on fresh episodes of the robot it is bound to,
+    /// without learning.
     Run {
         name: String,
         #[arg(long, default_value_t = 20)]
@@ -412,7 +668,14 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
                 return Ok(());
             }
             println!("schema {} (format version {})", s.name, s.version);
-            let state: Vec<String> = s.state.iter().map(syntax::print_controller).collect();
+            let state: Vec<String> = s
+                .state
+                .iter()
+                .map(|e| match e {
+                    Element::Controller { controller } => syntax::print_controller(controller),
+                    Element::Schema { name } => format!("the schema {name}"),
+                })
+                .collect();
             println!("state: the predicates of {}", state.join(", "));
             println!("goals: {}", s.goals.join(", "));
             for (i, a) in s.actions.iter().enumerate() {
@@ -442,9 +705,9 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             );
             Ok(())
         }
-        SchemaCommand::Graph { name, store } => {
+        SchemaCommand::Graph { name, store, svg } => {
             let s = SchemaStore::open(store)?.load(&name)?;
-            print!("{}", policy_dot(&s));
+            print!("{}", if svg { policy_svg(&s) } else { policy_dot(&s) });
             Ok(())
         }
         SchemaCommand::Transfer {
@@ -460,11 +723,19 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
                 crate::live::Robot::Dexter => (cb_sim::RobotKind::Dexter, "dexter"),
                 crate::live::Robot::Ubot5 => (cb_sim::RobotKind::Ubot5, "ubot5"),
             };
-            let map = parse_maps(&maps, &s.bindings())?;
+            let map = parse_maps(&maps, &bindings_of_tree(&store, &s)?)?;
             let resources = robot_resources(kind, node)?;
-            let t = s.transfer(&new_name, &map, &resources)?;
-            let path = store.save(&t)?;
-            println!("saved {} ({} -> {})", path.display(), name, new_name);
+            for t in store.transfer_tree(&name, &new_name, &map, &resources)? {
+                println!(
+                    "saved {} ({} -> {})",
+                    store
+                        .dir()
+                        .join(format!("{}.schema.json", t.name))
+                        .display(),
+                    t.provenance.transferred_from.as_deref().unwrap_or("?"),
+                    t.name
+                );
+            }
             Ok(())
         }
         SchemaCommand::Run {
@@ -472,9 +743,10 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             episodes,
             store,
         } => {
-            let s = SchemaStore::open(store)?.load(&name)?;
+            let store = SchemaStore::open(store)?;
+            let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
-            let rate = evaluate_searchtrack(&s, &seeds)?;
+            let rate = evaluate(&s, &store, &seeds)?;
             println!(
                 "{name}: reached its goal in {:.0}% of {episodes} episodes",
                 rate * 100.0
@@ -548,21 +820,36 @@ fn robot_resources(kind: cb_sim::RobotKind, node: &str) -> Result<cb_services::R
     Ok(set)
 }
 
-/// Runs a stored SEARCHTRACK schema's greedy policy (on the camera it is bound to) on fresh
-/// episodes; the fraction that reached the goal.
-pub fn evaluate_searchtrack(schema: &Schema, seeds: &[u64]) -> Result<f64> {
-    let camera = schema
-        .state
-        .first()
-        .and_then(|c| c.feedback.as_str().split('/').nth(1))
-        .and_then(|s| s.strip_suffix(".red"))
-        .context("not a SEARCHTRACK schema: its state is not a camera's red cue")?;
-    let mut env = SearchTrack::with_camera(camera)?;
-    anyhow::ensure!(
-        schema.actions.len() == env.actions(),
-        "not a SEARCHTRACK schema"
-    );
-    let task = tasks::searchtrack_task();
+/// Every resource a schema and the schemas it uses name.
+fn bindings_of_tree(store: &SchemaStore, schema: &Schema) -> Result<Vec<ResourceName>> {
+    let mut out = schema.bindings();
+    let mut todo = schema.uses();
+    let mut seen = BTreeSet::new();
+    while let Some(name) = todo.pop() {
+        if !seen.insert(name.clone()) {
+            continue;
+        }
+        let used = store.load(&name)?;
+        out.extend(used.bindings());
+        todo.extend(used.uses());
+    }
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+/// Runs a stored schema's greedy policy on fresh episodes of the robot it is bound to (with the
+/// schemas it uses from `store`); the fraction that reached a goal.
+pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64]) -> Result<f64> {
+    let kind = robot_of(schema)?;
+    let lookup = lookup(store);
+    let mut env = SchemaEnv::new(kind, schema, &lookup, placement(kind, schema))?;
+    let task = cb_actors::assembler::Task {
+        goals: schema.goals.clone(),
+        goal_reward: 1.0,
+        step_reward: -0.1,
+        max_actions: 8,
+    };
     let mut reached = 0;
     for &s in seeds {
         reached += usize::from(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
@@ -575,22 +862,38 @@ pub struct DemoArgs {
     /// Training runs (seeds) for the statistics.
     #[arg(long, default_value_t = 20)]
     seeds: u64,
-    /// Where the schemas, the learning curve and the policy graph go.
+    /// Where the schemas, the learning curves and the policy graphs go.
     #[arg(long, default_value = "target/cb-demo")]
     out: PathBuf,
 }
 
-/// `cb demo`: Dexter learns SEARCHTRACK over many seeds, stores it, transfers it to its other
-/// camera and runs it there without retraining, shows that a transfer to uBot-5 is refused by
-/// type, and writes the plots.
+/// Fresh episodes for judging a stored schema (apart from training and evaluation seeds).
+const TRIALS: u64 = 20;
+
+fn trial(store: &SchemaStore, name: &str) -> Result<f64> {
+    let seeds: Vec<u64> = (0..TRIALS).map(|k| 3_000_000 + k).collect();
+    let rate = evaluate(&store.load(name)?, store, &seeds)?;
+    println!(
+        "   {name} reaches its goal in {:.0}% of {TRIALS} fresh episodes",
+        rate * 100.0
+    );
+    Ok(rate)
+}
+
+/// `cb demo`: simulated Dexter learns SEARCHTRACK and then REACHGRAB (which uses SEARCHTRACK as
+/// an action) over many seeds and stores both; both are transferred without retraining —
+/// SEARCHTRACK to Dexter's other camera, REACHGRAB to Dexter's left arm and to uBot-5 — and run;
+/// the learning curves and policy graphs are written, and a summary printed.
 pub fn demo(args: DemoArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let store_dir = args.out.join("schemas");
-    let learn = LearnArgs {
-        spec: Spec::Searchtrack,
+    let store = SchemaStore::open(&store_dir)?;
+    let learn = |spec| LearnArgs {
+        spec,
         seeds: args.seeds,
-        episodes: 20,
-        evaluations: 2,
+        episodes: None,
+        evaluations: if spec == Spec::Reachgrab { 4 } else { 2 },
+        depth: 2,
         algorithm: Rule::Q,
         alpha: 0.5,
         gamma: 0.9,
@@ -601,46 +904,91 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         out: args.out.clone(),
         quiet: false,
     };
+    let mut summaries = Vec::new();
     println!(
         "1. simulated Dexter learns SEARCHTRACK (search: saccade to where red was seen; track: centre it)"
     );
-    self::learn(learn)?;
-    let store = SchemaStore::open(&store_dir)?;
-    let schema = store.load("searchtrack")?;
-    let seeds: Vec<u64> = (0..20).map(|k| 3_000_000 + k).collect();
-    let rate = evaluate_searchtrack(&schema, &seeds)?;
-    println!(
-        "   its greedy policy reaches the goal in {:.0}% of 20 fresh episodes",
-        rate * 100.0
-    );
-    println!("2. transfer to the right camera (type-checked substitution), run without retraining");
-    let map = parse_maps(
-        &["dexter/left_camera.red=dexter/right_camera.red".into()],
-        &schema.bindings(),
-    )?;
-    let resources = robot_resources(cb_sim::RobotKind::Dexter, "dexter")?;
-    let right = schema.transfer("searchtrack_right", &map, &resources)?;
-    store.save(&right)?;
-    let rate = evaluate_searchtrack(&right, &seeds)?;
-    println!(
-        "   searchtrack_right reaches the goal in {:.0}% of 20 fresh episodes",
-        rate * 100.0
-    );
-    println!("3. transfer to uBot-5's camera and head");
-    let map = parse_maps(
-        &[
-            "dexter/*=ubot5/*".into(),
-            "ubot5/left_camera.red=ubot5/camera.red".into(),
-        ],
-        &schema.bindings(),
-    )?;
-    let resources = robot_resources(cb_sim::RobotKind::Ubot5, "ubot5")?;
-    match schema.transfer("searchtrack_ubot5", &map, &resources) {
-        Ok(t) => {
-            store.save(&t)?;
-            println!("   stored searchtrack_ubot5");
+    for (spec, step) in [(Spec::Searchtrack, 1), (Spec::Reachgrab, 2)] {
+        if step == 2 {
+            println!(
+                "2. simulated Dexter learns REACHGRAB: SEARCHTRACK as one action, reach and grab \
+                 and their subject-to compositions as the others"
+            );
         }
-        Err(e) => println!("   refused by the type check: {e}"),
+        let learned = learn_schema(&learn(spec), &store)?;
+        let line = summary(&learned.to_optimal);
+        println!("   {line}");
+        store.save(&learned.schema)?;
+        write_figures(&learned, &args.out)?;
+        let rate = trial(&store, spec.name())?;
+        summaries.push(format!(
+            "{}: {line}; greedy success {:.0}%",
+            spec.name().to_uppercase(),
+            rate * 100.0
+        ));
+    }
+    println!("3. transfers (type-checked substitution), run without retraining");
+    let transfers: [(&str, &str, RobotKind, &[&str]); 3] = [
+        (
+            "searchtrack",
+            "searchtrack_right",
+            RobotKind::Dexter,
+            &["dexter/left_camera.red=dexter/right_camera.red"],
+        ),
+        (
+            "reachgrab",
+            "reachgrab_left",
+            RobotKind::Dexter,
+            &[
+                "dexter/right_hand.position=dexter/left_hand.position",
+                "dexter/right_arm=dexter/left_arm",
+                "dexter/right_hand.contact=dexter/left_hand.contact",
+                "dexter/right_hand=dexter/left_hand",
+            ],
+        ),
+        (
+            "reachgrab",
+            "reachgrab_ubot5",
+            RobotKind::Ubot5,
+            &[
+                "dexter/*=ubot5/*",
+                "ubot5/left_camera.red=ubot5/camera.red",
+                "ubot5/stereo.red=ubot5/depth.red",
+            ],
+        ),
+    ];
+    for (from, to, kind, maps) in transfers {
+        let schema = store.load(from)?;
+        let maps: Vec<String> = maps.iter().map(|m| m.to_string()).collect();
+        let map = parse_maps(&maps, &bindings_of_tree(&store, &schema)?)?;
+        let resources = robot_resources(kind, kind.name())?;
+        match store.transfer_tree(from, to, &map, &resources) {
+            Ok(saved) => {
+                let names: Vec<&str> = saved.iter().map(|s| s.name.as_str()).collect();
+                println!("   {from} -> {} on {}", names.join(" + "), kind.name());
+                let rate = trial(&store, to)?;
+                summaries.push(format!(
+                    "{to} (transferred from {from}): greedy success {:.0}%",
+                    rate * 100.0
+                ));
+            }
+            Err(e) => {
+                println!("   {from} -> {to}: refused by the type check: {e}");
+                summaries.push(format!("{to}: refused ({e})"));
+            }
+        }
+    }
+    println!("4. an ill-typed substitution is refused");
+    let schema = store.load("searchtrack")?;
+    let map = parse_maps(&["dexter/head=dexter/right_arm".into()], &schema.bindings())?;
+    let resources = robot_resources(RobotKind::Dexter, "dexter")?;
+    match store.transfer_tree("searchtrack", "searchtrack_arm", &map, &resources) {
+        Ok(_) => bail!("the head's saccade was accepted on an arm"),
+        Err(e) => println!("   searchtrack on the right arm: {e}"),
+    }
+    println!("summary:");
+    for s in &summaries {
+        println!("   {s}");
     }
     println!(
         "done in {:.1} s: schemas in {}, plots in {}",

@@ -419,14 +419,19 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     );
     assert!(dir.join("out/searchtrack-curve.svg").exists());
     let dot = std::fs::read_to_string(dir.join("out/searchtrack-policy.dot")).unwrap();
-    assert!(dot.contains("\"0\" -> \"1\" [label=\"track"), "{dot}");
+    assert!(dot.contains("\"X\" -> \"1\" [label=\"track"), "{dot}");
+    let svg = std::fs::read_to_string(dir.join("out/searchtrack-policy.svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("track 1.00"),
+        "{svg}"
+    );
 
     let ls = cb(&["schema", "ls", "--store", store]);
     assert!(String::from_utf8_lossy(&ls.stdout).contains("searchtrack"));
     let show = cb(&["schema", "show", "searchtrack", "--store", store]);
     let show = String::from_utf8_lossy(&show.stdout).into_owned();
     assert!(
-        show.contains("in 0: track") && show.contains("in -: search"),
+        show.contains("in X: track") && show.contains("in -: search"),
         "{show}"
     );
     let t = cb(&[
@@ -454,6 +459,62 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     ]);
     assert!(run.status.success(), "{}", stderr(&run));
     assert!(String::from_utf8_lossy(&run.stdout).contains("reached its goal in"));
+
+    // REACHGRAB uses the stored SEARCHTRACK; it and its SEARCHTRACK transfer to uBot-5.
+    let rg = cb(&[
+        "learn",
+        "reachgrab",
+        "--seeds",
+        "1",
+        "--episodes",
+        "4",
+        "--evaluations",
+        "0",
+        "--quiet",
+        "--store",
+        store,
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert!(rg.status.success(), "{}", stderr(&rg));
+    let show = cb(&["schema", "show", "reachgrab", "--store", store]);
+    let show = String::from_utf8_lossy(&show.stdout).into_owned();
+    assert!(
+        show.contains("state: the predicates of the schema searchtrack")
+            && show.contains("grab <| reach"),
+        "{show}"
+    );
+    let t = cb(&[
+        "schema",
+        "transfer",
+        "reachgrab",
+        "--as",
+        "rg_ubot",
+        "--robot",
+        "ubot5",
+        "--map",
+        "dexter/*=ubot5/*",
+        "--map",
+        "ubot5/left_camera.red=ubot5/camera.red",
+        "--map",
+        "ubot5/stereo.red=ubot5/depth.red",
+        "--store",
+        store,
+    ]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    assert!(String::from_utf8_lossy(&t.stdout).contains("rg_ubot.searchtrack"));
+    let run = cb(&[
+        "schema",
+        "run",
+        "rg_ubot",
+        "--episodes",
+        "2",
+        "--store",
+        store,
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let graph = cb(&["schema", "graph", "rg_ubot", "--svg", "--store", store]);
+    assert!(String::from_utf8_lossy(&graph.stdout).starts_with("<svg"));
     // A file that does not read is listed with the reason and kept.
     std::fs::write(dir.join("schemas/broken.schema.json"), "{").unwrap();
     let ls = cb(&["schema", "ls", "--store", store]);
@@ -512,6 +573,19 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
         (
             &["learn", "searchtrack", "--seeds", "0", "--store", store],
             "above zero",
+        ),
+        (
+            &[
+                "learn",
+                "reachgrab",
+                "--store",
+                dir.join("empty").to_str().unwrap(),
+            ],
+            "no schema `searchtrack` in the store (learn or transfer it first)",
+        ),
+        (
+            &["learn", "reachgrab", "--depth", "0", "--store", store],
+            "--depth must be 1 to 4",
         ),
     ]);
     let rm = cb(&["schema", "rm", "right", "--store", store]);

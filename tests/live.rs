@@ -301,7 +301,7 @@ fn killing_the_simulator_turns_its_controllers_to_absent() {
     };
     block_on(async {
         // A slow head sweep far out, so the law is still active when the simulator dies.
-        let ty = SignalType::configuration("dexter.head", 2);
+        let ty = SignalType::configuration("pan_tilt", 2);
         let far = Signal::new(ty.clone(), [2.4, 1.2]).unwrap();
         let _look = node
             .serve_async("reference", "look", ReferenceService::new(ty, Some(far)))

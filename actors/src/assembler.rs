@@ -7,9 +7,47 @@
 //! [`Task`] says which states are goals (reward, episode terminated) and how long an episode may
 //! run (truncated). Every episode is drawn from a seed, so a training run repeats bit for bit.
 
-use cb_services::State;
 use cb_services::learn::{End, LearnConfig, LearnError, Learner, Table};
+use cb_services::{BoundLaw, ControlLaw, ControllerSpec, ResourceSet, State};
 use serde::{Deserialize, Serialize};
+
+/// The assembled action space's laws: every sequence of up to `depth` distinct primitives, most
+/// superior first, that binds to `resources` (the paper's "limit" on concurrent actions: 1 runs
+/// one controller at a time, 2 adds each subject to one other, ...). Each is named by its
+/// primitives' names, `inferior <| superior`.
+pub fn compositions(
+    primitives: &[(String, ControllerSpec)],
+    depth: usize,
+    resources: &ResourceSet,
+) -> Vec<(String, ControlLaw)> {
+    let mut out = Vec::new();
+    let mut frontier: Vec<Vec<usize>> = vec![Vec::new()];
+    for _ in 0..depth {
+        let mut next = Vec::new();
+        for seq in &frontier {
+            for i in 0..primitives.len() {
+                if seq.contains(&i) {
+                    continue;
+                }
+                let mut s = seq.clone();
+                s.push(i);
+                let law = ControlLaw::prioritized(s.iter().map(|&k| primitives[k].1.clone()));
+                if BoundLaw::bind(law.clone(), resources).is_ok() {
+                    let name = s
+                        .iter()
+                        .rev()
+                        .map(|&k| primitives[k].0.as_str())
+                        .collect::<Vec<_>>()
+                        .join(" <| ");
+                    out.push((name, law));
+                    next.push(s);
+                }
+            }
+        }
+        frontier = next;
+    }
+    out
+}
 
 /// Why an episode could not run.
 #[derive(Debug, thiserror::Error)]

@@ -35,6 +35,7 @@ pub mod names {
     pub const CONTROLLER: &str = "cb.controller";
     pub const LAW: &str = "cb.law";
     pub const LAW_MANAGER: &str = "cb.law_manager";
+    pub const SCHEMA_STORE: &str = "cb.schema_store";
 }
 
 /// The version of every contract in this module.

@@ -15,8 +15,11 @@
 //!   a node (`cb/<node>/manager/laws`).
 //! - [`memory`]: long-term memory — [`memory::Schema`] (a learned program: state and action
 //!   definitions, values, transition counts, provenance), [`memory::SchemaStore`] (one versioned
-//!   JSON file per schema, atomic writes), transfer by type-checked substitution.
-//! - [`assembler`]: the developmental assembler's loop — episodes in an
+//!   JSON file per schema, atomic writes), transfer by type-checked substitution, of a schema and
+//!   the schemas it uses; [`memory_service`] serves a store over Zenoh
+//!   (`cb/<node>/memory/schemas`).
+//! - [`assembler`]: the developmental assembler's loop — the action space assembled from legal
+//!   primitives and their subject-to compositions up to a depth, episodes in an
 //!   [`assembler::Environment`], rewards on goal states, training with greedy evaluation.
 //! - [`sequence`]: laws run one after another, each until it quiesces or loses its stimulus.
 //! - [`syntax`]: the textual form of control laws, with the subject-to operator `<|`.
@@ -30,6 +33,7 @@ pub mod contract;
 pub mod law;
 pub mod manager;
 pub mod memory;
+pub mod memory_service;
 pub mod robot;
 pub mod sequence;
 pub mod syntax;

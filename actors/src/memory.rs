@@ -23,9 +23,12 @@ use cb_services::{ControlLaw, ControllerSpec, Resource, ResourceName, ResourceSe
 use serde::{Deserialize, Serialize};
 
 /// The version of the schema file format.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 const SUFFIX: &str = ".schema.json";
+
+/// How deep schemas may use schemas (a deeper chain is taken for a cycle).
+pub const MAX_DEPTH: usize = 8;
 
 /// One action of a schema.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,6 +44,64 @@ impl Action {
     pub fn name(&self) -> &str {
         match self {
             Self::Law { name, .. } | Self::Schema { name } => name,
+        }
+    }
+}
+
+/// One component of a schema's state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Element {
+    /// A controller's predicate: `-` while its stimulus is absent; otherwise `X` until it has
+    /// run in the episode, then the predicate it ended its latest run with.
+    Controller { controller: ControllerSpec },
+    /// A stored schema's predicate, from the convergence of its value: `X` until it has run;
+    /// then `1` when its own state is one of its goals (its value has converged: nothing is left
+    /// to gain), `0` while its greedy value there is positive (it expects to get there), `-`
+    /// when it expects nothing (an unknown state, or no action that leads to a goal).
+    Schema { name: String },
+}
+
+/// A reference a schema's laws set themselves: an image centre, a grip force, a saccade target.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reference {
+    pub resource: Resource,
+    /// A fixed value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<Vec<f64>>,
+    /// Or a target drawn anew each time an action uses it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub search: Option<Search>,
+}
+
+/// A reference drawn where the schema has reached its goal before (SEARCH's saccades to where
+/// the cue was seen), else uniformly over a prior box.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Search {
+    /// What to remember at a goal: the feedback this reference is a target for.
+    pub remember: ResourceName,
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    /// Half-width of the uniform jitter around a remembered value.
+    pub spread: f64,
+    /// Probability of a draw from memory (when it holds any) rather than from the prior.
+    pub recall: f64,
+    /// Values of `remember` at goals so far, the newest last (at most [`MEMORY`]).
+    #[serde(default)]
+    pub memory: Vec<Vec<f64>>,
+}
+
+/// How many goal values a [`Search`] keeps.
+pub const MEMORY: usize = 64;
+
+impl Search {
+    /// Remembers `value`, dropping the oldest beyond [`MEMORY`].
+    pub fn remember(&mut self, value: Vec<f64>) {
+        self.memory.push(value);
+        if self.memory.len() > MEMORY {
+            self.memory.remove(0);
         }
     }
 }
@@ -64,15 +125,15 @@ pub struct Provenance {
 pub struct Schema {
     pub version: u32,
     pub name: String,
-    /// The controllers whose predicates, in this order, form the state.
-    pub state: Vec<ControllerSpec>,
+    /// The controllers and schemas whose predicates, in this order, form the state.
+    pub state: Vec<Element>,
     pub actions: Vec<Action>,
     /// Goal states (`1` converged, `0` active, `-` absent, `X` not running, `*` any).
     pub goals: Vec<String>,
     /// The references the schema's laws set themselves (image centres, saccade targets), with
-    /// their types: they travel with the schema, and a transfer type-checks them too.
+    /// their types and values: they travel with the schema, and a transfer type-checks them too.
     #[serde(default)]
-    pub references: Vec<Resource>,
+    pub references: Vec<Reference>,
     pub table: Table,
     pub provenance: Provenance,
 }
@@ -100,6 +161,8 @@ pub enum MemoryError {
         table: usize,
         defined: usize,
     },
+    #[error("`{0}` uses schemas more than {MAX_DEPTH} deep (a cycle?)")]
+    Cycle(String),
     #[error("transfer: controller {controller} does not fit its new resources: {source}")]
     Transfer {
         controller: String,
@@ -127,10 +190,52 @@ impl Schema {
     fn controllers(&self) -> impl Iterator<Item = &ControllerSpec> {
         self.state
             .iter()
+            .filter_map(|e| match e {
+                Element::Controller { controller } => Some(controller),
+                Element::Schema { .. } => None,
+            })
             .chain(self.actions.iter().flat_map(|a| match a {
                 Action::Law { law, .. } => law.controllers.iter().map(|e| &e.controller).collect(),
                 Action::Schema { .. } => Vec::new(),
             }))
+    }
+
+    /// The schemas it uses, as actions or state.
+    pub fn uses(&self) -> Vec<String> {
+        let mut out: Vec<String> = self
+            .actions
+            .iter()
+            .filter_map(|a| match a {
+                Action::Schema { name } => Some(name.clone()),
+                Action::Law { .. } => None,
+            })
+            .chain(self.state.iter().filter_map(|e| match e {
+                Element::Schema { name } => Some(name.clone()),
+                Element::Controller { .. } => None,
+            }))
+            .collect();
+        out.sort();
+        out.dedup();
+        out
+    }
+
+    /// Renames the schemas it uses.
+    pub fn rename_uses(&mut self, map: &BTreeMap<String, String>) {
+        let swap = |n: &mut String| {
+            if let Some(to) = map.get(n) {
+                *n = to.clone();
+            }
+        };
+        for a in &mut self.actions {
+            if let Action::Schema { name } = a {
+                swap(name);
+            }
+        }
+        for e in &mut self.state {
+            if let Element::Schema { name } = e {
+                swap(name);
+            }
+        }
     }
 
     /// Checks what a file cannot promise: its version, and a table that fits its actions.
@@ -145,6 +250,27 @@ impl Schema {
                 self.table.actions,
                 self.actions.len()
             ));
+        }
+        for r in &self.references {
+            let n = r.resource.ty.dim();
+            let fits = |v: &[f64]| v.len() == n && v.iter().all(|x| x.is_finite());
+            let ok = match (&r.value, &r.search) {
+                (Some(v), None) => fits(v),
+                (None, Some(s)) => {
+                    fits(&s.lower)
+                        && fits(&s.upper)
+                        && s.memory.iter().all(|m| fits(m))
+                        && s.spread.is_finite()
+                        && (0.0..=1.0).contains(&s.recall)
+                }
+                _ => false,
+            };
+            if !ok {
+                return Err(format!(
+                    "reference {} needs a value or a search of {n} finite numbers each",
+                    r.resource.name
+                ));
+            }
         }
         if let Some((s, _)) = self
             .table
@@ -170,17 +296,28 @@ impl Schema {
         Segment::new(name).map_err(|_| MemoryError::Name(name.to_string()))?;
         let rename = |n: &ResourceName| map.get(n).cloned().unwrap_or_else(|| n.clone());
         let mut resources = resources.clone();
-        let references: Vec<Resource> = self
+        let references: Vec<Reference> = self
             .references
             .iter()
-            .map(|r| Resource::new(rename(&r.name), r.role, r.ty.clone()))
+            .map(|r| Reference {
+                resource: Resource::new(
+                    rename(&r.resource.name),
+                    r.resource.role,
+                    r.resource.ty.clone(),
+                ),
+                value: r.value.clone(),
+                search: r.search.clone().map(|s| Search {
+                    remember: rename(&s.remember),
+                    ..s
+                }),
+            })
             .collect();
         for r in &references {
-            if resources.get(&r.name).is_none() {
+            if resources.get(&r.resource.name).is_none() {
                 resources
-                    .add(r.clone())
+                    .add(r.resource.clone())
                     .map_err(|e| MemoryError::Transfer {
-                        controller: r.name.to_string(),
+                        controller: r.resource.name.to_string(),
                         source: Box::new(e),
                     })?;
             }
@@ -194,7 +331,16 @@ impl Schema {
         let mut out = self.clone();
         out.name = name.to_string();
         out.references = references;
-        out.state = self.state.iter().map(swap).collect();
+        out.state = self
+            .state
+            .iter()
+            .map(|e| match e {
+                Element::Controller { controller } => Element::Controller {
+                    controller: swap(controller),
+                },
+                Element::Schema { name } => Element::Schema { name: name.clone() },
+            })
+            .collect();
         for a in &mut out.actions {
             if let Action::Law { law, .. } = a {
                 for e in &mut law.controllers {
@@ -325,6 +471,50 @@ impl SchemaStore {
         Ok(out)
     }
 
+    /// Transfers `name` and, recursively, every schema it uses (see [`Schema::transfer`]): the
+    /// root is stored as `new_name` and each schema it uses as `<new_name>.<used>`, renamed in
+    /// the schemas that use it. Nothing is stored unless every one of them fits.
+    pub fn transfer_tree(
+        &self,
+        name: &str,
+        new_name: &str,
+        map: &BTreeMap<ResourceName, ResourceName>,
+        resources: &ResourceSet,
+    ) -> Result<Vec<Schema>, MemoryError> {
+        let mut out = Vec::new();
+        self.transfer_into(name, new_name, map, resources, &mut out, 0)?;
+        for s in &out {
+            self.save(s)?;
+        }
+        Ok(out)
+    }
+
+    fn transfer_into(
+        &self,
+        name: &str,
+        new_name: &str,
+        map: &BTreeMap<ResourceName, ResourceName>,
+        resources: &ResourceSet,
+        out: &mut Vec<Schema>,
+        depth: usize,
+    ) -> Result<(), MemoryError> {
+        if depth > MAX_DEPTH {
+            return Err(MemoryError::Cycle(name.to_string()));
+        }
+        let schema = self.load(name)?;
+        let mut renames = BTreeMap::new();
+        for used in schema.uses() {
+            let root = new_name.split('.').next().unwrap_or(new_name);
+            let sub = format!("{root}.{}", used.rsplit('.').next().unwrap_or(&used));
+            self.transfer_into(&used, &sub, map, resources, out, depth + 1)?;
+            renames.insert(used, sub);
+        }
+        let mut t = schema.transfer(new_name, map, resources)?;
+        t.rename_uses(&renames);
+        out.push(t);
+        Ok(())
+    }
+
     /// Deletes a schema.
     pub fn remove(&self, name: &str) -> Result<(), MemoryError> {
         let path = self.path(name)?;
@@ -393,7 +583,9 @@ mod tests {
         Schema {
             version: SCHEMA_VERSION,
             name: n.to_string(),
-            state: vec![reach("right")],
+            state: vec![Element::Controller {
+                controller: reach("right"),
+            }],
             actions: vec![
                 Action::Law {
                     name: "reach".into(),
@@ -431,7 +623,7 @@ mod tests {
         assert_eq!(store.load("reachgrab").unwrap(), s);
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(
-            text.contains("\"version\": 1") && text.contains("\"robot\": \"dexter\""),
+            text.contains("\"version\": 2") && text.contains("\"robot\": \"dexter\""),
             "human-readable"
         );
         let listed = store.list().unwrap();
@@ -482,7 +674,7 @@ mod tests {
         let bad = store.dir().join("bad.schema.json");
         std::fs::write(&bad, "{ not json").unwrap();
         let mut future = serde_json::to_value(schema("future")).unwrap();
-        future["version"] = 2.into();
+        future["version"] = 3.into();
         std::fs::write(store.dir().join("future.schema.json"), future.to_string()).unwrap();
         let mut wrong = serde_json::to_value(schema("wrong")).unwrap();
         wrong["table"]["actions"] = 5.into();
@@ -492,7 +684,7 @@ mod tests {
         assert_eq!(names, ["bad", "future", "good", "wrong"]);
         let err = |i: usize| listed[i].schema.as_ref().unwrap_err().to_string();
         assert!(err(0).contains("not a schema"), "{}", err(0));
-        assert!(err(1).contains("version 2"), "{}", err(1));
+        assert!(err(1).contains("version 3"), "{}", err(1));
         assert!(listed[2].schema.is_ok());
         assert!(err(3).contains("5 actions but it defines 2"), "{}", err(3));
         assert!(bad.exists(), "an unreadable file is never touched");
@@ -534,7 +726,10 @@ mod tests {
         ]
         .into();
         let left = s.transfer("rg_left", &map, &set).unwrap();
-        assert_eq!(left.state[0].effector.as_str(), "r/left_arm");
+        let Element::Controller { controller } = &left.state[0] else {
+            panic!("a controller")
+        };
+        assert_eq!(controller.effector.as_str(), "r/left_arm");
         assert_eq!(left.table, s.table, "the learned values go along");
         assert_eq!(left.provenance.transferred_from.as_deref(), Some("rg"));
         let bad: BTreeMap<_, _> = [

@@ -16,6 +16,10 @@ pub struct EffectorSpec {
     pub max_velocity: f64,
     /// The pose the robot starts in.
     pub home: Vec<f64>,
+    /// The configuration space its joints span, when it is a shared design (`pan_tilt`,
+    /// `three_finger_hand`): the same kind of effector on two robots has one type, so a schema
+    /// written for one fits the other. `None`: its own space, `<robot>.<effector>`.
+    pub space: Option<&'static str>,
 }
 
 /// A sensor and where its signal comes from.
@@ -44,6 +48,9 @@ pub enum SensorSpec {
         left: &'static str,
         right: &'static str,
     },
+    /// The 3D position of each saturated hue one camera sees, from its depth channel (an RGB-D
+    /// camera): `depth.<hue>`.
+    Depth { camera: &'static str },
 }
 
 /// A robot model: URDF, effectors and sensors.
@@ -102,6 +109,7 @@ fn arm(side: &'static str, joints: [&'static str; 7], home: [f64; 7]) -> Effecto
         gain: 20.0,
         max_velocity: 1.5,
         home: home.to_vec(),
+        space: None,
     }
 }
 
@@ -112,6 +120,7 @@ fn hand(name: &'static str, joints: [&'static str; 3]) -> EffectorSpec {
         gain: 20.0,
         max_velocity: 1.5,
         home: vec![0.0; 3],
+        space: Some("three_finger_hand"),
     }
 }
 
@@ -122,6 +131,7 @@ fn head(home: [f64; 2]) -> EffectorSpec {
         gain: 25.0,
         max_velocity: 3.0,
         home: home.to_vec(),
+        space: Some("pan_tilt"),
     }
 }
 
@@ -197,8 +207,8 @@ fn dexter() -> ModelSpec {
     }
 }
 
-/// uBot-5: a planar base (x, y, yaw; velocity controlled), two 4-DOF arms, a pan/tilt head with
-/// one camera.
+/// uBot-5: a planar base (x, y, yaw; velocity controlled), two 4-DOF arms with three-finger
+/// hands, a pan/tilt head with one RGB-D camera.
 fn ubot5() -> ModelSpec {
     let arm4 = |name, joints: [&'static str; 4]| EffectorSpec {
         name,
@@ -206,6 +216,7 @@ fn ubot5() -> ModelSpec {
         gain: 20.0,
         max_velocity: 1.5,
         home: vec![0.3, 0.0, 0.0, 0.0],
+        space: None,
     };
     ModelSpec {
         name: "ubot5",
@@ -217,12 +228,15 @@ fn ubot5() -> ModelSpec {
                 gain: 5.0,
                 max_velocity: 0.5,
                 home: vec![0.0; 3],
+                space: None,
             },
             arm4(
                 "right_arm",
                 ["right_j1", "right_j2", "right_j3", "right_j4"],
             ),
             arm4("left_arm", ["left_j1", "left_j2", "left_j3", "left_j4"]),
+            hand("right_hand", ["right_f1", "right_f2", "right_f3"]),
+            hand("left_hand", ["left_f1", "left_f2", "left_f3"]),
             head([0.0, 0.5]),
         ],
         sensors: vec![
@@ -233,19 +247,34 @@ fn ubot5() -> ModelSpec {
             SensorSpec::Joints {
                 effector: "left_arm",
             },
+            SensorSpec::Joints {
+                effector: "right_hand",
+            },
+            SensorSpec::Joints {
+                effector: "left_hand",
+            },
             SensorSpec::Joints { effector: "head" },
             SensorSpec::Position {
                 name: "right_hand.position",
-                link: "right_hand",
+                link: "right_grasp",
             },
             SensorSpec::Position {
                 name: "left_hand.position",
-                link: "left_hand",
+                link: "left_grasp",
+            },
+            SensorSpec::Contact {
+                hand: "right_hand",
+                tips: ["right_f1_tip", "right_f2_tip", "right_f3_tip"],
+            },
+            SensorSpec::Contact {
+                hand: "left_hand",
+                tips: ["left_f1_tip", "left_f2_tip", "left_f3_tip"],
             },
             SensorSpec::Camera {
                 name: "camera",
                 link: "camera",
             },
+            SensorSpec::Depth { camera: "camera" },
         ],
     }
 }

@@ -7,20 +7,24 @@
 //! (with seeded Gaussian noise) into a cache that [`Robot::sense`] serves until the next step.
 //!
 //! Sensors (see [`crate::model::SensorSpec`]):
-//! - joint encoders, `configuration(<robot>.<effector>, n)`;
+//! - joint encoders, `configuration(<robot>.<effector>, n)`, or of the shared design's space
+//!   (`pan_tilt`, `three_finger_hand`) for effectors of one design on both robots;
 //! - link positions (a hand's grasp point), with their Jacobians to every effector whose joints
 //!   move them;
 //! - fingertip contacts, `contact(3)`: `stiffness * penetration` of each fingertip ball into the
 //!   objects (parry contacts), and before contact minus `stiffness * gap` within a short range
 //!   (a proximity reading, so closing on an object is progress the predicates see), with the
 //!   compliant-grasp Jacobian `stiffness * finger_length` on the diagonal (closing a finger
-//!   presses it in);
+//!   presses it in); absent when no fingertip is within that range of an object (nothing to
+//!   grasp: the grasp's stimulus is missing, as in the paper);
 //! - cameras, `heading(image_plane)` per saturated hue: the normalized image coordinates
 //!   `(u, v) = (-y/x, -z/x)` of the nearest object of that hue in the camera frame, present only
 //!   when it is in the field of view and the ray from the camera reaches it first (parry ray
 //!   casts), with the analytic Jacobian to the joints that move the camera;
 //! - stereo, `position` per hue (a reference resource): the hue's point triangulated from both
-//!   cameras' headings.
+//!   cameras' headings;
+//! - depth, `position` per hue (a reference resource; uBot-5's RGB-D camera): the point one
+//!   camera sees, with the same noise on its bearing and 1% of its range.
 //!
 //! The robot's own links do not collide or occlude: the world is the table, obstacles and
 //! objects, and the fingertips are the only parts of the robot that touch it.
@@ -167,6 +171,10 @@ enum Source {
         right: usize,
         hue: &'static str,
     },
+    Depth {
+        frame: usize,
+        hue: &'static str,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -298,7 +306,11 @@ impl Sim {
             }
             self.effectors.push(Effector {
                 name: name(e.name),
-                ty: SignalType::configuration(format!("{}.{}", spec.name, e.name), joints.len()),
+                ty: SignalType::configuration(
+                    e.space
+                        .map_or_else(|| format!("{}.{}", spec.name, e.name), str::to_string),
+                    joints.len(),
+                ),
                 joints,
                 gain: e.gain,
                 max_velocity: e.max_velocity,
@@ -367,6 +379,28 @@ impl Sim {
                             source: Source::Stereo {
                                 left: frame_of[left],
                                 right: frame_of[right],
+                                hue,
+                            },
+                            maps: Vec::new(),
+                        });
+                    }
+                }
+                SensorSpec::Depth { camera } => {
+                    let link = spec
+                        .sensors
+                        .iter()
+                        .find_map(|s| match s {
+                            SensorSpec::Camera { name, link } if name == camera => Some(*link),
+                            _ => None,
+                        })
+                        .ok_or_else(|| SimError::NoEffector(camera.to_string()))?;
+                    for &hue in &hues {
+                        self.sensors.push(Sensor {
+                            name: name(&format!("depth.{hue}")),
+                            role: Role::Reference,
+                            ty: SignalType::Position,
+                            source: Source::Depth {
+                                frame: frame_of[link],
                                 hue,
                             },
                             maps: Vec::new(),
@@ -545,8 +579,11 @@ impl Sim {
             Source::Contact { hand, tips } => {
                 let forces: Vec<f64> = tips.iter().map(|&t| self.tip_force(t)).collect();
                 let k = CONTACT_STIFFNESS * FINGER_LENGTH;
+                let near = forces
+                    .iter()
+                    .any(|&f| f > -CONTACT_STIFFNESS * CONTACT_RANGE);
                 Sensed {
-                    value: Signal::new(sensor.ty, forces).ok(),
+                    value: near.then(|| Signal::new(sensor.ty, forces).ok()).flatten(),
                     jacobians: vec![(
                         self.effectors[hand].name.clone(),
                         DMatrix::from_diagonal_element(3, 3, k),
@@ -578,6 +615,22 @@ impl Sim {
             },
             Source::Stereo { left, right, hue } => {
                 let value = self.triangulate(left, right, hue);
+                Sensed {
+                    value,
+                    jacobians: Vec::new(),
+                }
+            }
+            Source::Depth { frame, hue } => {
+                let value = self.sees(frame, hue).and_then(|p| {
+                    let c = self.frames[frame].kin.position().to_owned();
+                    let ray = p.coords - c;
+                    let noise = self.config.camera_noise;
+                    let scale = 1.0 + 0.01 * self.gauss(1.0);
+                    let jitter = Vector3::new(0.0, self.gauss(noise), self.gauss(noise));
+                    let point =
+                        c + ray * scale + self.frames[frame].kin.rotation() * jitter * ray.norm();
+                    Signal::position(&point).ok()
+                });
                 Sensed {
                     value,
                     jacobians: Vec::new(),
@@ -672,8 +725,8 @@ impl Sim {
 
     /// The contact magnitude at fingertip frame `f`: stiffness times its deepest penetration
     /// into an object; before contact, minus stiffness times the gap to the nearest object,
-    /// out to [`CONTACT_RANGE`] (so a closing hand sees its potential fall before it touches,
-    /// and a hand closing on nothing reads a constant, quiescent, `-stiffness * range`).
+    /// out to [`CONTACT_RANGE`] (so a closing hand sees its potential fall before it touches);
+    /// `-stiffness * range` when nothing is in range.
     fn tip_force(&self, f: usize) -> f64 {
         let pose = self.frames[f].kin.pose();
         let contacts = self

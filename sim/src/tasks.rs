@@ -1,39 +1,694 @@
-//! Learning tasks on simulated Dexter, as [`Environment`]s for the developmental assembler.
+//! Schemas run on a simulated robot: the developmental assembler's [`Environment`] for any
+//! [`Schema`], and the two programs of the paper's section V, SEARCHTRACK and REACHGRAB.
 //!
-//! **SEARCHTRACK** (the paper's V.A). The state is the predicate of
-//! `track = hooke(left_camera.red, centre, head)` (or the right camera's, for a transferred
-//! schema): `-` the red ball is not in view, `0` it is in
-//! view and not centred, `1` centred. The actions:
-//! - `search`: a saccade — Hooke's law on the head's joints to a pose drawn from where the red cue
-//!   was centred in earlier episodes (uniformly over the table's span while there are none);
-//! - `track`: the `track` law itself.
+//! [`SchemaEnv`] binds a schema — its state, its actions (control laws and other schemas) and its
+//! own references — to a [`Sim`], and runs episodes on it. Every episode resets the simulation
+//! from the episode's seed, with the red ball placed at random by the task's [`Placement`]
+//! (often out of view of the head's home pose; for REACHGRAB sometimes out of the arm's reach).
 //!
-//! An action runs until the state changes, its law quiesces, or 3 s of simulated time pass. Each
-//! episode places the ball at random on the table (usually out of view of the head's home pose)
-//! from the episode's seed. Laws are stepped directly on the simulation (no services in between:
-//! the deterministic fast path), so an episode takes a few milliseconds.
+//! **State.** Each [`Element`] of the schema's state gives one predicate:
+//! - a controller: `-` while its stimulus (feedback or reference) is absent; otherwise `X` until
+//!   it has run in the episode, then the predicate it ended its latest run with;
+//! - a schema: `X` until it has run; then, from the convergence of its value, `1` when its own
+//!   state is one of its goals, `0` while its greedy value there is positive, `-` when it expects
+//!   nothing.
+//!
+//! **Actions.** A law runs until no controller in it is active (each is quiescent or without a
+//! stimulus), until a state element it does not run changes (a fingertip comes into range, the
+//! ball comes into view), or for [`ACTION_LIMIT`] simulated seconds. A schema runs its greedy
+//! policy until its goal or its own action limit: a temporally extended action. A [`Search`]
+//! reference is drawn anew whenever a law that uses it starts, and a schema that reaches its goal
+//! remembers where (SEARCH's saccades to where the cue was seen before).
+//!
+//! Laws are stepped directly on the simulation (no services in between: the deterministic fast
+//! path), so an episode takes milliseconds and repeats bit for bit for a seed.
 
-use cb_actors::assembler::{Environment, Task};
-use cb_actors::contract::LawPhase;
-use cb_actors::law::{Snapshot, phase_of};
+use std::collections::BTreeMap;
+
+use cb_actors::assembler::{self, Environment, Task};
+use cb_actors::law::Snapshot;
+use cb_actors::memory::{Action, Element, Provenance, Reference, SCHEMA_VERSION, Schema, Search};
 use cb_actors::{Robot, syntax};
-use cb_services::learn::Table;
+use cb_services::learn::{LearnConfig, Table};
 use cb_services::math::Isometry3;
 use cb_services::signal::HeadingFrame;
-use cb_services::{BoundLaw, Resource, ResourceName, ResourceSet, Role, Signal, SignalType, State};
+use cb_services::{
+    BoundLaw, ControllerSpec, Plant, PotentialKind, Predicate, Resource, ResourceName, ResourceSet,
+    Role, Signal, SignalType, State,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::model::RobotKind;
-use crate::sim::{Sim, SimConfig, SimError};
+use crate::sim::{Sim, SimConfig};
 
-/// The actions of SEARCHTRACK, in order.
-pub const SEARCHTRACK_ACTIONS: [&str; 2] = ["search", "track"];
-const SACCADE: &str = "hooke(head.joints, glance, head)";
-/// Simulated seconds an action may run.
-const ACTION_LIMIT: f64 = 3.0;
+/// Simulated seconds a law may run as one action.
+pub const ACTION_LIMIT: f64 = 4.0;
 /// Simulation steps per control cycle (10 ms).
 const STEPS_PER_CYCLE: u64 = 2;
+/// Actions a schema used inside another may take before it gives up.
+const SUB_ACTIONS: usize = 8;
+
+/// Where an episode puts the red ball.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    /// Uniform ranges of the ball's centre in the world frame.
+    pub x: (f64, f64),
+    pub y: (f64, f64),
+    pub z: f64,
+}
+
+impl Placement {
+    /// Dexter's table, as SEARCHTRACK uses it: anywhere the head can look.
+    pub const DEXTER_TABLE: Self = Self {
+        x: (0.45, 0.9),
+        y: (-0.5, 0.5),
+        z: 0.74,
+    };
+    /// Dexter's table for REACHGRAB: the far side and the left end are out of the right arm's
+    /// reach.
+    pub const DEXTER_REACH: Self = Self {
+        x: (0.4, 1.0),
+        y: (-0.5, 0.55),
+        z: 0.74,
+    };
+    /// uBot-5's low table; its far edge is out of the arm's reach.
+    pub const UBOT5_TABLE: Self = Self {
+        x: (0.27, 0.62),
+        y: (-0.35, 0.3),
+        z: 0.335,
+    };
+
+    /// The placement a task uses on `kind`.
+    pub fn for_task(kind: RobotKind, reach: bool) -> Self {
+        match (kind, reach) {
+            (RobotKind::Dexter, false) => Self::DEXTER_TABLE,
+            (RobotKind::Dexter, true) => Self::DEXTER_REACH,
+            (RobotKind::Ubot5, _) => Self::UBOT5_TABLE,
+        }
+    }
+}
+
+/// Why a schema does not bind to a robot.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BindError {
+    #[error("schema `{schema}` names `{name}`, which is not on node `{node}`")]
+    Node {
+        schema: String,
+        name: String,
+        node: String,
+    },
+    #[error("schema `{schema}`: `{name}` is not a resource of {robot}")]
+    Missing {
+        schema: String,
+        name: String,
+        robot: &'static str,
+    },
+    #[error("schema `{schema}`: reference `{name}` is also a {robot} resource of another type")]
+    Clash {
+        schema: String,
+        name: String,
+        robot: &'static str,
+    },
+    #[error("schema `{schema}`, action `{action}`: {reason}")]
+    Law {
+        schema: String,
+        action: String,
+        reason: String,
+    },
+    #[error("schema `{schema}` uses `{used}`: {reason}")]
+    Use {
+        schema: String,
+        used: String,
+        reason: String,
+    },
+    #[error("schema `{0}` uses schemas too deep (a cycle?)")]
+    Depth(String),
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+}
+
+/// The robot, its references and what the searches remember, shared by every schema in a tree.
+#[derive(Debug)]
+struct Body {
+    sim: Sim,
+    kind: RobotKind,
+    /// The resources the schemas name, under the robot's own (local) names, with their
+    /// references.
+    resources: ResourceSet,
+    values: BTreeMap<ResourceName, Signal>,
+    searches: BTreeMap<ResourceName, Search>,
+    rng: ChaCha8Rng,
+}
+
+impl Body {
+    fn snapshot(&self) -> Snapshot {
+        let mut s = Snapshot::of_robot(&self.sim, &self.resources);
+        for (n, v) in &self.values {
+            s.insert_signal(n.clone(), v.clone());
+        }
+        s
+    }
+
+    fn dt(&self) -> f64 {
+        self.sim.config().dt * STEPS_PER_CYCLE as f64
+    }
+
+    /// Draws a searched reference's next value.
+    fn draw(&mut self, name: &ResourceName) -> Result<(), String> {
+        let Some(search) = self.searches.get(name) else {
+            return Ok(());
+        };
+        let value: Vec<f64> = if !search.memory.is_empty() && self.rng.gen_bool(search.recall) {
+            let i = self.rng.gen_range(0..search.memory.len());
+            let spread = search.spread;
+            search.memory[i]
+                .clone()
+                .into_iter()
+                .map(|m| m + self.rng.gen_range(-spread..=spread))
+                .collect()
+        } else {
+            search
+                .lower
+                .clone()
+                .into_iter()
+                .zip(search.upper.clone())
+                .map(|(l, u)| if u > l { self.rng.gen_range(l..u) } else { l })
+                .collect()
+        };
+        let ty = self
+            .resources
+            .get(name)
+            .map(|r| r.ty.clone())
+            .ok_or_else(|| format!("no reference {name}"))?;
+        self.values.insert(
+            name.clone(),
+            Signal::new(ty, value).map_err(|e| e.to_string())?,
+        );
+        Ok(())
+    }
+}
+
+#[derive(Debug)]
+enum Slot {
+    Controller {
+        spec: ControllerSpec,
+        ran: Option<Predicate>,
+    },
+    Schema {
+        sub: usize,
+        ran: bool,
+    },
+}
+
+#[derive(Debug)]
+enum Act {
+    Law {
+        law: BoundLaw,
+        /// For each controller of the law, the state slot it is (if any).
+        slots: Vec<Option<usize>>,
+        /// The searched references its controllers use.
+        draws: Vec<ResourceName>,
+    },
+    Schema {
+        sub: usize,
+    },
+}
+
+/// One schema bound to the body.
+#[derive(Debug)]
+struct Program {
+    name: String,
+    goals: Task,
+    table: Table,
+    state: Vec<Slot>,
+    actions: Vec<Act>,
+    subs: Vec<Program>,
+    /// The searched references this schema defines (remembered at its goals).
+    searches: Vec<ResourceName>,
+}
+
+fn present(spec: &ControllerSpec, plant: &Snapshot) -> bool {
+    plant.signal(&spec.feedback).is_some()
+        && spec
+            .reference
+            .as_ref()
+            .is_none_or(|r| plant.signal(r).is_some())
+}
+
+impl Program {
+    fn bind(
+        schema: &Schema,
+        lookup: &dyn Fn(&str) -> Result<Schema, String>,
+        body: &mut Body,
+        all: &ResourceSet,
+        depth: usize,
+    ) -> Result<Self, BindError> {
+        if depth > cb_actors::memory::MAX_DEPTH {
+            return Err(BindError::Depth(schema.name.clone()));
+        }
+        let node = body.kind.name();
+        let local = |n: &ResourceName| -> Result<ResourceName, BindError> {
+            n.as_str()
+                .strip_prefix(&format!("{node}/"))
+                .and_then(|l| ResourceName::new(l).ok())
+                .ok_or_else(|| BindError::Node {
+                    schema: schema.name.clone(),
+                    name: n.to_string(),
+                    node: node.to_string(),
+                })
+        };
+        let localize = |c: &ControllerSpec| -> Result<ControllerSpec, BindError> {
+            Ok(ControllerSpec {
+                potential: c.potential,
+                feedback: local(&c.feedback)?,
+                reference: c.reference.as_ref().map(&local).transpose()?,
+                effector: local(&c.effector)?,
+            })
+        };
+        // The schema's resources: the robot's, then its own references.
+        let mut searches = Vec::new();
+        for r in &schema.references {
+            let name = local(&r.resource.name)?;
+            match body.resources.get(&name).or_else(|| all.get(&name)) {
+                Some(have) if have.ty != r.resource.ty => {
+                    return Err(BindError::Clash {
+                        schema: schema.name.clone(),
+                        name: name.to_string(),
+                        robot: node,
+                    });
+                }
+                Some(_) => {}
+                None => body
+                    .resources
+                    .add(Resource::new(
+                        name.clone(),
+                        Role::Reference,
+                        r.resource.ty.clone(),
+                    ))
+                    .expect("a new name"),
+            }
+            if let Some(v) = &r.value {
+                let signal =
+                    Signal::new(r.resource.ty.clone(), v.clone()).map_err(|e| BindError::Use {
+                        schema: schema.name.clone(),
+                        used: name.to_string(),
+                        reason: e.to_string(),
+                    })?;
+                body.values.insert(name.clone(), signal);
+            }
+            if let Some(s) = &r.search {
+                body.searches.entry(name.clone()).or_insert_with(|| Search {
+                    remember: local(&s.remember).unwrap_or_else(|_| s.remember.clone()),
+                    ..s.clone()
+                });
+                searches.push(name);
+            }
+        }
+        let need = |n: &ResourceName, body: &mut Body| -> Result<(), BindError> {
+            if body.resources.get(n).is_some() {
+                return Ok(());
+            }
+            let r = all.get(n).ok_or_else(|| BindError::Missing {
+                schema: schema.name.clone(),
+                name: n.to_string(),
+                robot: node,
+            })?;
+            body.resources.add(r.clone()).expect("a new name");
+            let names: Vec<ResourceName> = body
+                .resources
+                .resources()
+                .iter()
+                .map(|r| r.name.clone())
+                .collect();
+            for other in names {
+                for (s, e) in [(n, &other), (&other, n)] {
+                    if all.maps(s, e) {
+                        body.resources
+                            .declare_jacobian(s, e)
+                            .expect("both are in the set");
+                    }
+                }
+            }
+            Ok(())
+        };
+        let mut subs: Vec<Program> = Vec::new();
+        let sub_of = |name: &str, body: &mut Body, subs: &mut Vec<Program>| {
+            if let Some(i) = subs.iter().position(|p| p.name == name) {
+                return Ok(i);
+            }
+            let used = lookup(name).map_err(|reason| BindError::Use {
+                schema: schema.name.clone(),
+                used: name.to_string(),
+                reason,
+            })?;
+            subs.push(Program::bind(&used, lookup, body, all, depth + 1)?);
+            Ok::<usize, BindError>(subs.len() - 1)
+        };
+        let mut state = Vec::new();
+        for e in &schema.state {
+            state.push(match e {
+                Element::Controller { controller } => {
+                    let spec = localize(controller)?;
+                    for n in [
+                        Some(&spec.feedback),
+                        spec.reference.as_ref(),
+                        Some(&spec.effector),
+                    ]
+                    .into_iter()
+                    .flatten()
+                    {
+                        need(n, body)?;
+                    }
+                    Slot::Controller { spec, ran: None }
+                }
+                Element::Schema { name } => Slot::Schema {
+                    sub: sub_of(name, body, &mut subs)?,
+                    ran: false,
+                },
+            });
+        }
+        let mut actions = Vec::new();
+        for a in &schema.actions {
+            actions.push(match a {
+                Action::Law { name, law } => {
+                    let mut bound = law.clone();
+                    for e in &mut bound.controllers {
+                        e.controller = localize(&e.controller)?;
+                        let c = &e.controller;
+                        for n in [Some(&c.feedback), c.reference.as_ref(), Some(&c.effector)]
+                            .into_iter()
+                            .flatten()
+                        {
+                            need(n, body)?;
+                        }
+                    }
+                    let slots = bound
+                        .controllers
+                        .iter()
+                        .map(|e| {
+                            state.iter().position(|s| {
+                                matches!(s, Slot::Controller { spec, .. } if *spec == e.controller)
+                            })
+                        })
+                        .collect();
+                    let draws = bound
+                        .controllers
+                        .iter()
+                        .filter_map(|e| e.controller.reference.clone())
+                        .filter(|r| body.searches.contains_key(r))
+                        .collect();
+                    let law =
+                        BoundLaw::bind(bound, &body.resources).map_err(|e| BindError::Law {
+                            schema: schema.name.clone(),
+                            action: name.clone(),
+                            reason: e.to_string(),
+                        })?;
+                    Act::Law { law, slots, draws }
+                }
+                Action::Schema { name } => Act::Schema {
+                    sub: sub_of(name, body, &mut subs)?,
+                },
+            });
+        }
+        Ok(Self {
+            name: schema.name.clone(),
+            goals: Task {
+                goals: schema.goals.clone(),
+                goal_reward: 0.0,
+                step_reward: 0.0,
+                max_actions: SUB_ACTIONS,
+            },
+            table: schema.table.clone(),
+            state,
+            actions,
+            subs,
+            searches,
+        })
+    }
+
+    /// Forgets what ran: a new episode.
+    fn reset(&mut self) {
+        for s in &mut self.state {
+            match s {
+                Slot::Controller { ran, .. } => *ran = None,
+                Slot::Schema { ran, .. } => *ran = false,
+            }
+        }
+        self.subs.iter_mut().for_each(Program::reset);
+    }
+
+    fn observe(&self, plant: &Snapshot) -> State {
+        State(
+            self.state
+                .iter()
+                .map(|s| match s {
+                    Slot::Controller { spec, ran } => {
+                        if present(spec, plant) {
+                            ran.unwrap_or(Predicate::Unknown)
+                        } else {
+                            Predicate::Absent
+                        }
+                    }
+                    Slot::Schema { sub, ran: false } => {
+                        let _ = sub;
+                        Predicate::Unknown
+                    }
+                    Slot::Schema { sub, ran: true } => self.subs[*sub].predicate(plant),
+                })
+                .collect(),
+        )
+    }
+
+    /// This schema's own predicate, from the convergence of its value (see the module
+    /// documentation).
+    fn predicate(&self, plant: &Snapshot) -> Predicate {
+        let s = self.observe(plant);
+        let all: Vec<usize> = (0..self.actions.len()).collect();
+        if self.goals.is_goal(&s) {
+            Predicate::Converged
+        } else if self.table.values.contains_key(&s) && self.table.max(&s, &all) > 0.0 {
+            Predicate::Active
+        } else {
+            Predicate::Absent
+        }
+    }
+
+    /// Remembers, for each search this schema defines, the value its feedback has now.
+    fn remember(&self, body: &mut Body, plant: &Snapshot) {
+        for name in &self.searches {
+            if let Some(search) = body.searches.get_mut(name)
+                && let Some(v) = plant.signal(&search.remember)
+            {
+                search.remember(v.values().to_vec());
+            }
+        }
+    }
+
+    fn act(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
+        match self.actions.get(action) {
+            None => Err(format!("{} has no action {action}", self.name)),
+            Some(Act::Schema { sub }) => {
+                let sub = *sub;
+                for s in &mut self.state {
+                    if matches!(s, Slot::Schema { sub: k, .. } if *k == sub) {
+                        *s = Slot::Schema { sub, ran: true };
+                    }
+                }
+                self.subs[sub].run_greedy(body)?;
+                Ok(self.observe(&body.snapshot()))
+            }
+            Some(Act::Law { .. }) => self.run_law(action, body),
+        }
+    }
+
+    fn run_law(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
+        let Act::Law { law, slots, draws } = &self.actions[action] else {
+            unreachable!("a law action");
+        };
+        let (mut law, slots) = (law.clone(), slots.clone());
+        for d in draws.clone() {
+            body.draw(&d)?;
+        }
+        let others: Vec<usize> = (0..self.state.len())
+            .filter(|i| !slots.contains(&Some(*i)))
+            .collect();
+        let start = self.observe(&body.snapshot());
+        let t0 = body.sim.time();
+        let dt = body.dt();
+        loop {
+            let snapshot = body.snapshot();
+            let step = law.step(&snapshot, dt).map_err(|e| e.to_string())?;
+            for c in &step.commands {
+                body.sim.command(&c.effector, &c.position)?;
+            }
+            body.sim.step(STEPS_PER_CYCLE);
+            for (p, slot) in step.state.0.iter().zip(&slots) {
+                if let (Some(i), false) = (slot, *p == Predicate::Absent)
+                    && let Slot::Controller { ran, .. } = &mut self.state[*i]
+                {
+                    *ran = Some(*p);
+                }
+            }
+            let now = self.observe(&body.snapshot());
+            let idle = step
+                .state
+                .0
+                .iter()
+                .all(|p| matches!(p, Predicate::Converged | Predicate::Absent));
+            let moved = others.iter().any(|&i| now.0[i] != start.0[i]);
+            if idle || moved || body.sim.time() - t0 > ACTION_LIMIT {
+                return Ok(now);
+            }
+        }
+    }
+
+    /// Runs the greedy policy until a goal or the action limit; remembers at a goal.
+    fn run_greedy(&mut self, body: &mut Body) -> Result<State, String> {
+        let all: Vec<usize> = (0..self.actions.len()).collect();
+        let mut s = self.observe(&body.snapshot());
+        for _ in 0..self.goals.max_actions {
+            if self.goals.is_goal(&s) {
+                break;
+            }
+            let a = self
+                .table
+                .greedy(&s, &all)
+                .ok_or("a schema without actions")?;
+            s = self.act(a, body)?;
+        }
+        if self.goals.is_goal(&s) {
+            let snapshot = body.snapshot();
+            self.remember(body, &snapshot);
+        }
+        Ok(s)
+    }
+}
+
+/// A schema bound to a simulated robot, as an [`Environment`] (see the module documentation).
+#[derive(Debug)]
+pub struct SchemaEnv {
+    body: Body,
+    program: Program,
+    placement: Placement,
+    /// Simulation steps of the episodes before the current one.
+    past_steps: u64,
+}
+
+impl SchemaEnv {
+    /// Binds `schema` (its resources named `<robot>/<name>`) and, through `lookup`, every schema
+    /// it uses, to a simulated `kind`.
+    pub fn new(
+        kind: RobotKind,
+        schema: &Schema,
+        lookup: &dyn Fn(&str) -> Result<Schema, String>,
+        placement: Placement,
+    ) -> Result<Self, BindError> {
+        let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+        let all = sim.resources();
+        let mut body = Body {
+            sim,
+            kind,
+            resources: ResourceSet::new(),
+            values: BTreeMap::new(),
+            searches: BTreeMap::new(),
+            rng: ChaCha8Rng::seed_from_u64(0),
+        };
+        let program = Program::bind(schema, lookup, &mut body, &all, 0)?;
+        Ok(Self {
+            body,
+            program,
+            placement,
+            past_steps: 0,
+        })
+    }
+
+    pub fn sim(&self) -> &Sim {
+        &self.body.sim
+    }
+
+    /// Simulation steps over every episode so far.
+    pub fn total_steps(&self) -> u64 {
+        self.past_steps + self.body.sim.steps()
+    }
+
+    /// What the schema's own searches remember now, by reference (local names).
+    pub fn memory(&self) -> BTreeMap<String, Vec<Vec<f64>>> {
+        self.program
+            .searches
+            .iter()
+            .filter_map(|n| {
+                self.body
+                    .searches
+                    .get(n)
+                    .map(|s| (n.to_string(), s.memory.clone()))
+            })
+            .collect()
+    }
+
+    /// `schema` with its searches' memory replaced by what this environment has learned.
+    pub fn with_memory(&self, schema: &Schema) -> Schema {
+        let memory = self.memory();
+        let mut out = schema.clone();
+        for r in &mut out.references {
+            let local = r
+                .resource
+                .name
+                .as_str()
+                .rsplit('/')
+                .next()
+                .unwrap_or_default();
+            if let (Some(s), Some(m)) = (&mut r.search, memory.get(local)) {
+                s.memory = m.clone();
+            }
+        }
+        out
+    }
+}
+
+impl Environment for SchemaEnv {
+    fn actions(&self) -> usize {
+        self.program.actions.len()
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<State, String> {
+        let kind = self.body.kind;
+        let config = SimConfig {
+            seed,
+            ..SimConfig::default()
+        };
+        let mut world = kind.default_world();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA4C4);
+        let p = self.placement;
+        let (x, y) = (rng.gen_range(p.x.0..p.x.1), rng.gen_range(p.y.0..p.y.1));
+        world
+            .set_pose("red_ball", Isometry3::translation(x, y, p.z))
+            .map_err(|e| e.to_string())?;
+        self.past_steps += self.body.sim.steps();
+        self.body.sim = Sim::new(kind, world, config).map_err(|e| e.to_string())?;
+        self.body.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ACCAD);
+        self.program.reset();
+        Ok(self.program.observe(&self.body.snapshot()))
+    }
+
+    fn act(&mut self, action: usize) -> Result<State, String> {
+        let s = self.program.act(action, &mut self.body)?;
+        if self.program.goals.is_goal(&s) {
+            let snapshot = self.body.snapshot();
+            self.program.remember(&mut self.body, &snapshot);
+        }
+        Ok(s)
+    }
+}
+
+fn name(s: &str) -> ResourceName {
+    ResourceName::new(s).expect("valid resource names")
+}
+
+fn state(text: &str) -> State {
+    State::try_from(text.to_string()).expect("valid states")
+}
 
 /// The SEARCHTRACK task: reach `1`, a little cost per action.
 pub fn searchtrack_task() -> Task {
@@ -45,226 +700,198 @@ pub fn searchtrack_task() -> Task {
     }
 }
 
-/// Whether a table's greedy policy is SEARCHTRACK's optimal one: search when the ball is not in
-/// view, track when it is.
+/// Whether a table's greedy policy is SEARCHTRACK's optimal one: search while the ball is not in
+/// view, track once it is.
 pub fn searchtrack_optimal(table: &Table) -> bool {
-    let s = |x: &str| State::try_from(x.to_string()).expect("valid states");
-    table.greedy(&s("-"), &[0, 1]) == Some(0) && table.greedy(&s("0"), &[0, 1]) == Some(1)
+    table.greedy(&state("-"), &[0, 1]) == Some(0) && table.greedy(&state("X"), &[0, 1]) == Some(1)
 }
 
-fn name(s: &str) -> ResourceName {
-    ResourceName::new(s).expect("valid resource names")
-}
-
-/// SEARCHTRACK on Dexter (see the module documentation).
-#[derive(Debug)]
-pub struct SearchTrack {
-    sim: Sim,
-    resources: ResourceSet,
-    monitor: BoundLaw,
-    track: BoundLaw,
-    saccade: BoundLaw,
-    centre: Signal,
-    glance: Signal,
-    /// Head poses at which the red cue was centred, in earlier episodes.
-    sightings: Vec<[f64; 2]>,
-    rng: ChaCha8Rng,
-    state: State,
-    track_text: String,
-    /// Simulation steps of the episodes before the current one.
-    past_steps: u64,
-}
-
-impl SearchTrack {
-    /// SEARCHTRACK with the left camera.
-    pub fn new() -> Result<Self, SimError> {
-        Self::with_camera("left_camera")
+/// SEARCHTRACK, not yet learned, on `kind`'s `camera` (`left_camera`, `right_camera`, uBot-5's
+/// `camera`). Its state is the predicate of `track = hooke(<camera>.red, centre, head)`; its
+/// actions are `search`, Hooke's law on the head's joints to a `glance` drawn where the red cue
+/// was centred before (uniformly over the table's span while there are none), and `track`.
+pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Schema {
+    let node = kind.name();
+    let law = |t: &str| syntax::parse(t).expect("the task's laws parse");
+    let track = law(&format!(
+        "hooke({node}/{camera}.red, {node}/centre, {node}/head)"
+    ));
+    let reference =
+        |n: &str, ty: SignalType| Resource::new(name(&format!("{node}/{n}")), Role::Reference, ty);
+    Schema {
+        version: SCHEMA_VERSION,
+        name: "searchtrack".into(),
+        state: vec![Element::Controller {
+            controller: track.controllers[0].controller.clone(),
+        }],
+        actions: vec![
+            Action::Law {
+                name: "search".into(),
+                law: law(&format!(
+                    "hooke({node}/head.joints, {node}/glance, {node}/head)"
+                )),
+            },
+            Action::Law {
+                name: "track".into(),
+                law: track,
+            },
+        ],
+        goals: searchtrack_task().goals,
+        references: vec![
+            Reference {
+                resource: reference(
+                    "centre",
+                    SignalType::Heading {
+                        frame: HeadingFrame::ImagePlane,
+                    },
+                ),
+                value: Some(vec![0.0, 0.0]),
+                search: None,
+            },
+            Reference {
+                resource: reference("glance", SignalType::configuration("pan_tilt", 2)),
+                value: None,
+                search: Some(Search {
+                    remember: name(&format!("{node}/head.joints")),
+                    lower: vec![-0.9, 0.6],
+                    upper: vec![0.9, 1.3],
+                    spread: 0.1,
+                    recall: 0.8,
+                    memory: Vec::new(),
+                }),
+            },
+        ],
+        table: Table::new(2),
+        provenance: blank_provenance(kind),
     }
+}
 
-    /// SEARCHTRACK tracking with `camera` (`left_camera` or `right_camera`).
-    pub fn with_camera(camera: &str) -> Result<Self, SimError> {
-        let sensor = format!("{camera}.red");
-        let track_text = format!("hooke({sensor}, centre, head)");
-        let sim = Sim::new(
-            RobotKind::Dexter,
-            RobotKind::Dexter.default_world(),
-            SimConfig::default(),
-        )?;
-        // Only what the laws use: the snapshot reads each of these every cycle.
-        let all = sim.resources();
-        let mut resources = ResourceSet::new();
-        for n in ["head", "head.joints", sensor.as_str()] {
-            let r = all
-                .get(&ResourceName::new(n).map_err(|_| SimError::NoEffector(n.to_string()))?)
-                .ok_or_else(|| SimError::NoEffector(n.to_string()))?
-                .clone();
-            resources.add(r).expect("distinct names");
-        }
-        resources
-            .declare_jacobian(&name(&sensor), &name("head"))
-            .expect("both are in the set");
-        let image = SignalType::Heading {
-            frame: HeadingFrame::ImagePlane,
-        };
-        let head = SignalType::configuration("dexter.head", 2);
-        resources
+fn blank_provenance(kind: RobotKind) -> Provenance {
+    Provenance {
+        robot: kind.name().into(),
+        seed: 0,
+        episodes: 0,
+        config: LearnConfig::default(),
+        transferred_from: None,
+    }
+}
+
+/// The REACHGRAB task: the grasp converged, a little cost per action.
+pub fn reachgrab_task() -> Task {
+    Task {
+        goals: vec!["**1".into()],
+        goal_reward: 1.0,
+        step_reward: -0.1,
+        max_actions: 8,
+    }
+}
+
+/// REACHGRAB, not yet learned, on Dexter's right arm and hand, using the stored schema
+/// `searchtrack`. Its state is `(p_searchtrack, p_reach, p_grab)`, as in the paper's Fig. 6.
+/// Its actions are assembled: every legal Hooke's-law primitive over the chosen resources (reach
+/// `hooke(right_hand.position, stereo.red, right_arm)` and grab
+/// `hooke(right_hand.contact, grip, right_hand)`), their subject-to compositions up to `depth`,
+/// and `searchtrack` as a temporally extended action. The grip reference is 1 N on each finger.
+pub fn reachgrab_schema(depth: usize) -> Result<Schema, String> {
+    let kind = RobotKind::Dexter;
+    let node = kind.name();
+    let sim =
+        Sim::new(kind, kind.default_world(), SimConfig::default()).map_err(|e| e.to_string())?;
+    let all = sim.resources();
+    let grip = Resource::new(
+        name(&format!("{node}/grip")),
+        Role::Reference,
+        SignalType::Contact { points: 3 },
+    );
+    let mut chosen = ResourceSet::new();
+    for n in [
+        "right_hand.position",
+        "stereo.red",
+        "right_arm",
+        "right_hand.contact",
+        "right_hand",
+    ] {
+        let r = all
+            .get(&name(n))
+            .ok_or_else(|| format!("Dexter has no {n}"))?;
+        chosen
             .add(Resource::new(
-                name("centre"),
-                Role::Reference,
-                image.clone(),
+                name(&format!("{node}/{n}")),
+                r.role,
+                r.ty.clone(),
             ))
-            .expect("a new name");
-        resources
-            .add(Resource::new(name("glance"), Role::Reference, head.clone()))
-            .expect("a new name");
-        let bind = |text: &str| {
-            BoundLaw::bind(syntax::parse(text).expect("a valid law"), &resources)
-                .expect("the law fits Dexter")
-        };
-        Ok(Self {
-            past_steps: 0,
-            monitor: bind(&track_text),
-            track: bind(&track_text),
-            track_text,
-            saccade: bind(SACCADE),
-            resources,
-            sim,
-            centre: Signal::new(image, [0.0, 0.0]).expect("two values"),
-            glance: Signal::new(head, [0.0, 0.0]).expect("two values"),
-            sightings: Vec::new(),
-            rng: ChaCha8Rng::seed_from_u64(0),
-            state: State(vec![]),
+            .map_err(|e| e.to_string())?;
+    }
+    chosen.add(grip.clone()).map_err(|e| e.to_string())?;
+    for (s, e) in [
+        ("right_hand.position", "right_arm"),
+        ("right_hand.contact", "right_hand"),
+    ] {
+        chosen
+            .declare_jacobian(&name(&format!("{node}/{s}")), &name(&format!("{node}/{e}")))
+            .map_err(|e| e.to_string())?;
+    }
+    let primitives = chosen.legal_controllers(&[PotentialKind::Hooke]);
+    let named: Vec<(String, ControllerSpec)> = primitives
+        .iter()
+        .map(|c| {
+            let n = if c.effector.as_str().ends_with("arm") {
+                "reach"
+            } else {
+                "grab"
+            };
+            (n.to_string(), c.clone())
         })
-    }
-
-    pub fn sim(&self) -> &Sim {
-        &self.sim
-    }
-
-    /// Simulation steps over every episode so far.
-    pub fn total_steps(&self) -> u64 {
-        self.past_steps + self.sim.steps()
-    }
-
-    fn snapshot(&self) -> Snapshot {
-        let mut s = Snapshot::of_robot(&self.sim, &self.resources);
-        s.insert_signal(name("centre"), self.centre.clone());
-        s.insert_signal(name("glance"), self.glance.clone());
-        s
-    }
-
-    /// Steps the monitor on the current snapshot: the task's state.
-    fn observe(&mut self, snapshot: &Snapshot) -> Result<State, String> {
-        let dt = self.sim.config().dt * STEPS_PER_CYCLE as f64;
-        Ok(self
-            .monitor
-            .step(snapshot, dt)
-            .map_err(|e| e.to_string())?
-            .state)
-    }
-
-    fn run(&mut self, action: usize) -> Result<State, String> {
-        let dt = self.sim.config().dt * STEPS_PER_CYCLE as f64;
-        let start = self.state.clone();
-        let t0 = self.sim.time();
-        let mut law = match action {
-            0 => self.saccade.clone(),
-            _ => self.track.clone(),
-        };
-        loop {
-            let snapshot = self.snapshot();
-            let step = law.step(&snapshot, dt).map_err(|e| e.to_string())?;
-            for c in &step.commands {
-                self.sim.command(&c.effector, &c.position)?;
-            }
-            self.sim.step(STEPS_PER_CYCLE);
-            let state = self.observe(&self.snapshot())?;
-            let quiescent = phase_of(&step.state) == LawPhase::Quiescent;
-            if state != start || quiescent || self.sim.time() - t0 > ACTION_LIMIT {
-                self.state = state.clone();
-                if state.to_string() == "1" {
-                    let q = self.sim.joints_of("head").map_err(|e| e.to_string())?;
-                    self.sightings.push([q[0], q[1]]);
-                }
-                return Ok(state);
-            }
-        }
-    }
-
-    /// Draws the next saccade's target.
-    fn next_glance(&mut self) -> [f64; 2] {
-        if self.sightings.is_empty() {
-            [self.rng.gen_range(-0.9..0.9), self.rng.gen_range(0.6..1.3)]
-        } else {
-            let i = self.rng.gen_range(0..self.sightings.len());
-            let [p, t] = self.sightings[i];
-            [
-                p + self.rng.gen_range(-0.1..0.1),
-                t + self.rng.gen_range(-0.1..0.1),
-            ]
-        }
-    }
-}
-
-impl Environment for SearchTrack {
-    fn actions(&self) -> usize {
-        SEARCHTRACK_ACTIONS.len()
-    }
-
-    fn reset(&mut self, seed: u64) -> Result<State, String> {
-        let config = SimConfig {
-            seed,
-            ..SimConfig::default()
-        };
-        let mut world = RobotKind::Dexter.default_world();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA4C4);
-        let (x, y) = (rng.gen_range(0.45..0.9), rng.gen_range(-0.5..0.5));
-        world
-            .set_pose("red_ball", Isometry3::translation(x, y, 0.74))
-            .map_err(|e| e.to_string())?;
-        self.past_steps += self.sim.steps();
-        self.sim = Sim::new(RobotKind::Dexter, world, config).map_err(|e| e.to_string())?;
-        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ACCAD);
-        self.monitor = BoundLaw::bind(
-            syntax::parse(&self.track_text).expect("valid"),
-            &self.resources,
-        )
-        .map_err(|e| e.to_string())?;
-        self.sim
-            .place("head", &[0.0, 0.0])
-            .map_err(|e| e.to_string())?;
-        // Two samples so the monitor's phidot is defined.
-        let snapshot = self.snapshot();
-        self.observe(&snapshot)?;
-        self.sim.step(STEPS_PER_CYCLE);
-        let snapshot = self.snapshot();
-        self.state = self.observe(&snapshot)?;
-        Ok(self.state.clone())
-    }
-
-    fn act(&mut self, action: usize) -> Result<State, String> {
-        if action >= SEARCHTRACK_ACTIONS.len() {
-            return Err(format!("no action {action}"));
-        }
-        if action == 0 {
-            let g = self.next_glance();
-            self.glance = Signal::new(self.glance.ty().clone(), g).map_err(|e| e.to_string())?;
-        }
-        self.run(action)
-    }
+        .collect();
+    let mut actions = vec![Action::Schema {
+        name: "searchtrack".into(),
+    }];
+    actions.extend(
+        assembler::compositions(&named, depth, &chosen)
+            .into_iter()
+            .map(|(name, law)| Action::Law { name, law }),
+    );
+    let mut state = vec![Element::Schema {
+        name: "searchtrack".into(),
+    }];
+    state.extend(named.iter().map(|(_, c)| Element::Controller {
+        controller: c.clone(),
+    }));
+    Ok(Schema {
+        version: SCHEMA_VERSION,
+        name: "reachgrab".into(),
+        table: Table::new(actions.len()),
+        state,
+        actions,
+        goals: reachgrab_task().goals,
+        references: vec![Reference {
+            resource: grip,
+            value: Some(vec![1.0; 3]),
+            search: None,
+        }],
+        provenance: blank_provenance(kind),
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cb_actors::assembler::train;
-    use cb_services::learn::LearnConfig;
+    use cb_actors::assembler::{greedy_episode, train};
+
+    fn searchtrack_env() -> SchemaEnv {
+        SchemaEnv::new(
+            RobotKind::Dexter,
+            &searchtrack_schema(RobotKind::Dexter, "left_camera"),
+            &|n| Err(format!("no {n}")),
+            Placement::DEXTER_TABLE,
+        )
+        .unwrap()
+    }
 
     #[test]
     fn searchtrack_is_learned_on_dexter_and_repeats_for_a_seed() {
-        let mut env = SearchTrack::new().unwrap();
         let task = searchtrack_task();
-        let run = |env: &mut SearchTrack, episodes| {
+        let run = |env: &mut SchemaEnv, episodes| {
             train(
                 env,
                 LearnConfig::default(),
@@ -277,6 +904,7 @@ mod tests {
             )
             .unwrap()
         };
+        let mut env = searchtrack_env();
         let (table, curve) = run(&mut env, 8);
         assert!(searchtrack_optimal(&table), "{table:?}");
         assert!(
@@ -284,8 +912,105 @@ mod tests {
             "{:?}",
             curve.optimal
         );
-        let first = run(&mut SearchTrack::new().unwrap(), 3);
-        let second = run(&mut SearchTrack::new().unwrap(), 3);
+        assert!(!env.memory()["glance"].is_empty(), "search remembers");
+        let first = run(&mut searchtrack_env(), 3);
+        let second = run(&mut searchtrack_env(), 3);
         assert_eq!(first, second, "bit for bit");
+    }
+
+    #[test]
+    fn reachgrab_uses_searchtrack_and_is_learned() {
+        let mut st_env = searchtrack_env();
+        let (table, _) = train(
+            &mut st_env,
+            LearnConfig::default(),
+            &searchtrack_task(),
+            1,
+            10,
+            &[],
+            &searchtrack_optimal,
+            |_, _| {},
+        )
+        .unwrap();
+        let searchtrack = Schema {
+            table,
+            ..st_env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera"))
+        };
+        let schema = reachgrab_schema(2).unwrap();
+        let names: Vec<&str> = schema.actions.iter().map(Action::name).collect();
+        assert_eq!(
+            names,
+            [
+                "searchtrack",
+                "reach",
+                "grab",
+                "grab <| reach",
+                "reach <| grab"
+            ]
+        );
+        let lookup = |n: &str| {
+            (n == "searchtrack")
+                .then(|| searchtrack.clone())
+                .ok_or(format!("no {n}"))
+        };
+        let mut env =
+            SchemaEnv::new(RobotKind::Dexter, &schema, &lookup, Placement::DEXTER_REACH).unwrap();
+        let task = reachgrab_task();
+        let (table, _) = train(
+            &mut env,
+            LearnConfig::default(),
+            &task,
+            3,
+            30,
+            &[],
+            &|_| false,
+            |_, _| {},
+        )
+        .unwrap();
+        let all: Vec<usize> = (0..schema.actions.len()).collect();
+        assert_eq!(
+            table.greedy(&state("X--"), &all),
+            Some(0),
+            "SEARCHTRACK first"
+        );
+        let reached = (0..10)
+            .filter(|&k| {
+                greedy_episode(&mut env, &table, &task, 500 + k)
+                    .unwrap()
+                    .reached
+            })
+            .count();
+        assert!(reached >= 5, "{reached} of 10");
+    }
+
+    #[test]
+    fn a_schema_that_names_what_the_robot_lacks_is_refused() {
+        let mut s = searchtrack_schema(RobotKind::Dexter, "left_camera");
+        let err = SchemaEnv::new(
+            RobotKind::Ubot5,
+            &s,
+            &|n| Err(n.into()),
+            Placement::UBOT5_TABLE,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("not on node `ubot5`"), "{err}");
+        s = searchtrack_schema(RobotKind::Dexter, "no_camera");
+        let err = SchemaEnv::new(
+            RobotKind::Dexter,
+            &s,
+            &|n| Err(n.into()),
+            Placement::DEXTER_TABLE,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("no_camera.red"), "{err}");
+        let rg = reachgrab_schema(2).unwrap();
+        let err = SchemaEnv::new(
+            RobotKind::Dexter,
+            &rg,
+            &|n| Err(format!("no {n} stored")),
+            Placement::DEXTER_REACH,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("no searchtrack stored"), "{err}");
     }
 }
