@@ -5,7 +5,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use cb_actors::assembler::{Curve, greedy_episode, train};
+use cb_actors::assembler::{
+    Curve, decisive_states, greedy_episode, matches_reference, model_values, train,
+};
 use cb_actors::memory::{Action, Element, Provenance, Schema, SchemaStore};
 use cb_actors::{Robot, syntax};
 use cb_services::learn::{Algorithm, Epsilon, LearnConfig};
@@ -49,7 +51,7 @@ pub struct LearnArgs {
     /// Independent training runs (seeds 0..N), for the episodes-to-optimal statistics.
     #[arg(long, default_value_t = 20)]
     seeds: u64,
-    /// Learning episodes per run (default: 20 for SEARCHTRACK, 60 for REACHGRAB).
+    /// Learning episodes per run (default: 20 for SEARCHTRACK, 80 for REACHGRAB).
     #[arg(long)]
     episodes: Option<usize>,
     /// Greedy evaluation episodes after each learning episode.
@@ -60,8 +62,16 @@ pub struct LearnArgs {
     depth: usize,
     #[arg(long, value_enum, default_value = "q")]
     algorithm: Rule,
-    #[arg(long, default_value_t = 0.5)]
+    /// The step size (with averaging, its floor).
+    #[arg(long, default_value_t = 0.2)]
     alpha: f64,
+    /// A constant step size `alpha`, rather than `max(alpha, 1/visits)` (sample averages first).
+    #[arg(long)]
+    constant_step: bool,
+    /// The value of an action not yet tried (above the goal's reward: optimism, which tries
+    /// each action once wherever the policy goes).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    initial: f64,
     #[arg(long, default_value_t = 0.9)]
     gamma: f64,
     #[arg(long, default_value_t = 0.7)]
@@ -71,6 +81,9 @@ pub struct LearnArgs {
     epsilon: f64,
     #[arg(long, default_value_t = 0.05)]
     epsilon_end: f64,
+    /// REACHGRAB: episodes of the long run whose model's optimal values judge the runs.
+    #[arg(long, default_value_t = 400)]
+    reference_episodes: usize,
     /// The schema store (a directory).
     #[arg(long, default_value = DEFAULT_STORE)]
     store: PathBuf,
@@ -94,7 +107,7 @@ pub struct Learned {
 pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     let episodes = args.episodes.unwrap_or(match args.spec {
         Spec::Searchtrack => 20,
-        Spec::Reachgrab => 60,
+        Spec::Reachgrab => 80,
     });
     let config = LearnConfig {
         algorithm: match args.algorithm {
@@ -102,6 +115,8 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
             Rule::Sarsa => Algorithm::Sarsa,
         },
         alpha: args.alpha,
+        averaging: !args.constant_step,
+        initial: args.initial,
         gamma: args.gamma,
         lambda: args.lambda,
         epsilon: Epsilon {
@@ -131,41 +146,64 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     let lookup = lookup(store);
     let evaluation: Vec<u64> = (0..args.evaluations).map(|k| 1_000_000 + k).collect();
     // SEARCHTRACK's optimal policy is known (search while nothing is in view, then track).
-    // REACHGRAB's depends on the simulated arm and hand, so a run is optimal once its greedy
-    // policy scores, on the same evaluation episodes, what a policy trained far longer scores.
+    // REACHGRAB's depends on the simulated arm and hand, so a run's greedy policy is judged
+    // against the values of a far longer run, in the states where the choice matters.
     let reference = match args.spec {
         Spec::Searchtrack => None,
         Spec::Reachgrab => {
-            anyhow::ensure!(
-                args.evaluations > 0,
-                "REACHGRAB needs --evaluations above zero"
-            );
             let mut env = SchemaEnv::new(kind, &blank, &lookup, placement)?;
-            let long = REFERENCE_EPISODES.max(episodes * 4);
-            let (_, curve) = train(
+            let long = args.reference_episodes;
+            anyhow::ensure!(long > 0, "--reference-episodes must be above zero");
+            let steady = LearnConfig {
+                epsilon: Epsilon {
+                    start: 0.3,
+                    end: 0.3,
+                    episodes: u32::try_from(long).unwrap_or(u32::MAX),
+                },
+                ..config
+            };
+            let mut starts: BTreeMap<State, usize> = BTreeMap::new();
+            let (experience, _) = train(
                 &mut env,
-                config_for(config, long),
+                steady,
                 &task,
                 REFERENCE_SEED,
                 long,
-                &evaluation,
+                &[],
                 &|_| false,
-                |_, _| {},
+                |_, e| {
+                    if let Some(s) = e
+                        .states
+                        .first()
+                        .and_then(|s| State::try_from(s.clone()).ok())
+                    {
+                        *starts.entry(s).or_default() += 1;
+                    }
+                },
             )?;
-            let best = curve.returns.last().copied().unwrap_or(0.0);
+            // Where episodes usually start (one in twenty or more).
+            let starts: Vec<State> = starts
+                .into_iter()
+                .filter(|(_, n)| *n * 20 >= long)
+                .map(|(s, _)| s)
+                .collect();
+            let table = model_values(&experience, &task, config.gamma);
+            let states = decisive_states(&table, &starts, 0.05);
             if !args.quiet {
+                let names: Vec<String> = states.iter().map(State::to_string).collect();
                 eprintln!(
-                    "reference: {long} episodes give a greedy return of {best:.3} on the {} evaluation episodes",
-                    evaluation.len()
+                    "reference: the model of {long} episodes (epsilon 0.3); the policy is judged in {}",
+                    names.join(", ")
                 );
             }
-            Some(best)
+            Some((table, states))
         }
     };
-    let optimal: &dyn Fn(&cb_services::learn::Table) -> bool = match args.spec {
-        Spec::Searchtrack => &tasks::searchtrack_optimal,
-        Spec::Reachgrab => &|_| false,
+    let judge = |t: &cb_services::learn::Table| match &reference {
+        None => tasks::searchtrack_optimal(t),
+        Some((best, states)) => matches_reference(t, best, states, TOLERANCE),
     };
+    let optimal: &dyn Fn(&cb_services::learn::Table) -> bool = &judge;
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
@@ -221,10 +259,7 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     };
     let to_optimal = curves
         .iter()
-        .map(|c| match reference {
-            None => c.episodes_to_optimal_policy(),
-            Some(best) => c.episodes_to_optimal(best, 1e-6),
-        })
+        .map(Curve::episodes_to_optimal_policy)
         .collect();
     Ok(Learned {
         schema,
@@ -233,20 +268,11 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     })
 }
 
-/// Episodes of the long reference run that REACHGRAB's runs are judged against, and its seed.
-const REFERENCE_EPISODES: usize = 240;
+/// The seed of the long reference run that REACHGRAB's runs are judged against.
 const REFERENCE_SEED: u64 = 1_000_001;
-
-/// `config` with its exploration schedule stretched over `episodes`.
-fn config_for(config: LearnConfig, episodes: usize) -> LearnConfig {
-    LearnConfig {
-        epsilon: Epsilon {
-            episodes: u32::try_from(episodes).unwrap_or(u32::MAX),
-            ..config.epsilon
-        },
-        ..config
-    }
-}
+/// How far below the reference's best value a greedy action may be and still count as optimal:
+/// half an action's cost (near-ties either way are optimal).
+const TOLERANCE: f64 = 0.05;
 
 /// Loads the schemas a schema uses from `store`.
 fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, String> + '_ {
@@ -500,20 +526,21 @@ pub fn policy_svg(schema: &Schema) -> String {
     for s in &states {
         column.entry(s).or_insert(0);
     }
-    let (dx, dy, r) = (190.0, 110.0, 30.0);
+    let (dx, dy, r) = (230.0, 130.0, 30.0);
     let mut row: BTreeMap<usize, usize> = BTreeMap::new();
     let mut at: BTreeMap<&State, (f64, f64)> = BTreeMap::new();
     for s in &states {
         let c = column[s];
         let k = row.entry(c).or_insert(0);
-        at.insert(s, (90.0 + dx * c as f64, 90.0 + dy * *k as f64));
+        at.insert(s, (90.0 + dx * c as f64, 130.0 + dy * *k as f64));
         *k += 1;
     }
-    let width = 180.0 + dx * column.values().max().copied().unwrap_or(0) as f64;
-    let height = 120.0 + dy * row.values().max().copied().unwrap_or(1) as f64;
+    let width = (180.0 + dx * column.values().max().copied().unwrap_or(0) as f64).max(560.0);
+    let height = 100.0 + dy * row.values().max().copied().unwrap_or(1) as f64;
     let mut svg = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width:.0}\" height=\"{height:.0}\" \
          font-family=\"sans-serif\" font-size=\"12\">\n\
+         <style>text {{ paint-order: stroke; stroke: white; stroke-width: 4px; }}</style>\n\
          <defs><marker id=\"arrow\" viewBox=\"0 0 10 10\" refX=\"10\" refY=\"5\" markerWidth=\"8\" \
          markerHeight=\"8\" orient=\"auto-start-reverse\"><path d=\"M0,0 L10,5 L0,10 z\"/></marker></defs>\n\
          <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
@@ -544,17 +571,19 @@ pub fn policy_svg(schema: &Schema) -> String {
         let (ux, uy) = (x1 - x0, y1 - y0);
         let len = (ux * ux + uy * uy).sqrt().max(1e-9);
         let (ux, uy) = (ux / len, uy / len);
-        // Bend each edge a little to its left, so opposite edges do not overlap.
-        let (mx, my) = ((x0 + x1) / 2.0 - uy * 18.0, (y0 + y1) / 2.0 + ux * 18.0);
+        // Bend each edge a little to its left, so opposite edges do not overlap; the label sits
+        // on the curve's midpoint.
+        let (cx, cy) = ((x0 + x1) / 2.0 - uy * 24.0, (y0 + y1) / 2.0 + ux * 24.0);
+        let (mx, my) = ((x0 + x1) / 4.0 + cx / 2.0, (y0 + y1) / 4.0 + cy / 2.0);
         svg.push_str(&format!(
-            "<path d=\"M{:.1},{:.1} Q{mx:.1},{my:.1} {:.1},{:.1}\" fill=\"none\" stroke=\"#555\" \
+            "<path d=\"M{:.1},{:.1} Q{cx:.1},{cy:.1} {:.1},{:.1}\" fill=\"none\" stroke=\"#555\" \
              marker-end=\"url(#arrow)\"/>\n\
              <text x=\"{mx:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n",
             x0 + ux * r,
             y0 + uy * r,
             x1 - ux * r,
             y1 - uy * r,
-            my - 4.0
+            my + 4.0
         ));
     }
     for s in &states {
@@ -892,14 +921,17 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         spec,
         seeds: args.seeds,
         episodes: None,
-        evaluations: if spec == Spec::Reachgrab { 4 } else { 2 },
+        evaluations: 2,
         depth: 2,
         algorithm: Rule::Q,
-        alpha: 0.5,
+        alpha: 0.2,
+        constant_step: false,
+        initial: 0.0,
         gamma: 0.9,
         lambda: 0.7,
         epsilon: 0.3,
         epsilon_end: 0.05,
+        reference_episodes: 400,
         store: store_dir.clone(),
         out: args.out.clone(),
         quiet: false,

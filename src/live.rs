@@ -91,6 +91,9 @@ pub struct SimArgs {
     /// The node's name (default: the robot's).
     #[arg(long)]
     name: Option<String>,
+    /// Also serve this schema store (a directory) as `cb/<node>/memory/schemas`.
+    #[arg(long, value_name = "DIR")]
+    store: Option<PathBuf>,
     #[command(flatten)]
     net: Net,
 }
@@ -141,7 +144,21 @@ pub fn sim(args: SimArgs) -> Result<()> {
         );
     }
     println!("  cb/{name}/manager/laws (the law manager: start and stop laws on this node)");
+    let store = match &args.store {
+        Some(dir) => {
+            let store = cb_actors::memory::SchemaStore::open(dir)?;
+            let handle = cb_actors::memory_service::serve_store(&node, store)
+                .context("cannot serve the schema store")?;
+            println!(
+                "  cb/{name}/memory/schemas (the schema store in {})",
+                dir.display()
+            );
+            Some(handle)
+        }
+        None => None,
+    };
     wait_for_ctrl_c()?;
+    drop(store);
     drop(manager);
     drop(host);
     Ok(())

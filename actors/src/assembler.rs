@@ -180,6 +180,100 @@ pub fn greedy_episode(
     Ok(out)
 }
 
+/// The optimal action values of the model that `experience`'s transition counts define, by value
+/// iteration: each observed action leads to each observed next state with its observed
+/// frequency, costs `task.step_reward` and earns `task.goal_reward` on reaching a goal (where the
+/// episode ends). An action never tried in a state is worth what never reaching a goal is worth,
+/// `step_reward / (1 - gamma)`. The counts of many episodes give far steadier values than a
+/// learner's running estimates, so a policy can be judged against them.
+pub fn model_values(experience: &Table, task: &Task, gamma: f64) -> Table {
+    let floor = task.step_reward / (1.0 - gamma).max(1e-6);
+    let mut q = Table::new(experience.actions);
+    q.transitions = experience.transitions.clone();
+    for s in experience.transitions.keys() {
+        q.values.insert(s.clone(), vec![floor; experience.actions]);
+    }
+    let all: Vec<usize> = (0..experience.actions).collect();
+    for _ in 0..1000 {
+        let mut change = 0.0f64;
+        let before = q.clone();
+        for (s, by_action) in &experience.transitions {
+            for (&a, next) in by_action {
+                let total: u64 = next.values().sum();
+                if total == 0 || a >= experience.actions {
+                    continue;
+                }
+                let value: f64 = next
+                    .iter()
+                    .map(|(n, &c)| {
+                        let p = c as f64 / total as f64;
+                        let future = if task.is_goal(n) {
+                            task.goal_reward
+                        } else if before.values.contains_key(n) {
+                            gamma * before.max(n, &all)
+                        } else {
+                            gamma * floor
+                        };
+                        p * (task.step_reward + future)
+                    })
+                    .sum();
+                let slot = &mut q.values.get_mut(s).expect("inserted above")[a];
+                change = change.max((value - *slot).abs());
+                *slot = value;
+            }
+        }
+        if change < 1e-12 {
+            break;
+        }
+    }
+    q
+}
+
+/// The states where a policy's choice matters, by `reference`'s values: those its greedy policy
+/// reaches from `starts` (with an observed probability of at least `min_p` at each step), and
+/// from which a goal is worth reaching (a positive value: hopeless states, where every action
+/// only costs, are left out).
+pub fn decisive_states(reference: &Table, starts: &[State], min_p: f64) -> Vec<State> {
+    let all: Vec<usize> = (0..reference.actions).collect();
+    let mut todo: Vec<State> = starts.to_vec();
+    let mut out: Vec<State> = Vec::new();
+    while let Some(s) = todo.pop() {
+        if out.contains(&s) || !reference.values.contains_key(&s) {
+            continue;
+        }
+        let Some(a) = reference.greedy(&s, &all) else {
+            continue;
+        };
+        for (next, p) in reference.outcomes(&s, a) {
+            if p >= min_p {
+                todo.push(next);
+            }
+        }
+        out.push(s);
+    }
+    out.retain(|s| reference.max(s, &all) > 0.0);
+    out.sort();
+    out
+}
+
+/// Whether `table`'s greedy policy is optimal by `reference`'s values (a table learned far
+/// longer): in every one of `states`, its greedy action is worth, to the reference, within
+/// `tolerance` of the reference's best. Near-ties count as optimal either way.
+pub fn matches_reference(
+    table: &Table,
+    reference: &Table,
+    states: &[State],
+    tolerance: f64,
+) -> bool {
+    let all: Vec<usize> = (0..table.actions).collect();
+    states.iter().all(|s| {
+        table.values.contains_key(s)
+            && table
+                .greedy(s, &all)
+                .is_some_and(|a| reference.q(s, a) >= reference.max(s, &all) - tolerance)
+    })
+}
+
 /// A training run: after each learning episode, the greedy policy's mean return over the
 /// evaluation seeds, and whether it is the optimal policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -351,6 +445,50 @@ mod tests {
         let again = run(&mut env);
         assert_eq!(again.1, curve, "bit for bit");
         assert_eq!(again.0, table);
+    }
+
+    #[test]
+    fn a_policy_is_judged_on_the_states_the_reference_policy_visits() {
+        let mut env = Toy { s: '-', rng: 0 };
+        let optimal = |_: &Table| false;
+        let (reference, _) = train(
+            &mut env,
+            LearnConfig::default(),
+            &task(),
+            1,
+            200,
+            &[],
+            &optimal,
+            |_, _| {},
+        )
+        .unwrap();
+        let s = |x: &str| State::try_from(x.to_string()).unwrap();
+        assert_eq!(
+            decisive_states(&reference, &[s("-")], 0.05),
+            [s("-"), s("0")]
+        );
+        assert!(matches_reference(
+            &reference,
+            &reference,
+            &[s("-"), s("0")],
+            0.0
+        ));
+        let mut wrong = reference.clone();
+        wrong.values.insert(s("0"), vec![1.0, 0.0]);
+        assert!(!matches_reference(
+            &wrong,
+            &reference,
+            &[s("-"), s("0")],
+            0.05
+        ));
+        let mut unseen = reference.clone();
+        unseen.values.remove(&s("-"));
+        assert!(!matches_reference(
+            &unseen,
+            &reference,
+            &[s("-"), s("0")],
+            0.05
+        ));
     }
 
     #[test]

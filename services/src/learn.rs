@@ -55,8 +55,16 @@ impl Epsilon {
 #[serde(default, deny_unknown_fields)]
 pub struct LearnConfig {
     pub algorithm: Algorithm,
-    /// Step size, in (0, 1].
+    /// Step size, in (0, 1]; with `averaging`, the floor of the step size.
     pub alpha: f64,
+    /// The step size of a state-action pair visited `n` times is `max(alpha, 1/n)`: its first
+    /// estimates are sample averages (steady from the first visits, however stochastic the
+    /// outcomes), and later ones track change at `alpha`.
+    pub averaging: bool,
+    /// The value of an action not yet taken in a state. Above what can be had (the goal's
+    /// reward), it is optimism: each action gets tried once wherever the greedy policy goes,
+    /// rare states included, and with `averaging` that first try replaces it outright.
+    pub initial: f64,
     /// Discount, in [0, 1].
     pub gamma: f64,
     /// Trace decay for SARSA(lambda), in [0, 1] (unused by Q-learning).
@@ -69,6 +77,8 @@ impl Default for LearnConfig {
         Self {
             algorithm: Algorithm::QLearning,
             alpha: 0.5,
+            averaging: false,
+            initial: 0.0,
             gamma: 0.9,
             lambda: 0.7,
             epsilon: Epsilon {
@@ -130,7 +140,13 @@ impl LearnConfig {
             e.start,
             (0.0..=1.0).contains(&e.start),
         )?;
-        within("epsilon end", "[0, 1]", e.end, (0.0..=1.0).contains(&e.end))
+        within("epsilon end", "[0, 1]", e.end, (0.0..=1.0).contains(&e.end))?;
+        within(
+            "initial",
+            "(-1e6, 1e6)",
+            self.initial,
+            self.initial.abs() < 1e6,
+        )
     }
 }
 
@@ -150,8 +166,11 @@ pub enum End {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Table {
     pub actions: usize,
-    /// Each state's action values (absent: all zero).
+    /// Each state's action values (absent: all `initial`).
     pub values: BTreeMap<State, Vec<f64>>,
+    /// The value of an action never updated.
+    #[serde(default)]
+    pub initial: f64,
     /// How often each `(state, action)` led to each next state.
     pub transitions: BTreeMap<State, BTreeMap<usize, BTreeMap<State, u64>>>,
 }
@@ -165,12 +184,15 @@ impl Table {
     }
 
     pub fn q(&self, s: &State, a: usize) -> f64 {
-        self.values.get(s).map_or(0.0, |v| v[a])
+        self.values.get(s).map_or(self.initial, |v| v[a])
     }
 
     fn q_mut(&mut self, s: &State, a: usize) -> &mut f64 {
-        let n = self.actions;
-        &mut self.values.entry(s.clone()).or_insert_with(|| vec![0.0; n])[a]
+        let (n, initial) = (self.actions, self.initial);
+        &mut self
+            .values
+            .entry(s.clone())
+            .or_insert_with(|| vec![initial; n])[a]
     }
 
     /// The best action in `s` among `allowed` (lowest index on ties); `None` if none is allowed.
@@ -187,6 +209,14 @@ impl Table {
     /// `max_a Q(s, a)` over `allowed` (0 when none is allowed).
     pub fn max(&self, s: &State, allowed: &[usize]) -> f64 {
         self.greedy(s, allowed).map_or(0.0, |a| self.q(s, a))
+    }
+
+    /// How many times `a` was taken in `s`.
+    pub fn visits(&self, s: &State, a: usize) -> u64 {
+        self.transitions
+            .get(s)
+            .and_then(|m| m.get(&a))
+            .map_or(0, |next| next.values().sum())
     }
 
     /// The probability of each next state after `a` in `s`, from the counts.
@@ -233,7 +263,10 @@ impl Learner {
         }
         Ok(Self {
             config,
-            table: Table::new(actions),
+            table: Table {
+                initial: config.initial,
+                ..Table::new(actions)
+            },
             rng: ChaCha8Rng::seed_from_u64(seed),
             episode: 0,
             current: None,
@@ -337,15 +370,26 @@ impl Learner {
             (End::Truncated, Algorithm::Sarsa) => self.table.max(next, next_allowed),
         };
         let delta = reward + c.gamma * beyond - self.table.q(&s, a);
+        let step = |table: &Table, s: &State, a: usize| {
+            if c.averaging {
+                c.alpha.max(1.0 / table.visits(s, a).max(1) as f64)
+            } else {
+                c.alpha
+            }
+        };
         match c.algorithm {
-            Algorithm::QLearning => *self.table.q_mut(&s, a) += c.alpha * delta,
+            Algorithm::QLearning => {
+                let alpha = step(&self.table, &s, a);
+                *self.table.q_mut(&s, a) += alpha * delta;
+            }
             Algorithm::Sarsa => {
                 // Replacing traces: the pair just taken is fully eligible.
                 self.traces.insert((s.clone(), a), 1.0);
                 let decay = c.gamma * c.lambda;
                 let mut fresh = BTreeMap::new();
                 for ((ts, ta), e) in std::mem::take(&mut self.traces) {
-                    *self.table.q_mut(&ts, ta) += c.alpha * delta * e;
+                    let alpha = step(&self.table, &ts, ta);
+                    *self.table.q_mut(&ts, ta) += alpha * delta * e;
                     let e = e * decay;
                     if e > 1e-6 {
                         fresh.insert((ts, ta), e);
@@ -515,5 +559,36 @@ mod tests {
         assert!((e.at(2) - 0.3).abs() < 1e-12);
         assert_eq!(e.at(4), 0.1);
         assert_eq!(e.at(100), 0.1);
+    }
+
+    #[test]
+    fn averaging_makes_the_first_estimates_sample_averages() {
+        let config = LearnConfig {
+            alpha: 0.1,
+            averaging: true,
+            epsilon: Epsilon {
+                start: 0.0,
+                end: 0.0,
+                episodes: 0,
+            },
+            ..LearnConfig::default()
+        };
+        let mut l = Learner::new(1, config, 0).unwrap();
+        let s = State::try_from("0".to_string()).unwrap();
+        let goal = State::try_from("1".to_string()).unwrap();
+        for (reward, mean) in [(1.0, 1.0), (0.0, 0.5), (0.5, 0.5)] {
+            l.begin(&s, &[]).unwrap();
+            l.observe(reward, &goal, End::Terminated, &[]).unwrap();
+            assert!((l.table().q(&s, 0) - mean).abs() < 1e-12, "{:?}", l.table());
+        }
+        // Beyond 1/alpha visits the step is alpha.
+        for _ in 0..20 {
+            l.begin(&s, &[]).unwrap();
+            l.observe(0.0, &goal, End::Terminated, &[]).unwrap();
+        }
+        let before = l.table().q(&s, 0);
+        l.begin(&s, &[]).unwrap();
+        l.observe(1.0, &goal, End::Terminated, &[]).unwrap();
+        assert!((l.table().q(&s, 0) - (before + 0.1 * (1.0 - before))).abs() < 1e-12);
     }
 }

@@ -205,7 +205,7 @@ enum Slot {
 #[derive(Debug)]
 enum Act {
     Law {
-        law: BoundLaw,
+        law: Box<BoundLaw>,
         /// For each controller of the law, the state slot it is (if any).
         slots: Vec<Option<usize>>,
         /// The searched references its controllers use.
@@ -405,7 +405,11 @@ impl Program {
                             action: name.clone(),
                             reason: e.to_string(),
                         })?;
-                    Act::Law { law, slots, draws }
+                    Act::Law {
+                        law: Box::new(law),
+                        slots,
+                        draws,
+                    }
                 }
                 Action::Schema { name } => Act::Schema {
                     sub: sub_of(name, body, &mut subs)?,
@@ -451,10 +455,7 @@ impl Program {
                             Predicate::Absent
                         }
                     }
-                    Slot::Schema { sub, ran: false } => {
-                        let _ = sub;
-                        Predicate::Unknown
-                    }
+                    Slot::Schema { ran: false, .. } => Predicate::Unknown,
                     Slot::Schema { sub, ran: true } => self.subs[*sub].predicate(plant),
                 })
                 .collect(),
@@ -507,7 +508,7 @@ impl Program {
         let Act::Law { law, slots, draws } = &self.actions[action] else {
             unreachable!("a law action");
         };
-        let (mut law, slots) = (law.clone(), slots.clone());
+        let (mut law, slots) = ((**law).clone(), slots.clone());
         for d in draws.clone() {
             body.draw(&d)?;
         }
