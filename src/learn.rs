@@ -72,14 +72,14 @@ pub struct LearnArgs {
     /// each action once wherever the policy goes).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     initial: f64,
-    #[arg(long, default_value_t = 0.9)]
+    #[arg(long, default_value_t = 0.8)]
     gamma: f64,
     #[arg(long, default_value_t = 0.7)]
     lambda: f64,
     /// Exploration at the first episode, falling linearly to `--epsilon-end`.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.5)]
     epsilon: f64,
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.1)]
     epsilon_end: f64,
     /// REACHGRAB: episodes of the long run whose model's optimal values judge the runs.
     #[arg(long, default_value_t = 400)]
@@ -315,24 +315,28 @@ fn robot_of(schema: &Schema) -> Result<RobotKind> {
     }
 }
 
-/// Median, quartiles and range of the runs that reached the optimal policy.
+/// Median, quartiles and range of the episodes each run took until its greedy policy was optimal
+/// (and stayed so); a run that never got there counts as more than any that did.
 pub fn summary(to_optimal: &[Option<usize>]) -> String {
-    let mut reached: Vec<usize> = to_optimal.iter().flatten().copied().collect();
-    reached.sort_unstable();
-    if reached.is_empty() {
-        return format!("no run of {} reached the optimal policy", to_optimal.len());
+    let mut all: Vec<Option<usize>> = to_optimal.to_vec();
+    // `None` sorts after every `Some`: never is the slowest.
+    all.sort_by_key(|x| x.map_or(usize::MAX, |n| n));
+    if all.is_empty() {
+        return "no runs".into();
     }
-    let q = |f: f64| reached[((reached.len() - 1) as f64 * f).round() as usize];
+    let show = |x: Option<usize>| x.map_or("never".to_string(), |n| n.to_string());
+    let q = |f: f64| show(all[((all.len() - 1) as f64 * f).round() as usize]);
+    let never = all.iter().filter(|x| x.is_none()).count();
     format!(
         "episodes until the greedy policy is optimal, over {} seeds: median {}, quartiles {}..{}, range {}..{}{}",
-        to_optimal.len(),
+        all.len(),
         q(0.5),
         q(0.25),
         q(0.75),
-        reached[0],
-        reached[reached.len() - 1],
-        if reached.len() < to_optimal.len() {
-            format!(" ({} runs never did)", to_optimal.len() - reached.len())
+        show(all[0]),
+        show(all[all.len() - 1]),
+        if never > 0 {
+            format!(" ({never} of {} runs never did)", all.len())
         } else {
             String::new()
         }
@@ -354,7 +358,7 @@ fn write_figures(learned: &Learned, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let name = &learned.schema.name;
     let curve = out.join(format!("{name}-curve.svg"));
-    plot_curves(&learned.curves, &curve)?;
+    plot_curves(name, &learned.curves, &curve)?;
     println!("learning curve: {}", curve.display());
     let dot = out.join(format!("{name}-policy.dot"));
     std::fs::write(&dot, policy_dot(&learned.schema))
@@ -367,7 +371,7 @@ fn write_figures(learned: &Learned, out: &Path) -> Result<()> {
 }
 
 /// The mean ± sd of the greedy evaluation return over the runs, per episode, as SVG.
-pub fn plot_curves(curves: &[Curve], path: &Path) -> Result<()> {
+pub fn plot_curves(name: &str, curves: &[Curve], path: &Path) -> Result<()> {
     let n = curves.iter().map(|c| c.returns.len()).max().unwrap_or(0);
     let stats: Vec<(f64, f64)> = (0..n)
         .map(|k| {
@@ -387,7 +391,10 @@ pub fn plot_curves(curves: &[Curve], path: &Path) -> Result<()> {
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                format!("greedy return, mean ± sd over {} seeds", curves.len()),
+                format!(
+                    "{name}: greedy return, mean ± sd over {} seeds",
+                    curves.len()
+                ),
                 ("sans-serif", 18),
             )
             .margin(12)
@@ -397,6 +404,7 @@ pub fn plot_curves(curves: &[Curve], path: &Path) -> Result<()> {
         chart
             .configure_mesh()
             .x_desc("learning episode")
+            .x_label_formatter(&|x| format!("{x:.0}"))
             .y_desc("return")
             .draw()?;
         let band: Vec<(f64, f64)> = stats
@@ -927,10 +935,10 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         alpha: 0.2,
         constant_step: false,
         initial: 0.0,
-        gamma: 0.9,
+        gamma: 0.8,
         lambda: 0.7,
-        epsilon: 0.3,
-        epsilon_end: 0.05,
+        epsilon: 0.5,
+        epsilon_end: 0.1,
         reference_episodes: 400,
         store: store_dir.clone(),
         out: args.out.clone(),
