@@ -663,6 +663,10 @@ pub enum SchemaCommand {
         name: String,
         #[arg(long, default_value_t = 20)]
         episodes: u64,
+        /// Run each episode as an actor tree: the robot served on a node, each law a supervisor
+        /// that binds it by URI and is torn down when the action ends.
+        #[arg(long)]
+        actors: bool,
         #[arg(long, default_value = DEFAULT_STORE)]
         store: PathBuf,
     },
@@ -778,12 +782,13 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
         SchemaCommand::Run {
             name,
             episodes,
+            actors,
             store,
         } => {
             let store = SchemaStore::open(store)?;
             let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
-            let rate = evaluate(&s, &store, &seeds)?;
+            let rate = evaluate(&s, &store, &seeds, actors)?;
             println!(
                 "{name}: reached its goal in {:.0}% of {episodes} episodes",
                 rate * 100.0
@@ -876,11 +881,19 @@ fn bindings_of_tree(store: &SchemaStore, schema: &Schema) -> Result<Vec<Resource
 }
 
 /// Runs a stored schema's greedy policy on fresh episodes of the robot it is bound to (with the
-/// schemas it uses from `store`); the fraction that reached a goal.
-pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64]) -> Result<f64> {
+/// schemas it uses from `store`), directly or as actor trees; the fraction that reached a goal.
+pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64], actors: bool) -> Result<f64> {
     let kind = robot_of(schema)?;
     let lookup = lookup(store);
-    let mut env = SchemaEnv::new(kind, schema, &lookup, placement(kind, schema))?;
+    let placement = placement(kind, schema);
+    let socket = std::env::temp_dir().join(format!("cb-episodes-{}.sock", std::process::id()));
+    let mut env = if actors {
+        let _ = std::fs::remove_file(&socket);
+        let link = format!("unixsock-stream/{}", socket.display());
+        SchemaEnv::with_actors(kind, schema, &lookup, placement, &link)?
+    } else {
+        SchemaEnv::new(kind, schema, &lookup, placement)?
+    };
     let task = cb_actors::assembler::Task {
         goals: schema.goals.clone(),
         goal_reward: 1.0,
@@ -890,6 +903,10 @@ pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64]) -> Result<f
     let mut reached = 0;
     for &s in seeds {
         reached += usize::from(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
+    }
+    drop(env);
+    if actors {
+        let _ = std::fs::remove_file(&socket);
     }
     Ok(reached as f64 / seeds.len().max(1) as f64)
 }
@@ -904,15 +921,22 @@ pub struct DemoArgs {
     out: PathBuf,
 }
 
-/// Fresh episodes for judging a stored schema (apart from training and evaluation seeds).
+/// Fresh episodes for judging a stored schema (apart from training and evaluation seeds), and
+/// how many of them run as actor trees too.
 const TRIALS: u64 = 20;
+const ACTOR_TRIALS: u64 = 10;
 
-fn trial(store: &SchemaStore, name: &str) -> Result<f64> {
-    let seeds: Vec<u64> = (0..TRIALS).map(|k| 3_000_000 + k).collect();
-    let rate = evaluate(&store.load(name)?, store, &seeds)?;
+fn trial(store: &SchemaStore, name: &str, trials: u64, actors: bool) -> Result<f64> {
+    let seeds: Vec<u64> = (0..trials).map(|k| 3_000_000 + k).collect();
+    let rate = evaluate(&store.load(name)?, store, &seeds, actors)?;
     println!(
-        "   {name} reaches its goal in {:.0}% of {TRIALS} fresh episodes",
-        rate * 100.0
+        "   {name} reaches its goal in {:.0}% of {trials} fresh episodes{}",
+        rate * 100.0,
+        if actors {
+            " run as actor trees (each law a supervisor on the node, torn down after its action)"
+        } else {
+            ""
+        }
     );
     Ok(rate)
 }
@@ -960,7 +984,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         println!("   {line}");
         store.save(&learned.schema)?;
         write_figures(&learned, &args.out)?;
-        let rate = trial(&store, spec.name())?;
+        let rate = trial(&store, spec.name(), TRIALS, false)?;
         summaries.push(format!(
             "{}: {line}; greedy success {:.0}%",
             spec.name().to_uppercase(),
@@ -1006,11 +1030,18 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             Ok(saved) => {
                 let names: Vec<&str> = saved.iter().map(|s| s.name.as_str()).collect();
                 println!("   {from} -> {} on {}", names.join(" + "), kind.name());
-                let rate = trial(&store, to)?;
+                let rate = trial(&store, to, TRIALS, false)?;
                 summaries.push(format!(
                     "{to} (transferred from {from}): greedy success {:.0}%",
                     rate * 100.0
                 ));
+                if kind == RobotKind::Ubot5 {
+                    let rate = trial(&store, to, ACTOR_TRIALS, true)?;
+                    summaries.push(format!(
+                        "{to} as actor trees: greedy success {:.0}% of {ACTOR_TRIALS}",
+                        rate * 100.0
+                    ));
+                }
             }
             Err(e) => {
                 println!("   {from} -> {to}: refused by the type check: {e}");

@@ -50,6 +50,12 @@ pub struct SimHost {
 impl SimHost {
     /// Serves `sim` on `node` and paces it. A `Fast` factor must be a finite number above zero.
     pub fn start(node: &Node, sim: Sim, pace: Pace) -> Result<Self, NodeError> {
+        Self::share(node, Arc::new(Mutex::new(sim)), pace)
+    }
+
+    /// [`start`](Self::start) with a simulation its owner keeps a handle to (and may replace
+    /// in place: the services serve whatever it holds).
+    pub fn share(node: &Node, sim: Arc<Mutex<Sim>>, pace: Pace) -> Result<Self, NodeError> {
         if let Some(f) = pace.factor()
             && !(f > 0.0 && f.is_finite())
         {
@@ -57,8 +63,11 @@ impl SimHost {
                 "the simulation's speed factor must be above zero, got {f}"
             )));
         }
-        let dt = sim.config().dt;
-        let sim = Arc::new(Mutex::new(sim));
+        let dt = sim
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .config()
+            .dt;
         let services = serve_robot(node, &sim)?;
         let pacer = pace.factor().map(|factor| {
             let sim = Arc::clone(&sim);

@@ -1,5 +1,6 @@
 //! Simulated robots for the control basis: Dexter (two 7-DOF arms, three-finger hands, a pan/tilt
-//! stereo head) and uBot-5 (a planar mobile base, two 4-DOF arms, a pan/tilt camera head), each
+//! stereo head) and uBot-5 (a planar mobile base, two 4-DOF arms with three-finger hands, a
+//! pan/tilt RGB-D camera head), each
 //! in a parry3d world of tables, obstacles and coloured objects, served over the runtime as
 //! sensor, reference and effector services with the same typed contracts (`cb-actors`).
 //!
@@ -9,9 +10,9 @@
 //! - [`sim`]: [`Sim`], one robot in its world stepped at a fixed period: servo motors with joint
 //!   limits and a command watchdog; encoders, link positions with Jacobians, fingertip contacts,
 //!   cameras that see saturated hues (field of view and occlusion by ray casts), stereo
-//!   triangulation; seeded noise. Implements [`cb_actors::Robot`].
-//! - [`tasks`]: learning tasks on Dexter as environments of the developmental assembler
-//!   (SEARCHTRACK).
+//!   triangulation, depth; seeded noise. Implements [`cb_actors::Robot`].
+//! - [`tasks`]: any schema as an environment of the developmental assembler, on the direct path
+//!   or as actor trees; SEARCHTRACK and REACHGRAB.
 //! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
 //!   by its owner (lockstep).
 //!

@@ -20,25 +20,36 @@
 //! reference is drawn anew whenever a law that uses it starts, and a schema that reaches its goal
 //! remembers where (SEARCH's saccades to where the cue was seen before).
 //!
-//! Laws are stepped directly on the simulation (no services in between: the deterministic fast
-//! path), so an episode takes milliseconds and repeats bit for bit for a seed.
+//! **Two paths.** [`SchemaEnv::new`] steps laws directly on the simulation (no services in
+//! between: the deterministic fast path), so an episode takes milliseconds and repeats bit for
+//! bit for a seed; learning uses it. [`SchemaEnv::with_actors`] runs the same episodes as actor
+//! trees on a node: the simulated robot is served (lockstep), the schema's references are
+//! reference services, and each law an episode takes is a [`Law`] supervisor that binds it by
+//! URI, owns its controllers' services, steps with the robot's clock and is stopped (its
+//! controllers torn down, its effectors holding) when the action ends.
 
 use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::Duration;
 
 use cb_actors::assembler::{self, Environment, Task};
 use cb_actors::law::Snapshot;
 use cb_actors::memory::{Action, Element, Provenance, Reference, SCHEMA_VERSION, Schema, Search};
+use cb_actors::{Law, LawConfig, ReferenceService};
 use cb_actors::{Robot, syntax};
+use cb_runtime::node::{Node, NodeConfig, ServiceHandle};
+use cb_runtime::wire::{Operation, Uri};
 use cb_services::learn::{LearnConfig, Table};
 use cb_services::math::Isometry3;
 use cb_services::signal::HeadingFrame;
 use cb_services::{
-    BoundLaw, ControllerSpec, Plant, PotentialKind, Predicate, Resource, ResourceName, ResourceSet,
-    Role, Signal, SignalType, State,
+    BoundLaw, ControlLaw, ControllerSpec, Plant, PotentialKind, Predicate, Resource, ResourceName,
+    ResourceSet, Role, Signal, SignalType, State,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::host::{Pace, SimHost};
 use crate::model::RobotKind;
 use crate::sim::{Sim, SimConfig};
 
@@ -125,14 +136,32 @@ pub enum BindError {
     },
     #[error("schema `{0}` uses schemas too deep (a cycle?)")]
     Depth(String),
+    #[error("the episodes' node: {0}")]
+    Actors(String),
     #[error(transparent)]
     Sim(#[from] crate::sim::SimError),
 }
 
+/// The actor-tree path: the robot served on a node in lockstep, the references as services, and
+/// a runtime to drive the laws' supervisors from the environment's synchronous calls.
+#[derive(Debug)]
+struct Live {
+    rt: tokio::runtime::Runtime,
+    node: Arc<Node>,
+    _host: SimHost,
+    _references: Vec<ServiceHandle>,
+    config: LawConfig,
+    laws: u64,
+}
+
+/// How long the environment waits for a supervisor's cycle.
+const CYCLE_WAIT: Duration = Duration::from_secs(5);
+
 /// The robot, its references and what the searches remember, shared by every schema in a tree.
 #[derive(Debug)]
 struct Body {
-    sim: Sim,
+    sim: Arc<Mutex<Sim>>,
+    live: Option<Live>,
     kind: RobotKind,
     /// The resources the schemas name, under the robot's own (local) names, with their
     /// references.
@@ -143,8 +172,12 @@ struct Body {
 }
 
 impl Body {
+    fn sim(&self) -> MutexGuard<'_, Sim> {
+        self.sim.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
     fn snapshot(&self) -> Snapshot {
-        let mut s = Snapshot::of_robot(&self.sim, &self.resources);
+        let mut s = Snapshot::of_robot(&*self.sim(), &self.resources);
         for (n, v) in &self.values {
             s.insert_signal(n.clone(), v.clone());
         }
@@ -152,7 +185,7 @@ impl Body {
     }
 
     fn dt(&self) -> f64 {
-        self.sim.config().dt * STEPS_PER_CYCLE as f64
+        self.sim().config().dt * STEPS_PER_CYCLE as f64
     }
 
     /// Draws a searched reference's next value.
@@ -182,6 +215,19 @@ impl Body {
             .get(name)
             .map(|r| r.ty.clone())
             .ok_or_else(|| format!("no reference {name}"))?;
+        if let Some(live) = &self.live {
+            let uri = Uri::new(self.kind.name(), "reference", name.as_str())
+                .map_err(|e| e.to_string())?;
+            let set = Operation::Replace {
+                state: serde_json::json!({ "value": value }),
+            };
+            live.rt
+                .block_on(async {
+                    tokio::time::timeout(CYCLE_WAIT, live.node.call(&uri, set)).await
+                })
+                .map_err(|_| format!("setting {uri} timed out"))?
+                .map_err(|e| e.to_string())?;
+        }
         self.values.insert(
             name.clone(),
             Signal::new(ty, value).map_err(|e| e.to_string())?,
@@ -206,6 +252,8 @@ enum Slot {
 enum Act {
     Law {
         law: Box<BoundLaw>,
+        /// The law as the schema names it (`<robot>/<name>`), for the actor-tree path.
+        spec: ControlLaw,
         /// For each controller of the law, the state slot it is (if any).
         slots: Vec<Option<usize>>,
         /// The searched references its controllers use.
@@ -373,6 +421,7 @@ impl Program {
         for a in &schema.actions {
             actions.push(match a {
                 Action::Law { name, law } => {
+                    let spec = law.clone();
                     let mut bound = law.clone();
                     for e in &mut bound.controllers {
                         e.controller = localize(&e.controller)?;
@@ -407,6 +456,7 @@ impl Program {
                         })?;
                     Act::Law {
                         law: Box::new(law),
+                        spec,
                         slots,
                         draws,
                     }
@@ -505,7 +555,13 @@ impl Program {
     }
 
     fn run_law(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
-        let Act::Law { law, slots, draws } = &self.actions[action] else {
+        if body.live.is_some() {
+            return self.run_law_live(action, body);
+        }
+        let Act::Law {
+            law, slots, draws, ..
+        } = &self.actions[action]
+        else {
             unreachable!("a law action");
         };
         let (mut law, slots) = ((**law).clone(), slots.clone());
@@ -516,33 +572,106 @@ impl Program {
             .filter(|i| !slots.contains(&Some(*i)))
             .collect();
         let start = self.observe(&body.snapshot());
-        let t0 = body.sim.time();
+        let t0 = body.sim().time();
         let dt = body.dt();
         loop {
             let snapshot = body.snapshot();
             let step = law.step(&snapshot, dt).map_err(|e| e.to_string())?;
-            for c in &step.commands {
-                body.sim.command(&c.effector, &c.position)?;
-            }
-            body.sim.step(STEPS_PER_CYCLE);
-            for (p, slot) in step.state.0.iter().zip(&slots) {
-                if let (Some(i), false) = (slot, *p == Predicate::Absent)
-                    && let Slot::Controller { ran, .. } = &mut self.state[*i]
-                {
-                    *ran = Some(*p);
+            {
+                let mut sim = body.sim();
+                for c in &step.commands {
+                    sim.command(&c.effector, &c.position)?;
                 }
+                sim.step(STEPS_PER_CYCLE);
             }
-            let now = self.observe(&body.snapshot());
-            let idle = step
-                .state
-                .0
-                .iter()
-                .all(|p| matches!(p, Predicate::Converged | Predicate::Absent));
-            let moved = others.iter().any(|&i| now.0[i] != start.0[i]);
-            if idle || moved || body.sim.time() - t0 > ACTION_LIMIT {
+            if let Some(now) = self.after_cycle(&step.state, &slots, &others, &start, t0, body) {
                 return Ok(now);
             }
         }
+    }
+
+    /// Takes the predicates a law's cycle reported; the state reached when the action ends here
+    /// (nothing in the law active, another state element changed, or the time limit).
+    fn after_cycle(
+        &mut self,
+        predicates: &State,
+        slots: &[Option<usize>],
+        others: &[usize],
+        start: &State,
+        t0: f64,
+        body: &Body,
+    ) -> Option<State> {
+        for (p, slot) in predicates.0.iter().zip(slots) {
+            if let (Some(i), false) = (slot, *p == Predicate::Absent)
+                && let Slot::Controller { ran, .. } = &mut self.state[*i]
+            {
+                *ran = Some(*p);
+            }
+        }
+        let now = self.observe(&body.snapshot());
+        let idle = predicates
+            .0
+            .iter()
+            .all(|p| matches!(p, Predicate::Converged | Predicate::Absent));
+        let moved = others.iter().any(|&i| now.0[i] != start.0[i]);
+        (idle || moved || body.sim().time() - t0 > ACTION_LIMIT).then_some(now)
+    }
+
+    /// [`run_law`](Self::run_law) as an actor tree: a supervisor binds the law by URI on the
+    /// node, cycles once per lockstep of the simulation, and is stopped when the action ends.
+    fn run_law_live(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
+        let Act::Law {
+            spec, slots, draws, ..
+        } = &self.actions[action]
+        else {
+            unreachable!("a law action");
+        };
+        let (spec, slots) = (spec.clone(), slots.clone());
+        for d in draws.clone() {
+            body.draw(&d)?;
+        }
+        let others: Vec<usize> = (0..self.state.len())
+            .filter(|i| !slots.contains(&Some(*i)))
+            .collect();
+        let start = self.observe(&body.snapshot());
+        let t0 = body.sim().time();
+        let live = body.live.as_mut().expect("the actor-tree path");
+        live.laws += 1;
+        let name = format!("episode-action-{}", live.laws);
+        let (node, config) = (Arc::clone(&live.node), live.config);
+        let mut law = live
+            .rt
+            .block_on(Law::start(node, &name, spec, config))
+            .map_err(|e| format!("{}: {e}", self.name))?;
+        let result = loop {
+            // The supervisor's cycle on the robot's current clock.
+            let now = body.sim().time();
+            let live = body.live.as_ref().expect("the actor-tree path");
+            let status = live.rt.block_on(async {
+                tokio::time::timeout(CYCLE_WAIT, async {
+                    loop {
+                        let s = law.next_status().await?;
+                        if s.time >= now - 1e-9 && !s.state.is_empty() {
+                            return Some(s);
+                        }
+                    }
+                })
+                .await
+            });
+            let status = match status {
+                Ok(Some(s)) => s,
+                Ok(None) => break Err(format!("{name} stopped")),
+                Err(_) => break Err(format!("{name} did not cycle within {CYCLE_WAIT:?}")),
+            };
+            let predicates = State::try_from(status.state.clone()).map_err(|e| e.to_string())?;
+            body.sim().step(STEPS_PER_CYCLE);
+            if let Some(now) = self.after_cycle(&predicates, &slots, &others, &start, t0, body) {
+                break Ok(now);
+            }
+        };
+        let live = body.live.as_ref().expect("the actor-tree path");
+        live.rt.block_on(law.stop());
+        result
     }
 
     /// Runs the greedy policy until a goal or the action limit; remembers at a goal.
@@ -589,7 +718,8 @@ impl SchemaEnv {
         let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
         let all = sim.resources();
         let mut body = Body {
-            sim,
+            sim: Arc::new(Mutex::new(sim)),
+            live: None,
             kind,
             resources: ResourceSet::new(),
             values: BTreeMap::new(),
@@ -605,13 +735,57 @@ impl SchemaEnv {
         })
     }
 
-    pub fn sim(&self) -> &Sim {
-        &self.body.sim
-    }
-
     /// Simulation steps over every episode so far.
     pub fn total_steps(&self) -> u64 {
-        self.past_steps + self.body.sim.steps()
+        self.past_steps + self.body.sim().steps()
+    }
+
+    /// The same episodes as actor trees on a node named after the robot, listening on `link`
+    /// (see the module documentation): slower by the services in between, and not bit for bit
+    /// like [`new`](Self::new), since each supervisor's first cycle may read the clock a step
+    /// apart.
+    pub fn with_actors(
+        kind: RobotKind,
+        schema: &Schema,
+        lookup: &dyn Fn(&str) -> Result<Schema, String>,
+        placement: Placement,
+        link: &str,
+    ) -> Result<Self, BindError> {
+        let mut env = Self::new(kind, schema, lookup, placement)?;
+        let node = |e: cb_runtime::node::NodeError| BindError::Actors(e.to_string());
+        let node =
+            Arc::new(Node::start(&NodeConfig::new(kind.name(), &[link], &[])).map_err(node)?);
+        let host = SimHost::share(&node, Arc::clone(&env.body.sim), Pace::Lockstep)
+            .map_err(|e| BindError::Actors(e.to_string()))?;
+        let robot = env.body.sim().resources();
+        let mut references = Vec::new();
+        for r in env.body.resources.resources() {
+            if r.role != Role::Reference || robot.get(&r.name).is_some() {
+                continue;
+            }
+            let value = env.body.values.get(&r.name).cloned();
+            let service = ReferenceService::new(r.ty.clone(), value);
+            references.push(
+                node.serve("reference", r.name.as_str(), service)
+                    .map_err(|e| BindError::Actors(e.to_string()))?,
+            );
+        }
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| BindError::Actors(e.to_string()))?;
+        env.body.live = Some(Live {
+            rt,
+            node,
+            _host: host,
+            _references: references,
+            config: LawConfig {
+                period: Duration::from_millis(1),
+                ..LawConfig::default()
+            },
+            laws: 0,
+        });
+        Ok(env)
     }
 
     /// What the schema's own searches remember now, by reference (local names).
@@ -666,8 +840,9 @@ impl Environment for SchemaEnv {
         world
             .set_pose("red_ball", Isometry3::translation(x, y, p.z))
             .map_err(|e| e.to_string())?;
-        self.past_steps += self.body.sim.steps();
-        self.body.sim = Sim::new(kind, world, config).map_err(|e| e.to_string())?;
+        self.past_steps += self.body.sim().steps();
+        // In place: on the actor-tree path the robot's services serve whatever it holds.
+        *self.body.sim() = Sim::new(kind, world, config).map_err(|e| e.to_string())?;
         self.body.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ACCAD);
         self.program.reset();
         Ok(self.program.observe(&self.body.snapshot()))
@@ -982,6 +1157,57 @@ mod tests {
             })
             .count();
         assert!(reached >= 5, "{reached} of 10");
+    }
+
+    #[test]
+    fn episodes_run_as_actor_trees_reach_the_goal_too() {
+        let mut direct = searchtrack_env();
+        let (table, _) = train(
+            &mut direct,
+            LearnConfig::default(),
+            &searchtrack_task(),
+            2,
+            8,
+            &[],
+            &searchtrack_optimal,
+            |_, _| {},
+        )
+        .unwrap();
+        let schema = Schema {
+            table,
+            ..direct.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera"))
+        };
+        let sock = std::env::temp_dir().join(format!("cb-tasks-{}.sock", std::process::id()));
+        let _ = std::fs::remove_file(&sock);
+        let link = format!("unixsock-stream/{}", sock.display());
+        let mut live = SchemaEnv::with_actors(
+            RobotKind::Dexter,
+            &schema,
+            &|n| Err(format!("no {n}")),
+            Placement::DEXTER_TABLE,
+            &link,
+        )
+        .unwrap();
+        let task = searchtrack_task();
+        let reached = (0..3)
+            .filter(|&k| {
+                let live = greedy_episode(&mut live, &schema.table, &task, 40 + k).unwrap();
+                let direct = greedy_episode(&mut direct, &schema.table, &task, 40 + k).unwrap();
+                assert_eq!(
+                    live.states.first(),
+                    direct.states.first(),
+                    "the same episode"
+                );
+                live.reached
+            })
+            .count();
+        assert_eq!(
+            reached, 3,
+            "every episode through supervisors reached the goal"
+        );
+        assert!(live.total_steps() > 0);
+        drop(live);
+        let _ = std::fs::remove_file(&sock);
     }
 
     #[test]
