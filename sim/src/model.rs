@@ -124,6 +124,28 @@ fn hand(name: &'static str, joints: [&'static str; 3]) -> EffectorSpec {
     }
 }
 
+/// Both hands' grasp-point positions and fingertip contacts (the same hand on both robots).
+fn hand_sensors() -> [SensorSpec; 4] {
+    [
+        SensorSpec::Position {
+            name: "right_hand.position",
+            link: "right_grasp",
+        },
+        SensorSpec::Position {
+            name: "left_hand.position",
+            link: "left_grasp",
+        },
+        SensorSpec::Contact {
+            hand: "right_hand",
+            tips: ["right_f1_tip", "right_f2_tip", "right_f3_tip"],
+        },
+        SensorSpec::Contact {
+            hand: "left_hand",
+            tips: ["left_f1_tip", "left_f2_tip", "left_f3_tip"],
+        },
+    ]
+}
+
 fn head(home: [f64; 2]) -> EffectorSpec {
     EffectorSpec {
         name: "head",
@@ -175,22 +197,10 @@ fn dexter() -> ModelSpec {
                 effector: "left_hand",
             },
             SensorSpec::Joints { effector: "head" },
-            SensorSpec::Position {
-                name: "right_hand.position",
-                link: "right_grasp",
-            },
-            SensorSpec::Position {
-                name: "left_hand.position",
-                link: "left_grasp",
-            },
-            SensorSpec::Contact {
-                hand: "right_hand",
-                tips: ["right_f1_tip", "right_f2_tip", "right_f3_tip"],
-            },
-            SensorSpec::Contact {
-                hand: "left_hand",
-                tips: ["left_f1_tip", "left_f2_tip", "left_f3_tip"],
-            },
+        ]
+        .into_iter()
+        .chain(hand_sensors())
+        .chain([
             SensorSpec::Camera {
                 name: "left_camera",
                 link: "left_camera",
@@ -203,7 +213,8 @@ fn dexter() -> ModelSpec {
                 left: "left_camera",
                 right: "right_camera",
             },
-        ],
+        ])
+        .collect(),
     }
 }
 
@@ -254,28 +265,17 @@ fn ubot5() -> ModelSpec {
                 effector: "left_hand",
             },
             SensorSpec::Joints { effector: "head" },
-            SensorSpec::Position {
-                name: "right_hand.position",
-                link: "right_grasp",
-            },
-            SensorSpec::Position {
-                name: "left_hand.position",
-                link: "left_grasp",
-            },
-            SensorSpec::Contact {
-                hand: "right_hand",
-                tips: ["right_f1_tip", "right_f2_tip", "right_f3_tip"],
-            },
-            SensorSpec::Contact {
-                hand: "left_hand",
-                tips: ["left_f1_tip", "left_f2_tip", "left_f3_tip"],
-            },
+        ]
+        .into_iter()
+        .chain(hand_sensors())
+        .chain([
             SensorSpec::Camera {
                 name: "camera",
                 link: "camera",
             },
             SensorSpec::Depth { camera: "camera" },
-        ],
+        ])
+        .collect(),
     }
 }
 

@@ -264,6 +264,15 @@ enum Act {
     },
 }
 
+/// Where a law action started: the state slots its controllers are, the others, the state and
+/// the robot's clock.
+struct Start {
+    slots: Vec<Option<usize>>,
+    others: Vec<usize>,
+    state: State,
+    t0: f64,
+}
+
 /// One schema bound to the body.
 #[derive(Debug)]
 struct Program {
@@ -558,21 +567,16 @@ impl Program {
         if body.live.is_some() {
             return self.run_law_live(action, body);
         }
-        let Act::Law {
-            law, slots, draws, ..
-        } = &self.actions[action]
-        else {
+        let Act::Law { law, .. } = &self.actions[action] else {
             unreachable!("a law action");
         };
-        let (mut law, slots) = ((**law).clone(), slots.clone());
-        for d in draws.clone() {
-            body.draw(&d)?;
-        }
-        let others: Vec<usize> = (0..self.state.len())
-            .filter(|i| !slots.contains(&Some(*i)))
-            .collect();
-        let start = self.observe(&body.snapshot());
-        let t0 = body.sim().time();
+        let mut law = (**law).clone();
+        let Start {
+            slots,
+            others,
+            state: start,
+            t0,
+        } = self.start_law(action, body)?;
         let dt = body.dt();
         loop {
             let snapshot = body.snapshot();
@@ -588,6 +592,24 @@ impl Program {
                 return Ok(now);
             }
         }
+    }
+
+    /// Starts a law action: draws its searched references, and notes where it starts from.
+    fn start_law(&self, action: usize, body: &mut Body) -> Result<Start, String> {
+        let Act::Law { slots, draws, .. } = &self.actions[action] else {
+            unreachable!("a law action");
+        };
+        for d in draws {
+            body.draw(d)?;
+        }
+        Ok(Start {
+            others: (0..self.state.len())
+                .filter(|i| !slots.contains(&Some(*i)))
+                .collect(),
+            slots: slots.clone(),
+            state: self.observe(&body.snapshot()),
+            t0: body.sim().time(),
+        })
     }
 
     /// Takes the predicates a law's cycle reported; the state reached when the action ends here
@@ -620,21 +642,16 @@ impl Program {
     /// [`run_law`](Self::run_law) as an actor tree: a supervisor binds the law by URI on the
     /// node, cycles once per lockstep of the simulation, and is stopped when the action ends.
     fn run_law_live(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
-        let Act::Law {
-            spec, slots, draws, ..
-        } = &self.actions[action]
-        else {
+        let Act::Law { spec, .. } = &self.actions[action] else {
             unreachable!("a law action");
         };
-        let (spec, slots) = (spec.clone(), slots.clone());
-        for d in draws.clone() {
-            body.draw(&d)?;
-        }
-        let others: Vec<usize> = (0..self.state.len())
-            .filter(|i| !slots.contains(&Some(*i)))
-            .collect();
-        let start = self.observe(&body.snapshot());
-        let t0 = body.sim().time();
+        let spec = spec.clone();
+        let Start {
+            slots,
+            others,
+            state: start,
+            t0,
+        } = self.start_law(action, body)?;
         let live = body.live.as_mut().expect("the actor-tree path");
         live.laws += 1;
         let name = format!("episode-action-{}", live.laws);
