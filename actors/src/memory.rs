@@ -743,4 +743,58 @@ mod tests {
             "{err}"
         );
     }
+
+    #[test]
+    fn a_tree_transfers_whole_or_not_at_all() {
+        let store = temp_store("tree");
+        // `sub` is a reach on the right arm; `top` uses it.
+        let mut sub = schema("sub");
+        sub.actions.truncate(1);
+        sub.table = Table::new(1);
+        store.save(&sub).unwrap();
+        let mut top = schema("top");
+        top.state.push(Element::Schema { name: "sub".into() });
+        top.actions = vec![Action::Schema { name: "sub".into() }];
+        top.table = Table::new(1);
+        store.save(&top).unwrap();
+        let mut set = ResourceSet::new();
+        for (n, role, ty) in [
+            ("r/left_hand.position", Role::Feedback, SignalType::Position),
+            ("r/stereo.red", Role::Reference, SignalType::Position),
+            (
+                "r/left_arm",
+                Role::Effector,
+                SignalType::configuration("left", 7),
+            ),
+            (
+                "r/head",
+                Role::Effector,
+                SignalType::configuration("head", 2),
+            ),
+        ] {
+            set.add(Resource::new(name(n), role, ty)).unwrap();
+        }
+        set.declare_jacobian(&name("r/left_hand.position"), &name("r/left_arm"))
+            .unwrap();
+        let bad: BTreeMap<_, _> = [
+            (name("r/right_hand.position"), name("r/left_hand.position")),
+            (name("r/right_arm"), name("r/head")),
+        ]
+        .into();
+        assert!(store.transfer_tree("top", "left", &bad, &set).is_err());
+        let names = |s: &SchemaStore| -> Vec<String> {
+            s.list().unwrap().into_iter().map(|l| l.name).collect()
+        };
+        assert_eq!(names(&store), ["sub", "top"], "nothing stored");
+        let good: BTreeMap<_, _> = [
+            (name("r/right_hand.position"), name("r/left_hand.position")),
+            (name("r/right_arm"), name("r/left_arm")),
+        ]
+        .into();
+        let saved = store.transfer_tree("top", "left", &good, &set).unwrap();
+        assert_eq!(names(&store), ["left", "left.sub", "sub", "top"]);
+        let left = store.load("left").unwrap();
+        assert_eq!(left.uses(), ["left.sub"]);
+        assert_eq!(saved.len(), 2);
+    }
 }

@@ -356,11 +356,12 @@ impl Program {
                 body.values.insert(name.clone(), signal);
             }
             if let Some(s) = &r.search {
+                let remember = local(&s.remember)?;
                 body.searches.entry(name.clone()).or_insert_with(|| Search {
-                    remember: local(&s.remember).unwrap_or_else(|_| s.remember.clone()),
+                    remember: remember.clone(),
                     ..s.clone()
                 });
-                searches.push(name);
+                searches.push((name, remember));
             }
         }
         let need = |n: &ResourceName, body: &mut Body| -> Result<(), BindError> {
@@ -390,6 +391,11 @@ impl Program {
             }
             Ok(())
         };
+        // What a search remembers is read at the schema's goals.
+        for (_, remember) in &searches {
+            need(remember, body)?;
+        }
+        let searches: Vec<ResourceName> = searches.into_iter().map(|(n, _)| n).collect();
         let mut subs: Vec<Program> = Vec::new();
         let sub_of = |name: &str, body: &mut Body, subs: &mut Vec<Program>| {
             if let Some(i) = subs.iter().position(|p| p.name == name) {
@@ -1256,5 +1262,21 @@ mod tests {
         )
         .unwrap_err();
         assert!(err.to_string().contains("no searchtrack stored"), "{err}");
+        // A schema that uses itself.
+        let mut looped = searchtrack_schema(RobotKind::Dexter, "left_camera");
+        looped.name = "loop".into();
+        looped.actions.push(Action::Schema {
+            name: "loop".into(),
+        });
+        looped.table = Table::new(3);
+        let again = looped.clone();
+        let err = SchemaEnv::new(
+            RobotKind::Dexter,
+            &looped,
+            &|_| Ok(again.clone()),
+            Placement::DEXTER_TABLE,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("too deep"), "{err}");
     }
 }
