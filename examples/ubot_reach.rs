@@ -1,7 +1,7 @@
 //! The reach law bound to uBot-5: the same `joint_centring <| hooke(hand position, target, arm)`
 //! composition as Dexter's, written for uBot-5's right arm (4 DOF, on a mobile base), reaching
-//! the red ball on its low table. uBot-5 has one camera, so the target is a reference set to the
-//! ball's position rather than a triangulation.
+//! the red ball on its low table. The target is a reference set to the ball's position (its RGB-D
+//! camera's `ubot5/depth.red` serves the same once the ball is in view).
 //!
 //! Run: `cargo run --release --example ubot_reach`
 
