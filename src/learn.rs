@@ -147,7 +147,8 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     let evaluation: Vec<u64> = (0..args.evaluations).map(|k| 1_000_000 + k).collect();
     // SEARCHTRACK's optimal policy is known (search while nothing is in view, then track).
     // REACHGRAB's depends on the simulated arm and hand, so a run's greedy policy is judged
-    // against the values of a far longer run, in the states where the choice matters.
+    // against the optimal values of the model a far longer run's transition counts define, in
+    // the states where the choice matters.
     let reference = match args.spec {
         Spec::Searchtrack => None,
         Spec::Reachgrab => {

@@ -6,6 +6,12 @@
 //! watches — changes, or until the action's time limit, and reports the state reached. A
 //! [`Task`] says which states are goals (reward, episode terminated) and how long an episode may
 //! run (truncated). Every episode is drawn from a seed, so a training run repeats bit for bit.
+//!
+//! The action space is assembled by [`compositions`]: the legal primitives (from
+//! `ResourceSet::legal_controllers`) and every subject-to sequence of them up to a depth limit
+//! that binds; stored schemas join them as temporally extended actions. A policy whose optimum is
+//! not known in advance is judged by [`matches_reference`] against [`model_values`], the optimal
+//! values of the model a long run's transition counts define, in its [`decisive_states`].
 
 use cb_services::learn::{End, LearnConfig, LearnError, Learner, Table};
 use cb_services::{BoundLaw, ControlLaw, ControllerSpec, ResourceSet, State};
