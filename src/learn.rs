@@ -93,6 +93,11 @@ pub struct LearnArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Run every episode as an actor tree (the robot served on a node, each law a supervisor
+    /// torn down when its action ends) rather than on the direct path: the same learning, far
+    /// slower.
+    #[arg(long)]
+    actors: bool,
 }
 
 /// What a learning run produced.
@@ -152,7 +157,7 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     let reference = match args.spec {
         Spec::Searchtrack => None,
         Spec::Reachgrab => {
-            let mut env = SchemaEnv::new(kind, &blank, &lookup, placement)?;
+            let mut env = environment(args.actors, kind, &blank, &lookup, placement)?;
             let long = args.reference_episodes;
             anyhow::ensure!(long > 0, "--reference-episodes must be above zero");
             let steady = LearnConfig {
@@ -221,7 +226,7 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
     let mut steps = 0u64;
     let wall = std::time::Instant::now();
     for seed in 0..args.seeds {
-        let mut env = SchemaEnv::new(kind, &blank, &lookup, placement)?;
+        let mut env = environment(args.actors, kind, &blank, &lookup, placement)?;
         let (table, curve) = train(
             &mut env,
             config,
@@ -274,6 +279,28 @@ const REFERENCE_SEED: u64 = 1_000_001;
 /// How far below the reference's best value a greedy action may be and still count as optimal:
 /// half an action's cost (near-ties either way are optimal).
 const TOLERANCE: f64 = 0.05;
+
+/// A schema's episodes on the direct path, or as actor trees on a node of this process (on a
+/// unix socket of its own).
+fn environment(
+    actors: bool,
+    kind: RobotKind,
+    schema: &Schema,
+    lookup: &dyn Fn(&str) -> Result<Schema, String>,
+    placement: Placement,
+) -> Result<SchemaEnv> {
+    if !actors {
+        return Ok(SchemaEnv::new(kind, schema, lookup, placement)?);
+    }
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let socket = std::env::temp_dir().join(format!("cb-episodes-{}-{n}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&socket);
+    let link = format!("unixsock-stream/{}", socket.display());
+    Ok(SchemaEnv::with_actors(
+        kind, schema, lookup, placement, &link,
+    )?)
+}
 
 /// Loads the schemas a schema uses from `store`.
 fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, String> + '_ {
@@ -886,15 +913,7 @@ fn bindings_of_tree(store: &SchemaStore, schema: &Schema) -> Result<Vec<Resource
 pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64], actors: bool) -> Result<f64> {
     let kind = robot_of(schema)?;
     let lookup = lookup(store);
-    let placement = placement(kind, schema);
-    let socket = std::env::temp_dir().join(format!("cb-episodes-{}.sock", std::process::id()));
-    let mut env = if actors {
-        let _ = std::fs::remove_file(&socket);
-        let link = format!("unixsock-stream/{}", socket.display());
-        SchemaEnv::with_actors(kind, schema, &lookup, placement, &link)?
-    } else {
-        SchemaEnv::new(kind, schema, &lookup, placement)?
-    };
+    let mut env = environment(actors, kind, schema, &lookup, placement(kind, schema))?;
     let task = cb_actors::assembler::Task {
         goals: schema.goals.clone(),
         goal_reward: 1.0,
@@ -904,10 +923,6 @@ pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64], actors: boo
     let mut reached = 0;
     for &s in seeds {
         reached += usize::from(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
-    }
-    drop(env);
-    if actors {
-        let _ = std::fs::remove_file(&socket);
     }
     Ok(reached as f64 / seeds.len().max(1) as f64)
 }
@@ -968,6 +983,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         store: store_dir.clone(),
         out: args.out.clone(),
         quiet: false,
+        actors: false,
     };
     let mut summaries = Vec::new();
     println!(

@@ -590,4 +590,24 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     ]);
     let rm = cb(&["schema", "rm", "right", "--store", store]);
     assert!(rm.status.success());
+    // Learning with every episode an actor tree.
+    let actors = dir.join("actors");
+    let learned = cb(&[
+        "learn",
+        "searchtrack",
+        "--seeds",
+        "1",
+        "--episodes",
+        "2",
+        "--evaluations",
+        "0",
+        "--actors",
+        "--quiet",
+        "--store",
+        actors.to_str().unwrap(),
+        "--out",
+        dir.join("out-actors").to_str().unwrap(),
+    ]);
+    assert!(learned.status.success(), "{}", stderr(&learned));
+    assert!(actors.join("searchtrack.schema.json").exists());
 }
