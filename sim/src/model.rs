@@ -124,9 +124,23 @@ fn hand(name: &'static str, joints: [&'static str; 3]) -> EffectorSpec {
     }
 }
 
-/// Both hands' grasp-point positions and fingertip contacts (the same hand on both robots).
-fn hand_sensors() -> [SensorSpec; 4] {
+/// The encoders of both arms, both hands and the head, both hands' grasp-point positions and
+/// fingertip contacts: the same on both robots.
+fn limb_sensors() -> [SensorSpec; 9] {
     [
+        SensorSpec::Joints {
+            effector: "right_arm",
+        },
+        SensorSpec::Joints {
+            effector: "left_arm",
+        },
+        SensorSpec::Joints {
+            effector: "right_hand",
+        },
+        SensorSpec::Joints {
+            effector: "left_hand",
+        },
+        SensorSpec::Joints { effector: "head" },
         SensorSpec::Position {
             name: "right_hand.position",
             link: "right_grasp",
@@ -183,38 +197,23 @@ fn dexter() -> ModelSpec {
             hand("left_hand", ["left_f1", "left_f2", "left_f3"]),
             head([0.0, 0.0]),
         ],
-        sensors: vec![
-            SensorSpec::Joints {
-                effector: "right_arm",
-            },
-            SensorSpec::Joints {
-                effector: "left_arm",
-            },
-            SensorSpec::Joints {
-                effector: "right_hand",
-            },
-            SensorSpec::Joints {
-                effector: "left_hand",
-            },
-            SensorSpec::Joints { effector: "head" },
-        ]
-        .into_iter()
-        .chain(hand_sensors())
-        .chain([
-            SensorSpec::Camera {
-                name: "left_camera",
-                link: "left_camera",
-            },
-            SensorSpec::Camera {
-                name: "right_camera",
-                link: "right_camera",
-            },
-            SensorSpec::Stereo {
-                left: "left_camera",
-                right: "right_camera",
-            },
-        ])
-        .collect(),
+        sensors: limb_sensors()
+            .into_iter()
+            .chain([
+                SensorSpec::Camera {
+                    name: "left_camera",
+                    link: "left_camera",
+                },
+                SensorSpec::Camera {
+                    name: "right_camera",
+                    link: "right_camera",
+                },
+                SensorSpec::Stereo {
+                    left: "left_camera",
+                    right: "right_camera",
+                },
+            ])
+            .collect(),
     }
 }
 
@@ -250,32 +249,17 @@ fn ubot5() -> ModelSpec {
             hand("left_hand", ["left_f1", "left_f2", "left_f3"]),
             head([0.0, 0.5]),
         ],
-        sensors: vec![
-            SensorSpec::Joints { effector: "base" },
-            SensorSpec::Joints {
-                effector: "right_arm",
-            },
-            SensorSpec::Joints {
-                effector: "left_arm",
-            },
-            SensorSpec::Joints {
-                effector: "right_hand",
-            },
-            SensorSpec::Joints {
-                effector: "left_hand",
-            },
-            SensorSpec::Joints { effector: "head" },
-        ]
-        .into_iter()
-        .chain(hand_sensors())
-        .chain([
-            SensorSpec::Camera {
-                name: "camera",
-                link: "camera",
-            },
-            SensorSpec::Depth { camera: "camera" },
-        ])
-        .collect(),
+        sensors: vec![SensorSpec::Joints { effector: "base" }]
+            .into_iter()
+            .chain(limb_sensors())
+            .chain([
+                SensorSpec::Camera {
+                    name: "camera",
+                    link: "camera",
+                },
+                SensorSpec::Depth { camera: "camera" },
+            ])
+            .collect(),
     }
 }
 

@@ -1087,6 +1087,28 @@ mod tests {
         .unwrap()
     }
 
+    /// SEARCHTRACK learned from `seed` for `episodes` on the direct path: its environment and
+    /// the schema, with what its search remembers.
+    fn learned_searchtrack(seed: u64, episodes: usize) -> (SchemaEnv, Schema) {
+        let mut env = searchtrack_env();
+        let (table, _) = train(
+            &mut env,
+            LearnConfig::default(),
+            &searchtrack_task(),
+            seed,
+            episodes,
+            &[],
+            &searchtrack_optimal,
+            |_, _| {},
+        )
+        .unwrap();
+        let schema = Schema {
+            table,
+            ..env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera"))
+        };
+        (env, schema)
+    }
+
     #[test]
     fn searchtrack_is_learned_on_dexter_and_repeats_for_a_seed() {
         let task = searchtrack_task();
@@ -1119,22 +1141,7 @@ mod tests {
 
     #[test]
     fn reachgrab_uses_searchtrack_and_is_learned() {
-        let mut st_env = searchtrack_env();
-        let (table, _) = train(
-            &mut st_env,
-            LearnConfig::default(),
-            &searchtrack_task(),
-            1,
-            10,
-            &[],
-            &searchtrack_optimal,
-            |_, _| {},
-        )
-        .unwrap();
-        let searchtrack = Schema {
-            table,
-            ..st_env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera"))
-        };
+        let (_, searchtrack) = learned_searchtrack(1, 10);
         let schema = reachgrab_schema(2).unwrap();
         let names: Vec<&str> = schema.actions.iter().map(Action::name).collect();
         assert_eq!(
@@ -1184,22 +1191,7 @@ mod tests {
 
     #[test]
     fn episodes_run_as_actor_trees_reach_the_goal_too() {
-        let mut direct = searchtrack_env();
-        let (table, _) = train(
-            &mut direct,
-            LearnConfig::default(),
-            &searchtrack_task(),
-            2,
-            8,
-            &[],
-            &searchtrack_optimal,
-            |_, _| {},
-        )
-        .unwrap();
-        let schema = Schema {
-            table,
-            ..direct.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera"))
-        };
+        let (mut direct, schema) = learned_searchtrack(2, 8);
         let sock = std::env::temp_dir().join(format!("cb-tasks-{}.sock", std::process::id()));
         let _ = std::fs::remove_file(&sock);
         let link = format!("unixsock-stream/{}", sock.display());
