@@ -111,6 +111,19 @@ pub struct Episode {
     pub taken: Vec<usize>,
 }
 
+impl Episode {
+    /// An episode that starts in `s`, no action taken yet.
+    fn start(s: &State, task: &Task) -> Self {
+        Self {
+            actions: 0,
+            ret: 0.0,
+            reached: task.is_goal(s),
+            states: vec![s.to_string()],
+            taken: Vec::new(),
+        }
+    }
+}
+
 /// Runs one learning episode.
 pub fn learn_episode(
     env: &mut dyn Environment,
@@ -119,13 +132,7 @@ pub fn learn_episode(
     seed: u64,
 ) -> Result<Episode, EpisodeError> {
     let mut s = env.reset(seed).map_err(EpisodeError::Environment)?;
-    let mut out = Episode {
-        actions: 0,
-        ret: 0.0,
-        reached: task.is_goal(&s),
-        states: vec![s.to_string()],
-        taken: Vec::new(),
-    };
+    let mut out = Episode::start(&s, task);
     if out.reached {
         return Ok(out);
     }
@@ -165,13 +172,7 @@ pub fn greedy_episode(
 ) -> Result<Episode, EpisodeError> {
     let mut s = env.reset(seed).map_err(EpisodeError::Environment)?;
     let all: Vec<usize> = (0..table.actions).collect();
-    let mut out = Episode {
-        actions: 0,
-        ret: 0.0,
-        reached: task.is_goal(&s),
-        states: vec![s.to_string()],
-        taken: Vec::new(),
-    };
+    let mut out = Episode::start(&s, task);
     while !out.reached && out.actions < task.max_actions {
         let a = table
             .greedy(&s, &all)
