@@ -497,16 +497,19 @@ mod tests {
         assert_ne!(la, lc);
     }
 
+    /// No exploration: every choice is greedy.
+    const GREEDY: Epsilon = Epsilon {
+        start: 0.0,
+        end: 0.0,
+        episodes: 0,
+    };
+
     #[test]
     fn truncation_bootstraps_and_termination_does_not() {
         let config = LearnConfig {
             alpha: 1.0,
             gamma: 0.5,
-            epsilon: Epsilon {
-                start: 0.0,
-                end: 0.0,
-                episodes: 0,
-            },
+            epsilon: GREEDY,
             ..LearnConfig::default()
         };
         let mut l = Learner::new(1, config, 0).unwrap();
@@ -566,16 +569,11 @@ mod tests {
         let config = LearnConfig {
             alpha: 0.1,
             averaging: true,
-            epsilon: Epsilon {
-                start: 0.0,
-                end: 0.0,
-                episodes: 0,
-            },
+            epsilon: GREEDY,
             ..LearnConfig::default()
         };
         let mut l = Learner::new(1, config, 0).unwrap();
-        let s = State::try_from("0".to_string()).unwrap();
-        let goal = State::try_from("1".to_string()).unwrap();
+        let (s, goal) = (state("0"), state("1"));
         for (reward, mean) in [(1.0, 1.0), (0.0, 0.5), (0.5, 0.5)] {
             l.begin(&s, &[]).unwrap();
             l.observe(reward, &goal, End::Terminated, &[]).unwrap();

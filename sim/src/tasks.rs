@@ -1227,33 +1227,30 @@ mod tests {
 
     #[test]
     fn a_schema_that_names_what_the_robot_lacks_is_refused() {
-        let mut s = searchtrack_schema(RobotKind::Dexter, "left_camera");
-        let err = SchemaEnv::new(
-            RobotKind::Ubot5,
-            &s,
-            &|n| Err(n.into()),
-            Placement::UBOT5_TABLE,
-        )
-        .unwrap_err();
-        assert!(err.to_string().contains("not on node `ubot5`"), "{err}");
-        s = searchtrack_schema(RobotKind::Dexter, "no_camera");
-        let err = SchemaEnv::new(
-            RobotKind::Dexter,
-            &s,
-            &|n| Err(n.into()),
-            Placement::DEXTER_TABLE,
-        )
-        .unwrap_err();
-        assert!(err.to_string().contains("no_camera.red"), "{err}");
-        let rg = reachgrab_schema(2).unwrap();
-        let err = SchemaEnv::new(
-            RobotKind::Dexter,
-            &rg,
-            &|n| Err(format!("no {n} stored")),
-            Placement::DEXTER_REACH,
-        )
-        .unwrap_err();
-        assert!(err.to_string().contains("no searchtrack stored"), "{err}");
+        let none = |n: &str| Err(format!("no {n} stored"));
+        for (kind, schema, placement, expected) in [
+            (
+                RobotKind::Ubot5,
+                searchtrack_schema(RobotKind::Dexter, "left_camera"),
+                Placement::UBOT5_TABLE,
+                "not on node `ubot5`",
+            ),
+            (
+                RobotKind::Dexter,
+                searchtrack_schema(RobotKind::Dexter, "no_camera"),
+                Placement::DEXTER_TABLE,
+                "no_camera.red",
+            ),
+            (
+                RobotKind::Dexter,
+                reachgrab_schema(2).unwrap(),
+                Placement::DEXTER_REACH,
+                "no searchtrack stored",
+            ),
+        ] {
+            let err = SchemaEnv::new(kind, &schema, &none, placement).unwrap_err();
+            assert!(err.to_string().contains(expected), "{err}");
+        }
         // A schema that uses itself.
         let mut looped = searchtrack_schema(RobotKind::Dexter, "left_camera");
         looped.name = "loop".into();
