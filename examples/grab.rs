@@ -35,7 +35,11 @@ fn main() -> Result<()> {
             .read("right_hand.contact")
             .context("no contact reading")?;
         println!("fingertip forces {forces:.3?} N (reference {GRIP} N each)");
-        ensure!(status.state == "1", "grab ended in state {}", status.state);
+        ensure!(
+            status.state == cb_services::State(vec![cb_services::Predicate::Converged]),
+            "grab ended in state {}",
+            status.state
+        );
         ensure!(
             forces.iter().all(|f| (f - GRIP).abs() < 0.05 * GRIP),
             "the fingers do not press with {GRIP} N: {forces:?}"

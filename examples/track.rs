@@ -33,7 +33,11 @@ fn main() -> Result<()> {
     ))?;
     let uv = live.read("left_camera.red");
     println!("the red ball in the left image at {uv:?}");
-    ensure!(status.state == "1", "track ended in state {}", status.state);
+    ensure!(
+        status.state == cb_services::State(vec![cb_services::Predicate::Converged]),
+        "track ended in state {}",
+        status.state
+    );
     let uv = uv.ok_or_else(|| anyhow::anyhow!("the ball left the image"))?;
     ensure!(
         uv.iter().all(|v| v.abs() < 0.01),

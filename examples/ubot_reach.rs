@@ -26,7 +26,7 @@ fn main() -> Result<()> {
     let miss = support::distance(&hand, &ball);
     println!("the hand is {:.1} mm from the ball's centre", miss * 1e3);
     ensure!(
-        status.state.starts_with('1'),
+        status.state.first() == Some(cb_services::Predicate::Converged),
         "reach ended in state {}",
         status.state
     );

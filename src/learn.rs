@@ -8,7 +8,8 @@ use anyhow::{Context, Result, bail};
 use cb_actors::assembler::{
     Curve, decisive_states, greedy_episode, matches_reference, model_values, train,
 };
-use cb_actors::memory::{Action, Element, Provenance, Schema, SchemaStore};
+use cb_actors::contract::{self, Address};
+use cb_actors::memory::{Action, Element, MemoryError, Provenance, Schema, SchemaStore};
 use cb_actors::{Robot, syntax};
 use cb_services::learn::{Algorithm, Epsilon, LearnConfig};
 use cb_services::{ResourceName, State};
@@ -178,12 +179,8 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
                 &[],
                 &|_| false,
                 |_, e| {
-                    if let Some(s) = e
-                        .states
-                        .first()
-                        .and_then(|s| State::try_from(s.clone()).ok())
-                    {
-                        *starts.entry(s).or_default() += 1;
+                    if let Some(s) = e.states.first() {
+                        *starts.entry(s.clone()).or_default() += 1;
                     }
                 },
             )?;
@@ -286,7 +283,7 @@ fn environment(
     actors: bool,
     kind: RobotKind,
     schema: &Schema,
-    lookup: &dyn Fn(&str) -> Result<Schema, String>,
+    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     placement: Placement,
 ) -> Result<SchemaEnv> {
     if !actors {
@@ -303,12 +300,8 @@ fn environment(
 }
 
 /// Loads the schemas a schema uses from `store`.
-fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, String> + '_ {
-    move |name: &str| {
-        store
-            .load(name)
-            .map_err(|e| format!("{e} (learn or transfer it first)"))
-    }
+fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, MemoryError> + '_ {
+    move |name: &str| store.load_used(name)
 }
 
 /// Where a schema's episodes put the ball: within the arm's span when it reaches.
@@ -323,11 +316,11 @@ fn placement(kind: RobotKind, schema: &Schema) -> Placement {
 /// The robot a schema's resources are on (`<robot>/<name>`).
 fn robot_of(schema: &Schema) -> Result<RobotKind> {
     let bindings = schema.bindings();
-    let nodes: BTreeSet<&str> = bindings
+    let nodes: BTreeSet<String> = bindings
         .iter()
-        .filter_map(|b| b.as_str().split('/').next())
+        .filter_map(|b| Address::parse(b).ok().map(|a| a.node().to_string()))
         .collect();
-    match nodes.into_iter().collect::<Vec<_>>()[..] {
+    match nodes.iter().map(String::as_str).collect::<Vec<_>>()[..] {
         [node] => RobotKind::parse(node).with_context(|| {
             format!(
                 "`{}` is bound to `{node}`, not a simulated robot",
@@ -746,7 +739,8 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
                 })
                 .collect();
             println!("state: the predicates of {}", state.join(", "));
-            println!("goals: {}", s.goals.join(", "));
+            let goals: Vec<String> = s.goals.iter().map(ToString::to_string).collect();
+            println!("goals: {}", goals.join(", "));
             for (i, a) in s.actions.iter().enumerate() {
                 match a {
                     Action::Law { name, law } => {
@@ -843,8 +837,8 @@ fn parse_maps(
             .with_context(|| format!("--map `{m}`: write FROM=TO"))?;
         if let (Some(f), Some(t)) = (from.strip_suffix("/*"), to.strip_suffix("/*")) {
             for b in bindings {
-                if let Some(rest) = b.as_str().strip_prefix(&format!("{f}/")) {
-                    out.insert(b.clone(), ResourceName::new(format!("{t}/{rest}"))?);
+                if let Ok(local) = contract::localize(b, f) {
+                    out.insert(b.clone(), Address::new(t, local.as_str())?.name().clone());
                 }
             }
             continue;
@@ -867,23 +861,7 @@ fn parse_maps(
 /// The target robot's resources under `<node>/<name>`.
 fn robot_resources(kind: cb_sim::RobotKind, node: &str) -> Result<cb_services::ResourceSet> {
     let sim = cb_sim::Sim::new(kind, kind.default_world(), cb_sim::SimConfig::default())?;
-    let own = sim.resources();
-    let mut set = cb_services::ResourceSet::new();
-    let full = |n: &ResourceName| ResourceName::new(format!("{node}/{n}"));
-    for r in own.resources() {
-        set.add(cb_services::Resource::new(
-            full(&r.name)?,
-            r.role,
-            r.ty.clone(),
-        ))?;
-    }
-    for s in own.resources() {
-        for e in own.resources() {
-            if own.maps(&s.name, &e.name) {
-                set.declare_jacobian(&full(&s.name)?, &full(&e.name)?)?;
-            }
-        }
-    }
+    let set = contract::qualify(&sim.resources(), node)?;
     if set.resources().is_empty() {
         bail!("the robot has no resources");
     }

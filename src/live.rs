@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use cb_actors::contract::{LawPhase, LawStatus, SensorState, kind, role_of};
+use cb_actors::contract::{Address, LawPhase, LawStatus, SensorState, ServiceKind};
 use cb_actors::{Law, LawConfig, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig};
 use cb_runtime::wire::{Operation, ServiceInfo};
@@ -186,17 +186,21 @@ pub enum Kind {
     Potential,
     Controller,
     Law,
+    Manager,
+    Memory,
 }
 
 impl Kind {
-    fn as_str(self) -> &'static str {
+    fn service(self) -> ServiceKind {
         match self {
-            Self::Sensor => kind::SENSOR,
-            Self::Reference => kind::REFERENCE,
-            Self::Effector => kind::EFFECTOR,
-            Self::Potential => kind::POTENTIAL,
-            Self::Controller => kind::CONTROLLER,
-            Self::Law => kind::LAW,
+            Self::Sensor => ServiceKind::Sensor,
+            Self::Reference => ServiceKind::Reference,
+            Self::Effector => ServiceKind::Effector,
+            Self::Potential => ServiceKind::Potential,
+            Self::Controller => ServiceKind::Controller,
+            Self::Law => ServiceKind::Law,
+            Self::Manager => ServiceKind::Manager,
+            Self::Memory => ServiceKind::Memory,
         }
     }
 }
@@ -240,7 +244,7 @@ pub fn ls(args: LsArgs) -> Result<()> {
     let node = args.net.client(&format!("cb-ls-{}", std::process::id()))?;
     let rt = runtime()?;
     let filter = Filter {
-        kind: args.kind.map(|k| k.as_str().to_string()),
+        kind: args.kind.map(|k| k.service().to_string()),
         ..Filter::default()
     };
     let mut infos = rt
@@ -263,7 +267,7 @@ pub fn ls(args: LsArgs) -> Result<()> {
     for i in &infos {
         println!(
             "{:<36} {:<10} {}",
-            format!("{}/{}", i.uri.node, i.uri.name),
+            Address::of(&i.uri).map_or_else(|_| i.uri.to_string(), |a| a.to_string()),
             i.uri.kind,
             i.ty
         );
@@ -294,7 +298,7 @@ async fn fitting(
     let mut set = ResourceSet::new();
     let mut uris = Vec::new();
     for i in infos {
-        let Some(role) = role_of(i.uri.kind.as_str()) else {
+        let Some(role) = ServiceKind::of(&i.uri).and_then(ServiceKind::role) else {
             continue;
         };
         let value = node.call(&i.uri, Operation::Get).await?;
@@ -304,7 +308,7 @@ async fn fitting(
             }
             _ => serde_json::from_value::<SensorState>(value)?.ty,
         };
-        let name = cb_actors::contract::Address::of(&i.uri);
+        let name = Address::of(&i.uri)?.name().clone();
         if set.add(Resource::new(name.clone(), role, ty)).is_ok() {
             uris.push((name, i.uri.to_string()));
         }
@@ -421,10 +425,10 @@ async fn serve_references(
             })
             .map(|e| e.controller.feedback.clone())
             .with_context(|| format!("--ref `{name}`: no controller of the law uses `{full}`"))?;
-        let address = cb_actors::contract::Address::parse(&feedback)?;
+        let address = Address::parse(&feedback)?;
         let mut state = None;
         for _ in 0..10 {
-            for k in [kind::SENSOR, kind::REFERENCE] {
+            for k in [ServiceKind::Sensor, ServiceKind::Reference] {
                 if let Ok(v) = node.call(&address.uri(k), Operation::Get).await {
                     state = Some(v);
                     break;
@@ -443,7 +447,10 @@ async fn serve_references(
         let signal =
             cb_services::Signal::new(ty, values).with_context(|| format!("--ref `{name}`"))?;
         let service = cb_actors::ReferenceService::new(signal.ty().clone(), Some(signal));
-        handles.push(node.serve_async(kind::REFERENCE, name, service).await?);
+        handles.push(
+            node.serve_async(ServiceKind::Reference.as_str(), name, service)
+                .await?,
+        );
     }
     Ok(handles)
 }
@@ -481,7 +488,9 @@ async fn watch(mut law: Law, args: &RunArgs) -> Result<()> {
         }
     };
     law.stop().await;
-    let state = last.as_ref().map_or("?".to_string(), |s| s.state.clone());
+    let state = last
+        .as_ref()
+        .map_or("?".to_string(), |s| s.state.to_string());
     println!("{outcome}: state {state}");
     match outcome {
         "quiescent" | "stopped" | "interrupted" => Ok(()),
@@ -494,19 +503,7 @@ async fn watch(mut law: Law, args: &RunArgs) -> Result<()> {
 }
 
 fn print_status(s: &LawStatus, previous: Option<&LawStatus>) {
-    let mut line = format!(
-        "cycle {:>5}  t {:>7.3}s  state {}",
-        s.cycle, s.time, s.state
-    );
-    for c in &s.controllers {
-        let phi = c.phi.map_or("-".to_string(), |p| format!("{p:.3e}"));
-        line.push_str(&format!(
-            "  | {} phi {phi} phidot {:+.2e} [{}]",
-            c.controller.potential.name(),
-            c.phidot,
-            c.predicate
-        ));
-    }
+    let mut line = s.to_string();
     if let Some(e) = &s.error
         && previous.and_then(|p| p.error.as_ref()) != Some(e)
     {
@@ -531,7 +528,7 @@ pub fn stop(args: StopArgs) -> Result<()> {
     let rt = runtime()?;
     rt.block_on(async {
         let filter = Filter {
-            kind: Some(kind::LAW.into()),
+            kind: Some(ServiceKind::Law.to_string()),
             name: args.name.clone(),
             ..Filter::default()
         };

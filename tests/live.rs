@@ -284,7 +284,7 @@ async fn wait_for(law: &mut Law, state: &str) -> cb_actors::contract::LawStatus 
             .await
             .unwrap_or_else(|_| panic!("the law never read {state}"))
             .expect("the law runs");
-        if s.state == state {
+        if s.state == state.parse().expect("a state") {
             return s;
         }
     }

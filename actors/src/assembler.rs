@@ -14,7 +14,7 @@
 //! values of the model a long run's transition counts define, in its [`decisive_states`].
 
 use cb_services::learn::{End, LearnConfig, LearnError, Learner, Table};
-use cb_services::{BoundLaw, ControlLaw, ControllerSpec, ResourceSet, State};
+use cb_services::{BoundLaw, ControlLaw, ControllerSpec, ResourceSet, State, StatePattern};
 use serde::{Deserialize, Serialize};
 
 /// The assembled action space's laws: every sequence of up to `depth` distinct primitives, most
@@ -61,19 +61,28 @@ pub fn compositions(
 pub enum EpisodeError {
     #[error(transparent)]
     Learn(#[from] LearnError),
-    #[error("the environment failed: {0}")]
-    Environment(String),
+    /// The environment's own error (binding an action, a robot that failed).
+    #[error(transparent)]
+    Environment(Box<dyn std::error::Error + Send + Sync>),
+}
+
+impl EpisodeError {
+    fn environment(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        Self::Environment(Box::new(e))
+    }
 }
 
 /// Where episodes happen.
 pub trait Environment {
+    /// Why an episode could not start or an action could not run.
+    type Error: std::error::Error + Send + Sync + 'static;
     /// The number of actions.
     fn actions(&self) -> usize;
     /// Starts a fresh episode drawn from `seed`; returns its first state.
-    fn reset(&mut self, seed: u64) -> Result<State, String>;
+    fn reset(&mut self, seed: u64) -> Result<State, Self::Error>;
     /// Runs `action` until the state changes or the action's time limit; returns the state
     /// reached.
-    fn act(&mut self, action: usize) -> Result<State, String>;
+    fn act(&mut self, action: usize) -> Result<State, Self::Error>;
 }
 
 /// What an episode is for.
@@ -81,7 +90,7 @@ pub trait Environment {
 #[serde(deny_unknown_fields)]
 pub struct Task {
     /// Goal states; `*` matches any predicate.
-    pub goals: Vec<String>,
+    pub goals: Vec<StatePattern>,
     /// Reward on reaching a goal (the episode terminates there).
     pub goal_reward: f64,
     /// Reward of every action (a cost when negative).
@@ -92,10 +101,7 @@ pub struct Task {
 
 impl Task {
     pub fn is_goal(&self, s: &State) -> bool {
-        let text = s.to_string();
-        self.goals.iter().any(|g| {
-            g.len() == text.len() && g.chars().zip(text.chars()).all(|(p, c)| p == '*' || p == c)
-        })
+        self.goals.iter().any(|g| g.matches(s))
     }
 }
 
@@ -106,7 +112,7 @@ pub struct Episode {
     pub ret: f64,
     pub reached: bool,
     /// The states visited, from the first.
-    pub states: Vec<String>,
+    pub states: Vec<State>,
     /// The actions taken.
     pub taken: Vec<usize>,
 }
@@ -118,30 +124,30 @@ impl Episode {
             actions: 0,
             ret: 0.0,
             reached: task.is_goal(s),
-            states: vec![s.to_string()],
+            states: vec![s.clone()],
             taken: Vec::new(),
         }
     }
 }
 
 /// Runs one learning episode.
-pub fn learn_episode(
-    env: &mut dyn Environment,
+pub fn learn_episode<E: Environment + ?Sized>(
+    env: &mut E,
     learner: &mut Learner,
     task: &Task,
     seed: u64,
 ) -> Result<Episode, EpisodeError> {
-    let mut s = env.reset(seed).map_err(EpisodeError::Environment)?;
+    let mut s = env.reset(seed).map_err(EpisodeError::environment)?;
     let mut out = Episode::start(&s, task);
     if out.reached {
         return Ok(out);
     }
     let mut a = learner.begin(&s, &[])?;
     loop {
-        let next = env.act(a).map_err(EpisodeError::Environment)?;
+        let next = env.act(a).map_err(EpisodeError::environment)?;
         out.actions += 1;
         out.taken.push(a);
-        out.states.push(next.to_string());
+        out.states.push(next.clone());
         let reached = task.is_goal(&next);
         let reward = task.step_reward + if reached { task.goal_reward } else { 0.0 };
         out.ret += reward;
@@ -164,23 +170,23 @@ pub fn learn_episode(
 }
 
 /// Runs the greedy policy of `table` for one episode, learning nothing.
-pub fn greedy_episode(
-    env: &mut dyn Environment,
+pub fn greedy_episode<E: Environment + ?Sized>(
+    env: &mut E,
     table: &Table,
     task: &Task,
     seed: u64,
 ) -> Result<Episode, EpisodeError> {
-    let mut s = env.reset(seed).map_err(EpisodeError::Environment)?;
+    let mut s = env.reset(seed).map_err(EpisodeError::environment)?;
     let all: Vec<usize> = (0..table.actions).collect();
     let mut out = Episode::start(&s, task);
     while !out.reached && out.actions < task.max_actions {
         let a = table
             .greedy(&s, &all)
             .expect("the action space is not empty");
-        s = env.act(a).map_err(EpisodeError::Environment)?;
+        s = env.act(a).map_err(EpisodeError::environment)?;
         out.actions += 1;
         out.taken.push(a);
-        out.states.push(s.to_string());
+        out.states.push(s.clone());
         out.reached = task.is_goal(&s);
         out.ret += task.step_reward + if out.reached { task.goal_reward } else { 0.0 };
     }
@@ -323,8 +329,8 @@ impl Curve {
 /// evaluating the greedy policy on `evaluation` fixed seeds after each and testing it with
 /// `optimal`; `progress` is called after each episode.
 #[allow(clippy::too_many_arguments)]
-pub fn train(
-    env: &mut dyn Environment,
+pub fn train<E: Environment + ?Sized>(
+    env: &mut E,
     config: LearnConfig,
     task: &Task,
     seed: u64,
@@ -375,15 +381,16 @@ mod tests {
     }
 
     impl Environment for Toy {
+        type Error = cb_services::predicate::StateError;
         fn actions(&self) -> usize {
             2
         }
-        fn reset(&mut self, seed: u64) -> Result<State, String> {
+        fn reset(&mut self, seed: u64) -> Result<State, Self::Error> {
             self.rng = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
             self.s = if seed.is_multiple_of(2) { '-' } else { '0' };
             State::try_from(self.s.to_string())
         }
-        fn act(&mut self, action: usize) -> Result<State, String> {
+        fn act(&mut self, action: usize) -> Result<State, Self::Error> {
             self.rng = self
                 .rng
                 .wrapping_mul(6364136223846793005)
@@ -400,7 +407,7 @@ mod tests {
 
     fn task() -> Task {
         Task {
-            goals: vec!["1".into()],
+            goals: vec!["1".parse().unwrap()],
             goal_reward: 1.0,
             step_reward: -0.1,
             max_actions: 10,
@@ -501,7 +508,7 @@ mod tests {
     #[test]
     fn goals_match_with_wildcards() {
         let t = Task {
-            goals: vec!["*1".into()],
+            goals: vec!["*1".parse().unwrap()],
             ..task()
         };
         assert!(t.is_goal(&State::try_from("-1".to_string()).unwrap()));

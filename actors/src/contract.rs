@@ -7,24 +7,16 @@
 //! (each checked on decoding, as on construction); this module adds the service states around
 //! them and converts math types (matrices, joint ranges) at this boundary.
 
-use cb_runtime::wire::{Contract, Uri};
+use std::fmt;
+use std::str::FromStr;
+
+use cb_runtime::wire::{Contract, Segment, Uri, WireError};
 use cb_services::control::ControllerReport;
 use cb_services::kinematics::JointRange;
 use cb_services::math::DMatrix;
-use cb_services::{ControlLaw, PotentialKind, ResourceName, Role, SignalType};
+use cb_services::resource::{NameError, TypeError};
+use cb_services::{ControlLaw, PotentialKind, ResourceName, ResourceSet, Role, SignalType, State};
 use serde::{Deserialize, Serialize};
-
-/// The service kinds of the control basis, as they appear in URIs (`cb/<node>/<kind>/<name>`).
-pub mod kind {
-    pub const SENSOR: &str = "sensor";
-    pub const REFERENCE: &str = "reference";
-    pub const EFFECTOR: &str = "effector";
-    pub const POTENTIAL: &str = "potential";
-    pub const CONTROLLER: &str = "controller";
-    pub const LAW: &str = "law";
-    /// Every kind that names a typed resource a controller can bind.
-    pub const RESOURCES: [&str; 3] = [SENSOR, REFERENCE, EFFECTOR];
-}
 
 /// Contract names; every contract here is at version [`VERSION`].
 pub mod names {
@@ -48,6 +40,96 @@ pub(crate) fn of(name: &str) -> Contract {
     }
 }
 
+/// The kinds of service of the control basis, as they appear in URIs (`cb/<node>/<kind>/<name>`)
+/// and on the wire: `sensor`, `reference`, `effector`, `potential`, `controller`, `law`,
+/// `manager` (a node's law manager) and `memory` (a schema store).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum ServiceKind {
+    Sensor,
+    Reference,
+    Effector,
+    Potential,
+    Controller,
+    Law,
+    Manager,
+    Memory,
+}
+
+impl ServiceKind {
+    pub const ALL: [Self; 8] = [
+        Self::Sensor,
+        Self::Reference,
+        Self::Effector,
+        Self::Potential,
+        Self::Controller,
+        Self::Law,
+        Self::Manager,
+        Self::Memory,
+    ];
+
+    /// Every kind that names a typed resource a controller can bind.
+    pub const RESOURCES: [Self; 3] = [Self::Sensor, Self::Reference, Self::Effector];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Sensor => "sensor",
+            Self::Reference => "reference",
+            Self::Effector => "effector",
+            Self::Potential => "potential",
+            Self::Controller => "controller",
+            Self::Law => "law",
+            Self::Manager => "manager",
+            Self::Memory => "memory",
+        }
+    }
+
+    /// The kind as a URI segment.
+    pub fn segment(self) -> Segment {
+        // Every kind's name is a lowercase word, which is a segment (a test checks them all).
+        Segment::new(self.as_str()).expect("a service kind is a URI segment")
+    }
+
+    /// The kind of the service at `uri`, if it is one of the control basis's.
+    pub fn of(uri: &Uri) -> Option<Self> {
+        uri.kind.as_str().parse().ok()
+    }
+
+    /// The role a resource service of this kind plays in a controller.
+    pub fn role(self) -> Option<Role> {
+        match self {
+            Self::Sensor => Some(Role::Feedback),
+            Self::Reference => Some(Role::Reference),
+            Self::Effector => Some(Role::Effector),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for ServiceKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A name that is no [`ServiceKind`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "`{0}` is not a service kind (sensor, reference, effector, potential, controller, law, manager, memory)"
+)]
+pub struct UnknownKind(pub String);
+
+impl FromStr for ServiceKind {
+    type Err = UnknownKind;
+    fn from_str(s: &str) -> Result<Self, UnknownKind> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| UnknownKind(s.to_string()))
+    }
+}
+
 /// Why a resource address was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -56,55 +138,153 @@ pub enum AddressError {
         "`{0}` does not name a resource: write `<node>/<name>`, e.g. `dexter/right_arm.joints`"
     )]
     Shape(String),
-    #[error("`{name}`: {reason}")]
-    Segment { name: String, reason: String },
+    #[error("`{name}`: {source}")]
+    Segment {
+        name: String,
+        #[source]
+        source: WireError,
+    },
+    #[error("`{name}`: {source}")]
+    Name {
+        name: String,
+        #[source]
+        source: NameError,
+    },
+    #[error("`{name}` is not on node `{node}`")]
+    OtherNode { name: ResourceName, node: String },
 }
 
-/// Where a resource of a law lives: the law names it `<node>/<name>` (a [`ResourceName`] of two
-/// segments), which is the URI `cb/<node>/<kind>/<name>` without its prefix and kind.
+/// Where a resource lives: a law names it `<node>/<local>` (a [`ResourceName`] of two segments),
+/// which is the URI `cb/<node>/<kind>/<local>` without its prefix and kind.
+///
+/// **Invariant**: `node` and `local` are URI segments and `name` is `<node>/<local>`, so every
+/// address has a URI of each kind and a name a law can use.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Address {
-    pub node: String,
-    pub name: String,
+    node: Segment,
+    local: Segment,
+    name: ResourceName,
 }
 
 impl Address {
-    pub fn parse(name: &ResourceName) -> Result<Self, AddressError> {
-        let mut parts = name.as_str().split('/');
-        let (Some(node), Some(local), None) = (parts.next(), parts.next(), parts.next()) else {
-            return Err(AddressError::Shape(name.to_string()));
+    /// The resource `local` of `node`.
+    pub fn new(node: &str, local: &str) -> Result<Self, AddressError> {
+        let whole = format!("{node}/{local}");
+        let segment = |s: &str| {
+            Segment::new(s).map_err(|source| AddressError::Segment {
+                name: whole.clone(),
+                source,
+            })
         };
-        // Both halves must be URI segments (checked by building one).
-        Uri::new(node, kind::SENSOR, local).map_err(|e| AddressError::Segment {
-            name: name.to_string(),
-            reason: e.to_string(),
+        let (node, local) = (segment(node)?, segment(local)?);
+        let name = ResourceName::new(whole.as_str()).map_err(|source| AddressError::Name {
+            name: whole.clone(),
+            source,
         })?;
-        Ok(Self {
-            node: node.to_string(),
-            name: local.to_string(),
-        })
+        Ok(Self { node, local, name })
+    }
+
+    /// The address a law's resource name `<node>/<local>` gives.
+    pub fn parse(name: &ResourceName) -> Result<Self, AddressError> {
+        match name.as_str().split_once('/') {
+            Some((node, local)) if !local.contains('/') => Self::new(node, local),
+            _ => Err(AddressError::Shape(name.to_string())),
+        }
+    }
+
+    /// The address of the resource served at `uri`.
+    pub fn of(uri: &Uri) -> Result<Self, AddressError> {
+        Self::new(uri.node.as_str(), uri.name.as_str())
+    }
+
+    pub fn node(&self) -> &Segment {
+        &self.node
+    }
+
+    /// The resource's name on its node (`right_arm.joints`).
+    pub fn local(&self) -> &Segment {
+        &self.local
+    }
+
+    /// The name a law uses (`dexter/right_arm.joints`).
+    pub fn name(&self) -> &ResourceName {
+        &self.name
     }
 
     /// The URI of this resource as a service of `kind`.
-    pub fn uri(&self, kind: &str) -> Uri {
-        Uri::new(&self.node, kind, &self.name).expect("both segments were checked by parse")
+    pub fn uri(&self, kind: ServiceKind) -> Uri {
+        Uri {
+            node: self.node.clone(),
+            kind: kind.segment(),
+            name: self.local.clone(),
+        }
     }
 
-    /// The name a law uses for the resource served at `uri`.
-    pub fn of(uri: &Uri) -> ResourceName {
-        ResourceName::new(format!("{}/{}", uri.node, uri.name))
-            .expect("two URI segments make a resource name")
+    /// Another resource of the same node.
+    pub fn sibling(&self, local: &str) -> Result<Self, AddressError> {
+        Self::new(self.node.as_str(), local)
     }
 }
 
-/// The role a resource service of `kind` plays in a controller.
-pub fn role_of(kind: &str) -> Option<Role> {
-    match kind {
-        kind::SENSOR => Some(Role::Feedback),
-        kind::REFERENCE => Some(Role::Reference),
-        kind::EFFECTOR => Some(Role::Effector),
-        _ => None,
+impl fmt::Display for Address {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.name.fmt(f)
     }
+}
+
+/// A node's resources under their addresses (`right_arm` becomes `<node>/right_arm`), with
+/// their Jacobian declarations: how laws, learners and clients name a robot's resources.
+pub fn qualify(set: &ResourceSet, node: &str) -> Result<ResourceSet, QualifyError> {
+    set.renamed(|n| Ok(Address::new(node, n.as_str())?.name))
+}
+
+/// The name `name` has on `node` (`dexter/right_arm` on `dexter` is `right_arm`); an error when
+/// it is not an address or names another node.
+pub fn localize(name: &ResourceName, node: &str) -> Result<ResourceName, AddressError> {
+    let address = Address::parse(name)?;
+    if address.node.as_str() != node {
+        return Err(AddressError::OtherNode {
+            name: name.clone(),
+            node: node.to_string(),
+        });
+    }
+    ResourceName::new(address.local.as_str()).map_err(|source| AddressError::Name {
+        name: name.to_string(),
+        source,
+    })
+}
+
+/// Why a resource set could not be qualified by its node.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum QualifyError {
+    #[error(transparent)]
+    Address(#[from] AddressError),
+    #[error(transparent)]
+    Type(Box<TypeError>),
+}
+
+impl From<TypeError> for QualifyError {
+    fn from(e: TypeError) -> Self {
+        Self::Type(Box::new(e))
+    }
+}
+
+/// Why a matrix or a range on the wire is not one.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ShapeError {
+    #[error("a {rows}x{cols} matrix needs {needs} values, got {got}")]
+    MatrixLength {
+        rows: usize,
+        cols: usize,
+        needs: usize,
+        got: usize,
+    },
+    #[error("a matrix value is not finite")]
+    NotFinite,
+    #[error("[{lower}, {upper}] is not a range")]
+    Range { lower: f64, upper: f64 },
 }
 
 /// A Jacobian on the wire: `rows x cols`, row-major.
@@ -127,18 +307,17 @@ impl Matrix {
     }
 
     /// The matrix, or why it is not one (wrong length, not finite).
-    pub fn to_dmatrix(&self) -> Result<DMatrix<f64>, String> {
+    pub fn to_dmatrix(&self) -> Result<DMatrix<f64>, ShapeError> {
         if self.rows.checked_mul(self.cols) != Some(self.data.len()) {
-            return Err(format!(
-                "a {}x{} matrix needs {} values, got {}",
-                self.rows,
-                self.cols,
-                self.rows.saturating_mul(self.cols),
-                self.data.len()
-            ));
+            return Err(ShapeError::MatrixLength {
+                rows: self.rows,
+                cols: self.cols,
+                needs: self.rows.saturating_mul(self.cols),
+                got: self.data.len(),
+            });
         }
         if self.data.iter().any(|v| !v.is_finite()) {
-            return Err("a matrix value is not finite".into());
+            return Err(ShapeError::NotFinite);
         }
         Ok(DMatrix::from_row_slice(self.rows, self.cols, &self.data))
     }
@@ -186,10 +365,10 @@ impl Range {
         }
     }
 
-    pub fn to_range(self) -> Result<JointRange, String> {
+    pub fn to_range(self) -> Result<JointRange, ShapeError> {
         let lower = self.lower.unwrap_or(f64::NEG_INFINITY);
         let upper = self.upper.unwrap_or(f64::INFINITY);
-        JointRange::new(lower, upper).ok_or_else(|| format!("[{lower}, {upper}] is not a range"))
+        JointRange::new(lower, upper).ok_or(ShapeError::Range { lower, upper })
     }
 }
 
@@ -276,7 +455,7 @@ pub struct LawStatus {
     /// The robot's clock at the last cycle, seconds.
     pub time: f64,
     /// The predicates, most superior first (`X - 0 1`).
-    pub state: String,
+    pub state: State,
     pub controllers: Vec<ControllerReport>,
     /// Restarts so far, per controller.
     pub restarts: Vec<u32>,
@@ -284,6 +463,27 @@ pub struct LawStatus {
     pub removed: Vec<String>,
     /// The last error a cycle met, if any.
     pub error: Option<String>,
+}
+
+/// One line: cycle, robot time, state, and each controller's potential, `phi`, `phidot` and
+/// predicate, most superior first (`cb run` and the examples print it).
+impl fmt::Display for LawStatus {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "cycle {:>5}  t {:>7.3}s  state {}",
+            self.cycle, self.time, self.state
+        )?;
+        for c in &self.controllers {
+            write!(f, "  | {} phi ", c.controller.potential.name())?;
+            match c.phi {
+                Some(phi) => write!(f, "{phi:.3e}")?,
+                None => f.write_str("-")?,
+            }
+            write!(f, " phidot {:+.2e} [{}]", c.phidot, c.predicate)?;
+        }
+        Ok(())
+    }
 }
 
 /// A request to a law service: `replace` with `{"law": <ControlLaw or text>}` swaps the running
@@ -311,14 +511,89 @@ mod tests {
         let name = ResourceName::new("dexter/right_arm.joints").unwrap();
         let a = Address::parse(&name).unwrap();
         assert_eq!(
-            a.uri(kind::SENSOR).to_string(),
+            a.uri(ServiceKind::Sensor).to_string(),
             "cb/dexter/sensor/right_arm.joints"
         );
-        assert_eq!(Address::of(&a.uri(kind::EFFECTOR)), name);
+        assert_eq!(
+            (a.node().as_str(), a.local().as_str()),
+            ("dexter", "right_arm.joints")
+        );
+        assert_eq!(
+            Address::of(&a.uri(ServiceKind::Effector)).unwrap().name(),
+            &name
+        );
+        assert_eq!(
+            a.sibling("right_arm").unwrap().to_string(),
+            "dexter/right_arm"
+        );
         for bad in ["dexter", "a/b/c"] {
             let err = Address::parse(&ResourceName::new(bad).unwrap()).unwrap_err();
             assert!(err.to_string().contains("<node>/<name>"), "{err}");
         }
+        // Checked fields: no address can be built with a segment a URI cannot carry.
+        for (node, local) in [("", "x"), ("a*", "x"), ("n", &"x".repeat(65)[..])] {
+            assert!(matches!(
+                Address::new(node, local),
+                Err(AddressError::Segment { .. })
+            ));
+        }
+        // Two segments of 64 bytes are a URI but too long for a resource name.
+        let long = "x".repeat(64);
+        assert!(matches!(
+            Address::new(&long, &long),
+            Err(AddressError::Name { .. })
+        ));
+    }
+
+    #[test]
+    fn kinds_are_segments_and_round_trip_as_todays_strings() {
+        for k in ServiceKind::ALL {
+            assert_eq!(k.segment().as_str(), k.as_str());
+            assert_eq!(k.as_str().parse::<ServiceKind>().unwrap(), k);
+            assert_eq!(
+                serde_json::to_value(k).unwrap(),
+                serde_json::json!(k.as_str())
+            );
+            let uri = Uri::new("n", k.as_str(), "x").unwrap();
+            assert_eq!(ServiceKind::of(&uri), Some(k));
+        }
+        assert!("robot".parse::<ServiceKind>().is_err());
+        assert_eq!(ServiceKind::Sensor.role(), Some(Role::Feedback));
+        assert_eq!(ServiceKind::Law.role(), None);
+    }
+
+    #[test]
+    fn resource_sets_are_qualified_and_names_localized_in_one_place() {
+        let n = |s: &str| ResourceName::new(s).unwrap();
+        let mut own = ResourceSet::new();
+        own.add(cb_services::Resource::new(
+            n("tip"),
+            Role::Feedback,
+            SignalType::Position,
+        ))
+        .unwrap();
+        own.add(cb_services::Resource::new(
+            n("arm"),
+            Role::Effector,
+            SignalType::configuration("arm", 2),
+        ))
+        .unwrap();
+        own.declare_jacobian(&n("tip"), &n("arm")).unwrap();
+        let set = qualify(&own, "bot").unwrap();
+        assert!(set.maps(&n("bot/tip"), &n("bot/arm")));
+        assert!(matches!(
+            qualify(&own, "b*t"),
+            Err(QualifyError::Address(_))
+        ));
+        assert_eq!(localize(&n("bot/tip"), "bot").unwrap(), n("tip"));
+        assert!(matches!(
+            localize(&n("other/tip"), "bot"),
+            Err(AddressError::OtherNode { .. })
+        ));
+        assert!(matches!(
+            localize(&n("tip"), "bot"),
+            Err(AddressError::Shape(_))
+        ));
     }
 
     #[test]
@@ -332,7 +607,13 @@ mod tests {
             cols: 3,
             data: vec![1.0],
         };
-        assert!(short.to_dmatrix().unwrap_err().contains("needs 6 values"));
+        assert!(
+            short
+                .to_dmatrix()
+                .unwrap_err()
+                .to_string()
+                .contains("needs 6 values")
+        );
         let huge = Matrix {
             rows: usize::MAX,
             cols: 2,

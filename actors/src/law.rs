@@ -27,7 +27,7 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
-use cb_runtime::node::{Node, NodeError, Service, ServiceHandle};
+use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::{Contract, Operation, Uri};
 use cb_services::control::{EffectorState, LawError, StepError};
 use cb_services::kinematics::JointRange;
@@ -42,7 +42,7 @@ use tokio::task::JoinSet;
 
 use crate::contract::{
     self, Address, AddressError, Command, ControllerStatus, EffectorStatus, LawPhase, LawSource,
-    LawStatus, SensorState, SetLaw, kind,
+    LawStatus, SensorState, ServiceKind, SetLaw,
 };
 use crate::syntax;
 
@@ -82,14 +82,14 @@ pub enum BindError {
     #[error("no {kind} `{name}` is served (looked for `{uri}`){}", known_list(.known))]
     Unknown {
         name: ResourceName,
-        kind: &'static str,
+        kind: ServiceKind,
         uri: Uri,
         known: Vec<String>,
     },
     #[error("`{uri}` does not answer as a {kind}: {reason}")]
     Contract {
         uri: Uri,
-        kind: &'static str,
+        kind: ServiceKind,
         reason: String,
     },
     #[error(transparent)]
@@ -111,9 +111,26 @@ fn known_list(known: &[String]) -> String {
 /// One resource the law reads or commands.
 #[derive(Clone, Debug)]
 struct Bound {
-    name: ResourceName,
+    address: Address,
     uri: Uri,
     role: Role,
+}
+
+impl Bound {
+    fn name(&self) -> &ResourceName {
+        self.address.name()
+    }
+}
+
+/// Why a running law could not be changed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SetLawError {
+    /// The new law does not bind; the old one keeps running.
+    #[error(transparent)]
+    Bind(#[from] BindError),
+    #[error("the law has stopped")]
+    Stopped,
 }
 
 /// A cycle's view of the robot: signals, Jacobians and effector states, as the law's [`Plant`].
@@ -336,8 +353,9 @@ impl LawRunner {
             .collect()
     }
 
-    /// Runs one cycle: gather, step, command.
-    pub async fn cycle(&mut self) -> Result<Cycle, BindError> {
+    /// Runs one cycle: gather, step, command. Failures are the cycle's outcome
+    /// ([`Cycle::Failed`]), handled by the restart strategy, not errors of the call.
+    pub async fn cycle(&mut self) -> Cycle {
         let reads = self.gather().await;
         let mut snapshot = Snapshot::default();
         let mut time: Option<f64> = None;
@@ -349,19 +367,19 @@ impl LawRunner {
                         time = Some(time.map_or(st, |t: f64| t.max(st)));
                     }
                     if let Err(reason) = self.take_sensor(&b, s, &mut snapshot) {
-                        broken.push((b.name.clone(), reason));
+                        broken.push((b.name().clone(), reason));
                     }
                 }
                 Read::Effector(e) => {
                     time = Some(time.map_or(e.time, |t: f64| t.max(e.time)));
                     match effector_state(&e) {
                         Ok(state) => {
-                            snapshot.effectors.insert(b.name.clone(), state);
+                            snapshot.effectors.insert(b.name().clone(), state);
                         }
-                        Err(reason) => broken.push((b.name.clone(), reason)),
+                        Err(reason) => broken.push((b.name().clone(), reason.to_string())),
                     }
                 }
-                Read::Broken(reason) => broken.push((b.name.clone(), reason)),
+                Read::Broken(reason) => broken.push((b.name().clone(), reason)),
                 Read::Lost => {}
             }
         }
@@ -371,7 +389,7 @@ impl LawRunner {
         }
         // Step with the robot's clock; a clock that went back is a robot that restarted.
         let dt = match (time, self.last_time) {
-            (Some(t), Some(last)) if t == last => return Ok(Cycle::Idle),
+            (Some(t), Some(last)) if t == last => return Cycle::Idle,
             (Some(t), Some(last)) if t > last => t - last,
             _ => self.config.period.as_secs_f64(),
         };
@@ -394,7 +412,7 @@ impl LawRunner {
             self.restarts.iter_mut().for_each(|r| *r = 0);
         }
         self.command(&step).await;
-        Ok(Cycle::Stepped(step))
+        Cycle::Stepped(step)
     }
 
     fn take_sensor(
@@ -407,13 +425,16 @@ impl LawRunner {
             return Ok(());
         };
         let signal = Signal::new(s.ty, values).map_err(|e| e.to_string())?;
-        snapshot.signals.insert(b.name.clone(), signal);
-        let address = Address::parse(&b.name).expect("bound names were parsed at bind time");
+        snapshot.signals.insert(b.name().clone(), signal);
         for block in s.jacobians {
-            let effector = ResourceName::new(format!("{}/{}", address.node, block.effector))
+            let effector = b
+                .address
+                .sibling(&block.effector)
                 .map_err(|e| e.to_string())?;
-            let j = block.jacobian.to_dmatrix()?;
-            snapshot.jacobians.insert((b.name.clone(), effector), j);
+            let j = block.jacobian.to_dmatrix().map_err(|e| e.to_string())?;
+            snapshot
+                .jacobians
+                .insert((b.name().clone(), effector.name().clone()), j);
         }
         Ok(())
     }
@@ -423,7 +444,7 @@ impl LawRunner {
     async fn command(&self, step: &Step) {
         let mut set = JoinSet::new();
         for cmd in &step.commands {
-            let Some(b) = self.resources.iter().find(|b| b.name == cmd.effector) else {
+            let Some(b) = self.resources.iter().find(|b| b.name() == &cmd.effector) else {
                 continue;
             };
             let node = Arc::clone(&self.node);
@@ -452,7 +473,7 @@ impl LawRunner {
             .into_iter()
             .filter_map(|(b, r)| match r {
                 Read::Effector(e) => Some(cb_services::control::EffectorCommand {
-                    effector: b.name,
+                    effector: b.name().clone(),
                     position: e.position,
                 }),
                 _ => None,
@@ -468,11 +489,7 @@ impl LawRunner {
 
     /// One-for-one: the controllers that use `name` (all of them when `None`) are restarted or,
     /// past the limit, removed.
-    async fn fail(
-        &mut self,
-        name: Option<&ResourceName>,
-        error: String,
-    ) -> Result<Cycle, BindError> {
+    async fn fail(&mut self, name: Option<&ResourceName>, error: String) -> Cycle {
         self.clean_cycles = 0;
         let specs = self.specs();
         let failed: Vec<usize> = (0..specs.len())
@@ -499,14 +516,14 @@ impl LawRunner {
         };
         if keep.is_empty() {
             self.failed = true;
-            return Ok(outcome);
+            return outcome;
         }
         let mut law = self.bound.law().clone();
         law.controllers = keep;
         if let Err(e) = self.rebind(law).await {
             tracing::warn!("restart: cannot bind again yet: {e}");
         }
-        Ok(outcome)
+        outcome
     }
 }
 
@@ -527,7 +544,7 @@ fn decode(role: Role, value: Value) -> Read {
     }
 }
 
-fn effector_state(e: &EffectorStatus) -> Result<(Vec<f64>, Vec<JointRange>), String> {
+fn effector_state(e: &EffectorStatus) -> Result<(Vec<f64>, Vec<JointRange>), contract::ShapeError> {
     let ranges = e
         .ranges
         .iter()
@@ -557,10 +574,10 @@ async fn resolve(
     for (name, role) in wanted {
         let address = Address::parse(&name)?;
         // A reference may be a sensor too (a triangulated position), and feedback a reference.
-        let kinds: &[&'static str] = match role {
-            Role::Effector => &[kind::EFFECTOR],
-            Role::Feedback => &[kind::SENSOR, kind::REFERENCE],
-            Role::Reference => &[kind::REFERENCE, kind::SENSOR],
+        let kinds: &[ServiceKind] = match role {
+            Role::Effector => &[ServiceKind::Effector],
+            Role::Feedback => &[ServiceKind::Sensor, ServiceKind::Reference],
+            Role::Reference => &[ServiceKind::Reference, ServiceKind::Sensor],
         };
         // A resource must answer within the bind timeout; a peer that has just connected may
         // need a few tries before its queries are routed.
@@ -586,7 +603,7 @@ async fn resolve(
         }
         let Some((k, uri, value)) = found else {
             let uri = address.uri(kinds[0]);
-            let known = known(node, &address.node, kinds[0]).await;
+            let known = known(node, address.node().as_str(), kinds[0]).await;
             return Err(BindError::Unknown {
                 name,
                 kind: kinds[0],
@@ -602,9 +619,8 @@ async fn resolve(
         let ty: SignalType = match decode(role, value) {
             Read::Sensor(s) => {
                 for effector in &s.maps {
-                    let e = ResourceName::new(format!("{}/{effector}", address.node))
-                        .map_err(|e| bad(e.to_string()))?;
-                    maps.push((name.clone(), e));
+                    let e = address.sibling(effector).map_err(|e| bad(e.to_string()))?;
+                    maps.push((name.clone(), e.name().clone()));
                 }
                 s.ty
             }
@@ -614,7 +630,7 @@ async fn resolve(
         };
         set.add(Resource::new(name.clone(), role, ty))
             .map_err(|e| bad(e.to_string()))?;
-        bound.push(Bound { name, uri, role });
+        bound.push(Bound { address, uri, role });
     }
     for (sensor, effector) in maps {
         if set.get(&effector).is_some() {
@@ -626,7 +642,7 @@ async fn resolve(
 }
 
 /// The names of the `kind` services on `node`, for an error message.
-async fn known(node: &Node, on: &str, kind: &str) -> Vec<String> {
+async fn known(node: &Node, on: &str, kind: ServiceKind) -> Vec<String> {
     let filter = cb_runtime::node::Filter {
         kind: Some(kind.to_string()),
         ..Default::default()
@@ -635,7 +651,7 @@ async fn known(node: &Node, on: &str, kind: &str) -> Vec<String> {
         Ok(infos) => infos
             .into_iter()
             .filter(|i| i.uri.node.as_str() == on)
-            .map(|i| format!("{} ({})", Address::of(&i.uri), i.ty))
+            .filter_map(|i| Some(format!("{} ({})", Address::of(&i.uri).ok()?, i.ty)))
             .collect(),
         Err(_) => Vec::new(),
     }
@@ -661,7 +677,7 @@ pub fn phase_of(state: &State) -> LawPhase {
 enum Control {
     Set(
         ControlLaw,
-        Option<tokio::sync::oneshot::Sender<Result<(), String>>>,
+        Option<tokio::sync::oneshot::Sender<Result<(), BindError>>>,
     ),
     Stop,
 }
@@ -677,7 +693,7 @@ impl Service for LawService {
         contract::of(contract::names::LAW)
     }
     fn type_name(&self) -> String {
-        "law".into()
+        ServiceKind::Law.as_str().into()
     }
     fn get(&self) -> Value {
         let status = self.status.lock().unwrap_or_else(PoisonError::into_inner);
@@ -685,18 +701,21 @@ impl Service for LawService {
     }
     /// Queues a new law; it is bound before the next cycle, and a law that does not bind leaves
     /// the old one running with the reason in the status's `error`.
-    fn replace(&mut self, state: Value) -> Result<(), String> {
-        let set: SetLaw = serde_json::from_value(state)
-            .map_err(|e| format!("a law service takes {{\"law\": <law JSON or text>}}: {e}"))?;
+    fn replace(&mut self, state: Value) -> Result<(), ServiceError> {
+        let set: SetLaw = serde_json::from_value(state).map_err(|e| {
+            ServiceError::invalid_state(format!(
+                "a law service takes {{\"law\": <law JSON or text>}}: {e}"
+            ))
+        })?;
         let law = match set.law {
             LawSource::Json(law) => law,
-            LawSource::Text(text) => syntax::parse(&text).map_err(|e| e.to_string())?,
+            LawSource::Text(text) => syntax::parse(&text).map_err(ServiceError::invalid_state)?,
         };
         self.control
             .send(Control::Set(law, None))
-            .map_err(|_| "the law has stopped".to_string())
+            .map_err(|_| ServiceError::invalid_state(SetLawError::Stopped))
     }
-    fn update(&mut self, patch: Value) -> Result<(), String> {
+    fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
     fn on_drop(&mut self) {
@@ -718,8 +737,10 @@ impl Service for ControllerService {
         let s = self.0.lock().unwrap_or_else(PoisonError::into_inner);
         serde_json::to_value(&*s).expect("statuses serialize")
     }
-    fn replace(&mut self, _: Value) -> Result<(), String> {
-        Err("a controller's status is read-only; replace its law's instead".into())
+    fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
+        Err(ServiceError::invalid_state(
+            "a controller's status is read-only; replace its law's instead",
+        ))
     }
 }
 
@@ -748,7 +769,9 @@ impl Law {
             status: Arc::clone(&status),
             control: control.clone(),
         };
-        let handle = node.serve_async(kind::LAW, name, service).await?;
+        let handle = node
+            .serve_async(ServiceKind::Law.as_str(), name, service)
+            .await?;
         let uri = handle.uri().clone();
         let (tx, updates) = tokio::sync::watch::channel(initial_status(&runner));
         let supervisor = Supervisor {
@@ -787,13 +810,14 @@ impl Law {
         Some(self.updates.borrow_and_update().clone())
     }
 
-    /// Swaps the running law between two cycles.
-    pub async fn set_law(&self, law: ControlLaw) -> Result<(), String> {
+    /// Swaps the running law between two cycles; a law that does not bind leaves the old one
+    /// running.
+    pub async fn set_law(&self, law: ControlLaw) -> Result<(), SetLawError> {
         let (tx, rx) = tokio::sync::oneshot::channel();
         self.control
             .send(Control::Set(law, Some(tx)))
-            .map_err(|_| "the law has stopped".to_string())?;
-        rx.await.map_err(|_| "the law has stopped".to_string())?
+            .map_err(|_| SetLawError::Stopped)?;
+        Ok(rx.await.map_err(|_| SetLawError::Stopped)??)
     }
 
     /// Stops the law: its effectors are told to hold where they are, its services withdrawn.
@@ -823,7 +847,7 @@ fn initial_status(runner: &LawRunner) -> LawStatus {
         phase: LawPhase::Starting,
         cycle: 0,
         time: 0.0,
-        state: "X".repeat(n),
+        state: State(vec![Predicate::Unknown; n]),
         controllers: Vec::new(),
         restarts: vec![0; n],
         removed: Vec::new(),
@@ -852,8 +876,8 @@ impl Supervisor {
                 msg = control.recv() => match msg {
                     None | Some(Control::Stop) => break,
                     Some(Control::Set(law, reply)) => {
-                        let result = self.runner.rebind(law).await.map_err(|e| e.to_string());
-                        error = result.as_ref().err().cloned();
+                        let result = self.runner.rebind(law).await;
+                        error = result.as_ref().err().map(ToString::to_string);
                         if let Some(reply) = reply {
                             let _ = reply.send(result);
                         }
@@ -862,18 +886,14 @@ impl Supervisor {
                 },
             }
             let phase = match self.runner.cycle().await {
-                Ok(Cycle::Stepped(step)) => {
+                Cycle::Stepped(step) => {
                     error = None;
                     self.publish_controllers(&step).await;
                     Some((phase_of(&step.state), step))
                 }
-                Ok(Cycle::Idle) => None,
-                Ok(Cycle::Failed { error: e, .. }) => {
+                Cycle::Idle => None,
+                Cycle::Failed { error: e, .. } => {
                     error = Some(e);
-                    None
-                }
-                Err(e) => {
-                    error = Some(e.to_string());
                     None
                 }
             };
@@ -929,7 +949,7 @@ impl Supervisor {
             s.error = error;
             if let Some((phase, step)) = stepped {
                 s.phase = phase;
-                s.state = step.state.to_string();
+                s.state = step.state.clone();
                 s.controllers = step.controllers;
             }
             if failed {
@@ -970,7 +990,7 @@ impl Supervisor {
                 match self
                     .node
                     .serve_async(
-                        kind::CONTROLLER,
+                        ServiceKind::Controller.as_str(),
                         &name,
                         ControllerService(Arc::clone(&status)),
                     )

@@ -13,14 +13,14 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
-use cb_runtime::node::{Node, NodeError, Service, ServiceHandle};
+use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::{Contract, Segment};
-use cb_services::ControlLaw;
+use cb_services::{ControlLaw, State};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use tokio::sync::mpsc;
 
-use crate::contract::{self, LawPhase, LawSource};
+use crate::contract::{self, LawPhase, LawSource, ServiceKind};
 use crate::law::{Law, LawConfig};
 use crate::syntax;
 
@@ -38,7 +38,7 @@ pub struct ManagedLaw {
     pub uri: String,
     pub text: String,
     pub phase: LawPhase,
-    pub state: String,
+    pub state: State,
 }
 
 /// The manager's state.
@@ -70,16 +70,18 @@ impl Service for ManagerService {
         let s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         serde_json::to_value(&*s).expect("manager states serialize")
     }
-    fn replace(&mut self, state: Value) -> Result<(), String> {
+    fn replace(&mut self, state: Value) -> Result<(), ServiceError> {
         let request: ManagerRequest = serde_json::from_value(state).map_err(|e| {
-            format!("the manager takes {{\"start\": {{\"name\": ..., \"law\": ...}}}} or {{\"stop\": name}}: {e}")
+            ServiceError::invalid_state(format!("the manager takes {{\"start\": {{\"name\": ..., \"law\": ...}}}} or {{\"stop\": name}}: {e}"))
         })?;
         let op = match request {
             ManagerRequest::Start { name, law } => {
-                Segment::new(&name).map_err(|e| e.to_string())?;
+                Segment::new(&name).map_err(ServiceError::invalid_state)?;
                 let law = match law {
                     LawSource::Json(law) => law,
-                    LawSource::Text(text) => syntax::parse(&text).map_err(|e| e.to_string())?,
+                    LawSource::Text(text) => {
+                        syntax::parse(&text).map_err(ServiceError::invalid_state)?
+                    }
                 };
                 Op::Start(name, law)
             }
@@ -87,9 +89,9 @@ impl Service for ManagerService {
         };
         self.ops
             .send(op)
-            .map_err(|_| "the manager has stopped".to_string())
+            .map_err(|_| ServiceError::invalid_state("the manager has stopped"))
     }
-    fn update(&mut self, patch: Value) -> Result<(), String> {
+    fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
 }
@@ -116,7 +118,7 @@ impl LawManager {
         let state = Arc::new(Mutex::new(ManagerState::default()));
         let (ops, rx) = mpsc::unbounded_channel();
         let service = node.serve(
-            "manager",
+            ServiceKind::Manager.as_str(),
             "laws",
             ManagerService {
                 state: Arc::clone(&state),

@@ -16,10 +16,12 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use cb_runtime::wire::Segment;
+use cb_runtime::wire::{Segment, WireError};
 use cb_services::learn::{LearnConfig, Table};
 use cb_services::resource::TypeError;
-use cb_services::{ControlLaw, ControllerSpec, Resource, ResourceName, ResourceSet};
+use cb_services::{
+    ControlLaw, ControllerSpec, Resource, ResourceName, ResourceSet, State, StatePattern,
+};
 use serde::{Deserialize, Serialize};
 
 /// The version of the schema file format.
@@ -129,13 +131,29 @@ pub struct Schema {
     pub state: Vec<Element>,
     pub actions: Vec<Action>,
     /// Goal states (`1` converged, `0` active, `-` absent, `X` not running, `*` any).
-    pub goals: Vec<String>,
+    pub goals: Vec<StatePattern>,
     /// The references the schema's laws set themselves (image centres, saccade targets), with
     /// their types and values: they travel with the schema, and a transfer type-checks them too.
     #[serde(default)]
     pub references: Vec<Reference>,
     pub table: Table,
     pub provenance: Provenance,
+}
+
+/// What a schema file cannot promise and [`Schema::check`] finds wrong.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SchemaError {
+    #[error("version {0} is not {SCHEMA_VERSION}")]
+    Version(u32),
+    #[error(transparent)]
+    Name(#[from] WireError),
+    #[error("its table has {table} actions but it defines {defined}")]
+    Table { table: usize, defined: usize },
+    #[error("reference {name} needs a value or a search of {dim} finite numbers each")]
+    Reference { name: ResourceName, dim: usize },
+    #[error("the values of state {0} do not fit the schema")]
+    Values(State),
 }
 
 /// Why a schema could not be stored, read or transferred.
@@ -146,6 +164,9 @@ pub enum MemoryError {
     Name(String),
     #[error("no schema `{0}` in the store")]
     Missing(String),
+    /// A schema that another one uses is not in the store.
+    #[error("no schema `{0}` in the store (learn or transfer it first)")]
+    Needed(String),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -153,6 +174,12 @@ pub enum MemoryError {
     },
     #[error("{path}: not a schema: {reason}")]
     Corrupt { path: PathBuf, reason: String },
+    #[error("{path}: not a schema: {source}")]
+    Invalid {
+        path: PathBuf,
+        #[source]
+        source: SchemaError,
+    },
     #[error("{path}: schema format version {found}, this program reads version {SCHEMA_VERSION}")]
     Version { path: PathBuf, found: u32 },
     #[error("`{name}`: its table has {table} actions but it defines {defined}")]
@@ -239,17 +266,16 @@ impl Schema {
     }
 
     /// Checks what a file cannot promise: its version, and a table that fits its actions.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), SchemaError> {
         if self.version != SCHEMA_VERSION {
-            return Err(format!("version {} is not {SCHEMA_VERSION}", self.version));
+            return Err(SchemaError::Version(self.version));
         }
-        Segment::new(&self.name).map_err(|e| e.to_string())?;
+        Segment::new(&self.name)?;
         if self.table.actions != self.actions.len() {
-            return Err(format!(
-                "its table has {} actions but it defines {}",
-                self.table.actions,
-                self.actions.len()
-            ));
+            return Err(SchemaError::Table {
+                table: self.table.actions,
+                defined: self.actions.len(),
+            });
         }
         for r in &self.references {
             let n = r.resource.ty.dim();
@@ -266,10 +292,10 @@ impl Schema {
                 _ => false,
             };
             if !ok {
-                return Err(format!(
-                    "reference {} needs a value or a search of {n} finite numbers each",
-                    r.resource.name
-                ));
+                return Err(SchemaError::Reference {
+                    name: r.resource.name.clone(),
+                    dim: n,
+                });
             }
         }
         if let Some((s, _)) = self
@@ -278,7 +304,7 @@ impl Schema {
             .iter()
             .find(|(s, v)| v.len() != self.actions.len() || s.0.len() != self.state.len())
         {
-            return Err(format!("the values of state {s} do not fit the schema"));
+            return Err(SchemaError::Values(s.clone()));
         }
         Ok(())
     }
@@ -411,9 +437,9 @@ impl SchemaStore {
         write: impl FnOnce(&mut std::fs::File, &[u8]) -> std::io::Result<()>,
     ) -> Result<PathBuf, MemoryError> {
         let path = self.path(&schema.name)?;
-        schema.check().map_err(|reason| MemoryError::Corrupt {
+        schema.check().map_err(|source| MemoryError::Invalid {
             path: path.clone(),
-            reason,
+            source,
         })?;
         let mut text = serde_json::to_string_pretty(schema).expect("schemas serialize");
         text.push('\n');
@@ -447,6 +473,15 @@ impl SchemaStore {
             return Err(MemoryError::Missing(name.to_string()));
         }
         read(&path)
+    }
+
+    /// [`load`](Self::load) for a schema that another one uses: a missing one is
+    /// [`MemoryError::Needed`].
+    pub fn load_used(&self, name: &str) -> Result<Schema, MemoryError> {
+        self.load(name).map_err(|e| match e {
+            MemoryError::Missing(name) => MemoryError::Needed(name),
+            e => e,
+        })
     }
 
     /// Every schema file, sorted by name, each read or with the reason it does not read.
@@ -545,7 +580,10 @@ fn read(path: &Path) -> Result<Schema, MemoryError> {
         None => return Err(corrupt("it has no `version`".into())),
     }
     let schema: Schema = serde_json::from_value(value).map_err(|e| corrupt(e.to_string()))?;
-    schema.check().map_err(corrupt)?;
+    schema.check().map_err(|source| MemoryError::Invalid {
+        path: path.to_path_buf(),
+        source,
+    })?;
     Ok(schema)
 }
 
@@ -595,7 +633,7 @@ mod tests {
                     name: "searchtrack".into(),
                 },
             ],
-            goals: vec!["1".into()],
+            goals: vec!["1".parse().unwrap()],
             references: Vec::new(),
             table: learner.into_table(),
             provenance: Provenance {

@@ -11,13 +11,13 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use cb_runtime::node::{Node, NodeError, Service, ServiceHandle};
+use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::Contract;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::contract;
-use crate::memory::{Schema, SchemaStore};
+use crate::contract::{self, ServiceKind};
+use crate::memory::{MemoryError, Schema, SchemaStore};
 
 /// A request to the store.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -47,8 +47,8 @@ struct StoreService {
 }
 
 impl StoreService {
-    fn state(&self) -> Result<StoreState, String> {
-        let listed = self.store.list().map_err(|e| e.to_string())?;
+    fn state(&self) -> Result<StoreState, MemoryError> {
+        let listed = self.store.list()?;
         Ok(StoreState {
             dir: self.store.dir().display().to_string(),
             schemas: listed
@@ -76,26 +76,32 @@ impl Service for StoreService {
         match self.state() {
             Ok(s) => serde_json::to_value(s).expect("store states serialize"),
             Err(e) => {
-                serde_json::json!({ "dir": self.store.dir().display().to_string(), "error": e })
+                serde_json::json!({ "dir": self.store.dir().display().to_string(), "error": e.to_string() })
             }
         }
     }
-    fn replace(&mut self, state: Value) -> Result<(), String> {
+    fn replace(&mut self, state: Value) -> Result<(), ServiceError> {
         let request: StoreRequest = serde_json::from_value(state).map_err(|e| {
-            format!("the store takes {{\"save\": <schema>}} or {{\"remove\": name}}: {e}")
+            ServiceError::invalid_state(format!(
+                "the store takes {{\"save\": <schema>}} or {{\"remove\": name}}: {e}"
+            ))
         })?;
         match request {
             StoreRequest::Save(schema) => self.store.save(&schema).map(|_| ()),
             StoreRequest::Remove(name) => self.store.remove(&name),
         }
-        .map_err(|e| e.to_string())
+        .map_err(ServiceError::invalid_state)
     }
-    fn update(&mut self, patch: Value) -> Result<(), String> {
+    fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
 }
 
 /// Serves `store` on `node` as `cb/<node>/memory/schemas`; dropping the handle withdraws it.
 pub fn serve_store(node: &Arc<Node>, store: SchemaStore) -> Result<ServiceHandle, NodeError> {
-    node.serve("memory", "schemas", StoreService { store })
+    node.serve(
+        ServiceKind::Memory.as_str(),
+        "schemas",
+        StoreService { store },
+    )
 }

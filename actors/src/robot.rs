@@ -15,15 +15,15 @@
 
 use std::sync::{Arc, Mutex, PoisonError};
 
-use cb_runtime::node::{Node, NodeError, Service, ServiceHandle};
+use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::Contract;
 use cb_services::math::DMatrix;
 use cb_services::{PotentialKind, ResourceName, ResourceSet, Role, Signal, SignalType};
 use serde_json::Value;
 
 use crate::contract::{
-    self, Command, EffectorStatus, JacobianBlock, Matrix, PotentialInfo, SensorState, SetReference,
-    kind,
+    self, Command, EffectorStatus, JacobianBlock, Matrix, PotentialInfo, SensorState, ServiceKind,
+    SetReference,
 };
 
 /// What a sensor reads now.
@@ -48,7 +48,26 @@ pub trait Robot: Send + 'static {
     /// The state of an effector; `None` if the robot has no such effector.
     fn effector(&self, name: &ResourceName) -> Option<EffectorStatus>;
     /// Sets an effector's position target (clamped to its ranges); an error names what is wrong.
-    fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), String>;
+    fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), CommandError>;
+}
+
+/// Why a robot refused a position command.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CommandError {
+    #[error("no effector `{0}`")]
+    NoEffector(ResourceName),
+    #[error("effector `{effector}` has {expected} joints, got {got} values")]
+    Dimension {
+        effector: ResourceName,
+        expected: usize,
+        got: usize,
+    },
+    #[error("value {index} for `{effector}` is not finite")]
+    NotFinite {
+        effector: ResourceName,
+        index: usize,
+    },
 }
 
 /// A robot shared between its services and what steps it.
@@ -110,11 +129,11 @@ impl<R: Robot> Service for SensorService<R> {
         let state = sensor_state(&self.ty, robot.sense(&self.name), &self.maps, robot.time());
         to_json(&state)
     }
-    fn replace(&mut self, _: Value) -> Result<(), String> {
-        Err(format!(
+    fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
+        Err(ServiceError::invalid_state(format!(
             "`{}` is a sensor: it can be read, not set",
             self.name
-        ))
+        )))
     }
 }
 
@@ -137,12 +156,15 @@ impl<R: Robot> Service for EffectorService<R> {
             None => Value::Null,
         }
     }
-    fn replace(&mut self, state: Value) -> Result<(), String> {
-        let command: Command = serde_json::from_value(state)
-            .map_err(|e| format!("an effector takes {{\"command\": [...]}}: {e}"))?;
-        lock(&self.robot).command(&self.name, &command.command)
+    fn replace(&mut self, state: Value) -> Result<(), ServiceError> {
+        let command: Command = serde_json::from_value(state).map_err(|e| {
+            ServiceError::invalid_state(format!("an effector takes {{\"command\": [...]}}: {e}"))
+        })?;
+        lock(&self.robot)
+            .command(&self.name, &command.command)
+            .map_err(ServiceError::invalid_state)
     }
-    fn update(&mut self, patch: Value) -> Result<(), String> {
+    fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
 }
@@ -176,16 +198,19 @@ impl Service for ReferenceService {
             jacobians: Vec::new(),
         })
     }
-    fn replace(&mut self, state: Value) -> Result<(), String> {
-        let set: SetReference = serde_json::from_value(state)
-            .map_err(|e| format!("a reference takes {{\"value\": [...] or null}}: {e}"))?;
+    fn replace(&mut self, state: Value) -> Result<(), ServiceError> {
+        let set: SetReference = serde_json::from_value(state).map_err(|e| {
+            ServiceError::invalid_state(format!(
+                "a reference takes {{\"value\": [...] or null}}: {e}"
+            ))
+        })?;
         self.value = match set.value {
-            Some(v) => Some(Signal::new(self.ty.clone(), v).map_err(|e| e.to_string())?),
+            Some(v) => Some(Signal::new(self.ty.clone(), v).map_err(ServiceError::invalid_state)?),
             None => None,
         };
         Ok(())
     }
-    fn update(&mut self, patch: Value) -> Result<(), String> {
+    fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
 }
@@ -199,13 +224,15 @@ impl Service for PotentialService {
         contract::of(contract::names::POTENTIAL)
     }
     fn type_name(&self) -> String {
-        "potential".into()
+        ServiceKind::Potential.as_str().into()
     }
     fn get(&self) -> Value {
         to_json(&self.0)
     }
-    fn replace(&mut self, _: Value) -> Result<(), String> {
-        Err("a potential's description is read-only".into())
+    fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
+        Err(ServiceError::invalid_state(
+            "a potential's description is read-only",
+        ))
     }
 }
 
@@ -244,7 +271,7 @@ pub fn serve_potentials(node: &Node) -> Result<Vec<ServiceHandle>, NodeError> {
         .into_iter()
         .map(|p| {
             node.serve(
-                kind::POTENTIAL,
+                ServiceKind::Potential.as_str(),
                 p.name(),
                 PotentialService(potential_info(p)),
             )
@@ -272,7 +299,7 @@ pub fn serve_robot<R: Robot>(node: &Node, robot: &Shared<R>) -> Result<RobotServ
             .collect::<Vec<_>>();
         let handle = match r.role {
             Role::Effector => node.serve(
-                kind::EFFECTOR,
+                ServiceKind::Effector.as_str(),
                 name.as_str(),
                 EffectorService {
                     robot: Arc::clone(robot),
@@ -282,12 +309,12 @@ pub fn serve_robot<R: Robot>(node: &Node, robot: &Shared<R>) -> Result<RobotServ
             )?,
             Role::Feedback | Role::Reference => {
                 let (kind, contract) = if r.role == Role::Feedback {
-                    (kind::SENSOR, contract::names::SENSOR)
+                    (ServiceKind::Sensor, contract::names::SENSOR)
                 } else {
-                    (kind::REFERENCE, contract::names::REFERENCE)
+                    (ServiceKind::Reference, contract::names::REFERENCE)
                 };
                 node.serve(
-                    kind,
+                    kind.as_str(),
                     name.as_str(),
                     SensorService {
                         robot: Arc::clone(robot),

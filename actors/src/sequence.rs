@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use cb_runtime::node::Node;
-use cb_services::ControlLaw;
+use cb_services::{ControlLaw, State};
 
 use crate::contract::LawPhase;
 use crate::law::{BindError, Cycle, LawConfig, LawRunner, phase_of};
@@ -16,7 +16,7 @@ use crate::law::{BindError, Cycle, LawConfig, LawRunner, phase_of};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Outcome {
     /// The law's predicates at the end (`X - 0 1`, most superior first).
-    pub state: String,
+    pub state: State,
     /// `Quiescent`, `Lost`, `Failed` (every controller past its restart limit), or `Running`
     /// when the time limit ran out first.
     pub phase: LawPhase,
@@ -40,7 +40,7 @@ pub async fn run(
         let wall_limit = Duration::from_secs_f64((limit * 10.0).max(1.0));
         let mut first = None;
         let mut outcome = Outcome {
-            state: String::new(),
+            state: State::default(),
             phase: LawPhase::Running,
             cycles: 0,
             duration: 0.0,
@@ -48,7 +48,7 @@ pub async fn run(
         let mut ticks = tokio::time::interval(config.period);
         loop {
             ticks.tick().await;
-            let cycle = runner.cycle().await?;
+            let cycle = runner.cycle().await;
             if runner.is_failed() {
                 outcome.phase = LawPhase::Failed;
                 break;
@@ -56,7 +56,7 @@ pub async fn run(
             if let Cycle::Stepped(step) = cycle {
                 let t = runner.time().unwrap_or(0.0);
                 let t0 = *first.get_or_insert(t);
-                outcome.state = step.state.to_string();
+                outcome.state = step.state.clone();
                 outcome.phase = phase_of(&step.state);
                 outcome.cycles = runner.cycles();
                 outcome.duration = t - t0;

@@ -24,7 +24,7 @@ fn schema(name: &str) -> Schema {
         actions: vec![Action::Schema {
             name: "other".into(),
         }],
-        goals: vec!["1".into()],
+        goals: vec!["1".parse().unwrap()],
         references: Vec::new(),
         table: Table::new(1),
         provenance: Provenance {

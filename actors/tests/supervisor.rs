@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use cb_actors::contract::{EffectorStatus, LawPhase, LawStatus, Range};
+use cb_actors::robot::CommandError;
 use cb_actors::{Law, LawConfig, ReferenceService, Robot, Sensed, serve_robot, syntax};
 use cb_runtime::node::{JsonService, Node, NodeConfig};
 use cb_runtime::wire::Contract;
@@ -89,7 +90,7 @@ impl Robot for Point {
             time: self.time,
         })
     }
-    fn command(&mut self, _: &ResourceName, position: &[f64]) -> Result<(), String> {
+    fn command(&mut self, _: &ResourceName, position: &[f64]) -> Result<(), CommandError> {
         self.target = [position[0], position[1]];
         Ok(())
     }
@@ -240,7 +241,11 @@ fn a_running_law_takes_new_controllers_reorders_and_drops_them() {
             .set_law(syntax::parse("hooke(p/tip, p/home, p/xy)").unwrap())
             .await
             .unwrap_err();
-        assert!(err.contains("configuration(point, 2)"), "{err}");
+        assert!(
+            matches!(err, cb_actors::law::SetLawError::Bind(_)),
+            "a law that does not bind is refused: {err}"
+        );
+        assert!(err.to_string().contains("configuration(point, 2)"), "{err}");
         let s = until(&rig, &mut law, |_| true).await;
         assert_eq!(s.text, "joint_centring(p/xy.joints, p/xy)");
         law.stop().await;

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use cb_actors::contract::{LawPhase, LawStatus};
+use cb_actors::contract::{LawPhase, LawStatus, ServiceKind};
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Node, NodeConfig, ServiceHandle};
 use cb_services::Signal;
@@ -40,7 +40,10 @@ impl Live {
     /// Serves a reference `cb/<node>/reference/<name>`.
     pub fn reference(&mut self, name: &str, signal: Signal) -> Result<()> {
         let service = ReferenceService::new(signal.ty().clone(), Some(signal));
-        self.refs.push(self.node.serve("reference", name, service)?);
+        self.refs.push(
+            self.node
+                .serve(ServiceKind::Reference.as_str(), name, service)?,
+        );
         Ok(())
     }
 
@@ -56,7 +59,7 @@ impl Live {
         let mut last = law.status();
         while let Ok(Some(status)) = tokio::time::timeout_at(deadline, law.next_status()).await {
             if status.cycle % 10 == 0 || status.phase == LawPhase::Quiescent {
-                print(&status);
+                println!("  {status}");
             }
             let done = status.phase == LawPhase::Quiescent;
             last = status;
@@ -85,23 +88,6 @@ impl Live {
                 .with_context(|| format!("no body `{name}`"))
         })
     }
-}
-
-pub fn print(s: &LawStatus) {
-    let mut line = format!(
-        "  cycle {:>4} t {:>6.2}s state {}",
-        s.cycle, s.time, s.state
-    );
-    for c in &s.controllers {
-        let phi = c.phi.map_or("-".to_string(), |p| format!("{p:.3e}"));
-        line.push_str(&format!(
-            " | {} phi {phi} phidot {:+.2e} [{}]",
-            c.controller.potential.name(),
-            c.phidot,
-            c.predicate
-        ));
-    }
-    println!("{line}");
 }
 
 /// A current-thread runtime, as an actix arbiter is; the node runs Zenoh on its own.

@@ -7,7 +7,7 @@
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use cb_runtime::node::{Filter, JsonService, Node, NodeConfig, NodeError};
+use cb_runtime::node::{Filter, JsonService, Node, NodeConfig, NodeError, ServiceError};
 use cb_runtime::wire::{Contract, ErrorCode, Operation, Uri};
 use serde_json::{Value, json};
 use tokio::time::timeout;
@@ -45,7 +45,9 @@ fn posture(initial: Value) -> JsonService {
             if ok {
                 Ok(())
             } else {
-                Err(format!("a posture is 3 numbers, got {v}"))
+                Err(ServiceError::invalid_state(format!(
+                    "a posture is 3 numbers, got {v}"
+                )))
             }
         },
     )

@@ -68,7 +68,7 @@ pub use control::{BoundLaw, ControlLaw, Damping, Plant, Projection, Step, StepSe
 pub use kinematics::{Chain, Kinematics, RobotModel};
 pub use plant::ChainPlant;
 pub use potential::PotentialKind;
-pub use predicate::{Predicate, State};
+pub use predicate::{Predicate, State, StatePattern};
 pub use resource::{ControllerSpec, Resource, ResourceName, ResourceSet, Role};
 pub use signal::{Signal, SignalType};
 

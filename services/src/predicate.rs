@@ -14,6 +14,7 @@
 //! the filter holds a real derivative.
 
 use std::fmt;
+use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
@@ -62,13 +63,48 @@ impl fmt::Display for Predicate {
 }
 
 /// The discrete state: one predicate per controller, shown as e.g. `X10-`.
-#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(into = "String", try_from = "String")]
 pub struct State(pub Vec<Predicate>);
+
+impl State {
+    /// The most superior controller's predicate (the first), if there is one.
+    pub fn first(&self) -> Option<Predicate> {
+        self.0.first().copied()
+    }
+
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
 
 impl fmt::Display for State {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         self.0.iter().try_for_each(|p| write!(f, "{p}"))
+    }
+}
+
+/// Why a state or a state pattern did not parse.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StateError {
+    #[error("`{0}` is not a predicate (X, -, 0 or 1)")]
+    NotPredicate(char),
+    #[error("`{0}` is not a predicate (X, -, 0 or 1) nor `*`")]
+    NotPattern(char),
+}
+
+impl FromStr for State {
+    type Err = StateError;
+    fn from_str(s: &str) -> Result<Self, StateError> {
+        s.chars()
+            .map(|c| Predicate::from_symbol(c).ok_or(StateError::NotPredicate(c)))
+            .collect::<Result<_, _>>()
+            .map(State)
     }
 }
 
@@ -79,15 +115,81 @@ impl From<State> for String {
 }
 
 impl TryFrom<String> for State {
-    type Error = String;
-    fn try_from(s: String) -> Result<Self, String> {
+    type Error = StateError;
+    fn try_from(s: String) -> Result<Self, StateError> {
+        s.parse()
+    }
+}
+
+/// A set of states written like one: a symbol per predicate, `*` for any (`**1` is every
+/// three-predicate state whose third controller is quiescent). Goals are stated this way.
+///
+/// **Invariant**: each position is a predicate or `*`; matching a state allocates nothing.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
+pub struct StatePattern(Vec<Option<Predicate>>);
+
+impl StatePattern {
+    /// Whether `state` has the pattern's length and each predicate matches.
+    pub fn matches(&self, state: &State) -> bool {
+        self.0.len() == state.0.len()
+            && self
+                .0
+                .iter()
+                .zip(&state.0)
+                .all(|(p, q)| p.is_none_or(|p| p == *q))
+    }
+
+    /// The number of predicates a matching state has.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+impl fmt::Display for StatePattern {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.0.iter().try_for_each(|p| match p {
+            Some(p) => write!(f, "{p}"),
+            None => f.write_str("*"),
+        })
+    }
+}
+
+impl FromStr for StatePattern {
+    type Err = StateError;
+    fn from_str(s: &str) -> Result<Self, StateError> {
         s.chars()
-            .map(|c| {
-                Predicate::from_symbol(c)
-                    .ok_or_else(|| format!("`{c}` is not a predicate (X, -, 0 or 1)"))
+            .map(|c| match c {
+                '*' => Ok(None),
+                c => Predicate::from_symbol(c)
+                    .map(Some)
+                    .ok_or(StateError::NotPattern(c)),
             })
             .collect::<Result<_, _>>()
-            .map(State)
+            .map(StatePattern)
+    }
+}
+
+impl From<State> for StatePattern {
+    fn from(s: State) -> Self {
+        Self(s.0.into_iter().map(Some).collect())
+    }
+}
+
+impl From<StatePattern> for String {
+    fn from(p: StatePattern) -> String {
+        p.to_string()
+    }
+}
+
+impl TryFrom<String> for StatePattern {
+    type Error = StateError;
+    fn try_from(s: String) -> Result<Self, StateError> {
+        s.parse()
     }
 }
 
@@ -241,5 +343,37 @@ mod tests {
         );
         assert_eq!(serde_json::to_string(&s).unwrap(), "\"X10-\"");
         assert!(State::try_from("X2".to_string()).is_err());
+        assert_eq!("X10-".parse::<State>().unwrap(), s);
+        assert_eq!("X*".parse::<State>(), Err(StateError::NotPredicate('*')));
+    }
+
+    #[test]
+    fn patterns_match_states_of_their_length_with_wildcards() {
+        let p: StatePattern = "*1".parse().unwrap();
+        let state = |t: &str| t.parse::<State>().unwrap();
+        assert!(p.matches(&state("-1")));
+        assert!(p.matches(&state("11")));
+        assert!(!p.matches(&state("10")));
+        assert!(!p.matches(&state("1")), "a shorter state does not match");
+        assert!(!p.matches(&state("X11")), "nor a longer one");
+        assert_eq!(p.to_string(), "*1");
+        assert_eq!(serde_json::to_string(&p).unwrap(), "\"*1\"");
+        assert_eq!(
+            serde_json::from_str::<StatePattern>("\"X-01*\"")
+                .unwrap()
+                .len(),
+            5
+        );
+        assert!(serde_json::from_str::<StatePattern>("\"1?\"").is_err());
+        assert_eq!(
+            "1?".parse::<StatePattern>(),
+            Err(StateError::NotPattern('?'))
+        );
+        assert!(StatePattern::from(state("X1")).matches(&state("X1")));
+        assert!(
+            "".parse::<StatePattern>()
+                .unwrap()
+                .matches(&State::default())
+        );
     }
 }

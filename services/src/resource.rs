@@ -276,6 +276,23 @@ impl ResourceSet {
         &self.resources
     }
 
+    /// The same resources and Jacobian declarations, each name mapped by `rename` (for example
+    /// qualified by the node that serves them). Fails with `rename`'s first error, or when two
+    /// names map to one.
+    pub fn renamed<E: From<TypeError>>(
+        &self,
+        mut rename: impl FnMut(&ResourceName) -> Result<ResourceName, E>,
+    ) -> Result<Self, E> {
+        let mut out = Self::new();
+        for r in &self.resources {
+            out.add(Resource::new(rename(&r.name)?, r.role, r.ty.clone()))?;
+        }
+        for (s, e) in &self.mappings {
+            out.declare_jacobian(&rename(s)?, &rename(e)?)?;
+        }
+        Ok(out)
+    }
+
     pub fn get(&self, name: &ResourceName) -> Option<&Resource> {
         self.resources.iter().find(|r| &r.name == name)
     }
@@ -494,6 +511,23 @@ mod tests {
         }
         assert!(ResourceName::new("x".repeat(129)).is_err());
         assert!(serde_json::from_str::<ResourceName>("\"a b\"").is_err());
+    }
+
+    #[test]
+    fn a_renamed_set_keeps_roles_types_and_jacobians() {
+        let set = dexter();
+        let moved = set
+            .renamed(|r| {
+                ResourceName::new(format!("dexter/{r}")).map_err(|_| TypeError::Empty(r.clone()))
+            })
+            .unwrap();
+        assert_eq!(moved.resources().len(), set.resources().len());
+        assert!(moved.maps(&n("dexter/hand_position"), &n("dexter/right_arm")));
+        assert!(!moved.maps(&n("hand_position"), &n("right_arm")));
+        assert_eq!(moved.get(&n("dexter/head")).unwrap().role, Role::Effector);
+        // Two names mapped to one are refused.
+        let clash = set.renamed(|_| Ok::<_, TypeError>(n("same")));
+        assert!(matches!(clash, Err(TypeError::Duplicate(_))));
     }
 
     #[test]

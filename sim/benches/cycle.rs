@@ -157,7 +157,7 @@ fn in_process() -> Figures {
         for i in 0..CYCLES {
             host.with(|s| hop(s, i));
             let t = Instant::now();
-            let cycle = runner.cycle().await.unwrap();
+            let cycle = runner.cycle().await;
             times.push(t.elapsed().as_secs_f64());
             assert!(matches!(cycle, Cycle::Stepped(_)), "{cycle:?}");
             host.step(2);
@@ -209,7 +209,7 @@ fn across_processes() -> Figures {
         let mut times = Vec::with_capacity(CYCLES);
         while times.len() < CYCLES {
             let t = Instant::now();
-            let cycle = runner.cycle().await.unwrap();
+            let cycle = runner.cycle().await;
             let dt = t.elapsed().as_secs_f64();
             if matches!(cycle, Cycle::Stepped(_)) {
                 times.push(dt);
@@ -238,7 +238,7 @@ fn learning() {
     let mut env = SchemaEnv::new(
         RobotKind::Dexter,
         &searchtrack,
-        &|n| Err(format!("no {n}")),
+        &|n| Err(cb_actors::memory::MemoryError::Missing(n.to_string())),
         Placement::DEXTER_TABLE,
     )
     .expect("dexter builds");

@@ -39,6 +39,16 @@ impl Pace {
     }
 }
 
+/// Why a simulation could not be served.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum HostError {
+    #[error("the simulation's speed factor must be above zero, got {0}")]
+    Pace(f64),
+    #[error(transparent)]
+    Node(#[from] NodeError),
+}
+
 /// A simulation served on a node. Dropping it stops the pacer and withdraws the services.
 #[derive(Debug)]
 pub struct SimHost {
@@ -49,19 +59,17 @@ pub struct SimHost {
 
 impl SimHost {
     /// Serves `sim` on `node` and paces it. A `Fast` factor must be a finite number above zero.
-    pub fn start(node: &Node, sim: Sim, pace: Pace) -> Result<Self, NodeError> {
+    pub fn start(node: &Node, sim: Sim, pace: Pace) -> Result<Self, HostError> {
         Self::share(node, Arc::new(Mutex::new(sim)), pace)
     }
 
     /// [`start`](Self::start) with a simulation its owner keeps a handle to (and may replace
     /// in place: the services serve whatever it holds).
-    pub fn share(node: &Node, sim: Arc<Mutex<Sim>>, pace: Pace) -> Result<Self, NodeError> {
+    pub fn share(node: &Node, sim: Arc<Mutex<Sim>>, pace: Pace) -> Result<Self, HostError> {
         if let Some(f) = pace.factor()
             && !(f > 0.0 && f.is_finite())
         {
-            return Err(NodeError::Config(format!(
-                "the simulation's speed factor must be above zero, got {f}"
-            )));
+            return Err(HostError::Pace(f));
         }
         let dt = sim
             .lock()

@@ -26,6 +26,6 @@ pub mod model;
 pub mod sim;
 pub mod tasks;
 
-pub use host::{Pace, SimHost};
+pub use host::{HostError, Pace, SimHost};
 pub use model::RobotKind;
 pub use sim::{Sim, SimConfig, SimError};

@@ -32,6 +32,7 @@
 use std::collections::BTreeMap;
 
 use cb_actors::contract::{EffectorStatus, Range};
+use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
 use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
 use cb_services::math::{DMatrix, Point3, UnitVector3, Vector3};
@@ -118,14 +119,8 @@ pub enum SimError {
     Config(String),
     #[error("no effector `{0}`")]
     NoEffector(String),
-    #[error("effector `{effector}` has {expected} joints, got {got} values")]
-    Dimension {
-        effector: String,
-        expected: usize,
-        got: usize,
-    },
-    #[error("value {index} for `{effector}` is not finite")]
-    NotFinite { effector: String, index: usize },
+    #[error(transparent)]
+    Command(#[from] CommandError),
 }
 
 #[derive(Clone, Debug)]
@@ -752,17 +747,17 @@ fn name(s: &str) -> ResourceName {
     ResourceName::new(s).expect("the models' resource names are valid")
 }
 
-fn check(e: &Effector, q: &[f64]) -> Result<(), SimError> {
+fn check(e: &Effector, q: &[f64]) -> Result<(), CommandError> {
     if q.len() != e.joints.len() {
-        return Err(SimError::Dimension {
-            effector: e.name.to_string(),
+        return Err(CommandError::Dimension {
+            effector: e.name.clone(),
             expected: e.joints.len(),
             got: q.len(),
         });
     }
     if let Some(index) = q.iter().position(|v| !v.is_finite()) {
-        return Err(SimError::NotFinite {
-            effector: e.name.to_string(),
+        return Err(CommandError::NotFinite {
+            effector: e.name.clone(),
             index,
         });
     }
@@ -815,14 +810,14 @@ impl Robot for Sim {
         })
     }
 
-    fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), String> {
+    fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), CommandError> {
         let now = self.time();
         let e = self
             .effectors
             .iter_mut()
             .find(|e| &e.name == effector)
-            .ok_or_else(|| format!("no effector `{effector}`"))?;
-        check(e, position).map_err(|err| err.to_string())?;
+            .ok_or_else(|| CommandError::NoEffector(effector.clone()))?;
+        check(e, position)?;
         for (&j, &v) in e.joints.iter().zip(position) {
             self.joints[j].target = self.joints[j].range.clamp(v);
         }

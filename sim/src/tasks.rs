@@ -33,25 +33,31 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::Duration;
 
 use cb_actors::assembler::{self, Environment, Task};
+use cb_actors::contract::{self, Address, AddressError, QualifyError, ServiceKind};
+use cb_actors::law::SetLawError;
 use cb_actors::law::Snapshot;
+use cb_actors::memory::MemoryError;
 use cb_actors::memory::{Action, Element, Provenance, Reference, SCHEMA_VERSION, Schema, Search};
-use cb_actors::{Law, LawConfig, ReferenceService};
+use cb_actors::{CommandError, Law, LawConfig, ReferenceService};
 use cb_actors::{Robot, syntax};
-use cb_runtime::node::{Node, NodeConfig, ServiceHandle};
-use cb_runtime::wire::{Operation, Uri};
+use cb_runtime::node::{Node, NodeConfig, NodeError, ServiceHandle};
+use cb_runtime::wire::Operation;
+use cb_services::control::StepError;
 use cb_services::learn::{LearnConfig, Table};
 use cb_services::math::Isometry3;
+use cb_services::resource::TypeError;
 use cb_services::signal::HeadingFrame;
+use cb_services::signal::SignalError;
 use cb_services::{
     BoundLaw, ControlLaw, ControllerSpec, Plant, PotentialKind, Predicate, Resource, ResourceName,
-    ResourceSet, Role, Signal, SignalType, State,
+    ResourceSet, Role, Signal, SignalType, State, StatePattern,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::host::{Pace, SimHost};
+use crate::host::{HostError, Pace, SimHost};
 use crate::model::RobotKind;
-use crate::sim::{Sim, SimConfig};
+use crate::sim::{Sim, SimConfig, SimError};
 
 /// Simulated seconds a law may run as one action.
 pub const ACTION_LIMIT: f64 = 4.0;
@@ -128,18 +134,83 @@ pub enum BindError {
         action: String,
         reason: String,
     },
-    #[error("schema `{schema}` uses `{used}`: {reason}")]
+    #[error("schema `{schema}` uses `{used}`: {source}")]
     Use {
         schema: String,
         used: String,
-        reason: String,
+        #[source]
+        source: Box<MemoryError>,
+    },
+    #[error("schema `{schema}`, reference `{name}`: {source}")]
+    Value {
+        schema: String,
+        name: String,
+        #[source]
+        source: SignalError,
     },
     #[error("schema `{0}` uses schemas too deep (a cycle?)")]
     Depth(String),
     #[error("the episodes' node: {0}")]
-    Actors(String),
+    Actors(Box<HostError>),
+    #[error("the episodes' runtime: {0}")]
+    Runtime(#[source] std::io::Error),
     #[error(transparent)]
-    Sim(#[from] crate::sim::SimError),
+    Qualify(Box<QualifyError>),
+    #[error(transparent)]
+    Type(Box<TypeError>),
+    #[error(transparent)]
+    Sim(Box<SimError>),
+}
+
+/// `From` for the large errors binds and runs meet, boxed so that a `Result` stays small.
+macro_rules! boxed_from {
+    ($to:ident :: $variant:ident ( $from:ty )) => {
+        impl From<$from> for $to {
+            fn from(e: $from) -> Self {
+                Self::$variant(Box::new(e.into()))
+            }
+        }
+    };
+}
+boxed_from!(BindError::Actors(HostError));
+boxed_from!(BindError::Actors(NodeError));
+boxed_from!(BindError::Qualify(QualifyError));
+boxed_from!(BindError::Type(TypeError));
+boxed_from!(BindError::Sim(SimError));
+boxed_from!(RunError::Step(StepError));
+boxed_from!(RunError::Node(NodeError));
+boxed_from!(RunError::Sim(SimError));
+
+/// Why an episode could not start or an action could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    #[error("{schema} has no action {action}")]
+    NoAction { schema: String, action: usize },
+    #[error("{0} has no actions")]
+    NoActions(String),
+    #[error("no reference {0}")]
+    NoReference(ResourceName),
+    #[error(transparent)]
+    Value(#[from] SignalError),
+    #[error(transparent)]
+    Step(Box<StepError>),
+    #[error(transparent)]
+    Command(#[from] CommandError),
+    #[error("{0} stopped")]
+    Stopped(String),
+    #[error("{0} did not answer within {CYCLE_WAIT:?}")]
+    Timeout(String),
+    #[error("{schema}: {source}")]
+    Bind {
+        schema: String,
+        #[source]
+        source: Box<SetLawError>,
+    },
+    #[error(transparent)]
+    Node(Box<NodeError>),
+    #[error(transparent)]
+    Sim(Box<SimError>),
 }
 
 /// The actor-tree path: the robot served on a node in lockstep, the references as services, and
@@ -189,7 +260,7 @@ impl Body {
     }
 
     /// Draws a searched reference's next value.
-    fn draw(&mut self, name: &ResourceName) -> Result<(), String> {
+    fn draw(&mut self, name: &ResourceName) -> Result<(), RunError> {
         let Some(search) = self.searches.get(name) else {
             return Ok(());
         };
@@ -214,24 +285,22 @@ impl Body {
             .resources
             .get(name)
             .map(|r| r.ty.clone())
-            .ok_or_else(|| format!("no reference {name}"))?;
+            .ok_or_else(|| RunError::NoReference(name.clone()))?;
+        let signal = Signal::new(ty, value)?;
         if let Some(live) = &self.live {
-            let uri = Uri::new(self.kind.name(), "reference", name.as_str())
-                .map_err(|e| e.to_string())?;
+            let uri = Address::new(self.kind.name(), name.as_str())
+                .map_err(|_| RunError::NoReference(name.clone()))?
+                .uri(ServiceKind::Reference);
             let set = Operation::Replace {
-                state: serde_json::json!({ "value": value }),
+                state: serde_json::json!({ "value": signal.values() }),
             };
             live.rt
                 .block_on(async {
                     tokio::time::timeout(CYCLE_WAIT, live.node.call(&uri, set)).await
                 })
-                .map_err(|_| format!("setting {uri} timed out"))?
-                .map_err(|e| e.to_string())?;
+                .map_err(|_| RunError::Timeout(uri.to_string()))??;
         }
-        self.values.insert(
-            name.clone(),
-            Signal::new(ty, value).map_err(|e| e.to_string())?,
-        );
+        self.values.insert(name.clone(), signal);
         Ok(())
     }
 }
@@ -297,7 +366,7 @@ fn present(spec: &ControllerSpec, plant: &Snapshot) -> bool {
 impl Program {
     fn bind(
         schema: &Schema,
-        lookup: &dyn Fn(&str) -> Result<Schema, String>,
+        lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
         body: &mut Body,
         all: &ResourceSet,
         depth: usize,
@@ -307,14 +376,11 @@ impl Program {
         }
         let node = body.kind.name();
         let local = |n: &ResourceName| -> Result<ResourceName, BindError> {
-            n.as_str()
-                .strip_prefix(&format!("{node}/"))
-                .and_then(|l| ResourceName::new(l).ok())
-                .ok_or_else(|| BindError::Node {
-                    schema: schema.name.clone(),
-                    name: n.to_string(),
-                    node: node.to_string(),
-                })
+            contract::localize(n, node).map_err(|_: AddressError| BindError::Node {
+                schema: schema.name.clone(),
+                name: n.to_string(),
+                node: node.to_string(),
+            })
         };
         let localize = |c: &ControllerSpec| -> Result<ControllerSpec, BindError> {
             Ok(ControllerSpec {
@@ -347,12 +413,13 @@ impl Program {
                     .expect("a new name"),
             }
             if let Some(v) = &r.value {
-                let signal =
-                    Signal::new(r.resource.ty.clone(), v.clone()).map_err(|e| BindError::Use {
+                let signal = Signal::new(r.resource.ty.clone(), v.clone()).map_err(|source| {
+                    BindError::Value {
                         schema: schema.name.clone(),
-                        used: name.to_string(),
-                        reason: e.to_string(),
-                    })?;
+                        name: name.to_string(),
+                        source,
+                    }
+                })?;
                 body.values.insert(name.clone(), signal);
             }
             if let Some(s) = &r.search {
@@ -401,10 +468,10 @@ impl Program {
             if let Some(i) = subs.iter().position(|p| p.name == name) {
                 return Ok(i);
             }
-            let used = lookup(name).map_err(|reason| BindError::Use {
+            let used = lookup(name).map_err(|source| BindError::Use {
                 schema: schema.name.clone(),
                 used: name.to_string(),
-                reason,
+                source: Box::new(source),
             })?;
             subs.push(Program::bind(&used, lookup, body, all, depth + 1)?);
             Ok::<usize, BindError>(subs.len() - 1)
@@ -552,9 +619,12 @@ impl Program {
         }
     }
 
-    fn act(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
+    fn act(&mut self, action: usize, body: &mut Body) -> Result<State, RunError> {
         match self.actions.get(action) {
-            None => Err(format!("{} has no action {action}", self.name)),
+            None => Err(RunError::NoAction {
+                schema: self.name.clone(),
+                action,
+            }),
             Some(Act::Schema { sub }) => {
                 let sub = *sub;
                 for s in &mut self.state {
@@ -569,7 +639,7 @@ impl Program {
         }
     }
 
-    fn run_law(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
+    fn run_law(&mut self, action: usize, body: &mut Body) -> Result<State, RunError> {
         if body.live.is_some() {
             return self.run_law_live(action, body);
         }
@@ -586,7 +656,7 @@ impl Program {
         let dt = body.dt();
         loop {
             let snapshot = body.snapshot();
-            let step = law.step(&snapshot, dt).map_err(|e| e.to_string())?;
+            let step = law.step(&snapshot, dt)?;
             {
                 let mut sim = body.sim();
                 for c in &step.commands {
@@ -601,7 +671,7 @@ impl Program {
     }
 
     /// Starts a law action: draws its searched references, and notes where it starts from.
-    fn start_law(&self, action: usize, body: &mut Body) -> Result<Start, String> {
+    fn start_law(&self, action: usize, body: &mut Body) -> Result<Start, RunError> {
         let Act::Law { slots, draws, .. } = &self.actions[action] else {
             unreachable!("a law action");
         };
@@ -647,7 +717,7 @@ impl Program {
 
     /// [`run_law`](Self::run_law) as an actor tree: a supervisor binds the law by URI on the
     /// node, cycles once per lockstep of the simulation, and is stopped when the action ends.
-    fn run_law_live(&mut self, action: usize, body: &mut Body) -> Result<State, String> {
+    fn run_law_live(&mut self, action: usize, body: &mut Body) -> Result<State, RunError> {
         let Act::Law { spec, .. } = &self.actions[action] else {
             unreachable!("a law action");
         };
@@ -665,7 +735,10 @@ impl Program {
         let mut law = live
             .rt
             .block_on(Law::start(node, &name, spec, config))
-            .map_err(|e| format!("{}: {e}", self.name))?;
+            .map_err(|e| RunError::Bind {
+                schema: self.name.clone(),
+                source: Box::new(SetLawError::Bind(e)),
+            })?;
         let result = loop {
             // The supervisor's cycle on the robot's current clock.
             let now = body.sim().time();
@@ -683,10 +756,10 @@ impl Program {
             });
             let status = match status {
                 Ok(Some(s)) => s,
-                Ok(None) => break Err(format!("{name} stopped")),
-                Err(_) => break Err(format!("{name} did not cycle within {CYCLE_WAIT:?}")),
+                Ok(None) => break Err(RunError::Stopped(name)),
+                Err(_) => break Err(RunError::Timeout(name)),
             };
-            let predicates = State::try_from(status.state.clone()).map_err(|e| e.to_string())?;
+            let predicates = status.state;
             body.sim().step(STEPS_PER_CYCLE);
             if let Some(now) = self.after_cycle(&predicates, &slots, &others, &start, t0, body) {
                 break Ok(now);
@@ -698,7 +771,7 @@ impl Program {
     }
 
     /// Runs the greedy policy until a goal or the action limit; remembers at a goal.
-    fn run_greedy(&mut self, body: &mut Body) -> Result<State, String> {
+    fn run_greedy(&mut self, body: &mut Body) -> Result<State, RunError> {
         let all: Vec<usize> = (0..self.actions.len()).collect();
         let mut s = self.observe(&body.snapshot());
         for _ in 0..self.goals.max_actions {
@@ -708,7 +781,7 @@ impl Program {
             let a = self
                 .table
                 .greedy(&s, &all)
-                .ok_or("a schema without actions")?;
+                .ok_or_else(|| RunError::NoActions(self.name.clone()))?;
             s = self.act(a, body)?;
         }
         if self.goals.is_goal(&s) {
@@ -735,7 +808,7 @@ impl SchemaEnv {
     pub fn new(
         kind: RobotKind,
         schema: &Schema,
-        lookup: &dyn Fn(&str) -> Result<Schema, String>,
+        lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
         placement: Placement,
     ) -> Result<Self, BindError> {
         let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
@@ -770,16 +843,13 @@ impl SchemaEnv {
     pub fn with_actors(
         kind: RobotKind,
         schema: &Schema,
-        lookup: &dyn Fn(&str) -> Result<Schema, String>,
+        lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
         placement: Placement,
         link: &str,
     ) -> Result<Self, BindError> {
         let mut env = Self::new(kind, schema, lookup, placement)?;
-        let node = |e: cb_runtime::node::NodeError| BindError::Actors(e.to_string());
-        let node =
-            Arc::new(Node::start(&NodeConfig::new(kind.name(), &[link], &[])).map_err(node)?);
-        let host = SimHost::share(&node, Arc::clone(&env.body.sim), Pace::Lockstep)
-            .map_err(|e| BindError::Actors(e.to_string()))?;
+        let node = Arc::new(Node::start(&NodeConfig::new(kind.name(), &[link], &[]))?);
+        let host = SimHost::share(&node, Arc::clone(&env.body.sim), Pace::Lockstep)?;
         let robot = env.body.sim().resources();
         let mut references = Vec::new();
         for r in env.body.resources.resources() {
@@ -788,15 +858,16 @@ impl SchemaEnv {
             }
             let value = env.body.values.get(&r.name).cloned();
             let service = ReferenceService::new(r.ty.clone(), value);
-            references.push(
-                node.serve("reference", r.name.as_str(), service)
-                    .map_err(|e| BindError::Actors(e.to_string()))?,
-            );
+            references.push(node.serve(
+                ServiceKind::Reference.as_str(),
+                r.name.as_str(),
+                service,
+            )?);
         }
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
-            .map_err(|e| BindError::Actors(e.to_string()))?;
+            .map_err(BindError::Runtime)?;
         env.body.live = Some(Live {
             rt,
             node,
@@ -830,14 +901,10 @@ impl SchemaEnv {
         let memory = self.memory();
         let mut out = schema.clone();
         for r in &mut out.references {
-            let local = r
-                .resource
-                .name
-                .as_str()
-                .rsplit('/')
-                .next()
-                .unwrap_or_default();
-            if let (Some(s), Some(m)) = (&mut r.search, memory.get(local)) {
+            let Ok(local) = contract::localize(&r.resource.name, self.body.kind.name()) else {
+                continue;
+            };
+            if let (Some(s), Some(m)) = (&mut r.search, memory.get(local.as_str())) {
                 s.memory = m.clone();
             }
         }
@@ -846,11 +913,13 @@ impl SchemaEnv {
 }
 
 impl Environment for SchemaEnv {
+    type Error = RunError;
+
     fn actions(&self) -> usize {
         self.program.actions.len()
     }
 
-    fn reset(&mut self, seed: u64) -> Result<State, String> {
+    fn reset(&mut self, seed: u64) -> Result<State, RunError> {
         let kind = self.body.kind;
         let config = SimConfig {
             seed,
@@ -862,16 +931,16 @@ impl Environment for SchemaEnv {
         let (x, y) = (rng.gen_range(p.x.0..p.x.1), rng.gen_range(p.y.0..p.y.1));
         world
             .set_pose("red_ball", Isometry3::translation(x, y, p.z))
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| SimError::Config(e.to_string()))?;
         self.past_steps += self.body.sim().steps();
         // In place: on the actor-tree path the robot's services serve whatever it holds.
-        *self.body.sim() = Sim::new(kind, world, config).map_err(|e| e.to_string())?;
+        *self.body.sim() = Sim::new(kind, world, config)?;
         self.body.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ACCAD);
         self.program.reset();
         Ok(self.program.observe(&self.body.snapshot()))
     }
 
-    fn act(&mut self, action: usize) -> Result<State, String> {
+    fn act(&mut self, action: usize) -> Result<State, RunError> {
         let s = self.program.act(action, &mut self.body)?;
         if self.program.goals.is_goal(&s) {
             let snapshot = self.body.snapshot();
@@ -886,13 +955,17 @@ fn name(s: &str) -> ResourceName {
 }
 
 fn state(text: &str) -> State {
-    State::try_from(text.to_string()).expect("valid states")
+    text.parse().expect("valid states")
+}
+
+fn pattern(text: &str) -> StatePattern {
+    text.parse().expect("valid state patterns")
 }
 
 /// The SEARCHTRACK task: reach `1`, a little cost per action.
 pub fn searchtrack_task() -> Task {
     Task {
-        goals: vec!["1".into()],
+        goals: vec![pattern("1")],
         goal_reward: 1.0,
         step_reward: -0.1,
         max_actions: 8,
@@ -978,7 +1051,7 @@ fn blank_provenance(kind: RobotKind) -> Provenance {
 /// The REACHGRAB task: the grasp converged, a little cost per action.
 pub fn reachgrab_task() -> Task {
     Task {
-        goals: vec!["**1".into()],
+        goals: vec![pattern("**1")],
         goal_reward: 1.0,
         step_reward: -0.1,
         max_actions: 8,
@@ -991,18 +1064,12 @@ pub fn reachgrab_task() -> Task {
 /// `hooke(right_hand.position, stereo.red, right_arm)` and grab
 /// `hooke(right_hand.contact, grip, right_hand)`), their subject-to compositions up to `depth`,
 /// and `searchtrack` as a temporally extended action. The grip reference is 1 N on each finger.
-pub fn reachgrab_schema(depth: usize) -> Result<Schema, String> {
+pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
     let kind = RobotKind::Dexter;
     let node = kind.name();
-    let sim =
-        Sim::new(kind, kind.default_world(), SimConfig::default()).map_err(|e| e.to_string())?;
+    let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
     let all = sim.resources();
-    let grip = Resource::new(
-        name(&format!("{node}/grip")),
-        Role::Reference,
-        SignalType::Contact { points: 3 },
-    );
-    let mut chosen = ResourceSet::new();
+    let mut own = ResourceSet::new();
     for n in [
         "right_hand.position",
         "stereo.red",
@@ -1010,26 +1077,26 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, String> {
         "right_hand.contact",
         "right_hand",
     ] {
-        let r = all
-            .get(&name(n))
-            .ok_or_else(|| format!("Dexter has no {n}"))?;
-        chosen
-            .add(Resource::new(
-                name(&format!("{node}/{n}")),
-                r.role,
-                r.ty.clone(),
-            ))
-            .map_err(|e| e.to_string())?;
+        let r = all.get(&name(n)).ok_or_else(|| BindError::Missing {
+            schema: "reachgrab".into(),
+            name: n.to_string(),
+            robot: node,
+        })?;
+        own.add(r.clone())?;
     }
-    chosen.add(grip.clone()).map_err(|e| e.to_string())?;
     for (s, e) in [
         ("right_hand.position", "right_arm"),
         ("right_hand.contact", "right_hand"),
     ] {
-        chosen
-            .declare_jacobian(&name(&format!("{node}/{s}")), &name(&format!("{node}/{e}")))
-            .map_err(|e| e.to_string())?;
+        own.declare_jacobian(&name(s), &name(e))?;
     }
+    let mut chosen = contract::qualify(&own, node)?;
+    let grip = Resource::new(
+        name(&format!("{node}/grip")),
+        Role::Reference,
+        SignalType::Contact { points: 3 },
+    );
+    chosen.add(grip.clone())?;
     let primitives = chosen.legal_controllers(&[PotentialKind::Hooke]);
     let named: Vec<(String, ControllerSpec)> = primitives
         .iter()
@@ -1081,7 +1148,7 @@ mod tests {
         SchemaEnv::new(
             RobotKind::Dexter,
             &searchtrack_schema(RobotKind::Dexter, "left_camera"),
-            &|n| Err(format!("no {n}")),
+            &|n| Err(MemoryError::Missing(n.to_string())),
             Placement::DEXTER_TABLE,
         )
         .unwrap()
@@ -1157,7 +1224,7 @@ mod tests {
         let lookup = |n: &str| {
             (n == "searchtrack")
                 .then(|| searchtrack.clone())
-                .ok_or(format!("no {n}"))
+                .ok_or_else(|| MemoryError::Missing(n.to_string()))
         };
         let mut env =
             SchemaEnv::new(RobotKind::Dexter, &schema, &lookup, Placement::DEXTER_REACH).unwrap();
@@ -1198,7 +1265,7 @@ mod tests {
         let mut live = SchemaEnv::with_actors(
             RobotKind::Dexter,
             &schema,
-            &|n| Err(format!("no {n}")),
+            &|n| Err(MemoryError::Missing(n.to_string())),
             Placement::DEXTER_TABLE,
             &link,
         )
@@ -1227,7 +1294,7 @@ mod tests {
 
     #[test]
     fn a_schema_that_names_what_the_robot_lacks_is_refused() {
-        let none = |n: &str| Err(format!("no {n} stored"));
+        let none = |n: &str| Err(MemoryError::Missing(n.to_string()));
         for (kind, schema, placement, expected) in [
             (
                 RobotKind::Ubot5,

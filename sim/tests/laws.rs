@@ -71,7 +71,7 @@ impl Rig {
             .context("bind")?;
         let mut last = State(Vec::new());
         for _ in 0..max {
-            if let Cycle::Stepped(step) = runner.cycle().await? {
+            if let Cycle::Stepped(step) = runner.cycle().await {
                 last = step.state.clone();
                 if phase_of(&step.state) == LawPhase::Quiescent {
                     break;

@@ -9,7 +9,7 @@
 
 use std::io::Write;
 
-use cb_runtime::node::{JsonService, Node, NodeConfig};
+use cb_runtime::node::{JsonService, Node, NodeConfig, ServiceError};
 use cb_runtime::wire::Contract;
 use serde_json::{Value, json};
 
@@ -47,7 +47,9 @@ fn main() -> std::process::ExitCode {
                 if ok {
                     Ok(())
                 } else {
-                    Err(format!("a posture is 3 numbers, got {v}"))
+                    Err(ServiceError::invalid_state(format!(
+                        "a posture is 3 numbers, got {v}"
+                    )))
                 }
             },
         );

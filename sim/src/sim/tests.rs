@@ -62,14 +62,28 @@ fn commands_are_checked_and_clamped() {
     let mut sim = dexter();
     let head = r("head");
     let err = sim.command(&head, &[0.1]).unwrap_err();
-    assert!(err.contains("2 joints, got 1"), "{err}");
-    let err = sim.command(&head, &[0.1, f64::NAN]).unwrap_err();
-    assert!(err.contains("not finite"), "{err}");
     assert!(
-        sim.command(&r("tail"), &[0.0])
-            .unwrap_err()
-            .contains("no effector")
+        matches!(
+            err,
+            CommandError::Dimension {
+                expected: 2,
+                got: 1,
+                ..
+            }
+        ),
+        "{err}"
     );
+    assert!(err.to_string().contains("2 joints, got 1"), "{err}");
+    let err = sim.command(&head, &[0.1, f64::NAN]).unwrap_err();
+    assert!(
+        matches!(err, CommandError::NotFinite { index: 1, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("not finite"), "{err}");
+    assert!(matches!(
+        sim.command(&r("tail"), &[0.0]).unwrap_err(),
+        CommandError::NoEffector(_)
+    ));
     sim.command(&head, &[10.0, 0.0]).unwrap();
     assert_eq!(sim.effector(&head).unwrap().target[0], 2.5);
 }

@@ -12,7 +12,6 @@
 
 use std::collections::BTreeMap;
 use std::num::NonZeroUsize;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError, RwLock};
 use std::time::Duration;
@@ -29,80 +28,12 @@ use crate::wire::{
     ServiceInfo, Status, TraceContext, Uri,
 };
 
-/// How the node joins a Zenoh network.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Mode {
-    /// An embedded peer: a single machine needs no router.
-    #[default]
-    Peer,
-    /// A client of the routers in `connect`.
-    Client,
-}
+mod config;
+mod service;
 
-/// Everything needed to start a node.
-#[derive(Clone, Debug)]
-pub struct NodeConfig {
-    pub name: String,
-    pub mode: Mode,
-    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` or `unixsock-stream//tmp/cb.sock`.
-    pub listen: Vec<String>,
-    /// Endpoints to connect to.
-    pub connect: Vec<String>,
-    /// Multicast scouting finds peers on the LAN; off unless asked for.
-    pub multicast_scouting: bool,
-    /// A Zenoh JSON5 configuration file (TLS, access control, …) applied first; the fields above
-    /// override it where set.
-    pub zenoh_config: Option<PathBuf>,
-    /// How long a call waits for a reply.
-    pub timeout: Duration,
-}
-
-impl NodeConfig {
-    /// A peer named `name` that listens on `listen` and connects to `connect`, scouting off.
-    pub fn new(name: &str, listen: &[&str], connect: &[&str]) -> Self {
-        Self {
-            name: name.to_string(),
-            mode: Mode::Peer,
-            listen: listen.iter().map(|s| s.to_string()).collect(),
-            connect: connect.iter().map(|s| s.to_string()).collect(),
-            multicast_scouting: false,
-            zenoh_config: None,
-            timeout: Duration::from_secs(5),
-        }
-    }
-
-    fn zenoh(&self) -> Result<zenoh::Config, NodeError> {
-        let bad = |e: zenoh::Error| NodeError::Config(e.to_string());
-        let mut config = match &self.zenoh_config {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?,
-            None => zenoh::Config::default(),
-        };
-        let mode = match self.mode {
-            Mode::Peer => "\"peer\"",
-            Mode::Client => "\"client\"",
-        };
-        config.insert_json5("mode", mode).map_err(bad)?;
-        let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
-        if !self.listen.is_empty() {
-            config
-                .insert_json5("listen/endpoints", &list(&self.listen))
-                .map_err(bad)?;
-        }
-        if !self.connect.is_empty() {
-            config
-                .insert_json5("connect/endpoints", &list(&self.connect))
-                .map_err(bad)?;
-        }
-        config
-            .insert_json5(
-                "scouting/multicast/enabled",
-                &self.multicast_scouting.to_string(),
-            )
-            .map_err(bad)?;
-        Ok(config)
-    }
-}
+pub use config::{Mode, NodeConfig};
+use service::apply;
+pub use service::{JsonService, Service, ServiceActor, ServiceError, ServiceRequest, merge_patch};
 
 /// Why a node, a service or a call failed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -130,97 +61,6 @@ pub enum NodeError {
 
 fn zerr(e: impl std::fmt::Display) -> NodeError {
     NodeError::Zenoh(e.to_string())
-}
-
-/// A service's behaviour: its state as JSON and what it accepts. Only `get` and `replace` are
-/// required; `update` defaults to a JSON merge patch (RFC 7386) of the state through `replace`,
-/// so a refused patch leaves the state as it was.
-pub trait Service: Send + Sync + 'static {
-    fn contract(&self) -> Contract;
-    /// The type the service serves, for directory filters (for a sensor, its signal type).
-    fn type_name(&self) -> String;
-    fn get(&self) -> Value;
-    /// Replaces the state; an `Err` refuses it and keeps the old state.
-    fn replace(&mut self, state: Value) -> Result<(), String>;
-    fn update(&mut self, patch: Value) -> Result<(), String> {
-        let mut state = self.get();
-        merge_patch(&mut state, patch);
-        self.replace(state)
-    }
-    /// Called once when the service is dropped.
-    fn on_drop(&mut self) {}
-}
-
-/// RFC 7386: objects merge key by key, `null` deletes, anything else replaces.
-pub fn merge_patch(target: &mut Value, patch: Value) {
-    match patch {
-        Value::Object(p) => {
-            if !target.is_object() {
-                *target = Value::Object(Default::default());
-            }
-            let t = target.as_object_mut().expect("made an object above");
-            for (k, v) in p {
-                if v.is_null() {
-                    t.remove(&k);
-                } else {
-                    merge_patch(t.entry(k).or_insert(Value::Null), v);
-                }
-            }
-        }
-        other => *target = other,
-    }
-}
-
-/// Checks a JSON state before it replaces the current one.
-type Validate = dyn Fn(&Value) -> Result<(), String> + Send + Sync;
-
-/// A request to an actix actor that hosts a service: Get, Replace, Update or Drop (the node
-/// answers Subscribe and Lookup itself). The actor replies with the state after the operation,
-/// or an error body (`invalid_state` for a refused state).
-#[derive(Debug, actix::Message)]
-#[rtype(result = "Result<Value, ErrorBody>")]
-pub struct ServiceRequest(pub Operation);
-
-/// Any [`Service`] as an actix actor.
-#[derive(Debug)]
-pub struct ServiceActor<S: Service>(pub S);
-
-impl<S: Service + Unpin> actix::Actor for ServiceActor<S> {
-    type Context = actix::Context<Self>;
-}
-
-impl<S: Service + Unpin> actix::Handler<ServiceRequest> for ServiceActor<S> {
-    type Result = Result<Value, ErrorBody>;
-    fn handle(&mut self, request: ServiceRequest, _: &mut Self::Context) -> Self::Result {
-        apply(&mut self.0, request.0)
-    }
-}
-
-/// Applies Get, Replace, Update or Drop to a service.
-fn apply(service: &mut dyn Service, op: Operation) -> Result<Value, ErrorBody> {
-    let refused = |message: String| ErrorBody {
-        code: ErrorCode::InvalidState,
-        message,
-    };
-    match op {
-        Operation::Get => Ok(service.get()),
-        Operation::Replace { state } => service
-            .replace(state)
-            .map(|()| service.get())
-            .map_err(refused),
-        Operation::Update { patch } => service
-            .update(patch)
-            .map(|()| service.get())
-            .map_err(refused),
-        Operation::Drop => {
-            service.on_drop();
-            Ok(Value::Null)
-        }
-        Operation::Subscribe | Operation::Lookup => Err(ErrorBody {
-            code: ErrorCode::Internal,
-            message: "subscribe and lookup are answered by the node".into(),
-        }),
-    }
 }
 
 /// What answers a hosted service's requests.
@@ -831,45 +671,57 @@ impl Node {
         self.get(uri, payload, None).await
     }
 
+    /// One Zenoh get: the first reply's bytes; [`NodeError::NotFound`] when no queryable matched
+    /// (the get ends with no reply), [`NodeError::Timeout`] when none answered within the node's
+    /// timeout. Our own timer decides the timeout; Zenoh's is set longer, so a Zenoh error reply
+    /// is only ever a queryable's own error.
     async fn get(
         &self,
         uri: &Uri,
         payload: Vec<u8>,
         trace: Option<TraceContext>,
     ) -> Result<Vec<u8>, NodeError> {
+        /// How the first reply came out.
+        enum First {
+            Bytes(Vec<u8>),
+            ErrorReply(String),
+            NoReply,
+            Elapsed,
+        }
         let session = self.zenoh().clone();
         let (key, timeout) = (uri.key(), self.timeout);
         let attachment = trace.map(|t| t.to_traceparent());
-        let reply = self
+        let first = self
             .on_runtime(async move {
                 let replies = session
                     .get(key)
                     .payload(payload)
                     .attachment(attachment)
-                    .timeout(timeout)
+                    .timeout(timeout.saturating_mul(2))
                     .await?;
-                match replies.recv_async().await {
-                    Ok(reply) => Ok(Some(match reply.result() {
-                        Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
-                        // Zenoh's own error replies (a timeout) carry text, not our envelope.
-                        Err(err) => Err(err
-                            .payload()
-                            .try_to_string()
-                            .map(|s| s.into_owned())
-                            .unwrap_or_default()),
-                    })),
-                    Err(_) => Ok::<_, zenoh::Error>(None),
-                }
+                Ok::<_, zenoh::Error>(
+                    match tokio::time::timeout(timeout, replies.recv_async()).await {
+                        Err(_) => First::Elapsed,
+                        Ok(Err(_)) => First::NoReply,
+                        Ok(Ok(reply)) => match reply.result() {
+                            Ok(sample) => First::Bytes(sample.payload().to_bytes().into_owned()),
+                            Err(err) => First::ErrorReply(
+                                err.payload()
+                                    .try_to_string()
+                                    .map(|s| s.into_owned())
+                                    .unwrap_or_default(),
+                            ),
+                        },
+                    },
+                )
             })
             .await?
             .map_err(zerr)?;
-        match reply {
-            Some(Ok(bytes)) => Ok(bytes),
-            Some(Err(text)) if text.to_lowercase().contains("timeout") => {
-                Err(NodeError::Timeout(uri.clone()))
-            }
-            Some(Err(text)) => Err(NodeError::Zenoh(text)),
-            None => Err(NodeError::NotFound(uri.clone())),
+        match first {
+            First::Bytes(bytes) => Ok(bytes),
+            First::ErrorReply(text) => Err(NodeError::Zenoh(text)),
+            First::NoReply => Err(NodeError::NotFound(uri.clone())),
+            First::Elapsed => Err(NodeError::Timeout(uri.clone())),
         }
     }
 
@@ -1004,55 +856,5 @@ impl Drop for Node {
             }
             drop(session);
         });
-    }
-}
-
-/// A service whose state is a JSON value checked by a validation function.
-pub struct JsonService {
-    contract: Contract,
-    ty: String,
-    state: Value,
-    validate: Box<Validate>,
-}
-
-impl std::fmt::Debug for JsonService {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("JsonService")
-            .field("contract", &self.contract)
-            .field("type", &self.ty)
-            .finish()
-    }
-}
-
-impl JsonService {
-    pub fn new(
-        contract: Contract,
-        ty: impl Into<String>,
-        state: Value,
-        validate: impl Fn(&Value) -> Result<(), String> + Send + Sync + 'static,
-    ) -> Self {
-        Self {
-            contract,
-            ty: ty.into(),
-            state,
-            validate: Box::new(validate),
-        }
-    }
-}
-
-impl Service for JsonService {
-    fn contract(&self) -> Contract {
-        self.contract.clone()
-    }
-    fn type_name(&self) -> String {
-        self.ty.clone()
-    }
-    fn get(&self) -> Value {
-        self.state.clone()
-    }
-    fn replace(&mut self, state: Value) -> Result<(), String> {
-        (self.validate)(&state)?;
-        self.state = state;
-        Ok(())
     }
 }

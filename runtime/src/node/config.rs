@@ -1,0 +1,82 @@
+//! How a node joins a Zenoh network: [`Mode`] and [`NodeConfig`], turned into a Zenoh
+//! configuration here and nowhere else.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use super::NodeError;
+
+/// How the node joins a Zenoh network.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Mode {
+    /// An embedded peer: a single machine needs no router.
+    #[default]
+    Peer,
+    /// A client of the routers in `connect`.
+    Client,
+}
+
+/// Everything needed to start a node.
+#[derive(Clone, Debug)]
+pub struct NodeConfig {
+    pub name: String,
+    pub mode: Mode,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` or `unixsock-stream//tmp/cb.sock`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Multicast scouting finds peers on the LAN; off unless asked for.
+    pub multicast_scouting: bool,
+    /// A Zenoh JSON5 configuration file (TLS, access control, …) applied first; the fields above
+    /// override it where set.
+    pub zenoh_config: Option<PathBuf>,
+    /// How long a call waits for a reply.
+    pub timeout: Duration,
+}
+
+impl NodeConfig {
+    /// A peer named `name` that listens on `listen` and connects to `connect`, scouting off.
+    pub fn new(name: &str, listen: &[&str], connect: &[&str]) -> Self {
+        Self {
+            name: name.to_string(),
+            mode: Mode::Peer,
+            listen: listen.iter().map(|s| s.to_string()).collect(),
+            connect: connect.iter().map(|s| s.to_string()).collect(),
+            multicast_scouting: false,
+            zenoh_config: None,
+            timeout: Duration::from_secs(5),
+        }
+    }
+
+    pub(super) fn zenoh(&self) -> Result<zenoh::Config, NodeError> {
+        let bad = |e: zenoh::Error| NodeError::Config(e.to_string());
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?,
+            None => zenoh::Config::default(),
+        };
+        let mode = match self.mode {
+            Mode::Peer => "\"peer\"",
+            Mode::Client => "\"client\"",
+        };
+        config.insert_json5("mode", mode).map_err(bad)?;
+        let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
+        if !self.listen.is_empty() {
+            config
+                .insert_json5("listen/endpoints", &list(&self.listen))
+                .map_err(bad)?;
+        }
+        if !self.connect.is_empty() {
+            config
+                .insert_json5("connect/endpoints", &list(&self.connect))
+                .map_err(bad)?;
+        }
+        config
+            .insert_json5(
+                "scouting/multicast/enabled",
+                &self.multicast_scouting.to_string(),
+            )
+            .map_err(bad)?;
+        Ok(config)
+    }
+}
