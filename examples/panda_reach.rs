@@ -50,7 +50,7 @@ fn main() -> Result<()> {
     let mut bound = BoundLaw::bind(law, &plant.resources())?;
 
     let ranges = plant.chain().ranges();
-    let centring_start = joint_centring(plant.q(), &ranges).phi;
+    let centring_start = joint_centring(plant.q(), &ranges)?.phi;
     println!(
         "{:>5}  {:>12} {:>12} {:>2}   {:>12} {:>12} {:>2}  state",
         "step", "phi reach", "phidot", "p", "phi centre", "phidot", "p"
@@ -84,7 +84,7 @@ fn main() -> Result<()> {
     }
 
     let error = (plant.kinematics().position() - goal).norm();
-    let centring_end = joint_centring(plant.q(), &ranges).phi;
+    let centring_end = joint_centring(plant.q(), &ranges)?.phi;
     println!(
         "quiescent after {steps} steps ({:.2} s simulated)",
         steps as f64 * DT

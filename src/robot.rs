@@ -92,7 +92,9 @@ fn parse_q(text: &str) -> Result<Vec<f64>> {
 }
 
 fn inspect(urdf: &std::path::Path, tip: Option<&str>, q: Option<&str>) -> Result<Report> {
-    let model = RobotModel::from_urdf_file(urdf)?;
+    let xml = std::fs::read_to_string(urdf)
+        .with_context(|| format!("cannot read `{}`", urdf.display()))?;
+    let model = RobotModel::from_urdf_str(&xml)?;
     let tip = match tip {
         Some(t) => t.to_string(),
         None => match model.leaves().as_slice() {

@@ -54,7 +54,8 @@ fn inspect_json_agrees_with_the_library() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let model = cb_services::RobotModel::from_urdf_file("models/panda.urdf").unwrap();
+    let model =
+        cb_services::RobotModel::from_urdf_str(include_str!("../models/panda.urdf")).unwrap();
     let chain = model.chain("panda_hand").unwrap();
     let qv: Vec<f64> = q.split(',').map(|s| s.parse().unwrap()).collect();
     let pose = chain.forward(&qv).unwrap();

@@ -23,6 +23,8 @@ use criterion::Criterion;
 const Q: [f64; 7] = [0.3, -0.4, 0.2, -1.8, 0.1, 1.6, 0.5];
 const GOAL: [f64; 7] = [-0.2, 0.3, -0.1, -2.1, 0.3, 2.0, -0.2];
 
+const PANDA: &str = include_str!("../../models/panda.urdf");
+
 fn panda_path() -> String {
     format!("{}/../models/panda.urdf", env!("CARGO_MANIFEST_DIR"))
 }
@@ -41,7 +43,7 @@ fn hooke(feedback: &str, reference: &str) -> ControllerSpec {
 }
 
 fn bench_step(c: &mut Criterion) {
-    let model = RobotModel::from_urdf_file(panda_path()).expect("panda model");
+    let model = RobotModel::from_urdf_str(PANDA).expect("panda model");
     let chain = model.chain("panda_hand").expect("panda chain");
     let goal = ChainPlant::new(chain.clone(), "arm", &GOAL).expect("goal plant");
     let mut plant = ChainPlant::new(chain, "arm", &Q).expect("plant");
@@ -85,7 +87,7 @@ fn bench_step(c: &mut Criterion) {
 }
 
 fn bench_kinematics(c: &mut Criterion) {
-    let model = RobotModel::from_urdf_file(panda_path()).expect("panda model");
+    let model = RobotModel::from_urdf_str(PANDA).expect("panda model");
     let chain = model.chain("panda_hand").expect("panda chain");
     let mut kin = Kinematics::new(chain.dof());
 

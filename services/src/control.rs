@@ -697,7 +697,8 @@ impl BoundLaw {
         // the log-form gradient itself (see `HarmonicField::descent`).
         let mut descent = None;
         let eval = match (spec.potential, reference) {
-            (PotentialKind::Hooke, Some(r)) => potential::hooke_between(feedback, r),
+            (PotentialKind::Hooke, Some(r)) => potential::hooke_between(feedback, r)
+                .map_err(|e| bad(&spec.feedback, e.to_string()))?,
             (PotentialKind::Harmonic, _) => {
                 let Some(field) = plant.field(&spec.feedback) else {
                     return Ok(None);
@@ -718,6 +719,7 @@ impl BoundLaw {
                     ));
                 }
                 potential::joint_centring(feedback.values(), effector.ranges)
+                    .map_err(|e| bad(&spec.effector, e.to_string()))?
             }
             (PotentialKind::Manipulability, _) => {
                 let chain = plant.chain(&spec.effector).ok_or_else(|| {

@@ -33,7 +33,7 @@
 //! use cb_services::{BoundLaw, ChainPlant, ControlLaw, ControllerSpec, PotentialKind, ResourceName, RobotModel, Signal};
 //! use cb_services::math::Vector3;
 //!
-//! let model = RobotModel::from_urdf_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/panda.urdf"))?;
+//! let model = RobotModel::from_urdf_str(include_str!("../../models/panda.urdf"))?;
 //! let mut arm = ChainPlant::new(model.chain("panda_hand")?, "arm", &[0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.7])?;
 //! arm.set_reference("goal", Signal::position(&Vector3::new(0.5, 0.2, 0.4))?)?;
 //! let name = |s: &str| ResourceName::new(s);

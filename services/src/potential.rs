@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::harmonic::{HarmonicError, HarmonicField};
 use crate::kinematics::{Chain, JointRange, KinematicsError, ManipulabilityRows};
 use crate::math::{DVector, Point3};
-use crate::signal::{Signal, SignalType};
+use crate::signal::{Signal, SignalError, SignalType};
 
 /// The potential functions of the control basis (the set Omega_phi).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -108,13 +108,20 @@ pub fn hooke(error: DVector<f64>) -> Evaluation {
     }
 }
 
-/// Hooke's law between a feedback and a reference of the same type.
-pub fn hooke_between(feedback: &Signal, reference: &Signal) -> Evaluation {
-    hooke(feedback.ty().error(feedback, reference))
+/// Hooke's law between a feedback and a reference of the same type (refused otherwise).
+pub fn hooke_between(feedback: &Signal, reference: &Signal) -> Result<Evaluation, SignalError> {
+    Ok(hooke(feedback.ty().error(feedback, reference)?))
 }
 
-/// Joint-range centring at `q` for `ranges` (same length as `q`; unbounded joints weigh nothing).
-pub fn joint_centring(q: &[f64], ranges: &[JointRange]) -> Evaluation {
+/// Joint-range centring at `q` for `ranges` (one per joint value, or refused; unbounded joints
+/// weigh nothing).
+pub fn joint_centring(q: &[f64], ranges: &[JointRange]) -> Result<Evaluation, KinematicsError> {
+    if q.len() != ranges.len() {
+        return Err(KinematicsError::JointCount {
+            expected: ranges.len(),
+            got: q.len(),
+        });
+    }
     let mut phi = 0.0;
     let gradient = DVector::from_iterator(
         q.len(),
@@ -128,7 +135,7 @@ pub fn joint_centring(q: &[f64], ranges: &[JointRange]) -> Evaluation {
             d / half
         }),
     );
-    Evaluation { phi, gradient }
+    Ok(Evaluation { phi, gradient })
 }
 
 /// The harmonic potential of `field` at a position signal's values `[x, y, z]` (world frame):
@@ -204,7 +211,9 @@ mod tests {
             for ty in types() {
                 let n = ty.dim();
                 let reference = Signal::new(ty.clone(), &r[..n]).unwrap();
-                let f = |v: &[f64]| hooke_between(&Signal::new(ty.clone(), v).unwrap(), &reference);
+                let f = |v: &[f64]| {
+                    hooke_between(&Signal::new(ty.clone(), v).unwrap(), &reference).unwrap()
+                };
                 fd_check(f, &x[..n]);
             }
         }
@@ -222,7 +231,7 @@ mod tests {
             let reference = Signal::orientation(&qr).unwrap();
             let f = |v: &[f64]| {
                 let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[0], v[1], v[2])) * qf;
-                hooke_between(&Signal::orientation(&q).unwrap(), &reference)
+                hooke_between(&Signal::orientation(&q).unwrap(), &reference).unwrap()
             };
             let e = f(&[0.0; 3]);
             prop_assume!(e.gradient.norm() < 2.5);
@@ -239,15 +248,23 @@ mod tests {
                 JointRange::UNBOUNDED,
                 JointRange::new(0.0, 0.0).unwrap(),
             ];
-            fd_check(|v| joint_centring(v, &ranges), &q);
+            fd_check(|v| joint_centring(v, &ranges).unwrap(), &q);
         }
     }
 
     #[test]
     fn centring_is_zero_in_the_middle() {
         let ranges = [JointRange::new(-1.0, 3.0).unwrap()];
-        assert_eq!(joint_centring(&[1.0], &ranges).phi, 0.0);
-        assert_eq!(joint_centring(&[3.0], &ranges).phi, 0.5);
+        assert_eq!(joint_centring(&[1.0], &ranges).unwrap().phi, 0.0);
+        assert_eq!(joint_centring(&[3.0], &ranges).unwrap().phi, 0.5);
+        // Issue 11: mismatched lengths are refused, not a panic.
+        assert_eq!(
+            joint_centring(&[1.0, 2.0], &ranges),
+            Err(KinematicsError::JointCount {
+                expected: 1,
+                got: 2
+            })
+        );
     }
 
     #[test]

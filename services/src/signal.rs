@@ -77,10 +77,23 @@ impl SignalType {
     ///
     /// Pan/tilt headings wrap each angle to (-pi, pi]; orientations give the rotation vector of
     /// `feedback * reference^-1` (world frame), whose rate is the angular velocity to first order.
-    /// Both signals must be of this type (checked by the callers that built them).
-    pub fn error(&self, feedback: &Signal, reference: &Signal) -> DVector<f64> {
+    /// Both signals must be of this type, or the error says which is not.
+    pub fn error(
+        &self,
+        feedback: &Signal,
+        reference: &Signal,
+    ) -> Result<DVector<f64>, SignalError> {
+        if let Some(other) = [feedback.ty(), reference.ty()]
+            .into_iter()
+            .find(|t| *t != self)
+        {
+            return Err(SignalError::Mismatch {
+                expected: self.clone(),
+                got: other.clone(),
+            });
+        }
         let (f, r) = (feedback.values(), reference.values());
-        match self {
+        Ok(match self {
             Self::Orientation => {
                 let qf = quaternion(f);
                 let qr = quaternion(r);
@@ -91,7 +104,7 @@ impl SignalType {
                 frame: HeadingFrame::PanTilt,
             } => DVector::from_iterator(2, f.iter().zip(r).map(|(a, b)| wrap_angle(a - b))),
             _ => DVector::from_iterator(f.len(), f.iter().zip(r).map(|(a, b)| a - b)),
-        }
+        })
     }
 }
 
@@ -131,6 +144,11 @@ pub enum SignalError {
     },
     #[error("an orientation must be a unit quaternion [w, x, y, z], got norm {norm}")]
     NotUnit { norm: f64 },
+    #[error("a {expected} error needs two {expected} signals, got a {got} one")]
+    Mismatch {
+        expected: SignalType,
+        got: SignalType,
+    },
 }
 
 /// A value of a signal space.
@@ -252,8 +270,15 @@ mod tests {
         };
         let a = Signal::new(ty.clone(), vec![3.0, 0.0]).unwrap();
         let b = Signal::new(ty.clone(), vec![-3.0, 0.0]).unwrap();
-        let e = ty.error(&a, &b);
+        let e = ty.error(&a, &b).unwrap();
         assert!((e[0] - (6.0 - 2.0 * PI)).abs() < 1e-12);
+        // Issue 11: signals of another type are refused, not a panic.
+        let short = Signal::new(SignalType::Force, vec![0.0; 3]).unwrap();
+        assert!(matches!(
+            ty.error(&a, &short),
+            Err(SignalError::Mismatch { .. })
+        ));
+        assert!(SignalType::Orientation.error(&a, &b).is_err());
     }
 
     #[test]
@@ -261,10 +286,12 @@ mod tests {
         let qr = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
         let delta = Vector3::new(0.01, -0.02, 0.03);
         let qf = UnitQuaternion::from_scaled_axis(delta) * qr;
-        let e = SignalType::Orientation.error(
-            &Signal::orientation(&qf).unwrap(),
-            &Signal::orientation(&qr).unwrap(),
-        );
+        let e = SignalType::Orientation
+            .error(
+                &Signal::orientation(&qf).unwrap(),
+                &Signal::orientation(&qr).unwrap(),
+            )
+            .unwrap();
         assert!((Vector3::new(e[0], e[1], e[2]) - delta).norm() < 1e-12);
     }
 

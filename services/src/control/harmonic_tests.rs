@@ -172,7 +172,11 @@ fn the_hand_reaches_over_a_wall_with_centring_subject_to_it() {
             path.iter().any(|p| p.z > 0.6),
             "{n} controllers, {projection:?}: did not go over the wall"
         );
-        centred.push(crate::potential::joint_centring(plant.q(), &ranges).phi);
+        centred.push(
+            crate::potential::joint_centring(plant.q(), &ranges)
+                .unwrap()
+                .phi,
+        );
     }
     assert!(
         centred[1] < centred[0],

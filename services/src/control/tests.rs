@@ -316,7 +316,9 @@ proptest! {
             prop_assert!(error < 1e-3, "reach ended {error} m away after {} steps", steps.len());
             prop_assert_eq!(steps.last().unwrap().controllers[0].predicate, Predicate::Converged);
             let ranges = plant.chain().ranges();
-            results.push(crate::potential::joint_centring(plant.q(), &ranges).phi);
+            results.push(crate::potential::joint_centring(plant.q(), &ranges)
+                    .unwrap()
+                    .phi);
         }
         prop_assert!(results[1] < results[0], "centring {} is not below reach alone {}", results[1], results[0]);
     }

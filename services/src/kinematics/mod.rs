@@ -19,8 +19,6 @@ use crate::math::{
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum KinematicsError {
-    #[error("cannot read `{path}`: {reason}")]
-    Read { path: String, reason: String },
     #[error("invalid URDF: {0}")]
     Urdf(String),
     #[error("unknown link `{link}`; the links are: {known}")]

@@ -250,8 +250,6 @@ fn bad_urdf_is_refused_with_a_reason() {
         model.chain("b"),
         Err(KinematicsError::BadLimits { .. })
     ));
-    let missing = RobotModel::from_urdf_file("/definitely/not/here.urdf").unwrap_err();
-    assert!(missing.to_string().contains("/definitely/not/here.urdf"));
 }
 
 const ELBOW: &str = include_str!("../../../models/elbow.urdf");

@@ -1,7 +1,6 @@
 //! Robot models read from URDF (through `urdf-rs`): the link tree, from which chains are cut.
 
 use std::collections::HashMap;
-use std::path::Path;
 
 use super::{Chain, Frame, JointKind, JointRange, KinematicsError, PathJoint};
 use crate::math::Vector3;
@@ -25,16 +24,6 @@ impl RobotModel {
         let robot =
             urdf_rs::read_from_string(xml).map_err(|e| KinematicsError::Urdf(e.to_string()))?;
         Self::from_urdf(robot)
-    }
-
-    /// Reads a URDF file.
-    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, KinematicsError> {
-        let path = path.as_ref();
-        let xml = std::fs::read_to_string(path).map_err(|e| KinematicsError::Read {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        Self::from_urdf_str(&xml)
     }
 
     fn from_urdf(robot: urdf_rs::Robot) -> Result<Self, KinematicsError> {
