@@ -1312,7 +1312,7 @@ mod tests {
                 RobotKind::Dexter,
                 reachgrab_schema(2).unwrap(),
                 Placement::DEXTER_REACH,
-                "no searchtrack stored",
+                "uses `searchtrack`: no schema `searchtrack` in the store",
             ),
         ] {
             let err = SchemaEnv::new(kind, &schema, &none, placement).unwrap_err();
