@@ -446,7 +446,7 @@ async fn serve_references(
             .ty;
         let signal =
             cb_services::Signal::new(ty, values).with_context(|| format!("--ref `{name}`"))?;
-        let service = cb_actors::ReferenceService::new(signal.ty().clone(), Some(signal));
+        let service = cb_actors::ReferenceService::holding(signal);
         handles.push(
             node.serve_async(ServiceKind::Reference.as_str(), name, service)
                 .await?,

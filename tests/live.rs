@@ -5,32 +5,17 @@
 //! Hermetic: each test's nodes meet on a unix socket of its own, multicast scouting is off,
 //! every wait is bounded, and every child is killed by a guard when the test ends.
 
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use cb_actors::contract::LawPhase;
+use cb_actors::contract::{LawPhase, ServiceKind};
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig};
 use cb_services::{Signal, SignalType};
+use cb_testkit::{ChildGuard, block_on, socket};
 
 const LIMIT: Duration = Duration::from_secs(30);
-
-fn socket(tag: &str) -> String {
-    let path = std::env::temp_dir().join(format!("cb-live-{}-{tag}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&path);
-    format!("unixsock-stream/{}", path.display())
-}
-
-/// A child process, killed when dropped.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn cb() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_cb"));
@@ -39,17 +24,17 @@ fn cb() -> Command {
 }
 
 /// `cb sim <robot>` listening on `link`, once it serves.
-fn simulator(robot: &str, link: &str) -> Guard {
+fn simulator(robot: &str, link: &str) -> ChildGuard {
     let child = cb()
         .args(["sim", robot, "--listen", link])
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
         .expect("cb sim starts");
-    let guard = Guard(child);
+    let guard = ChildGuard(child);
     let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
     let filter = Filter {
-        kind: Some("effector".into()),
+        kind: Some(ServiceKind::Effector.to_string()),
         ..Filter::default()
     };
     let start = Instant::now();
@@ -60,14 +45,6 @@ fn simulator(robot: &str, link: &str) -> Guard {
         }
     });
     guard
-}
-
-fn block_on<F: Future>(f: F) -> F::Output {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
-        .block_on(f)
 }
 
 fn run(args: &[&str]) -> Output {
@@ -148,7 +125,7 @@ fn cb_stop_stops_a_law_held_by_cb_run_in_another_process() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut held = Guard(held);
+    let mut held = ChildGuard(held);
     // Stop it once it is there.
     let start = Instant::now();
     let stopped = loop {
@@ -301,10 +278,13 @@ fn killing_the_simulator_turns_its_controllers_to_absent() {
     };
     block_on(async {
         // A slow head sweep far out, so the law is still active when the simulator dies.
-        let ty = SignalType::configuration("pan_tilt", 2);
-        let far = Signal::new(ty.clone(), [2.4, 1.2]).unwrap();
+        let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
         let _look = node
-            .serve_async("reference", "look", ReferenceService::new(ty, Some(far)))
+            .serve_async(
+                ServiceKind::Reference.as_str(),
+                "look",
+                ReferenceService::holding(far),
+            )
             .await
             .unwrap();
         let law = syntax::parse("hooke(dexter/head.joints, test/look, dexter/head)").unwrap();
@@ -314,8 +294,7 @@ fn killing_the_simulator_turns_its_controllers_to_absent() {
                 .unwrap()
                 .unwrap();
         wait_for(&mut law, "0").await;
-        sim.0.kill().unwrap();
-        sim.0.wait().unwrap();
+        sim.kill();
         let lost = wait_for(&mut law, "-").await;
         assert_eq!(lost.phase, LawPhase::Lost);
         assert!(lost.controllers[0].phi.is_none());

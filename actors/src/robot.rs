@@ -180,6 +180,25 @@ impl ReferenceService {
     pub fn new(ty: SignalType, value: Option<Signal>) -> Self {
         Self { ty, value }
     }
+
+    /// A reference of `signal`'s type holding `signal`.
+    pub fn holding(signal: Signal) -> Self {
+        Self::new(signal.ty().clone(), Some(signal))
+    }
+}
+
+/// Serves `signal` as a settable reference `cb/<node>/reference/<name>` (blocks until declared;
+/// async code serves [`ReferenceService::holding`] with `serve_async`).
+pub fn serve_reference(
+    node: &Node,
+    name: &str,
+    signal: Signal,
+) -> Result<ServiceHandle, NodeError> {
+    node.serve(
+        ServiceKind::Reference.as_str(),
+        name,
+        ReferenceService::holding(signal),
+    )
 }
 
 impl Service for ReferenceService {

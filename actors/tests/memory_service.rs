@@ -6,6 +6,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use cb_actors::contract::ServiceKind;
 use cb_actors::memory::{Action, Provenance, SCHEMA_VERSION, Schema, SchemaStore};
 use cb_actors::memory_service::{StoreState, Stored, serve_store};
 use cb_runtime::node::{Node, NodeConfig};
@@ -44,13 +45,11 @@ fn another_node_lists_saves_and_removes_schemas_and_bad_requests_are_refused() {
     let store = SchemaStore::open(&dir).unwrap();
     store.save(&schema("kept")).unwrap();
     std::fs::write(dir.join("torn.schema.json"), "{\"version\": 2, \"na").unwrap();
-    let sock = std::env::temp_dir().join(format!("cb-memsvc-{}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&sock);
-    let link = format!("unixsock-stream/{}", sock.display());
+    let link = cb_testkit::socket("memsvc");
     let server = Arc::new(Node::start(&NodeConfig::new("mem", &[&link], &[])).unwrap());
     let _service = serve_store(&server, store.clone()).unwrap();
     let client = Node::start(&NodeConfig::new("cli", &[], &[&link])).unwrap();
-    let uri = Uri::new("mem", "memory", "schemas").unwrap();
+    let uri = Uri::new("mem", ServiceKind::Memory.as_str(), "schemas").unwrap();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -115,5 +114,4 @@ fn another_node_lists_saves_and_removes_schemas_and_bad_requests_are_refused() {
     });
     drop(client);
     let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::remove_file(&sock);
 }

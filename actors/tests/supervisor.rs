@@ -7,13 +7,14 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use cb_actors::contract::{EffectorStatus, LawPhase, LawStatus, Range};
+use cb_actors::contract::{EffectorStatus, LawPhase, LawStatus, Range, ServiceKind};
 use cb_actors::robot::CommandError;
-use cb_actors::{Law, LawConfig, ReferenceService, Robot, Sensed, serve_robot, syntax};
+use cb_actors::{Law, LawConfig, Robot, Sensed, serve_reference, serve_robot, syntax};
 use cb_runtime::node::{JsonService, Node, NodeConfig};
 use cb_runtime::wire::Contract;
 use cb_services::math::{DMatrix, Vector3};
 use cb_services::{Resource, ResourceName, ResourceSet, Role, Signal, SignalType};
+use cb_testkit::{block_on, socket};
 use serde_json::json;
 use tokio::time::timeout;
 
@@ -96,14 +97,6 @@ impl Robot for Point {
     }
 }
 
-fn block_on<F: Future>(f: F) -> F::Output {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
-        .block_on(f)
-}
-
 struct Rig {
     node: Arc<Node>,
     robot: Arc<Mutex<Point>>,
@@ -112,9 +105,7 @@ struct Rig {
 }
 
 fn rig(tag: &str) -> Rig {
-    let path = std::env::temp_dir().join(format!("cb-sup-{}-{tag}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&path);
-    let link = format!("unixsock-stream/{}", path.display());
+    let link = socket(&format!("sup-{tag}"));
     let node = Arc::new(Node::start(&NodeConfig::new("p", &[&link], &[])).unwrap());
     let robot = Arc::new(Mutex::new(Point {
         q: [0.0, 0.0],
@@ -122,20 +113,12 @@ fn rig(tag: &str) -> Rig {
         time: 0.0,
     }));
     let services = serve_robot(&node, &robot).unwrap();
-    let goal = |x: f64, y: f64| {
-        let s = Signal::position(&Vector3::new(x, y, 0.0)).unwrap();
-        ReferenceService::new(SignalType::Position, Some(s))
-    };
+    let goal = |x: f64, y: f64| Signal::position(&Vector3::new(x, y, 0.0)).unwrap();
     let centre = Signal::new(SignalType::configuration("point", 2), [0.0, 0.0]).unwrap();
     let mut handles = vec![
-        node.serve("reference", "a", goal(0.5, 0.2)).unwrap(),
-        node.serve("reference", "b", goal(-0.3, 0.4)).unwrap(),
-        node.serve(
-            "reference",
-            "home",
-            ReferenceService::new(centre.ty().clone(), Some(centre)),
-        )
-        .unwrap(),
+        serve_reference(&node, "a", goal(0.5, 0.2)).unwrap(),
+        serve_reference(&node, "b", goal(-0.3, 0.4)).unwrap(),
+        serve_reference(&node, "home", centre).unwrap(),
     ];
     // A sensor that breaks its contract: a position with one value.
     let broken = JsonService::new(
@@ -147,7 +130,10 @@ fn rig(tag: &str) -> Rig {
         json!({"type": {"kind": "position"}, "value": [1.0], "time": null, "maps": ["xy"]}),
         |_| Ok(()),
     );
-    handles.push(node.serve("sensor", "broken", broken).unwrap());
+    handles.push(
+        node.serve(ServiceKind::Sensor.as_str(), "broken", broken)
+            .unwrap(),
+    );
     Rig {
         node,
         robot,

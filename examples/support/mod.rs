@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use cb_actors::contract::{LawPhase, LawStatus, ServiceKind};
-use cb_actors::{Law, LawConfig, ReferenceService, syntax};
+use cb_actors::contract::{LawPhase, LawStatus};
+use cb_actors::{Law, LawConfig, serve_reference, syntax};
 use cb_runtime::node::{Node, NodeConfig, ServiceHandle};
 use cb_services::Signal;
 use cb_services::math::Vector3;
@@ -39,11 +39,7 @@ pub fn start(kind: RobotKind) -> Result<Live> {
 impl Live {
     /// Serves a reference `cb/<node>/reference/<name>`.
     pub fn reference(&mut self, name: &str, signal: Signal) -> Result<()> {
-        let service = ReferenceService::new(signal.ty().clone(), Some(signal));
-        self.refs.push(
-            self.node
-                .serve(ServiceKind::Reference.as_str(), name, service)?,
-        );
+        self.refs.push(serve_reference(&self.node, name, signal)?);
         Ok(())
     }
 

@@ -9,8 +9,9 @@
 //! Prints p50 and p99 of each and the ratios. Run: `cargo bench -p cb-runtime --bench hops`.
 
 use std::hint::black_box;
-use std::io::BufRead;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
+
+use cb_testkit::ChildGuard;
 use std::time::{Duration, Instant};
 
 use actix::Actor;
@@ -72,15 +73,6 @@ fn mean_ns(n: u32, mut op: impl FnMut()) -> f64 {
     t.elapsed().as_secs_f64() * 1e9 / f64::from(n)
 }
 
-struct ChildGuard(Child);
-
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn in_process() {
     println!("in process:");
     let direct = number();
@@ -128,17 +120,13 @@ fn across_processes() {
         .expect("addr")
         .port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut child = ChildGuard(
+    let mut child = ChildGuard::spawn(
         Command::new(env!("CARGO_BIN_EXE_cb-runtime-serve"))
             .args(["benchpeer", &endpoint, "--raw"])
-            .stdout(Stdio::piped())
-            .spawn()
-            .expect("peer starts"),
-    );
-    let mut line = String::new();
-    std::io::BufReader::new(child.0.stdout.take().expect("stdout"))
-        .read_line(&mut line)
-        .expect("ready line");
+            .stdout(Stdio::piped()),
+    )
+    .expect("peer starts");
+    let line = child.first_line(Duration::from_secs(30));
     assert!(line.starts_with("ready"), "{line}");
 
     let node = Node::start(&NodeConfig::new("benchclient", &[], &[&endpoint])).expect("node");

@@ -4,30 +4,16 @@
 //! Hermetic: unix-socket or loopback links only, multicast scouting off, explicit connect, every
 //! await under a timeout. The client side runs on a current-thread runtime, as actix does.
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use cb_runtime::node::{Filter, JsonService, Node, NodeConfig, NodeError, ServiceError};
 use cb_runtime::wire::{Contract, ErrorCode, Operation, Uri};
+use cb_testkit::{ChildGuard, block_on, socket};
 use serde_json::{Value, json};
 use tokio::time::timeout;
 
 const LIMIT: Duration = Duration::from_secs(10);
-
-fn socket(tag: &str) -> String {
-    let path = std::env::temp_dir().join(format!("cb-test-{}-{tag}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&path);
-    format!("unixsock-stream/{}", path.display())
-}
-
-/// A current-thread runtime, as actix's arbiters are.
-fn block_on<F: Future>(f: F) -> F::Output {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
-        .block_on(f)
-}
 
 /// A posture service: three finite numbers.
 fn posture(initial: Value) -> JsonService {
@@ -185,32 +171,17 @@ fn two_nodes_discover_get_update_subscribe_and_survive_bad_payloads() {
     block_on(async { wait_for(&client, &Filter::default(), 0).await });
 }
 
-/// A guard that kills the child process it holds.
-struct ChildGuard(Child);
-
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 #[test]
 fn a_service_of_another_process_is_found_used_and_gone_when_it_dies() {
     let link = socket("process");
-    let child = Command::new(env!("CARGO_BIN_EXE_cb-runtime-serve"))
-        .args(["child", &link])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut child = ChildGuard(child);
+    let mut child = ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_cb-runtime-serve"))
+            .args(["child", &link])
+            .stdout(Stdio::piped()),
+    )
+    .unwrap();
     // Wait for the child's `ready` line, so it listens before we connect.
-    let stdout = child.0.stdout.take().unwrap();
-    let ready = std::thread::spawn(move || {
-        let mut line = String::new();
-        std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line).map(|_| line)
-    });
-    let line = ready.join().unwrap().unwrap();
+    let line = child.first_line(LIMIT);
     assert!(
         line.starts_with("ready cb/child/reference/posture"),
         "{line}"
@@ -241,8 +212,7 @@ fn a_service_of_another_process_is_found_used_and_gone_when_it_dies() {
         .unwrap()
         .unwrap();
         assert_eq!(value, json!([4.0, 5.0, 6.0]));
-        let _ = child.0.kill();
-        let _ = child.0.wait();
+        child.kill();
         wait_for(&client, &Filter::default(), 0).await;
     });
 }

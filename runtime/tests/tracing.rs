@@ -23,7 +23,7 @@ fn a_call_and_its_request_share_one_trace_id() {
         "a second subscriber is refused"
     );
 
-    let link = format!("unixsock-stream/{}", dir.join("link.sock").display());
+    let link = cb_testkit::socket("tracing");
     let server = Node::start(&NodeConfig::new("tserver", &[&link], &[])).unwrap();
     let client = Node::start(&NodeConfig::new("tclient", &[], &[&link])).unwrap();
     let service = JsonService::new(

@@ -18,16 +18,18 @@
 //!
 //! Run: `cargo bench -p cb-sim --bench cycle`
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use cb_actors::contract::ServiceKind;
 use cb_actors::law::Snapshot;
 use cb_actors::{Cycle, LawConfig, LawRunner, Robot, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
 use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_testkit::{ChildGuard, block_on, socket};
 
 const CYCLES: usize = 3000;
 const LOCAL: &str = "joint_centring(right_arm.joints, right_arm) \
@@ -131,20 +133,6 @@ fn direct() -> Figures {
     }
 }
 
-fn block_on<F: Future>(f: F) -> F::Output {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
-        .block_on(f)
-}
-
-fn socket(tag: &str) -> String {
-    let path = std::env::temp_dir().join(format!("cb-bench-{}-{tag}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&path);
-    format!("unixsock-stream/{}", path.display())
-}
-
 fn in_process() -> Figures {
     let node = Arc::new(Node::start(&NodeConfig::new("dexter", &[&socket("local")], &[])).unwrap());
     let host = SimHost::start(&node, dexter(), Pace::Lockstep).unwrap();
@@ -170,29 +158,19 @@ fn in_process() -> Figures {
     }
 }
 
-/// A child process, killed when dropped.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn across_processes() -> Figures {
     let link = socket("remote");
-    let child = Command::new(std::env::current_exe().unwrap())
-        .args(["--serve", &link])
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("the simulator process starts");
-    let _guard = Guard(child);
+    let _guard = ChildGuard::spawn(
+        Command::new(std::env::current_exe().unwrap())
+            .args(["--serve", &link])
+            .stdout(Stdio::null()),
+    )
+    .expect("the simulator process starts");
     let node = Arc::new(Node::start(&NodeConfig::new("bench", &[], &[&link])).unwrap());
     let law = syntax::parse(&law_on("remote")).unwrap();
     let times = block_on(async {
         let filter = Filter {
-            kind: Some("effector".into()),
+            kind: Some(ServiceKind::Effector.to_string()),
             ..Filter::default()
         };
         let start = Instant::now();

@@ -1259,9 +1259,7 @@ mod tests {
     #[test]
     fn episodes_run_as_actor_trees_reach_the_goal_too() {
         let (mut direct, schema) = learned_searchtrack(2, 8);
-        let sock = std::env::temp_dir().join(format!("cb-tasks-{}.sock", std::process::id()));
-        let _ = std::fs::remove_file(&sock);
-        let link = format!("unixsock-stream/{}", sock.display());
+        let link = cb_testkit::socket("tasks");
         let mut live = SchemaEnv::with_actors(
             RobotKind::Dexter,
             &schema,
@@ -1289,7 +1287,6 @@ mod tests {
         );
         assert!(live.total_steps() > 0);
         drop(live);
-        let _ = std::fs::remove_file(&sock);
     }
 
     #[test]

@@ -10,28 +10,15 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use cb_actors::contract::LawPhase;
 use cb_actors::law::phase_of;
-use cb_actors::{Cycle, LawConfig, LawRunner, ReferenceService, syntax};
+use cb_actors::{Cycle, LawConfig, LawRunner, serve_reference, syntax};
 use cb_runtime::node::{Node, NodeConfig};
 use cb_services::signal::HeadingFrame;
 use cb_services::{Signal, SignalType, State};
 use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_testkit::{block_on, socket};
 use tokio::time::timeout;
 
 const LIMIT: Duration = Duration::from_secs(60);
-
-fn socket(tag: &str) -> String {
-    let path = std::env::temp_dir().join(format!("cb-sim-{}-{tag}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&path);
-    format!("unixsock-stream/{}", path.display())
-}
-
-fn block_on<F: Future>(f: F) -> F::Output {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("a runtime")
-        .block_on(f)
-}
 
 struct Rig {
     node: Arc<Node>,
@@ -56,9 +43,7 @@ fn rig(kind: RobotKind, tag: &str) -> Result<Rig> {
 
 impl Rig {
     fn reference(&mut self, name: &str, signal: Signal) -> Result<()> {
-        let service = ReferenceService::new(signal.ty().clone(), Some(signal));
-        self._refs
-            .push(self.node.serve("reference", name, service)?);
+        self._refs.push(serve_reference(&self.node, name, signal)?);
         Ok(())
     }
 
