@@ -718,8 +718,9 @@ impl Service for LawService {
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
-    fn on_drop(&mut self) {
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
         let _ = self.control.send(Control::Stop);
+        Ok(())
     }
 }
 
@@ -740,6 +741,11 @@ impl Service for ControllerService {
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
         Err(ServiceError::invalid_state(
             "a controller's status is read-only; replace its law's instead",
+        ))
+    }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(ServiceError::forbidden(
+            "a controller belongs to its law: drop the law instead",
         ))
     }
 }
@@ -869,7 +875,10 @@ impl Supervisor {
     async fn run(mut self, mut control: mpsc::UnboundedReceiver<Control>, period: Duration) {
         let mut ticks = tokio::time::interval(period);
         ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        let mut error = None;
+        // A refused swap is reported until a later swap succeeds; a cycle's problem until the
+        // next clean cycle.
+        let mut swap_error: Option<String> = None;
+        let mut cycle_error: Option<String> = None;
         loop {
             tokio::select! {
                 _ = ticks.tick() => {}
@@ -877,28 +886,31 @@ impl Supervisor {
                     None | Some(Control::Stop) => break,
                     Some(Control::Set(law, reply)) => {
                         let result = self.runner.rebind(law).await;
-                        error = result.as_ref().err().map(ToString::to_string);
+                        swap_error = result.as_ref().err().map(ToString::to_string);
                         if let Some(reply) = reply {
                             let _ = reply.send(result);
                         }
+                        let error = swap_error.clone().or_else(|| cycle_error.clone());
+                        self.publish(None, error, self.runner.is_failed()).await;
                         continue;
                     }
                 },
             }
             let phase = match self.runner.cycle().await {
                 Cycle::Stepped(step) => {
-                    error = None;
+                    cycle_error = None;
                     self.publish_controllers(&step).await;
                     Some((phase_of(&step.state), step))
                 }
                 Cycle::Idle => None,
                 Cycle::Failed { error: e, .. } => {
-                    error = Some(e);
+                    cycle_error = Some(e);
                     None
                 }
             };
+            let error = swap_error.clone().or_else(|| cycle_error.clone());
             let failed = self.runner.is_failed();
-            self.publish(phase, error.clone(), failed).await;
+            self.publish(phase, error, failed).await;
             if failed {
                 break;
             }

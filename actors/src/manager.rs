@@ -2,12 +2,18 @@
 //! starts and stops laws on this node.
 //!
 //! `cb/<node>/manager/laws`, contract `cb.law_manager`:
-//! - `get` → [`ManagerState`]: the laws it runs (URI, text, phase, state) and the last bind error
-//!   of each name that failed;
+//! - `get` → [`ManagerState`]: the laws it runs (URI, text, phase, state, error), the laws that
+//!   ended by themselves (failed, or dropped at their own URI) with their last status — at most
+//!   [`ENDED`], until their name starts again or is stopped —, the last bind error of each name
+//!   that failed, and the references it serves for clients;
 //! - `update` or `replace` with [`ManagerRequest`]: `{"start": {"name": "...", "law": <text or
-//!   JSON>}}` or `{"stop": "<name>"}`. A request that does not parse, or a name that is not a URI
-//!   segment, is refused at once (`invalid_state`); binding runs after the reply, and its
-//!   outcome shows in `get` and, on success, as the law's own service `cb/<node>/law/<name>`.
+//!   JSON>}}`, `{"stop": "<name>"}`, `{"reference": {"name": "...", "type": <signal type>,
+//!   "value": [...] or null}}` (a settable reference `cb/<node>/reference/<name>`) or
+//!   `{"remove_reference": "<name>"}`. A request that does not parse, a name that is not a URI
+//!   segment, or a value that does not fit its type is refused at once (`invalid_state`);
+//!   binding and serving run after the reply, and their outcome shows in `get` (and, for a law
+//!   that binds, as its own service `cb/<node>/law/<name>`).
+//! - `drop` is refused (`forbidden`): the manager belongs to its node.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -15,21 +21,36 @@ use std::time::Duration;
 
 use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::{Contract, Segment};
-use cb_services::{ControlLaw, State};
+use cb_services::{ControlLaw, Signal, SignalType, State};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use tokio::sync::mpsc;
 
 use crate::contract::{self, LawPhase, LawSource, ServiceKind};
 use crate::law::{Law, LawConfig};
+use crate::robot::ReferenceService;
 use crate::syntax;
+
+/// How many laws that ended by themselves the manager keeps listed (the oldest go first).
+pub const ENDED: usize = 32;
 
 /// A request to the manager.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum ManagerRequest {
-    Start { name: String, law: LawSource },
+    Start {
+        name: String,
+        law: LawSource,
+    },
     Stop(String),
+    /// Serve a settable reference on the manager's node.
+    Reference {
+        name: String,
+        #[serde(rename = "type")]
+        ty: SignalType,
+        value: Option<Vec<f64>>,
+    },
+    RemoveReference(String),
 }
 
 /// One law the manager runs.
@@ -39,19 +60,28 @@ pub struct ManagedLaw {
     pub text: String,
     pub phase: LawPhase,
     pub state: State,
+    /// The law's last error (why it failed, for a law that ended so).
+    #[serde(default)]
+    pub error: Option<String>,
 }
 
 /// The manager's state.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ManagerState {
     pub laws: BTreeMap<String, ManagedLaw>,
-    /// The last bind error of each name whose start failed.
+    /// The last bind error of each name whose start failed (or reference that could not be
+    /// served).
     pub errors: BTreeMap<String, String>,
+    /// The references served for clients, by name: their URIs.
+    #[serde(default)]
+    pub references: BTreeMap<String, String>,
 }
 
 enum Op {
     Start(String, ControlLaw),
     Stop(String),
+    Reference(String, ReferenceService),
+    RemoveReference(String),
 }
 
 struct ManagerService {
@@ -75,6 +105,15 @@ impl Service for ManagerService {
             ServiceError::invalid_state(format!("the manager takes {{\"start\": {{\"name\": ..., \"law\": ...}}}} or {{\"stop\": name}}: {e}"))
         })?;
         let op = match request {
+            ManagerRequest::Reference { name, ty, value } => {
+                Segment::new(&name).map_err(ServiceError::invalid_state)?;
+                let value = value
+                    .map(|v| Signal::new(ty.clone(), v))
+                    .transpose()
+                    .map_err(ServiceError::invalid_state)?;
+                Op::Reference(name, ReferenceService::new(ty, value))
+            }
+            ManagerRequest::RemoveReference(name) => Op::RemoveReference(name),
             ManagerRequest::Start { name, law } => {
                 Segment::new(&name).map_err(ServiceError::invalid_state)?;
                 let law = match law {
@@ -94,6 +133,11 @@ impl Service for ManagerService {
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(ServiceError::forbidden(
+            "the law manager belongs to its node: a client cannot drop it",
+        ))
+    }
 }
 
 /// A running manager; dropping it stops every law it started.
@@ -108,6 +152,8 @@ impl std::fmt::Debug for Op {
         match self {
             Self::Start(name, _) => write!(f, "Start({name})"),
             Self::Stop(name) => write!(f, "Stop({name})"),
+            Self::Reference(name, _) => write!(f, "Reference({name})"),
+            Self::RemoveReference(name) => write!(f, "RemoveReference({name})"),
         }
     }
 }
@@ -148,6 +194,9 @@ async fn run(
     config: LawConfig,
 ) {
     let mut laws: BTreeMap<String, Law> = BTreeMap::new();
+    // Laws that ended by themselves, oldest first, with their last status.
+    let mut ended: Vec<(String, ManagedLaw)> = Vec::new();
+    let mut references: BTreeMap<String, ServiceHandle> = BTreeMap::new();
     let mut ticks = tokio::time::interval(Duration::from_millis(100));
     loop {
         tokio::select! {
@@ -157,6 +206,7 @@ async fn run(
                     if let Some(old) = laws.remove(&name) {
                         old.stop().await;
                     }
+                    ended.retain(|(n, _)| *n != name);
                     match Law::start(Arc::clone(&node), &name, law, config).await {
                         Ok(law) => {
                             lock(&state).errors.remove(&name);
@@ -171,28 +221,64 @@ async fn run(
                     if let Some(law) = laws.remove(&name) {
                         law.stop().await;
                     }
+                    ended.retain(|(n, _)| *n != name);
+                }
+                Some(Op::Reference(name, service)) => {
+                    let kind = ServiceKind::Reference.as_str();
+                    match node.serve_async(kind, &name, service).await {
+                        Ok(handle) => {
+                            lock(&state).errors.remove(&name);
+                            references.insert(name, handle);
+                        }
+                        Err(e) => {
+                            lock(&state).errors.insert(name, e.to_string());
+                        }
+                    }
+                }
+                Some(Op::RemoveReference(name)) => {
+                    references.remove(&name);
                 }
             },
             _ = ticks.tick() => {}
         }
-        laws.retain(|_, l| !l.is_finished());
-        let managed = laws
+        let finished: Vec<String> = laws
             .iter()
-            .map(|(name, law)| {
-                let s = law.status();
-                let entry = ManagedLaw {
-                    uri: law.uri().to_string(),
-                    text: s.text,
-                    phase: s.phase,
-                    state: s.state,
-                };
-                (name.clone(), entry)
-            })
+            .filter(|(_, l)| l.is_finished())
+            .map(|(n, _)| n.clone())
             .collect();
-        lock(&state).laws = managed;
+        for name in finished {
+            if let Some(law) = laws.remove(&name) {
+                ended.retain(|(n, _)| *n != name);
+                ended.push((name, managed(&law)));
+                if ended.len() > ENDED {
+                    ended.remove(0);
+                }
+            }
+        }
+        let mut listed: BTreeMap<String, ManagedLaw> = ended.iter().cloned().collect();
+        listed.extend(laws.iter().map(|(name, law)| (name.clone(), managed(law))));
+        let served = references
+            .iter()
+            .map(|(name, h)| (name.clone(), h.uri().to_string()))
+            .collect();
+        let mut s = lock(&state);
+        s.laws = listed;
+        s.references = served;
     }
     for (_, law) in laws {
         law.stop().await;
+    }
+}
+
+/// What the manager lists of a law: its status now (its last, once it has ended).
+fn managed(law: &Law) -> ManagedLaw {
+    let s = law.status();
+    ManagedLaw {
+        uri: law.uri().to_string(),
+        text: s.text,
+        phase: s.phase,
+        state: s.state,
+        error: s.error,
     }
 }
 

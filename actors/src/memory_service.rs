@@ -95,6 +95,11 @@ impl Service for StoreService {
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(ServiceError::forbidden(
+            "the schema store belongs to its node: a client cannot drop it",
+        ))
+    }
 }
 
 /// Serves `store` on `node` as `cb/<node>/memory/schemas`; dropping the handle withdraws it.

@@ -135,6 +135,9 @@ impl<R: Robot> Service for SensorService<R> {
             self.name
         )))
     }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(owned_by_robot(&self.name))
+    }
 }
 
 struct EffectorService<R: Robot> {
@@ -167,6 +170,16 @@ impl<R: Robot> Service for EffectorService<R> {
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(owned_by_robot(&self.name))
+    }
+}
+
+/// Why a client may not drop a robot's own service: it lives as long as the robot.
+fn owned_by_robot(name: &ResourceName) -> ServiceError {
+    ServiceError::forbidden(format!(
+        "`{name}` belongs to its robot: a client cannot drop it"
+    ))
 }
 
 /// A reference a client sets: a typed value (or none) served at `cb/<node>/reference/<name>`.
@@ -251,6 +264,11 @@ impl Service for PotentialService {
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
         Err(ServiceError::invalid_state(
             "a potential's description is read-only",
+        ))
+    }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(ServiceError::forbidden(
+            "the potentials' catalogue belongs to the node: a client cannot drop it",
         ))
     }
 }

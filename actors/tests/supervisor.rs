@@ -8,10 +8,11 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use cb_actors::contract::{EffectorStatus, LawPhase, LawStatus, Range, ServiceKind};
+use cb_actors::manager::ManagerState;
 use cb_actors::robot::CommandError;
-use cb_actors::{Law, LawConfig, Robot, Sensed, serve_reference, serve_robot, syntax};
-use cb_runtime::node::{JsonService, Node, NodeConfig};
-use cb_runtime::wire::Contract;
+use cb_actors::{Law, LawConfig, LawManager, Robot, Sensed, serve_reference, serve_robot, syntax};
+use cb_runtime::node::{JsonService, Node, NodeConfig, NodeError};
+use cb_runtime::wire::{Contract, ErrorCode, Operation, Uri};
 use cb_services::math::{DMatrix, Vector3};
 use cb_services::{Resource, ResourceName, ResourceSet, Role, Signal, SignalType};
 use cb_testkit::{block_on, socket};
@@ -234,6 +235,28 @@ fn a_running_law_takes_new_controllers_reorders_and_drops_them() {
         assert!(err.to_string().contains("configuration(point, 2)"), "{err}");
         let s = until(&rig, &mut law, |_| true).await;
         assert_eq!(s.text, "joint_centring(p/xy.joints, p/xy)");
+        // Issue 12: the same swap asked by a client with `replace` is taken (it parses), and
+        // the reason it does not bind stays in `error` while the old law cycles on.
+        let swap = Operation::Replace {
+            state: json!({"law": "hooke(p/tip, p/home, p/xy)"}),
+        };
+        timeout(LIMIT, rig.node.call(law.uri(), swap))
+            .await
+            .unwrap()
+            .unwrap();
+        let refused = until(&rig, &mut law, |s| s.error.is_some()).await;
+        let cycle = refused.cycle;
+        let later = until(&rig, &mut law, |s| s.cycle > cycle + 5).await;
+        assert_eq!(later.text, "joint_centring(p/xy.joints, p/xy)");
+        let error = later.error.expect("the refusal is still reported");
+        assert!(error.contains("configuration(point, 2)"), "{error}");
+        // A later swap that binds clears it.
+        law.set_law(syntax::parse(TO_A).unwrap()).await.unwrap();
+        let s = until(&rig, &mut law, |s| {
+            s.controllers.len() == 1 && s.error.is_none()
+        })
+        .await;
+        assert_eq!(s.text, TO_A);
         law.stop().await;
     });
 }
@@ -291,5 +314,146 @@ fn a_law_whose_every_controller_fails_stops_as_failed() {
         })
         .await
         .unwrap();
+    });
+}
+
+/// The manager's state, read with a local call.
+async fn manager_state(rig: &Rig) -> ManagerState {
+    let uri = Uri::new("p", ServiceKind::Manager.as_str(), "laws").unwrap();
+    let value = timeout(LIMIT, rig.node.call(&uri, Operation::Get))
+        .await
+        .unwrap()
+        .unwrap();
+    serde_json::from_value(value).unwrap()
+}
+
+/// Polls the manager (stepping the robot) until `done` holds.
+async fn manager_until(rig: &Rig, done: impl Fn(&ManagerState) -> bool) -> ManagerState {
+    timeout(LIMIT, async {
+        loop {
+            let s = manager_state(rig).await;
+            if done(&s) {
+                return s;
+            }
+            rig.robot.lock().unwrap().time += 0.01;
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    })
+    .await
+    .expect("the manager reached the state in time")
+}
+
+/// Issue 12: a law that fails after binding stays listed by its manager with why it failed.
+#[test]
+fn a_managed_law_that_fails_stays_listed_with_its_error() {
+    block_on(async {
+        let rig = rig("managed-fail");
+        let config = LawConfig {
+            max_restarts: 1,
+            ..LawConfig::default()
+        };
+        let _manager = LawManager::serve(&rig.node, config).unwrap();
+        let uri = Uri::new("p", ServiceKind::Manager.as_str(), "laws").unwrap();
+        let start = Operation::Update {
+            patch: json!({"start": {"name": "bad", "law": "hooke(p/broken, p/b, p/xy)"}}),
+        };
+        timeout(LIMIT, rig.node.call(&uri, start))
+            .await
+            .unwrap()
+            .unwrap();
+        let s = manager_until(&rig, |s| {
+            s.laws
+                .get("bad")
+                .is_some_and(|l| l.phase == LawPhase::Failed)
+        })
+        .await;
+        let error = s.laws["bad"].error.clone().expect("the failure says why");
+        assert!(error.contains("3 values, got 1"), "{error}");
+        // Still listed a while later; a `stop` of its name clears it.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        assert!(manager_state(&rig).await.laws.contains_key("bad"));
+        let stop = Operation::Update {
+            patch: json!({"stop": "bad"}),
+        };
+        timeout(LIMIT, rig.node.call(&uri, stop))
+            .await
+            .unwrap()
+            .unwrap();
+        manager_until(&rig, |s| s.laws.is_empty()).await;
+        // The manager and the robot's own services refuse `drop`, and keep serving.
+        for refused in [uri.clone(), Uri::new("p", "sensor", "tip").unwrap()] {
+            let err = timeout(LIMIT, rig.node.call(&refused, Operation::Drop))
+                .await
+                .unwrap()
+                .unwrap_err();
+            assert!(
+                matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::Forbidden),
+                "{refused}: {err}"
+            );
+            timeout(LIMIT, rig.node.call(&refused, Operation::Get))
+                .await
+                .unwrap()
+                .unwrap();
+        }
+    });
+}
+
+/// Issue 12: a client creates a settable reference on a node through its manager, and a law
+/// binds to it.
+#[test]
+fn a_client_creates_a_reference_through_the_manager() {
+    block_on(async {
+        let rig = rig("managed-ref");
+        let _manager = LawManager::serve(&rig.node, LawConfig::default()).unwrap();
+        let uri = Uri::new("p", ServiceKind::Manager.as_str(), "laws").unwrap();
+        let call = |patch: serde_json::Value| {
+            let (node, uri) = (&rig.node, &uri);
+            async move {
+                timeout(LIMIT, node.call(uri, Operation::Update { patch }))
+                    .await
+                    .unwrap()
+            }
+        };
+        call(json!({"reference": {"name": "goal", "type": {"kind": "position"}, "value": [0.1, -0.2, 0.0]}}))
+            .await
+            .unwrap();
+        let s = manager_until(&rig, |s| s.references.contains_key("goal")).await;
+        assert_eq!(s.references["goal"], "cb/p/reference/goal");
+        let goal = Uri::new("p", "reference", "goal").unwrap();
+        let value = timeout(LIMIT, rig.node.call(&goal, Operation::Get))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(value["value"], json!([0.1, -0.2, 0.0]));
+        // A value that does not fit its type is refused at once; a name already served is
+        // refused in `errors`.
+        let err =
+            call(json!({"reference": {"name": "x", "type": {"kind": "position"}, "value": [1.0]}}))
+                .await
+                .unwrap_err();
+        assert!(err.to_string().contains("3 values, got 1"), "{err}");
+        call(json!({"reference": {"name": "a", "type": {"kind": "position"}, "value": null}}))
+            .await
+            .unwrap();
+        let s = manager_until(&rig, |s| s.errors.contains_key("a")).await;
+        assert!(s.errors["a"].contains("already served"), "{:?}", s.errors);
+        // A law binds to the new reference and reaches it.
+        let mut law = Law::start(
+            Arc::clone(&rig.node),
+            "to-goal",
+            syntax::parse("hooke(p/tip, p/goal, p/xy)").unwrap(),
+            LawConfig::default(),
+        )
+        .await
+        .unwrap();
+        until(&rig, &mut law, |s| s.phase == LawPhase::Quiescent).await;
+        let q = tip(&rig);
+        assert!(
+            (q[0] - 0.1).abs() < 1e-3 && (q[1] + 0.2).abs() < 1e-3,
+            "{q:?}"
+        );
+        law.stop().await;
+        call(json!({"remove_reference": "goal"})).await.unwrap();
+        manager_until(&rig, |s| s.references.is_empty()).await;
     });
 }

@@ -186,7 +186,7 @@ pub enum ErrorCode {
     BadRequest,
     /// The `op` is not one of the operations.
     UnknownOp,
-    /// The `v` is not [`VERSION`].
+    /// The `v` is a number other than [`VERSION`].
     UnsupportedVersion,
     /// Larger than [`MAX_PAYLOAD`].
     TooLarge,
@@ -194,6 +194,9 @@ pub enum ErrorCode {
     InvalidState,
     /// No such service.
     NotFound,
+    /// The service does not allow this operation from a client (a robot's own services refuse
+    /// `drop`).
+    Forbidden,
     /// The service was dropped.
     Dropped,
     /// No answer in time.
@@ -345,7 +348,7 @@ pub enum WireError {
     #[error("unknown operation `{0}`")]
     UnknownOp(String),
     #[error("unsupported envelope version {got}; this node speaks {VERSION}")]
-    Version { got: u64 },
+    Version { got: serde_json::Number },
     #[error("not a valid message: {0}")]
     Schema(String),
     #[error("invalid URI segment `{0}`: 1 to 64 ASCII letters, digits, `_`, `-` or `.`")]
@@ -371,25 +374,33 @@ const OPS: [&str; 6] = ["get", "replace", "update", "subscribe", "lookup", "drop
 /// Decodes a request, checking size, JSON, version, operation and schema in that order, so the
 /// error names the first thing wrong.
 pub fn decode_request(bytes: &[u8]) -> Result<Request, WireError> {
-    let value = decode_value(bytes)?;
-    let Some(obj) = value.as_object() else {
+    let mut value = decode_value(bytes)?;
+    let Some(obj) = value.as_object_mut() else {
         return Err(WireError::Schema("a request is a JSON object".into()));
     };
-    match obj.get("v").map(Value::as_u64) {
-        Some(Some(v)) if v == u64::from(VERSION) => {}
-        Some(Some(got)) => return Err(WireError::Version { got }),
-        _ => {
-            return Err(WireError::Schema(
-                "`v` must be the envelope version, a number".into(),
-            ));
-        }
-    }
+    check_version(obj)?;
     match obj.get("op").and_then(Value::as_str) {
         Some(op) if OPS.contains(&op) => {}
         Some(op) => return Err(WireError::UnknownOp(op.to_string())),
         None => return Err(WireError::Schema("`op` must be a string".into())),
     }
     serde_json::from_value(value).map_err(|e| WireError::Schema(e.to_string()))
+}
+
+/// Checks an envelope's `v`: a JSON number equal to [`VERSION`] (`1` and `1.0` are the same
+/// number; JSON numbers are doubles), which is then written as the integer. Any other number is
+/// [`WireError::Version`]; a missing or non-numeric `v` is [`WireError::Schema`].
+fn check_version(obj: &mut serde_json::Map<String, Value>) -> Result<(), WireError> {
+    match obj.get("v") {
+        Some(Value::Number(n)) if n.as_f64() == Some(f64::from(VERSION)) => {
+            obj.insert("v".into(), Value::from(VERSION));
+            Ok(())
+        }
+        Some(Value::Number(n)) => Err(WireError::Version { got: n.clone() }),
+        _ => Err(WireError::Schema(
+            "`v` must be the envelope version, a number".into(),
+        )),
+    }
 }
 
 /// Decodes any JSON message of at most [`MAX_PAYLOAD`] bytes.
@@ -402,16 +413,11 @@ pub fn decode_value(bytes: &[u8]) -> Result<Value, WireError> {
 
 /// Decodes a reply (the client side).
 pub fn decode_reply(bytes: &[u8]) -> Result<Reply, WireError> {
-    let value = decode_value(bytes)?;
-    match value.get("v").and_then(Value::as_u64) {
-        Some(v) if v == u64::from(VERSION) => {}
-        Some(got) => return Err(WireError::Version { got }),
-        None => {
-            return Err(WireError::Schema(
-                "`v` must be the envelope version, a number".into(),
-            ));
-        }
-    }
+    let mut value = decode_value(bytes)?;
+    let Some(obj) = value.as_object_mut() else {
+        return Err(WireError::Schema("a reply is a JSON object".into()));
+    };
+    check_version(obj)?;
     serde_json::from_value(value).map_err(|e| WireError::Schema(e.to_string()))
 }
 
@@ -515,6 +521,26 @@ mod tests {
         assert_eq!(
             code(b"{\"v\":2,\"op\":\"get\"}"),
             ErrorCode::UnsupportedVersion
+        );
+        // Issue 12: any number but 1 is another version; `1.0` is the number 1.
+        for v in ["-1", "2.5", "-0.0", "1e308", "0", "18446744073709551617"] {
+            let bytes = format!("{{\"v\":{v},\"op\":\"get\"}}");
+            assert_eq!(code(bytes.as_bytes()), ErrorCode::UnsupportedVersion, "{v}");
+        }
+        for v in ["\"1\"", "null", "[1]", "true"] {
+            let bytes = format!("{{\"v\":{v},\"op\":\"get\"}}");
+            assert_eq!(code(bytes.as_bytes()), ErrorCode::BadRequest, "{v}");
+        }
+        assert_eq!(
+            decode_request(br#"{"v":1.0,"op":"get"}"#).unwrap(),
+            Request::new(Operation::Get)
+        );
+        assert!(
+            decode_request(br#"{"v":1e308,"op":"get"}"#)
+                .unwrap_err()
+                .to_string()
+                .contains("version 1e+308"),
+            "the message names the version as sent"
         );
         assert_eq!(code(b"{\"v\":1,\"op\":\"explode\"}"), ErrorCode::UnknownOp);
         assert_eq!(code(b"{\"v\":1,\"op\":\"replace\"}"), ErrorCode::BadRequest);

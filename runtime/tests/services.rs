@@ -7,7 +7,7 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use cb_runtime::node::{Filter, JsonService, Node, NodeConfig, NodeError, ServiceError};
+use cb_runtime::node::{Filter, JsonService, Node, NodeConfig, NodeError, Service, ServiceError};
 use cb_runtime::wire::{Contract, ErrorCode, Operation, Uri};
 use cb_testkit::{ChildGuard, block_on, socket};
 use serde_json::{Value, json};
@@ -261,6 +261,71 @@ fn an_actor_hosts_a_service_and_partners_are_found_or_created() {
         timeout(LIMIT, client.call(&uri, Operation::Drop)).await.unwrap().unwrap();
         let err = timeout(LIMIT, client.call(&uri, Operation::Get)).await.unwrap().unwrap_err();
         assert!(matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::Dropped), "{err}");
+        // Issue 12: a dropped service's liveliness token goes at once, so a listing by
+        // liveliness no longer shows it, though its host still answers `dropped`.
+        let arm = Filter {
+            name: Some("arm".into()),
+            ..Filter::default()
+        };
+        wait_for(&client, &arm, 0).await;
+    });
+}
+
+/// A service that, like a robot's own, refuses to be dropped by a client.
+struct Kept;
+
+impl Service for Kept {
+    fn contract(&self) -> Contract {
+        Contract {
+            name: "kept".into(),
+            version: 1,
+        }
+    }
+    fn type_name(&self) -> String {
+        "number".into()
+    }
+    fn get(&self) -> Value {
+        json!(1)
+    }
+    fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
+        Err(ServiceError::invalid_state("read-only"))
+    }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(ServiceError::forbidden("it belongs to its robot"))
+    }
+}
+
+/// Issue 12: a service that refuses `drop` answers `forbidden` and goes on serving, still live.
+#[test]
+fn a_refused_drop_is_forbidden_and_the_service_keeps_serving() {
+    let link = socket("kept");
+    let server = Node::start(&NodeConfig::new("owner", &[&link], &[])).unwrap();
+    let client = Node::start(&NodeConfig::new("visitor", &[], &[&link])).unwrap();
+    let _kept = server.serve("sensor", "kept", Kept).unwrap();
+    let uri = Uri::new("owner", "sensor", "kept").unwrap();
+    let filter = Filter {
+        name: Some("kept".into()),
+        ..Filter::default()
+    };
+    block_on(async {
+        wait_for(&client, &filter, 1).await;
+        let err = timeout(LIMIT, client.call(&uri, Operation::Drop))
+            .await
+            .unwrap()
+            .unwrap_err();
+        assert!(
+            matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::Forbidden),
+            "{err}"
+        );
+        let value = timeout(LIMIT, client.call(&uri, Operation::Get))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(value, json!(1));
+        assert_eq!(
+            wait_for(&client, &filter, 1).await[0].status,
+            cb_runtime::wire::Status::Running
+        );
     });
 }
 

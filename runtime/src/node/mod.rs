@@ -6,7 +6,8 @@
 //! own runtime and awaits the join handle, which works from any executor.
 //!
 //! Requests to a service are taken through a CCR [`Interleave`]: Get, Lookup and Subscribe run
-//! concurrently, Replace and Update exclusively, Drop as teardown. A payload that does not decode
+//! concurrently, Replace, Update and Drop exclusively (a service may refuse a Drop and go on
+//! serving). A payload that does not decode
 //! gets a structured error reply, is counted, and the service goes on serving. Calls to a service
 //! of the same node take a fast path: no bytes, no Zenoh.
 
@@ -83,6 +84,9 @@ struct Hosted {
     dropped: AtomicBool,
     bad_requests: AtomicU64,
     publisher: zenoh::pubsub::Publisher<'static>,
+    /// The liveliness token while the service runs: withdrawn when it is dropped (by a request
+    /// or with its handle).
+    token: Mutex<Option<zenoh::liveliness::LivelinessToken>>,
 }
 
 impl Hosted {
@@ -144,6 +148,17 @@ impl Hosted {
         };
         if drops && result.is_ok() {
             self.dropped.store(true, Ordering::SeqCst);
+            // Gone from the live set at once; the directory lists it as dropped meanwhile.
+            let token = self
+                .token
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .take();
+            if let Some(token) = token
+                && let Err(e) = token.undeclare().await
+            {
+                tracing::warn!(uri = %self.uri, "cannot withdraw a dropped service's token: {e}");
+            }
         }
         match result {
             Ok(state) => {
@@ -206,7 +221,7 @@ pub struct ServiceHandle {
     hosted: Arc<Hosted>,
     local: Local,
     /// What must be dropped outside an async context (see [`off_async`]).
-    parts: Option<(Interleave, zenoh::liveliness::LivelinessToken)>,
+    interleave: Option<Interleave>,
     receiver: JoinHandle<()>,
 }
 
@@ -249,8 +264,14 @@ impl Drop for ServiceHandle {
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .remove(&self.uri);
-        let parts = self.parts.take();
-        off_async(move || drop((hosted, parts)));
+        let token = self
+            .hosted
+            .token
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take();
+        let interleave = self.interleave.take();
+        off_async(move || drop((hosted, interleave, token)));
     }
 }
 
@@ -534,15 +555,14 @@ impl Node {
             dropped: AtomicBool::new(false),
             bad_requests: AtomicU64::new(0),
             publisher,
+            token: Mutex::new(Some(token)),
         });
         local.insert(uri.clone(), Arc::clone(&hosted));
         drop(local);
 
-        let (reads, writes, teardown) = (
-            Port::<Pending>::new(),
-            Port::<Pending>::new(),
-            Port::<Pending>::new(),
-        );
+        // A `drop` runs exclusively, not as the interleave's teardown: a service may refuse it
+        // and go on serving; a dropped one answers `dropped` until its handle goes.
+        let (reads, writes) = (Port::<Pending>::new(), Port::<Pending>::new());
         let answer = |h: Arc<Hosted>| {
             move |p: Pending| {
                 let h = Arc::clone(&h);
@@ -566,7 +586,6 @@ impl Node {
         let interleave = Interleave::builder(&self.queue)
             .concurrent(&reads, answer(Arc::clone(&hosted)))
             .exclusive(&writes, answer(Arc::clone(&hosted)))
-            .teardown(&teardown, answer(Arc::clone(&hosted)))
             .activate();
 
         let h = Arc::clone(&hosted);
@@ -594,8 +613,9 @@ impl Node {
                             })
                             .unwrap_or_else(TraceContext::new_root);
                         let port = match op {
-                            Operation::Replace { .. } | Operation::Update { .. } => &writes,
-                            Operation::Drop => &teardown,
+                            Operation::Replace { .. }
+                            | Operation::Update { .. }
+                            | Operation::Drop => &writes,
                             _ => &reads,
                         };
                         port.post(Pending { op, query, trace });
@@ -615,7 +635,7 @@ impl Node {
             uri,
             hosted,
             local: Arc::clone(&self.local),
-            parts: Some((interleave, token)),
+            interleave: Some(interleave),
             receiver,
         })
     }

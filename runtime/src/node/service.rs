@@ -30,6 +30,11 @@ impl ServiceError {
         Self::new(ErrorCode::InvalidState, message.to_string())
     }
 
+    /// The operation is not allowed from a client (a robot's own service refusing `drop`).
+    pub fn forbidden(message: impl std::fmt::Display) -> Self {
+        Self::new(ErrorCode::Forbidden, message.to_string())
+    }
+
     pub fn code(&self) -> ErrorCode {
         self.code
     }
@@ -63,8 +68,11 @@ pub trait Service: Send + Sync + 'static {
         merge_patch(&mut state, patch);
         self.replace(state)
     }
-    /// Called once when the service is dropped.
-    fn on_drop(&mut self) {}
+    /// Called when a client asks to drop the service; an `Err` refuses (a robot's own services
+    /// refuse with [`ErrorCode::Forbidden`]) and the service goes on serving.
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Ok(())
+    }
 }
 
 /// RFC 7386: objects merge key by key, `null` deletes, anything else replaces.
@@ -124,10 +132,10 @@ pub(super) fn apply(service: &mut dyn Service, op: Operation) -> Result<Value, E
             .update(patch)
             .map(|()| service.get())
             .map_err(ErrorBody::from),
-        Operation::Drop => {
-            service.on_drop();
-            Ok(Value::Null)
-        }
+        Operation::Drop => service
+            .on_drop()
+            .map(|()| Value::Null)
+            .map_err(ErrorBody::from),
         Operation::Subscribe | Operation::Lookup => Err(ErrorBody {
             code: ErrorCode::Internal,
             message: "subscribe and lookup are answered by the node".into(),
