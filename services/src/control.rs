@@ -866,7 +866,7 @@ impl BoundLaw {
             let predicate = match phi {
                 Some(phi) => {
                     estimator.update(phi, dt, &settings.predicates);
-                    estimator.predicate(&settings.predicates)
+                    estimator.predicate()
                 }
                 None => {
                     estimator.reset();

@@ -2,8 +2,17 @@
 //!
 //! `phidot` is estimated from successive values of `phi` by a backward difference smoothed with a
 //! first-order low-pass filter (time constant `tau`): a single noisy or clamped step does not flip
-//! the predicate. A running controller whose stimulus is present is quiescent (`1`) when
-//! `|phidot| < epsilon` after at least `warmup` samples, and active (`0`) otherwise.
+//! the predicate. A running controller whose stimulus is present becomes quiescent (`1`) when
+//! `|phidot| < epsilon` after at least `warmup` samples, and is active (`0`) otherwise.
+//!
+//! **Hysteresis.** Once quiescent, a controller stays quiescent until `|phidot|` exceeds
+//! `release * epsilon`: sensor noise alone makes a converged controller's `phidot` cross
+//! `epsilon` again and again (a Dexter reach under the simulator's default camera noise shows
+//! `|phidot|` of 2e-5 at the median and at most 3.5e-4 once converged, so without hysteresis it
+//! flips between `0` and `1` hundreds of times a minute). `release = 50` (5e-4 with the default
+//! `epsilon`) sits above that noise and below the rate of a target that really moves (a
+//! centimetre away at a few centimetres per second gives `|phidot|` of 1e-3 and more). A lost
+//! stimulus or a restart forgets the history, so a controller must converge again.
 //!
 //! Defaults, and why: `epsilon = 1e-5` potential units per second resolves the last millimetre of
 //! a Cartesian reach (`phi = |e|^2 / 2` is 5e-7 m^2 at 1 mm, and a reach converging at a rate of a
@@ -203,6 +212,9 @@ pub struct PredicateConfig {
     pub tau: f64,
     /// Samples before a controller may read as quiescent.
     pub warmup: u32,
+    /// A quiescent controller becomes active again only when `|phidot|` exceeds
+    /// `release * epsilon` (values below 1 count as 1: no hysteresis).
+    pub release: f64,
 }
 
 impl Default for PredicateConfig {
@@ -211,6 +223,7 @@ impl Default for PredicateConfig {
             epsilon: 1e-5,
             tau: 0.05,
             warmup: 3,
+            release: 50.0,
         }
     }
 }
@@ -221,6 +234,8 @@ pub struct PhiDot {
     last: Option<f64>,
     rate: f64,
     samples: u32,
+    /// Quiescent at the last sample (the hysteresis's memory).
+    quiescent: bool,
 }
 
 impl PhiDot {
@@ -245,6 +260,12 @@ impl PhiDot {
         }
         self.last = Some(phi);
         self.samples = self.samples.saturating_add(1);
+        let threshold = if self.quiescent {
+            config.epsilon * config.release.max(1.0)
+        } else {
+            config.epsilon
+        };
+        self.quiescent = self.samples >= config.warmup.max(2) && self.rate.abs() < threshold;
         self.rate
     }
 
@@ -257,9 +278,10 @@ impl PhiDot {
         *self = Self::default();
     }
 
-    /// The predicate of a running controller whose stimulus is present.
-    pub fn predicate(&self, config: &PredicateConfig) -> Predicate {
-        if self.samples >= config.warmup.max(2) && self.rate.abs() < config.epsilon {
+    /// The predicate of a running controller whose stimulus is present (see the module
+    /// documentation for the hysteresis); as of the last [`update`](Self::update).
+    pub fn predicate(&self) -> Predicate {
+        if self.quiescent {
             Predicate::Converged
         } else {
             Predicate::Active
@@ -279,7 +301,7 @@ mod tests {
         let mut seen = Vec::new();
         for _ in 0..400 {
             d.update(phi, 0.01, &config);
-            seen.push(d.predicate(&config));
+            seen.push(d.predicate());
             phi *= 0.95;
         }
         assert_eq!(
@@ -303,7 +325,7 @@ mod tests {
         let states: Vec<_> = (0..4)
             .map(|_| {
                 d.update(2.0, 0.01, &config);
-                d.predicate(&config)
+                d.predicate()
             })
             .collect();
         assert_eq!(
@@ -314,6 +336,62 @@ mod tests {
                 Predicate::Converged,
                 Predicate::Converged
             ]
+        );
+    }
+
+    /// Issue 12: once quiescent, noise below `release * epsilon` does not make a controller
+    /// active again; a real change does; without hysteresis the same noise chatters.
+    #[test]
+    fn quiescence_has_hysteresis_against_noise() {
+        let config = PredicateConfig::default();
+        let noisy = |config: &PredicateConfig| {
+            let mut d = PhiDot::new();
+            for _ in 0..50 {
+                d.update(1e-5, 0.01, config);
+            }
+            assert_eq!(
+                d.predicate(),
+                Predicate::Converged,
+                "a constant phi is quiescent"
+            );
+            // Seeded noise of up to 1e-6 in phi every 10 ms: the filtered |phidot| wanders
+            // around epsilon, up to a few times it, as a converged reach's does.
+            let mut flips = 0;
+            let mut last = d.predicate();
+            let mut x: u64 = 0xCB;
+            for _ in 0..1000 {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let jitter = ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2e-6;
+                d.update(1e-5 + jitter, 0.01, config);
+                if d.predicate() != last {
+                    flips += 1;
+                    last = d.predicate();
+                }
+            }
+            (flips, d)
+        };
+        let (flips, mut d) = noisy(&config);
+        assert_eq!(flips, 0, "noise under release * epsilon keeps it quiescent");
+        // The target moves: phi rises at 1e-2 per second.
+        let mut phi = 1e-5;
+        for _ in 0..20 {
+            phi += 1e-4;
+            d.update(phi, 0.01, &config);
+        }
+        assert_eq!(
+            d.predicate(),
+            Predicate::Active,
+            "a real change is activity"
+        );
+        let (flips, _) = noisy(&PredicateConfig {
+            release: 1.0,
+            ..config
+        });
+        assert!(
+            flips > 10,
+            "without hysteresis the same noise chatters ({flips} flips)"
         );
     }
 

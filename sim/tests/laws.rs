@@ -269,3 +269,45 @@ fn ill_typed_and_unknown_resources_are_refused_at_bind_time() -> Result<()> {
         Ok(())
     })
 }
+
+/// Issue 12: under the simulator's sensor noise a converged reach stays quiescent (the
+/// predicate's hysteresis), where it used to flip between `0` and `1` every few cycles.
+#[test]
+fn a_converged_reach_stays_quiescent_under_sensor_noise() -> Result<()> {
+    use cb_actors::Robot;
+    use cb_actors::law::Snapshot;
+    use cb_services::{BoundLaw, Predicate};
+    let kind = RobotKind::Dexter;
+    let mut sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+    anyhow::ensure!(SimConfig::default().camera_noise > 0.0, "noise is on");
+    sim.place("head", &[-0.35, 0.95])?;
+    sim.step(1);
+    let resources = sim.resources();
+    let law = syntax::parse(
+        "joint_centring(right_arm.joints, right_arm) <| \
+         hooke(right_hand.position, stereo.red, right_arm)",
+    )?;
+    let mut law = BoundLaw::bind(law, &resources)?;
+    let dt = sim.config().dt * 2.0;
+    let mut reach = Vec::new();
+    for _ in 0..1800 {
+        let step = law.step(&Snapshot::of_robot(&sim, &resources), dt)?;
+        for c in &step.commands {
+            sim.command(&c.effector, &c.position)?;
+        }
+        sim.step(2);
+        reach.push(step.state.0[0]);
+    }
+    let settled = &reach[300..];
+    let active = settled
+        .iter()
+        .filter(|p| **p != Predicate::Converged)
+        .count();
+    assert_eq!(
+        active,
+        0,
+        "the converged reach read active in {active} of {} noisy cycles",
+        settled.len()
+    );
+    Ok(())
+}
