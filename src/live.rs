@@ -178,38 +178,12 @@ fn wait_for_ctrl_c() -> Result<()> {
         .context("cannot wait for Ctrl-C")
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
-pub enum Kind {
-    Sensor,
-    Reference,
-    Effector,
-    Potential,
-    Controller,
-    Law,
-    Manager,
-    Memory,
-}
-
-impl Kind {
-    fn service(self) -> ServiceKind {
-        match self {
-            Self::Sensor => ServiceKind::Sensor,
-            Self::Reference => ServiceKind::Reference,
-            Self::Effector => ServiceKind::Effector,
-            Self::Potential => ServiceKind::Potential,
-            Self::Controller => ServiceKind::Controller,
-            Self::Law => ServiceKind::Law,
-            Self::Manager => ServiceKind::Manager,
-            Self::Memory => ServiceKind::Memory,
-        }
-    }
-}
-
 #[derive(Debug, Args)]
 pub struct LsArgs {
-    /// Only services of this kind.
-    #[arg(long)]
-    kind: Option<Kind>,
+    /// Only services of this kind: sensor, reference, effector, potential, controller, law,
+    /// manager or memory.
+    #[arg(long, value_parser = clap::value_parser!(ServiceKind))]
+    kind: Option<ServiceKind>,
     /// Only resources of this signal type: its name (`position`, `heading`, `configuration`, …)
     /// or its full form (`configuration(dexter.right_arm, 7)`).
     #[arg(long = "type", value_name = "TYPE")]
@@ -244,7 +218,7 @@ pub fn ls(args: LsArgs) -> Result<()> {
     let node = args.net.client(&format!("cb-ls-{}", std::process::id()))?;
     let rt = runtime()?;
     let filter = Filter {
-        kind: args.kind.map(|k| k.service().to_string()),
+        kind: args.kind.map(|k| k.to_string()),
         ..Filter::default()
     };
     let mut infos = rt

@@ -229,6 +229,10 @@ fn bad_laws_and_bad_input_get_clear_errors() {
             "not a potential",
         ),
         (
+            &["ls", "--connect", &link, "--kind", "robot"],
+            "`robot` is not a service kind",
+        ),
+        (
             &[
                 "sim",
                 "dexter",
