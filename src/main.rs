@@ -66,6 +66,16 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Every command: RUST_LOG (default `warn`), CB_LOG_FORMAT=json and CB_TRACE_CHROME=<file>
+    // (a trace Perfetto opens; see `cb_runtime::telemetry`). The guard flushes the trace on exit.
+    let _telemetry =
+        match cb_runtime::telemetry::init(&cb_runtime::telemetry::TelemetryConfig::from_env()) {
+            Ok(guard) => guard,
+            Err(err) => {
+                eprintln!("error: {err}");
+                return ExitCode::FAILURE;
+            }
+        };
     let result = match cli.command {
         Command::Robot { command } => robot::run(command),
         Command::Plan(args) => plan::run(args),

@@ -48,8 +48,14 @@ fn simulator(robot: &str, link: &str) -> ChildGuard {
 }
 
 fn run(args: &[&str]) -> Output {
+    run_with(args, &[])
+}
+
+/// [`run`] with environment variables set.
+fn run_with(args: &[&str], env: &[(&str, &std::path::Path)]) -> Output {
     let mut child = cb()
         .args(args)
+        .envs(env.iter().copied())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -103,6 +109,24 @@ fn a_law_from_cb_run_drives_the_simulator_in_another_process() {
         "{stdout}"
     );
     assert!(!stdout.contains("head.joints"), "{stdout}");
+}
+
+/// Every `cb` command honours `CB_TRACE_CHROME`: its calls show as `cb.call` spans in a trace
+/// file Perfetto opens.
+#[test]
+fn cb_commands_write_a_trace_when_asked() {
+    let link = socket("trace");
+    let _sim = simulator("dexter", &link);
+    let trace = std::env::temp_dir().join(format!("cb-trace-ls-{}.json", std::process::id()));
+    let _ = std::fs::remove_file(&trace);
+    let out = run_with(
+        &["ls", "--connect", &link, "--fits", "hooke"],
+        &[("CB_TRACE_CHROME", &trace)],
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let written = std::fs::read_to_string(&trace).expect("the trace file is written");
+    assert!(written.contains("cb.call"), "{written}");
+    let _ = std::fs::remove_file(&trace);
 }
 
 #[test]

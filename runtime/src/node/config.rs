@@ -1,6 +1,7 @@
 //! How a node joins a Zenoh network: [`Mode`] and [`NodeConfig`], turned into a Zenoh
 //! configuration here and nowhere else.
 
+use std::num::NonZeroUsize;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -32,6 +33,12 @@ pub struct NodeConfig {
     pub zenoh_config: Option<PathBuf>,
     /// How long a call waits for a reply.
     pub timeout: Duration,
+    /// Worker threads of the node's own multi-thread runtime (Zenoh and the node's tasks).
+    pub threads: NonZeroUsize,
+    /// Workers of the dispatcher queue that answers the node's services' requests.
+    pub workers: NonZeroUsize,
+    /// How long [`Node::start`](super::Node::start) waits for the Zenoh session to open.
+    pub open_timeout: Duration,
 }
 
 impl NodeConfig {
@@ -45,6 +52,9 @@ impl NodeConfig {
             multicast_scouting: false,
             zenoh_config: None,
             timeout: Duration::from_secs(5),
+            threads: NonZeroUsize::new(2).expect("2 is not zero"),
+            workers: NonZeroUsize::new(4).expect("4 is not zero"),
+            open_timeout: Duration::from_secs(30),
         }
     }
 

@@ -12,7 +12,6 @@
 //! of the same node take a fast path: no bytes, no Zenoh.
 
 use std::collections::BTreeMap;
-use std::num::NonZeroUsize;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError, RwLock};
 use std::time::Duration;
@@ -369,7 +368,7 @@ impl Node {
         let name = Segment::new(&config.name)?;
         let zconfig = config.zenoh()?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
+            .worker_threads(config.threads.get())
             .thread_name(format!("cb-node-{name}"))
             .enable_all()
             .build()
@@ -378,14 +377,15 @@ impl Node {
         runtime.spawn(async move {
             let _ = tx.send(zenoh::open(zconfig).await);
         });
+        let wait = config.open_timeout;
         let session = rx
-            .recv_timeout(Duration::from_secs(30))
-            .map_err(|_| NodeError::Zenoh("the session did not open within 30 s".into()))?
+            .recv_timeout(wait)
+            .map_err(|_| NodeError::Zenoh(format!("the session did not open within {wait:?}")))?
             .map_err(zerr)?;
         let queue = DispatcherQueue::new(
             format!("node-{name}"),
             Policy::Unconstrained,
-            NonZeroUsize::new(4).expect("4 is not zero"),
+            config.workers,
             runtime.handle(),
         );
         let local: Local = Arc::default();
