@@ -887,6 +887,9 @@ impl Supervisor {
                     Some(Control::Set(law, reply)) => {
                         let result = self.runner.rebind(law).await;
                         swap_error = result.as_ref().err().map(ToString::to_string);
+                        if result.is_ok() {
+                            self.starting_over();
+                        }
                         if let Some(reply) = reply {
                             let _ = reply.send(result);
                         }
@@ -922,6 +925,19 @@ impl Supervisor {
             LawPhase::Stopped
         };
         self.set_phase(final_phase).await;
+    }
+
+    /// After a swap that bound: the status describes the new law, not yet cycled (`starting`,
+    /// every predicate `X`, no controller reports), so no status shows one law's text with
+    /// another's controllers.
+    fn starting_over(&self) {
+        let mut s = self.status.lock().unwrap_or_else(PoisonError::into_inner);
+        s.phase = LawPhase::Starting;
+        s.state = State(vec![
+            Predicate::Unknown;
+            self.runner.law().controllers.len()
+        ]);
+        s.controllers.clear();
     }
 
     fn status(&self) -> LawStatus {

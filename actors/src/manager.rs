@@ -126,6 +126,12 @@ impl Service for ManagerService {
             }
             ManagerRequest::Stop(name) => Op::Stop(name),
         };
+        // Under the lock, so the manager's task does not write a listing made before this op
+        // over its effect (see `run`).
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        if let Op::Stop(name) = &op {
+            state.laws.remove(name);
+        }
         self.ops
             .send(op)
             .map_err(|_| ServiceError::invalid_state("the manager has stopped"))
@@ -193,80 +199,124 @@ async fn run(
     state: Arc<Mutex<ManagerState>>,
     config: LawConfig,
 ) {
-    let mut laws: BTreeMap<String, Law> = BTreeMap::new();
-    // Laws that ended by themselves, oldest first, with their last status.
-    let mut ended: Vec<(String, ManagedLaw)> = Vec::new();
-    let mut references: BTreeMap<String, ServiceHandle> = BTreeMap::new();
+    let mut manager = Running {
+        node,
+        config,
+        state,
+        laws: BTreeMap::new(),
+        ended: Vec::new(),
+        references: BTreeMap::new(),
+    };
     let mut ticks = tokio::time::interval(Duration::from_millis(100));
     loop {
         tokio::select! {
             op = ops.recv() => match op {
                 None => break,
-                Some(Op::Start(name, law)) => {
-                    if let Some(old) = laws.remove(&name) {
-                        old.stop().await;
-                    }
-                    ended.retain(|(n, _)| *n != name);
-                    match Law::start(Arc::clone(&node), &name, law, config).await {
-                        Ok(law) => {
-                            lock(&state).errors.remove(&name);
-                            laws.insert(name, law);
-                        }
-                        Err(e) => {
-                            lock(&state).errors.insert(name, e.to_string());
-                        }
-                    }
-                }
-                Some(Op::Stop(name)) => {
-                    if let Some(law) = laws.remove(&name) {
-                        law.stop().await;
-                    }
-                    ended.retain(|(n, _)| *n != name);
-                }
-                Some(Op::Reference(name, service)) => {
-                    let kind = ServiceKind::Reference.as_str();
-                    match node.serve_async(kind, &name, service).await {
-                        Ok(handle) => {
-                            lock(&state).errors.remove(&name);
-                            references.insert(name, handle);
-                        }
-                        Err(e) => {
-                            lock(&state).errors.insert(name, e.to_string());
-                        }
-                    }
-                }
-                Some(Op::RemoveReference(name)) => {
-                    references.remove(&name);
-                }
+                Some(op) => manager.apply(op).await,
             },
             _ = ticks.tick() => {}
         }
-        let finished: Vec<String> = laws
+        manager.retire_ended();
+        // The service queues an op while it holds the state's lock, having already shown its
+        // effect there (a stop's law is gone from the list at once): a listing made before such
+        // an op is taken must not be written, or the stopped law would come back for a tick.
+        let listing = manager.listing();
+        let mut s = lock(&manager.state);
+        if ops.is_empty() {
+            (s.laws, s.references) = listing;
+        }
+    }
+    for (_, law) in manager.laws {
+        law.stop().await;
+    }
+}
+
+/// The manager's task: what it runs and serves.
+struct Running {
+    node: Arc<Node>,
+    config: LawConfig,
+    state: Arc<Mutex<ManagerState>>,
+    laws: BTreeMap<String, Law>,
+    /// Laws that ended by themselves, oldest first, with their last status.
+    ended: Vec<(String, ManagedLaw)>,
+    references: BTreeMap<String, ServiceHandle>,
+}
+
+impl Running {
+    async fn apply(&mut self, op: Op) {
+        match op {
+            Op::Start(name, law) => {
+                if let Some(old) = self.laws.remove(&name) {
+                    old.stop().await;
+                }
+                self.ended.retain(|(n, _)| *n != name);
+                match Law::start(Arc::clone(&self.node), &name, law, self.config).await {
+                    Ok(law) => {
+                        lock(&self.state).errors.remove(&name);
+                        self.laws.insert(name, law);
+                    }
+                    Err(e) => {
+                        lock(&self.state).errors.insert(name, e.to_string());
+                    }
+                }
+            }
+            Op::Stop(name) => {
+                if let Some(law) = self.laws.remove(&name) {
+                    law.stop().await;
+                }
+                self.ended.retain(|(n, _)| *n != name);
+            }
+            Op::Reference(name, service) => {
+                let kind = ServiceKind::Reference.as_str();
+                match self.node.serve_async(kind, &name, service).await {
+                    Ok(handle) => {
+                        lock(&self.state).errors.remove(&name);
+                        self.references.insert(name, handle);
+                    }
+                    Err(e) => {
+                        lock(&self.state).errors.insert(name, e.to_string());
+                    }
+                }
+            }
+            Op::RemoveReference(name) => {
+                self.references.remove(&name);
+            }
+        }
+    }
+
+    /// Moves the laws that have ended by themselves to `ended` (at most [`ENDED`]).
+    fn retire_ended(&mut self) {
+        let finished: Vec<String> = self
+            .laws
             .iter()
             .filter(|(_, l)| l.is_finished())
             .map(|(n, _)| n.clone())
             .collect();
         for name in finished {
-            if let Some(law) = laws.remove(&name) {
-                ended.retain(|(n, _)| *n != name);
-                ended.push((name, managed(&law)));
-                if ended.len() > ENDED {
-                    ended.remove(0);
+            if let Some(law) = self.laws.remove(&name) {
+                self.ended.retain(|(n, _)| *n != name);
+                self.ended.push((name, managed(&law)));
+                if self.ended.len() > ENDED {
+                    self.ended.remove(0);
                 }
             }
         }
-        let mut listed: BTreeMap<String, ManagedLaw> = ended.iter().cloned().collect();
-        listed.extend(laws.iter().map(|(name, law)| (name.clone(), managed(law))));
-        let served = references
+    }
+
+    /// The laws (running and ended) and the references, as the state lists them.
+    fn listing(&self) -> (BTreeMap<String, ManagedLaw>, BTreeMap<String, String>) {
+        let mut laws: BTreeMap<String, ManagedLaw> = self.ended.iter().cloned().collect();
+        laws.extend(
+            self.laws
+                .iter()
+                .map(|(name, law)| (name.clone(), managed(law))),
+        );
+        let references = self
+            .references
             .iter()
             .map(|(name, h)| (name.clone(), h.uri().to_string()))
             .collect();
-        let mut s = lock(&state);
-        s.laws = listed;
-        s.references = served;
-    }
-    for (_, law) in laws {
-        law.stop().await;
+        (laws, references)
     }
 }
 

@@ -984,7 +984,7 @@ pub fn searchtrack_optimal(table: &Table) -> bool {
 /// was centred before (uniformly over the table's span while there are none), and `track`.
 pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Schema {
     let node = kind.name();
-    let law = |t: &str| syntax::parse(t).expect("the task's laws parse");
+    let law = |t: &str| learning_law(syntax::parse(t).expect("the task's laws parse"));
     let track = law(&format!(
         "hooke({node}/{camera}.red, {node}/centre, {node}/head)"
     ));
@@ -1058,6 +1058,16 @@ pub fn reachgrab_task() -> Task {
     }
 }
 
+/// A law of a schema these tasks learn: the plain quiescence threshold, without the hysteresis
+/// live laws have by default (`release = 1`). With the hysteresis REACHGRAB learned more slowly
+/// (`cb demo`, 2026-12-15, 20 seeds: median 65 episodes until the greedy policy is optimal and 7
+/// runs never, against 24 and 5 without), and learning that converges every time is issue 15's
+/// to settle. The setting is in each law, so a stored schema carries it.
+fn learning_law(mut law: ControlLaw) -> ControlLaw {
+    law.settings.predicates.release = 1.0;
+    law
+}
+
 /// REACHGRAB, not yet learned, on Dexter's right arm and hand, using the stored schema
 /// `searchtrack`. Its state is `(p_searchtrack, p_reach, p_grab)`, as in the paper's Fig. 6.
 /// Its actions are assembled: every legal Hooke's-law primitive over the chosen resources (reach
@@ -1115,7 +1125,10 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
     actions.extend(
         assembler::compositions(&named, depth, &chosen)
             .into_iter()
-            .map(|(name, law)| Action::Law { name, law }),
+            .map(|(name, law)| Action::Law {
+                name,
+                law: learning_law(law),
+            }),
     );
     let mut state = vec![Element::Schema {
         name: "searchtrack".into(),
