@@ -1204,10 +1204,14 @@ class Laws(Sim):
         while time.monotonic() < deadline:
             reads.append(self.get(self.uri("law", "onelaw")))
             time.sleep(0.01)
+        # Right after the swap the status is `starting`, every predicate `X`, no controllers;
+        # otherwise its controllers are those of its law.
         mixed = [(s["cycle"], s["text"], [c["controller"]["effector"] for c in s["controllers"]], s["phase"])
                  for s in reads
-                 if [(c["controller"]["potential"], c["controller"]["feedback"], c["controller"]["effector"])
-                     for c in s["controllers"]]
+                 if not (s["phase"] == "starting" and s["controllers"] == []
+                         and set(s["state"]) <= {"X"} and len(s["state"]) == len(s["law"]["controllers"]))
+                 and [(c["controller"]["potential"], c["controller"]["feedback"], c["controller"]["effector"])
+                      for c in s["controllers"]]
                  != [(c["potential"], c["feedback"], c["effector"]) for c in s["law"]["controllers"]]]
         self.assertEqual(mixed, [], "each status's `controllers` are those of its `law`")
         self.assertEqual(reads[-1]["text"], new)
