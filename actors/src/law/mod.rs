@@ -1,0 +1,150 @@
+//! Control laws live: a law's controllers bound by URI to sensors, references and effectors on
+//! any node, cycled by a supervisor.
+//!
+//! [`LawRunner`] is one law's control cycle: it resolves each resource the law names
+//! (`<node>/<name>`) to its service, reads its contract and type, and type-checks the law at
+//! bind time ([`LawRunner::bind`]). Each [`cycle`](LawRunner::cycle) gathers every feedback,
+//! reference and effector state at once (join semantics: the cycle waits for all of them, each
+//! under a timeout), steps the bound law on that snapshot (nullspace composition, step bounds,
+//! joint limits — `cb_services::BoundLaw`), and commands the effectors. A resource that does not
+//! answer reads as absent: its controllers report `-` and send no command, and the effectors'
+//! watchdogs hold them.
+//!
+//! [`Law::start`] runs a runner as a supervisor task on the node and serves it: the law at
+//! `cb/<node>/law/<name>` ([`LawStatus`], published every cycle; `replace` with a new law swaps
+//! it between cycles; `drop` stops it) and each controller at
+//! `cb/<node>/controller/<name>.<priority>` ([`ControllerStatus`]).
+//!
+//! **Restart strategy: one-for-one with a limit.** A controller fails when a cycle finds its data
+//! inconsistent (a signal of the wrong type or shape, a reply that breaks its contract, a
+//! non-finite step). Only the failed controllers are restarted: their counts go up, the law is
+//! resolved and bound again (so a robot that came back with a changed resource is re-read), and
+//! the other controllers keep their `phidot` history. A controller restarted more than
+//! [`LawConfig::max_restarts`] times within [`LawConfig::restart_window`] cycles is removed from
+//! the law; a law with no controller left fails. Lost data is not a failure (see above).
+//!
+//! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `snapshot`
+//! ([`Snapshot`], a cycle's view of the robot as a plant), `supervisor` ([`Law`] and its
+//! services); here, what they share (configuration, errors, the law's phase).
+
+use std::time::Duration;
+
+use cb_runtime::node::NodeError;
+use cb_runtime::wire::Uri;
+use cb_services::control::LawError;
+use cb_services::{Predicate, ResourceName, Role, State};
+
+use crate::contract::{Address, AddressError, LawPhase, ServiceKind};
+use crate::syntax;
+
+mod runner;
+mod snapshot;
+mod supervisor;
+
+pub use runner::{Cycle, LawRunner};
+pub use snapshot::Snapshot;
+pub use supervisor::Law;
+
+/// How a law cycles and supervises its controllers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LawConfig {
+    /// Time between cycles (wall clock).
+    pub period: Duration,
+    /// How long a cycle waits for each resource before reading it as lost.
+    pub call_timeout: Duration,
+    /// How long binding waits for each resource to answer (a peer that has just connected may
+    /// take a moment before its queries are routed).
+    pub bind_timeout: Duration,
+    /// Restarts allowed per controller within `restart_window` cycles before it is removed.
+    pub max_restarts: u32,
+    pub restart_window: u64,
+}
+
+impl Default for LawConfig {
+    fn default() -> Self {
+        Self {
+            period: Duration::from_millis(10),
+            call_timeout: Duration::from_millis(250),
+            bind_timeout: Duration::from_secs(3),
+            max_restarts: 3,
+            restart_window: 100,
+        }
+    }
+}
+
+/// Why a law could not be bound.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BindError {
+    #[error(transparent)]
+    Address(#[from] AddressError),
+    #[error("no {kind} `{name}` is served (looked for `{uri}`){}", known_list(.known))]
+    Unknown {
+        name: ResourceName,
+        kind: ServiceKind,
+        uri: Uri,
+        known: Vec<String>,
+    },
+    #[error("`{uri}` does not answer as a {kind}: {reason}")]
+    Contract {
+        uri: Uri,
+        kind: ServiceKind,
+        reason: String,
+    },
+    #[error(transparent)]
+    Law(#[from] LawError),
+    #[error(transparent)]
+    Syntax(#[from] syntax::SyntaxError),
+    #[error(transparent)]
+    Node(#[from] NodeError),
+}
+
+fn known_list(known: &[String]) -> String {
+    if known.is_empty() {
+        "; that node serves none".into()
+    } else {
+        format!("; that node serves: {}", known.join(", "))
+    }
+}
+
+/// One resource the law reads or commands.
+#[derive(Clone, Debug)]
+struct Bound {
+    address: Address,
+    uri: Uri,
+    role: Role,
+}
+
+impl Bound {
+    fn name(&self) -> &ResourceName {
+        self.address.name()
+    }
+}
+
+/// Why a running law could not be changed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SetLawError {
+    /// The new law does not bind; the old one keeps running.
+    #[error(transparent)]
+    Bind(#[from] BindError),
+    #[error("the law has stopped")]
+    Stopped,
+}
+
+/// Whether a law is quiescent: its superior controller converged and every other one converged
+/// or without stimulus.
+pub fn phase_of(state: &State) -> LawPhase {
+    match state.0.first() {
+        Some(Predicate::Absent) => LawPhase::Lost,
+        Some(Predicate::Converged)
+            if state
+                .0
+                .iter()
+                .all(|p| matches!(p, Predicate::Converged | Predicate::Absent)) =>
+        {
+            LawPhase::Quiescent
+        }
+        _ => LawPhase::Running,
+    }
+}
