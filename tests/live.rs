@@ -13,7 +13,7 @@ use cb_actors::contract::{LawPhase, ServiceKind};
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig};
 use cb_services::{Signal, SignalType};
-use cb_testkit::{ChildGuard, block_on, socket};
+use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -25,22 +25,19 @@ fn cb() -> Command {
 
 /// `cb sim <robot>` listening on `link`, once it serves.
 fn simulator(robot: &str, link: &str) -> ChildGuard {
-    let child = cb()
-        .args(["sim", robot, "--listen", link])
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("cb sim starts");
-    let guard = ChildGuard(child);
+    let guard = ChildGuard::spawn(
+        cb().args(["sim", robot, "--listen", link])
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    )
+    .expect("cb sim starts");
     let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
     let filter = Filter {
         kind: Some(ServiceKind::Effector.to_string()),
         ..Filter::default()
     };
-    let start = Instant::now();
-    block_on(async {
+    bounded(LIMIT, "the simulator coming up", async {
         while node.lookup(&filter).await.unwrap().is_empty() {
-            assert!(start.elapsed() < LIMIT, "the simulator did not come up");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });

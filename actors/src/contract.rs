@@ -69,9 +69,6 @@ impl ServiceKind {
         Self::Memory,
     ];
 
-    /// Every kind that names a typed resource a controller can bind.
-    pub const RESOURCES: [Self; 3] = [Self::Sensor, Self::Reference, Self::Effector];
-
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Sensor => "sensor",

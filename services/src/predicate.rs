@@ -82,10 +82,6 @@ impl State {
         self.0.first().copied()
     }
 
-    pub fn len(&self) -> usize {
-        self.0.len()
-    }
-
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }
@@ -148,15 +144,6 @@ impl StatePattern {
                 .zip(&state.0)
                 .all(|(p, q)| p.is_none_or(|p| p == *q))
     }
-
-    /// The number of predicates a matching state has.
-    pub fn len(&self) -> usize {
-        self.0.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
-    }
 }
 
 impl fmt::Display for StatePattern {
@@ -180,12 +167,6 @@ impl FromStr for StatePattern {
             })
             .collect::<Result<_, _>>()
             .map(StatePattern)
-    }
-}
-
-impl From<State> for StatePattern {
-    fn from(s: State) -> Self {
-        Self(s.0.into_iter().map(Some).collect())
     }
 }
 
@@ -436,18 +417,13 @@ mod tests {
         assert!(!p.matches(&state("X11")), "nor a longer one");
         assert_eq!(p.to_string(), "*1");
         assert_eq!(serde_json::to_string(&p).unwrap(), "\"*1\"");
-        assert_eq!(
-            serde_json::from_str::<StatePattern>("\"X-01*\"")
-                .unwrap()
-                .len(),
-            5
-        );
+        let five: StatePattern = serde_json::from_str("\"X-01*\"").unwrap();
+        assert!(five.matches(&state("X-011")) && !five.matches(&state("X-01")));
         assert!(serde_json::from_str::<StatePattern>("\"1?\"").is_err());
         assert_eq!(
             "1?".parse::<StatePattern>(),
             Err(StateError::NotPattern('?'))
         );
-        assert!(StatePattern::from(state("X1")).matches(&state("X1")));
         assert!(
             "".parse::<StatePattern>()
                 .unwrap()

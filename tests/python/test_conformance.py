@@ -223,6 +223,25 @@ class Sim(unittest.TestCase):
     def drop(self, key):
         return self.request(key, {"v": 1, "op": "drop"})
 
+    # ---- notifications ----
+
+    def first_notification(self, target, patch, got, wait=0.1):
+        """Updates `target` with `patch` until a notification arrives in `got` (a subscription
+        takes a moment to reach the publisher); returns that notification."""
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            self.update(target, patch)
+            try:
+                return got.get(timeout=wait)
+            except queue.Empty:
+                self.assertLess(time.monotonic(), deadline, "no notification arrived")
+
+    def drain(self, got):
+        """Lets late notifications arrive, then forgets them."""
+        time.sleep(0.1)
+        while not got.empty():
+            got.get()
+
     # ---- waiting ----
 
     def poll(self, fetch, done, what, timeout=TIMEOUT, interval=0.05):
@@ -746,17 +765,8 @@ class Effectors(Sim):
         got = queue.Queue()
         sub = self.session.declare_subscriber(key + "/@state", lambda s: got.put(json.loads(s.payload.to_bytes())))
         try:
-            deadline = time.monotonic() + TIMEOUT
-            while True:  # the subscription takes a moment to reach the publisher
-                self.update(key, {"command": [0.0, 0.0, 0.0]})
-                try:
-                    got.get(timeout=0.1)
-                    break
-                except queue.Empty:
-                    self.assertLess(time.monotonic(), deadline, "no notification arrived")
-            time.sleep(0.1)
-            while not got.empty():
-                got.get()
+            self.first_notification(key, {"command": [0.0, 0.0, 0.0]}, got)
+            self.drain(got)
             commands = [[0.1 * i, 0.2, 0.3] for i in range(1, 6)]
             for c in commands:
                 self.assertIn("ok", self.update(key, {"command": c}))
@@ -1279,14 +1289,7 @@ class Laws(Sim):
         got = queue.Queue()
         sub = self.session.declare_subscriber(key, lambda s: got.put(json.loads(s.payload.to_bytes())))
         try:
-            deadline = time.monotonic() + TIMEOUT
-            while True:  # the subscription takes a moment to reach the publisher
-                self.update(self.manager, {"remove_reference": "never_made"})
-                try:
-                    note = got.get(timeout=0.2)
-                    break
-                except queue.Empty:
-                    self.assertLess(time.monotonic(), deadline, "no notification arrived")
+            note = self.first_notification(self.manager, {"remove_reference": "never_made"}, got, wait=0.2)
         finally:
             sub.undeclare()
         self.assertEqual(set(note), {"v", "seq", "state"}, note)
@@ -1439,17 +1442,8 @@ class References(Sim):
         got = queue.Queue()
         sub = self.session.declare_subscriber(where, lambda s: got.put(json.loads(s.payload.to_bytes())))
         try:
-            deadline = time.monotonic() + TIMEOUT
-            while True:  # the subscription takes a moment to reach the publisher
-                self.update(key, {"value": [0.0, 0.0]})
-                try:
-                    got.get(timeout=0.1)
-                    break
-                except queue.Empty:
-                    self.assertLess(time.monotonic(), deadline, "no notification arrived")
-            time.sleep(0.1)
-            while not got.empty():
-                got.get()
+            self.first_notification(key, {"value": [0.0, 0.0]}, got)
+            self.drain(got)
             values = [[0.01 * i, 0.5] for i in range(1, 8)]
             for value in values:
                 self.assertIn("ok", self.update(key, {"value": value}))
