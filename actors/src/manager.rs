@@ -250,14 +250,9 @@ impl Running {
                     old.stop().await;
                 }
                 self.ended.retain(|(n, _)| *n != name);
-                match Law::start(Arc::clone(&self.node), &name, law, self.config).await {
-                    Ok(law) => {
-                        lock(&self.state).errors.remove(&name);
-                        self.laws.insert(name, law);
-                    }
-                    Err(e) => {
-                        lock(&self.state).errors.insert(name, e.to_string());
-                    }
+                let started = Law::start(Arc::clone(&self.node), &name, law, self.config).await;
+                if let Some(law) = self.outcome(&name, started) {
+                    self.laws.insert(name, law);
                 }
             }
             Op::Stop(name) => {
@@ -268,18 +263,29 @@ impl Running {
             }
             Op::Reference(name, service) => {
                 let kind = ServiceKind::Reference.as_str();
-                match self.node.serve_async(kind, &name, service).await {
-                    Ok(handle) => {
-                        lock(&self.state).errors.remove(&name);
-                        self.references.insert(name, handle);
-                    }
-                    Err(e) => {
-                        lock(&self.state).errors.insert(name, e.to_string());
-                    }
+                let served = self.node.serve_async(kind, &name, service).await;
+                if let Some(handle) = self.outcome(&name, served) {
+                    self.references.insert(name, handle);
                 }
             }
             Op::RemoveReference(name) => {
                 self.references.remove(&name);
+            }
+        }
+    }
+
+    /// Records how a start or a reference of `name` went in `errors`: a success clears the
+    /// name's error, a failure sets it.
+    fn outcome<T>(&self, name: &str, result: Result<T, impl std::fmt::Display>) -> Option<T> {
+        let mut state = lock(&self.state);
+        match result {
+            Ok(value) => {
+                state.errors.remove(name);
+                Some(value)
+            }
+            Err(e) => {
+                state.errors.insert(name.to_string(), e.to_string());
+                None
             }
         }
     }
