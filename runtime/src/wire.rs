@@ -6,6 +6,7 @@
 
 use std::fmt;
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -90,6 +91,16 @@ impl Uri {
     /// Where the service publishes its state after every change.
     pub fn state_key(&self) -> String {
         format!("{}/@state", self.key())
+    }
+
+    /// Where the service streams its frames (a robot's state, once per control step).
+    pub fn frame_key(&self) -> String {
+        format!("{}/@frame", self.key())
+    }
+
+    /// Where the service takes commands put to it (an effector's position targets).
+    pub fn command_key(&self) -> String {
+        format!("{}/@command", self.key())
     }
 
     /// The service's liveliness token.
@@ -260,6 +271,54 @@ pub struct Notification {
     /// Increases by one with every change of this service's state.
     pub seq: u64,
     pub state: Value,
+}
+
+/// A frame or a command as it travels: `{"v": 1, "seq": n, "state": <value>}`, a notification's
+/// shape. Written from a borrowed value, so encoding copies nothing first.
+#[derive(Serialize)]
+struct Envelope<'a, W> {
+    v: u32,
+    seq: u64,
+    state: &'a W,
+}
+
+/// The same envelope as read (a sender may leave `seq` out; it is then 0).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Incoming<W> {
+    v: serde_json::Number,
+    #[serde(default)]
+    seq: u64,
+    state: W,
+}
+
+/// Encodes `state` in an envelope with `seq` (frames and commands).
+pub fn encode_envelope<W: Serialize>(seq: u64, state: &W) -> Vec<u8> {
+    encode(&Envelope {
+        v: VERSION,
+        seq,
+        state,
+    })
+}
+
+/// Decodes an envelope straight into its typed `state`; when that fails, the error names the
+/// first thing wrong, in the order [`decode_request`] checks.
+pub fn decode_envelope<W: DeserializeOwned>(bytes: &[u8]) -> Result<(u64, W), WireError> {
+    if bytes.len() > MAX_PAYLOAD {
+        return Err(WireError::TooLarge { size: bytes.len() });
+    }
+    match serde_json::from_slice::<Incoming<W>>(bytes) {
+        Ok(m) if m.v.as_f64() == Some(f64::from(VERSION)) => Ok((m.seq, m.state)),
+        Ok(m) => Err(WireError::Version { got: m.v }),
+        Err(typed) => {
+            let mut value = decode_value(bytes)?;
+            let Some(obj) = value.as_object_mut() else {
+                return Err(WireError::Schema("an envelope is a JSON object".into()));
+            };
+            check_version(obj)?;
+            Err(WireError::Schema(typed.to_string()))
+        }
+    }
 }
 
 /// What a service tells about itself (the `lookup` reply, and a directory entry).
@@ -593,5 +652,32 @@ mod tests {
             assert!(Uri::parse(bad).is_err(), "{bad}");
         }
         assert!(Segment::new("x".repeat(65)).is_err());
+    }
+
+    #[test]
+    fn envelopes_round_trip_and_name_what_is_wrong() {
+        let bytes = encode_envelope(7, &vec![1.5, -2.0]);
+        assert_eq!(bytes, br#"{"v":1,"seq":7,"state":[1.5,-2.0]}"#);
+        assert_eq!(
+            decode_envelope::<Vec<f64>>(&bytes).unwrap(),
+            (7, vec![1.5, -2.0])
+        );
+        // `seq` may be left out; `1.0` is version 1.
+        assert_eq!(
+            decode_envelope::<Vec<f64>>(br#"{"v":1.0,"state":[]}"#).unwrap(),
+            (0, vec![])
+        );
+        let code = |b: &[u8]| decode_envelope::<Vec<f64>>(b).unwrap_err().code();
+        assert_eq!(code(b"nope"), ErrorCode::BadJson);
+        assert_eq!(
+            code(br#"{"v":2,"state":[]}"#),
+            ErrorCode::UnsupportedVersion
+        );
+        assert_eq!(code(br#"{"v":"1","state":[]}"#), ErrorCode::BadRequest);
+        assert_eq!(code(br#"{"v":1,"state":"x"}"#), ErrorCode::BadRequest);
+        assert_eq!(code(br#"{"v":1,"state":[],"x":0}"#), ErrorCode::BadRequest);
+        assert_eq!(code(br#"[1]"#), ErrorCode::BadRequest);
+        let big = vec![b' '; MAX_PAYLOAD + 1];
+        assert_eq!(code(&big), ErrorCode::TooLarge);
     }
 }

@@ -9,7 +9,8 @@
 //! concurrently, Replace, Update and Drop exclusively (a service may refuse a Drop and go on
 //! serving). A payload that does not decode
 //! gets a structured error reply, is counted, and the service goes on serving. Calls to a service
-//! of the same node take a fast path: no bytes, no Zenoh.
+//! of the same node take a fast path: no bytes, no Zenoh. Frame streams and command inboxes
+//! (`frames`) carry typed values between services, encoded only when they leave the process.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -29,9 +30,11 @@ use crate::wire::{
 };
 
 mod config;
+mod frames;
 mod service;
 
 pub use config::{Mode, NodeConfig};
+pub use frames::{CommandInbox, CommandSender, FramePublisher, FrameStream, Message, Stamped};
 use service::apply;
 pub use service::{JsonService, Service, ServiceActor, ServiceError, ServiceRequest, merge_patch};
 
@@ -57,6 +60,8 @@ pub enum NodeError {
     Timeout(Uri),
     #[error("the node is shutting down")]
     Closed,
+    #[error("`{0}` carries another message type than the one asked for")]
+    WrongMessage(Uri),
 }
 
 fn zerr(e: impl std::fmt::Display) -> NodeError {
@@ -203,6 +208,8 @@ pub struct Node {
     /// Taken only by `drop`.
     session: Option<zenoh::Session>,
     local: Local,
+    /// Frame streams and command inboxes, for the in-process path.
+    frames: frames::Shared,
     queue: DispatcherQueue,
     tasks: Vec<JoinHandle<()>>,
     runtime: Option<Runtime>,
@@ -394,6 +401,7 @@ impl Node {
             timeout: config.timeout,
             session: Some(session),
             local,
+            frames: frames::Shared::default(),
             queue,
             tasks: Vec::new(),
             runtime: Some(runtime),

@@ -1,0 +1,249 @@
+//! Frame streams and command inboxes: shared in a node, encoded once between nodes, the latest
+//! frame for a slow subscriber, and bad commands refused while good ones are taken.
+//!
+//! Hermetic: unix-socket links only, multicast scouting off, explicit connect, every await under
+//! a timeout; the client side runs on a current-thread runtime, as actix does.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use cb_runtime::node::{Message, Node, NodeConfig, NodeError};
+use cb_runtime::wire::Uri;
+use cb_testkit::{bounded, socket};
+
+const LIMIT: Duration = Duration::from_secs(10);
+
+/// Conversions to the wire form, counted: a value that stays in its process is never converted.
+static TO_WIRE: AtomicUsize = AtomicUsize::new(0);
+
+/// A posture: three numbers, refused on arrival if any is negative.
+#[derive(Clone, Debug, PartialEq)]
+struct Posture(Vec<f64>);
+
+impl Message for Posture {
+    type Wire = Vec<f64>;
+    fn to_wire(&self) -> Vec<f64> {
+        TO_WIRE.fetch_add(1, Ordering::Relaxed);
+        self.0.clone()
+    }
+    fn from_wire(wire: Vec<f64>) -> Result<Self, String> {
+        if wire.iter().any(|v| *v < 0.0) {
+            return Err(format!("a posture is not negative: {wire:?}"));
+        }
+        Ok(Self(wire))
+    }
+}
+
+fn uri(node: &str) -> Uri {
+    Uri::new(node, "robot", "arm").unwrap()
+}
+
+#[test]
+fn in_one_node_frames_and_commands_stay_typed_and_shared() {
+    let node = Node::start(&NodeConfig::new("solo", &[&socket("solo")], &[])).unwrap();
+    let taken = Arc::new(Mutex::new(Vec::new()));
+    bounded(LIMIT, "in-process frames", async {
+        let publisher = node.publish_frames::<Posture>(&uri("solo")).await.unwrap();
+        let mut stream = node
+            .subscribe_frames::<Posture>(&uri("solo"))
+            .await
+            .unwrap();
+        assert!(stream.is_local());
+        assert!(stream.latest().is_none(), "nothing published yet");
+        let before = TO_WIRE.load(Ordering::Relaxed);
+        let frame = Arc::new(Posture(vec![0.1, 0.2, 0.3]));
+        assert_eq!(publisher.publish(Arc::clone(&frame)), 1);
+        stream.changed().await;
+        let got = stream.latest().unwrap();
+        assert_eq!(got.seq, 1);
+        assert!(Arc::ptr_eq(&got.frame, &frame), "shared, not copied");
+
+        let log = Arc::clone(&taken);
+        let _inbox = node
+            .receive_commands::<Posture>(&uri("solo"), move |p| {
+                log.lock().unwrap().push(p);
+                Ok(())
+            })
+            .await
+            .unwrap();
+        let sender = node.command_sender::<Posture>(&uri("solo"));
+        sender.send(Posture(vec![1.0, 2.0, 3.0])).await.unwrap();
+        assert_eq!(
+            TO_WIRE.load(Ordering::Relaxed),
+            before,
+            "nothing was encoded in the process"
+        );
+
+        // The same key with another message type is refused, not misread.
+        #[derive(Debug)]
+        struct Other;
+        impl Message for Other {
+            type Wire = ();
+            fn to_wire(&self) {}
+            fn from_wire((): ()) -> Result<Self, String> {
+                Ok(Other)
+            }
+        }
+        let err = node
+            .subscribe_frames::<Other>(&uri("solo"))
+            .await
+            .unwrap_err();
+        assert!(matches!(err, NodeError::WrongMessage(_)), "{err}");
+        assert!(matches!(
+            node.publish_frames::<Posture>(&uri("solo"))
+                .await
+                .unwrap_err(),
+            NodeError::Taken(_)
+        ));
+
+        // A slow subscriber skips to the latest frame; the publisher never waits for it.
+        for i in 0..1000 {
+            publisher.publish(Arc::new(Posture(vec![f64::from(i); 3])));
+        }
+        let latest = stream.latest().unwrap();
+        assert_eq!(latest.seq, 1001);
+        assert_eq!(latest.frame.0[0], 999.0);
+        assert_eq!(stream.skipped(), 999);
+
+        // A publisher that goes closes its stream for subscribers of its node.
+        drop(publisher);
+        assert!(!stream.changed().await);
+        assert!(stream.is_closed());
+    });
+    assert_eq!(*taken.lock().unwrap(), vec![Posture(vec![1.0, 2.0, 3.0])]);
+}
+
+#[test]
+fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
+    let link = socket("frames");
+    let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
+    let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
+    let taken = Arc::new(Mutex::new(Vec::new()));
+    bounded(LIMIT, "frames between nodes", async {
+        let publisher = robot
+            .publish_frames::<Posture>(&uri("robot"))
+            .await
+            .unwrap();
+        let mut stream = law
+            .subscribe_frames::<Posture>(&uri("robot"))
+            .await
+            .unwrap();
+        assert!(!stream.is_local());
+        // The subscription takes a moment to reach the publisher.
+        let mut i = 0.0;
+        let got = loop {
+            i += 1.0;
+            publisher.publish(Arc::new(Posture(vec![i, 0.0, 0.0])));
+            if tokio::time::timeout(Duration::from_millis(50), stream.changed())
+                .await
+                .is_ok()
+            {
+                break stream.latest().unwrap();
+            }
+        };
+        assert!(got.frame.0[0] >= 1.0 && got.seq >= 1, "{got:?}");
+
+        // Frames that do not decode or that the subscriber refuses are counted and dropped;
+        // the stream goes on.
+        let frame_key = uri("robot").frame_key();
+        for b in [&b"{]"[..], br#"{"v":1,"seq":9,"state":[-1,0,0]}"#] {
+            robot
+                .session()
+                .put(frame_key.clone(), b.to_vec())
+                .await
+                .unwrap();
+        }
+        while stream.bad() < 2 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        publisher.publish(Arc::new(Posture(vec![7.0, 0.0, 0.0])));
+        let next = loop {
+            stream.changed().await;
+            let f = stream.latest().unwrap();
+            if f.frame.0[0] == 7.0 {
+                break f;
+            }
+        };
+        assert_eq!(next.seq, publisher.published());
+
+        // Commands across: good ones are taken, bad ones refused and counted.
+        let log = Arc::clone(&taken);
+        let inbox = robot
+            .receive_commands::<Posture>(&uri("robot"), move |p| {
+                if p.0.len() != 3 {
+                    return Err(format!("a posture has 3 values, got {}", p.0.len()));
+                }
+                log.lock().unwrap().push(p);
+                Ok(())
+            })
+            .await
+            .unwrap();
+        let sender = law.command_sender::<Posture>(&uri("robot"));
+        let key = uri("robot").command_key();
+        let bad: [&[u8]; 5] = [
+            b"not json",
+            br#"{"v":2,"seq":1,"state":[1,2,3]}"#,
+            br#"{"v":1,"seq":1,"state":[-1,2,3]}"#,
+            br#"{"v":1,"seq":1,"state":[1,2]}"#,
+            br#"{"v":1,"state":[1,2,3],"extra":true}"#,
+        ];
+        // Until the inbox's subscription has reached the law's node, puts go nowhere.
+        while inbox.taken() == 0 {
+            sender.send(Posture(vec![1.0, 2.0, 3.0])).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        for b in bad {
+            law.session().put(key.clone(), b.to_vec()).await.unwrap();
+        }
+        let good = br#"{"v":1.0,"state":[4,5,6]}"#;
+        law.session().put(key.clone(), good.to_vec()).await.unwrap();
+        while !taken
+            .lock()
+            .unwrap()
+            .contains(&Posture(vec![4.0, 5.0, 6.0]))
+        {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        assert_eq!(inbox.refused(), 5);
+    });
+}
+
+#[test]
+fn a_subscriber_that_never_reads_holds_nothing_up() {
+    let link = socket("slow");
+    let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
+    let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
+    bounded(LIMIT, "a slow subscriber", async {
+        let publisher = robot
+            .publish_frames::<Posture>(&uri("robot"))
+            .await
+            .unwrap();
+        let mut slow = law
+            .subscribe_frames::<Posture>(&uri("robot"))
+            .await
+            .unwrap();
+        while !slow.has_changed() {
+            publisher.publish(Arc::new(Posture(vec![0.0; 3])));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        slow.latest();
+        // Ten thousand frames while the subscriber does not read: publishing never waits.
+        for i in 0..10_000 {
+            publisher.publish(Arc::new(Posture(vec![f64::from(i); 3])));
+        }
+        publisher.publish(Arc::new(Posture(vec![1e6; 3])));
+        let last = loop {
+            slow.changed().await;
+            let f = slow.latest().unwrap();
+            if f.frame.0[0] == 1e6 {
+                break f;
+            }
+        };
+        assert_eq!(last.seq, publisher.published());
+        assert!(
+            slow.skipped() > 0,
+            "frames were skipped for the slow subscriber"
+        );
+    });
+}
