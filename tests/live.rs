@@ -250,8 +250,8 @@ fn bad_laws_and_bad_input_get_clear_errors() {
             "not a potential",
         ),
         (
-            &["ls", "--connect", &link, "--kind", "robot"],
-            "`robot` is not a service kind",
+            &["ls", "--connect", &link, "--kind", "robots"],
+            "`robots` is not a service kind",
         ),
         (
             &[

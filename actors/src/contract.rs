@@ -28,6 +28,7 @@ pub mod names {
     pub const LAW: &str = "cb.law";
     pub const LAW_MANAGER: &str = "cb.law_manager";
     pub const SCHEMA_STORE: &str = "cb.schema_store";
+    pub const ROBOT: &str = "cb.robot";
 }
 
 /// The version of every contract in this module.
@@ -42,7 +43,7 @@ pub(crate) fn of(name: &str) -> Contract {
 
 /// The kinds of service of the control basis, as they appear in URIs (`cb/<node>/<kind>/<name>`)
 /// and on the wire: `sensor`, `reference`, `effector`, `potential`, `controller`, `law`,
-/// `manager` (a node's law manager) and `memory` (a schema store).
+/// `manager` (a node's law manager), `memory` (a schema store) and `robot` (a robot's frames).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[non_exhaustive]
@@ -55,10 +56,11 @@ pub enum ServiceKind {
     Law,
     Manager,
     Memory,
+    Robot,
 }
 
 impl ServiceKind {
-    pub const ALL: [Self; 8] = [
+    pub const ALL: [Self; 9] = [
         Self::Sensor,
         Self::Reference,
         Self::Effector,
@@ -67,6 +69,7 @@ impl ServiceKind {
         Self::Law,
         Self::Manager,
         Self::Memory,
+        Self::Robot,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -79,6 +82,7 @@ impl ServiceKind {
             Self::Law => "law",
             Self::Manager => "manager",
             Self::Memory => "memory",
+            Self::Robot => "robot",
         }
     }
 
@@ -113,7 +117,7 @@ impl fmt::Display for ServiceKind {
 /// A name that is no [`ServiceKind`].
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "`{0}` is not a service kind (sensor, reference, effector, potential, controller, law, manager, memory)"
+    "`{0}` is not a service kind (sensor, reference, effector, potential, controller, law, manager, memory, robot)"
 )]
 pub struct UnknownKind(pub String);
 
@@ -386,8 +390,35 @@ pub struct EffectorStatus {
     pub time: f64,
 }
 
-/// A command to an effector: the body of an `update` (`{"command": [...]}`), a position target
-/// of the effector's dimension, finite and within its ranges (clamped).
+/// A robot's state at one control step, on `cb/<node>/robot/<name>/@frame` (`cb.robot`): its
+/// clock, every sensor and reference in the state its own service gives, and every effector's.
+/// Keys are the resources' names on the robot's node.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameState {
+    /// The robot's clock, seconds.
+    pub time: f64,
+    pub sensors: std::collections::BTreeMap<String, SensorState>,
+    pub effectors: std::collections::BTreeMap<String, EffectorStatus>,
+}
+
+/// What a robot service (`cb.robot`) says of itself: where its frames stream, how many it has
+/// published, its clock, and its resources by role.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotInfo {
+    /// The key its frames are published on (`<uri>/@frame`).
+    pub frame: String,
+    /// Frames published so far (the last frame's `seq`).
+    pub frames: u64,
+    pub time: f64,
+    pub sensors: Vec<String>,
+    pub references: Vec<String>,
+    pub effectors: Vec<String>,
+}
+
+/// A command to an effector: the body of an `update` (`{"command": [...]}`) or the `state` of a
+/// put on `<effector uri>/@command`; a position target of the effector's dimension, finite, and
+/// clamped to its ranges.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Command {
@@ -554,7 +585,7 @@ mod tests {
             let uri = Uri::new("n", k.as_str(), "x").unwrap();
             assert_eq!(ServiceKind::of(&uri), Some(k));
         }
-        assert!("robot".parse::<ServiceKind>().is_err());
+        assert!("robots".parse::<ServiceKind>().is_err());
         assert_eq!(ServiceKind::Sensor.role(), Some(Role::Feedback));
         assert_eq!(ServiceKind::Law.role(), None);
     }

@@ -41,8 +41,8 @@ pub mod syntax;
 pub use law::{BindError, Cycle, Law, LawConfig, LawRunner};
 pub use manager::LawManager;
 pub use robot::{
-    CommandError, ReferenceService, Robot, RobotServices, Sensed, serve_potentials,
-    serve_reference, serve_robot,
+    CommandError, FrameFeed, ReferenceService, Robot, RobotFrame, RobotServices, Sensed,
+    SensorReading, serve_potentials, serve_reference, serve_robot,
 };
 
 /// Property tests run from a fixed seed, so a run is reproducible and a failure can be replayed.

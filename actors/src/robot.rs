@@ -7,23 +7,34 @@
 //! | `cb/<node>/effector/<name>`  | `cb.effector`  | [`EffectorStatus`]   | [`Command`]             |
 //! | `cb/<node>/reference/<name>` | `cb.reference` | [`SensorState`]      | [`SetReference`]        |
 //! | `cb/<node>/potential/<name>` | `cb.potential` | [`PotentialInfo`]    | refused                 |
+//! | `cb/<node>/robot/<robot>`    | `cb.robot`     | [`RobotInfo`]        | refused                 |
+//!
+//! **Frames.** Whatever steps the robot calls [`FrameFeed::publish`] after each control step:
+//! one [`RobotFrame`] (its clock, every sensor and reference with its Jacobians, every
+//! effector's state) on `cb/<node>/robot/<robot>/@frame`, shared as it is with laws in the same
+//! node and encoded once ([`FrameState`]) for laws elsewhere. Each effector also takes position
+//! commands put on `cb/<node>/effector/<name>/@command` ([`Command`]); a command it refuses is
+//! counted and logged, as a put has no reply.
 //!
 //! A robot's own reference resources (the stereo head's triangulated hue positions) are served as
 //! `reference` services that the robot fills; [`ReferenceService`] is one a client sets. The
 //! robot is shared with whatever steps it (the simulator's clock) behind a mutex that no service
 //! holds across an await.
 
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
-use cb_runtime::wire::Contract;
+use cb_runtime::node::{
+    CommandInbox, FramePublisher, Message, Node, NodeError, Service, ServiceError, ServiceHandle,
+};
+use cb_runtime::wire::{Contract, Uri};
 use cb_services::math::DMatrix;
 use cb_services::{PotentialKind, ResourceName, ResourceSet, Role, Signal, SignalType};
 use serde_json::Value;
 
 use crate::contract::{
-    self, Command, EffectorStatus, JacobianBlock, Matrix, PotentialInfo, SensorState, ServiceKind,
-    SetReference,
+    self, Command, EffectorStatus, FrameState, JacobianBlock, Matrix, PotentialInfo, RobotInfo,
+    SensorState, ServiceKind, SetReference,
 };
 
 /// What a sensor reads now.
@@ -316,16 +327,269 @@ pub fn serve_potentials(node: &Node) -> Result<Vec<ServiceHandle>, NodeError> {
         .collect()
 }
 
-/// A robot's services; dropping this withdraws them.
+/// One sensor's or reference's reading in a frame, with its type and declared Jacobians.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorReading {
+    pub ty: SignalType,
+    /// The effectors its Jacobians are declared for.
+    pub maps: Vec<ResourceName>,
+    pub sensed: Sensed,
+}
+
+/// A robot's state at one control step, typed (see the module documentation); its wire form is
+/// [`FrameState`]. Names are the robot's own (local) ones.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotFrame {
+    pub time: f64,
+    pub sensors: BTreeMap<ResourceName, SensorReading>,
+    pub effectors: BTreeMap<ResourceName, EffectorStatus>,
+}
+
+impl RobotFrame {
+    /// Reads every resource of `layout` on `robot`.
+    fn of(robot: &dyn Robot, layout: &Layout) -> Self {
+        let sensors = layout
+            .sensors
+            .iter()
+            .filter_map(|(name, ty, maps)| {
+                let sensed = robot.sense(name)?;
+                Some((
+                    name.clone(),
+                    SensorReading {
+                        ty: ty.clone(),
+                        maps: maps.clone(),
+                        sensed,
+                    },
+                ))
+            })
+            .collect();
+        let effectors = layout
+            .effectors
+            .iter()
+            .filter_map(|name| Some((name.clone(), robot.effector(name)?)))
+            .collect();
+        Self {
+            time: robot.time(),
+            sensors,
+            effectors,
+        }
+    }
+}
+
+impl Message for RobotFrame {
+    type Wire = FrameState;
+
+    fn to_wire(&self) -> FrameState {
+        FrameState {
+            time: self.time,
+            sensors: self
+                .sensors
+                .iter()
+                .map(|(name, r)| {
+                    let maps: Vec<String> = r.maps.iter().map(ToString::to_string).collect();
+                    let state = sensor_state(&r.ty, Some(r.sensed.clone()), &maps, self.time);
+                    (name.to_string(), state)
+                })
+                .collect(),
+            effectors: self
+                .effectors
+                .iter()
+                .map(|(name, e)| (name.to_string(), e.clone()))
+                .collect(),
+        }
+    }
+
+    fn from_wire(wire: FrameState) -> Result<Self, String> {
+        let name = |s: &str| ResourceName::new(s).map_err(|e| e.to_string());
+        let mut sensors = BTreeMap::new();
+        for (sensor, state) in wire.sensors {
+            let value = match state.value {
+                Some(v) => {
+                    Some(Signal::new(state.ty.clone(), v).map_err(|e| format!("`{sensor}`: {e}"))?)
+                }
+                None => None,
+            };
+            let jacobians = state
+                .jacobians
+                .iter()
+                .map(|b| {
+                    let j = b
+                        .jacobian
+                        .to_dmatrix()
+                        .map_err(|e| format!("`{sensor}`: {e}"))?;
+                    Ok((name(&b.effector)?, j))
+                })
+                .collect::<Result<Vec<_>, String>>()?;
+            let maps = state
+                .maps
+                .iter()
+                .map(|m| name(m))
+                .collect::<Result<_, _>>()?;
+            sensors.insert(
+                name(&sensor)?,
+                SensorReading {
+                    ty: state.ty,
+                    maps,
+                    sensed: Sensed { value, jacobians },
+                },
+            );
+        }
+        let effectors = wire
+            .effectors
+            .into_iter()
+            .map(|(e, status)| Ok((name(&e)?, status)))
+            .collect::<Result<_, String>>()?;
+        Ok(Self {
+            time: wire.time,
+            sensors,
+            effectors,
+        })
+    }
+}
+
+impl Message for Command {
+    type Wire = Command;
+    fn to_wire(&self) -> Command {
+        self.clone()
+    }
+    fn from_wire(wire: Command) -> Result<Self, String> {
+        Ok(wire)
+    }
+}
+
+/// What a frame holds, fixed for the robot's life: sensors and references with their types and
+/// Jacobian mappings, then effectors.
+#[derive(Debug)]
+struct Layout {
+    sensors: Vec<(ResourceName, SignalType, Vec<ResourceName>)>,
+    effectors: Vec<ResourceName>,
+}
+
+impl Layout {
+    fn of(resources: &ResourceSet) -> Self {
+        let effectors: Vec<ResourceName> = resources
+            .resources()
+            .iter()
+            .filter(|r| r.role == Role::Effector)
+            .map(|r| r.name.clone())
+            .collect();
+        let sensors = resources
+            .resources()
+            .iter()
+            .filter(|r| r.role != Role::Effector)
+            .map(|r| {
+                let maps = effectors
+                    .iter()
+                    .filter(|e| resources.maps(&r.name, e))
+                    .cloned()
+                    .collect();
+                (r.name.clone(), r.ty.clone(), maps)
+            })
+            .collect();
+        Self { sensors, effectors }
+    }
+}
+
+/// Publishes a robot's frames: call [`publish`](Self::publish) after every control step.
+pub struct FrameFeed {
+    read: Box<dyn Fn() -> RobotFrame + Send + Sync>,
+    publisher: FramePublisher<RobotFrame>,
+}
+
+impl std::fmt::Debug for FrameFeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameFeed")
+            .field("uri", self.publisher.uri())
+            .finish()
+    }
+}
+
+impl FrameFeed {
+    /// Reads the robot and publishes its frame; returns the frame's sequence number.
+    pub fn publish(&self) -> u64 {
+        self.publisher.publish(Arc::new((self.read)()))
+    }
+
+    /// Frames published so far.
+    pub fn published(&self) -> u64 {
+        self.publisher.published()
+    }
+
+    /// The robot service's URI (`cb/<node>/robot/<robot>`).
+    pub fn uri(&self) -> &Uri {
+        self.publisher.uri()
+    }
+}
+
+/// The robot service: where its frames are and what it has.
+struct RobotService<R: Robot> {
+    robot: Shared<R>,
+    feed: Arc<FrameFeed>,
+    sensors: Vec<String>,
+    references: Vec<String>,
+    effectors: Vec<String>,
+}
+
+impl<R: Robot> Service for RobotService<R> {
+    fn contract(&self) -> Contract {
+        contract::of(contract::names::ROBOT)
+    }
+    fn type_name(&self) -> String {
+        ServiceKind::Robot.as_str().into()
+    }
+    fn get(&self) -> Value {
+        to_json(&RobotInfo {
+            frame: self.feed.uri().frame_key(),
+            frames: self.feed.published(),
+            time: lock(&self.robot).time(),
+            sensors: self.sensors.clone(),
+            references: self.references.clone(),
+            effectors: self.effectors.clone(),
+        })
+    }
+    fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
+        Err(ServiceError::invalid_state(
+            "a robot service is read-only: command its effectors",
+        ))
+    }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        Err(ServiceError::forbidden(
+            "a robot's service lives as long as the robot: a client cannot drop it",
+        ))
+    }
+}
+
+/// A robot's services; dropping this withdraws them and ends its frames.
 #[derive(Debug)]
 pub struct RobotServices {
     pub handles: Vec<ServiceHandle>,
+    inboxes: Vec<CommandInbox>,
+    feed: Arc<FrameFeed>,
 }
 
-/// Serves every resource of `robot` on `node`, and the potentials' catalogue.
-pub fn serve_robot<R: Robot>(node: &Node, robot: &Shared<R>) -> Result<RobotServices, NodeError> {
+impl RobotServices {
+    /// The robot's frame feed, for whatever steps it.
+    pub fn feed(&self) -> &Arc<FrameFeed> {
+        &self.feed
+    }
+
+    /// Commands put to the effectors that they refused (not decoded, wrong length, not finite).
+    pub fn refused_commands(&self) -> u64 {
+        self.inboxes.iter().map(CommandInbox::refused).sum()
+    }
+}
+
+/// Serves every resource of `robot` on `node`, the robot itself as `cb/<node>/robot/<name>`
+/// with its frame stream, each effector's command inbox, and the potentials' catalogue.
+pub fn serve_robot<R: Robot>(
+    node: &Node,
+    name: &str,
+    robot: &Shared<R>,
+) -> Result<RobotServices, NodeError> {
     let resources = lock(robot).resources();
+    let layout = Layout::of(&resources);
     let mut handles = serve_potentials(node)?;
+    let mut inboxes = Vec::new();
     for r in resources.resources() {
         let name = r.name.clone();
         let maps = resources
@@ -335,15 +599,24 @@ pub fn serve_robot<R: Robot>(node: &Node, robot: &Shared<R>) -> Result<RobotServ
             .map(|e| e.name.to_string())
             .collect::<Vec<_>>();
         let handle = match r.role {
-            Role::Effector => node.serve(
-                ServiceKind::Effector.as_str(),
-                name.as_str(),
-                EffectorService {
-                    robot: Arc::clone(robot),
-                    name: name.clone(),
-                    ty: r.ty.clone(),
-                },
-            )?,
+            Role::Effector => {
+                let handle = node.serve(
+                    ServiceKind::Effector.as_str(),
+                    name.as_str(),
+                    EffectorService {
+                        robot: Arc::clone(robot),
+                        name: name.clone(),
+                        ty: r.ty.clone(),
+                    },
+                )?;
+                let (shared, effector) = (Arc::clone(robot), name.clone());
+                inboxes.push(node.receive_commands(handle.uri(), move |c: Command| {
+                    lock(&shared)
+                        .command(&effector, &c.command)
+                        .map_err(|e| e.to_string())
+                })?);
+                handle
+            }
             Role::Feedback | Role::Reference => {
                 let (kind, contract) = if r.role == Role::Feedback {
                     (ServiceKind::Sensor, contract::names::SENSOR)
@@ -365,5 +638,36 @@ pub fn serve_robot<R: Robot>(node: &Node, robot: &Shared<R>) -> Result<RobotServ
         };
         handles.push(handle);
     }
-    Ok(RobotServices { handles })
+    let uri = Uri::new(node.name().as_str(), ServiceKind::Robot.as_str(), name)?;
+    let of_role = |role: Role| {
+        resources
+            .resources()
+            .iter()
+            .filter(|r| r.role == role)
+            .map(|r| r.name.to_string())
+            .collect::<Vec<_>>()
+    };
+    let (sensors, references) = (of_role(Role::Feedback), of_role(Role::Reference));
+    let effectors = of_role(Role::Effector);
+    let reader = Arc::clone(robot);
+    let feed = Arc::new(FrameFeed {
+        read: Box::new(move || RobotFrame::of(&*lock(&reader), &layout)),
+        publisher: node.publish_frames(&uri)?,
+    });
+    handles.push(node.serve(
+        ServiceKind::Robot.as_str(),
+        name,
+        RobotService {
+            robot: Arc::clone(robot),
+            feed: Arc::clone(&feed),
+            sensors,
+            references,
+            effectors,
+        },
+    )?);
+    Ok(RobotServices {
+        handles,
+        inboxes,
+        feed,
+    })
 }

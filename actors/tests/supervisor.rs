@@ -1,6 +1,7 @@
 //! The law supervisor over services: laws changed while they run, one-for-one restarts with a
 //! limit, failure when nothing is left, clean stops. The robot is a two-joint point in the plane
-//! served on one node; the test steps it between cycles (lockstep), so runs are deterministic.
+//! served on one node; the test steps it between cycles (lockstep) and publishes its frame, so
+//! runs are deterministic.
 //!
 //! Hermetic: one node on a unix socket, multicast scouting off, every await under a timeout.
 
@@ -102,7 +103,7 @@ struct Rig {
     node: Arc<Node>,
     robot: Arc<Mutex<Point>>,
     _handles: Vec<cb_runtime::node::ServiceHandle>,
-    _services: cb_actors::RobotServices,
+    services: cb_actors::RobotServices,
 }
 
 fn rig(tag: &str) -> Rig {
@@ -113,7 +114,7 @@ fn rig(tag: &str) -> Rig {
         target: [0.0, 0.0],
         time: 0.0,
     }));
-    let services = serve_robot(&node, &robot).unwrap();
+    let services = serve_robot(&node, "point", &robot).unwrap();
     let goal = |x: f64, y: f64| Signal::position(&Vector3::new(x, y, 0.0)).unwrap();
     let centre = Signal::new(SignalType::configuration("point", 2), [0.0, 0.0]).unwrap();
     let mut handles = vec![
@@ -139,7 +140,7 @@ fn rig(tag: &str) -> Rig {
         node,
         robot,
         _handles: handles,
-        _services: services,
+        services,
     }
 }
 
@@ -148,6 +149,7 @@ async fn until(rig: &Rig, law: &mut Law, done: impl Fn(&LawStatus) -> bool) -> L
     timeout(LIMIT, async {
         loop {
             rig.robot.lock().unwrap().step();
+            rig.services.feed().publish();
             let s = law.next_status().await.expect("the law runs");
             if done(&s) {
                 return s;

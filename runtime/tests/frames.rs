@@ -44,7 +44,7 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
     let node = Node::start(&NodeConfig::new("solo", &[&socket("solo")], &[])).unwrap();
     let taken = Arc::new(Mutex::new(Vec::new()));
     bounded(LIMIT, "in-process frames", async {
-        let publisher = node.publish_frames::<Posture>(&uri("solo")).await.unwrap();
+        let publisher = node.publish_frames::<Posture>(&uri("solo")).unwrap();
         let mut stream = node
             .subscribe_frames::<Posture>(&uri("solo"))
             .await
@@ -65,7 +65,6 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
                 log.lock().unwrap().push(p);
                 Ok(())
             })
-            .await
             .unwrap();
         let sender = node.command_sender::<Posture>(&uri("solo"));
         sender.send(Posture(vec![1.0, 2.0, 3.0])).await.unwrap();
@@ -91,9 +90,7 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
             .unwrap_err();
         assert!(matches!(err, NodeError::WrongMessage(_)), "{err}");
         assert!(matches!(
-            node.publish_frames::<Posture>(&uri("solo"))
-                .await
-                .unwrap_err(),
+            node.publish_frames::<Posture>(&uri("solo")).unwrap_err(),
             NodeError::Taken(_)
         ));
 
@@ -121,10 +118,7 @@ fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
     let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
     let taken = Arc::new(Mutex::new(Vec::new()));
     bounded(LIMIT, "frames between nodes", async {
-        let publisher = robot
-            .publish_frames::<Posture>(&uri("robot"))
-            .await
-            .unwrap();
+        let publisher = robot.publish_frames::<Posture>(&uri("robot")).unwrap();
         let mut stream = law
             .subscribe_frames::<Posture>(&uri("robot"))
             .await
@@ -177,7 +171,6 @@ fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
                 log.lock().unwrap().push(p);
                 Ok(())
             })
-            .await
             .unwrap();
         let sender = law.command_sender::<Posture>(&uri("robot"));
         let key = uri("robot").command_key();
@@ -215,10 +208,7 @@ fn a_subscriber_that_never_reads_holds_nothing_up() {
     let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
     let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
     bounded(LIMIT, "a slow subscriber", async {
-        let publisher = robot
-            .publish_frames::<Posture>(&uri("robot"))
-            .await
-            .unwrap();
+        let publisher = robot.publish_frames::<Posture>(&uri("robot")).unwrap();
         let mut slow = law
             .subscribe_frames::<Posture>(&uri("robot"))
             .await

@@ -1,5 +1,5 @@
-//! Serving a simulation on a node: its resources as services ([`cb_actors::serve_robot`]) and a
-//! pacer that steps it against the wall clock.
+//! Serving a simulation on a node: its resources as services ([`cb_actors::serve_robot`]), its
+//! frames published after every step, and a pacer that steps it against the wall clock.
 //!
 //! The pacer keeps simulated time at `factor` times wall time: every tick (a few milliseconds of
 //! wall time) it steps as many fixed steps as are owed, at most a second's worth at once (so a
@@ -10,7 +10,7 @@
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
-use cb_actors::{RobotServices, serve_robot};
+use cb_actors::{FrameFeed, RobotServices, serve_robot};
 use cb_runtime::node::{Node, NodeError};
 
 use crate::sim::Sim;
@@ -53,7 +53,7 @@ pub enum HostError {
 #[derive(Debug)]
 pub struct SimHost {
     sim: Arc<Mutex<Sim>>,
-    _services: RobotServices,
+    services: RobotServices,
     pacer: Option<tokio::task::JoinHandle<()>>,
 }
 
@@ -76,14 +76,20 @@ impl SimHost {
             .unwrap_or_else(PoisonError::into_inner)
             .config()
             .dt;
-        let services = serve_robot(node, &sim)?;
+        let name = sim
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .kind()
+            .name();
+        let services = serve_robot(node, name, &sim)?;
+        services.feed().publish();
         let pacer = pace.factor().map(|factor| {
-            let sim = Arc::clone(&sim);
-            node.spawn(pace_loop(sim, dt, factor))
+            let (sim, feed) = (Arc::clone(&sim), Arc::clone(services.feed()));
+            node.spawn(pace_loop(sim, feed, dt, factor))
         });
         Ok(Self {
             sim,
-            _services: services,
+            services,
             pacer,
         })
     }
@@ -93,12 +99,19 @@ impl SimHost {
         &self.sim
     }
 
-    /// Steps the simulation `n` times (the owner's clock, for [`Pace::Lockstep`]).
+    /// Steps the simulation `n` times (the owner's clock, for [`Pace::Lockstep`]) and publishes
+    /// its frame.
     pub fn step(&self, n: u64) {
         self.sim
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .step(n);
+        self.services.feed().publish();
+    }
+
+    /// The robot's services (its frame feed, the commands its effectors refused).
+    pub fn services(&self) -> &RobotServices {
+        &self.services
     }
 
     /// Runs `f` on the simulation.
@@ -115,7 +128,7 @@ impl Drop for SimHost {
     }
 }
 
-async fn pace_loop(sim: Arc<Mutex<Sim>>, dt: f64, factor: f64) {
+async fn pace_loop(sim: Arc<Mutex<Sim>>, feed: Arc<FrameFeed>, dt: f64, factor: f64) {
     let tick = Duration::from_secs_f64((dt / factor).clamp(0.001, 0.01));
     let mut ticks = tokio::time::interval(tick);
     ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -128,6 +141,7 @@ async fn pace_loop(sim: Arc<Mutex<Sim>>, dt: f64, factor: f64) {
         let n = owed.saturating_sub(done).min(burst);
         if n > 0 {
             sim.lock().unwrap_or_else(PoisonError::into_inner).step(n);
+            feed.publish();
             done = if owed - done > burst { owed } else { done + n };
         }
     }

@@ -219,7 +219,7 @@ pub enum RunError {
 struct Live {
     rt: tokio::runtime::Runtime,
     node: Arc<Node>,
-    _host: SimHost,
+    host: SimHost,
     _references: Vec<ServiceHandle>,
     config: LawConfig,
     laws: u64,
@@ -760,7 +760,7 @@ impl Program {
                 Err(_) => break Err(RunError::Timeout(name)),
             };
             let predicates = status.state;
-            body.sim().step(STEPS_PER_CYCLE);
+            live.host.step(STEPS_PER_CYCLE);
             if let Some(now) = self.after_cycle(&predicates, &slots, &others, &start, t0, body) {
                 break Ok(now);
             }
@@ -871,10 +871,12 @@ impl SchemaEnv {
         env.body.live = Some(Live {
             rt,
             node,
-            _host: host,
+            host,
             _references: references,
+            // Lockstep: the robot's frames come when the episode steps it, never late.
             config: LawConfig {
                 period: Duration::from_millis(1),
+                stale_after: None,
                 ..LawConfig::default()
             },
             laws: 0,
@@ -935,6 +937,9 @@ impl Environment for SchemaEnv {
         self.past_steps += self.body.sim().steps();
         // In place: on the actor-tree path the robot's services serve whatever it holds.
         *self.body.sim() = Sim::new(kind, world, config)?;
+        if let Some(live) = &self.body.live {
+            live.host.services().feed().publish();
+        }
         self.body.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ACCAD);
         self.program.reset();
         Ok(self.program.observe(&self.body.snapshot()))

@@ -50,8 +50,12 @@ pub use supervisor::Law;
 pub struct LawConfig {
     /// Time between cycles (wall clock).
     pub period: Duration,
-    /// How long a cycle waits for each resource before reading it as lost.
+    /// How long a cycle waits for each resource it requests before reading it as lost.
     pub call_timeout: Duration,
+    /// How old (wall time since it arrived) a robot's latest frame may be before its resources
+    /// read as lost; `None` for a robot stepped in lockstep with its owner, whose frames are
+    /// never late.
+    pub stale_after: Option<Duration>,
     /// How long binding waits for each resource to answer (a peer that has just connected may
     /// take a moment before its queries are routed).
     pub bind_timeout: Duration,
@@ -65,6 +69,7 @@ impl Default for LawConfig {
         Self {
             period: Duration::from_millis(10),
             call_timeout: Duration::from_millis(250),
+            stale_after: Some(Duration::from_millis(250)),
             bind_timeout: Duration::from_secs(3),
             max_restarts: 3,
             restart_window: 100,
@@ -113,6 +118,17 @@ struct Bound {
     address: Address,
     uri: Uri,
     role: Role,
+    source: Source,
+}
+
+/// Where a bound resource's data comes from each cycle.
+#[derive(Clone, Debug, PartialEq)]
+enum Source {
+    /// The frames of the law's `robot`-th robot, under the resource's local name; an effector
+    /// is commanded by a put on its command key.
+    Frame { robot: usize, local: ResourceName },
+    /// A request each cycle (and an `update` to command): a service no robot's frame carries.
+    Poll,
 }
 
 impl Bound {

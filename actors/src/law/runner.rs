@@ -1,11 +1,14 @@
 //! One law's control cycle against services: bind, gather, step, command, restart.
 
 use std::collections::BTreeMap;
+use std::future::Future;
+use std::pin::Pin;
 use std::sync::Arc;
+use std::task::Poll;
 use std::time::Duration;
 
-use cb_runtime::node::{Node, NodeError};
-use cb_runtime::wire::Operation;
+use cb_runtime::node::{CommandSender, FrameStream, Node, NodeError};
+use cb_runtime::wire::{Operation, Uri};
 use cb_services::control::StepError;
 use cb_services::kinematics::JointRange;
 use cb_services::{
@@ -15,15 +18,20 @@ use cb_services::{
 use serde_json::Value;
 use tokio::task::JoinSet;
 
-use super::{BindError, Bound, LawConfig, Snapshot};
-use crate::contract::{self, Address, Command, EffectorStatus, SensorState, ServiceKind};
+use super::{BindError, Bound, LawConfig, Snapshot, Source};
+use crate::contract::{
+    self, Address, Command, EffectorStatus, RobotInfo, SensorState, ServiceKind,
+};
+use crate::robot::RobotFrame;
 use crate::syntax;
 
 /// What reading one resource gave.
 enum Read {
     Sensor(SensorState),
     Effector(EffectorStatus),
-    /// Lost: no answer, an error reply, or a timeout.
+    /// In the robot's latest frame, typed and shared.
+    Framed(Arc<RobotFrame>),
+    /// Lost: no answer, an error reply, a timeout, or a stale frame.
     Lost,
     /// An answer that breaks the contract.
     Broken(String),
@@ -43,6 +51,16 @@ pub enum Cycle {
     },
 }
 
+/// The frames of one robot the law uses.
+#[derive(Debug)]
+struct Feed {
+    /// The robot service.
+    uri: Uri,
+    stream: FrameStream<RobotFrame>,
+    /// The sequence number of the frame the last cycle used.
+    used: Option<u64>,
+}
+
 /// One law's control cycle against services (see the module documentation).
 #[derive(Debug)]
 pub struct LawRunner {
@@ -50,6 +68,9 @@ pub struct LawRunner {
     config: LawConfig,
     bound: BoundLaw,
     resources: Vec<Bound>,
+    feeds: Vec<Feed>,
+    /// Command senders of the effectors read from frames, by (qualified) name.
+    senders: BTreeMap<ResourceName, CommandSender<Command>>,
     set: ResourceSet,
     last_time: Option<f64>,
     cycle: u64,
@@ -67,14 +88,18 @@ impl LawRunner {
         law: ControlLaw,
         config: LawConfig,
     ) -> Result<Self, BindError> {
-        let (set, resources) = resolve(&node, &law, config.bind_timeout).await?;
+        let mut feeds = Vec::new();
+        let (set, resources) = resolve(&node, &law, config.bind_timeout, &mut feeds).await?;
         let n = law.controllers.len();
         let bound = BoundLaw::bind(law, &set)?;
+        let senders = senders(&node, &resources);
         Ok(Self {
             node,
             config,
             bound,
             resources,
+            feeds,
+            senders,
             set,
             last_time: None,
             cycle: 0,
@@ -87,6 +112,10 @@ impl LawRunner {
 
     pub fn law(&self) -> &ControlLaw {
         self.bound.law()
+    }
+
+    pub fn config(&self) -> &LawConfig {
+        &self.config
     }
 
     /// The typed resources the law is bound to.
@@ -120,7 +149,11 @@ impl LawRunner {
     /// Replaces the law between cycles (controllers added, reordered, removed); controllers that
     /// stay keep their `phidot` history and restart counts. On error the old law keeps running.
     pub async fn rebind(&mut self, law: ControlLaw) -> Result<(), BindError> {
-        let (set, resources) = resolve(&self.node, &law, self.config.bind_timeout).await?;
+        let mut feeds = std::mem::take(&mut self.feeds);
+        let resolved = resolve(&self.node, &law, self.config.bind_timeout, &mut feeds).await;
+        // Resolving only adds robots, so the old resources' indices hold either way.
+        self.feeds = feeds;
+        let (set, resources) = resolved?;
         let old: Vec<ControllerSpec> = self.specs();
         self.bound.rebind(law, &set)?;
         self.restarts = self
@@ -132,6 +165,7 @@ impl LawRunner {
                     .map_or(0, |i| self.restarts[i])
             })
             .collect();
+        self.senders = senders(&self.node, &resources);
         self.set = set;
         self.resources = resources;
         Ok(())
@@ -146,10 +180,57 @@ impl LawRunner {
             .collect()
     }
 
-    /// Reads every resource at once, each under the call timeout.
-    async fn gather(&self) -> Vec<(Bound, Read)> {
+    /// Whether the law reads any robot's frames (it then cycles on their arrival).
+    pub fn has_frames(&self) -> bool {
+        !self.feeds.is_empty()
+    }
+
+    /// Waits until one of the law's robots has a frame the last cycle did not use, or `within`
+    /// has passed; returns whether there is one. Returns at once if there already is.
+    pub async fn wait_frame(&mut self, within: Option<Duration>) -> bool {
+        let fresh = |f: &Feed| f.stream.peek().is_some_and(|seq| Some(seq) != f.used);
+        if self.feeds.iter().any(fresh) {
+            return true;
+        }
+        let mut waits: Vec<Pin<Box<dyn Future<Output = bool> + Send + '_>>> = self
+            .feeds
+            .iter_mut()
+            .filter(|f| !f.stream.is_closed())
+            .map(|f| Box::pin(f.stream.changed()) as _)
+            .collect();
+        let any = std::future::poll_fn(|cx| {
+            for w in &mut waits {
+                if let Poll::Ready(true) = w.as_mut().poll(cx) {
+                    return Poll::Ready(true);
+                }
+            }
+            Poll::Pending
+        });
+        match within {
+            Some(limit) => tokio::time::timeout(limit, any).await.unwrap_or(false),
+            None => any.await,
+        }
+    }
+
+    /// Reads every resource: each robot's latest frame (if not stale), and every other resource
+    /// by a request, all at once, each under the call timeout.
+    async fn gather(&mut self) -> Vec<(Bound, Read)> {
+        let stale_after = self.config.stale_after;
+        let frames: Vec<Option<Arc<RobotFrame>>> = self
+            .feeds
+            .iter_mut()
+            .map(|f| {
+                let latest = f.stream.latest()?;
+                f.used = Some(latest.seq);
+                let stale = stale_after.is_some_and(|limit| latest.at.elapsed() > limit);
+                (!stale).then_some(latest.frame)
+            })
+            .collect();
         let mut set = JoinSet::new();
         for (i, b) in self.resources.iter().enumerate() {
+            if b.source != Source::Poll {
+                continue;
+            }
             let node = Arc::clone(&self.node);
             let (uri, role, timeout) = (b.uri.clone(), b.role, self.config.call_timeout);
             set.spawn(async move {
@@ -171,6 +252,13 @@ impl LawRunner {
                 reads[i] = Some(read);
             }
         }
+        for (b, read) in self.resources.iter().zip(&mut reads) {
+            if let Source::Frame { robot, local } = &b.source {
+                *read = frames[*robot]
+                    .as_ref()
+                    .map(|f| from_frame(f, local, b.role));
+            }
+        }
         self.resources
             .iter()
             .cloned()
@@ -187,6 +275,12 @@ impl LawRunner {
         let mut broken: Vec<(ResourceName, String)> = Vec::new();
         for (b, read) in reads {
             match read {
+                Read::Framed(frame) => {
+                    time = Some(time.map_or(frame.time, |t: f64| t.max(frame.time)));
+                    if let Err(reason) = take_framed(&b, &frame, &mut snapshot) {
+                        broken.push((b.name().clone(), reason));
+                    }
+                }
                 Read::Sensor(s) => {
                     if let Some(st) = s.time {
                         time = Some(time.map_or(st, |t: f64| t.max(st)));
@@ -264,20 +358,27 @@ impl LawRunner {
         Ok(())
     }
 
-    /// Sends each effector its command, all at once; an effector that does not take it holds by
+    /// Sends each effector its command, all at once: a put on its command key for a robot
+    /// that streams frames, an `update` otherwise. An effector that does not take it holds by
     /// its watchdog.
     async fn command(&self, step: &Step) {
         let mut set = JoinSet::new();
         for cmd in &step.commands {
+            let command = Command {
+                command: cmd.position.clone(),
+            };
+            if let Some(sender) = self.senders.get(&cmd.effector) {
+                if let Err(e) = sender.send(command).await {
+                    tracing::debug!(uri = %sender.uri(), "command not sent: {e}");
+                }
+                continue;
+            }
             let Some(b) = self.resources.iter().find(|b| b.name() == &cmd.effector) else {
                 continue;
             };
             let node = Arc::clone(&self.node);
             let uri = b.uri.clone();
-            let patch = serde_json::to_value(Command {
-                command: cmd.position.clone(),
-            })
-            .expect("commands serialize");
+            let patch = serde_json::to_value(command).expect("commands serialize");
             let timeout = self.config.call_timeout;
             set.spawn(async move {
                 let op = Operation::Update { patch };
@@ -292,16 +393,22 @@ impl LawRunner {
     }
 
     /// Commands every reachable effector to stay where it is (a clean stop).
-    pub async fn hold(&self) {
+    pub async fn hold(&mut self) {
         let reads = self.gather().await;
         let commands = reads
             .into_iter()
-            .filter_map(|(b, r)| match r {
-                Read::Effector(e) => Some(cb_services::control::EffectorCommand {
+            .filter_map(|(b, r)| {
+                let position = match (r, &b.source) {
+                    (Read::Effector(e), _) => e.position,
+                    (Read::Framed(frame), Source::Frame { local, .. }) => {
+                        frame.effectors.get(local)?.position.clone()
+                    }
+                    _ => return None,
+                };
+                Some(cb_services::control::EffectorCommand {
                     effector: b.name().clone(),
-                    position: e.position,
-                }),
-                _ => None,
+                    position,
+                })
             })
             .collect();
         let step = Step {
@@ -352,6 +459,60 @@ impl LawRunner {
     }
 }
 
+/// A frame's part for one resource: `Framed` if the frame carries it, else lost (the robot had
+/// no reading).
+fn from_frame(frame: &Arc<RobotFrame>, local: &ResourceName, role: Role) -> Read {
+    let carried = match role {
+        Role::Effector => frame.effectors.contains_key(local),
+        Role::Feedback | Role::Reference => frame.sensors.contains_key(local),
+    };
+    if carried {
+        Read::Framed(Arc::clone(frame))
+    } else {
+        Read::Lost
+    }
+}
+
+/// Copies a resource's typed values out of a frame into the cycle's snapshot.
+fn take_framed(b: &Bound, frame: &RobotFrame, snapshot: &mut Snapshot) -> Result<(), String> {
+    let Source::Frame { local, .. } = &b.source else {
+        return Ok(());
+    };
+    if b.role == Role::Effector {
+        if let Some(e) = frame.effectors.get(local) {
+            let state = effector_state(e).map_err(|e| e.to_string())?;
+            snapshot.effectors.insert(b.name().clone(), state);
+        }
+        return Ok(());
+    }
+    let Some(reading) = frame.sensors.get(local) else {
+        return Ok(());
+    };
+    let Some(value) = &reading.sensed.value else {
+        return Ok(());
+    };
+    snapshot.signals.insert(b.name().clone(), value.clone());
+    for (effector, j) in &reading.sensed.jacobians {
+        let effector = b
+            .address
+            .sibling(effector.as_str())
+            .map_err(|e| e.to_string())?;
+        snapshot
+            .jacobians
+            .insert((b.name().clone(), effector.name().clone()), j.clone());
+    }
+    Ok(())
+}
+
+/// A command sender for each effector read from a robot's frames.
+fn senders(node: &Node, resources: &[Bound]) -> BTreeMap<ResourceName, CommandSender<Command>> {
+    resources
+        .iter()
+        .filter(|b| b.role == Role::Effector && matches!(b.source, Source::Frame { .. }))
+        .map(|b| (b.name().clone(), node.command_sender(&b.uri)))
+        .collect()
+}
+
 fn uses(spec: &ControllerSpec, name: &ResourceName) -> bool {
     &spec.feedback == name || spec.reference.as_ref() == Some(name) || &spec.effector == name
 }
@@ -380,11 +541,14 @@ pub(super) fn effector_state(
     Ok((e.position.clone(), ranges))
 }
 
-/// Finds each resource of `law`, reads its type, and builds the resource set it binds against.
+/// Finds each resource of `law`, reads its type, and builds the resource set it binds against;
+/// a resource whose robot streams frames is read from them (its feed added to `feeds`, or one
+/// already there reused), any other by requests.
 async fn resolve(
     node: &Arc<Node>,
     law: &ControlLaw,
     timeout: Duration,
+    feeds: &mut Vec<Feed>,
 ) -> Result<(ResourceSet, Vec<Bound>), BindError> {
     let mut wanted: BTreeMap<ResourceName, Role> = BTreeMap::new();
     for e in &law.controllers {
@@ -453,11 +617,33 @@ async fn resolve(
             }
             Read::Effector(e) => e.ty,
             Read::Broken(reason) => return Err(bad(reason)),
-            Read::Lost => return Err(bad("no state".into())),
+            Read::Lost | Read::Framed(_) => return Err(bad("no state".into())),
         };
         set.add(Resource::new(name.clone(), role, ty))
             .map_err(|e| bad(e.to_string()))?;
-        bound.push(Bound { address, uri, role });
+        bound.push(Bound {
+            address,
+            uri,
+            role,
+            source: Source::Poll,
+        });
+    }
+    let mut nodes: Vec<&str> = bound.iter().map(|b| b.address.node().as_str()).collect();
+    nodes.sort_unstable();
+    nodes.dedup();
+    let mut carried: BTreeMap<(String, String), usize> = BTreeMap::new();
+    for on in nodes {
+        for (local, robot) in robots_on(node, on, feeds).await {
+            carried.entry((on.to_string(), local)).or_insert(robot);
+        }
+    }
+    for b in &mut bound {
+        let key = (b.address.node().to_string(), b.address.local().to_string());
+        if let Some(&robot) = carried.get(&key) {
+            let local = ResourceName::new(b.address.local().as_str())
+                .expect("a local name is a resource name");
+            b.source = Source::Frame { robot, local };
+        }
     }
     for (sensor, effector) in maps {
         if set.get(&effector).is_some() {
@@ -466,6 +652,62 @@ async fn resolve(
         }
     }
     Ok((set, bound))
+}
+
+/// The robots on node `on` that stream frames: each subscribed (or its feed in `feeds` reused),
+/// with the local names of the resources its frames carry and the feed's index.
+async fn robots_on(node: &Node, on: &str, feeds: &mut Vec<Feed>) -> Vec<(String, usize)> {
+    let filter = cb_runtime::node::Filter {
+        kind: Some(ServiceKind::Robot.to_string()),
+        ..Default::default()
+    };
+    let robots = match node.lookup(&filter).await {
+        Ok(infos) => infos,
+        Err(e) => {
+            tracing::debug!("no robots found on {on}; its resources are requested: {e}");
+            return Vec::new();
+        }
+    };
+    let mut carried = Vec::new();
+    for robot in robots.into_iter().filter(|i| i.uri.node.as_str() == on) {
+        let info = match node.call(&robot.uri, Operation::Get).await {
+            Ok(v) => serde_json::from_value::<RobotInfo>(v),
+            Err(e) => {
+                tracing::debug!(uri = %robot.uri, "robot does not answer: {e}");
+                continue;
+            }
+        };
+        let Ok(info) = info else {
+            tracing::debug!(uri = %robot.uri, "not a robot's state; its resources are requested");
+            continue;
+        };
+        let index = match feeds.iter().position(|f| f.uri == robot.uri) {
+            Some(i) => i,
+            None => match node.subscribe_frames::<RobotFrame>(&robot.uri).await {
+                Ok(stream) => {
+                    feeds.push(Feed {
+                        uri: robot.uri.clone(),
+                        stream,
+                        used: None,
+                    });
+                    feeds.len() - 1
+                }
+                Err(e) => {
+                    tracing::debug!(uri = %robot.uri, "cannot subscribe to its frames: {e}");
+                    continue;
+                }
+            },
+        };
+        for name in info
+            .sensors
+            .into_iter()
+            .chain(info.references)
+            .chain(info.effectors)
+        {
+            carried.push((name, index));
+        }
+    }
+    carried
 }
 
 /// The names of the `kind` services on `node`, for an error message.

@@ -221,9 +221,14 @@ impl Supervisor {
         // next clean cycle.
         let mut swap_error: Option<String> = None;
         let mut cycle_error: Option<String> = None;
+        let stale_after = self.runner.config().stale_after;
         loop {
+            // A law that reads a robot's frames steps on their arrival (and, when none comes
+            // within the staleness limit, reads its resources as lost); any other on a timer.
+            let framed = self.runner.has_frames();
             tokio::select! {
-                _ = ticks.tick() => {}
+                _ = ticks.tick(), if !framed => {}
+                _ = self.runner.wait_frame(stale_after), if framed => {}
                 msg = control.recv() => match msg {
                     None | Some(Control::Stop) => break,
                     Some(Control::Set(law, reply)) => {

@@ -159,6 +159,11 @@ impl<T: Message> FrameStream<T> {
         self.rx.changed().await.is_ok()
     }
 
+    /// The latest frame's sequence number, without taking it.
+    pub fn peek(&self) -> Option<u64> {
+        self.rx.borrow().as_ref().map(|s| s.seq)
+    }
+
     /// Whether a frame has arrived that [`latest`](Self::latest) has not taken.
     pub fn has_changed(&self) -> bool {
         self.rx.has_changed().unwrap_or(false)
@@ -330,11 +335,9 @@ fn wrong_type(uri: &Uri) -> NodeError {
 }
 
 impl Node {
-    /// Publishes a frame stream at `<uri>/@frame` for a service of this node.
-    pub async fn publish_frames<T: Message>(
-        &self,
-        uri: &Uri,
-    ) -> Result<FramePublisher<T>, NodeError> {
+    /// Publishes a frame stream at `<uri>/@frame` for a service of this node. Blocks until it is
+    /// declared (call it from synchronous code, as [`serve`](Node::serve)).
+    pub fn publish_frames<T: Message>(&self, uri: &Uri) -> Result<FramePublisher<T>, NodeError> {
         let key = uri.frame_key();
         let slot: Arc<Slot<T>> = Arc::new(watch::Sender::new(None));
         {
@@ -345,31 +348,28 @@ impl Node {
             reg.frames.insert(key.clone(), Arc::clone(&slot) as _);
         }
         let session = self.zenoh().clone();
-        let rx = slot.subscribe();
-        let declared = self
-            .on_runtime(async move {
-                let publisher = session
-                    .declare_publisher(key)
-                    .congestion_control(zenoh::qos::CongestionControl::Drop)
-                    .express(true)
-                    .await?;
-                let matching = Arc::new(AtomicBool::new(false));
-                let flag = Arc::clone(&matching);
-                let listener = publisher
-                    .matching_listener()
-                    .callback(move |s| flag.store(s.matching(), Ordering::Relaxed))
-                    .await?;
-                Ok::<_, zenoh::Error>((publisher, matching, listener))
-            })
-            .await?;
-        let (publisher, matching, listener) = match declared {
-            Ok(d) => d,
+        let (rx, from) = (slot.subscribe(), uri.clone());
+        let declared = self.block(async move {
+            let publisher = session
+                .declare_publisher(key)
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .express(true)
+                .await?;
+            let matching = Arc::new(AtomicBool::new(false));
+            let flag = Arc::clone(&matching);
+            let listener = publisher
+                .matching_listener()
+                .callback(move |s| flag.store(s.matching(), Ordering::Relaxed))
+                .await?;
+            Ok::<_, zenoh::Error>(tokio::spawn(pump(rx, publisher, matching, listener, from)))
+        });
+        let pump = match declared.and_then(|r| r.map_err(zerr)) {
+            Ok(pump) => pump,
             Err(e) => {
                 registry(&self.frames).frames.remove(&uri.frame_key());
-                return Err(zerr(e));
+                return Err(e);
             }
         };
-        let pump = self.spawn(pump(rx, publisher, matching, listener, uri.clone()));
         Ok(FramePublisher {
             uri: uri.clone(),
             slot,
@@ -443,8 +443,8 @@ impl Node {
     }
 
     /// Takes commands put to `<uri>/@command` with `handler`, from this node (directly, typed)
-    /// and from elsewhere (decoded); see the module documentation.
-    pub async fn receive_commands<T: Message>(
+    /// and from elsewhere (decoded); see the module documentation. Blocks until it is declared.
+    pub fn receive_commands<T: Message>(
         &self,
         uri: &Uri,
         handler: impl Fn(T) -> Result<(), String> + Send + Sync + 'static,
@@ -465,31 +465,29 @@ impl Node {
         let session = self.zenoh().clone();
         let from = uri.clone();
         let remote = Arc::clone(&inbox);
-        let declared = self
-            .on_runtime(async move {
-                session
-                    .declare_subscriber(key)
-                    .callback(move |sample| {
-                        let bytes = sample.payload().to_bytes();
-                        let decoded = wire::decode_envelope::<T::Wire>(&bytes)
-                            .map_err(|e| e.to_string())
-                            .and_then(|(_, w)| T::from_wire(w));
-                        match decoded {
-                            Ok(command) => remote.take(&from, command),
-                            Err(e) => {
-                                remote.counts.refused.fetch_add(1, Ordering::Relaxed);
-                                tracing::warn!(uri = %from, "refused a command: {e}");
-                            }
+        let declared = self.block(async move {
+            session
+                .declare_subscriber(key)
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    let decoded = wire::decode_envelope::<T::Wire>(&bytes)
+                        .map_err(|e| e.to_string())
+                        .and_then(|(_, w)| T::from_wire(w));
+                    match decoded {
+                        Ok(command) => remote.take(&from, command),
+                        Err(e) => {
+                            remote.counts.refused.fetch_add(1, Ordering::Relaxed);
+                            tracing::warn!(uri = %from, "refused a command: {e}");
                         }
-                    })
-                    .await
-            })
-            .await?;
-        let subscriber = match declared {
+                    }
+                })
+                .await
+        });
+        let subscriber = match declared.and_then(|r| r.map_err(zerr)) {
             Ok(s) => s,
             Err(e) => {
                 registry(&self.frames).inboxes.remove(&uri.command_key());
-                return Err(zerr(e));
+                return Err(e);
             }
         };
         Ok(CommandInbox {
