@@ -2,16 +2,18 @@
 //! the reach law (`joint_centring <| hooke(hand, stereo.red, arm)`, 7 DOF):
 //!
 //! 1. direct: read the robot, step the bound law, command the robot — function calls only;
-//! 2. actors, one process: the law runner gathers every sensor and effector service through the
-//!    node (same-process fast path), steps, and commands the effector service;
-//! 3. actors, two processes: the same runner against the simulator served by a child process
-//!    over Zenoh (unix socket).
+//! 2. actors, one process: the simulator steps and publishes its frame; the law runner reads
+//!    it (shared, typed: nothing encoded), steps, and commands the effector's inbox directly;
+//! 3. actors, two processes: the same runner against the simulator in a child process over
+//!    Zenoh (unix socket). The child steps whenever a command arrives and publishes the frame,
+//!    so one timed iteration is a whole cycle across the link and back; beside it, in the same
+//!    run, a raw Zenoh put/subscribe ping-pong with the same payload sizes (a command out, a
+//!    frame's bytes back) through the same link.
 //!
 //! Each cycle is timed on its own; the program prints the rate, p50 and p99, and the ratios
-//! against the direct call measured in the same run. The simulator steps between cycles
-//! (lockstep in 1 and 2; in 3 the child runs it ten times faster than real time, as `cb sim`
-//! does, and only cycles that found the robot's clock advanced are counted) and is not timed in 1
-//! and 2.
+//! against the direct call (and the ping-pong) measured in the same run. In 1 and 2 the
+//! simulation steps between cycles, untimed. Then the law against a child paced at 1,000
+//! frames a second: cycles run and frames skipped.
 //!
 //! Then the learner: SEARCHTRACK learning episodes on Dexter in one process, as episodes and
 //! simulation steps per wall second and simulated time against wall time.
@@ -20,18 +22,23 @@
 
 use std::process::{Command, Stdio};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
+use cb_actors::RobotFrame;
 use cb_actors::contract::ServiceKind;
 use cb_actors::law::Snapshot;
 use cb_actors::{Cycle, LawConfig, LawRunner, Robot, syntax};
-use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_runtime::node::{Filter, Message, Node, NodeConfig};
+use cb_runtime::wire::{Uri, encode_envelope};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
 use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
 use cb_testkit::{ChildGuard, block_on, socket};
+use zenoh::Wait;
 
 const CYCLES: usize = 3000;
+const WARMUP: usize = 200;
 const LOCAL: &str = "joint_centring(right_arm.joints, right_arm) \
                      <| hooke(right_hand.position, stereo.red, right_arm)";
 
@@ -158,19 +165,13 @@ fn in_process() -> Figures {
     }
 }
 
-fn across_processes() -> Figures {
-    let link = socket("remote");
-    let _guard = ChildGuard::spawn(
-        Command::new(std::env::current_exe().unwrap())
-            .args(["--serve", &link])
-            .stdout(Stdio::null()),
-    )
-    .expect("the simulator process starts");
-    let node = Arc::new(Node::start(&NodeConfig::new("bench", &[], &[&link])).unwrap());
-    let law = syntax::parse(&law_on("remote")).unwrap();
-    let times = block_on(async {
+/// The bench's law node, connected to a child serving Dexter as `remote`, once the child's
+/// robot is listed.
+fn connect(link: &str) -> Arc<Node> {
+    let node = Arc::new(Node::start(&NodeConfig::new("bench", &[], &[link])).unwrap());
+    block_on(async {
         let filter = Filter {
-            kind: Some(ServiceKind::Effector.to_string()),
+            kind: Some(ServiceKind::Robot.to_string()),
             ..Filter::default()
         };
         let start = Instant::now();
@@ -181,30 +182,191 @@ fn across_processes() -> Figures {
             );
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
+    });
+    node
+}
+
+fn child(mode: &str, link: &str) -> ChildGuard {
+    ChildGuard::spawn(
+        Command::new(std::env::current_exe().unwrap())
+            .args([mode, link])
+            .stdout(Stdio::null()),
+    )
+    .expect("the simulator process starts")
+}
+
+fn robot_uri() -> Uri {
+    Uri::new("remote", "robot", "dexter").unwrap()
+}
+
+/// The law against a child that steps its simulation each time a command arrives and publishes
+/// the frame: one iteration is one whole cycle (the frame over the link and decoded, the law
+/// stepped, the command put back, the robot stepped and its frame published). Beside it, in
+/// the same run, the raw Zenoh ping-pong with the same payloads (a command out, a frame back).
+fn across_processes() -> (Figures, Figures) {
+    let link = socket("remote");
+    let _guard = child("--react", &link);
+    let node = connect(&link);
+    let law = syntax::parse(&law_on("remote")).unwrap();
+    let (times, frame_bytes, command_bytes) = block_on(async {
         let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
             .await
             .unwrap();
-        let mut times = Vec::with_capacity(CYCLES);
-        while times.len() < CYCLES {
+        assert!(runner.has_frames(), "the law reads the robot's frames");
+        let mut stream = node
+            .subscribe_frames::<RobotFrame>(&robot_uri())
+            .await
+            .unwrap();
+        let mut times = Vec::with_capacity(CYCLES + WARMUP);
+        let mut stalls = 0;
+        while times.len() < CYCLES + WARMUP {
             let t = Instant::now();
-            let cycle = runner.cycle().await;
-            let dt = t.elapsed().as_secs_f64();
-            if matches!(cycle, Cycle::Stepped(_)) {
-                times.push(dt);
+            if !runner.wait_frame(Some(Duration::from_secs(1))).await {
+                stalls += 1;
+            }
+            if matches!(runner.cycle().await, Cycle::Stepped(_)) {
+                times.push(t.elapsed().as_secs_f64());
+            }
+        }
+        if stalls > 0 {
+            println!("  ({stalls} cycles waited a second for a frame: a command was lost)");
+        }
+        times.drain(..WARMUP);
+        // The payloads of one cycle, for the baseline.
+        let latest = stream.latest().expect("frames arrived");
+        let frame_bytes = encode_envelope(latest.seq, &latest.frame.to_wire()).len();
+        let command = cb_actors::contract::Command {
+            command: vec![0.123_456_789_012_345; 7],
+        };
+        (times, frame_bytes, encode_envelope(1, &command).len())
+    });
+    println!("  a Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}");
+    let raw = pingpong(&node, command_bytes, frame_bytes);
+    (
+        Figures {
+            name: "actors, two processes",
+            times,
+        },
+        raw,
+    )
+}
+
+/// Raw Zenoh put/subscribe ping-pong over the same link: `out` bytes to the child, which
+/// answers with `back` bytes.
+fn pingpong(node: &Node, out: usize, back: usize) -> Figures {
+    let session = node.session().clone();
+    // Raw Zenoh on a multi-thread runtime of its own, as a plain Zenoh user's would be.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let times = rt.block_on(async {
+        let pong = session.declare_subscriber("bench/pong").await.unwrap();
+        let ping = session.declare_publisher("bench/ping").await.unwrap();
+        let mut payload = vec![b' '; out.max(8)];
+        payload[..8].copy_from_slice(&(back as u64).to_le_bytes());
+        loop {
+            ping.put(payload.clone()).await.unwrap();
+            if tokio::time::timeout(Duration::from_millis(100), pong.recv_async())
+                .await
+                .is_ok()
+            {
+                break;
+            }
+        }
+        while pong.try_recv().ok().flatten().is_some() {}
+        let mut times = Vec::with_capacity(CYCLES);
+        for i in 0..CYCLES + WARMUP {
+            let t = Instant::now();
+            ping.put(payload.clone()).await.unwrap();
+            pong.recv_async().await.unwrap();
+            if i >= WARMUP {
+                times.push(t.elapsed().as_secs_f64());
             }
         }
         times
     });
     Figures {
-        name: "actors, two processes",
+        name: "raw zenoh ping-pong",
         times,
     }
 }
 
-/// The child: Dexter served as node `remote`, ten times faster than real time (as `cb sim`).
-fn serve(link: &str) {
+/// The law against a child paced at 1,000 frames a second (Dexter at five times real time):
+/// cycles run and frames skipped over three seconds.
+fn at_one_khz() {
+    let link = socket("paced");
+    let _guard = child("--paced", &link);
+    let node = connect(&link);
+    let law = syntax::parse(&law_on("remote")).unwrap();
+    block_on(async {
+        let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
+            .await
+            .unwrap();
+        let warm = Instant::now();
+        while warm.elapsed() < Duration::from_millis(500) {
+            runner.wait_frame(Some(Duration::from_secs(1))).await;
+            runner.cycle().await;
+        }
+        let (skipped, first) = (runner.skipped_frames(), runner.time());
+        let (mut stepped, start) = (0u64, Instant::now());
+        while start.elapsed() < Duration::from_secs(3) {
+            runner.wait_frame(Some(Duration::from_secs(1))).await;
+            if matches!(runner.cycle().await, Cycle::Stepped(_)) {
+                stepped += 1;
+            }
+        }
+        let wall = start.elapsed().as_secs_f64();
+        let simulated = runner.time().unwrap_or(0.0) - first.unwrap_or(0.0);
+        println!(
+            "robot paced at 1 kHz in another process: {stepped} cycles in {wall:.2} s ({:.0}/s), \
+             {} frames skipped, {simulated:.2} s simulated",
+            stepped as f64 / wall,
+            runner.skipped_frames() - skipped,
+        );
+    });
+}
+
+/// The child of [`across_processes`]: Dexter served as node `remote` in lockstep, stepped and
+/// its frame published whenever a command arrives; and the raw ping-pong's echo.
+fn react(link: &str) {
     let node = Node::start(&NodeConfig::new("remote", &[link], &[])).unwrap();
-    let _host = SimHost::start(&node, dexter(), Pace::FAST).unwrap();
+    let host = Arc::new(SimHost::start(&node, dexter(), Pace::Lockstep).unwrap());
+    let key = Uri::new("remote", "effector", "right_arm")
+        .unwrap()
+        .command_key();
+    let session = node.session().clone();
+    let steps = AtomicUsize::new(0);
+    let _declared = block_on(async move {
+        let commands = session
+            .declare_subscriber(key)
+            .callback(move |_| {
+                let i = steps.fetch_add(1, Ordering::Relaxed);
+                host.with(|s| hop(s, i));
+                host.step(2);
+            })
+            .await
+            .unwrap();
+        let pong = session.declare_publisher("bench/pong").await.unwrap();
+        let echo = session
+            .declare_subscriber("bench/ping")
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+                pong.put(vec![b' '; n]).wait().unwrap();
+            })
+            .await
+            .unwrap();
+        (commands, echo)
+    });
+    std::thread::sleep(Duration::from_secs(600));
+}
+
+/// The child of [`at_one_khz`]: Dexter served as node `remote`, 1,000 frames a second.
+fn paced(link: &str) {
+    let node = Node::start(&NodeConfig::new("remote", &[link], &[])).unwrap();
+    let _host = SimHost::start(&node, dexter(), Pace::Fast { factor: 5.0 }).unwrap();
     std::thread::sleep(Duration::from_secs(600));
 }
 
@@ -262,14 +424,26 @@ fn learning() {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    if let Some(i) = args.iter().position(|a| a == "--serve") {
-        serve(&args[i + 1]);
+    if let Some(i) = args.iter().position(|a| a == "--react") {
+        react(&args[i + 1]);
+        return;
+    }
+    if let Some(i) = args.iter().position(|a| a == "--paced") {
+        paced(&args[i + 1]);
         return;
     }
     println!("control cycle, Dexter reach law (2 controllers, 7 DOF), {CYCLES} cycles each");
     let d = direct();
     d.print(None);
     in_process().print(Some(&d));
-    across_processes().print(Some(&d));
+    let (remote, raw) = across_processes();
+    raw.print(None);
+    remote.print(Some(&d));
+    println!(
+        "  two processes / raw ping-pong: p50 {:.2}x (target at most 1.5x), p99 {:.2}x (at most 3x)",
+        remote.quantile(0.5) / raw.quantile(0.5),
+        remote.quantile(0.99) / raw.quantile(0.99)
+    );
+    at_one_khz();
     learning();
 }

@@ -180,6 +180,12 @@ impl LawRunner {
             .collect()
     }
 
+    /// Frames of the law's robots that arrived while it was busy and were never used (the law
+    /// was slower than its robots).
+    pub fn skipped_frames(&self) -> u64 {
+        self.feeds.iter().map(|f| f.stream.skipped()).sum()
+    }
+
     /// Whether the law reads any robot's frames (it then cycles on their arrival).
     pub fn has_frames(&self) -> bool {
         !self.feeds.is_empty()
