@@ -208,7 +208,10 @@ fn across_processes() -> (Figures, Figures) {
     let _guard = child("--react", &link);
     let node = connect(&link);
     let law = syntax::parse(&law_on("remote")).unwrap();
-    let (times, frame_bytes, command_bytes) = block_on(async {
+    // The law runs on its node's runtime, as a law's supervisor does.
+    let (node2, done) = (Arc::clone(&node), tokio::sync::oneshot::channel());
+    let task = node.spawn(async move {
+        let node = node2;
         let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
             .await
             .unwrap();
@@ -221,7 +224,7 @@ fn across_processes() -> (Figures, Figures) {
         let mut stalls = 0;
         while times.len() < CYCLES + WARMUP {
             let t = Instant::now();
-            if !runner.wait_frame(Some(Duration::from_secs(1))).await {
+            if !runner.wait_frame(Some(Duration::from_millis(50))).await {
                 stalls += 1;
             }
             if matches!(runner.cycle().await, Cycle::Stepped(_)) {
@@ -229,7 +232,7 @@ fn across_processes() -> (Figures, Figures) {
             }
         }
         if stalls > 0 {
-            println!("  ({stalls} cycles waited a second for a frame: a command was lost)");
+            println!("  ({stalls} cycles found no frame within 50 ms: a command was lost)");
         }
         times.drain(..WARMUP);
         // The payloads of one cycle, for the baseline.
@@ -238,9 +241,15 @@ fn across_processes() -> (Figures, Figures) {
         let command = cb_actors::contract::Command {
             command: vec![0.123_456_789_012_345; 7],
         };
-        (times, frame_bytes, encode_envelope(1, &command).len())
+        let _ = done
+            .0
+            .send((times, frame_bytes, encode_envelope(1, &command).len()));
     });
-    println!("  a Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}");
+    let (times, frame_bytes, command_bytes) = block_on(done.1).expect("the law ran");
+    block_on(task).expect("the law's task ended");
+    println!(
+        "  a Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}"
+    );
     let raw = pingpong(&node, command_bytes, frame_bytes);
     (
         Figures {
@@ -300,8 +309,9 @@ fn at_one_khz() {
     let _guard = child("--paced", &link);
     let node = connect(&link);
     let law = syntax::parse(&law_on("remote")).unwrap();
-    block_on(async {
-        let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
+    let node2 = Arc::clone(&node);
+    let task = node.spawn(async move {
+        let mut runner = LawRunner::bind(node2, law, LawConfig::default())
             .await
             .unwrap();
         let warm = Instant::now();
@@ -326,6 +336,7 @@ fn at_one_khz() {
             runner.skipped_frames() - skipped,
         );
     });
+    block_on(task).expect("the law's task ended");
 }
 
 /// The child of [`across_processes`]: Dexter served as node `remote` in lockstep, stepped and
@@ -337,14 +348,15 @@ fn react(link: &str) {
         .unwrap()
         .command_key();
     let session = node.session().clone();
-    let steps = AtomicUsize::new(0);
+    let steps = Arc::new(AtomicUsize::new(0));
+    let (stepper, counted) = (Arc::clone(&host), Arc::clone(&steps));
     let _declared = block_on(async move {
         let commands = session
             .declare_subscriber(key)
             .callback(move |_| {
-                let i = steps.fetch_add(1, Ordering::Relaxed);
-                host.with(|s| hop(s, i));
-                host.step(2);
+                let i = counted.fetch_add(1, Ordering::Relaxed);
+                stepper.with(|s| hop(s, i));
+                stepper.step(2);
             })
             .await
             .unwrap();
@@ -360,7 +372,18 @@ fn react(link: &str) {
             .unwrap();
         (commands, echo)
     });
-    std::thread::sleep(Duration::from_secs(600));
+    // A law that has no frame yet (it subscribed after the last one) sends no command: step
+    // whenever no command came for a while, so the exchange starts (and restarts after a lost
+    // command).
+    let mut seen = usize::MAX;
+    for _ in 0..6000 {
+        std::thread::sleep(Duration::from_millis(100));
+        let now = steps.load(Ordering::Relaxed);
+        if now == seen {
+            host.step(2);
+        }
+        seen = now;
+    }
 }
 
 /// The child of [`at_one_khz`]: Dexter served as node `remote`, 1,000 frames a second.

@@ -16,6 +16,7 @@ import re
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -597,6 +598,179 @@ class Envelope(Sim):
             rs = list(handler)
             self.assertEqual(len(rs), 1, p)
             self.assertIn("ok", self.check_reply(rs[0], self.key), p)
+
+
+# ==============================================================================================
+# Frames and commands
+# ==============================================================================================
+
+
+class Frames(Sim):
+    @property
+    def robot(self):
+        return self.uri("robot", "dexter")
+
+    def frames(self, count):
+        """`count` frames from the robot's frame key, decoded."""
+        return self.collect(self.robot + "/@frame", count)
+
+    def names(self, kind):
+        return {e["uri"]["name"] for e in self.directory() if e["uri"]["kind"] == kind}
+
+    def put(self, key, payload):
+        self.session.put(key, encode(payload))
+
+    def command_key(self, effector):
+        return self.uri("effector", effector) + "/@command"
+
+    def test_robot_is_a_service_with_contract_cb_robot(self):
+        entry = self.entry("robot", "dexter")
+        self.assertIsNotNone(entry, "the robot is in the directory")
+        self.assertEqual(entry["contract"], {"name": "cb.robot", "version": 1})
+        self.assertEqual(entry["type"], "robot")
+        self.assertTrue(self.is_live(self.robot))
+
+    def test_robot_state_names_its_frame_key_and_resources_by_role(self):
+        s = self.get(self.robot)
+        self.assertEqual(s["frame"], self.robot + "/@frame")
+        self.assertIsInstance(s["frames"], int)
+        self.assertTrue(is_number(s["time"]))
+        self.assertEqual(set(s["sensors"]), self.names("sensor"))
+        self.assertEqual(set(s["references"]), self.names("reference"))
+        self.assertEqual(set(s["effectors"]), self.names("effector"))
+
+    def test_robot_refuses_replace_and_drop(self):
+        self.error(self.robot, {"v": 1, "op": "replace", "state": {}}, "invalid_state")
+        self.error(self.robot, {"v": 1, "op": "drop"}, "forbidden")
+        self.assertTrue(self.is_live(self.robot))
+
+    def test_frames_are_envelopes_with_seq_rising_by_one_per_frame(self):
+        frames = self.frames(20)
+        for f in frames:
+            self.assertEqual(set(f), {"v", "seq", "state"}, f.keys())
+            self.assertEqual(f["v"], 1)
+        seqs = [f["seq"] for f in frames]
+        self.assertEqual(seqs, sorted(seqs), "in order")
+        self.assertEqual(len(set(seqs)), len(seqs), "no frame twice")
+        self.assertGreaterEqual(self.get(self.robot)["frames"], seqs[-1])
+
+    def test_frame_time_is_the_robots_clock_and_advances(self):
+        frames = self.frames(5)
+        times = [f["state"]["time"] for f in frames]
+        self.assertTrue(all(b > a for a, b in zip(times, times[1:])), times)
+        self.assertGreaterEqual(self.get(self.uri("sensor", "head.joints"))["time"], times[-1])
+
+    def test_frame_holds_every_sensor_and_reference_in_the_sensor_state_shape(self):
+        state = self.frames(1)[0]["state"]
+        self.assertEqual(set(state), {"time", "sensors", "effectors"})
+        self.assertEqual(set(state["sensors"]), self.names("sensor") | self.names("reference"))
+        for name, s in state["sensors"].items():
+            with self.subTest(sensor=name):
+                self.assertEqual(set(s), {"type", "value", "time", "maps", "jacobians"})
+                self.assertEqual(s["time"], state["time"])
+                if s["value"] is not None:
+                    dim = type_dimension(s["type"])
+                    if dim is not None:
+                        self.assertEqual(len(s["value"]), dim)
+                for j in s["jacobians"]:
+                    self.assertIn(j["effector"], s["maps"])
+                    m = j["jacobian"]
+                    self.assertEqual(len(m["data"]), m["rows"] * m["cols"])
+
+    def test_frame_holds_every_effector_in_the_effector_state_shape(self):
+        state = self.frames(1)[0]["state"]
+        self.assertEqual(set(state["effectors"]), self.names("effector"))
+        for name, e in state["effectors"].items():
+            with self.subTest(effector=name):
+                self.assertLessEqual({"type", "position", "ranges", "target", "holding", "watchdog", "time"}, set(e))
+                self.assertEqual(len(e["position"]), e["type"]["dof"])
+
+    def test_command_put_sets_the_target(self):
+        command = [0.3, 0.2]
+
+        def put_and_read():
+            self.put(self.command_key("head"), {"v": 1, "seq": 1, "state": {"command": command}})
+            return self.get(self.uri("effector", "head"))
+
+        self.poll(put_and_read, lambda s: s["target"] == command, "the head takes a put command")
+
+    def test_command_put_may_leave_out_seq(self):
+        command = [-0.3, 0.1]
+
+        def put_and_read():
+            self.put(self.command_key("head"), {"v": 1.0, "state": {"command": command}})
+            return self.get(self.uri("effector", "head"))
+
+        self.poll(put_and_read, lambda s: s["target"] == command, "the head takes a command without seq")
+
+    def test_frames_show_a_put_command(self):
+        command = [0.25, -0.15]
+        key = self.robot + "/@frame"
+        got = queue.Queue()
+        sub = self.session.declare_subscriber(key, lambda s: got.put(json.loads(s.payload.to_bytes())))
+        try:
+            deadline = time.monotonic() + TIMEOUT
+            while True:
+                self.put(self.command_key("head"), {"v": 1, "state": {"command": command}})
+                try:
+                    f = got.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                if f["state"]["effectors"]["head"]["target"] == command:
+                    break
+                self.assertLess(time.monotonic(), deadline, "no frame showed the command")
+        finally:
+            sub.undeclare()
+
+    def test_bad_command_puts_are_ignored_and_the_effector_keeps_its_target(self):
+        good = [0.1, 0.05]
+        self.poll(lambda: (self.put(self.command_key("head"), {"v": 1, "state": {"command": good}}),
+                           self.get(self.uri("effector", "head")))[1],
+                  lambda s: s["target"] == good, "the good command")
+        bad = [
+            b"not json",
+            b"\xff\xfe",
+            {"v": 2, "state": {"command": [0.5, 0.5]}},
+            {"state": {"command": [0.5, 0.5]}},
+            {"v": 1, "state": {"command": [0.5, 0.5, 0.5]}},
+            {"v": 1, "state": {"command": [0.5]}},
+            {"v": 1, "state": {"command": "up"}},
+            {"v": 1, "state": {"command": [0.5, 0.5], "gain": 2}},
+            {"v": 1, "state": {"command": [0.5, 0.5]}, "extra": 1},
+            b'{"v": 1, "state": {"command": [NaN, 0.5]}}',
+            b'{"v": 1, "state": {"command": [1e400, 0.5]}}',
+            b" " * (MIB + 1),
+        ]
+        for payload in bad:
+            self.put(self.command_key("head"), payload)
+        time.sleep(0.3)
+        self.assertEqual(self.get(self.uri("effector", "head"))["target"], good)
+        self.assertIsNone(self.sim.poll(), "the simulator is still running")
+        again = [-0.1, 0.0]
+        self.poll(lambda: (self.put(self.command_key("head"), {"v": 1, "state": {"command": again}}),
+                           self.get(self.uri("effector", "head")))[1],
+                  lambda s: s["target"] == again, "a good command after the bad ones")
+
+    def test_a_law_of_the_robots_resources_steps_once_per_frame(self):
+        law = f"hooke({self.res('head.joints')}, {self.res('head.joints')}, {self.res('head')})"
+        self.running_law("perframe", law)
+        status = self.collect(self.uri("law", "perframe") + "/@state", 20)
+        times = [n["state"]["time"] for n in status if n["state"]["phase"] != "starting"]
+        frames = self.frames(2)
+        dt = frames[1]["state"]["time"] - frames[0]["state"]["time"]
+        steps = [round((b - a) / dt) for a, b in zip(times, times[1:])]
+        self.assertTrue(steps and all(s >= 1 for s in steps), (times, dt))
+        # One cycle per frame, unless the law was too slow for one (then it skips to the latest).
+        self.assertGreater(sum(1 for s in steps if s == 1), len(steps) // 2, steps)
+
+    def test_read_frames_example_runs(self):
+        out = subprocess.run(
+            [sys.executable, "examples/python/read_frames.py", "--connect", self.endpoint, "--node", self.node,
+             "--frames", "3"],
+            capture_output=True, text=True, timeout=60)
+        self.assertEqual(out.returncode, 0, out.stderr)
+        self.assertIn(f"{self.robot}/@frame", out.stdout)
+        self.assertEqual(out.stdout.count("\nframe "), 3, out.stdout)
 
 
 # ==============================================================================================

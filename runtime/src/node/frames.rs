@@ -77,7 +77,50 @@ pub struct FramePublisher<T: Message> {
     slot: Arc<Slot<T>>,
     seq: AtomicU64,
     registry: Weak<Mutex<Registry>>,
+    /// The network side (taken only by `drop`, which lets it go off async code).
+    remote: Option<Arc<Remote>>,
+    /// Frames for the pump, from callers that may not block (a current-thread runtime).
+    pending: Slot<T>,
     pump: tokio::task::JoinHandle<()>,
+}
+
+/// A frame stream's network side: its Zenoh publisher, and whether anyone elsewhere subscribes.
+struct Remote {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    matching: Arc<AtomicBool>,
+    _listener: zenoh::matching::MatchingListener<()>,
+}
+
+impl Remote {
+    /// A frame's bytes, or `None` (logged) for one over the payload limit.
+    fn encode<T: Message>(uri: &Uri, seq: u64, frame: &T) -> Option<Vec<u8>> {
+        let bytes = wire::encode_envelope(seq, &frame.to_wire());
+        if bytes.len() > wire::MAX_PAYLOAD {
+            tracing::warn!(%uri, size = bytes.len(), "a frame is larger than the payload limit; not sent");
+            return None;
+        }
+        Some(bytes)
+    }
+
+    /// Encodes and puts one frame, from a caller that may block (never for long: puts drop
+    /// under congestion rather than wait).
+    fn put<T: Message>(&self, uri: &Uri, seq: u64, frame: &T) {
+        use zenoh::Wait;
+        let Some(bytes) = Self::encode(uri, seq, frame) else {
+            return;
+        };
+        if let Err(e) = self.publisher.put(bytes).wait() {
+            tracing::warn!(%uri, "cannot publish a frame: {e}");
+        }
+    }
+}
+
+/// Whether this thread may make a blocking Zenoh call: not within a current-thread runtime
+/// (where Zenoh's blocking calls panic), anywhere else yes.
+fn may_block() -> bool {
+    tokio::runtime::Handle::try_current().map_or(true, |h| {
+        h.runtime_flavor() != tokio::runtime::RuntimeFlavor::CurrentThread
+    })
 }
 
 impl<T: Message> std::fmt::Debug for FramePublisher<T> {
@@ -93,16 +136,29 @@ impl<T: Message> FramePublisher<T> {
         &self.uri
     }
 
-    /// Publishes the next frame. Never blocks: subscribers in this node share it, and it is
-    /// encoded for the network only while someone elsewhere subscribes (a slow network skips
-    /// to the latest frame). Callable from any thread or executor.
+    /// Publishes the next frame: subscribers in this node share it, and it is encoded for the
+    /// network only while someone elsewhere subscribes — right here, or, from a current-thread
+    /// runtime, by a task of the node's that skips to the latest frame if it falls behind.
+    /// Never waits for a subscriber. Callable from any thread or executor.
     pub fn publish(&self, frame: Arc<T>) -> u64 {
         let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
-        self.slot.send_replace(Some(Stamped {
+        let stamped = Stamped {
             seq,
             frame,
             at: Instant::now(),
-        }));
+        };
+        let remote = self
+            .remote
+            .as_ref()
+            .expect("the remote side lives until drop");
+        if remote.matching.load(Ordering::Relaxed) {
+            if may_block() {
+                remote.put(&self.uri, seq, &*stamped.frame);
+            } else {
+                self.pending.send_replace(Some(stamped.clone()));
+            }
+        }
+        self.slot.send_replace(Some(stamped));
         seq
     }
 
@@ -118,6 +174,8 @@ impl<T: Message> Drop for FramePublisher<T> {
         if let Some(shared) = self.registry.upgrade() {
             registry(&shared).frames.remove(&self.uri.frame_key());
         }
+        let remote = self.remote.take();
+        off_async(move || drop(remote));
     }
 }
 
@@ -316,14 +374,22 @@ impl<T: Message> CommandSender<T> {
         }
         let bytes = wire::encode_envelope(seq, &command.to_wire());
         let session = self.session.clone();
+        let put = async move {
+            session
+                .put(key, bytes)
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .express(true)
+                .await
+        };
+        // On a multi-thread Tokio runtime (a law's supervisor on its node) Zenoh runs as it is;
+        // from anywhere else, on the node's runtime.
+        let here = tokio::runtime::Handle::try_current()
+            .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
+        if here {
+            return put.await.map_err(zerr);
+        }
         self.runtime
-            .spawn(async move {
-                session
-                    .put(key, bytes)
-                    .congestion_control(zenoh::qos::CongestionControl::Drop)
-                    .express(true)
-                    .await
-            })
+            .spawn(put)
             .await
             .map_err(|_| NodeError::Closed)?
             .map_err(zerr)
@@ -348,7 +414,8 @@ impl Node {
             reg.frames.insert(key.clone(), Arc::clone(&slot) as _);
         }
         let session = self.zenoh().clone();
-        let (rx, from) = (slot.subscribe(), uri.clone());
+        let pending: Slot<T> = watch::Sender::new(None);
+        let (rx, from) = (pending.subscribe(), uri.clone());
         let declared = self.block(async move {
             let publisher = session
                 .declare_publisher(key)
@@ -361,10 +428,16 @@ impl Node {
                 .matching_listener()
                 .callback(move |s| flag.store(s.matching(), Ordering::Relaxed))
                 .await?;
-            Ok::<_, zenoh::Error>(tokio::spawn(pump(rx, publisher, matching, listener, from)))
+            let remote = Arc::new(Remote {
+                publisher,
+                matching,
+                _listener: listener,
+            });
+            let pump = tokio::spawn(pump(rx, Arc::clone(&remote), from));
+            Ok::<_, zenoh::Error>((remote, pump))
         });
-        let pump = match declared.and_then(|r| r.map_err(zerr)) {
-            Ok(pump) => pump,
+        let (remote, pump) = match declared.and_then(|r| r.map_err(zerr)) {
+            Ok(declared) => declared,
             Err(e) => {
                 registry(&self.frames).frames.remove(&uri.frame_key());
                 return Err(e);
@@ -375,6 +448,8 @@ impl Node {
             slot,
             seq: AtomicU64::new(0),
             registry: Arc::downgrade(&self.frames),
+            remote: Some(remote),
+            pending,
             pump,
         })
     }
@@ -511,28 +586,21 @@ impl Node {
     }
 }
 
-/// Encodes and puts the latest frame while someone elsewhere subscribes; a frame published
+/// Encodes and puts the frames published where blocking is not allowed; a frame published
 /// while the last one is still being sent is skipped for the network, never queued.
 async fn pump<T: Message>(
     mut rx: watch::Receiver<Option<Stamped<T>>>,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    matching: Arc<AtomicBool>,
-    _listener: zenoh::matching::MatchingListener<()>,
+    remote: Arc<Remote>,
     uri: Uri,
 ) {
     while rx.changed().await.is_ok() {
-        if !matching.load(Ordering::Relaxed) {
-            continue;
-        }
         let Some(latest) = rx.borrow_and_update().clone() else {
             continue;
         };
-        let bytes = wire::encode_envelope(latest.seq, &latest.frame.to_wire());
-        if bytes.len() > wire::MAX_PAYLOAD {
-            tracing::warn!(%uri, size = bytes.len(), "a frame is larger than the payload limit; not sent");
+        let Some(bytes) = Remote::encode(&uri, latest.seq, &*latest.frame) else {
             continue;
-        }
-        if let Err(e) = publisher.put(bytes).await {
+        };
+        if let Err(e) = remote.publisher.put(bytes).await {
             tracing::warn!(%uri, "cannot publish a frame: {e}");
         }
     }
