@@ -1,6 +1,6 @@
 //! The live commands as a user runs them, across processes: `cb sim` in a child process, laws
 //! from `cb run` or from this process, `cb ls`, `cb stop`, bad input, and the simulator killed
-//! under a running law.
+//! and started again under a running law.
 //!
 //! Hermetic: each test's nodes meet on a unix socket of its own, multicast scouting is off,
 //! every wait is bounded, and every child is killed by a guard when the test ends.
@@ -293,7 +293,7 @@ async fn wait_for(law: &mut Law, state: &str) -> cb_actors::contract::LawStatus 
 }
 
 #[test]
-fn killing_the_simulator_turns_its_controllers_to_absent() {
+fn killing_the_simulator_turns_its_controllers_to_absent_and_a_restarted_one_is_picked_up() {
     let link = socket("kill");
     let mut sim = simulator("dexter", &link);
     let node = Arc::new(Node::start(&NodeConfig::new("test", &[], &[&link])).unwrap());
@@ -326,6 +326,21 @@ fn killing_the_simulator_turns_its_controllers_to_absent() {
         assert!(
             !law.is_finished(),
             "the law keeps running, without commanding"
+        );
+        // A simulator started again on the same link is picked up by the running law: its
+        // frames come back, with a clock that starts over.
+        let _ = std::fs::remove_file(link.trim_start_matches("unixsock-stream/"));
+        // (`simulator` blocks on its own runtime: from a thread of its own.)
+        let _again = std::thread::scope(|s| s.spawn(|| simulator("dexter", &link)).join())
+            .expect("the simulator starts again");
+        let back = wait_for(&mut law, "0").await;
+        assert_eq!(back.phase, LawPhase::Running);
+        assert!(back.controllers[0].phi.is_some());
+        assert!(
+            back.time < lost.time,
+            "the restarted robot's clock: {} after {}",
+            back.time,
+            lost.time
         );
         law.stop().await;
     });

@@ -1,6 +1,7 @@
 //! Control laws through services on the simulated robots, in one process and in lockstep: the
-//! law runner reads the robot's sensor services, steps, commands its effector services, and the
-//! test steps the simulation between cycles, so every run is deterministic.
+//! law runner reads the robot's frames, steps, commands its effectors' inboxes, and the test
+//! steps the simulation (publishing its frame) between cycles, so every run is deterministic;
+//! the actor path against the direct one, bit for bit.
 //!
 //! Hermetic: one node on a unix socket, multicast scouting off, every await under a timeout.
 
@@ -309,5 +310,78 @@ fn a_converged_reach_stays_quiescent_under_sensor_noise() -> Result<()> {
         "the converged reach read active in {active} of {} noisy cycles",
         settled.len()
     );
+    Ok(())
+}
+
+/// The reach law's trajectory, direct (read the simulation, step the bound law, command it) and
+/// through the actors (the robot's frames, a `Law` supervisor, commands to its inbox), from the
+/// same start: the same joint values, bit for bit, cycle after cycle.
+#[test]
+fn the_actor_path_gives_the_direct_trajectory_bit_for_bit() -> Result<()> {
+    use cb_actors::law::Snapshot;
+    use cb_actors::{Law, Robot};
+    use cb_services::BoundLaw;
+    const CYCLES: usize = 150;
+    let local = "joint_centring(right_arm.joints, right_arm) \
+                 <| hooke(right_hand.position, stereo.red, right_arm)";
+    let start = || -> Result<Sim> {
+        let mut sim = Sim::new(
+            RobotKind::Dexter,
+            RobotKind::Dexter.default_world(),
+            SimConfig::default(),
+        )?;
+        sim.place("head", &[-0.35, 0.95])?;
+        Ok(sim)
+    };
+
+    let mut sim = start()?;
+    let resources = sim.resources();
+    let mut law = BoundLaw::bind(syntax::parse(local)?, &resources)?;
+    let mut direct = Vec::new();
+    for _ in 0..CYCLES {
+        let step = law.step(&Snapshot::of_robot(&sim, &resources), 0.01)?;
+        for c in &step.commands {
+            sim.command(&c.effector, &c.position)?;
+        }
+        sim.step(2);
+        direct.push(sim.joints_of("right_arm")?);
+    }
+    assert!(
+        direct[0] != direct[CYCLES - 1],
+        "the arm moved: the comparison means something"
+    );
+
+    let node = Arc::new(Node::start(&NodeConfig::new(
+        "dexter",
+        &[&socket("bitwise")],
+        &[],
+    ))?);
+    let host = SimHost::start(&node, start()?, Pace::Lockstep)?;
+    let text = "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
+                <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)";
+    let live = block_on(async {
+        let config = LawConfig {
+            stale_after: None,
+            ..LawConfig::default()
+        };
+        let mut law = Law::start(Arc::clone(&node), "bitwise", syntax::parse(text)?, config)
+            .await
+            .context("bind")?;
+        let mut live = Vec::new();
+        for cycle in 1..=CYCLES as u64 {
+            // The supervisor cycles once on each frame; then the test steps the robot.
+            timeout(LIMIT, async {
+                while law.next_status().await.is_some_and(|s| s.cycle < cycle) {}
+            })
+            .await?;
+            host.step(2);
+            live.push(host.with(|s| s.joints_of("right_arm"))?);
+        }
+        law.stop().await;
+        anyhow::Ok(live)
+    })?;
+    for (i, (d, l)) in direct.iter().zip(&live).enumerate() {
+        assert_eq!(d, l, "cycle {i}: the paths part");
+    }
     Ok(())
 }
