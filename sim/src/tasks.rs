@@ -25,8 +25,9 @@
 //! bit for a seed; learning uses it. [`SchemaEnv::with_actors`] runs the same episodes as actor
 //! trees on a node: the simulated robot is served (lockstep), the schema's references are
 //! reference services, and each law an episode takes is a [`Law`] supervisor that binds it by
-//! URI, owns its controllers' services, steps with the robot's clock and is stopped (its
-//! controllers torn down, its effectors holding) when the action ends.
+//! URI, reads the robot's frames, owns its controllers' services, steps once per frame and is
+//! stopped (its controllers torn down, its effectors holding) when the action ends. Both paths
+//! give the same episodes, bit for bit, for a seed (a test checks it).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
@@ -837,9 +838,9 @@ impl SchemaEnv {
     }
 
     /// The same episodes as actor trees on a node named after the robot, listening on `link`
-    /// (see the module documentation): slower by the services in between, and not bit for bit
-    /// like [`new`](Self::new), since each supervisor's first cycle may read the clock a step
-    /// apart.
+    /// (see the module documentation): slower by the services in between, and bit for bit the
+    /// episodes of [`new`](Self::new) (each supervisor cycles once on each frame the episode's
+    /// lockstep publishes).
     pub fn with_actors(
         kind: RobotKind,
         schema: &Schema,
@@ -1275,7 +1276,7 @@ mod tests {
     }
 
     #[test]
-    fn episodes_run_as_actor_trees_reach_the_goal_too() {
+    fn episodes_as_actor_trees_are_the_direct_episodes_bit_for_bit() {
         let (mut direct, schema) = learned_searchtrack(2, 8);
         let link = cb_testkit::socket("tasks");
         let mut live = SchemaEnv::with_actors(
@@ -1291,11 +1292,7 @@ mod tests {
             .filter(|&k| {
                 let live = greedy_episode(&mut live, &schema.table, &task, 40 + k).unwrap();
                 let direct = greedy_episode(&mut direct, &schema.table, &task, 40 + k).unwrap();
-                assert_eq!(
-                    live.states.first(),
-                    direct.states.first(),
-                    "the same episode"
-                );
+                assert_eq!(live, direct, "the same episode, bit for bit");
                 live.reached
             })
             .count();
