@@ -560,99 +560,33 @@ struct Motor {
     dim: usize,
 }
 
-/// A control law bound to a resource set: type-checked, with its motor space laid out and the
-/// `phidot` history of each controller.
+/// One controller of a bound law, with all it needs to evaluate itself on a plant: its typed
+/// spec, where its effector sits in the law's motor space, and its gain. A controller actor owns
+/// one; the law composes what they give.
 #[derive(Clone, Debug)]
-pub struct BoundLaw {
-    law: ControlLaw,
-    controllers: Vec<TypedController>,
-    motors: Vec<Motor>,
+pub struct BoundController {
+    typed: TypedController,
+    offset: usize,
     dim: usize,
-    phidot: Vec<PhiDot>,
+    gain: f64,
 }
 
-impl BoundLaw {
-    pub fn bind(law: ControlLaw, resources: &ResourceSet) -> Result<Self, LawError> {
-        if law.controllers.is_empty() {
-            return Err(LawError::Empty);
-        }
-        let s = &law.settings;
-        positive("the gain", s.gain)?;
-        positive("the step bound", s.max_step)?;
-        positive("the quiescence threshold", s.predicates.epsilon)?;
-        let mut controllers = Vec::with_capacity(law.controllers.len());
-        let mut motors: Vec<Motor> = Vec::new();
-        let mut dim = 0;
-        for (index, entry) in law.controllers.iter().enumerate() {
-            if let Some(g) = entry.gain {
-                positive("a controller's gain", g)?;
-            }
-            if law.controllers[..index]
-                .iter()
-                .any(|e| e.controller == entry.controller)
-            {
-                return Err(LawError::Repeated { index });
-            }
-            let typed = resources
-                .check(&entry.controller)
-                .map_err(|source| LawError::Type {
-                    index,
-                    spec: entry.controller.clone(),
-                    source: Box::new(source),
-                })?;
-            if !motors.iter().any(|m| m.name == typed.spec.effector) {
-                let d = typed.effector_ty.dim();
-                motors.push(Motor {
-                    name: typed.spec.effector.clone(),
-                    offset: dim,
-                    dim: d,
-                });
-                dim += d;
-            }
-            controllers.push(typed);
-        }
-        let phidot = vec![PhiDot::new(); controllers.len()];
-        Ok(Self {
-            law,
-            controllers,
-            motors,
-            dim,
-            phidot,
-        })
+/// What one controller gives a cycle: its potential's value and gradient, and its task.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Contribution {
+    pub eval: Evaluation,
+    pub task: Task,
+}
+
+impl BoundController {
+    pub fn spec(&self) -> &ControllerSpec {
+        &self.typed.spec
     }
 
-    /// Replaces the law between steps; controllers that stay keep their `phidot` history.
-    pub fn rebind(&mut self, law: ControlLaw, resources: &ResourceSet) -> Result<(), LawError> {
-        let mut next = Self::bind(law, resources)?;
-        for (i, c) in next.controllers.iter().enumerate() {
-            if let Some(j) = self.controllers.iter().position(|o| o.spec == c.spec) {
-                next.phidot[i] = self.phidot[j].clone();
-            }
-        }
-        *self = next;
-        Ok(())
-    }
-
-    pub fn law(&self) -> &ControlLaw {
-        &self.law
-    }
-
-    /// The dimension of the motor space (all effectors of the law).
-    pub fn motor_dim(&self) -> usize {
-        self.dim
-    }
-
-    fn motor(&self, name: &ResourceName) -> &Motor {
-        self.motors
-            .iter()
-            .find(|m| &m.name == name)
-            .expect("every controller's effector is in the motor space (built by bind)")
-    }
-
-    /// Evaluates controller `i` on the plant: `None` when its stimulus, effector or Jacobian is
+    /// Evaluates the controller on the plant: `None` when its stimulus, effector or Jacobian is
     /// not available this cycle.
-    fn task(&self, i: usize, plant: &dyn Plant) -> Result<Option<(Evaluation, Task)>, StepError> {
-        let c = &self.controllers[i];
+    pub fn evaluate(&self, plant: &dyn Plant) -> Result<Option<Contribution>, StepError> {
+        let c = &self.typed;
         let spec = &c.spec;
         let bad = |name: &ResourceName, reason: String| StepError::Plant {
             name: name.clone(),
@@ -691,8 +625,7 @@ impl BoundLaw {
         let Some(effector) = plant.effector(&spec.effector) else {
             return Ok(None);
         };
-        let motor = self.motor(&spec.effector);
-        check_effector(&spec.effector, &effector, motor.dim)?;
+        check_effector(&spec.effector, &effector, self.dim)?;
         // The harmonic controller descends its field's direction by a bounded step, not along
         // the log-form gradient itself (see `HarmonicField::descent`).
         let mut descent = None;
@@ -737,21 +670,21 @@ impl BoundLaw {
         };
         let jacobian = match c.map {
             EffectorMap::Direct => TaskJacobian::Identity {
-                offset: motor.offset,
+                offset: self.offset,
             },
             EffectorMap::Jacobian => {
                 let Some(j) = plant.jacobian(&spec.feedback, &spec.effector) else {
                     return Ok(None);
                 };
                 let m = c.feedback_ty.error_dim();
-                if j.shape() != (m, motor.dim) {
+                if j.shape() != (m, self.dim) {
                     return Err(bad(
                         &spec.feedback,
                         format!(
                             "its Jacobian is {}x{}, expected {m}x{}",
                             j.nrows(),
                             j.ncols(),
-                            motor.dim
+                            self.dim
                         ),
                     ));
                 }
@@ -759,23 +692,120 @@ impl BoundLaw {
                     return Err(bad(&spec.feedback, "its Jacobian is not finite".into()));
                 }
                 TaskJacobian::Block {
-                    offset: motor.offset,
+                    offset: self.offset,
                     block: j,
                 }
             }
         };
-        let gain = self.law.controllers[i]
-            .gain
-            .unwrap_or(self.law.settings.gain);
         let gradient = descent.unwrap_or_else(|| eval.gradient.clone());
-        Ok(Some((
-            eval,
-            Task {
-                gradient,
-                jacobian,
-                gain,
-            },
-        )))
+        let task = Task {
+            gradient,
+            jacobian,
+            gain: self.gain,
+        };
+        Ok(Some(Contribution { eval, task }))
+    }
+}
+
+/// A control law bound to a resource set: type-checked, with its motor space laid out and the
+/// `phidot` history of each controller.
+#[derive(Clone, Debug)]
+pub struct BoundLaw {
+    law: ControlLaw,
+    controllers: Vec<BoundController>,
+    motors: Vec<Motor>,
+    dim: usize,
+    phidot: Vec<PhiDot>,
+}
+
+impl BoundLaw {
+    pub fn bind(law: ControlLaw, resources: &ResourceSet) -> Result<Self, LawError> {
+        if law.controllers.is_empty() {
+            return Err(LawError::Empty);
+        }
+        let s = &law.settings;
+        positive("the gain", s.gain)?;
+        positive("the step bound", s.max_step)?;
+        positive("the quiescence threshold", s.predicates.epsilon)?;
+        let mut controllers = Vec::with_capacity(law.controllers.len());
+        let mut motors: Vec<Motor> = Vec::new();
+        let mut dim = 0;
+        for (index, entry) in law.controllers.iter().enumerate() {
+            if let Some(g) = entry.gain {
+                positive("a controller's gain", g)?;
+            }
+            if law.controllers[..index]
+                .iter()
+                .any(|e| e.controller == entry.controller)
+            {
+                return Err(LawError::Repeated { index });
+            }
+            let typed = resources
+                .check(&entry.controller)
+                .map_err(|source| LawError::Type {
+                    index,
+                    spec: entry.controller.clone(),
+                    source: Box::new(source),
+                })?;
+            if !motors.iter().any(|m| m.name == typed.spec.effector) {
+                let d = typed.effector_ty.dim();
+                motors.push(Motor {
+                    name: typed.spec.effector.clone(),
+                    offset: dim,
+                    dim: d,
+                });
+                dim += d;
+            }
+            let motor = motors
+                .iter()
+                .find(|m| m.name == typed.spec.effector)
+                .expect("just added");
+            let (offset, d) = (motor.offset, motor.dim);
+            controllers.push(BoundController {
+                typed,
+                offset,
+                dim: d,
+                gain: entry.gain.unwrap_or(s.gain),
+            });
+        }
+        let phidot = vec![PhiDot::new(); controllers.len()];
+        Ok(Self {
+            law,
+            controllers,
+            motors,
+            dim,
+            phidot,
+        })
+    }
+
+    /// Replaces the law between steps; controllers that stay keep their `phidot` history.
+    pub fn rebind(&mut self, law: ControlLaw, resources: &ResourceSet) -> Result<(), LawError> {
+        let mut next = Self::bind(law, resources)?;
+        for (i, c) in next.controllers.iter().enumerate() {
+            if let Some(j) = self
+                .controllers
+                .iter()
+                .position(|o| o.typed.spec == c.typed.spec)
+            {
+                next.phidot[i] = self.phidot[j].clone();
+            }
+        }
+        *self = next;
+        Ok(())
+    }
+
+    pub fn law(&self) -> &ControlLaw {
+        &self.law
+    }
+
+    /// The dimension of the motor space (all effectors of the law).
+    pub fn motor_dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The law's controllers, by priority, each able to evaluate itself.
+    pub fn controllers(&self) -> &[BoundController] {
+        &self.controllers
     }
 
     /// Composes the tasks, bounds the step by priority, and handles joint limits by locking: a
@@ -810,17 +840,40 @@ impl BoundLaw {
         }
     }
 
-    /// Runs one control cycle `dt` seconds after the previous one.
+    /// Runs one control cycle `dt` seconds after the previous one: every controller evaluated
+    /// in turn, then [`compose`](Self::compose)d.
     pub fn step(&mut self, plant: &dyn Plant, dt: f64) -> Result<Step, StepError> {
+        let contributions = self
+            .controllers
+            .iter()
+            .map(|c| c.evaluate(plant))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.compose(contributions, plant, dt)
+    }
+
+    /// Composes the controllers' contributions (one per controller, by priority: `None` without
+    /// stimulus) into the cycle's step: nullspace projection, step bounds by priority, joint
+    /// limits, commands from the plant's effector states, and each controller's predicate.
+    pub fn compose(
+        &mut self,
+        contributions: Vec<Option<Contribution>>,
+        plant: &dyn Plant,
+        dt: f64,
+    ) -> Result<Step, StepError> {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(StepError::Period(dt));
         }
+        assert_eq!(
+            contributions.len(),
+            self.controllers.len(),
+            "one contribution per controller"
+        );
         let settings = self.law.settings;
         let mut tasks = Vec::with_capacity(self.controllers.len());
         let mut phis = Vec::with_capacity(self.controllers.len());
-        for i in 0..self.controllers.len() {
-            match self.task(i, plant)? {
-                Some((eval, task)) => {
+        for c in contributions {
+            match c {
+                Some(Contribution { eval, task }) => {
                     phis.push(Some(eval.phi));
                     tasks.push(task);
                 }
@@ -874,7 +927,7 @@ impl BoundLaw {
                 }
             };
             reports.push(ControllerReport {
-                controller: self.controllers[i].spec.clone(),
+                controller: self.controllers[i].typed.spec.clone(),
                 phi,
                 phidot: estimator.rate(),
                 predicate,

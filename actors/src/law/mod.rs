@@ -37,6 +37,7 @@ use cb_services::{Predicate, ResourceName, Role, State};
 use crate::contract::{Address, AddressError, LawPhase, ServiceKind};
 use crate::syntax;
 
+mod controller;
 mod runner;
 mod snapshot;
 mod supervisor;

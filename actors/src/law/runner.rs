@@ -7,9 +7,11 @@ use std::sync::Arc;
 use std::task::Poll;
 use std::time::Duration;
 
+use actix::Addr;
+use cb_runtime::ccr::Port;
 use cb_runtime::node::{CommandSender, FrameStream, Node, NodeError};
 use cb_runtime::wire::{Operation, Uri};
-use cb_services::control::StepError;
+use cb_services::control::{Contribution, StepError};
 use cb_services::kinematics::JointRange;
 use cb_services::{
     BoundLaw, ControlLaw, ControllerSpec, Resource, ResourceName, ResourceSet, Role, Signal,
@@ -18,6 +20,7 @@ use cb_services::{
 use serde_json::Value;
 use tokio::task::JoinSet;
 
+use super::controller::{self, ControllerActor, Evaluate, Failure};
 use super::{BindError, Bound, LawConfig, Snapshot, Source};
 use crate::contract::{
     self, Address, Command, EffectorStatus, RobotInfo, SensorState, ServiceKind,
@@ -67,6 +70,8 @@ pub struct LawRunner {
     node: Arc<Node>,
     config: LawConfig,
     bound: BoundLaw,
+    /// One actor per controller, by priority (see `controller`).
+    actors: Vec<Addr<ControllerActor>>,
     resources: Vec<Bound>,
     feeds: Vec<Feed>,
     /// Command senders of the effectors read from frames, by (qualified) name.
@@ -93,10 +98,12 @@ impl LawRunner {
         let n = law.controllers.len();
         let bound = BoundLaw::bind(law, &set)?;
         let senders = senders(&node, &resources);
+        let actors = controller::start(&node, bound.controllers());
         Ok(Self {
             node,
             config,
             bound,
+            actors,
             resources,
             feeds,
             senders,
@@ -156,6 +163,9 @@ impl LawRunner {
         let (set, resources) = resolved?;
         let old: Vec<ControllerSpec> = self.specs();
         self.bound.rebind(law, &set)?;
+        // Every controller starts afresh (a restart is a new actor); the law keeps the `phidot`
+        // history of those that stay.
+        self.actors = controller::start(&self.node, self.bound.controllers());
         self.restarts = self
             .specs()
             .iter()
@@ -321,7 +331,12 @@ impl LawRunner {
         if time.is_some() {
             self.last_time = time;
         }
-        let step = match self.bound.step(&snapshot, dt) {
+        let snapshot = Arc::new(snapshot);
+        let contributions = match self.evaluate(&snapshot).await {
+            Ok(c) => c,
+            Err(failed) => return failed,
+        };
+        let step = match self.bound.compose(contributions, &*snapshot, dt) {
             Ok(step) => step,
             Err(e) => {
                 let name = match &e {
@@ -338,6 +353,47 @@ impl LawRunner {
         }
         self.command(&step).await;
         Cycle::Stepped(step)
+    }
+
+    /// Sends the snapshot to every controller actor and takes all their contributions at once
+    /// (a CCR join on one port), by priority; a controller that fails, or none answering within
+    /// the call timeout, is the cycle's failure, handled one-for-one.
+    async fn evaluate(
+        &mut self,
+        snapshot: &Arc<Snapshot>,
+    ) -> Result<Vec<Option<Contribution>>, Cycle> {
+        let port = Port::new();
+        for actor in &self.actors {
+            actor.do_send(Evaluate {
+                snapshot: Arc::clone(snapshot),
+                reply: port.clone(),
+            });
+        }
+        let n = self.actors.len();
+        let Ok(mut outcomes) = tokio::time::timeout(self.config.call_timeout, port.take_n(n)).await
+        else {
+            let error = "the controllers did not answer within the call timeout".to_string();
+            return Err(self.fail_where(|_, _| true, error).await);
+        };
+        outcomes.sort_by_key(|(priority, _)| *priority);
+        let mut contributions = Vec::with_capacity(n);
+        for (priority, outcome) in outcomes {
+            match outcome {
+                Ok(c) => contributions.push(c),
+                Err(Failure::Step(e)) => {
+                    let name = match &e {
+                        StepError::Plant { name, .. } => Some(name.clone()),
+                        _ => None,
+                    };
+                    return Err(self.fail(name.as_ref(), e.to_string()).await);
+                }
+                Err(Failure::Panicked(why)) => {
+                    let error = format!("the controller panicked: {why}");
+                    return Err(self.fail_where(|i, _| i == priority, error).await);
+                }
+            }
+        }
+        Ok(contributions)
     }
 
     fn take_sensor(
@@ -428,11 +484,20 @@ impl LawRunner {
     /// One-for-one: the controllers that use `name` (all of them when `None`) are restarted or,
     /// past the limit, removed.
     async fn fail(&mut self, name: Option<&ResourceName>, error: String) -> Cycle {
+        self.fail_where(|_, spec| name.is_none_or(|n| uses(spec, n)), error)
+            .await
+    }
+
+    /// One-for-one: the controllers `failed(priority, spec)` picks are restarted or, past the
+    /// limit, removed.
+    async fn fail_where(
+        &mut self,
+        failed: impl Fn(usize, &ControllerSpec) -> bool,
+        error: String,
+    ) -> Cycle {
         self.clean_cycles = 0;
         let specs = self.specs();
-        let failed: Vec<usize> = (0..specs.len())
-            .filter(|&i| name.is_none_or(|n| uses(&specs[i], n)))
-            .collect();
+        let failed: Vec<usize> = (0..specs.len()).filter(|&i| failed(i, &specs[i])).collect();
         tracing::warn!(%error, failed = failed.len(), "controllers failed");
         let mut keep = Vec::new();
         for (i, entry) in self.bound.law().controllers.iter().enumerate() {

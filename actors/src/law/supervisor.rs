@@ -99,7 +99,6 @@ pub struct Law {
     status: Arc<Mutex<LawStatus>>,
     control: mpsc::UnboundedSender<Control>,
     updates: tokio::sync::watch::Receiver<LawStatus>,
-    task: tokio::task::JoinHandle<()>,
 }
 
 impl Law {
@@ -131,13 +130,16 @@ impl Law {
             controllers: Vec::new(),
             updates: tx,
         };
-        let task = node.spawn(supervisor.run(rx, config.period));
+        // On the node's arbiter, beside its controllers' actors: a cycle's messages to them
+        // stay on one thread.
+        if !node.arbiter().spawn(supervisor.run(rx, config.period)) {
+            return Err(BindError::Node(cb_runtime::node::NodeError::Closed));
+        }
         Ok(Self {
             uri,
             status,
             control,
             updates,
-            task,
         })
     }
 
@@ -177,7 +179,7 @@ impl Law {
 
     /// Whether the supervisor has ended (stopped or failed).
     pub fn is_finished(&self) -> bool {
-        self.task.is_finished()
+        self.updates.has_changed().is_err()
     }
 }
 

@@ -24,7 +24,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use tokio::sync::watch;
 
-use super::{Node, NodeError, off_async, zerr};
+use super::{Node, NodeError, off_async, on_multi_thread, zerr};
 use crate::wire::{self, Uri};
 
 /// A value carried by a frame stream or a command inbox: typed inside a process, converted to
@@ -381,11 +381,9 @@ impl<T: Message> CommandSender<T> {
                 .express(true)
                 .await
         };
-        // On a multi-thread Tokio runtime (a law's supervisor on its node) Zenoh runs as it is;
-        // from anywhere else, on the node's runtime.
-        let here = tokio::runtime::Handle::try_current()
-            .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
-        if here {
+        // On a multi-thread Tokio runtime Zenoh runs as it is; from anywhere else (an actix
+        // arbiter), on the node's runtime.
+        if on_multi_thread() {
             return put.await.map_err(zerr);
         }
         self.runtime

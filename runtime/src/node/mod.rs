@@ -212,7 +212,53 @@ pub struct Node {
     frames: frames::Shared,
     queue: DispatcherQueue,
     tasks: Vec<JoinHandle<()>>,
+    /// The node's actix arbiter, where its actors (and the tasks that talk to them) run.
+    actors: Actors,
     runtime: Option<Runtime>,
+}
+
+/// An actix system on a thread of its own: its arbiter hosts the node's actors.
+struct Actors {
+    arbiter: actix::ArbiterHandle,
+    system: actix::System,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Actors {
+    fn start(name: &Segment) -> Result<Self, NodeError> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name(format!("cb-actors-{name}"))
+            .spawn(move || {
+                let runner = actix::System::new();
+                let _ = tx.send((actix::System::current(), actix::Arbiter::current()));
+                if let Err(e) = runner.run() {
+                    tracing::error!("the node's actor system ended: {e}");
+                }
+            })
+            .map_err(|e| NodeError::Runtime(e.to_string()))?;
+        let (system, arbiter) = rx
+            .recv()
+            .map_err(|_| NodeError::Runtime("the actor system did not start".into()))?;
+        Ok(Self {
+            arbiter,
+            system,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for Actors {
+    fn drop(&mut self) {
+        self.system.stop();
+        // A node whose last handle goes on its own actor thread (a law ending there) lets the
+        // thread end by itself.
+        if let Some(thread) = self.thread.take()
+            && thread.thread().id() != std::thread::current().id()
+        {
+            let _ = thread.join();
+        }
+    }
 }
 
 impl std::fmt::Debug for Node {
@@ -229,6 +275,8 @@ pub struct ServiceHandle {
     /// What must be dropped outside an async context (see [`off_async`]).
     interleave: Option<Interleave>,
     receiver: JoinHandle<()>,
+    /// The node's runtime, where notifications from other executors are published.
+    runtime: tokio::runtime::Handle,
 }
 
 impl std::fmt::Debug for ServiceHandle {
@@ -251,14 +299,23 @@ impl ServiceHandle {
 
     /// Publishes `state` as the service's next state-change notification, for a service whose
     /// state changes from within (a sensor's reading, a running law's status) rather than by a
-    /// request. Await it on the node's runtime (a task started with [`Node::spawn`]).
+    /// request. Works from any executor: off a multi-thread Tokio runtime (an actix arbiter),
+    /// it is published from the node's runtime.
     pub async fn notify(&self, state: Value) {
         let note = Notification {
             v: wire::VERSION,
             seq: self.hosted.seq.fetch_add(1, Ordering::SeqCst) + 1,
             state,
         };
-        self.hosted.publish(Some(note)).await;
+        if on_multi_thread() {
+            self.hosted.publish(Some(note)).await;
+        } else {
+            let hosted = Arc::clone(&self.hosted);
+            let _ = self
+                .runtime
+                .spawn(async move { hosted.publish(Some(note)).await })
+                .await;
+        }
     }
 }
 
@@ -279,6 +336,13 @@ impl Drop for ServiceHandle {
         let interleave = self.interleave.take();
         off_async(move || drop((hosted, interleave, token)));
     }
+}
+
+/// Whether the caller runs on a multi-thread Tokio runtime, where Zenoh's async calls may run as
+/// they are (on a current-thread one, as actix's arbiters are, some of them panic).
+fn on_multi_thread() -> bool {
+    tokio::runtime::Handle::try_current()
+        .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread)
 }
 
 /// Runs `f` (a drop of Zenoh objects or of a runtime) where it may block: on a plain thread when
@@ -396,6 +460,7 @@ impl Node {
             runtime.handle(),
         );
         let local: Local = Arc::default();
+        let name_for_actors = name.clone();
         let mut node = Self {
             name,
             timeout: config.timeout,
@@ -404,6 +469,7 @@ impl Node {
             frames: frames::Shared::default(),
             queue,
             tasks: Vec::new(),
+            actors: Actors::start(&name_for_actors)?,
             runtime: Some(runtime),
         };
         let directory = node.spawn_directory()?;
@@ -446,6 +512,14 @@ impl Node {
     /// Runs a task on the node's runtime (where Zenoh may be used); it stops with the node.
     pub fn spawn(&self, task: impl Future<Output = ()> + Send + 'static) -> JoinHandle<()> {
         self.runtime().spawn(task)
+    }
+
+    /// The node's actix arbiter (one thread, a current-thread runtime): start the node's actors
+    /// in it (`Actor::start_in_arbiter`), and run there what talks to them most, so their
+    /// messages stay on one thread. Zenoh is not used there directly: the node's own async
+    /// methods hop to its multi-thread runtime.
+    pub fn arbiter(&self) -> &actix::ArbiterHandle {
+        &self.actors.arbiter
     }
 
     /// The Zenoh session (for benchmarks and tools that speak raw Zenoh).
@@ -645,6 +719,7 @@ impl Node {
             local: Arc::clone(&self.local),
             interleave: Some(interleave),
             receiver,
+            runtime: self.runtime().handle().clone(),
         })
     }
 
