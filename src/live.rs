@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use cb_actors::contract::{Address, LawPhase, LawStatus, SensorState, ServiceKind};
 use cb_actors::{Law, LawConfig, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig};
-use cb_runtime::wire::{Operation, ServiceInfo};
+use cb_runtime::wire::{Operation, ServiceInfo, Uri};
 use cb_services::{ControlLaw, PotentialKind, Resource, ResourceSet};
 use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
 use clap::{Args, ValueEnum};
@@ -312,9 +312,15 @@ pub struct RunArgs {
     /// The law's name (its URI is `cb/<node>/law/<name>`).
     #[arg(long, default_value = "law")]
     name: String,
-    /// This process's node name: the law is served here, and so are the `--ref` references.
+    /// This process's node name: the law is served here (unless `--on`), and so are the `--ref`
+    /// references.
     #[arg(long, default_value = "run")]
     node: String,
+    /// Start the law on that node instead, through its law manager (`cb/<NODE>/manager/laws`):
+    /// on the robot's own node (`--on dexter`) it reads the robot's frames in process. This
+    /// process watches it, and stops it when it is done.
+    #[arg(long, value_name = "NODE")]
+    on: Option<String>,
     /// A reference this process serves, `NAME=v1,v2,...`, written `<node>/NAME` in the law
     /// (`run/NAME` by default). Its type is that of the feedback it is compared with.
     #[arg(long = "ref", value_name = "NAME=VALUES", allow_hyphen_values = true)]
@@ -328,8 +334,9 @@ pub struct RunArgs {
     /// Print the law as JSON and exit without running it.
     #[arg(long)]
     print_json: bool,
-    /// Print every n-th status (cycles come at 100 Hz).
-    #[arg(long, default_value_t = 10)]
+    /// Print every n-th status (a law cycles once per frame of its robot: 1 kHz at `cb sim`'s
+    /// default pace).
+    #[arg(long, default_value_t = 100)]
     every: u64,
     #[command(flatten)]
     net: Net,
@@ -361,14 +368,104 @@ pub fn run(args: RunArgs) -> Result<()> {
     let rt = runtime()?;
     rt.block_on(async {
         let _refs = serve_references(&node, &args, &law).await?;
-        let law = bind(&node, &args.name, law).await?;
-        println!(
-            "running {} as {}",
-            syntax::print(&law.status().law),
-            law.uri()
-        );
-        watch(law, &args).await
+        let source = match &args.on {
+            Some(on) => Statuses::Managed(Managed::start(&node, on, &args.name, &law).await?),
+            None => Statuses::Local(bind(&node, &args.name, law).await?),
+        };
+        watch(source, &args).await
     })
+}
+
+/// Where `cb run` reads its law's statuses from.
+enum Statuses {
+    /// A law this process runs.
+    Local(Law),
+    /// A law another node's manager runs.
+    Managed(Managed),
+}
+
+impl Statuses {
+    async fn next(&mut self) -> Option<LawStatus> {
+        match self {
+            Self::Local(law) => law.next_status().await,
+            Self::Managed(m) => m.next().await,
+        }
+    }
+
+    async fn stop(self) {
+        match self {
+            Self::Local(law) => law.stop().await,
+            Self::Managed(m) => m.stop().await,
+        }
+    }
+}
+
+/// A law started through a node's law manager, watched by its notifications.
+struct Managed {
+    node: Arc<Node>,
+    manager: Uri,
+    name: String,
+    statuses: cb_runtime::node::Subscription,
+}
+
+impl Managed {
+    async fn start(node: &Arc<Node>, on: &str, name: &str, law: &ControlLaw) -> Result<Self> {
+        let manager = Uri::new(on, ServiceKind::Manager.as_str(), "laws")
+            .with_context(|| format!("--on `{on}`: not a node name"))?;
+        let uri = Uri::new(on, ServiceKind::Law.as_str(), name)?;
+        let statuses = node.subscribe(&uri).await?;
+        let start = serde_json::json!({"start": {"name": name, "law": law}});
+        node.call(&manager, Operation::Update { patch: start })
+            .await
+            .with_context(|| format!("cannot start the law through {manager}"))?;
+        // The manager binds it in the background: it is served, or listed with its error.
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Ok(value) = node.call(&uri, Operation::Get).await {
+                let status: LawStatus =
+                    serde_json::from_value(value).with_context(|| format!("{uri} is not a law"))?;
+                println!("running {} as {uri}", syntax::print(&status.law));
+                break;
+            }
+            let listing = node.call(&manager, Operation::Get).await?;
+            let listing: cb_actors::manager::ManagerState = serde_json::from_value(listing)
+                .with_context(|| format!("{manager} is not a law manager"))?;
+            if let Some(error) = listing.errors.get(name) {
+                bail!("cannot bind the law on `{on}`: {error}");
+            }
+            if tokio::time::Instant::now() > deadline {
+                bail!("the law did not start on `{on}` within 10 s");
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        Ok(Self {
+            node: Arc::clone(node),
+            manager,
+            name: name.to_string(),
+            statuses,
+        })
+    }
+
+    async fn next(&mut self) -> Option<LawStatus> {
+        loop {
+            let note = self.statuses.next().await?;
+            match serde_json::from_value(note.state) {
+                Ok(status) => return Some(status),
+                Err(e) => eprintln!("skipping a status that does not decode: {e}"),
+            }
+        }
+    }
+
+    async fn stop(self) {
+        let stop = serde_json::json!({"stop": self.name});
+        if let Err(e) = self
+            .node
+            .call(&self.manager, Operation::Update { patch: stop })
+            .await
+        {
+            eprintln!("cannot stop the law through {}: {e}", self.manager);
+        }
+    }
 }
 
 /// Serves each `--ref NAME=VALUES` with the type of the feedback the law compares it with.
@@ -430,18 +527,24 @@ async fn serve_references(
 }
 
 async fn bind(node: &Arc<Node>, name: &str, law: ControlLaw) -> Result<Law> {
-    Law::start(Arc::clone(node), name, law, LawConfig::default())
+    let law = Law::start(Arc::clone(node), name, law, LawConfig::default())
         .await
-        .context("cannot bind the law")
+        .context("cannot bind the law")?;
+    println!(
+        "running {} as {}",
+        syntax::print(&law.status().law),
+        law.uri()
+    );
+    Ok(law)
 }
 
-async fn watch(mut law: Law, args: &RunArgs) -> Result<()> {
+async fn watch(mut law: Statuses, args: &RunArgs) -> Result<()> {
     let limit = args.limit.map(Duration::from_secs_f64);
     let started = tokio::time::Instant::now();
     let mut last: Option<LawStatus> = None;
     let outcome = loop {
         let next = tokio::select! {
-            s = law.next_status() => s,
+            s = law.next() => s,
             _ = tokio::signal::ctrl_c() => break "interrupted",
         };
         let Some(status) = next else { break "ended" };

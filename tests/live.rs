@@ -108,6 +108,57 @@ fn a_law_from_cb_run_drives_the_simulator_in_another_process() {
     assert!(!stdout.contains("head.joints"), "{stdout}");
 }
 
+/// `cb run --on dexter` starts the law on the robot's own node through its manager (reading the
+/// frames in process), watches it from here, and stops it when it is done; a law that does not
+/// bind there is refused with the manager's reason.
+#[test]
+fn cb_run_on_the_robots_node_runs_the_law_there() {
+    let link = socket("on");
+    let _sim = simulator("dexter", &link);
+    let out = run(&[
+        "run",
+        "--connect",
+        &link,
+        "--on",
+        "dexter",
+        "--name",
+        "centre",
+        "joint_centring(dexter/head.joints, dexter/head)",
+        "--limit",
+        "20",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(stdout.contains("as cb/dexter/law/centre"), "{stdout}");
+    assert!(stdout.contains("quiescent: state 1"), "{stdout}");
+    // Stopped by this process when done: the manager no longer lists it as running.
+    let node = Node::start(&NodeConfig::new("probe", &[], &[&link])).unwrap();
+    let uri = cb_runtime::wire::Uri::new("dexter", "manager", "laws").unwrap();
+    let listing = bounded(LIMIT, "the manager's listing", async {
+        node.call(&uri, cb_runtime::wire::Operation::Get)
+            .await
+            .unwrap()
+    });
+    assert!(
+        listing["laws"]
+            .get("centre")
+            .is_none_or(|l| l["phase"] != "running"),
+        "{listing}"
+    );
+
+    let out = run(&[
+        "run",
+        "--connect",
+        &link,
+        "--on",
+        "dexter",
+        "hooke(dexter/head.joints, dexter/right_hand.position, dexter/head)",
+    ]);
+    let err = text(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("cannot bind the law on `dexter`"), "{err}");
+}
+
 /// Every `cb` command honours `CB_TRACE_CHROME`: its calls show as `cb.call` spans in a trace
 /// file Perfetto opens.
 #[test]

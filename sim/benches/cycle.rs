@@ -2,8 +2,10 @@
 //! the reach law (`joint_centring <| hooke(hand, stereo.red, arm)`, 7 DOF):
 //!
 //! 1. direct: read the robot, step the bound law, command the robot — function calls only;
-//! 2. actors, one process: the simulator steps and publishes its frame; the law runner reads
-//!    it (shared, typed: nothing encoded), steps, and commands the effector's inbox directly;
+//! 2. actors, one process: the simulator steps and publishes its frame; the law runner (on the
+//!    node's arbiter, as a law's supervisor) reads it (shared, typed: nothing encoded), has each
+//!    controller's actor evaluate it, joins their contributions, composes, and commands the
+//!    effector's inbox directly;
 //! 3. actors, two processes: the same runner against the simulator in a child process over
 //!    Zenoh (unix socket). The child steps whenever a command arrives and publishes the frame,
 //!    so one timed iteration is a whole cycle across the link and back; beside it, in the same
@@ -142,23 +144,27 @@ fn direct() -> Figures {
 
 fn in_process() -> Figures {
     let node = Arc::new(Node::start(&NodeConfig::new("dexter", &[&socket("local")], &[])).unwrap());
-    let host = SimHost::start(&node, dexter(), Pace::Lockstep).unwrap();
+    let host = Arc::new(SimHost::start(&node, dexter(), Pace::Lockstep).unwrap());
     let law = syntax::parse(&law_on("dexter")).unwrap();
-    let times = block_on(async {
-        let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
+    // On the node's arbiter with the controllers' actors, as a law's supervisor runs.
+    let (done, times) = tokio::sync::oneshot::channel();
+    let (node2, host2) = (Arc::clone(&node), Arc::clone(&host));
+    node.arbiter().spawn(async move {
+        let mut runner = LawRunner::bind(node2, law, LawConfig::default())
             .await
             .unwrap();
         let mut times = Vec::with_capacity(CYCLES);
         for i in 0..CYCLES {
-            host.with(|s| hop(s, i));
+            host2.with(|s| hop(s, i));
             let t = Instant::now();
             let cycle = runner.cycle().await;
             times.push(t.elapsed().as_secs_f64());
             assert!(matches!(cycle, Cycle::Stepped(_)), "{cycle:?}");
-            host.step(2);
+            host2.step(2);
         }
-        times
+        let _ = done.send(times);
     });
+    let times = block_on(times).expect("the law ran");
     Figures {
         name: "actors, one process",
         times,
@@ -208,9 +214,9 @@ fn across_processes() -> (Figures, Figures) {
     let _guard = child("--react", &link);
     let node = connect(&link);
     let law = syntax::parse(&law_on("remote")).unwrap();
-    // The law runs on its node's runtime, as a law's supervisor does.
+    // The law runs on its node's arbiter, as a law's supervisor does.
     let (node2, done) = (Arc::clone(&node), tokio::sync::oneshot::channel());
-    let task = node.spawn(async move {
+    node.arbiter().spawn(async move {
         let node = node2;
         let mut runner = LawRunner::bind(Arc::clone(&node), law, LawConfig::default())
             .await
@@ -246,7 +252,6 @@ fn across_processes() -> (Figures, Figures) {
             .send((times, frame_bytes, encode_envelope(1, &command).len()));
     });
     let (times, frame_bytes, command_bytes) = block_on(done.1).expect("the law ran");
-    block_on(task).expect("the law's task ended");
     println!(
         "  a Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}"
     );
@@ -309,8 +314,8 @@ fn at_one_khz() {
     let _guard = child("--paced", &link);
     let node = connect(&link);
     let law = syntax::parse(&law_on("remote")).unwrap();
-    let node2 = Arc::clone(&node);
-    let task = node.spawn(async move {
+    let (node2, done) = (Arc::clone(&node), tokio::sync::oneshot::channel::<()>());
+    node.arbiter().spawn(async move {
         let mut runner = LawRunner::bind(node2, law, LawConfig::default())
             .await
             .unwrap();
@@ -335,8 +340,9 @@ fn at_one_khz() {
             stepped as f64 / wall,
             runner.skipped_frames() - skipped,
         );
+        let _ = done.0.send(());
     });
-    block_on(task).expect("the law's task ended");
+    block_on(done.1).expect("the law ran");
 }
 
 /// The child of [`across_processes`]: Dexter served as node `remote` in lockstep, stepped and

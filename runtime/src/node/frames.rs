@@ -24,7 +24,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use tokio::sync::watch;
 
-use super::{Node, NodeError, off_async, on_multi_thread, zerr};
+use super::{Node, NodeError, off_async, zerr};
 use crate::wire::{self, Uri};
 
 /// A value carried by a frame stream or a command inbox: typed inside a process, converted to
@@ -338,10 +338,15 @@ pub struct CommandSender<T: Message> {
     uri: Uri,
     seq: AtomicU64,
     registry: Weak<Mutex<Registry>>,
-    session: zenoh::Session,
-    runtime: tokio::runtime::Handle,
+    /// To the task on the node's runtime that puts commands for elsewhere, in order.
+    outbox: tokio::sync::mpsc::Sender<Vec<u8>>,
+    dropped: AtomicU64,
     _type: std::marker::PhantomData<fn(T)>,
 }
+
+/// Commands waiting for the network at most; beyond, a command is dropped (the effector's
+/// watchdog holds it, and the next cycle's command supersedes it anyway).
+const OUTBOX: usize = 16;
 
 impl<T: Message> std::fmt::Debug for CommandSender<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -356,8 +361,9 @@ impl<T: Message> CommandSender<T> {
         &self.uri
     }
 
-    /// Sends `command`: to the handler directly when this node takes it, else put over Zenoh
-    /// (no reply; lost or refused commands are the receiver's to count).
+    /// Sends `command`: to the handler directly when this node takes it, else put over Zenoh by
+    /// a task of the node's, in order, without waiting for it (a put has no reply; lost or
+    /// refused commands are the receiver's to count).
     pub async fn send(&self, command: T) -> Result<(), NodeError> {
         let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
         let key = self.uri.command_key();
@@ -373,24 +379,20 @@ impl<T: Message> CommandSender<T> {
             return Ok(());
         }
         let bytes = wire::encode_envelope(seq, &command.to_wire());
-        let session = self.session.clone();
-        let put = async move {
-            session
-                .put(key, bytes)
-                .congestion_control(zenoh::qos::CongestionControl::Drop)
-                .express(true)
-                .await
-        };
-        // On a multi-thread Tokio runtime Zenoh runs as it is; from anywhere else (an actix
-        // arbiter), on the node's runtime.
-        if on_multi_thread() {
-            return put.await.map_err(zerr);
+        match self.outbox.try_send(bytes) {
+            Ok(()) => Ok(()),
+            Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(uri = %self.uri, "the network is behind: a command was dropped");
+                Ok(())
+            }
+            Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => Err(NodeError::Closed),
         }
-        self.runtime
-            .spawn(put)
-            .await
-            .map_err(|_| NodeError::Closed)?
-            .map_err(zerr)
+    }
+
+    /// Commands for elsewhere dropped because the network was behind.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
     }
 }
 
@@ -573,12 +575,27 @@ impl Node {
 
     /// A sender of commands to the inbox at `uri`, wherever it is.
     pub fn command_sender<T: Message>(&self, uri: &Uri) -> CommandSender<T> {
+        let (outbox, mut queued) = tokio::sync::mpsc::channel::<Vec<u8>>(OUTBOX);
+        let (session, key, from) = (self.zenoh().clone(), uri.command_key(), uri.clone());
+        // Ends when the sender goes; the session is dropped here, on the node's runtime.
+        self.spawn(async move {
+            while let Some(bytes) = queued.recv().await {
+                let put = session
+                    .put(&key, bytes)
+                    .congestion_control(zenoh::qos::CongestionControl::Drop)
+                    .express(true)
+                    .await;
+                if let Err(e) = put {
+                    tracing::debug!(uri = %from, "cannot put a command: {e}");
+                }
+            }
+        });
         CommandSender {
             uri: uri.clone(),
             seq: AtomicU64::new(0),
             registry: Arc::downgrade(&self.frames),
-            session: self.zenoh().clone(),
-            runtime: self.runtime().handle().clone(),
+            outbox,
+            dropped: AtomicU64::new(0),
             _type: std::marker::PhantomData,
         }
     }
