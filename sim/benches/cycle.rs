@@ -243,7 +243,29 @@ fn across_processes() -> (Figures, Figures) {
         times.drain(..WARMUP);
         // The payloads of one cycle, for the baseline.
         let latest = stream.latest().expect("frames arrived");
-        let frame_bytes = encode_envelope(latest.seq, &latest.frame.to_wire()).len();
+        let bytes = encode_envelope(latest.seq, &latest.frame.to_wire());
+        let frame_bytes = bytes.len();
+        // What the boundary costs: a frame encoded, and decoded back into its typed form.
+        let n = 1000;
+        let t = Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(encode_envelope(latest.seq, &latest.frame.to_wire()));
+        }
+        let encode = t.elapsed().as_secs_f64() / f64::from(n);
+        let t = Instant::now();
+        for _ in 0..n {
+            let (_, wire) = cb_runtime::wire::decode_envelope::<<RobotFrame as Message>::Wire>(
+                std::hint::black_box(&bytes),
+            )
+            .unwrap();
+            std::hint::black_box(RobotFrame::from_wire(wire).unwrap());
+        }
+        let decode = t.elapsed().as_secs_f64() / f64::from(n);
+        println!(
+            "  a frame at the boundary: encoded in {:.1} us, decoded (checked, typed) in {:.1} us",
+            encode * 1e6,
+            decode * 1e6
+        );
         let command = cb_actors::contract::Command {
             command: vec![0.123_456_789_012_345; 7],
         };
