@@ -549,7 +549,9 @@ async fn watch(mut law: Statuses, args: &RunArgs) -> Result<()> {
         };
         let Some(status) = next else { break "ended" };
         let every = args.every.max(1);
-        if status.cycle % every == 0 || status.phase != LawPhase::Running {
+        // Every n-th status, and each change of phase (a lost law would otherwise print a line
+        // per frame).
+        if status.cycle % every == 0 || last.as_ref().is_none_or(|l| l.phase != status.phase) {
             print_status(&status, last.as_ref());
         }
         let phase = status.phase;

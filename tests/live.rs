@@ -25,8 +25,14 @@ fn cb() -> Command {
 
 /// `cb sim <robot>` listening on `link`, once it serves.
 fn simulator(robot: &str, link: &str) -> ChildGuard {
+    simulator_with(robot, link, &[])
+}
+
+/// [`simulator`] with environment variables set.
+fn simulator_with(robot: &str, link: &str, env: &[(&str, &std::path::Path)]) -> ChildGuard {
     let guard = ChildGuard::spawn(
         cb().args(["sim", robot, "--listen", link])
+            .envs(env.iter().copied())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit()),
     )
@@ -157,6 +163,105 @@ fn cb_run_on_the_robots_node_runs_the_law_there() {
     let err = text(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("cannot bind the law on `dexter`"), "{err}");
+}
+
+/// One control cycle is one trace across the robot's process and the law's: the robot's
+/// `cb.frame`, the law's `cb.cycle` with each controller's `cb.evaluate` and the `cb.compose`
+/// inside it, and the robot's `cb.command` taking the law's command, all under one trace id, as
+/// the two processes' trace files record them.
+#[test]
+fn one_control_cycle_is_one_trace_across_the_robot_and_the_law() {
+    let dir = std::env::temp_dir().join(format!("cb-cycle-trace-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (robot_trace, law_trace) = (dir.join("robot.json"), dir.join("law.json"));
+    let link = socket("cycletrace");
+    let mut sim = simulator_with("dexter", &link, &[("CB_TRACE_CHROME", &robot_trace)]);
+    let out = run_with(
+        &[
+            "run",
+            "--connect",
+            &link,
+            "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
+             <| joint_centring(dexter/head.joints, dexter/head)",
+            "--limit",
+            "10",
+        ],
+        &[("CB_TRACE_CHROME", &law_trace)],
+    );
+    assert!(
+        !text(&out.stderr).contains("panicked"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert!(
+        sim.interrupt(LIMIT),
+        "cb sim ends on Ctrl-C, writing its trace"
+    );
+    let events = |path: &std::path::Path| -> Vec<serde_json::Value> {
+        let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        serde_json::from_slice::<Vec<serde_json::Value>>(&bytes)
+            .unwrap_or_else(|e| panic!("{} is not a trace: {e}", path.display()))
+    };
+    let (robot, law) = (events(&robot_trace), events(&law_trace));
+    let ids = |events: &[serde_json::Value], name: &str| -> std::collections::BTreeSet<String> {
+        events
+            .iter()
+            .filter(|e| e["name"] == name)
+            .filter_map(|e| e["args"]["trace_id"].as_str().map(str::to_string))
+            .collect()
+    };
+    let frames = ids(&robot, "cb.frame");
+    let commands = ids(&robot, "cb.command");
+    let cycles = ids(&law, "cb.cycle");
+    let (evaluations, compositions) = (ids(&law, "cb.evaluate"), ids(&law, "cb.compose"));
+    let whole: Vec<&String> = cycles
+        .iter()
+        .filter(|t| {
+            frames.contains(*t)
+                && commands.contains(*t)
+                && evaluations.contains(*t)
+                && compositions.contains(*t)
+        })
+        .collect();
+    assert!(
+        !whole.is_empty(),
+        "no cycle traced from frame to command: {} frames, {} commands, {} cycles",
+        frames.len(),
+        commands.len(),
+        cycles.len()
+    );
+    // Within the law's process, the controllers' evaluations and the composition of a traced
+    // cycle run inside it (on the node's arbiter, the cycle's thread).
+    let id = whole[0];
+    let span = |name: &str| -> Vec<&serde_json::Value> {
+        law.iter()
+            .filter(|e| e["name"] == name && e["args"]["trace_id"] == id.as_str())
+            .collect()
+    };
+    let begin = |e: &serde_json::Value| e["ts"].as_f64().unwrap();
+    let cycle = span("cb.cycle");
+    let (start, end) = (
+        cycle.iter().map(|e| begin(e)).fold(f64::INFINITY, f64::min),
+        cycle.iter().map(|e| begin(e)).fold(0.0, f64::max),
+    );
+    for inner in span("cb.evaluate").into_iter().chain(span("cb.compose")) {
+        let t = begin(inner);
+        assert!(
+            (start..=end).contains(&t),
+            "{} at {t} lies outside its cycle ({start}..{end})",
+            inner["name"]
+        );
+        assert_eq!(inner["tid"], cycle[0]["tid"], "on the cycle's thread");
+    }
+    assert_eq!(
+        span("cb.evaluate")
+            .iter()
+            .filter(|e| e["ph"] == "B")
+            .count(),
+        2,
+        "one evaluation per controller"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Every `cb` command honours `CB_TRACE_CHROME`: its calls show as `cb.call` spans in a trace
@@ -332,14 +437,16 @@ fn bad_laws_and_bad_input_get_clear_errors() {
 /// The next status of `law` whose state is `state`.
 async fn wait_for(law: &mut Law, state: &str) -> cb_actors::contract::LawStatus {
     let deadline = tokio::time::Instant::now() + LIMIT;
+    let mut last = None;
     loop {
-        let s = tokio::time::timeout_at(deadline, law.next_status())
-            .await
-            .unwrap_or_else(|_| panic!("the law never read {state}"))
-            .expect("the law runs");
+        let Ok(next) = tokio::time::timeout_at(deadline, law.next_status()).await else {
+            panic!("the law never read {state}; its last status: {last:?}");
+        };
+        let s = next.expect("the law runs");
         if s.state == state.parse().expect("a state") {
             return s;
         }
+        last = Some(format!("{s}"));
     }
 }
 

@@ -25,7 +25,8 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 
 use cb_runtime::node::{
-    CommandInbox, FramePublisher, Message, Node, NodeError, Service, ServiceError, ServiceHandle,
+    CommandInbox, FramePublisher, Message, Node, NodeError, Refused, Service, ServiceError,
+    ServiceHandle,
 };
 use cb_runtime::wire::{Contract, Uri};
 use cb_services::math::DMatrix;
@@ -399,14 +400,15 @@ impl Message for RobotFrame {
         }
     }
 
-    fn from_wire(wire: FrameState) -> Result<Self, String> {
-        let name = |s: &str| ResourceName::new(s).map_err(|e| e.to_string());
+    fn from_wire(wire: FrameState) -> Result<Self, Refused> {
+        let name = |s: &str| ResourceName::new(s).map_err(Refused::new);
         let mut sensors = BTreeMap::new();
         for (sensor, state) in wire.sensors {
             let value = match state.value {
-                Some(v) => {
-                    Some(Signal::new(state.ty.clone(), v).map_err(|e| format!("`{sensor}`: {e}"))?)
-                }
+                Some(v) => Some(
+                    Signal::new(state.ty.clone(), v)
+                        .map_err(|e| Refused::new(format!("`{sensor}`: {e}")))?,
+                ),
                 None => None,
             };
             let jacobians = state
@@ -416,10 +418,10 @@ impl Message for RobotFrame {
                     let j = b
                         .jacobian
                         .to_dmatrix()
-                        .map_err(|e| format!("`{sensor}`: {e}"))?;
+                        .map_err(|e| Refused::new(format!("`{sensor}`: {e}")))?;
                     Ok((name(&b.effector)?, j))
                 })
-                .collect::<Result<Vec<_>, String>>()?;
+                .collect::<Result<Vec<_>, Refused>>()?;
             let maps = state
                 .maps
                 .iter()
@@ -438,7 +440,7 @@ impl Message for RobotFrame {
             .effectors
             .into_iter()
             .map(|(e, status)| Ok((name(&e)?, status)))
-            .collect::<Result<_, String>>()?;
+            .collect::<Result<_, Refused>>()?;
         Ok(Self {
             time: wire.time,
             sensors,
@@ -452,7 +454,7 @@ impl Message for Command {
     fn to_wire(&self) -> Command {
         self.clone()
     }
-    fn from_wire(wire: Command) -> Result<Self, String> {
+    fn from_wire(wire: Command) -> Result<Self, Refused> {
         Ok(wire)
     }
 }
@@ -613,7 +615,7 @@ pub fn serve_robot<R: Robot>(
                 inboxes.push(node.receive_commands(handle.uri(), move |c: Command| {
                     lock(&shared)
                         .command(&effector, &c.command)
-                        .map_err(|e| e.to_string())
+                        .map_err(Refused::new)
                 })?);
                 handle
             }

@@ -4,7 +4,10 @@
 //! Environment: `RUST_LOG` (default `warn`), `CB_LOG_FORMAT=json` for JSON lines, and
 //! `CB_TRACE_CHROME=<file>` to write a trace that `chrome://tracing` or Perfetto opens. Spans
 //! `cb.call` (client) and `cb.request` (service) carry `uri`, `op` and `trace_id`; the trace id
-//! travels in the request's Zenoh attachment, so one request has one id in every process.
+//! travels in the request's Zenoh attachment, so one request has one id in every process. A
+//! frame's `cb.frame` span begins a trace that its put's attachment carries too, and a command's
+//! `cb.command` span (where the command is taken) continues the trace it was sent in: the actors
+//! layer's `cb.cycle`, `cb.evaluate` and `cb.compose` make one control cycle one trace.
 
 use std::path::PathBuf;
 

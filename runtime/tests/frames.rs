@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use cb_runtime::node::{Message, Node, NodeConfig, NodeError};
+use cb_runtime::node::{Message, Node, NodeConfig, NodeError, Refused};
 use cb_runtime::wire::Uri;
 use cb_testkit::{bounded, socket};
 
@@ -27,9 +27,9 @@ impl Message for Posture {
         TO_WIRE.fetch_add(1, Ordering::Relaxed);
         self.0.clone()
     }
-    fn from_wire(wire: Vec<f64>) -> Result<Self, String> {
+    fn from_wire(wire: Vec<f64>) -> Result<Self, Refused> {
         if wire.iter().any(|v| *v < 0.0) {
-            return Err(format!("a posture is not negative: {wire:?}"));
+            return Err(Refused::new(format!("a posture is not negative: {wire:?}")));
         }
         Ok(Self(wire))
     }
@@ -80,7 +80,7 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
         impl Message for Other {
             type Wire = ();
             fn to_wire(&self) {}
-            fn from_wire((): ()) -> Result<Self, String> {
+            fn from_wire((): ()) -> Result<Self, Refused> {
                 Ok(Other)
             }
         }
@@ -166,7 +166,10 @@ fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
         let inbox = robot
             .receive_commands::<Posture>(&uri("robot"), move |p| {
                 if p.0.len() != 3 {
-                    return Err(format!("a posture has 3 values, got {}", p.0.len()));
+                    return Err(Refused::new(format!(
+                        "a posture has 3 values, got {}",
+                        p.0.len()
+                    )));
                 }
                 log.lock().unwrap().push(p);
                 Ok(())

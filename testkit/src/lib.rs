@@ -62,6 +62,26 @@ impl ChildGuard {
             .unwrap_or_else(|_| panic!("child {} printed no line within {limit:?}", self.0.id()))
     }
 
+    /// Asks the child to end as Ctrl-C does (SIGINT, by its pid) and waits up to `limit` for it;
+    /// returns whether it ended by itself (it is killed otherwise). For children that must flush
+    /// something on the way out, such as a trace file.
+    pub fn interrupt(&mut self, limit: Duration) -> bool {
+        let pid = self.0.id().to_string();
+        let sent = Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .is_ok_and(|s| s.success());
+        let start = std::time::Instant::now();
+        while sent && start.elapsed() < limit {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill();
+        false
+    }
+
     /// Kills the child now (the test of a crash); the guard then has nothing left to do.
     pub fn kill(&mut self) {
         let _ = self.0.kill();

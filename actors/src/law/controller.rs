@@ -9,6 +9,7 @@ use std::sync::Arc;
 use actix::{Actor, Addr, Context, Handler};
 use cb_runtime::ccr::Port;
 use cb_runtime::node::Node;
+use cb_runtime::wire::TraceContext;
 use cb_services::control::{BoundController, Contribution, StepError};
 
 use super::Snapshot;
@@ -41,12 +42,20 @@ impl Actor for ControllerActor {
 pub(super) struct Evaluate {
     pub snapshot: Arc<Snapshot>,
     pub reply: Port<Outcome>,
+    /// The cycle's trace.
+    pub trace: TraceContext,
 }
 
 impl Handler<Evaluate> for ControllerActor {
     type Result = ();
 
     fn handle(&mut self, msg: Evaluate, _: &mut Context<Self>) {
+        let _span = tracing::info_span!(
+            "cb.evaluate",
+            priority = self.priority,
+            trace_id = %msg.trace.trace_hex()
+        )
+        .entered();
         // A panic must not take the arbiter (and every actor of the node) down with it.
         let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| {
             self.controller.evaluate(&*msg.snapshot)

@@ -3,12 +3,16 @@
 //!
 //! [`LawRunner`] is one law's control cycle: it resolves each resource the law names
 //! (`<node>/<name>`) to its service, reads its contract and type, and type-checks the law at
-//! bind time ([`LawRunner::bind`]). Each [`cycle`](LawRunner::cycle) gathers every feedback,
-//! reference and effector state at once (join semantics: the cycle waits for all of them, each
-//! under a timeout), steps the bound law on that snapshot (nullspace composition, step bounds,
-//! joint limits — `cb_services::BoundLaw`), and commands the effectors. A resource that does not
-//! answer reads as absent: its controllers report `-` and send no command, and the effectors'
-//! watchdogs hold them.
+//! bind time ([`LawRunner::bind`]); it finds the robots on those nodes and subscribes to their
+//! frames. Each [`cycle`](LawRunner::cycle) reads each robot's latest frame (typed and shared
+//! when the robot is in this node) and requests whatever no frame carries (a reference a client
+//! set), all at once, each under a timeout; it has each controller's actor (`controller`)
+//! evaluate its potential, gradient and Jacobian on that snapshot, takes all their
+//! contributions at once from one port (a CCR join), composes them (nullspace composition,
+//! step bounds, joint limits — `cb_services::BoundLaw::compose`), and commands the effectors
+//! (a put on a robot's command key). A resource that does not answer, or whose robot's frames
+//! have stopped, reads as absent: its controllers report `-` and send no command, and the
+//! effectors' watchdogs hold them.
 //!
 //! [`Law::start`] runs a runner as a supervisor task on the node and serves it: the law at
 //! `cb/<node>/law/<name>` ([`LawStatus`], published every cycle; `replace` with a new law swaps
@@ -17,15 +21,17 @@
 //!
 //! **Restart strategy: one-for-one with a limit.** A controller fails when a cycle finds its data
 //! inconsistent (a signal of the wrong type or shape, a reply that breaks its contract, a
-//! non-finite step). Only the failed controllers are restarted: their counts go up, the law is
-//! resolved and bound again (so a robot that came back with a changed resource is re-read), and
-//! the other controllers keep their `phidot` history. A controller restarted more than
+//! non-finite step, a panic in its actor). Only the failed controllers are restarted: their
+//! counts go up, the law is resolved and bound again (so a robot that came back with a changed
+//! resource is re-read) with fresh controller actors (they hold no state of their own), and the
+//! other controllers keep their `phidot` history. A controller restarted more than
 //! [`LawConfig::max_restarts`] times within [`LawConfig::restart_window`] cycles is removed from
 //! the law; a law with no controller left fails. Lost data is not a failure (see above).
 //!
-//! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `snapshot`
-//! ([`Snapshot`], a cycle's view of the robot as a plant), `supervisor` ([`Law`] and its
-//! services); here, what they share (configuration, errors, the law's phase).
+//! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `controller` (each
+//! controller as an actix actor on the node's arbiter), `snapshot` ([`Snapshot`], a cycle's view
+//! of the robot as a plant), `supervisor` ([`Law`] and its services, on the same arbiter);
+//! here, what they share (configuration, errors, the law's phase).
 
 use std::time::Duration;
 

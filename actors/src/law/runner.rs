@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use actix::Addr;
 use cb_runtime::ccr::Port;
-use cb_runtime::node::{CommandSender, FrameStream, Node, NodeError};
-use cb_runtime::wire::{Operation, Uri};
+use cb_runtime::node::{CommandSender, FrameStream, Node, NodeError, Stamped};
+use cb_runtime::wire::{Operation, TraceContext, Uri};
 use cb_services::control::{Contribution, StepError};
 use cb_services::kinematics::JointRange;
 use cb_services::{
@@ -19,6 +19,7 @@ use cb_services::{
 };
 use serde_json::Value;
 use tokio::task::JoinSet;
+use tracing::Instrument;
 
 use super::controller::{self, ControllerActor, Evaluate, Failure};
 use super::{BindError, Bound, LawConfig, Snapshot, Source};
@@ -76,6 +77,8 @@ pub struct LawRunner {
     feeds: Vec<Feed>,
     /// Command senders of the effectors read from frames, by (qualified) name.
     senders: BTreeMap<ResourceName, CommandSender<Command>>,
+    /// The trace of the frame the cycle being gathered steps on.
+    frame_trace: Option<TraceContext>,
     set: ResourceSet,
     last_time: Option<f64>,
     cycle: u64,
@@ -107,6 +110,7 @@ impl LawRunner {
             resources,
             feeds,
             senders,
+            frame_trace: None,
             set,
             last_time: None,
             cycle: 0,
@@ -232,16 +236,19 @@ impl LawRunner {
     /// by a request, all at once, each under the call timeout.
     async fn gather(&mut self) -> Vec<(Bound, Read)> {
         let stale_after = self.config.stale_after;
-        let frames: Vec<Option<Arc<RobotFrame>>> = self
+        let frames: Vec<Option<Stamped<RobotFrame>>> = self
             .feeds
             .iter_mut()
             .map(|f| {
                 let latest = f.stream.latest()?;
                 f.used = Some(latest.seq);
                 let stale = stale_after.is_some_and(|limit| latest.at.elapsed() > limit);
-                (!stale).then_some(latest.frame)
+                (!stale).then_some(latest)
             })
             .collect();
+        self.frame_trace = frames.iter().flatten().map(|f| f.trace).next();
+        let frames: Vec<Option<Arc<RobotFrame>>> =
+            frames.into_iter().map(|f| f.map(|f| f.frame)).collect();
         let mut set = JoinSet::new();
         for (i, b) in self.resources.iter().enumerate() {
             if b.source != Source::Poll {
@@ -286,6 +293,17 @@ impl LawRunner {
     /// ([`Cycle::Failed`]), handled by the restart strategy, not errors of the call.
     pub async fn cycle(&mut self) -> Cycle {
         let reads = self.gather().await;
+        // One cycle is one trace with the frame it steps on (begun in the robot's process).
+        let trace = self
+            .frame_trace
+            .take()
+            .unwrap_or_else(TraceContext::new_root);
+        let span =
+            tracing::info_span!("cb.cycle", cycle = self.cycle, trace_id = %trace.trace_hex());
+        self.step_on(reads, trace).instrument(span).await
+    }
+
+    async fn step_on(&mut self, reads: Vec<(Bound, Read)>, trace: TraceContext) -> Cycle {
         let mut snapshot = Snapshot::default();
         let mut time: Option<f64> = None;
         let mut broken: Vec<(ResourceName, String)> = Vec::new();
@@ -332,11 +350,15 @@ impl LawRunner {
             self.last_time = time;
         }
         let snapshot = Arc::new(snapshot);
-        let contributions = match self.evaluate(&snapshot).await {
+        let contributions = match self.evaluate(&snapshot, trace).await {
             Ok(c) => c,
             Err(failed) => return failed,
         };
-        let step = match self.bound.compose(contributions, &*snapshot, dt) {
+        let composed = {
+            let _span = tracing::info_span!("cb.compose", trace_id = %trace.trace_hex()).entered();
+            self.bound.compose(contributions, &*snapshot, dt)
+        };
+        let step = match composed {
             Ok(step) => step,
             Err(e) => {
                 let name = match &e {
@@ -351,7 +373,7 @@ impl LawRunner {
         if self.clean_cycles >= self.config.restart_window {
             self.restarts.iter_mut().for_each(|r| *r = 0);
         }
-        self.command(&step).await;
+        self.command(&step, trace).await;
         Cycle::Stepped(step)
     }
 
@@ -361,12 +383,14 @@ impl LawRunner {
     async fn evaluate(
         &mut self,
         snapshot: &Arc<Snapshot>,
+        trace: TraceContext,
     ) -> Result<Vec<Option<Contribution>>, Cycle> {
         let port = Port::new();
         for actor in &self.actors {
             actor.do_send(Evaluate {
                 snapshot: Arc::clone(snapshot),
                 reply: port.clone(),
+                trace,
             });
         }
         let n = self.actors.len();
@@ -423,14 +447,14 @@ impl LawRunner {
     /// Sends each effector its command, all at once: a put on its command key for a robot
     /// that streams frames, an `update` otherwise. An effector that does not take it holds by
     /// its watchdog.
-    async fn command(&self, step: &Step) {
+    async fn command(&self, step: &Step, trace: TraceContext) {
         let mut set = JoinSet::new();
         for cmd in &step.commands {
             let command = Command {
                 command: cmd.position.clone(),
             };
             if let Some(sender) = self.senders.get(&cmd.effector) {
-                if let Err(e) = sender.send(command).await {
+                if let Err(e) = sender.send_traced(command, trace.child()).await {
                     tracing::debug!(uri = %sender.uri(), "command not sent: {e}");
                 }
                 continue;
@@ -444,7 +468,8 @@ impl LawRunner {
             let timeout = self.config.call_timeout;
             set.spawn(async move {
                 let op = Operation::Update { patch };
-                match tokio::time::timeout(timeout, node.call(&uri, op)).await {
+                let call = node.call_traced(&uri, op, trace.child());
+                match tokio::time::timeout(timeout, call).await {
                     Ok(Ok(_)) => {}
                     Ok(Err(e)) => tracing::debug!(%uri, "command not taken: {e}"),
                     Err(_) => tracing::debug!(%uri, "command timed out"),
@@ -478,7 +503,7 @@ impl LawRunner {
             controllers: Vec::new(),
             state: State(Vec::new()),
         };
-        self.command(&step).await;
+        self.command(&step, TraceContext::new_root()).await;
     }
 
     /// One-for-one: the controllers that use `name` (all of them when `None`) are restarted or,

@@ -25,7 +25,20 @@ use serde::de::DeserializeOwned;
 use tokio::sync::watch;
 
 use super::{Node, NodeError, off_async, zerr};
-use crate::wire::{self, Uri};
+use crate::wire::{self, TraceContext, Uri};
+
+/// `Debug` for a handle that holds Zenoh objects: what it is for, its URI.
+macro_rules! uri_debug {
+    ($ty:ident $(<$g:ident>)?) => {
+        impl<$($g: Message)?> std::fmt::Debug for $ty$(<$g>)? {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_struct(stringify!($ty))
+                    .field("uri", &self.uri)
+                    .finish()
+            }
+        }
+    };
+}
 
 /// A value carried by a frame stream or a command inbox: typed inside a process, converted to
 /// its wire form only when it leaves one.
@@ -34,15 +47,29 @@ pub trait Message: Send + Sync + Sized + 'static {
     type Wire: Serialize + DeserializeOwned;
     fn to_wire(&self) -> Self::Wire;
     /// Checks and converts a received wire value; the error says what is wrong with it.
-    fn from_wire(wire: Self::Wire) -> Result<Self, String>;
+    fn from_wire(wire: Self::Wire) -> Result<Self, Refused>;
 }
 
-/// A frame with its sequence number and the moment it reached this process.
+/// Why a frame or a command was refused (it decoded, but breaks its contract, or its handler
+/// would not take it): for the log and the refusal counts, never matched on.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Refused(String);
+
+impl Refused {
+    pub fn new(reason: impl std::fmt::Display) -> Self {
+        Self(reason.to_string())
+    }
+}
+
+/// A frame with its sequence number, the moment it reached this process, and its trace (begun
+/// where it was published, carried in the put's attachment as a `traceparent`).
 #[derive(Debug)]
 pub struct Stamped<T> {
     pub seq: u64,
     pub frame: Arc<T>,
     pub at: Instant,
+    pub trace: TraceContext,
 }
 
 impl<T> Clone for Stamped<T> {
@@ -51,8 +78,15 @@ impl<T> Clone for Stamped<T> {
             seq: self.seq,
             frame: Arc::clone(&self.frame),
             at: self.at,
+            trace: self.trace,
         }
     }
+}
+
+/// The trace context in a sample's attachment, if it carries one.
+fn trace_of(sample: &zenoh::sample::Sample) -> Option<TraceContext> {
+    let text = sample.attachment()?.try_to_string().ok()?;
+    TraceContext::parse(&text)
 }
 
 type Slot<T> = watch::Sender<Option<Stamped<T>>>;
@@ -104,12 +138,13 @@ impl Remote {
 
     /// Encodes and puts one frame, from a caller that may block (never for long: puts drop
     /// under congestion rather than wait).
-    fn put<T: Message>(&self, uri: &Uri, seq: u64, frame: &T) {
+    fn put<T: Message>(&self, uri: &Uri, seq: u64, frame: &T, trace: TraceContext) {
         use zenoh::Wait;
         let Some(bytes) = Self::encode(uri, seq, frame) else {
             return;
         };
-        if let Err(e) = self.publisher.put(bytes).wait() {
+        let put = self.publisher.put(bytes).attachment(trace.to_traceparent());
+        if let Err(e) = put.wait() {
             tracing::warn!(%uri, "cannot publish a frame: {e}");
         }
     }
@@ -123,13 +158,7 @@ fn may_block() -> bool {
     })
 }
 
-impl<T: Message> std::fmt::Debug for FramePublisher<T> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FramePublisher")
-            .field("uri", &self.uri)
-            .finish()
-    }
-}
+uri_debug!(FramePublisher<T>);
 
 impl<T: Message> FramePublisher<T> {
     pub fn uri(&self) -> &Uri {
@@ -142,10 +171,19 @@ impl<T: Message> FramePublisher<T> {
     /// Never waits for a subscriber. Callable from any thread or executor.
     pub fn publish(&self, frame: Arc<T>) -> u64 {
         let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
+        let trace = TraceContext::new_root();
+        let _span = tracing::info_span!(
+            "cb.frame",
+            uri = %self.uri,
+            seq,
+            trace_id = %trace.trace_hex()
+        )
+        .entered();
         let stamped = Stamped {
             seq,
             frame,
             at: Instant::now(),
+            trace,
         };
         let remote = self
             .remote
@@ -153,7 +191,7 @@ impl<T: Message> FramePublisher<T> {
             .expect("the remote side lives until drop");
         if remote.matching.load(Ordering::Relaxed) {
             if may_block() {
-                remote.put(&self.uri, seq, &*stamped.frame);
+                remote.put(&self.uri, seq, &*stamped.frame, trace);
             } else {
                 self.pending.send_replace(Some(stamped.clone()));
             }
@@ -262,7 +300,7 @@ impl<T: Message> Drop for FrameStream<T> {
     }
 }
 
-type Handler<T> = dyn Fn(T) -> Result<(), String> + Send + Sync;
+type Handler<T> = dyn Fn(T) -> Result<(), Refused> + Send + Sync;
 
 /// What an inbox counts.
 #[derive(Debug, Default)]
@@ -279,13 +317,7 @@ pub struct CommandInbox {
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
 }
 
-impl std::fmt::Debug for CommandInbox {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CommandInbox")
-            .field("uri", &self.uri)
-            .finish()
-    }
-}
+uri_debug!(CommandInbox);
 
 impl CommandInbox {
     pub fn uri(&self) -> &Uri {
@@ -320,7 +352,13 @@ struct Inbox<T> {
 }
 
 impl<T> Inbox<T> {
-    fn take(&self, uri: &Uri, value: T) {
+    fn take(&self, uri: &Uri, value: T, trace: TraceContext) {
+        let _span = tracing::info_span!(
+            "cb.command",
+            uri = %uri,
+            trace_id = %trace.trace_hex()
+        )
+        .entered();
         match (self.handler)(value) {
             Ok(()) => {
                 self.counts.taken.fetch_add(1, Ordering::Relaxed);
@@ -338,8 +376,9 @@ pub struct CommandSender<T: Message> {
     uri: Uri,
     seq: AtomicU64,
     registry: Weak<Mutex<Registry>>,
-    /// To the task on the node's runtime that puts commands for elsewhere, in order.
-    outbox: tokio::sync::mpsc::Sender<Vec<u8>>,
+    /// To the task on the node's runtime that puts commands for elsewhere, in order, each with
+    /// its `traceparent`.
+    outbox: tokio::sync::mpsc::Sender<(Vec<u8>, String)>,
     dropped: AtomicU64,
     _type: std::marker::PhantomData<fn(T)>,
 }
@@ -348,13 +387,7 @@ pub struct CommandSender<T: Message> {
 /// watchdog holds it, and the next cycle's command supersedes it anyway).
 const OUTBOX: usize = 16;
 
-impl<T: Message> std::fmt::Debug for CommandSender<T> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CommandSender")
-            .field("uri", &self.uri)
-            .finish()
-    }
-}
+uri_debug!(CommandSender<T>);
 
 impl<T: Message> CommandSender<T> {
     pub fn uri(&self) -> &Uri {
@@ -365,6 +398,12 @@ impl<T: Message> CommandSender<T> {
     /// a task of the node's, in order, without waiting for it (a put has no reply; lost or
     /// refused commands are the receiver's to count).
     pub async fn send(&self, command: T) -> Result<(), NodeError> {
+        self.send_traced(command, TraceContext::new_root()).await
+    }
+
+    /// [`send`](Self::send) within an existing trace (a law's cycle): the command carries
+    /// `trace` to the inbox.
+    pub async fn send_traced(&self, command: T, trace: TraceContext) -> Result<(), NodeError> {
         let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
         let key = self.uri.command_key();
         let local = self
@@ -375,11 +414,11 @@ impl<T: Message> CommandSender<T> {
             let inbox = inbox
                 .downcast::<Inbox<T>>()
                 .map_err(|_| wrong_type(&self.uri))?;
-            inbox.take(&self.uri, command);
+            inbox.take(&self.uri, command, trace);
             return Ok(());
         }
         let bytes = wire::encode_envelope(seq, &command.to_wire());
-        match self.outbox.try_send(bytes) {
+        match self.outbox.try_send((bytes, trace.to_traceparent())) {
             Ok(()) => Ok(()),
             Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -486,7 +525,7 @@ impl Node {
                     .callback(move |sample| {
                         let bytes = sample.payload().to_bytes();
                         let decoded = wire::decode_envelope::<T::Wire>(&bytes)
-                            .map_err(|e| e.to_string())
+                            .map_err(Refused::new)
                             .and_then(|(seq, w)| Ok((seq, T::from_wire(w)?)));
                         match decoded {
                             Ok((seq, frame)) => {
@@ -494,6 +533,7 @@ impl Node {
                                     seq,
                                     frame: Arc::new(frame),
                                     at: Instant::now(),
+                                    trace: trace_of(&sample).unwrap_or_else(TraceContext::new_root),
                                 }));
                             }
                             Err(e) => {
@@ -522,7 +562,7 @@ impl Node {
     pub fn receive_commands<T: Message>(
         &self,
         uri: &Uri,
-        handler: impl Fn(T) -> Result<(), String> + Send + Sync + 'static,
+        handler: impl Fn(T) -> Result<(), Refused> + Send + Sync + 'static,
     ) -> Result<CommandInbox, NodeError> {
         let key = uri.command_key();
         let counts = Arc::new(Counts::default());
@@ -546,10 +586,14 @@ impl Node {
                 .callback(move |sample| {
                     let bytes = sample.payload().to_bytes();
                     let decoded = wire::decode_envelope::<T::Wire>(&bytes)
-                        .map_err(|e| e.to_string())
+                        .map_err(Refused::new)
                         .and_then(|(_, w)| T::from_wire(w));
                     match decoded {
-                        Ok(command) => remote.take(&from, command),
+                        Ok(command) => remote.take(
+                            &from,
+                            command,
+                            trace_of(&sample).unwrap_or_else(TraceContext::new_root),
+                        ),
                         Err(e) => {
                             remote.counts.refused.fetch_add(1, Ordering::Relaxed);
                             tracing::warn!(uri = %from, "refused a command: {e}");
@@ -575,13 +619,14 @@ impl Node {
 
     /// A sender of commands to the inbox at `uri`, wherever it is.
     pub fn command_sender<T: Message>(&self, uri: &Uri) -> CommandSender<T> {
-        let (outbox, mut queued) = tokio::sync::mpsc::channel::<Vec<u8>>(OUTBOX);
+        let (outbox, mut queued) = tokio::sync::mpsc::channel::<(Vec<u8>, String)>(OUTBOX);
         let (session, key, from) = (self.zenoh().clone(), uri.command_key(), uri.clone());
         // Ends when the sender goes; the session is dropped here, on the node's runtime.
         self.spawn(async move {
-            while let Some(bytes) = queued.recv().await {
+            while let Some((bytes, trace)) = queued.recv().await {
                 let put = session
                     .put(&key, bytes)
+                    .attachment(trace)
                     .congestion_control(zenoh::qos::CongestionControl::Drop)
                     .express(true)
                     .await;
@@ -615,7 +660,11 @@ async fn pump<T: Message>(
         let Some(bytes) = Remote::encode(&uri, latest.seq, &*latest.frame) else {
             continue;
         };
-        if let Err(e) = remote.publisher.put(bytes).await {
+        let put = remote
+            .publisher
+            .put(bytes)
+            .attachment(latest.trace.to_traceparent());
+        if let Err(e) = put.await {
             tracing::warn!(%uri, "cannot publish a frame: {e}");
         }
     }

@@ -34,7 +34,9 @@ mod frames;
 mod service;
 
 pub use config::{Mode, NodeConfig};
-pub use frames::{CommandInbox, CommandSender, FramePublisher, FrameStream, Message, Stamped};
+pub use frames::{
+    CommandInbox, CommandSender, FramePublisher, FrameStream, Message, Refused, Stamped,
+};
 use service::apply;
 pub use service::{JsonService, Service, ServiceActor, ServiceError, ServiceRequest, merge_patch};
 
