@@ -83,6 +83,13 @@ impl<T> Clone for Stamped<T> {
     }
 }
 
+/// A sample's envelope decoded and checked into `T`, with its `seq`.
+fn decode<T: Message>(sample: &zenoh::sample::Sample) -> Result<(u64, T), Refused> {
+    let bytes = sample.payload().to_bytes();
+    let (seq, wire) = wire::decode_envelope::<T::Wire>(&bytes).map_err(Refused::new)?;
+    Ok((seq, T::from_wire(wire)?))
+}
+
 /// The trace context in a sample's attachment, if it carries one.
 fn trace_of(sample: &zenoh::sample::Sample) -> Option<TraceContext> {
     let text = sample.attachment()?.try_to_string().ok()?;
@@ -212,8 +219,9 @@ impl<T: Message> Drop for FramePublisher<T> {
         if let Some(shared) = self.registry.upgrade() {
             registry(&shared).frames.remove(&self.uri.frame_key());
         }
-        let remote = self.remote.take();
-        off_async(move || drop(remote));
+        if let Some(remote) = self.remote.take() {
+            off_async(move || drop(remote));
+        }
     }
 }
 
@@ -295,8 +303,10 @@ impl<T: Message> FrameStream<T> {
 
 impl<T: Message> Drop for FrameStream<T> {
     fn drop(&mut self) {
-        let subscriber = self.subscriber.take();
-        off_async(move || drop(subscriber));
+        // A stream of this node has no Zenoh subscriber to let go.
+        if let Some(subscriber) = self.subscriber.take() {
+            off_async(move || drop(subscriber));
+        }
     }
 }
 
@@ -340,8 +350,10 @@ impl Drop for CommandInbox {
         if let Some(shared) = self.registry.upgrade() {
             registry(&shared).inboxes.remove(&self.uri.command_key());
         }
-        let subscriber = self.subscriber.take();
-        off_async(move || drop(subscriber));
+        // A stream of this node has no Zenoh subscriber to let go.
+        if let Some(subscriber) = self.subscriber.take() {
+            off_async(move || drop(subscriber));
+        }
     }
 }
 
@@ -475,13 +487,9 @@ impl Node {
             let pump = tokio::spawn(pump(rx, Arc::clone(&remote), from));
             Ok::<_, zenoh::Error>((remote, pump))
         });
-        let (remote, pump) = match declared.and_then(|r| r.map_err(zerr)) {
-            Ok(declared) => declared,
-            Err(e) => {
-                registry(&self.frames).frames.remove(&uri.frame_key());
-                return Err(e);
-            }
-        };
+        let (remote, pump) = self.declared(declared, |r| {
+            r.frames.remove(&uri.frame_key());
+        })?;
         Ok(FramePublisher {
             uri: uri.clone(),
             slot,
@@ -522,24 +530,18 @@ impl Node {
             .on_runtime(async move {
                 session
                     .declare_subscriber(key)
-                    .callback(move |sample| {
-                        let bytes = sample.payload().to_bytes();
-                        let decoded = wire::decode_envelope::<T::Wire>(&bytes)
-                            .map_err(Refused::new)
-                            .and_then(|(seq, w)| Ok((seq, T::from_wire(w)?)));
-                        match decoded {
-                            Ok((seq, frame)) => {
-                                tx.send_replace(Some(Stamped {
-                                    seq,
-                                    frame: Arc::new(frame),
-                                    at: Instant::now(),
-                                    trace: trace_of(&sample).unwrap_or_else(TraceContext::new_root),
-                                }));
-                            }
-                            Err(e) => {
-                                counted.fetch_add(1, Ordering::Relaxed);
-                                tracing::debug!(uri = %from, "dropped a frame: {e}");
-                            }
+                    .callback(move |sample| match decode::<T>(&sample) {
+                        Ok((seq, frame)) => {
+                            tx.send_replace(Some(Stamped {
+                                seq,
+                                frame: Arc::new(frame),
+                                at: Instant::now(),
+                                trace: trace_of(&sample).unwrap_or_else(TraceContext::new_root),
+                            }));
+                        }
+                        Err(e) => {
+                            counted.fetch_add(1, Ordering::Relaxed);
+                            tracing::debug!(uri = %from, "dropped a frame: {e}");
                         }
                     })
                     .await
@@ -583,38 +585,42 @@ impl Node {
         let declared = self.block(async move {
             session
                 .declare_subscriber(key)
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let decoded = wire::decode_envelope::<T::Wire>(&bytes)
-                        .map_err(Refused::new)
-                        .and_then(|(_, w)| T::from_wire(w));
-                    match decoded {
-                        Ok(command) => remote.take(
-                            &from,
-                            command,
-                            trace_of(&sample).unwrap_or_else(TraceContext::new_root),
-                        ),
-                        Err(e) => {
-                            remote.counts.refused.fetch_add(1, Ordering::Relaxed);
-                            tracing::warn!(uri = %from, "refused a command: {e}");
-                        }
+                .callback(move |sample| match decode::<T>(&sample) {
+                    Ok((_, command)) => remote.take(
+                        &from,
+                        command,
+                        trace_of(&sample).unwrap_or_else(TraceContext::new_root),
+                    ),
+                    Err(e) => {
+                        remote.counts.refused.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(uri = %from, "refused a command: {e}");
                     }
                 })
                 .await
         });
-        let subscriber = match declared.and_then(|r| r.map_err(zerr)) {
-            Ok(s) => s,
-            Err(e) => {
-                registry(&self.frames).inboxes.remove(&uri.command_key());
-                return Err(e);
-            }
-        };
+        let subscriber = self.declared(declared, |r| {
+            r.inboxes.remove(&uri.command_key());
+        })?;
         Ok(CommandInbox {
             uri: uri.clone(),
             counts,
             registry: Arc::downgrade(&self.frames),
             subscriber: Some(subscriber),
         })
+    }
+
+    /// What was declared on the session, or the error after `unregister` took back the
+    /// registry entry made for it.
+    fn declared<D>(
+        &self,
+        declared: Result<Result<D, zenoh::Error>, NodeError>,
+        unregister: impl FnOnce(&mut Registry),
+    ) -> Result<D, NodeError> {
+        let declared = declared.and_then(|r| r.map_err(zerr));
+        if declared.is_err() {
+            unregister(&mut registry(&self.frames));
+        }
+        declared
     }
 
     /// A sender of commands to the inbox at `uri`, wherever it is.
