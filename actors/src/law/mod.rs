@@ -28,7 +28,8 @@
 //! [`LawConfig::max_restarts`] times within [`LawConfig::restart_window`] cycles is removed from
 //! the law; a law with no controller left fails. Lost data is not a failure (see above).
 //!
-//! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `controller` (each
+//! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `resolve` (the
+//! law's resources found by URI, typed, and their robots' frames subscribed), `controller` (each
 //! controller as an actix actor on the node's arbiter), `snapshot` ([`Snapshot`], a cycle's view
 //! of the robot as a plant), `supervisor` ([`Law`] and its services, on the same arbiter);
 //! here, what they share (configuration, errors, the law's phase).
@@ -44,6 +45,7 @@ use crate::contract::{Address, AddressError, LawPhase, ServiceKind};
 use crate::syntax;
 
 mod controller;
+mod resolve;
 mod runner;
 mod snapshot;
 mod supervisor;

@@ -1,0 +1,201 @@
+//! Binding a law's resources by URI: each one found on its node (as the kind its role allows),
+//! its type read, its Jacobian mappings declared, and the robots whose frames carry it
+//! subscribed to.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+use cb_runtime::node::{Node, NodeError};
+use cb_runtime::wire::Operation;
+use cb_services::{ControlLaw, Resource, ResourceName, ResourceSet, Role, SignalType};
+
+use super::runner::{Feed, Read, decode};
+use super::{BindError, Bound, Source};
+use crate::contract::{Address, RobotInfo, ServiceKind};
+use crate::robot::RobotFrame;
+
+/// Finds each resource of `law`, reads its type, and builds the resource set it binds against;
+/// a resource whose robot streams frames is read from them (its feed added to `feeds`, or one
+/// already there reused), any other by requests.
+pub(super) async fn resolve(
+    node: &Arc<Node>,
+    law: &ControlLaw,
+    timeout: Duration,
+    feeds: &mut Vec<Feed>,
+) -> Result<(ResourceSet, Vec<Bound>), BindError> {
+    let mut wanted: BTreeMap<ResourceName, Role> = BTreeMap::new();
+    for e in &law.controllers {
+        let c = &e.controller;
+        wanted.entry(c.feedback.clone()).or_insert(Role::Feedback);
+        if let Some(r) = &c.reference {
+            wanted.entry(r.clone()).or_insert(Role::Reference);
+        }
+        wanted.entry(c.effector.clone()).or_insert(Role::Effector);
+    }
+    let mut set = ResourceSet::new();
+    let mut bound = Vec::new();
+    let mut maps: Vec<(ResourceName, ResourceName)> = Vec::new();
+    for (name, role) in wanted {
+        let address = Address::parse(&name)?;
+        // A reference may be a sensor too (a triangulated position), and feedback a reference.
+        let kinds: &[ServiceKind] = match role {
+            Role::Effector => &[ServiceKind::Effector],
+            Role::Feedback => &[ServiceKind::Sensor, ServiceKind::Reference],
+            Role::Reference => &[ServiceKind::Reference, ServiceKind::Sensor],
+        };
+        // A resource must answer within the bind timeout; a peer that has just connected may
+        // need a few tries before its queries are routed.
+        let deadline = tokio::time::Instant::now() + timeout;
+        let mut found = None;
+        'search: loop {
+            for &k in kinds {
+                let uri = address.uri(k);
+                match tokio::time::timeout_at(deadline, node.call(&uri, Operation::Get)).await {
+                    Ok(Ok(value)) => {
+                        found = Some((k, uri, value));
+                        break 'search;
+                    }
+                    Ok(Err(NodeError::NotFound(_))) => continue,
+                    Err(_) => break 'search,
+                    Ok(Err(e)) => return Err(e.into()),
+                }
+            }
+            if tokio::time::Instant::now() >= deadline {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let Some((k, uri, value)) = found else {
+            let uri = address.uri(kinds[0]);
+            let known = known(node, address.node().as_str(), kinds[0]).await;
+            return Err(BindError::Unknown {
+                name,
+                kind: kinds[0],
+                uri,
+                known,
+            });
+        };
+        let bad = |reason: String| BindError::Contract {
+            uri: uri.clone(),
+            kind: k,
+            reason,
+        };
+        let ty: SignalType = match decode(role, value) {
+            Read::Sensor(s) => {
+                for effector in &s.maps {
+                    let e = address.sibling(effector).map_err(|e| bad(e.to_string()))?;
+                    maps.push((name.clone(), e.name().clone()));
+                }
+                s.ty
+            }
+            Read::Effector(e) => e.ty,
+            Read::Broken(reason) => return Err(bad(reason)),
+            Read::Lost | Read::Framed(_) => return Err(bad("no state".into())),
+        };
+        set.add(Resource::new(name.clone(), role, ty))
+            .map_err(|e| bad(e.to_string()))?;
+        bound.push(Bound {
+            address,
+            uri,
+            role,
+            source: Source::Poll,
+        });
+    }
+    let mut nodes: Vec<&str> = bound.iter().map(|b| b.address.node().as_str()).collect();
+    nodes.sort_unstable();
+    nodes.dedup();
+    let mut carried: BTreeMap<(String, String), usize> = BTreeMap::new();
+    for on in nodes {
+        for (local, robot) in robots_on(node, on, feeds).await {
+            carried.entry((on.to_string(), local)).or_insert(robot);
+        }
+    }
+    for b in &mut bound {
+        let key = (b.address.node().to_string(), b.address.local().to_string());
+        if let Some(&robot) = carried.get(&key) {
+            let local = ResourceName::new(b.address.local().as_str())
+                .expect("a local name is a resource name");
+            b.source = Source::Frame { robot, local };
+        }
+    }
+    for (sensor, effector) in maps {
+        if set.get(&effector).is_some() {
+            set.declare_jacobian(&sensor, &effector)
+                .expect("both resources are in the set");
+        }
+    }
+    Ok((set, bound))
+}
+
+/// The robots on node `on` that stream frames: each subscribed (or its feed in `feeds` reused),
+/// with the local names of the resources its frames carry and the feed's index.
+async fn robots_on(node: &Node, on: &str, feeds: &mut Vec<Feed>) -> Vec<(String, usize)> {
+    let filter = cb_runtime::node::Filter {
+        kind: Some(ServiceKind::Robot.to_string()),
+        ..Default::default()
+    };
+    let robots = match node.lookup(&filter).await {
+        Ok(infos) => infos,
+        Err(e) => {
+            tracing::debug!("no robots found on {on}; its resources are requested: {e}");
+            return Vec::new();
+        }
+    };
+    let mut carried = Vec::new();
+    for robot in robots.into_iter().filter(|i| i.uri.node.as_str() == on) {
+        let info = match node.call(&robot.uri, Operation::Get).await {
+            Ok(v) => serde_json::from_value::<RobotInfo>(v),
+            Err(e) => {
+                tracing::debug!(uri = %robot.uri, "robot does not answer: {e}");
+                continue;
+            }
+        };
+        let Ok(info) = info else {
+            tracing::debug!(uri = %robot.uri, "not a robot's state; its resources are requested");
+            continue;
+        };
+        let index = match feeds.iter().position(|f| f.uri == robot.uri) {
+            Some(i) => i,
+            None => match node.subscribe_frames::<RobotFrame>(&robot.uri).await {
+                Ok(stream) => {
+                    feeds.push(Feed {
+                        uri: robot.uri.clone(),
+                        stream,
+                        used: None,
+                    });
+                    feeds.len() - 1
+                }
+                Err(e) => {
+                    tracing::debug!(uri = %robot.uri, "cannot subscribe to its frames: {e}");
+                    continue;
+                }
+            },
+        };
+        for name in info
+            .sensors
+            .into_iter()
+            .chain(info.references)
+            .chain(info.effectors)
+        {
+            carried.push((name, index));
+        }
+    }
+    carried
+}
+
+/// The names of the `kind` services on `node`, for an error message.
+async fn known(node: &Node, on: &str, kind: ServiceKind) -> Vec<String> {
+    let filter = cb_runtime::node::Filter {
+        kind: Some(kind.to_string()),
+        ..Default::default()
+    };
+    match node.lookup(&filter).await {
+        Ok(infos) => infos
+            .into_iter()
+            .filter(|i| i.uri.node.as_str() == on)
+            .filter_map(|i| Some(format!("{} ({})", Address::of(&i.uri).ok()?, i.ty)))
+            .collect(),
+        Err(_) => Vec::new(),
+    }
+}
