@@ -486,20 +486,16 @@ fn killing_the_simulator_turns_its_controllers_to_absent_and_a_restarted_one_is_
             "the law keeps running, without commanding"
         );
         // A simulator started again on the same link is picked up by the running law: its
-        // frames come back, with a clock that starts over.
+        // frames come back.
         let _ = std::fs::remove_file(link.trim_start_matches("unixsock-stream/"));
         // (`simulator` blocks on its own runtime: from a thread of its own.)
         let _again = std::thread::scope(|s| s.spawn(|| simulator("dexter", &link)).join())
             .expect("the simulator starts again");
+        // (Its clock starts over, but at ten times real time it may pass the old one's before
+        // the link is back, so the test does not compare them.)
         let back = wait_for(&mut law, "0").await;
         assert_eq!(back.phase, LawPhase::Running);
         assert!(back.controllers[0].phi.is_some());
-        assert!(
-            back.time < lost.time,
-            "the restarted robot's clock: {} after {}",
-            back.time,
-            lost.time
-        );
         law.stop().await;
     });
 }
