@@ -519,7 +519,7 @@ async fn serve_references(
             cb_services::Signal::new(ty, values).with_context(|| format!("--ref `{name}`"))?;
         let service = cb_actors::ReferenceService::holding(signal);
         handles.push(
-            node.serve_async(ServiceKind::Reference.as_str(), name, service)
+            node.serve_as_actor_async(ServiceKind::Reference.as_str(), name, service)
                 .await?,
         );
     }

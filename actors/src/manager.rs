@@ -263,7 +263,7 @@ impl Running {
             }
             Op::Reference(name, service) => {
                 let kind = ServiceKind::Reference.as_str();
-                let served = self.node.serve_async(kind, &name, service).await;
+                let served = self.node.serve_as_actor_async(kind, &name, service).await;
                 if let Some(handle) = self.outcome(&name, served) {
                     self.references.insert(name, handle);
                 }

@@ -213,13 +213,13 @@ impl ReferenceService {
 }
 
 /// Serves `signal` as a settable reference `cb/<node>/reference/<name>` (blocks until declared;
-/// async code serves [`ReferenceService::holding`] with `serve_async`).
+/// async code serves [`ReferenceService::holding`] with `serve_as_actor_async`).
 pub fn serve_reference(
     node: &Node,
     name: &str,
     signal: Signal,
 ) -> Result<ServiceHandle, NodeError> {
-    node.serve(
+    node.serve_as_actor(
         ServiceKind::Reference.as_str(),
         name,
         ReferenceService::holding(signal),
@@ -319,7 +319,7 @@ pub fn serve_potentials(node: &Node) -> Result<Vec<ServiceHandle>, NodeError> {
     PotentialKind::ALL
         .into_iter()
         .map(|p| {
-            node.serve(
+            node.serve_as_actor(
                 ServiceKind::Potential.as_str(),
                 p.name(),
                 PotentialService(potential_info(p)),
@@ -602,7 +602,7 @@ pub fn serve_robot<R: Robot>(
             .collect::<Vec<_>>();
         let handle = match r.role {
             Role::Effector => {
-                let handle = node.serve(
+                let handle = node.serve_as_actor(
                     ServiceKind::Effector.as_str(),
                     name.as_str(),
                     EffectorService {
@@ -625,7 +625,7 @@ pub fn serve_robot<R: Robot>(
                 } else {
                     (ServiceKind::Reference, contract::names::REFERENCE)
                 };
-                node.serve(
+                node.serve_as_actor(
                     kind.as_str(),
                     name.as_str(),
                     SensorService {
@@ -656,7 +656,7 @@ pub fn serve_robot<R: Robot>(
         read: Box::new(move || RobotFrame::of(&*lock(&reader), &layout)),
         publisher: node.publish_frames(&uri)?,
     });
-    handles.push(node.serve(
+    handles.push(node.serve_as_actor(
         ServiceKind::Robot.as_str(),
         name,
         RobotService {

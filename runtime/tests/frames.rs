@@ -67,7 +67,7 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
             })
             .unwrap();
         let sender = node.command_sender::<Posture>(&uri("solo"));
-        sender.send(Posture(vec![1.0, 2.0, 3.0])).await.unwrap();
+        sender.send(Posture(vec![1.0, 2.0, 3.0])).unwrap();
         assert_eq!(
             TO_WIRE.load(Ordering::Relaxed),
             before,
@@ -186,7 +186,7 @@ fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
         ];
         // Until the inbox's subscription has reached the law's node, puts go nowhere.
         while inbox.taken() == 0 {
-            sender.send(Posture(vec![1.0, 2.0, 3.0])).await.unwrap();
+            sender.send(Posture(vec![1.0, 2.0, 3.0])).unwrap();
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
         for b in bad {

@@ -859,7 +859,7 @@ impl SchemaEnv {
             }
             let value = env.body.values.get(&r.name).cloned();
             let service = ReferenceService::new(r.ty.clone(), value);
-            references.push(node.serve(
+            references.push(node.serve_as_actor(
                 ServiceKind::Reference.as_str(),
                 r.name.as_str(),
                 service,

@@ -452,7 +452,7 @@ impl LawRunner {
                 command: cmd.position.clone(),
             };
             if let Some(sender) = self.senders.get(&cmd.effector) {
-                if let Err(e) = sender.send_traced(command, trace.child()).await {
+                if let Err(e) = sender.send_traced(command, trace.child()) {
                     tracing::debug!(uri = %sender.uri(), "command not sent: {e}");
                 }
                 continue;

@@ -117,7 +117,7 @@ impl Law {
             control: control.clone(),
         };
         let handle = node
-            .serve_async(ServiceKind::Law.as_str(), name, service)
+            .serve_as_actor_async(ServiceKind::Law.as_str(), name, service)
             .await?;
         let uri = handle.uri().clone();
         let (tx, updates) = tokio::sync::watch::channel(initial_status(&runner));
@@ -303,8 +303,7 @@ impl Supervisor {
             s.clone()
         };
         self.handle
-            .notify(serde_json::to_value(&status).expect("statuses serialize"))
-            .await;
+            .notify(serde_json::to_value(&status).expect("statuses serialize"));
         let _ = self.updates.send(status);
     }
 
@@ -334,9 +333,11 @@ impl Supervisor {
             }
             s.clone()
         };
-        self.handle
-            .notify(serde_json::to_value(&status).expect("statuses serialize"))
-            .await;
+        // Encoded only for a client that watches (the law's own handle reads `updates`).
+        if self.handle.is_watched().await {
+            self.handle
+                .notify(serde_json::to_value(&status).expect("statuses serialize"));
+        }
         let _ = self.updates.send(status);
     }
 
@@ -366,7 +367,7 @@ impl Supervisor {
                 let name = format!("{}.{priority}", self.name);
                 match self
                     .node
-                    .serve_async(
+                    .serve_as_actor_async(
                         ServiceKind::Controller.as_str(),
                         &name,
                         ControllerService(Arc::clone(&status)),
@@ -379,12 +380,15 @@ impl Supervisor {
             }
         }
         for ((status, handle), report) in self.controllers.iter().zip(&step.controllers) {
+            let watched = handle.is_watched().await;
             let value = {
                 let mut s = status.lock().unwrap_or_else(PoisonError::into_inner);
                 s.report = report.clone();
-                serde_json::to_value(&*s).expect("statuses serialize")
+                watched.then(|| serde_json::to_value(&*s).expect("statuses serialize"))
             };
-            handle.notify(value).await;
+            if let Some(value) = value {
+                handle.notify(value);
+            }
         }
     }
 }

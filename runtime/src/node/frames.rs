@@ -386,18 +386,13 @@ impl<T> Inbox<T> {
 /// Sends commands to one inbox, wherever it is.
 pub struct CommandSender<T: Message> {
     uri: Uri,
+    key: String,
     seq: AtomicU64,
     registry: Weak<Mutex<Registry>>,
-    /// To the task on the node's runtime that puts commands for elsewhere, in order, each with
-    /// its `traceparent`.
-    outbox: tokio::sync::mpsc::Sender<(Vec<u8>, String)>,
-    dropped: AtomicU64,
+    /// For puts to an inbox elsewhere (taken only by `drop`, which lets it go off async code).
+    session: Option<zenoh::Session>,
     _type: std::marker::PhantomData<fn(T)>,
 }
-
-/// Commands waiting for the network at most; beyond, a command is dropped (the effector's
-/// watchdog holds it, and the next cycle's command supersedes it anyway).
-const OUTBOX: usize = 16;
 
 uri_debug!(CommandSender<T>);
 
@@ -406,22 +401,23 @@ impl<T: Message> CommandSender<T> {
         &self.uri
     }
 
-    /// Sends `command`: to the handler directly when this node takes it, else put over Zenoh by
-    /// a task of the node's, in order, without waiting for it (a put has no reply; lost or
-    /// refused commands are the receiver's to count).
-    pub async fn send(&self, command: T) -> Result<(), NodeError> {
-        self.send_traced(command, TraceContext::new_root()).await
+    /// Sends `command`: to the handler directly when this node takes it, else put over Zenoh
+    /// from this thread (a put has no reply and never waits for the receiver: under congestion
+    /// Zenoh drops it, and the next cycle's command supersedes it; lost or refused commands are
+    /// the receiver's to count). Commands from one thread arrive in the order sent.
+    pub fn send(&self, command: T) -> Result<(), NodeError> {
+        self.send_traced(command, TraceContext::new_root())
     }
 
     /// [`send`](Self::send) within an existing trace (a law's cycle): the command carries
     /// `trace` to the inbox.
-    pub async fn send_traced(&self, command: T, trace: TraceContext) -> Result<(), NodeError> {
+    pub fn send_traced(&self, command: T, trace: TraceContext) -> Result<(), NodeError> {
+        use zenoh::Wait;
         let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
-        let key = self.uri.command_key();
         let local = self
             .registry
             .upgrade()
-            .and_then(|shared| registry(&shared).inboxes.get(&key).cloned());
+            .and_then(|shared| registry(&shared).inboxes.get(&self.key).cloned());
         if let Some(inbox) = local {
             let inbox = inbox
                 .downcast::<Inbox<T>>()
@@ -429,21 +425,25 @@ impl<T: Message> CommandSender<T> {
             inbox.take(&self.uri, command, trace);
             return Ok(());
         }
-        let bytes = wire::encode_envelope(seq, &command.to_wire());
-        match self.outbox.try_send((bytes, trace.to_traceparent())) {
-            Ok(()) => Ok(()),
-            Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
-                self.dropped.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(uri = %self.uri, "the network is behind: a command was dropped");
-                Ok(())
-            }
-            Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => Err(NodeError::Closed),
-        }
+        let session = self.session.as_ref().ok_or(NodeError::Closed)?;
+        // A put is synchronous in Zenoh (its `await` is a ready future): it is made here, on any
+        // thread or executor, a current-thread one included, and never blocks on the receiver.
+        session
+            .put(&self.key, wire::encode_envelope(seq, &command.to_wire()))
+            .attachment(trace.to_traceparent())
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .express(true)
+            .wait()
+            .map_err(zerr)
     }
+}
 
-    /// Commands for elsewhere dropped because the network was behind.
-    pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
+impl<T: Message> Drop for CommandSender<T> {
+    fn drop(&mut self) {
+        // The last handle on a session closes it, which may not happen on a current-thread
+        // runtime.
+        let session = self.session.take();
+        off_async(move || drop(session));
     }
 }
 
@@ -625,28 +625,12 @@ impl Node {
 
     /// A sender of commands to the inbox at `uri`, wherever it is.
     pub fn command_sender<T: Message>(&self, uri: &Uri) -> CommandSender<T> {
-        let (outbox, mut queued) = tokio::sync::mpsc::channel::<(Vec<u8>, String)>(OUTBOX);
-        let (session, key, from) = (self.zenoh().clone(), uri.command_key(), uri.clone());
-        // Ends when the sender goes; the session is dropped here, on the node's runtime.
-        self.spawn(async move {
-            while let Some((bytes, trace)) = queued.recv().await {
-                let put = session
-                    .put(&key, bytes)
-                    .attachment(trace)
-                    .congestion_control(zenoh::qos::CongestionControl::Drop)
-                    .express(true)
-                    .await;
-                if let Err(e) = put {
-                    tracing::debug!(uri = %from, "cannot put a command: {e}");
-                }
-            }
-        });
         CommandSender {
             uri: uri.clone(),
+            key: uri.command_key(),
             seq: AtomicU64::new(0),
             registry: Arc::downgrade(&self.frames),
-            outbox,
-            dropped: AtomicU64::new(0),
+            session: Some(self.zenoh().clone()),
             _type: std::marker::PhantomData,
         }
     }

@@ -3,7 +3,10 @@
 //!
 //! Zenoh panics on a current-thread runtime, and actix's arbiters are current-thread, so the
 //! session never runs on the caller's runtime: every async method spawns its work on the node's
-//! own runtime and awaits the join handle, which works from any executor.
+//! own runtime and awaits the join handle, which works from any executor. Puts are the
+//! exception: a Zenoh put is synchronous (never waiting for a subscriber; dropped under
+//! congestion), so notifications and commands are put from the caller's own thread, saving the
+//! hop.
 //!
 //! Requests to a service are taken through a CCR [`Interleave`]: Get, Lookup and Subscribe run
 //! concurrently, Replace, Update and Drop exclusively (a service may refuse a Drop and go on
@@ -185,9 +188,12 @@ impl Hosted {
         }
     }
 
-    async fn publish(&self, n: Option<Notification>) {
+    /// Puts a notification from this thread (a Zenoh put is synchronous, its `await` a ready
+    /// future, and safe on a current-thread runtime).
+    fn publish(&self, n: Option<Notification>) {
+        use zenoh::Wait;
         if let Some(n) = n
-            && let Err(e) = self.publisher.put(wire::encode(&n)).await
+            && let Err(e) = self.publisher.put(wire::encode(&n)).wait()
         {
             tracing::warn!(uri = %self.uri, "cannot publish a state change: {e}");
         }
@@ -277,8 +283,6 @@ pub struct ServiceHandle {
     /// What must be dropped outside an async context (see [`off_async`]).
     interleave: Option<Interleave>,
     receiver: JoinHandle<()>,
-    /// The node's runtime, where notifications from other executors are published.
-    runtime: tokio::runtime::Handle,
 }
 
 impl std::fmt::Debug for ServiceHandle {
@@ -299,25 +303,29 @@ impl ServiceHandle {
         self.hosted.bad_requests.load(Ordering::Relaxed)
     }
 
+    /// Whether anyone subscribes to the service's state changes now, in this node or elsewhere
+    /// (as far as this node has heard): a service whose state is costly to build can skip it
+    /// when nobody watches. Works from any executor.
+    pub async fn is_watched(&self) -> bool {
+        self.hosted
+            .publisher
+            .matching_status()
+            .await
+            .is_ok_and(|s| s.matching())
+    }
+
     /// Publishes `state` as the service's next state-change notification, for a service whose
     /// state changes from within (a sensor's reading, a running law's status) rather than by a
-    /// request. Works from any executor: off a multi-thread Tokio runtime (an actix arbiter),
-    /// it is published from the node's runtime.
-    pub async fn notify(&self, state: Value) {
+    /// request. Works from any thread or executor: a Zenoh put is synchronous and never waits
+    /// for a subscriber (under congestion it is dropped, as a late notification would be
+    /// superseded anyway).
+    pub fn notify(&self, state: Value) {
         let note = Notification {
             v: wire::VERSION,
             seq: self.hosted.seq.fetch_add(1, Ordering::SeqCst) + 1,
             state,
         };
-        if on_multi_thread() {
-            self.hosted.publish(Some(note)).await;
-        } else {
-            let hosted = Arc::clone(&self.hosted);
-            let _ = self
-                .runtime
-                .spawn(async move { hosted.publish(Some(note)).await })
-                .await;
-        }
+        self.hosted.publish(Some(note));
     }
 }
 
@@ -338,13 +346,6 @@ impl Drop for ServiceHandle {
         let interleave = self.interleave.take();
         off_async(move || drop((hosted, interleave, token)));
     }
-}
-
-/// Whether the caller runs on a multi-thread Tokio runtime, where Zenoh's async calls may run as
-/// they are (on a current-thread one, as actix's arbiters are, some of them panic).
-fn on_multi_thread() -> bool {
-    tokio::runtime::Handle::try_current()
-        .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread)
 }
 
 /// Runs `f` (a drop of Zenoh objects or of a runtime) where it may block: on a plain thread when
@@ -608,6 +609,44 @@ impl Node {
         .await
     }
 
+    /// Serves `service` from an actix actor of its own on the node's arbiter (a
+    /// [`ServiceActor`]): requests reach it through the actor's mailbox, one at a time, on the
+    /// arbiter's thread; the actor stops when the handle is dropped. Blocks until the service is
+    /// declared (async code uses [`serve_as_actor_async`](Self::serve_as_actor_async)).
+    pub fn serve_as_actor<S: Service + Unpin>(
+        &self,
+        kind: &str,
+        name: &str,
+        service: S,
+    ) -> Result<ServiceHandle, NodeError> {
+        let uri = Uri::new(self.name.as_str(), kind, name)?;
+        let declared = self.block(declare(self.zenoh().clone(), uri.clone()))?;
+        let backend = self.actor_backend(service);
+        self.host(uri, backend, declared)
+    }
+
+    /// [`serve_as_actor`](Self::serve_as_actor) for async callers.
+    pub async fn serve_as_actor_async<S: Service + Unpin>(
+        &self,
+        kind: &str,
+        name: &str,
+        service: S,
+    ) -> Result<ServiceHandle, NodeError> {
+        let backend = self.actor_backend(service);
+        self.declare_and_host(kind, name, backend).await
+    }
+
+    fn actor_backend<S: Service + Unpin>(&self, service: S) -> Backend {
+        use actix::Actor;
+        let (contract, ty) = (service.contract(), service.type_name());
+        let addr = ServiceActor::start_in_arbiter(self.arbiter(), move |_| ServiceActor(service));
+        Backend::Actor {
+            recipient: addr.recipient(),
+            contract,
+            ty,
+        }
+    }
+
     async fn declare_and_host(
         &self,
         kind: &str,
@@ -658,7 +697,7 @@ impl Node {
                 );
                 async move {
                     let (reply, change) = h.handle(p.op).await;
-                    h.publish(change).await;
+                    h.publish(change);
                     p.query
                         .reply(p.query.key_expr().clone(), wire::encode(&reply))
                         .await
@@ -721,7 +760,6 @@ impl Node {
             local: Arc::clone(&self.local),
             interleave: Some(interleave),
             receiver,
-            runtime: self.runtime().handle().clone(),
         })
     }
 
@@ -750,7 +788,7 @@ impl Node {
                 let reply = self
                     .on_runtime(async move {
                         let (reply, change) = hosted.handle(op).await;
-                        hosted.publish(change).await;
+                        hosted.publish(change);
                         reply
                     })
                     .await?;
