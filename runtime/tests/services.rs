@@ -361,3 +361,91 @@ fn zenoh_config_files_are_loaded_and_bad_ones_refused() {
     ));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A service whose drop always ends it (as a running law's stop), counting the drops it took.
+struct Ends(std::sync::Arc<std::sync::atomic::AtomicUsize>);
+
+impl Service for Ends {
+    fn contract(&self) -> Contract {
+        Contract {
+            name: "ends".into(),
+            version: 1,
+        }
+    }
+    fn type_name(&self) -> String {
+        "number".into()
+    }
+    fn get(&self) -> Value {
+        json!(2)
+    }
+    fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
+        Err(ServiceError::invalid_state("read-only"))
+    }
+    fn on_drop(&mut self) -> Result<(), ServiceError> {
+        self.0.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        Ok(())
+    }
+    fn drop_ends(&self) -> bool {
+        true
+    }
+}
+
+/// Issue 13: requests from the service's own node go through its interleave as the network's do;
+/// a drop that ends the service is its teardown: it runs once, reads racing it are answered
+/// (served or `dropped`, none left waiting), and every later request, local or remote, is
+/// `dropped`.
+#[test]
+fn a_drop_that_ends_a_service_is_its_teardown_for_local_and_remote_callers() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let link = socket("ends");
+    let server = Arc::new(Node::start(&NodeConfig::new("host", &[&link], &[])).unwrap());
+    let client = Arc::new(Node::start(&NodeConfig::new("caller", &[], &[&link])).unwrap());
+    let drops = Arc::new(AtomicUsize::new(0));
+    let _ends = server
+        .serve_as_actor("law", "ends", Ends(Arc::clone(&drops)))
+        .unwrap();
+    let uri = Uri::new("host", "law", "ends").unwrap();
+    let filter = Filter {
+        name: Some("ends".into()),
+        ..Filter::default()
+    };
+    block_on(async {
+        wait_for(&client, &filter, 1).await;
+        assert_eq!(server.call(&uri, Operation::Get).await.unwrap(), json!(2));
+        let mut calls = tokio::task::JoinSet::new();
+        for i in 0..20 {
+            let (node, uri) = if i % 2 == 0 {
+                (Arc::clone(&server), uri.clone())
+            } else {
+                (Arc::clone(&client), uri.clone())
+            };
+            let op = if i == 10 {
+                Operation::Drop
+            } else {
+                Operation::Get
+            };
+            calls.spawn(async move { timeout(LIMIT, node.call(&uri, op)).await });
+        }
+        while let Some(done) = calls.join_next().await {
+            match done.unwrap().expect("no request is left waiting") {
+                Ok(_) => {}
+                Err(NodeError::Remote { error, .. }) => {
+                    assert_eq!(error.code, ErrorCode::Dropped, "{error:?}")
+                }
+                Err(e) => panic!("a request racing the teardown: {e}"),
+            }
+        }
+        assert_eq!(drops.load(Ordering::SeqCst), 1);
+        for node in [&server, &client] {
+            let err = timeout(LIMIT, node.call(&uri, Operation::Get))
+                .await
+                .unwrap()
+                .unwrap_err();
+            assert!(
+                matches!(err, NodeError::Remote { ref error, .. } if error.code == ErrorCode::Dropped),
+                "{err}"
+            );
+        }
+    });
+}

@@ -60,9 +60,13 @@ impl Service for LawService {
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
+    /// Stops the law (its effectors hold); never refused.
     fn on_drop(&mut self) -> Result<(), ServiceError> {
         let _ = self.control.send(Control::Stop);
         Ok(())
+    }
+    fn drop_ends(&self) -> bool {
+        true
     }
 }
 

@@ -47,6 +47,8 @@ impl std::fmt::Debug for InterleaveBuilder {
 pub struct Interleave {
     tasks: Vec<JoinHandle<()>>,
     ended: watch::Receiver<bool>,
+    /// Receivers still running (each counts itself off as it returns).
+    live: watch::Receiver<usize>,
 }
 
 impl Interleave {
@@ -66,6 +68,18 @@ impl Interleave {
     /// Waits until a teardown handler has run.
     pub async fn ended(&mut self) {
         let _ = self.ended.wait_for(|e| *e).await;
+    }
+
+    /// Resolves once a teardown has run and every receiver has returned, so whatever is still in
+    /// the ports (posted meanwhile, or put back untouched) stays there for the owner to answer;
+    /// or once the interleave is dropped. Independent of `self`, for a task of the owner's.
+    pub fn stopped(&self) -> impl Future<Output = ()> + Send + 'static {
+        let (mut ended, mut live) = (self.ended.clone(), self.live.clone());
+        async move {
+            if ended.wait_for(|e| *e).await.is_ok() {
+                let _ = live.wait_for(|n| *n == 0).await;
+            }
+        }
     }
 }
 
@@ -131,12 +145,20 @@ impl InterleaveBuilder {
             end: Arc::new(end),
         };
         let runtime = self.queue.runtime().clone();
+        let (count, live) = watch::channel(self.receivers.len());
+        let count = Arc::new(count);
         let tasks = self
             .receivers
             .into_iter()
-            .map(|receiver| runtime.spawn(receiver(cx.clone())))
+            .map(|receiver| {
+                let (run, count) = (receiver(cx.clone()), Arc::clone(&count));
+                runtime.spawn(async move {
+                    run.await;
+                    count.send_modify(|n| *n -= 1);
+                })
+            })
             .collect();
-        Interleave { tasks, ended }
+        Interleave { tasks, ended, live }
     }
 }
 

@@ -352,5 +352,9 @@ async fn interleave_runs_exclusive_alone_concurrent_together_and_teardown_once()
     drop_port.post(());
     nothing(&out).await;
     assert_eq!(get.len(), 1, "after teardown messages stay in their ports");
+    timeout(LIMIT, interleave.stopped())
+        .await
+        .expect("every receiver returns after the teardown");
+    assert_eq!(get.len(), 1, "and no receiver holds one back");
     assert_eq!(q.failed(), 0, "no handler assertion failed");
 }

@@ -8,9 +8,10 @@
 //! congestion), so notifications and commands are put from the caller's own thread, saving the
 //! hop.
 //!
-//! Requests to a service are taken through a CCR [`Interleave`]: Get, Lookup and Subscribe run
-//! concurrently, Replace, Update and Drop exclusively (a service may refuse a Drop and go on
-//! serving). A payload that does not decode
+//! Requests to a service, from the network or from the same node, are taken through a CCR
+//! [`Interleave`]: Get, Lookup and Subscribe run concurrently, Replace and Update exclusively,
+//! and Drop exclusively too for a service that may refuse it and go on serving, or as the
+//! teardown for one whose drop always ends it (a running law's stop). A payload that does not decode
 //! gets a structured error reply, is counted, and the service goes on serving. Calls to a service
 //! of the same node take a fast path: no bytes, no Zenoh. Frame streams and command inboxes
 //! (`frames`) carry typed values between services, encoded only when they leave the process.
@@ -82,6 +83,7 @@ enum Backend {
         recipient: actix::Recipient<ServiceRequest>,
         contract: Contract,
         ty: String,
+        drop_ends: bool,
     },
 }
 
@@ -93,6 +95,8 @@ struct Hosted {
     dropped: AtomicBool,
     bad_requests: AtomicU64,
     publisher: zenoh::pubsub::Publisher<'static>,
+    /// Requests, from the network and from this node alike, enter the interleave here.
+    requests: Requests,
     /// The liveliness token while the service runs: withdrawn when it is dropped (by a request
     /// or with its handle).
     token: Mutex<Option<zenoh::liveliness::LivelinessToken>>,
@@ -123,10 +127,7 @@ impl Hosted {
     /// Handles one operation; returns the reply and, after a change, the notification to publish.
     async fn handle(&self, op: Operation) -> (Reply, Option<Notification>) {
         if self.dropped.load(Ordering::SeqCst) {
-            return (
-                Reply::error(ErrorCode::Dropped, format!("{} was dropped", self.uri)),
-                None,
-            );
+            return (dropped_reply(&self.uri), None);
         }
         let changes = matches!(op, Operation::Replace { .. } | Operation::Update { .. });
         let drops = matches!(op, Operation::Drop);
@@ -203,8 +204,83 @@ impl Hosted {
 /// A request on its way through a service's interleave.
 struct Pending {
     op: Operation,
-    query: zenoh::query::Query,
+    respond: Responder,
     trace: TraceContext,
+}
+
+/// Where a request's reply goes: a Zenoh query's reply, or a caller in this node.
+enum Responder {
+    Remote(zenoh::query::Query),
+    Local(tokio::sync::oneshot::Sender<Reply>),
+}
+
+impl Responder {
+    async fn send(self, reply: Reply) -> Result<(), zenoh::Error> {
+        match self {
+            Self::Remote(query) => {
+                query
+                    .reply(query.key_expr().clone(), wire::encode(&reply))
+                    .await
+            }
+            // A caller that gave up (its timeout) no longer listens.
+            Self::Local(tx) => {
+                let _ = tx.send(reply);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The ports of a service's interleave: Get, Lookup and Subscribe concurrent; Replace, Update
+/// and a Drop the service may refuse exclusive; the Drop of a service whose drop always ends it
+/// ([`Service::drop_ends`]) its teardown.
+struct Requests {
+    reads: Port<Pending>,
+    writes: Port<Pending>,
+    teardown: Option<Port<Pending>>,
+    /// Set once a teardown has run and every receiver has returned: requests are then answered
+    /// `dropped` by whoever posts them (under this lock, so none is left in a port unanswered).
+    closed: Mutex<bool>,
+}
+
+impl Requests {
+    /// Posts a request to its group's port; gives it back once the service is torn down.
+    fn post(&self, pending: Pending) -> Option<Pending> {
+        let closed = self.closed.lock().unwrap_or_else(PoisonError::into_inner);
+        if *closed {
+            return Some(pending);
+        }
+        let port = match (&pending.op, &self.teardown) {
+            (Operation::Drop, Some(teardown)) => teardown,
+            (Operation::Replace { .. } | Operation::Update { .. } | Operation::Drop, _) => {
+                &self.writes
+            }
+            _ => &self.reads,
+        };
+        port.post(pending);
+        None
+    }
+
+    /// After the teardown: takes every request still in the ports, and any later one from
+    /// [`post`](Self::post), to be answered `dropped`.
+    fn close(&self) -> Vec<Pending> {
+        let mut closed = self.closed.lock().unwrap_or_else(PoisonError::into_inner);
+        *closed = true;
+        let mut left = Vec::new();
+        for port in [&self.reads, &self.writes]
+            .into_iter()
+            .chain(self.teardown.as_ref())
+        {
+            while let Some(p) = port.try_take() {
+                left.push(p);
+            }
+        }
+        left
+    }
+}
+
+fn dropped_reply(uri: &Uri) -> Reply {
+    Reply::error(ErrorCode::Dropped, format!("{uri} was dropped"))
 }
 
 type Local = Arc<Mutex<BTreeMap<Uri, Arc<Hosted>>>>;
@@ -604,6 +680,7 @@ impl Node {
                 recipient,
                 contract,
                 ty: ty.to_string(),
+                drop_ends: false,
             },
         )
         .await
@@ -638,12 +715,14 @@ impl Node {
 
     fn actor_backend<S: Service + Unpin>(&self, service: S) -> Backend {
         use actix::Actor;
-        let (contract, ty) = (service.contract(), service.type_name());
+        let (contract, ty, drop_ends) =
+            (service.contract(), service.type_name(), service.drop_ends());
         let addr = ServiceActor::start_in_arbiter(self.arbiter(), move |_| ServiceActor(service));
         Backend::Actor {
             recipient: addr.recipient(),
             contract,
             ty,
+            drop_ends,
         }
     }
 
@@ -671,6 +750,19 @@ impl Node {
         if local.contains_key(&uri) {
             return Err(NodeError::Taken(uri));
         }
+        let teardown = match &backend {
+            Backend::Direct(lock) => lock
+                .read()
+                .unwrap_or_else(PoisonError::into_inner)
+                .drop_ends(),
+            Backend::Actor { drop_ends, .. } => *drop_ends,
+        };
+        let requests = Requests {
+            reads: Port::new(),
+            writes: Port::new(),
+            teardown: teardown.then(Port::new),
+            closed: Mutex::new(false),
+        };
         let hosted = Arc::new(Hosted {
             uri: uri.clone(),
             backend,
@@ -678,14 +770,14 @@ impl Node {
             dropped: AtomicBool::new(false),
             bad_requests: AtomicU64::new(0),
             publisher,
+            requests,
             token: Mutex::new(Some(token)),
         });
         local.insert(uri.clone(), Arc::clone(&hosted));
         drop(local);
 
-        // A `drop` runs exclusively, not as the interleave's teardown: a service may refuse it
-        // and go on serving; a dropped one answers `dropped` until its handle goes.
-        let (reads, writes) = (Port::<Pending>::new(), Port::<Pending>::new());
+        // Every request goes through the interleave. A dropped service answers `dropped` until
+        // its handle goes; after a teardown nothing else runs.
         let answer = |h: Arc<Hosted>| {
             move |p: Pending| {
                 let h = Arc::clone(&h);
@@ -698,18 +790,32 @@ impl Node {
                 async move {
                     let (reply, change) = h.handle(p.op).await;
                     h.publish(change);
-                    p.query
-                        .reply(p.query.key_expr().clone(), wire::encode(&reply))
+                    p.respond
+                        .send(reply)
                         .await
                         .map_err(|e| e.to_string().into())
                 }
                 .instrument(span)
             }
         };
-        let interleave = Interleave::builder(&self.queue)
-            .concurrent(&reads, answer(Arc::clone(&hosted)))
-            .exclusive(&writes, answer(Arc::clone(&hosted)))
-            .activate();
+        let ports = &hosted.requests;
+        let mut builder = Interleave::builder(&self.queue)
+            .concurrent(&ports.reads, answer(Arc::clone(&hosted)))
+            .exclusive(&ports.writes, answer(Arc::clone(&hosted)));
+        if let Some(teardown) = &ports.teardown {
+            builder = builder.teardown(teardown, answer(Arc::clone(&hosted)));
+        }
+        let interleave = builder.activate();
+        if teardown {
+            // What the teardown left in the ports, and whatever comes after, is answered here.
+            let (stopped, h) = (interleave.stopped(), Arc::clone(&hosted));
+            self.runtime().spawn(async move {
+                stopped.await;
+                for p in h.requests.close() {
+                    let _ = p.respond.send(dropped_reply(&h.uri)).await;
+                }
+            });
+        }
 
         let h = Arc::clone(&hosted);
         let receiver = self.runtime().spawn(async move {
@@ -720,10 +826,7 @@ impl Node {
                     .unwrap_or_default();
                 match wire::decode_request(&bytes) {
                     Ok(_) if h.dropped.load(Ordering::SeqCst) => {
-                        let reply = wire::encode(&Reply::error(
-                            ErrorCode::Dropped,
-                            format!("{} was dropped", h.uri),
-                        ));
+                        let reply = wire::encode(&dropped_reply(&h.uri));
                         if let Err(e) = query.reply(query.key_expr().clone(), reply).await {
                             tracing::warn!("cannot answer: {e}");
                         }
@@ -735,13 +838,14 @@ impl Node {
                                 a.try_to_string().ok().and_then(|s| TraceContext::parse(&s))
                             })
                             .unwrap_or_else(TraceContext::new_root);
-                        let port = match op {
-                            Operation::Replace { .. }
-                            | Operation::Update { .. }
-                            | Operation::Drop => &writes,
-                            _ => &reads,
+                        let pending = Pending {
+                            op,
+                            respond: Responder::Remote(query),
+                            trace,
                         };
-                        port.post(Pending { op, query, trace });
+                        if let Some(p) = h.requests.post(pending) {
+                            let _ = p.respond.send(dropped_reply(&h.uri)).await;
+                        }
                     }
                     Err(e) => {
                         h.bad_requests.fetch_add(1, Ordering::Relaxed);
@@ -785,13 +889,26 @@ impl Node {
                 .get(uri)
                 .cloned();
             if let Some(hosted) = local {
-                let reply = self
-                    .on_runtime(async move {
-                        let (reply, change) = hosted.handle(op).await;
-                        hosted.publish(change);
-                        reply
-                    })
-                    .await?;
+                let reply = if hosted.dropped.load(Ordering::SeqCst) {
+                    dropped_reply(uri)
+                } else {
+                    // Through the service's interleave, as a request from the network.
+                    let (tx, rx) = tokio::sync::oneshot::channel();
+                    let pending = Pending {
+                        op,
+                        respond: Responder::Local(tx),
+                        trace,
+                    };
+                    match hosted.requests.post(pending) {
+                        Some(_) => dropped_reply(uri),
+                        None => match tokio::time::timeout(self.timeout, rx).await {
+                            Ok(Ok(reply)) => reply,
+                            // Taken by no handler: the service went meanwhile.
+                            Ok(Err(_)) => return Err(NodeError::NotFound(uri.clone())),
+                            Err(_) => return Err(NodeError::Timeout(uri.clone())),
+                        },
+                    }
+                };
                 return reply.into_result().map_err(|error| NodeError::Remote {
                     uri: uri.clone(),
                     error,

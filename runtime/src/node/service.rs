@@ -73,6 +73,13 @@ pub trait Service: Send + Sync + 'static {
     fn on_drop(&mut self) -> Result<(), ServiceError> {
         Ok(())
     }
+    /// Whether a drop always succeeds and ends the service (a running law's stop). Its Drop then
+    /// runs as the teardown of the service's interleave: after the requests already running,
+    /// and nothing after it. A service that may refuse a drop keeps `false`, and its Drop runs
+    /// exclusively, as Replace and Update do.
+    fn drop_ends(&self) -> bool {
+        false
+    }
 }
 
 /// RFC 7386: objects merge key by key, `null` deletes, anything else replaces.
