@@ -154,14 +154,23 @@ fn in_process() -> Figures {
             .await
             .unwrap();
         let mut times = Vec::with_capacity(CYCLES);
+        let mut stepping = Vec::with_capacity(CYCLES);
         for i in 0..CYCLES {
             host2.with(|s| hop(s, i));
             let t = Instant::now();
             let cycle = runner.cycle().await;
             times.push(t.elapsed().as_secs_f64());
             assert!(matches!(cycle, Cycle::Stepped(_)), "{cycle:?}");
+            let t = Instant::now();
             host2.step(2);
+            stepping.push(t.elapsed().as_secs_f64());
         }
+        stepping.sort_by(f64::total_cmp);
+        println!(
+            "  the robot's side of a cycle (two steps, the frame read and published in the node): \
+             p50 {:.1} us",
+            stepping[CYCLES / 2] * 1e6
+        );
         let _ = done.send(times);
     });
     let times = block_on(times).expect("the law ran");
@@ -228,15 +237,23 @@ fn across_processes() -> (Figures, Figures) {
             .unwrap();
         let mut times = Vec::with_capacity(CYCLES + WARMUP);
         let mut stalls = 0;
+        let mut in_law = Vec::with_capacity(CYCLES + WARMUP);
         while times.len() < CYCLES + WARMUP {
             let t = Instant::now();
             if !runner.wait_frame(Some(Duration::from_millis(50))).await {
                 stalls += 1;
             }
+            let woke = Instant::now();
             if matches!(runner.cycle().await, Cycle::Stepped(_)) {
                 times.push(t.elapsed().as_secs_f64());
+                in_law.push(woke.elapsed().as_secs_f64());
             }
         }
+        in_law.sort_by(f64::total_cmp);
+        println!(
+            "  of which the law's cycle (frame in hand to command put): p50 {:.1} us",
+            in_law[in_law.len() / 2] * 1e6
+        );
         if stalls > 0 {
             println!("  ({stalls} cycles found no frame within 50 ms: a command was lost)");
         }
