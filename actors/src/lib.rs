@@ -21,6 +21,9 @@
 //! - [`assembler`]: the developmental assembler's loop — the action space assembled from legal
 //!   primitives and their subject-to compositions up to a depth, episodes in an
 //!   [`assembler::Environment`], rewards on goal states, training with greedy evaluation.
+//! - [`spec`]: schema specs — what to learn (state, actions assembled or stated, references,
+//!   goals, rewards, learning parameters, judge, placement) as a TOML file or JSON — checked
+//!   against a robot's resources and built into a blank schema.
 //! - [`sequence`]: laws run one after another, each until it quiesces or loses its stimulus.
 //! - [`syntax`]: the textual form of control laws, with the subject-to operator `<|`.
 //!
@@ -36,6 +39,7 @@ pub mod memory;
 pub mod memory_service;
 pub mod robot;
 pub mod sequence;
+pub mod spec;
 pub mod syntax;
 
 pub use law::{BindError, Cycle, Law, LawConfig, LawRunner};

@@ -135,6 +135,15 @@ impl TryFrom<String> for State {
 pub struct StatePattern(Vec<Option<Predicate>>);
 
 impl StatePattern {
+    /// The number of predicates the pattern is over.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
     /// Whether `state` has the pattern's length and each predicate matches.
     pub fn matches(&self, state: &State) -> bool {
         self.0.len() == state.0.len()

@@ -13,6 +13,7 @@
 //!   triangulation, depth; seeded noise. Implements [`cb_actors::Robot`].
 //! - [`tasks`]: any schema as an environment of the developmental assembler, on the direct path
 //!   or as actor trees; SEARCHTRACK and REACHGRAB.
+//! - [`specs`]: schema specs (`cb_actors::spec`) bound to the simulated robot they name.
 //! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
 //!   by its owner (lockstep).
 //!
@@ -24,6 +25,7 @@
 pub mod host;
 pub mod model;
 pub mod sim;
+pub mod specs;
 pub mod tasks;
 
 pub use host::{HostError, Pace, SimHost};

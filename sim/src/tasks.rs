@@ -105,6 +105,16 @@ impl Placement {
             (RobotKind::Ubot5, _) => Self::UBOT5_TABLE,
         }
     }
+
+    /// Where `schema`'s episodes put the ball on `kind`: within the arm's span when one of its
+    /// resources is an arm.
+    pub fn for_schema(kind: RobotKind, schema: &Schema) -> Self {
+        let reaches = schema
+            .bindings()
+            .iter()
+            .any(|b| b.as_str().ends_with("_arm"));
+        Self::for_task(kind, reaches)
+    }
 }
 
 /// Why a schema does not bind to a robot.

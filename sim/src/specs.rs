@@ -1,0 +1,223 @@
+//! Schema specs bound to the simulated robots: the robot a spec names, its resources for the
+//! spec's checks, and where the spec's episodes put the ball.
+
+use cb_actors::Robot;
+use cb_actors::spec::{Built, SchemaSpec, SpecError};
+
+use crate::model::RobotKind;
+use crate::sim::{Sim, SimConfig, SimError};
+use crate::tasks::Placement;
+
+/// A spec checked against the simulated robot it names.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimSpec {
+    pub kind: RobotKind,
+    pub built: Built,
+    pub placement: Placement,
+}
+
+/// Why a spec does not bind to a simulated robot.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SpecBindError {
+    #[error("no simulated robot `{0}`: the simulator has dexter and ubot5")]
+    Robot(String),
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Sim(#[from] Box<SimError>),
+}
+
+/// Checks `spec` against the robot it names, in its default world, and builds it.
+pub fn bind(spec: &SchemaSpec) -> Result<SimSpec, SpecBindError> {
+    let kind =
+        RobotKind::parse(&spec.robot).ok_or_else(|| SpecBindError::Robot(spec.robot.clone()))?;
+    let sim = Sim::new(kind, kind.default_world(), SimConfig::default()).map_err(Box::new)?;
+    let built = spec.build(&sim.resources())?;
+    let placement = match spec.placement {
+        Some(p) => Placement {
+            x: (p.x[0], p.x[1]),
+            y: (p.y[0], p.y[1]),
+            z: p.z,
+        },
+        None => Placement::for_schema(kind, &built.schema),
+    };
+    Ok(SimSpec {
+        kind,
+        built,
+        placement,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks;
+
+    fn shipped(name: &str) -> SchemaSpec {
+        let path = format!("{}/../specs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        SchemaSpec::from_toml(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+    }
+
+    /// The shipped spec files build exactly the schemas and tasks the project learned before
+    /// specs existed, so learning them repeats those runs bit for bit.
+    #[test]
+    fn the_shipped_specs_build_searchtrack_and_reachgrab() {
+        let searchtrack = bind(&shipped("searchtrack")).unwrap();
+        assert_eq!(
+            searchtrack.built.schema,
+            tasks::searchtrack_schema(RobotKind::Dexter, "left_camera")
+        );
+        assert_eq!(searchtrack.built.task, tasks::searchtrack_task());
+        assert_eq!(searchtrack.placement, Placement::DEXTER_TABLE);
+        let reachgrab = bind(&shipped("reachgrab")).unwrap();
+        assert_eq!(reachgrab.built.schema, tasks::reachgrab_schema(2).unwrap());
+        assert_eq!(reachgrab.built.task, tasks::reachgrab_task());
+        assert_eq!(reachgrab.placement, Placement::DEXTER_REACH);
+    }
+}
+
+#[cfg(test)]
+mod refusals {
+    use super::*;
+
+    const BASE: &str = r#"
+name = "mine"
+robot = "dexter"
+state = ["hooke(left_camera.red, centre, head)"]
+goals = ["1"]
+[[actions]]
+name = "track"
+law = "hooke(left_camera.red, centre, head)"
+[[references]]
+name = "centre"
+value = [0.0, 0.0]
+"#;
+
+    /// What binding `text` says, as the user reads it.
+    fn refused(text: &str) -> String {
+        let spec = match SchemaSpec::from_toml(text) {
+            Ok(spec) => spec,
+            Err(e) => return e.to_string(),
+        };
+        match bind(&spec) {
+            Ok(_) => panic!("the spec was taken:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    fn has(message: &str, parts: &[&str]) {
+        for p in parts {
+            assert!(message.contains(p), "`{message}` does not say `{p}`");
+        }
+    }
+
+    #[test]
+    fn a_spec_of_ones_own_builds() {
+        let built = bind(&SchemaSpec::from_toml(BASE).unwrap()).unwrap().built;
+        assert_eq!(built.schema.actions.len(), 1);
+        assert_eq!(built.schema.name, "mine");
+        assert_eq!(
+            built.judge,
+            cb_actors::spec::Judge::Reference { episodes: 400 }
+        );
+    }
+
+    #[test]
+    fn bad_specs_are_refused_before_learning_with_the_reason() {
+        // An unknown resource names the robot's.
+        has(
+            &refused(&BASE.replace(
+                "left_camera.red, centre, head)\"]",
+                "left_eye.red, centre, head)\"]",
+            )),
+            &[
+                "state[0]",
+                "no resource `left_eye.red` on dexter",
+                "left_camera.red",
+                "right_arm",
+            ],
+        );
+        // An ill-typed law says why and what fits.
+        has(
+            &refused(&BASE.replace(
+                "law = \"hooke(left_camera.red, centre, head)\"",
+                "law = \"hooke(left_camera.red, centre, right_hand)\"",
+            )),
+            &["action `track`", "right_hand"],
+        );
+        // A reference compared with feedback of two types.
+        has(
+            &refused(&BASE.replace(
+                "law = \"hooke(left_camera.red, centre, head)\"",
+                "law = \"hooke(right_hand.position, centre, right_arm)\"",
+            )),
+            &["reference `centre`", "two types", "position"],
+        );
+        // A goal over the wrong number of predicates.
+        has(
+            &refused(&BASE.replace("goals = [\"1\"]", "goals = [\"*1\"]")),
+            &["goal `*1`", "2 predicates but the state has 1"],
+        );
+        has(
+            &refused(&BASE.replace("goals = [\"1\"]", "goals = [\"7\"]")),
+            &["goal `7`"],
+        );
+        // A misspelt field is not silently ignored.
+        has(
+            &refused(&format!("{BASE}\n[learning]\nepisode = 3\n")),
+            &["unknown field `episode`"],
+        );
+        has(
+            &refused(&format!("{BASE}\n[learning]\nepisodes = 0\n")),
+            &["above zero"],
+        );
+        has(
+            &refused(&format!("{BASE}\n[learning]\nalpha = 2.0\n")),
+            &["bad learning parameters"],
+        );
+        has(
+            &refused(&BASE.replace("dexter", "r2d2")),
+            &["no simulated robot `r2d2`"],
+        );
+        has(
+            &refused(&BASE.replace("name = \"mine\"", "name = \"../mine\"")),
+            &["`../mine` is not a schema name"],
+        );
+        // No action at all.
+        let none = BASE.split("[[actions]]").next().unwrap().to_string()
+            + "[[references]]\nname = \"centre\"\nvalue = [0.0, 0.0]\n";
+        has(&refused(&none), &["no action"]);
+        // A reference nothing types.
+        has(
+            &refused(&format!(
+                "{BASE}\n[[references]]\nname = \"spare\"\nvalue = [1.0]\n"
+            )),
+            &["reference `spare`", "like"],
+        );
+        // Assembling: unknown potentials and resources, and a depth out of range.
+        let assemble = |body: &str| format!("{BASE}\n[assemble]\n{body}\n");
+        has(
+            &refused(&assemble(
+                "resources = [\"right_arm\"]\npotentials = [\"springy\"]",
+            )),
+            &["unknown potential `springy`", "hooke"],
+        );
+        has(
+            &refused(&assemble("resources = [\"third_arm\"]")),
+            &["assemble.resources", "no resource `third_arm`"],
+        );
+        has(
+            &refused(&assemble("resources = [\"right_arm\"]\ndepth = 9")),
+            &["depth must be 1 to 4"],
+        );
+        // A judge that names an action the schema does not have.
+        has(
+            &refused(&format!(
+                "{BASE}\n[judge]\noptimal = {{ \"-\" = \"dance\" }}\n"
+            )),
+            &["no action `dance`", "track"],
+        );
+    }
+}
