@@ -10,11 +10,13 @@ use cb_actors::assembler::{
 };
 use cb_actors::contract::{self, Address};
 use cb_actors::memory::{Action, Element, MemoryError, Provenance, Schema, SchemaStore};
+use cb_actors::spec::{AlgorithmSpec, Judge, SchemaSpec};
 use cb_actors::{Robot, syntax};
-use cb_services::learn::{Algorithm, Epsilon, LearnConfig};
+use cb_services::learn::{Epsilon, LearnConfig};
 use cb_services::{ResourceName, State};
 use cb_sim::RobotKind;
-use cb_sim::tasks::{self, Placement, SchemaEnv};
+use cb_sim::specs::{self, SimSpec};
+use cb_sim::tasks::{Placement, SchemaEnv};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
@@ -23,19 +25,26 @@ use plotters::prelude::*;
 pub const DEFAULT_STORE: &str = "schemas";
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
-pub enum Spec {
-    /// SEARCHTRACK on Dexter: saccade to where the red cue was seen before, then track it.
+pub enum Shipped {
+    /// SEARCHTRACK on Dexter: saccade to where the red cue was seen before, then track it
+    /// (`specs/searchtrack.toml`).
     Searchtrack,
-    /// REACHGRAB on Dexter's right arm and hand, using the stored SEARCHTRACK as an action.
+    /// REACHGRAB on Dexter's right arm and hand, using the stored SEARCHTRACK as an action
+    /// (`specs/reachgrab.toml`).
     Reachgrab,
 }
 
-impl Spec {
-    fn name(self) -> &'static str {
+impl Shipped {
+    /// The spec file shipped with the project, built into the program.
+    fn text(self) -> &'static str {
         match self {
-            Self::Searchtrack => "searchtrack",
-            Self::Reachgrab => "reachgrab",
+            Self::Searchtrack => include_str!("../specs/searchtrack.toml"),
+            Self::Reachgrab => include_str!("../specs/reachgrab.toml"),
         }
+    }
+
+    fn spec(self) -> SchemaSpec {
+        SchemaSpec::from_toml(self.text()).expect("the shipped specs read")
     }
 }
 
@@ -45,46 +54,17 @@ pub enum Rule {
     Sarsa,
 }
 
+/// `cb learn`: a spec (shipped or a file), with any of its learning settings overridden.
 #[derive(Debug, Args)]
 pub struct LearnArgs {
-    /// What to learn (REACHGRAB needs a stored SEARCHTRACK).
-    spec: Spec,
-    /// Independent training runs (seeds 0..N), for the episodes-to-optimal statistics.
-    #[arg(long, default_value_t = 20)]
-    seeds: u64,
-    /// Learning episodes per run (default: 20 for SEARCHTRACK, 80 for REACHGRAB).
-    #[arg(long)]
-    episodes: Option<usize>,
-    /// Greedy evaluation episodes after each learning episode.
-    #[arg(long, default_value_t = 2)]
-    evaluations: u64,
-    /// The deepest subject-to composition in the action space (1: one controller at a time).
-    #[arg(long, default_value_t = 2)]
-    depth: usize,
-    #[arg(long, value_enum, default_value = "q")]
-    algorithm: Rule,
-    /// The step size (with averaging, its floor).
-    #[arg(long, default_value_t = 0.2)]
-    alpha: f64,
-    /// A constant step size `alpha`, rather than `max(alpha, 1/visits)` (sample averages first).
-    #[arg(long)]
-    constant_step: bool,
-    /// The value of an action not yet tried (above the goal's reward: optimism, which tries
-    /// each action once wherever the policy goes).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    initial: f64,
-    #[arg(long, default_value_t = 0.8)]
-    gamma: f64,
-    #[arg(long, default_value_t = 0.7)]
-    lambda: f64,
-    /// Exploration at the first episode, falling linearly to `--epsilon-end`.
-    #[arg(long, default_value_t = 0.5)]
-    epsilon: f64,
-    #[arg(long, default_value_t = 0.1)]
-    epsilon_end: f64,
-    /// REACHGRAB: episodes of the long run whose model's optimal values judge the runs.
-    #[arg(long, default_value_t = 400)]
-    reference_episodes: usize,
+    /// A schema shipped with the project (REACHGRAB needs a stored SEARCHTRACK).
+    #[arg(conflicts_with = "spec", required_unless_present = "spec")]
+    shipped: Option<Shipped>,
+    /// A schema spec file (TOML, or JSON when it ends in `.json`; docs/SCHEMA_SPEC.md).
+    #[arg(long, value_name = "FILE")]
+    spec: Option<PathBuf>,
+    #[command(flatten)]
+    settings: Settings,
     /// The schema store (a directory).
     #[arg(long, default_value = DEFAULT_STORE)]
     store: PathBuf,
@@ -101,6 +81,104 @@ pub struct LearnArgs {
     actors: bool,
 }
 
+/// Settings that override the spec's.
+#[derive(Debug, Default, Args)]
+pub struct Settings {
+    /// Independent training runs (seeds FIRST..FIRST+N), for the episodes-to-optimal statistics.
+    #[arg(long)]
+    seeds: Option<u64>,
+    /// The first seed (runs on seeds the tuning never saw: `--first-seed 1000`).
+    #[arg(long)]
+    first_seed: Option<u64>,
+    /// Learning episodes per run.
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Greedy evaluation episodes after each learning episode.
+    #[arg(long)]
+    evaluations: Option<u64>,
+    /// The deepest subject-to composition of an assembled action space (1: one controller at a
+    /// time).
+    #[arg(long)]
+    depth: Option<usize>,
+    #[arg(long, value_enum)]
+    algorithm: Option<Rule>,
+    /// The step size (with averaging, its floor).
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// A constant step size `alpha`, rather than `max(alpha, 1/visits)` (sample averages first).
+    #[arg(long)]
+    constant_step: bool,
+    /// The value of an action not yet tried (above the goal's reward: optimism, which tries
+    /// each action once wherever the policy goes).
+    #[arg(long, allow_negative_numbers = true)]
+    initial: Option<f64>,
+    #[arg(long)]
+    gamma: Option<f64>,
+    #[arg(long)]
+    lambda: Option<f64>,
+    /// Exploration at the first episode, falling linearly to `--epsilon-end`.
+    #[arg(long)]
+    epsilon: Option<f64>,
+    #[arg(long)]
+    epsilon_end: Option<f64>,
+    /// Episodes of the long run whose model's optimal values judge the runs (for a spec with
+    /// no known optimal policy).
+    #[arg(long)]
+    reference_episodes: Option<usize>,
+}
+
+impl Settings {
+    fn apply(&self, spec: &mut SchemaSpec) -> Result<()> {
+        let l = &mut spec.learning;
+        macro_rules! set {
+            ($($field:ident),*) => { $(if let Some(v) = self.$field { l.$field = v; })* };
+        }
+        set!(
+            seeds,
+            first_seed,
+            episodes,
+            evaluations,
+            alpha,
+            initial,
+            gamma,
+            lambda,
+            epsilon,
+            epsilon_end
+        );
+        if let Some(a) = self.algorithm {
+            l.algorithm = match a {
+                Rule::Q => AlgorithmSpec::Q,
+                Rule::Sarsa => AlgorithmSpec::Sarsa,
+            };
+        }
+        if self.constant_step {
+            l.averaging = false;
+        }
+        if let Some(n) = self.reference_episodes {
+            spec.judge.reference_episodes = n;
+        }
+        if let Some(depth) = self.depth {
+            match &mut spec.assemble {
+                Some(a) => a.depth = depth,
+                None => bail!("--depth: `{}` assembles no actions", spec.name),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Reads a spec file: TOML, or JSON for a `.json` file.
+pub fn read_spec(path: &Path) -> Result<SchemaSpec> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let spec = if path.extension().is_some_and(|e| e == "json") {
+        SchemaSpec::from_json(&text)
+    } else {
+        SchemaSpec::from_toml(&text)
+    };
+    spec.with_context(|| path.display().to_string())
+}
+
 /// What a learning run produced.
 pub struct Learned {
     pub schema: Schema,
@@ -108,59 +186,38 @@ pub struct Learned {
     pub to_optimal: Vec<Option<usize>>,
 }
 
-/// Trains `args.seeds` runs of the spec on simulated Dexter; the schema kept is seed 0's, with
-/// what its searches remember.
-pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
-    let episodes = args.episodes.unwrap_or(match args.spec {
-        Spec::Searchtrack => 20,
-        Spec::Reachgrab => 80,
-    });
-    let config = LearnConfig {
-        algorithm: match args.algorithm {
-            Rule::Q => Algorithm::QLearning,
-            Rule::Sarsa => Algorithm::Sarsa,
-        },
-        alpha: args.alpha,
-        averaging: !args.constant_step,
-        initial: args.initial,
-        gamma: args.gamma,
-        lambda: args.lambda,
-        epsilon: Epsilon {
-            start: args.epsilon,
-            end: args.epsilon_end,
-            episodes: u32::try_from(episodes).unwrap_or(u32::MAX),
-        },
-    };
-    config.check().context("bad learning parameters")?;
-    anyhow::ensure!(
-        args.seeds > 0 && episodes > 0,
-        "--seeds and --episodes must be above zero"
-    );
-    anyhow::ensure!((1..=4).contains(&args.depth), "--depth must be 1 to 4");
-    let kind = RobotKind::Dexter;
-    let (blank, task) = match args.spec {
-        Spec::Searchtrack => (
-            tasks::searchtrack_schema(kind, "left_camera"),
-            tasks::searchtrack_task(),
-        ),
-        Spec::Reachgrab => (
-            tasks::reachgrab_schema(args.depth).map_err(anyhow::Error::msg)?,
-            tasks::reachgrab_task(),
-        ),
-    };
-    let placement = placement(kind, &blank);
+/// Trains the spec's runs (one per seed) on the simulated robot it names; the schema kept is
+/// the first seed's, with what its searches remember. The spec is checked, and the schemas it
+/// uses found in `store`, before anything is learned.
+pub fn learn_schema(
+    spec: &SchemaSpec,
+    store: &SchemaStore,
+    quiet: bool,
+    actors: bool,
+) -> Result<Learned> {
+    let SimSpec {
+        kind,
+        built,
+        placement,
+    } = specs::bind(spec).with_context(|| format!("spec `{}`", spec.name))?;
+    for used in &spec.schemas {
+        store
+            .load_used(used)
+            .with_context(|| format!("spec `{}` uses `{used}`", spec.name))?;
+    }
+    let (blank, task, config) = (built.schema, built.task, built.config);
+    let learning = spec.learning;
+    let episodes = learning.episodes;
     let lookup = lookup(store);
-    let evaluation: Vec<u64> = (0..args.evaluations).map(|k| 1_000_000 + k).collect();
-    // SEARCHTRACK's optimal policy is known (search while nothing is in view, then track).
-    // REACHGRAB's depends on the simulated arm and hand, so a run's greedy policy is judged
-    // against the optimal values of the model a far longer run's transition counts define, in
-    // the states where the choice matters.
-    let reference = match args.spec {
-        Spec::Searchtrack => None,
-        Spec::Reachgrab => {
-            let mut env = environment(args.actors, kind, &blank, &lookup, placement)?;
-            let long = args.reference_episodes;
-            anyhow::ensure!(long > 0, "--reference-episodes must be above zero");
+    let evaluation: Vec<u64> = (0..learning.evaluations).map(|k| 1_000_000 + k).collect();
+    let all: Vec<usize> = (0..blank.actions.len()).collect();
+    // Judged against the policy known to be optimal, or else against the optimal values of the
+    // model a far longer run's transition counts define, in the states where the choice matters.
+    let reference = match &built.judge {
+        Judge::Optimal(_) => None,
+        Judge::Reference { episodes: long } => {
+            let long = *long;
+            let mut env = environment(actors, kind, &blank, &lookup, placement)?;
             let steady = LearnConfig {
                 epsilon: Epsilon {
                     start: 0.3,
@@ -192,7 +249,7 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
                 .collect();
             let table = model_values(&experience, &task, config.gamma);
             let states = decisive_states(&table, &starts, 0.05);
-            if !args.quiet {
+            if !quiet {
                 let names: Vec<String> = states.iter().map(State::to_string).collect();
                 eprintln!(
                     "reference: the model of {long} episodes (epsilon 0.3); the policy is judged in {}",
@@ -202,28 +259,30 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
             Some((table, states))
         }
     };
-    let judge = |t: &cb_services::learn::Table| match &reference {
-        None => tasks::searchtrack_optimal(t),
-        Some((best, states)) => matches_reference(t, best, states, TOLERANCE),
+    let judge = |t: &cb_services::learn::Table| match (&reference, &built.judge) {
+        (Some((best, states)), _) => matches_reference(t, best, states, TOLERANCE),
+        (None, Judge::Optimal(pairs)) => pairs.iter().all(|(s, a)| t.greedy(s, &all) == Some(*a)),
+        (None, Judge::Reference { .. }) => unreachable!("a reference judge has its model"),
     };
     let optimal: &dyn Fn(&cb_services::learn::Table) -> bool = &judge;
-    let bar = if args.quiet {
+    let bar = if quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(args.seeds * episodes as u64)
+        ProgressBar::new(learning.seeds * episodes as u64)
     };
     bar.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed})")
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    bar.set_message(format!("learning {}", args.spec.name().to_uppercase()));
+    bar.set_message(format!("learning {}", spec.name.to_uppercase()));
     let mut curves = Vec::new();
     let mut kept = None;
     let mut steps = 0u64;
     let wall = std::time::Instant::now();
-    for seed in 0..args.seeds {
-        let mut env = environment(args.actors, kind, &blank, &lookup, placement)?;
+    let first = learning.first_seed;
+    for seed in first..first.saturating_add(learning.seeds) {
+        let mut env = environment(actors, kind, &blank, &lookup, placement)?;
         let (table, curve) = train(
             &mut env,
             config,
@@ -235,7 +294,7 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
             |_, _| bar.inc(1),
         )?;
         steps += env.total_steps();
-        if seed == 0 {
+        if kept.is_none() {
             kept = Some(Schema {
                 table,
                 ..env.with_memory(&blank)
@@ -244,18 +303,18 @@ pub fn learn_schema(args: &LearnArgs, store: &SchemaStore) -> Result<Learned> {
         curves.push(curve);
     }
     bar.finish_and_clear();
-    if !args.quiet {
+    if !quiet {
         let simulated = steps as f64 * cb_sim::SimConfig::default().dt;
         eprintln!(
             "{} episodes, {simulated:.0} s simulated in {:.1} s",
-            args.seeds * (episodes as u64) * (1 + args.evaluations),
+            learning.seeds * (episodes as u64) * (1 + learning.evaluations),
             wall.elapsed().as_secs_f64()
         );
     }
     let mut schema = kept.expect("at least one seed");
     schema.provenance = Provenance {
         robot: kind.name().into(),
-        seed: 0,
+        seed: first,
         episodes: episodes as u64,
         config,
         transferred_from: None,
@@ -302,15 +361,6 @@ fn environment(
 /// Loads the schemas a schema uses from `store`.
 fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, MemoryError> + '_ {
     move |name: &str| store.load_used(name)
-}
-
-/// Where a schema's episodes put the ball: within the arm's span when it reaches.
-fn placement(kind: RobotKind, schema: &Schema) -> Placement {
-    let reaches = schema
-        .bindings()
-        .iter()
-        .any(|b| b.as_str().ends_with("_arm"));
-    Placement::for_task(kind, reaches)
 }
 
 /// The robot a schema's resources are on (`<robot>/<name>`).
@@ -366,8 +416,14 @@ pub fn summary(to_optimal: &[Option<usize>]) -> String {
 
 /// `cb learn`.
 pub fn learn(args: LearnArgs) -> Result<()> {
+    let mut spec = match (&args.spec, args.shipped) {
+        (Some(path), _) => read_spec(path)?,
+        (None, Some(shipped)) => shipped.spec(),
+        (None, None) => bail!("name a shipped schema (searchtrack, reachgrab) or give --spec FILE"),
+    };
+    args.settings.apply(&mut spec)?;
     let store = SchemaStore::open(&args.store)?;
-    let learned = learn_schema(&args, &store)?;
+    let learned = learn_schema(&spec, &store, args.quiet, args.actors)?;
     println!("{}", summary(&learned.to_optimal));
     let path = store.save(&learned.schema)?;
     println!("saved {}", path.display());
@@ -891,7 +947,13 @@ fn bindings_of_tree(store: &SchemaStore, schema: &Schema) -> Result<Vec<Resource
 pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64], actors: bool) -> Result<f64> {
     let kind = robot_of(schema)?;
     let lookup = lookup(store);
-    let mut env = environment(actors, kind, schema, &lookup, placement(kind, schema))?;
+    let mut env = environment(
+        actors,
+        kind,
+        schema,
+        &lookup,
+        Placement::for_schema(kind, schema),
+    )?;
     let task = cb_actors::assembler::Task {
         goals: schema.goals.clone(),
         goal_reward: 1.0,
@@ -910,6 +972,9 @@ pub struct DemoArgs {
     /// Training runs (seeds) for the statistics.
     #[arg(long, default_value_t = 20)]
     seeds: u64,
+    /// The first training seed (seeds FIRST..FIRST+N).
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Where the schemas, the learning curves and the policy graphs go.
     #[arg(long, default_value = "target/cb-demo")]
     out: PathBuf,
@@ -943,46 +1008,37 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let store_dir = args.out.join("schemas");
     let store = SchemaStore::open(&store_dir)?;
-    let learn = |spec| LearnArgs {
-        spec,
-        seeds: args.seeds,
-        episodes: None,
-        evaluations: 2,
-        depth: 2,
-        algorithm: Rule::Q,
-        alpha: 0.2,
-        constant_step: false,
-        initial: 0.0,
-        gamma: 0.8,
-        lambda: 0.7,
-        epsilon: 0.5,
-        epsilon_end: 0.1,
-        reference_episodes: 400,
-        store: store_dir.clone(),
-        out: args.out.clone(),
-        quiet: false,
-        actors: false,
+    let spec = |shipped: Shipped| -> Result<SchemaSpec> {
+        let mut spec = shipped.spec();
+        Settings {
+            seeds: Some(args.seeds),
+            first_seed: Some(args.first_seed),
+            ..Settings::default()
+        }
+        .apply(&mut spec)?;
+        Ok(spec)
     };
     let mut summaries = Vec::new();
     println!(
         "1. simulated Dexter learns SEARCHTRACK (search: saccade to where red was seen; track: centre it)"
     );
-    for (spec, step) in [(Spec::Searchtrack, 1), (Spec::Reachgrab, 2)] {
+    for (shipped, step) in [(Shipped::Searchtrack, 1), (Shipped::Reachgrab, 2)] {
         if step == 2 {
             println!(
                 "2. simulated Dexter learns REACHGRAB: SEARCHTRACK as one action, reach and grab \
                  and their subject-to compositions as the others"
             );
         }
-        let learned = learn_schema(&learn(spec), &store)?;
+        let spec = spec(shipped)?;
+        let learned = learn_schema(&spec, &store, false, false)?;
         let line = summary(&learned.to_optimal);
         println!("   {line}");
         store.save(&learned.schema)?;
         write_figures(&learned, &args.out)?;
-        let rate = trial(&store, spec.name(), TRIALS, false)?;
+        let rate = trial(&store, &spec.name, TRIALS, false)?;
         summaries.push(format!(
             "{}: {line}; greedy success {:.0}%",
-            spec.name().to_uppercase(),
+            spec.name.to_uppercase(),
             rate * 100.0
         ));
     }

@@ -586,7 +586,7 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
         ),
         (
             &["learn", "reachgrab", "--depth", "0", "--store", store],
-            "--depth must be 1 to 4",
+            "assemble.depth must be 1 to 4, not 0",
         ),
     ]);
     let rm = cb(&["schema", "rm", "right", "--store", store]);
@@ -611,4 +611,120 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     ]);
     assert!(learned.status.success(), "{}", stderr(&learned));
     assert!(actors.join("searchtrack.schema.json").exists());
+}
+
+/// Issue 14: `cb learn --spec FILE` learns a schema a user states (TOML, or JSON), and a spec that
+/// does not check is refused before learning, with the reason and what would fit.
+#[test]
+fn learn_takes_a_spec_of_ones_own_and_refuses_bad_ones() {
+    let dir = temp("spec");
+    std::fs::create_dir_all(&dir).unwrap();
+    let own = r#"
+name = "glance"
+robot = "dexter"
+state = ["hooke(right_camera.red, middle, head)"]
+goals = ["1"]
+[[actions]]
+name = "centre"
+law = "hooke(right_camera.red, middle, head)"
+[[references]]
+name = "middle"
+value = [0.0, 0.0]
+[learning]
+episodes = 2
+seeds = 1
+evaluations = 0
+"#;
+    let write = |name: &str, text: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let store = dir.join("store");
+    let store = store.to_str().unwrap();
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    let toml = write("glance.toml", own);
+    let learned = cb(&[
+        "learn", "--spec", &toml, "--quiet", "--store", store, "--out", out,
+    ]);
+    assert!(learned.status.success(), "{}", stderr(&learned));
+    assert!(dir.join("store/glance.schema.json").exists());
+    // The same spec as JSON, under another name, with a seed the tuning never saw.
+    let json = write(
+        "glance.json",
+        r#"{"name": "glance2", "robot": "dexter", "goals": ["1"],
+            "state": ["hooke(right_camera.red, middle, head)"],
+            "actions": [{"name": "centre", "law": "hooke(right_camera.red, middle, head)"}],
+            "references": [{"name": "middle", "value": [0.0, 0.0]}],
+            "learning": {"episodes": 2, "seeds": 1, "evaluations": 0}}"#,
+    );
+    let learned = cb(&[
+        "learn",
+        "--spec",
+        &json,
+        "--first-seed",
+        "1000",
+        "--quiet",
+        "--store",
+        store,
+        "--out",
+        out,
+    ]);
+    assert!(learned.status.success(), "{}", stderr(&learned));
+    let saved = std::fs::read_to_string(dir.join("store/glance2.schema.json")).unwrap();
+    assert!(saved.contains("\"seed\": 1000"), "{saved}");
+
+    let unknown = write(
+        "unknown.toml",
+        &own.replace(
+            "right_camera.red, middle, head)\"]",
+            "nose.red, middle, head)\"]",
+        ),
+    );
+    let typed = write(
+        "typed.toml",
+        &own.replace(
+            "law = \"hooke(right_camera.red, middle, head)\"",
+            "law = \"hooke(right_camera.red, middle, left_arm)\"",
+        ),
+    );
+    let broken = write("broken.toml", "name = \"x\"\nrobot = ");
+    let misspelt = write("misspelt.toml", &format!("{own}\n[reward]\ngaol = 2.0\n"));
+    let bad_json = write("bad.json", "{\"name\": 3}");
+    assert_each_fails(&[
+        (
+            &["learn", "--spec", &unknown, "--store", store],
+            "no resource `nose.red` on dexter; it has",
+        ),
+        (
+            &["learn", "--spec", &typed, "--store", store],
+            "effectors that fit: dexter/head",
+        ),
+        (
+            &["learn", "--spec", &broken, "--store", store],
+            "not a schema spec",
+        ),
+        (
+            &["learn", "--spec", &misspelt, "--store", store],
+            "unknown field `gaol`",
+        ),
+        (
+            &["learn", "--spec", &bad_json, "--store", store],
+            "not a schema spec",
+        ),
+        (
+            &["learn", "--spec", &toml, "--depth", "2", "--store", store],
+            "--depth: `glance` assembles no actions",
+        ),
+        (
+            &["learn", "--spec", "no/such/spec.toml", "--store", store],
+            "cannot read no/such/spec.toml",
+        ),
+        (&["learn", "--store", store], "required"),
+        (
+            &["learn", "searchtrack", "--spec", &toml, "--store", store],
+            "cannot be used with",
+        ),
+    ]);
 }

@@ -113,6 +113,20 @@ value = [0.0, 0.0]
         }
     }
 
+    /// The example in docs/SCHEMA_SPEC.md is a spec that builds.
+    #[test]
+    fn the_documented_example_builds() {
+        let path = format!("{}/../docs/SCHEMA_SPEC.md", env!("CARGO_MANIFEST_DIR"));
+        let doc = std::fs::read_to_string(path).unwrap();
+        let example = doc
+            .split("```toml\n")
+            .nth(1)
+            .and_then(|rest| rest.split("```").next())
+            .expect("the document has a TOML example");
+        let spec = SchemaSpec::from_toml(example).unwrap();
+        assert_eq!(bind(&spec).unwrap().built.schema.name, "glance");
+    }
+
     #[test]
     fn a_spec_of_ones_own_builds() {
         let built = bind(&SchemaSpec::from_toml(BASE).unwrap()).unwrap().built;
