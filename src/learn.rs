@@ -881,37 +881,12 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
     }
 }
 
-/// `FROM=TO` pairs; `a/*=b/*` renames every binding on node `a` to node `b`.
+/// `FROM=TO` pairs (see `cb_actors::maps`).
 fn parse_maps(
     maps: &[String],
     bindings: &[ResourceName],
 ) -> Result<BTreeMap<ResourceName, ResourceName>> {
-    let mut out = BTreeMap::new();
-    for m in maps {
-        let (from, to) = m
-            .split_once('=')
-            .with_context(|| format!("--map `{m}`: write FROM=TO"))?;
-        if let (Some(f), Some(t)) = (from.strip_suffix("/*"), to.strip_suffix("/*")) {
-            for b in bindings {
-                if let Ok(local) = contract::localize(b, f) {
-                    out.insert(b.clone(), Address::new(t, local.as_str())?.name().clone());
-                }
-            }
-            continue;
-        }
-        out.insert(ResourceName::new(from)?, ResourceName::new(to)?);
-    }
-    // Later pairs apply to earlier results: `a/*=b/*` then `b/x=b/y` sends `a/x` to `b/y`.
-    let snapshot = out.clone();
-    for v in out.values_mut() {
-        for _ in 0..snapshot.len() {
-            match snapshot.get(v) {
-                Some(next) if next != v => *v = next.clone(),
-                _ => break,
-            }
-        }
-    }
-    Ok(out)
+    Ok(cb_actors::maps::resource_map(maps, bindings)?)
 }
 
 /// The target robot's resources under `<node>/<name>`.

@@ -18,6 +18,8 @@
 //!   JSON file per schema, atomic writes), transfer by type-checked substitution, of a schema and
 //!   the schemas it uses; [`memory_service`] serves a store over Zenoh
 //!   (`cb/<node>/memory/schemas`).
+//! - [`maps`]: the `FROM=TO` resource maps a transfer applies (node renames, then resource
+//!   pairs at once).
 //! - [`assembler`]: the developmental assembler's loop — the action space assembled from legal
 //!   primitives and their subject-to compositions up to a depth, episodes in an
 //!   [`assembler::Environment`], rewards on goal states, training with greedy evaluation.
@@ -35,6 +37,7 @@ pub mod assembler;
 pub mod contract;
 pub mod law;
 pub mod manager;
+pub mod maps;
 pub mod memory;
 pub mod memory_service;
 pub mod robot;

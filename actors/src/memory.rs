@@ -148,6 +148,8 @@ pub enum SchemaError {
     Version(u32),
     #[error(transparent)]
     Name(#[from] WireError),
+    #[error("it defines no action")]
+    NoActions,
     #[error("its table has {table} actions but it defines {defined}")]
     Table { table: usize, defined: usize },
     #[error("reference {name} needs a value or a search of {dim} finite numbers each")]
@@ -271,6 +273,9 @@ impl Schema {
             return Err(SchemaError::Version(self.version));
         }
         Segment::new(&self.name)?;
+        if self.actions.is_empty() {
+            return Err(SchemaError::NoActions);
+        }
         if self.table.actions != self.actions.len() {
             return Err(SchemaError::Table {
                 table: self.table.actions,
@@ -717,9 +722,18 @@ mod tests {
         let mut wrong = serde_json::to_value(schema("wrong")).unwrap();
         wrong["table"]["actions"] = 5.into();
         std::fs::write(store.dir().join("wrong.schema.json"), wrong.to_string()).unwrap();
+        // Issue 14's defect: a schema of no actions passed the check, then `cb schema show`
+        // and `run` panicked on it.
+        let mut empty = serde_json::to_value(schema("empty")).unwrap();
+        empty["actions"] = serde_json::json!([]);
+        empty["table"] = serde_json::to_value(Table::new(0)).unwrap();
+        std::fs::write(store.dir().join("empty.schema.json"), empty.to_string()).unwrap();
         let listed = store.list().unwrap();
         let names: Vec<&str> = listed.iter().map(|l| l.name.as_str()).collect();
-        assert_eq!(names, ["bad", "future", "good", "wrong"]);
+        assert_eq!(names, ["bad", "empty", "future", "good", "wrong"]);
+        let empty = listed[1].schema.as_ref().unwrap_err().to_string();
+        assert!(empty.contains("it defines no action"), "{empty}");
+        let listed: Vec<_> = listed.into_iter().filter(|l| l.name != "empty").collect();
         let err = |i: usize| listed[i].schema.as_ref().unwrap_err().to_string();
         assert!(err(0).contains("not a schema"), "{}", err(0));
         assert!(err(1).contains("version 3"), "{}", err(1));

@@ -442,7 +442,8 @@ fn learning() {
     use cb_actors::assembler::{Environment, learn_episode};
     use cb_services::learn::{LearnConfig, Learner};
     use cb_sim::tasks::{self, Placement, SchemaEnv};
-    let searchtrack = tasks::searchtrack_schema(RobotKind::Dexter, "left_camera");
+    let searchtrack =
+        tasks::searchtrack_schema(RobotKind::Dexter, "left_camera").expect("dexter has it");
     let mut env = SchemaEnv::new(
         RobotKind::Dexter,
         &searchtrack,

@@ -67,7 +67,7 @@ mod tests {
         let searchtrack = bind(&shipped("searchtrack")).unwrap();
         assert_eq!(
             searchtrack.built.schema,
-            tasks::searchtrack_schema(RobotKind::Dexter, "left_camera")
+            tasks::searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap()
         );
         assert_eq!(searchtrack.built.task, tasks::searchtrack_task());
         assert_eq!(searchtrack.placement, Placement::DEXTER_TABLE);

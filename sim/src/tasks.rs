@@ -133,6 +133,12 @@ pub enum BindError {
         name: String,
         robot: &'static str,
     },
+    #[error("{robot} has no camera `{camera}` that sees hues; its cameras: {}", cameras.join(", "))]
+    Camera {
+        camera: String,
+        robot: &'static str,
+        cameras: Vec<String>,
+    },
     #[error("schema `{schema}`: reference `{name}` is also a {robot} resource of another type")]
     Clash {
         schema: String,
@@ -998,15 +1004,38 @@ pub fn searchtrack_optimal(table: &Table) -> bool {
 /// `camera`). Its state is the predicate of `track = hooke(<camera>.red, centre, head)`; its
 /// actions are `search`, Hooke's law on the head's joints to a `glance` drawn where the red cue
 /// was centred before (uniformly over the table's span while there are none), and `track`.
-pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Schema {
+///
+/// A camera the robot does not have (or a name no resource can have) is refused, naming the
+/// robot's cameras.
+pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Result<Schema, BindError> {
     let node = kind.name();
-    let law = |t: &str| learning_law(syntax::parse(t).expect("the task's laws parse"));
+    let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+    let cue = ResourceName::new(format!("{camera}.red")).ok().filter(|n| {
+        sim.resources()
+            .get(n)
+            .is_some_and(|r| r.role == Role::Feedback)
+    });
+    if cue.is_none() {
+        let cameras: Vec<String> = sim
+            .resources()
+            .resources()
+            .iter()
+            .filter(|r| r.role == Role::Feedback)
+            .filter_map(|r| r.name.as_str().strip_suffix(".red").map(str::to_string))
+            .collect();
+        return Err(BindError::Camera {
+            camera: camera.to_string(),
+            robot: node,
+            cameras,
+        });
+    }
+    let law = |t: &str| learning_law(syntax::parse(t).expect("a checked camera's laws parse"));
     let track = law(&format!(
         "hooke({node}/{camera}.red, {node}/centre, {node}/head)"
     ));
     let reference =
         |n: &str, ty: SignalType| Resource::new(name(&format!("{node}/{n}")), Role::Reference, ty);
-    Schema {
+    Ok(Schema {
         version: SCHEMA_VERSION,
         name: "searchtrack".into(),
         state: vec![Element::Controller {
@@ -1051,7 +1080,7 @@ pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Schema {
         ],
         table: Table::new(2),
         provenance: blank_provenance(kind),
-    }
+    })
 }
 
 fn blank_provenance(kind: RobotKind) -> Provenance {
@@ -1176,7 +1205,7 @@ mod tests {
     fn searchtrack_env() -> SchemaEnv {
         SchemaEnv::new(
             RobotKind::Dexter,
-            &searchtrack_schema(RobotKind::Dexter, "left_camera"),
+            &searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap(),
             &|n| Err(MemoryError::Missing(n.to_string())),
             Placement::DEXTER_TABLE,
         )
@@ -1200,7 +1229,7 @@ mod tests {
         .unwrap();
         let schema = Schema {
             table,
-            ..env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera"))
+            ..env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap())
         };
         (env, schema)
     }
@@ -1320,15 +1349,9 @@ mod tests {
         for (kind, schema, placement, expected) in [
             (
                 RobotKind::Ubot5,
-                searchtrack_schema(RobotKind::Dexter, "left_camera"),
+                searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap(),
                 Placement::UBOT5_TABLE,
                 "not on node `ubot5`",
-            ),
-            (
-                RobotKind::Dexter,
-                searchtrack_schema(RobotKind::Dexter, "no_camera"),
-                Placement::DEXTER_TABLE,
-                "no_camera.red",
             ),
             (
                 RobotKind::Dexter,
@@ -1340,8 +1363,19 @@ mod tests {
             let err = SchemaEnv::new(kind, &schema, &none, placement).unwrap_err();
             assert!(err.to_string().contains(expected), "{err}");
         }
+        // Issue 14's defect: a camera name that is not a name panicked, and one the robot lacks
+        // was taken.
+        for camera in ["no_camera", "left camera!", "head"] {
+            let err = searchtrack_schema(RobotKind::Dexter, camera).unwrap_err();
+            assert!(
+                err.to_string()
+                    .contains(&format!("dexter has no camera `{camera}` that sees hues; its cameras: left_camera, right_camera")),
+                "{err}"
+            );
+        }
+        assert!(searchtrack_schema(RobotKind::Ubot5, "camera").is_ok());
         // A schema that uses itself.
-        let mut looped = searchtrack_schema(RobotKind::Dexter, "left_camera");
+        let mut looped = searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap();
         looped.name = "loop".into();
         looped.actions.push(Action::Schema {
             name: "loop".into(),
