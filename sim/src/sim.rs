@@ -240,8 +240,8 @@ impl Sim {
     /// Lays out the joint state, effectors, frames and sensors of `spec`.
     fn build(&mut self, spec: &ModelSpec, model: &RobotModel) -> Result<(), SimError> {
         let mut index: BTreeMap<String, usize> = BTreeMap::new();
-        let mut frame_of: BTreeMap<&str, usize> = BTreeMap::new();
-        let mut frame = |sim: &mut Self, link: &'static str| -> Result<usize, SimError> {
+        let mut frame_of: BTreeMap<String, usize> = BTreeMap::new();
+        let mut frame = |sim: &mut Self, link: &str| -> Result<usize, SimError> {
             if let Some(&i) = frame_of.get(link) {
                 return Ok(i);
             }
@@ -260,7 +260,7 @@ impl Sim {
             }
             let kin = Kinematics::new(chain.dof());
             sim.frames.push(Frame { chain, joints, kin });
-            frame_of.insert(link, sim.frames.len() - 1);
+            frame_of.insert(link.to_string(), sim.frames.len() - 1);
             Ok(sim.frames.len() - 1)
         };
         // Every link a sensor uses, then every leaf, so every moving joint has a place.
@@ -279,8 +279,6 @@ impl Sim {
         }
         let leaves: Vec<String> = model.leaves().into_iter().map(str::to_string).collect();
         for leaf in &leaves {
-            // Leaked once per robot build: link names live as long as the program's models.
-            let leaf: &'static str = Box::leak(leaf.clone().into_boxed_str());
             frame(self, leaf)?;
         }
         for e in &spec.effectors {
@@ -327,7 +325,7 @@ impl Sim {
                     });
                 }
                 SensorSpec::Position { name: n, link } => {
-                    let f = frame_of[link];
+                    let f = frame_of[*link];
                     let maps = self.moved_by(f);
                     self.sensors.push(Sensor {
                         name: name(n),
@@ -351,7 +349,7 @@ impl Sim {
                     });
                 }
                 SensorSpec::Camera { name: n, link } => {
-                    let f = frame_of[link];
+                    let f = frame_of[*link];
                     for &hue in &hues {
                         let maps = self.moved_by(f);
                         self.sensors.push(Sensor {
@@ -372,8 +370,8 @@ impl Sim {
                             role: Role::Reference,
                             ty: SignalType::Position,
                             source: Source::Stereo {
-                                left: frame_of[left],
-                                right: frame_of[right],
+                                left: frame_of[*left],
+                                right: frame_of[*right],
                                 hue,
                             },
                             maps: Vec::new(),
