@@ -22,7 +22,7 @@ pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 /// Where a command joins the Zenoh network.
 #[derive(Debug, Args)]
-pub struct Net {
+pub(crate) struct Net {
     /// Endpoints to listen on (repeatable), e.g. `tcp/127.0.0.1:7447` or `unixsock-stream//tmp/cb.sock`.
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
@@ -61,7 +61,7 @@ impl Net {
         Node::start(&config).with_context(|| format!("cannot start node `{name}`"))
     }
 
-    fn client(&self, name: &str) -> Result<Node> {
+    pub(crate) fn client(&self, name: &str) -> Result<Node> {
         self.node(name, &[], &[DEFAULT_ENDPOINT])
     }
 }
@@ -164,7 +164,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
     Ok(())
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
+pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -342,7 +342,7 @@ pub struct RunArgs {
     net: Net,
 }
 
-fn parse_law(text: &str) -> Result<ControlLaw> {
+pub(crate) fn parse_law(text: &str) -> Result<ControlLaw> {
     if text.trim_start().starts_with('{') {
         serde_json::from_str(text).context("not a control law in JSON")
     } else {
@@ -367,7 +367,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     let node = Arc::new(args.net.client(&args.node)?);
     let rt = runtime()?;
     rt.block_on(async {
-        let _refs = serve_references(&node, &args, &law).await?;
+        let _refs =
+            serve_references(&node, &args.node, &args.refs, std::slice::from_ref(&law)).await?;
         let source = match &args.on {
             Some(on) => Statuses::Managed(Managed::start(&node, on, &args.name, &law).await?),
             None => Statuses::Local(bind(&node, &args.name, law).await?),
@@ -468,14 +469,16 @@ impl Managed {
     }
 }
 
-/// Serves each `--ref NAME=VALUES` with the type of the feedback the law compares it with.
-async fn serve_references(
+/// Serves each `--ref NAME=VALUES` (as `<node_name>/NAME`) with the type of the feedback the
+/// laws compare it with.
+pub(crate) async fn serve_references(
     node: &Node,
-    args: &RunArgs,
-    law: &ControlLaw,
+    node_name: &str,
+    refs: &[String],
+    laws: &[ControlLaw],
 ) -> Result<Vec<cb_runtime::node::ServiceHandle>> {
     let mut handles = Vec::new();
-    for r in &args.refs {
+    for r in refs {
         let (name, values) = r
             .split_once('=')
             .with_context(|| format!("--ref `{r}`: write NAME=v1,v2,..."))?;
@@ -484,10 +487,10 @@ async fn serve_references(
             .map(|v| v.trim().parse::<f64>())
             .collect::<Result<Vec<_>, _>>()
             .with_context(|| format!("--ref `{r}`: the values must be numbers"))?;
-        let full = format!("{}/{name}", args.node);
-        let feedback = law
-            .controllers
+        let full = format!("{node_name}/{name}");
+        let feedback = laws
             .iter()
+            .flat_map(|law| &law.controllers)
             .find(|e| {
                 e.controller
                     .reference
@@ -526,7 +529,7 @@ async fn serve_references(
     Ok(handles)
 }
 
-async fn bind(node: &Arc<Node>, name: &str, law: ControlLaw) -> Result<Law> {
+pub(crate) async fn bind(node: &Arc<Node>, name: &str, law: ControlLaw) -> Result<Law> {
     let law = Law::start(Arc::clone(node), name, law, LawConfig::default())
         .await
         .context("cannot bind the law")?;
@@ -581,7 +584,7 @@ async fn watch(mut law: Statuses, args: &RunArgs) -> Result<()> {
     }
 }
 
-fn print_status(s: &LawStatus, previous: Option<&LawStatus>) {
+pub(crate) fn print_status(s: &LawStatus, previous: Option<&LawStatus>) {
     let mut line = s.to_string();
     if let Some(e) = &s.error
         && previous.and_then(|p| p.error.as_ref()) != Some(e)

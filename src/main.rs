@@ -16,6 +16,7 @@ mod live;
 mod plan;
 mod robot;
 mod scene;
+mod seq;
 
 /// The Control Basis API: typed closed-loop controllers, prioritized composition, learned schemas.
 #[derive(Debug, Parser)]
@@ -51,6 +52,12 @@ enum Command {
     /// or `--limit`; its effectors then hold where they are.
     #[command(verbatim_doc_comment)]
     Run(live::RunArgs),
+    /// Run control laws one after another: each until it is quiescent or its superior
+    /// controller loses its stimulus, then the next (the paper's sequences). For example:
+    ///
+    ///   cb seq 'hooke(dexter/head.joints, run/look, dexter/head)' 'hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)' --ref look=-0.35,0.95
+    #[command(verbatim_doc_comment)]
+    Seq(seq::SeqArgs),
     /// Stop running laws (all, or those of one name); their effectors hold.
     Stop(live::StopArgs),
     /// Learn a schema with the developmental assembler, store it, plot its learning curve.
@@ -82,6 +89,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => live::sim(args),
         Command::Ls(args) => live::ls(args),
         Command::Run(args) => live::run(args),
+        Command::Seq(args) => seq::seq(args),
         Command::Stop(args) => live::stop(args),
         Command::Learn(args) => learn::learn(args),
         Command::Demo(args) => learn::demo(args),

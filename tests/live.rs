@@ -114,6 +114,56 @@ fn a_law_from_cb_run_drives_the_simulator_in_another_process() {
     assert!(!stdout.contains("head.joints"), "{stdout}");
 }
 
+/// Issue 14: `cb seq` runs laws one after another, each until quiescent (or lost), with the
+/// statuses `cb run` prints; a law that does not bind ends the sequence with the reason.
+#[test]
+fn cb_seq_runs_laws_one_after_another() {
+    let link = socket("seq");
+    let _sim = simulator("dexter", &link);
+    let out = run(&[
+        "seq",
+        "--connect",
+        &link,
+        "hooke(dexter/head.joints, run/look, dexter/head)",
+        "hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)",
+        "--ref",
+        "look=-0.35,0.95",
+        "--step-limit",
+        "20",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    for expected in [
+        "step 1/2",
+        "as cb/run/law/seq.1",
+        "step 1: quiescent: state 1",
+        "as cb/run/law/seq.2",
+        "step 2: quiescent: state 1",
+        "sequence done: quiescent, quiescent",
+    ] {
+        assert!(stdout.contains(expected), "`{expected}` missing:\n{stdout}");
+    }
+    let out = run(&[
+        "seq",
+        "--connect",
+        &link,
+        "hooke(dexter/head.joints, run/look, dexter/head)",
+        "hooke(dexter/nose, dexter/stereo.red, dexter/right_arm)",
+        "--ref",
+        "look=-0.35,0.95",
+    ]);
+    let stderr = text(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("step 2: cannot bind the law: no sensor `dexter/nose`"),
+        "{stderr}"
+    );
+    assert!(text(&out.stdout).contains("step 1: quiescent"));
+    let out = run(&["seq", "--connect", &link, "spring(a/b, a/c)"]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("law 1"), "{}", text(&out.stderr));
+}
+
 /// `cb run --on dexter` starts the law on the robot's own node through its manager (reading the
 /// frames in process), watches it from here, and stops it when it is done; a law that does not
 /// bind there is refused with the manager's reason.
