@@ -9,6 +9,7 @@ use cb_actors::assembler::{
     Curve, decisive_states, greedy_episode, matches_reference, model_values, train,
 };
 use cb_actors::contract::{self, Address};
+use cb_actors::graph::{policy_dot, policy_svg};
 use cb_actors::memory::{Action, Element, MemoryError, Provenance, Schema, SchemaStore};
 use cb_actors::spec::{AlgorithmSpec, Judge, SchemaSpec};
 use cb_actors::{Robot, syntax};
@@ -441,8 +442,9 @@ fn write_figures(learned: &Learned, out: &Path) -> Result<()> {
     std::fs::write(&dot, policy_dot(&learned.schema))
         .with_context(|| format!("cannot write {}", dot.display()))?;
     let svg = out.join(format!("{name}-policy.svg"));
-    std::fs::write(&svg, policy_svg(&learned.schema))
-        .with_context(|| format!("cannot write {}", svg.display()))?;
+    let drawn = policy_svg(&learned.schema)
+        .map_err(|e| anyhow::anyhow!("cannot lay out the policy graph: {e}"))?;
+    std::fs::write(&svg, drawn).with_context(|| format!("cannot write {}", svg.display()))?;
     println!("policy graph: {} and {}", dot.display(), svg.display());
     Ok(())
 }
@@ -508,190 +510,6 @@ pub fn plot_curves(name: &str, curves: &[Curve], path: &Path) -> Result<()> {
         Ok(())
     };
     draw().map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))
-}
-
-/// The greedy policy's edges: from each state, its greedy action and the observed probability
-/// of each state it led to.
-fn policy_edges(schema: &Schema) -> Vec<(State, &str, State, f64)> {
-    let all: Vec<usize> = (0..schema.actions.len()).collect();
-    let mut out = Vec::new();
-    for state in schema.table.values.keys() {
-        let Some(a) = schema.table.greedy(state, &all) else {
-            continue;
-        };
-        for (next, p) in schema.table.outcomes(state, a) {
-            out.push((state.clone(), schema.actions[a].name(), next, p));
-        }
-    }
-    out
-}
-
-fn is_goal(schema: &Schema, s: &State) -> bool {
-    cb_actors::assembler::Task {
-        goals: schema.goals.clone(),
-        goal_reward: 0.0,
-        step_reward: 0.0,
-        max_actions: 0,
-    }
-    .is_goal(s)
-}
-
-/// Every state of the policy graph: the table's and the ones its edges reach.
-fn policy_states(schema: &Schema, edges: &[(State, &str, State, f64)]) -> Vec<State> {
-    let mut states: BTreeSet<State> = schema.table.values.keys().cloned().collect();
-    states.extend(edges.iter().map(|e| e.2.clone()));
-    states.into_iter().collect()
-}
-
-/// The greedy policy as a state-transition graph (the paper's Fig. 6), in DOT: each state with
-/// its greedy action, and the observed probabilities of the states it led to.
-pub fn policy_dot(schema: &Schema) -> String {
-    let edges = policy_edges(schema);
-    let mut out = format!("digraph \"{}\" {{\n  rankdir=LR;\n", schema.name);
-    for state in policy_states(schema, &edges) {
-        out.push_str(&format!(
-            "  \"{state}\" [shape={}];\n",
-            if is_goal(schema, &state) {
-                "doublecircle"
-            } else {
-                "circle"
-            }
-        ));
-    }
-    for (from, action, to, p) in &edges {
-        out.push_str(&format!(
-            "  \"{from}\" -> \"{to}\" [label=\"{action} {p:.2}\"];\n"
-        ));
-    }
-    out.push_str("}\n");
-    out
-}
-
-fn xml(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
-
-/// The same graph drawn as SVG: states in columns by their distance from the states no greedy
-/// edge leads to (the starts), goals double-circled, each edge labelled with the greedy action
-/// and its probability, loops drawn above their state.
-pub fn policy_svg(schema: &Schema) -> String {
-    let edges: Vec<_> = policy_edges(schema)
-        .into_iter()
-        .filter(|e| e.3 >= 0.01)
-        .collect();
-    let states = policy_states(schema, &edges);
-    // Columns: breadth-first from the states nothing else leads to.
-    let mut column: BTreeMap<&State, usize> = BTreeMap::new();
-    let mut frontier: Vec<&State> = states
-        .iter()
-        .filter(|s| !edges.iter().any(|e| &e.2 == *s && &e.0 != *s))
-        .collect();
-    if frontier.is_empty() {
-        frontier = states.iter().take(1).collect();
-    }
-    for s in &frontier {
-        column.insert(s, 0);
-    }
-    let mut depth = 0;
-    while !frontier.is_empty() {
-        depth += 1;
-        let mut next = Vec::new();
-        for s in &frontier {
-            for e in edges.iter().filter(|e| &e.0 == *s) {
-                if !column.contains_key(&e.2) {
-                    column.insert(&e.2, depth);
-                    next.push(&e.2);
-                }
-            }
-        }
-        frontier = next;
-    }
-    for s in &states {
-        column.entry(s).or_insert(0);
-    }
-    let (dx, dy, r) = (230.0, 130.0, 30.0);
-    let mut row: BTreeMap<usize, usize> = BTreeMap::new();
-    let mut at: BTreeMap<&State, (f64, f64)> = BTreeMap::new();
-    for s in &states {
-        let c = column[s];
-        let k = row.entry(c).or_insert(0);
-        at.insert(s, (90.0 + dx * c as f64, 130.0 + dy * *k as f64));
-        *k += 1;
-    }
-    let width = (180.0 + dx * column.values().max().copied().unwrap_or(0) as f64).max(560.0);
-    let height = 100.0 + dy * row.values().max().copied().unwrap_or(1) as f64;
-    let mut svg = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width:.0}\" height=\"{height:.0}\" \
-         font-family=\"sans-serif\" font-size=\"12\">\n\
-         <style>text {{ paint-order: stroke; stroke: white; stroke-width: 4px; }}</style>\n\
-         <defs><marker id=\"arrow\" viewBox=\"0 0 10 10\" refX=\"10\" refY=\"5\" markerWidth=\"8\" \
-         markerHeight=\"8\" orient=\"auto-start-reverse\"><path d=\"M0,0 L10,5 L0,10 z\"/></marker></defs>\n\
-         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
-         <text x=\"12\" y=\"22\" font-size=\"15\">{} — greedy policy, observed transition probabilities</text>\n",
-        xml(&schema.name)
-    );
-    for (from, action, to, p) in &edges {
-        let (x0, y0) = at[from];
-        let (x1, y1) = at[to];
-        let label = format!("{} {p:.2}", xml(action));
-        if from == to {
-            svg.push_str(&format!(
-                "<path d=\"M{:.1},{:.1} C{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" fill=\"none\" \
-                 stroke=\"#555\" marker-end=\"url(#arrow)\"/>\n\
-                 <text x=\"{x0:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n",
-                x0 - 12.0,
-                y0 - r,
-                x0 - 40.0,
-                y0 - r - 45.0,
-                x0 + 40.0,
-                y0 - r - 45.0,
-                x0 + 12.0,
-                y0 - r,
-                y0 - r - 38.0
-            ));
-            continue;
-        }
-        let (ux, uy) = (x1 - x0, y1 - y0);
-        let len = (ux * ux + uy * uy).sqrt().max(1e-9);
-        let (ux, uy) = (ux / len, uy / len);
-        // Bend each edge a little to its left, so opposite edges do not overlap; the label sits
-        // on the curve's midpoint.
-        let (cx, cy) = ((x0 + x1) / 2.0 - uy * 24.0, (y0 + y1) / 2.0 + ux * 24.0);
-        let (mx, my) = ((x0 + x1) / 4.0 + cx / 2.0, (y0 + y1) / 4.0 + cy / 2.0);
-        svg.push_str(&format!(
-            "<path d=\"M{:.1},{:.1} Q{cx:.1},{cy:.1} {:.1},{:.1}\" fill=\"none\" stroke=\"#555\" \
-             marker-end=\"url(#arrow)\"/>\n\
-             <text x=\"{mx:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{label}</text>\n",
-            x0 + ux * r,
-            y0 + uy * r,
-            x1 - ux * r,
-            y1 - uy * r,
-            my + 4.0
-        ));
-    }
-    for s in &states {
-        let (x, y) = at[s];
-        let goal = is_goal(schema, s);
-        svg.push_str(&format!(
-            "<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"{r}\" fill=\"{}\" stroke=\"black\"/>\n",
-            if goal { "#d8f0d8" } else { "#eef2ff" }
-        ));
-        if goal {
-            svg.push_str(&format!(
-                "<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"{}\" fill=\"none\" stroke=\"black\"/>\n",
-                r - 4.0
-            ));
-        }
-        svg.push_str(&format!(
-            "<text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"15\">{}</text>\n",
-            y + 5.0,
-            xml(&s.to_string())
-        ));
-    }
-    svg.push_str("</svg>\n");
-    svg
 }
 
 #[derive(Debug, Subcommand)]
@@ -826,7 +644,13 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
         }
         SchemaCommand::Graph { name, store, svg } => {
             let s = SchemaStore::open(store)?.load(&name)?;
-            print!("{}", if svg { policy_svg(&s) } else { policy_dot(&s) });
+            let text = if svg {
+                policy_svg(&s)
+                    .map_err(|e| anyhow::anyhow!("cannot lay out the policy graph: {e}"))?
+            } else {
+                policy_dot(&s)
+            };
+            print!("{text}");
             Ok(())
         }
         SchemaCommand::Transfer {

@@ -26,6 +26,7 @@
 //! - [`spec`]: schema specs — what to learn (state, actions assembled or stated, references,
 //!   goals, rewards, learning parameters, judge, placement) as a TOML file or JSON — checked
 //!   against a robot's resources and built into a blank schema.
+//! - [`graph`]: a schema's greedy policy as a state-transition graph, in DOT and laid out as SVG.
 //! - [`sequence`]: laws run one after another, each until it quiesces or loses its stimulus.
 //! - [`syntax`]: the textual form of control laws, with the subject-to operator `<|`.
 //!
@@ -35,6 +36,7 @@
 
 pub mod assembler;
 pub mod contract;
+pub mod graph;
 pub mod law;
 pub mod manager;
 pub mod maps;
