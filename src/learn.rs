@@ -5,19 +5,16 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use cb_actors::assembler::{
-    Curve, decisive_states, greedy_episode, matches_reference, model_values, train,
-};
+use cb_actors::assembler::{Curve, greedy_episode};
 use cb_actors::contract::{self, Address};
 use cb_actors::graph::{policy_dot, policy_svg};
-use cb_actors::memory::{Action, Element, MemoryError, Provenance, Schema, SchemaStore};
-use cb_actors::spec::{AlgorithmSpec, Judge, SchemaSpec};
+use cb_actors::memory::{Action, Element, MemoryError, Schema, SchemaStore};
+use cb_actors::spec::{AlgorithmSpec, SchemaSpec};
 use cb_actors::{Robot, syntax};
-use cb_services::learn::{Epsilon, LearnConfig};
 use cb_services::{ResourceName, State};
 use cb_sim::RobotKind;
-use cb_sim::specs::{self, SimSpec};
-use cb_sim::tasks::{Placement, SchemaEnv};
+use cb_sim::learning::{self, Learned, Progress, environment, summary};
+use cb_sim::tasks::Placement;
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
@@ -180,96 +177,18 @@ pub fn read_spec(path: &Path) -> Result<SchemaSpec> {
     spec.with_context(|| path.display().to_string())
 }
 
-/// What a learning run produced.
-pub struct Learned {
-    pub schema: Schema,
-    pub curves: Vec<Curve>,
-    pub to_optimal: Vec<Option<usize>>,
-}
-
-/// Trains the spec's runs (one per seed) on the simulated robot it names; the schema kept is
-/// the first seed's, with what its searches remember. The spec is checked, and the schemas it
-/// uses found in `store`, before anything is learned.
+/// Learns `spec` with a progress bar (unless `quiet`), the schemas it uses from `store`.
 pub fn learn_schema(
     spec: &SchemaSpec,
     store: &SchemaStore,
     quiet: bool,
     actors: bool,
 ) -> Result<Learned> {
-    let SimSpec {
-        kind,
-        built,
-        placement,
-    } = specs::bind(spec).with_context(|| format!("spec `{}`", spec.name))?;
-    for used in &spec.schemas {
-        store
-            .load_used(used)
-            .with_context(|| format!("spec `{}` uses `{used}`", spec.name))?;
-    }
-    let (blank, task, config) = (built.schema, built.task, built.config);
-    let learning = spec.learning;
-    let episodes = learning.episodes;
-    let lookup = lookup(store);
-    let evaluation: Vec<u64> = (0..learning.evaluations).map(|k| 1_000_000 + k).collect();
-    let all: Vec<usize> = (0..blank.actions.len()).collect();
-    // Judged against the policy known to be optimal, or else against the optimal values of the
-    // model a far longer run's transition counts define, in the states where the choice matters.
-    let reference = match &built.judge {
-        Judge::Optimal(_) => None,
-        Judge::Reference { episodes: long } => {
-            let long = *long;
-            let mut env = environment(actors, kind, &blank, &lookup, placement)?;
-            let steady = LearnConfig {
-                epsilon: Epsilon {
-                    start: 0.3,
-                    end: 0.3,
-                    episodes: u32::try_from(long).unwrap_or(u32::MAX),
-                },
-                ..config
-            };
-            let mut starts: BTreeMap<State, usize> = BTreeMap::new();
-            let (experience, _) = train(
-                &mut env,
-                steady,
-                &task,
-                REFERENCE_SEED,
-                long,
-                &[],
-                &|_| false,
-                |_, e| {
-                    if let Some(s) = e.states.first() {
-                        *starts.entry(s.clone()).or_default() += 1;
-                    }
-                },
-            )?;
-            // Where episodes usually start (one in twenty or more).
-            let starts: Vec<State> = starts
-                .into_iter()
-                .filter(|(_, n)| *n * 20 >= long)
-                .map(|(s, _)| s)
-                .collect();
-            let table = model_values(&experience, &task, config.gamma);
-            let states = decisive_states(&table, &starts, 0.05);
-            if !quiet {
-                let names: Vec<String> = states.iter().map(State::to_string).collect();
-                eprintln!(
-                    "reference: the model of {long} episodes (epsilon 0.3); the policy is judged in {}",
-                    names.join(", ")
-                );
-            }
-            Some((table, states))
-        }
-    };
-    let judge = |t: &cb_services::learn::Table| match (&reference, &built.judge) {
-        (Some((best, states)), _) => matches_reference(t, best, states, TOLERANCE),
-        (None, Judge::Optimal(pairs)) => pairs.iter().all(|(s, a)| t.greedy(s, &all) == Some(*a)),
-        (None, Judge::Reference { .. }) => unreachable!("a reference judge has its model"),
-    };
-    let optimal: &dyn Fn(&cb_services::learn::Table) -> bool = &judge;
+    let l = spec.learning;
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(learning.seeds * episodes as u64)
+        ProgressBar::new(l.seeds * l.episodes as u64)
     };
     bar.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed})")
@@ -277,86 +196,34 @@ pub fn learn_schema(
             .progress_chars("=> "),
     );
     bar.set_message(format!("learning {}", spec.name.to_uppercase()));
-    let mut curves = Vec::new();
-    let mut kept = None;
-    let mut steps = 0u64;
     let wall = std::time::Instant::now();
-    let first = learning.first_seed;
-    for seed in first..first.saturating_add(learning.seeds) {
-        let mut env = environment(actors, kind, &blank, &lookup, placement)?;
-        let (table, curve) = train(
-            &mut env,
-            config,
-            &task,
-            seed,
+    let learned = learning::learn(spec, &lookup(store), actors, |p| match p {
+        Progress::Episode => bar.inc(1),
+        Progress::Reference {
             episodes,
-            &evaluation,
-            optimal,
-            |_, _| bar.inc(1),
-        )?;
-        steps += env.total_steps();
-        if kept.is_none() {
-            kept = Some(Schema {
-                table,
-                ..env.with_memory(&blank)
-            });
+            judged_in,
+        } => {
+            if !quiet {
+                let names: Vec<String> = judged_in.iter().map(State::to_string).collect();
+                bar.suspend(|| {
+                    eprintln!(
+                        "reference: the model of {episodes} episodes (epsilon 0.3); the policy is judged in {}",
+                        names.join(", ")
+                    )
+                });
+            }
         }
-        curves.push(curve);
-    }
+    })?;
     bar.finish_and_clear();
     if !quiet {
-        let simulated = steps as f64 * cb_sim::SimConfig::default().dt;
+        let simulated = learned.steps as f64 * cb_sim::SimConfig::default().dt;
         eprintln!(
             "{} episodes, {simulated:.0} s simulated in {:.1} s",
-            learning.seeds * (episodes as u64) * (1 + learning.evaluations),
+            l.seeds * (l.episodes as u64) * (1 + l.evaluations),
             wall.elapsed().as_secs_f64()
         );
     }
-    let mut schema = kept.expect("at least one seed");
-    schema.provenance = Provenance {
-        robot: kind.name().into(),
-        seed: first,
-        episodes: episodes as u64,
-        config,
-        transferred_from: None,
-    };
-    let to_optimal = curves
-        .iter()
-        .map(Curve::episodes_to_optimal_policy)
-        .collect();
-    Ok(Learned {
-        schema,
-        curves,
-        to_optimal,
-    })
-}
-
-/// The seed of the long reference run that REACHGRAB's runs are judged against.
-const REFERENCE_SEED: u64 = 1_000_001;
-/// How far below the reference's best value a greedy action may be and still count as optimal:
-/// half an action's cost (near-ties either way are optimal).
-const TOLERANCE: f64 = 0.05;
-
-/// A schema's episodes on the direct path, or as actor trees on a node of this process (on a
-/// unix socket of its own).
-fn environment(
-    actors: bool,
-    kind: RobotKind,
-    schema: &Schema,
-    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
-    placement: Placement,
-) -> Result<SchemaEnv> {
-    if !actors {
-        return Ok(SchemaEnv::new(kind, schema, lookup, placement)?);
-    }
-    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let socket = std::env::temp_dir().join(format!("cb-episodes-{}-{n}.sock", std::process::id()));
-    let _ = std::fs::remove_file(&socket);
-    let link = format!("unixsock-stream/{}", socket.display());
-    Ok(SchemaEnv::with_actors(
-        kind, schema, lookup, placement, &link,
-    )?)
+    Ok(learned)
 }
 
 /// Loads the schemas a schema uses from `store`.
@@ -385,34 +252,6 @@ fn robot_of(schema: &Schema) -> Result<RobotKind> {
             many.join(", ")
         ),
     }
-}
-
-/// Median, quartiles and range of the episodes each run took until its greedy policy was optimal
-/// (and stayed so); a run that never got there counts as more than any that did.
-pub fn summary(to_optimal: &[Option<usize>]) -> String {
-    let mut all: Vec<Option<usize>> = to_optimal.to_vec();
-    // `None` sorts after every `Some`: never is the slowest.
-    all.sort_by_key(|x| x.map_or(usize::MAX, |n| n));
-    if all.is_empty() {
-        return "no runs".into();
-    }
-    let show = |x: Option<usize>| x.map_or("never".to_string(), |n| n.to_string());
-    let q = |f: f64| show(all[((all.len() - 1) as f64 * f).round() as usize]);
-    let never = all.iter().filter(|x| x.is_none()).count();
-    format!(
-        "episodes until the greedy policy is optimal, over {} seeds: median {}, quartiles {}..{}, range {}..{}{}",
-        all.len(),
-        q(0.5),
-        q(0.25),
-        q(0.75),
-        show(all[0]),
-        show(all[all.len() - 1]),
-        if never > 0 {
-            format!(" ({never} of {} runs never did)", all.len())
-        } else {
-            String::new()
-        }
-    )
 }
 
 /// `cb learn`.

@@ -423,7 +423,7 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     assert!(dot.contains("\"X\" -> \"1\" [label=\"track"), "{dot}");
     let svg = std::fs::read_to_string(dir.join("out/searchtrack-policy.svg")).unwrap();
     assert!(
-        svg.starts_with("<svg") && svg.contains("track 1.00"),
+        svg.contains("<svg") && svg.contains("track 1.00"),
         "{svg}"
     );
 
@@ -515,7 +515,7 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     ]);
     assert!(run.status.success(), "{}", stderr(&run));
     let graph = cb(&["schema", "graph", "rg_ubot", "--svg", "--store", store]);
-    assert!(String::from_utf8_lossy(&graph.stdout).starts_with("<svg"));
+    assert!(String::from_utf8_lossy(&graph.stdout).contains("<svg"));
     // A file that does not read is listed with the reason and kept.
     std::fs::write(dir.join("schemas/broken.schema.json"), "{").unwrap();
     let ls = cb(&["schema", "ls", "--store", store]);

@@ -13,6 +13,8 @@
 //!   triangulation, depth; seeded noise. Implements [`cb_actors::Robot`].
 //! - [`tasks`]: any schema as an environment of the developmental assembler, on the direct path
 //!   or as actor trees; SEARCHTRACK and REACHGRAB.
+//! - [`learning`]: a spec learned over its seeds, each run judged against a known optimal
+//!   policy or a long run's model; the episodes-to-optimal summary.
 //! - [`specs`]: schema specs (`cb_actors::spec`) bound to the simulated robot they name.
 //! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
 //!   by its owner (lockstep).
@@ -23,6 +25,7 @@
 //! host's, outside the simulation.
 
 pub mod host;
+pub mod learning;
 pub mod model;
 pub mod sim;
 pub mod specs;

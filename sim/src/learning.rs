@@ -1,0 +1,339 @@
+//! Learning a schema spec on the simulated robot it names: one training run per seed (the first
+//! seed's schema kept, with what its searches remember), each run judged after every episode
+//! against the policy the spec knows to be optimal, or else against the optimal values of the
+//! model a long reference run's transition counts define, in the states where the choice
+//! matters.
+
+use std::collections::BTreeMap;
+
+use cb_actors::assembler::{
+    Curve, EpisodeError, decisive_states, matches_reference, model_values, train,
+};
+use cb_actors::memory::{MemoryError, Provenance, Schema};
+use cb_actors::spec::{Judge, SchemaSpec};
+use cb_services::State;
+use cb_services::learn::{Epsilon, LearnConfig, Table};
+
+use crate::model::RobotKind;
+use crate::specs::{self, SimSpec, SpecBindError};
+use crate::tasks::{BindError, Placement, SchemaEnv};
+
+/// The seed of the long reference run that judges runs when no optimal policy is known.
+pub const REFERENCE_SEED: u64 = 1_000_001;
+/// How far below the reference's best value a greedy action may be and still count as optimal:
+/// half an action's cost (near-ties either way are optimal).
+pub const TOLERANCE: f64 = 0.05;
+/// The reference run explores at this rate throughout.
+const REFERENCE_EPSILON: f64 = 0.3;
+
+/// What a learning run produced.
+#[derive(Clone, Debug)]
+pub struct Learned {
+    /// The first seed's schema, with what its searches remember.
+    pub schema: Schema,
+    pub curves: Vec<Curve>,
+    /// Per seed, the episodes until the greedy policy was optimal and stayed so.
+    pub to_optimal: Vec<Option<usize>>,
+    /// Simulation steps taken by the runs (the reference run's excepted).
+    pub steps: u64,
+}
+
+/// What a learning run reports as it goes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Progress {
+    /// The reference model is built: runs are judged in these states.
+    Reference {
+        episodes: usize,
+        judged_in: Vec<State>,
+    },
+    /// One learning episode done.
+    Episode,
+}
+
+/// Why a learning run did not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LearningError {
+    #[error("spec `{spec}`: {source}")]
+    Spec {
+        spec: String,
+        #[source]
+        source: SpecBindError,
+    },
+    #[error("spec `{spec}` uses `{used}`: {source}")]
+    Used {
+        spec: String,
+        used: String,
+        #[source]
+        source: MemoryError,
+    },
+    #[error(transparent)]
+    Bind(#[from] BindError),
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+}
+
+/// A schema's episodes on the direct path, or as actor trees on a node of this process (on a
+/// unix socket of its own).
+pub fn environment(
+    actors: bool,
+    kind: RobotKind,
+    schema: &Schema,
+    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    placement: Placement,
+) -> Result<SchemaEnv, BindError> {
+    if !actors {
+        return SchemaEnv::new(kind, schema, lookup, placement);
+    }
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let socket = std::env::temp_dir().join(format!("cb-episodes-{}-{n}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&socket);
+    let link = format!("unixsock-stream/{}", socket.display());
+    SchemaEnv::with_actors(kind, schema, lookup, placement, &link)
+}
+
+/// Learns `spec` (see the module documentation), with the schemas it uses from `lookup`, on
+/// the direct path or as actor trees. The spec is checked, and the schemas it uses found,
+/// before anything is learned.
+pub fn learn(
+    spec: &SchemaSpec,
+    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    actors: bool,
+    mut progress: impl FnMut(Progress),
+) -> Result<Learned, LearningError> {
+    let SimSpec {
+        kind,
+        built,
+        placement,
+    } = specs::bind(spec).map_err(|source| LearningError::Spec {
+        spec: spec.name.clone(),
+        source,
+    })?;
+    for used in &spec.schemas {
+        lookup(used).map_err(|source| LearningError::Used {
+            spec: spec.name.clone(),
+            used: used.clone(),
+            source,
+        })?;
+    }
+    let (blank, task, config) = (built.schema, built.task, built.config);
+    let learning = spec.learning;
+    let episodes = learning.episodes;
+    let evaluation: Vec<u64> = (0..learning.evaluations).map(|k| 1_000_000 + k).collect();
+    let all: Vec<usize> = (0..blank.actions.len()).collect();
+    let reference = match &built.judge {
+        Judge::Optimal(_) => None,
+        Judge::Reference { episodes: long } => {
+            let long = *long;
+            let mut env = environment(actors, kind, &blank, lookup, placement)?;
+            let steady = LearnConfig {
+                epsilon: Epsilon {
+                    start: REFERENCE_EPSILON,
+                    end: REFERENCE_EPSILON,
+                    episodes: u32::try_from(long).unwrap_or(u32::MAX),
+                },
+                ..config
+            };
+            let mut starts: BTreeMap<State, usize> = BTreeMap::new();
+            let (experience, _) = train(
+                &mut env,
+                steady,
+                &task,
+                REFERENCE_SEED,
+                long,
+                &[],
+                &|_| false,
+                |_, e| {
+                    if let Some(s) = e.states.first() {
+                        *starts.entry(s.clone()).or_default() += 1;
+                    }
+                },
+            )?;
+            // Where episodes usually start (one in twenty or more).
+            let starts: Vec<State> = starts
+                .into_iter()
+                .filter(|(_, n)| *n * 20 >= long)
+                .map(|(s, _)| s)
+                .collect();
+            let table = model_values(&experience, &task, config.gamma);
+            let states = decisive_states(&table, &starts, 0.05);
+            progress(Progress::Reference {
+                episodes: long,
+                judged_in: states.clone(),
+            });
+            Some((table, states))
+        }
+    };
+    let judge = |t: &Table| match (&reference, &built.judge) {
+        (Some((best, states)), _) => matches_reference(t, best, states, TOLERANCE),
+        (None, Judge::Optimal(pairs)) => pairs.iter().all(|(s, a)| t.greedy(s, &all) == Some(*a)),
+        (None, Judge::Reference { .. }) => false,
+    };
+    let mut curves = Vec::new();
+    let mut kept = None;
+    let mut steps = 0u64;
+    let first = learning.first_seed;
+    for seed in first..first.saturating_add(learning.seeds) {
+        let mut env = environment(actors, kind, &blank, lookup, placement)?;
+        let (table, curve) = train(
+            &mut env,
+            config,
+            &task,
+            seed,
+            episodes,
+            &evaluation,
+            &judge,
+            |_, _| progress(Progress::Episode),
+        )?;
+        steps += env.total_steps();
+        if kept.is_none() {
+            kept = Some(Schema {
+                table,
+                ..env.with_memory(&blank)
+            });
+        }
+        curves.push(curve);
+    }
+    let mut schema = kept.expect("a spec has at least one seed");
+    schema.provenance = Provenance {
+        robot: kind.name().into(),
+        seed: first,
+        episodes: episodes as u64,
+        config,
+        transferred_from: None,
+    };
+    let to_optimal = curves
+        .iter()
+        .map(Curve::episodes_to_optimal_policy)
+        .collect();
+    Ok(Learned {
+        schema,
+        curves,
+        to_optimal,
+        steps,
+    })
+}
+
+/// Median, quartiles and range of the episodes each run took until its greedy policy was optimal
+/// (and stayed so); a run that never got there counts as more than any that did.
+pub fn summary(to_optimal: &[Option<usize>]) -> String {
+    let mut all: Vec<Option<usize>> = to_optimal.to_vec();
+    // `None` sorts after every `Some`: never is the slowest.
+    all.sort_by_key(|x| x.map_or(usize::MAX, |n| n));
+    if all.is_empty() {
+        return "no runs".into();
+    }
+    let show = |x: Option<usize>| x.map_or("never".to_string(), |n| n.to_string());
+    let q = |f: f64| show(all[((all.len() - 1) as f64 * f).round() as usize]);
+    let never = all.iter().filter(|x| x.is_none()).count();
+    format!(
+        "episodes until the greedy policy is optimal, over {} seeds: median {}, quartiles {}..{}, range {}..{}{}",
+        all.len(),
+        q(0.5),
+        q(0.25),
+        q(0.75),
+        show(all[0]),
+        show(all[all.len() - 1]),
+        if never > 0 {
+            format!(" ({never} of {} runs never did)", all.len())
+        } else {
+            String::new()
+        }
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(text: &str) -> SchemaSpec {
+        SchemaSpec::from_toml(text).unwrap()
+    }
+
+    fn shipped(name: &str) -> SchemaSpec {
+        let path = format!("{}/../specs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        spec(&std::fs::read_to_string(path).unwrap())
+    }
+
+    fn none(n: &str) -> Result<Schema, MemoryError> {
+        Err(MemoryError::Missing(n.to_string()))
+    }
+
+    #[test]
+    fn a_spec_is_learned_over_its_seeds_and_repeats() {
+        let mut searchtrack = shipped("searchtrack");
+        searchtrack.learning.seeds = 3;
+        searchtrack.learning.first_seed = 7;
+        searchtrack.learning.episodes = 6;
+        let mut episodes = 0;
+        let learned = learn(&searchtrack, &none, false, |p| {
+            assert_eq!(
+                p,
+                Progress::Episode,
+                "a known optimal policy needs no reference"
+            );
+            episodes += 1;
+        })
+        .unwrap();
+        assert_eq!(episodes, 18);
+        assert_eq!(learned.curves.len(), 3);
+        assert_eq!(learned.curves[0].seed, 7, "seeds start at first_seed");
+        assert_eq!(learned.schema.provenance.seed, 7);
+        assert!(learned.steps > 0);
+        // SEARCHTRACK's known optimal policy is found within its episodes, every seed.
+        assert!(
+            learned.to_optimal.iter().all(Option::is_some),
+            "{:?}",
+            learned.to_optimal
+        );
+        let again = learn(&searchtrack, &none, false, |_| {}).unwrap();
+        assert_eq!(again.schema, learned.schema, "a run repeats for its seeds");
+        assert_eq!(again.to_optimal, learned.to_optimal);
+    }
+
+    #[test]
+    fn without_a_known_optimum_runs_are_judged_against_a_reference_model() {
+        let mut searchtrack = shipped("searchtrack");
+        searchtrack.judge.optimal.clear();
+        searchtrack.judge.reference_episodes = 40;
+        searchtrack.learning.seeds = 1;
+        searchtrack.learning.episodes = 6;
+        let mut judged = None;
+        learn(&searchtrack, &none, false, |p| {
+            if let Progress::Reference {
+                episodes,
+                judged_in,
+            } = p
+            {
+                assert_eq!(episodes, 40);
+                judged = Some(judged_in);
+            }
+        })
+        .unwrap();
+        assert!(judged.is_some_and(|states| !states.is_empty()));
+    }
+
+    #[test]
+    fn a_spec_that_uses_a_missing_schema_is_refused_before_learning() {
+        let err = learn(&shipped("reachgrab"), &none, false, |_| {
+            panic!("nothing is learned")
+        })
+        .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("spec `reachgrab` uses `searchtrack`: no schema `searchtrack`"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn the_summary_counts_runs_that_never_got_there_as_slowest() {
+        assert_eq!(summary(&[]), "no runs");
+        assert_eq!(
+            summary(&[Some(3), None, Some(1), Some(2)]),
+            "episodes until the greedy policy is optimal, over 4 seeds: median 3, quartiles 2..3, \
+             range 1..never (1 of 4 runs never did)"
+        );
+    }
+}
