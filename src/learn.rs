@@ -197,22 +197,25 @@ pub fn learn_schema(
     );
     bar.set_message(format!("learning {}", spec.name.to_uppercase()));
     let wall = std::time::Instant::now();
-    let learned = learning::learn(spec, &lookup(store), actors, |p| match p {
-        Progress::Episode => bar.inc(1),
-        Progress::Reference {
-            episodes,
-            judged_in,
-        } => {
-            if !quiet {
-                let names: Vec<String> = judged_in.iter().map(State::to_string).collect();
-                bar.suspend(|| {
+    let learned = learning::learn(spec, &lookup(store), actors, |p| {
+        match p {
+            Progress::Episode { .. } => bar.inc(1),
+            Progress::Reference {
+                episodes,
+                judged_in,
+            } => {
+                if !quiet {
+                    let names: Vec<String> = judged_in.iter().map(State::to_string).collect();
+                    bar.suspend(|| {
                     eprintln!(
                         "reference: the model of {episodes} episodes (epsilon 0.3); the policy is judged in {}",
                         names.join(", ")
                     )
                 });
+                }
             }
         }
+        true
     })?;
     bar.finish_and_clear();
     if !quiet {

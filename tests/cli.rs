@@ -422,10 +422,7 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     let dot = std::fs::read_to_string(dir.join("out/searchtrack-policy.dot")).unwrap();
     assert!(dot.contains("\"X\" -> \"1\" [label=\"track"), "{dot}");
     let svg = std::fs::read_to_string(dir.join("out/searchtrack-policy.svg")).unwrap();
-    assert!(
-        svg.contains("<svg") && svg.contains("track 1.00"),
-        "{svg}"
-    );
+    assert!(svg.contains("<svg") && svg.contains("track 1.00"), "{svg}");
 
     let ls = cb(&["schema", "ls", "--store", store]);
     assert!(String::from_utf8_lossy(&ls.stdout).contains("searchtrack"));

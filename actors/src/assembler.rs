@@ -339,6 +339,40 @@ pub fn train<E: Environment + ?Sized>(
     optimal: &dyn Fn(&Table) -> bool,
     mut progress: impl FnMut(usize, &Episode),
 ) -> Result<(Table, Curve), EpisodeError> {
+    let mut watch = |w: Watch<'_>| {
+        progress(w.episode, w.learned);
+        true
+    };
+    train_watched(
+        env, config, task, seed, episodes, evaluation, optimal, &mut watch,
+    )
+}
+
+/// What [`train_watched`] shows after each episode.
+#[derive(Debug)]
+pub struct Watch<'a> {
+    /// The episode just learned (from 0).
+    pub episode: usize,
+    pub learned: &'a Episode,
+    /// The learning curve so far, this episode's evaluation included.
+    pub curve: &'a Curve,
+    /// What has been learned so far.
+    pub table: &'a Table,
+}
+
+/// [`train`], showing `watch` each episode's outcome, the curve so far and the table; it stops
+/// early (with what was learned) when `watch` returns `false`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_watched<E: Environment + ?Sized>(
+    env: &mut E,
+    config: LearnConfig,
+    task: &Task,
+    seed: u64,
+    episodes: usize,
+    evaluation: &[u64],
+    optimal: &dyn Fn(&Table) -> bool,
+    watch: &mut dyn FnMut(Watch<'_>) -> bool,
+) -> Result<(Table, Curve), EpisodeError> {
     let mut learner = Learner::new(env.actions(), config, seed)?;
     let mut curve = Curve {
         seed,
@@ -353,7 +387,6 @@ pub fn train<E: Environment + ?Sized>(
             task,
             seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
         )?;
-        progress(k, &episode);
         let mut total = 0.0;
         let mut reached = 0usize;
         for &e in evaluation {
@@ -365,6 +398,15 @@ pub fn train<E: Environment + ?Sized>(
         curve.returns.push(total / n);
         curve.success.push(reached as f64 / n);
         curve.optimal.push(optimal(learner.table()));
+        let go_on = watch(Watch {
+            episode: k,
+            learned: &episode,
+            curve: &curve,
+            table: learner.table(),
+        });
+        if !go_on {
+            break;
+        }
     }
     Ok((learner.into_table(), curve))
 }

@@ -7,7 +7,8 @@
 use std::collections::BTreeMap;
 
 use cb_actors::assembler::{
-    Curve, EpisodeError, decisive_states, matches_reference, model_values, train,
+    Curve, EpisodeError, Watch, decisive_states, matches_reference, model_values, train,
+    train_watched,
 };
 use cb_actors::memory::{MemoryError, Provenance, Schema};
 use cb_actors::spec::{Judge, SchemaSpec};
@@ -39,15 +40,15 @@ pub struct Learned {
 }
 
 /// What a learning run reports as it goes.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Progress {
+#[derive(Debug)]
+pub enum Progress<'a> {
     /// The reference model is built: runs are judged in these states.
     Reference {
         episodes: usize,
         judged_in: Vec<State>,
     },
-    /// One learning episode done.
-    Episode,
+    /// One learning episode of a seed's run done: the curve so far, and what was learned.
+    Episode { seed: u64, watch: Watch<'a> },
 }
 
 /// Why a learning run did not run.
@@ -71,6 +72,8 @@ pub enum LearningError {
     Bind(#[from] BindError),
     #[error(transparent)]
     Episode(#[from] EpisodeError),
+    #[error("stopped")]
+    Stopped,
 }
 
 /// A schema's episodes on the direct path, or as actor trees on a node of this process (on a
@@ -95,12 +98,13 @@ pub fn environment(
 
 /// Learns `spec` (see the module documentation), with the schemas it uses from `lookup`, on
 /// the direct path or as actor trees. The spec is checked, and the schemas it uses found,
-/// before anything is learned.
+/// before anything is learned. `progress` is told of each step and says whether to go on (a
+/// run it stops ends with [`LearningError::Stopped`] after the episode in progress).
 pub fn learn(
     spec: &SchemaSpec,
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     actors: bool,
-    mut progress: impl FnMut(Progress),
+    mut progress: impl FnMut(Progress<'_>) -> bool,
 ) -> Result<Learned, LearningError> {
     let SimSpec {
         kind,
@@ -158,10 +162,12 @@ pub fn learn(
                 .collect();
             let table = model_values(&experience, &task, config.gamma);
             let states = decisive_states(&table, &starts, 0.05);
-            progress(Progress::Reference {
+            if !progress(Progress::Reference {
                 episodes: long,
                 judged_in: states.clone(),
-            });
+            }) {
+                return Err(LearningError::Stopped);
+            }
             Some((table, states))
         }
     };
@@ -176,7 +182,12 @@ pub fn learn(
     let first = learning.first_seed;
     for seed in first..first.saturating_add(learning.seeds) {
         let mut env = environment(actors, kind, &blank, lookup, placement)?;
-        let (table, curve) = train(
+        let mut stopped = false;
+        let mut watch = |watch: Watch<'_>| {
+            stopped = !progress(Progress::Episode { seed, watch });
+            !stopped
+        };
+        let (table, curve) = train_watched(
             &mut env,
             config,
             &task,
@@ -184,8 +195,11 @@ pub fn learn(
             episodes,
             &evaluation,
             &judge,
-            |_, _| progress(Progress::Episode),
+            &mut watch,
         )?;
+        if stopped {
+            return Err(LearningError::Stopped);
+        }
         steps += env.total_steps();
         if kept.is_none() {
             kept = Some(Schema {
@@ -268,12 +282,12 @@ mod tests {
         searchtrack.learning.episodes = 6;
         let mut episodes = 0;
         let learned = learn(&searchtrack, &none, false, |p| {
-            assert_eq!(
-                p,
-                Progress::Episode,
+            assert!(
+                matches!(p, Progress::Episode { .. }),
                 "a known optimal policy needs no reference"
             );
             episodes += 1;
+            true
         })
         .unwrap();
         assert_eq!(episodes, 18);
@@ -287,7 +301,7 @@ mod tests {
             "{:?}",
             learned.to_optimal
         );
-        let again = learn(&searchtrack, &none, false, |_| {}).unwrap();
+        let again = learn(&searchtrack, &none, false, |_| true).unwrap();
         assert_eq!(again.schema, learned.schema, "a run repeats for its seeds");
         assert_eq!(again.to_optimal, learned.to_optimal);
     }
@@ -309,6 +323,7 @@ mod tests {
                 assert_eq!(episodes, 40);
                 judged = Some(judged_in);
             }
+            true
         })
         .unwrap();
         assert!(judged.is_some_and(|states| !states.is_empty()));
@@ -316,7 +331,7 @@ mod tests {
 
     #[test]
     fn a_spec_that_uses_a_missing_schema_is_refused_before_learning() {
-        let err = learn(&shipped("reachgrab"), &none, false, |_| {
+        let err = learn(&shipped("reachgrab"), &none, false, |_| -> bool {
             panic!("nothing is learned")
         })
         .unwrap_err();
@@ -325,6 +340,22 @@ mod tests {
                 .contains("spec `reachgrab` uses `searchtrack`: no schema `searchtrack`"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_run_told_to_stop_stops_after_the_episode_in_progress() {
+        let mut searchtrack = shipped("searchtrack");
+        searchtrack.learning.seeds = 5;
+        let mut seen = Vec::new();
+        let err = learn(&searchtrack, &none, false, |p| {
+            if let Progress::Episode { seed, watch } = p {
+                seen.push((seed, watch.episode, watch.curve.returns.len()));
+            }
+            seen.len() < 3
+        })
+        .unwrap_err();
+        assert!(matches!(err, LearningError::Stopped), "{err}");
+        assert_eq!(seen, [(0, 0, 1), (0, 1, 2), (0, 2, 3)]);
     }
 
     #[test]
