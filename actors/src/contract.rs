@@ -29,12 +29,15 @@ pub mod names {
     pub const LAW_MANAGER: &str = "cb.law_manager";
     pub const SCHEMA_STORE: &str = "cb.schema_store";
     pub const ROBOT: &str = "cb.robot";
+    pub const LEARNER: &str = "cb.learner";
+    pub const LEARNING_RUN: &str = "cb.learning_run";
 }
 
 /// The version of every contract in this module.
 pub const VERSION: u32 = 1;
 
-pub(crate) fn of(name: &str) -> Contract {
+/// The contract `name` at this module's version.
+pub fn of(name: &str) -> Contract {
     Contract {
         name: name.to_string(),
         version: VERSION,
@@ -57,10 +60,11 @@ pub enum ServiceKind {
     Manager,
     Memory,
     Robot,
+    Learner,
 }
 
 impl ServiceKind {
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; 10] = [
         Self::Sensor,
         Self::Reference,
         Self::Effector,
@@ -70,6 +74,7 @@ impl ServiceKind {
         Self::Manager,
         Self::Memory,
         Self::Robot,
+        Self::Learner,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -83,6 +88,7 @@ impl ServiceKind {
             Self::Manager => "manager",
             Self::Memory => "memory",
             Self::Robot => "robot",
+            Self::Learner => "learner",
         }
     }
 

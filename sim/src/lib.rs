@@ -13,6 +13,8 @@
 //!   triangulation, depth; seeded noise. Implements [`cb_actors::Robot`].
 //! - [`tasks`]: any schema as an environment of the developmental assembler, on the direct path
 //!   or as actor trees; SEARCHTRACK and REACHGRAB.
+//! - [`learner`]: the learner as a service (`cb/<node>/manager/learning` starts and stops runs
+//!   of schema specs, each served as `cb/<node>/learner/<run>` with its progress).
 //! - [`learning`]: a spec learned over its seeds, each run judged against a known optimal
 //!   policy or a long run's model; the episodes-to-optimal summary.
 //! - [`specs`]: schema specs (`cb_actors::spec`) bound to the simulated robot they name.
@@ -25,6 +27,7 @@
 //! host's, outside the simulation.
 
 pub mod host;
+pub mod learner;
 pub mod learning;
 pub mod model;
 pub mod sim;
