@@ -77,6 +77,12 @@ pub struct LearnArgs {
     /// slower.
     #[arg(long)]
     actors: bool,
+    /// Learn on that node's learner (`cb sim ... --store DIR` serves one) rather than here,
+    /// watching its progress; the schema goes to that node's store.
+    #[arg(long, value_name = "NODE")]
+    on: Option<String>,
+    #[command(flatten)]
+    net: crate::live::Net,
 }
 
 /// Settings that override the spec's.
@@ -265,6 +271,9 @@ pub fn learn(args: LearnArgs) -> Result<()> {
         (None, None) => bail!("name a shipped schema (searchtrack, reachgrab) or give --spec FILE"),
     };
     args.settings.apply(&mut spec)?;
+    if let Some(on) = &args.on {
+        return crate::learner::learn_on(&args.net, on, &spec);
+    }
     let store = SchemaStore::open(&args.store)?;
     let learned = learn_schema(&spec, &store, args.quiet, args.actors)?;
     println!("{}", summary(&learned.to_optimal));

@@ -91,7 +91,8 @@ pub struct SimArgs {
     /// The node's name (default: the robot's).
     #[arg(long)]
     name: Option<String>,
-    /// Also serve this schema store (a directory) as `cb/<node>/memory/schemas`.
+    /// Also serve this schema store (a directory) as `cb/<node>/memory/schemas`, and a learner
+    /// that learns schema specs into it (`cb/<node>/manager/learning`, `cb learn --on`).
     #[arg(long, value_name = "DIR")]
     store: Option<PathBuf>,
     #[command(flatten)]
@@ -149,11 +150,16 @@ pub fn sim(args: SimArgs) -> Result<()> {
             let store = cb_actors::memory::SchemaStore::open(dir)?;
             let handle = cb_actors::memory_service::serve_store(&node, store)
                 .context("cannot serve the schema store")?;
+            let learner = cb_sim::learner::serve_learner(&node, dir.clone())
+                .context("cannot serve the learner")?;
             println!(
                 "  cb/{name}/memory/schemas (the schema store in {})",
                 dir.display()
             );
-            Some(handle)
+            println!(
+                "  cb/{name}/manager/learning (the learner: learn schema specs on this node, into the store)"
+            );
+            Some((handle, learner))
         }
         None => None,
     };

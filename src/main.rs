@@ -12,6 +12,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod learn;
+mod learner;
 mod live;
 mod plan;
 mod robot;

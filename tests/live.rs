@@ -164,6 +164,69 @@ fn cb_seq_runs_laws_one_after_another() {
     assert!(text(&out.stderr).contains("law 1"), "{}", text(&out.stderr));
 }
 
+/// Issue 14: `cb learn --on dexter` learns on the learner `cb sim --store` serves, prints its
+/// progress, and the schema lands in that node's store; a spec that does not check is refused
+/// by the learner with the reason.
+#[test]
+fn cb_learn_on_a_node_learns_there_into_its_store() {
+    let link = socket("learn-on");
+    let store = std::env::temp_dir().join(format!("cb-live-{}-learn-on", std::process::id()));
+    let _ = std::fs::remove_dir_all(&store);
+    let _sim = ChildGuard::spawn(
+        cb().args(["sim", "dexter", "--listen", &link, "--store"])
+            .arg(&store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    )
+    .expect("cb sim starts");
+    let out = run(&[
+        "learn",
+        "searchtrack",
+        "--on",
+        "dexter",
+        "--connect",
+        &link,
+        "--seeds",
+        "2",
+        "--episodes",
+        "5",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(
+        stdout.contains("as cb/dexter/learner/searchtrack"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("over 2 seeds"), "{stdout}");
+    assert!(
+        stdout.contains("saved searchtrack in the store of `dexter`"),
+        "{stdout}"
+    );
+    assert!(store.join("searchtrack.schema.json").exists());
+    let bad = store.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "name = \"bad\"\nrobot = \"dexter\"\ngoals = [\"1\"]\nstate = [\"hooke(nose.red, c, head)\"]\n",
+    )
+    .unwrap();
+    let out = run(&[
+        "learn",
+        "--spec",
+        bad.to_str().unwrap(),
+        "--on",
+        "dexter",
+        "--connect",
+        &link,
+    ]);
+    let stderr = text(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("no resource `nose.red` on dexter"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&store);
+}
+
 /// `cb run --on dexter` starts the law on the robot's own node through its manager (reading the
 /// frames in process), watches it from here, and stops it when it is done; a law that does not
 /// bind there is refused with the manager's reason.
