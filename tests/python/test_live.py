@@ -1,6 +1,7 @@
 """A Python client of a simulated robot, written from docs/PROTOCOL.md: it lists the robot's
 typed resources, reads a sensor, starts a control law through the law manager, watches the
-law's status converge, and stops it; bad requests get clear errors.
+law's status converge, and stops it; learns a schema spec through the node's learner and finds
+it in the store; bad requests get clear errors.
 
 Starts `cb sim dexter` (path from $CB, default target/debug/cb) on a free loopback port and
 kills it at the end. Run: python -m unittest tests/python/test_live.py
@@ -10,6 +11,8 @@ import json
 import os
 import socket
 import subprocess
+import tempfile
+import threading
 import time
 import unittest
 
@@ -29,8 +32,9 @@ class Live(unittest.TestCase):
     def setUpClass(cls):
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         exe = os.environ.get("CB", "target/debug/cb")
+        cls.store = tempfile.TemporaryDirectory()
         cls.sim = subprocess.Popen(
-            [exe, "sim", "dexter", "--listen", endpoint, "--name", "pydexter"],
+            [exe, "sim", "dexter", "--listen", endpoint, "--name", "pydexter", "--store", cls.store.name],
             stdout=subprocess.PIPE,
             text=True,
         )
@@ -51,6 +55,7 @@ class Live(unittest.TestCase):
         cls.session.close()
         cls.sim.kill()
         cls.sim.wait()
+        cls.store.cleanup()
 
     @staticmethod
     def live_keys_of(session, kind):
@@ -120,6 +125,44 @@ class Live(unittest.TestCase):
         while "centre" in self.get(manager)["laws"]:
             self.assertLess(time.time(), deadline, "the law stopped")
             time.sleep(0.05)
+
+    def test_learns_a_schema_spec_through_the_learner(self):
+        learner = "cb/pydexter/manager/learning"
+        spec = {
+            "name": "pyglance", "robot": "dexter", "goals": ["1"],
+            "state": ["hooke(right_camera.red, middle, head)"],
+            "actions": [{"name": "centre", "law": "hooke(right_camera.red, middle, head)"}],
+            "references": [{"name": "middle", "value": [0.0, 0.0]}],
+            "learning": {"episodes": 4, "seeds": 2, "evaluations": 1},
+        }
+        done = threading.Event()
+        seen = []
+
+        def on_status(sample):
+            status = json.loads(sample.payload.to_bytes())["state"]
+            seen.append(status)
+            if status["phase"] in ("done", "failed", "stopped"):
+                done.set()
+
+        subscriber = self.session.declare_subscriber("cb/pydexter/learner/py1/@state", on_status)
+        try:
+            reply = self.request(learner, {"v": 1, "op": "update", "patch": {"start": {"run": "py1", "spec": spec}}})
+            self.assertIn("ok", reply, reply)
+            self.assertTrue(done.wait(TIMEOUT), seen)
+        finally:
+            subscriber.undeclare()
+        last = seen[-1]
+        self.assertEqual(last["phase"], "done", last)
+        self.assertEqual(last["saved"], "pyglance")
+        self.assertEqual(last["done"], 8)
+        self.assertEqual(len(last["to_optimal"]), 2)
+        self.assertEqual(self.get(learner)["runs"]["py1"]["phase"], "done")
+        self.assertIn("pyglance", self.get("cb/pydexter/memory/schemas")["schemas"])
+        # A spec that does not check is refused at once, with the reason.
+        spec["state"] = ["hooke(nose.red, middle, head)"]
+        reply = self.request(learner, {"v": 1, "op": "update", "patch": {"start": {"run": "py2", "spec": spec}}})
+        self.assertEqual(reply["error"]["code"], "invalid_state")
+        self.assertIn("no resource `nose.red` on dexter", reply["error"]["message"])
 
     def test_bad_requests_get_clear_errors(self):
         manager = "cb/pydexter/manager/laws"
