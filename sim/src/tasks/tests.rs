@@ -1,0 +1,195 @@
+//! SchemaEnv on the direct path and as actor trees, SEARCHTRACK and REACHGRAB learned.
+
+use super::paper::state;
+use super::*;
+use cb_actors::assembler::{greedy_episode, train};
+
+fn searchtrack_env() -> SchemaEnv {
+    SchemaEnv::new(
+        RobotKind::Dexter,
+        &searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap(),
+        &|n| Err(MemoryError::Missing(n.to_string())),
+        Placement::DEXTER_TABLE,
+    )
+    .unwrap()
+}
+
+/// SEARCHTRACK learned from `seed` for `episodes` on the direct path: its environment and
+/// the schema, with what its search remembers.
+fn learned_searchtrack(seed: u64, episodes: usize) -> (SchemaEnv, Schema) {
+    let mut env = searchtrack_env();
+    let (table, _) = train(
+        &mut env,
+        LearnConfig::default(),
+        &searchtrack_task(),
+        seed,
+        episodes,
+        &[],
+        &searchtrack_optimal,
+        |_, _| {},
+    )
+    .unwrap();
+    let schema = Schema {
+        table,
+        ..env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap())
+    };
+    (env, schema)
+}
+
+#[test]
+fn searchtrack_is_learned_on_dexter_and_repeats_for_a_seed() {
+    let task = searchtrack_task();
+    let run = |env: &mut SchemaEnv, episodes| {
+        train(
+            env,
+            LearnConfig::default(),
+            &task,
+            7,
+            episodes,
+            &[100],
+            &searchtrack_optimal,
+            |_, _| {},
+        )
+        .unwrap()
+    };
+    let mut env = searchtrack_env();
+    let (table, curve) = run(&mut env, 8);
+    assert!(searchtrack_optimal(&table), "{table:?}");
+    assert!(
+        curve.episodes_to_optimal_policy().is_some(),
+        "{:?}",
+        curve.optimal
+    );
+    assert!(!env.memory()["glance"].is_empty(), "search remembers");
+    let first = run(&mut searchtrack_env(), 3);
+    let second = run(&mut searchtrack_env(), 3);
+    assert_eq!(first, second, "bit for bit");
+}
+
+#[test]
+fn reachgrab_uses_searchtrack_and_is_learned() {
+    let (_, searchtrack) = learned_searchtrack(1, 10);
+    let schema = reachgrab_schema(2).unwrap();
+    let names: Vec<&str> = schema.actions.iter().map(Action::name).collect();
+    assert_eq!(
+        names,
+        [
+            "searchtrack",
+            "reach",
+            "grab",
+            "grab <| reach",
+            "reach <| grab"
+        ]
+    );
+    let lookup = |n: &str| {
+        (n == "searchtrack")
+            .then(|| searchtrack.clone())
+            .ok_or_else(|| MemoryError::Missing(n.to_string()))
+    };
+    let mut env =
+        SchemaEnv::new(RobotKind::Dexter, &schema, &lookup, Placement::DEXTER_REACH).unwrap();
+    let task = reachgrab_task();
+    let (table, _) = train(
+        &mut env,
+        LearnConfig::default(),
+        &task,
+        3,
+        30,
+        &[],
+        &|_| false,
+        |_, _| {},
+    )
+    .unwrap();
+    let all: Vec<usize> = (0..schema.actions.len()).collect();
+    assert_eq!(
+        table.greedy(&state("X--"), &all),
+        Some(0),
+        "SEARCHTRACK first"
+    );
+    let reached = (0..10)
+        .filter(|&k| {
+            greedy_episode(&mut env, &table, &task, 500 + k)
+                .unwrap()
+                .reached
+        })
+        .count();
+    assert!(reached >= 5, "{reached} of 10");
+}
+
+#[test]
+fn episodes_as_actor_trees_are_the_direct_episodes_bit_for_bit() {
+    let (mut direct, schema) = learned_searchtrack(2, 8);
+    let link = cb_testkit::socket("tasks");
+    let mut live = SchemaEnv::with_actors(
+        RobotKind::Dexter,
+        &schema,
+        &|n| Err(MemoryError::Missing(n.to_string())),
+        Placement::DEXTER_TABLE,
+        &link,
+    )
+    .unwrap();
+    let task = searchtrack_task();
+    let reached = (0..3)
+        .filter(|&k| {
+            let live = greedy_episode(&mut live, &schema.table, &task, 40 + k).unwrap();
+            let direct = greedy_episode(&mut direct, &schema.table, &task, 40 + k).unwrap();
+            assert_eq!(live, direct, "the same episode, bit for bit");
+            live.reached
+        })
+        .count();
+    assert_eq!(
+        reached, 3,
+        "every episode through supervisors reached the goal"
+    );
+    assert!(live.total_steps() > 0);
+    drop(live);
+}
+
+#[test]
+fn a_schema_that_names_what_the_robot_lacks_is_refused() {
+    let none = |n: &str| Err(MemoryError::Missing(n.to_string()));
+    for (kind, schema, placement, expected) in [
+        (
+            RobotKind::Ubot5,
+            searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap(),
+            Placement::UBOT5_TABLE,
+            "not on node `ubot5`",
+        ),
+        (
+            RobotKind::Dexter,
+            reachgrab_schema(2).unwrap(),
+            Placement::DEXTER_REACH,
+            "uses `searchtrack`: no schema `searchtrack` in the store",
+        ),
+    ] {
+        let err = SchemaEnv::new(kind, &schema, &none, placement).unwrap_err();
+        assert!(err.to_string().contains(expected), "{err}");
+    }
+    // Issue 14's defect: a camera name that is not a name panicked, and one the robot lacks
+    // was taken.
+    for camera in ["no_camera", "left camera!", "head"] {
+        let err = searchtrack_schema(RobotKind::Dexter, camera).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains(&format!("dexter has no camera `{camera}` that sees hues; its cameras: left_camera, right_camera")),
+            "{err}"
+        );
+    }
+    assert!(searchtrack_schema(RobotKind::Ubot5, "camera").is_ok());
+    // A schema that uses itself.
+    let mut looped = searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap();
+    looped.name = "loop".into();
+    looped.actions.push(Action::Schema {
+        name: "loop".into(),
+    });
+    looped.table = Table::new(3);
+    let again = looped.clone();
+    let err = SchemaEnv::new(
+        RobotKind::Dexter,
+        &looped,
+        &|_| Ok(again.clone()),
+        Placement::DEXTER_TABLE,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("too deep"), "{err}");
+}
