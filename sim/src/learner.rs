@@ -303,8 +303,9 @@ impl Job {
         let mut published = Instant::now() - EVERY;
         let lookup = |n: &str| store.load_used(n);
         let result = learning::learn(spec, &lookup, false, |p| {
-            {
+            let changed = {
                 let mut s = lock(&self.status);
+                let before = s.phase;
                 match p {
                     Progress::Reference { .. } => s.phase = RunPhase::Learning,
                     Progress::Episode { seed, watch } => {
@@ -329,8 +330,9 @@ impl Job {
                             .collect();
                     }
                 }
-            }
-            if published.elapsed() >= EVERY {
+                s.phase != before
+            };
+            if changed || published.elapsed() >= EVERY {
                 published = Instant::now();
                 self.publish(handle.as_ref());
             }
