@@ -192,8 +192,15 @@ impl ManagerService {
                 "run `{run}` is still learning: stop it first"
             )));
         }
-        specs::bind(&spec)
+        let bound = specs::bind(&spec)
             .map_err(|e| ServiceError::invalid_state(format!("spec `{}`: {e}", spec.name)))?;
+        let names: Vec<String> = bound
+            .built
+            .schema
+            .actions
+            .iter()
+            .map(|a| a.name().to_string())
+            .collect();
         let store = SchemaStore::open(&self.store).map_err(ServiceError::invalid_state)?;
         for used in &spec.schemas {
             store.load_used(used).map_err(|e| {
@@ -243,7 +250,7 @@ impl ManagerService {
         };
         std::thread::Builder::new()
             .name(format!("cb-learn-{run}"))
-            .spawn(move || job.run(&spec, &store))
+            .spawn(move || job.run(&spec, &store, &names))
             .map_err(|e| ServiceError::invalid_state(format!("cannot start run `{run}`: {e}")))?;
         Ok(())
     }
@@ -271,7 +278,8 @@ struct Job {
 }
 
 impl Job {
-    fn run(self, spec: &SchemaSpec, store: &SchemaStore) {
+    /// Learns `spec`; `names` are its schema's actions, by index, for the greedy policy.
+    fn run(self, spec: &SchemaSpec, store: &SchemaStore, names: &[String]) {
         let served = self.node.serve_as_actor(
             self.uri.kind.as_str(),
             self.uri.name.as_str(),
@@ -290,16 +298,6 @@ impl Job {
                 return;
             }
         };
-        let names: Vec<String> = specs::bind(spec)
-            .map(|b| {
-                b.built
-                    .schema
-                    .actions
-                    .iter()
-                    .map(|a| a.name().to_string())
-                    .collect()
-            })
-            .unwrap_or_default();
         let mut published = Instant::now() - EVERY;
         let lookup = |n: &str| store.load_used(n);
         let result = learning::learn(spec, &lookup, false, |p| {
@@ -309,9 +307,7 @@ impl Job {
                 match p {
                     Progress::Reference { .. } => s.phase = RunPhase::Learning,
                     Progress::Episode { seed, watch } => {
-                        if seed != s.seed {
-                            s.seed = seed;
-                        }
+                        s.seed = seed;
                         s.episode = watch.episode + 1;
                         s.done += 1;
                         s.returns = watch.curve.returns.clone();

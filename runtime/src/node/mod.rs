@@ -17,7 +17,6 @@
 //! (`frames`) carry typed values between services, encoded only when they leave the process.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
@@ -376,25 +375,22 @@ impl Node {
                 .get(uri)
                 .cloned();
             if let Some(hosted) = local {
-                let reply = if hosted.dropped.load(Ordering::SeqCst) {
-                    dropped_reply(uri)
-                } else {
-                    // Through the service's interleave, as a request from the network.
-                    let (tx, rx) = tokio::sync::oneshot::channel();
-                    let pending = Pending {
-                        op,
-                        respond: Responder::Local(tx),
-                        trace,
-                    };
-                    match hosted.requests.post(pending) {
-                        Some(_) => dropped_reply(uri),
-                        None => match tokio::time::timeout(self.timeout, rx).await {
-                            Ok(Ok(reply)) => reply,
-                            // Taken by no handler: the service went meanwhile.
-                            Ok(Err(_)) => return Err(NodeError::NotFound(uri.clone())),
-                            Err(_) => return Err(NodeError::Timeout(uri.clone())),
-                        },
-                    }
+                // Through the service's interleave, as a request from the network (a dropped
+                // service answers `dropped` from there).
+                let (tx, rx) = tokio::sync::oneshot::channel();
+                let pending = Pending {
+                    op,
+                    respond: Responder::Local(tx),
+                    trace,
+                };
+                let reply = match hosted.requests.post(pending) {
+                    Some(_) => dropped_reply(uri),
+                    None => match tokio::time::timeout(self.timeout, rx).await {
+                        Ok(Ok(reply)) => reply,
+                        // Taken by no handler: the service went meanwhile.
+                        Ok(Err(_)) => return Err(NodeError::NotFound(uri.clone())),
+                        Err(_) => return Err(NodeError::Timeout(uri.clone())),
+                    },
                 };
                 return reply.into_result().map_err(|error| NodeError::Remote {
                     uri: uri.clone(),
