@@ -1,20 +1,17 @@
 //! `cb learn` and `cb schema`: the developmental assembler from the command line, and the
 //! long-term memory it writes.
 
-use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use cb_actors::assembler::{Curve, greedy_episode};
-use cb_actors::contract::{self, Address};
+use cb_actors::assembler::Curve;
 use cb_actors::graph::{policy_dot, policy_svg};
 use cb_actors::memory::{Action, Element, MemoryError, Schema, SchemaStore};
 use cb_actors::spec::{AlgorithmSpec, SchemaSpec};
-use cb_actors::{Robot, syntax};
-use cb_services::{ResourceName, State};
-use cb_sim::RobotKind;
-use cb_sim::learning::{self, Learned, Progress, environment, summary};
-use cb_sim::tasks::Placement;
+use cb_actors::syntax;
+use cb_services::State;
+use cb_sim::demo::{DemoConfig, Event};
+use cb_sim::learning::{self, Learned, Progress, summary};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
@@ -33,16 +30,12 @@ pub enum Shipped {
 }
 
 impl Shipped {
-    /// The spec file shipped with the project, built into the program.
-    fn text(self) -> &'static str {
-        match self {
-            Self::Searchtrack => include_str!("../specs/searchtrack.toml"),
-            Self::Reachgrab => include_str!("../specs/reachgrab.toml"),
-        }
-    }
-
     fn spec(self) -> SchemaSpec {
-        SchemaSpec::from_toml(self.text()).expect("the shipped specs read")
+        let name = match self {
+            Self::Searchtrack => "searchtrack",
+            Self::Reachgrab => "reachgrab",
+        };
+        cb_sim::specs::shipped(name).expect("a shipped spec")
     }
 }
 
@@ -183,6 +176,69 @@ pub fn read_spec(path: &Path) -> Result<SchemaSpec> {
     spec.with_context(|| path.display().to_string())
 }
 
+/// A learning run's progress bar and notes on stderr (nothing when quiet).
+struct LearnBar {
+    bar: ProgressBar,
+    quiet: bool,
+    wall: std::time::Instant,
+    episodes: u64,
+}
+
+impl LearnBar {
+    fn start(spec: &SchemaSpec, quiet: bool) -> Self {
+        let l = spec.learning;
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(l.seeds * l.episodes as u64)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed})")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_message(format!("learning {}", spec.name.to_uppercase()));
+        Self {
+            bar,
+            quiet,
+            wall: std::time::Instant::now(),
+            episodes: l.seeds * (l.episodes as u64) * (1 + l.evaluations),
+        }
+    }
+
+    fn progress(&self, p: &Progress<'_>) {
+        match p {
+            Progress::Episode { .. } => self.bar.inc(1),
+            Progress::Reference {
+                episodes,
+                judged_in,
+            } => {
+                if !self.quiet {
+                    let names: Vec<String> = judged_in.iter().map(State::to_string).collect();
+                    self.bar.suspend(|| {
+                        eprintln!(
+                            "reference: the model of {episodes} episodes (epsilon 0.3); the policy is judged in {}",
+                            names.join(", ")
+                        )
+                    });
+                }
+            }
+        }
+    }
+
+    fn finish(&self, learned: &Learned) {
+        self.bar.finish_and_clear();
+        if !self.quiet {
+            let simulated = learned.steps as f64 * cb_sim::SimConfig::default().dt;
+            eprintln!(
+                "{} episodes, {simulated:.0} s simulated in {:.1} s",
+                self.episodes,
+                self.wall.elapsed().as_secs_f64()
+            );
+        }
+    }
+}
+
 /// Learns `spec` with a progress bar (unless `quiet`), the schemas it uses from `store`.
 pub fn learn_schema(
     spec: &SchemaSpec,
@@ -190,77 +246,18 @@ pub fn learn_schema(
     quiet: bool,
     actors: bool,
 ) -> Result<Learned> {
-    let l = spec.learning;
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(l.seeds * l.episodes as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed})")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("learning {}", spec.name.to_uppercase()));
-    let wall = std::time::Instant::now();
+    let bar = LearnBar::start(spec, quiet);
     let learned = learning::learn(spec, &lookup(store), actors, |p| {
-        match p {
-            Progress::Episode { .. } => bar.inc(1),
-            Progress::Reference {
-                episodes,
-                judged_in,
-            } => {
-                if !quiet {
-                    let names: Vec<String> = judged_in.iter().map(State::to_string).collect();
-                    bar.suspend(|| {
-                    eprintln!(
-                        "reference: the model of {episodes} episodes (epsilon 0.3); the policy is judged in {}",
-                        names.join(", ")
-                    )
-                });
-                }
-            }
-        }
+        bar.progress(&p);
         true
     })?;
-    bar.finish_and_clear();
-    if !quiet {
-        let simulated = learned.steps as f64 * cb_sim::SimConfig::default().dt;
-        eprintln!(
-            "{} episodes, {simulated:.0} s simulated in {:.1} s",
-            l.seeds * (l.episodes as u64) * (1 + l.evaluations),
-            wall.elapsed().as_secs_f64()
-        );
-    }
+    bar.finish(&learned);
     Ok(learned)
 }
 
 /// Loads the schemas a schema uses from `store`.
 fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, MemoryError> + '_ {
     move |name: &str| store.load_used(name)
-}
-
-/// The robot a schema's resources are on (`<robot>/<name>`).
-fn robot_of(schema: &Schema) -> Result<RobotKind> {
-    let bindings = schema.bindings();
-    let nodes: BTreeSet<String> = bindings
-        .iter()
-        .filter_map(|b| Address::parse(b).ok().map(|a| a.node().to_string()))
-        .collect();
-    match nodes.iter().map(String::as_str).collect::<Vec<_>>()[..] {
-        [node] => RobotKind::parse(node).with_context(|| {
-            format!(
-                "`{}` is bound to `{node}`, not a simulated robot",
-                schema.name
-            )
-        }),
-        ref many => bail!(
-            "`{}` is bound to {} robots ({}): a schema runs on one",
-            schema.name,
-            many.len(),
-            many.join(", ")
-        ),
-    }
 }
 
 /// `cb learn`.
@@ -517,8 +514,8 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
                 crate::live::Robot::Dexter => (cb_sim::RobotKind::Dexter, "dexter"),
                 crate::live::Robot::Ubot5 => (cb_sim::RobotKind::Ubot5, "ubot5"),
             };
-            let map = parse_maps(&maps, &bindings_of_tree(&store, &s)?)?;
-            let resources = robot_resources(kind, node)?;
+            let map = cb_actors::maps::resource_map(&maps, &store.bindings_of_tree(&s)?)?;
+            let resources = cb_sim::specs::robot_resources(kind, node)?;
             for t in store.transfer_tree(&name, &new_name, &map, &resources)? {
                 println!(
                     "saved {} ({} -> {})",
@@ -541,7 +538,7 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             let store = SchemaStore::open(store)?;
             let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
-            let rate = evaluate(&s, &store, &seeds, actors)?;
+            let rate = learning::evaluate(&s, &lookup(&store), &seeds, actors)?;
             println!(
                 "{name}: reached its goal in {:.0}% of {episodes} episodes",
                 rate * 100.0
@@ -554,67 +551,6 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             Ok(())
         }
     }
-}
-
-/// `FROM=TO` pairs (see `cb_actors::maps`).
-fn parse_maps(
-    maps: &[String],
-    bindings: &[ResourceName],
-) -> Result<BTreeMap<ResourceName, ResourceName>> {
-    Ok(cb_actors::maps::resource_map(maps, bindings)?)
-}
-
-/// The target robot's resources under `<node>/<name>`.
-fn robot_resources(kind: cb_sim::RobotKind, node: &str) -> Result<cb_services::ResourceSet> {
-    let sim = cb_sim::Sim::new(kind, kind.default_world(), cb_sim::SimConfig::default())?;
-    let set = contract::qualify(&sim.resources(), node)?;
-    if set.resources().is_empty() {
-        bail!("the robot has no resources");
-    }
-    Ok(set)
-}
-
-/// Every resource a schema and the schemas it uses name.
-fn bindings_of_tree(store: &SchemaStore, schema: &Schema) -> Result<Vec<ResourceName>> {
-    let mut out = schema.bindings();
-    let mut todo = schema.uses();
-    let mut seen = BTreeSet::new();
-    while let Some(name) = todo.pop() {
-        if !seen.insert(name.clone()) {
-            continue;
-        }
-        let used = store.load(&name)?;
-        out.extend(used.bindings());
-        todo.extend(used.uses());
-    }
-    out.sort();
-    out.dedup();
-    Ok(out)
-}
-
-/// Runs a stored schema's greedy policy on fresh episodes of the robot it is bound to (with the
-/// schemas it uses from `store`), directly or as actor trees; the fraction that reached a goal.
-pub fn evaluate(schema: &Schema, store: &SchemaStore, seeds: &[u64], actors: bool) -> Result<f64> {
-    let kind = robot_of(schema)?;
-    let lookup = lookup(store);
-    let mut env = environment(
-        actors,
-        kind,
-        schema,
-        &lookup,
-        Placement::for_schema(kind, schema),
-    )?;
-    let task = cb_actors::assembler::Task {
-        goals: schema.goals.clone(),
-        goal_reward: 1.0,
-        step_reward: -0.1,
-        max_actions: 8,
-    };
-    let mut reached = 0;
-    for &s in seeds {
-        reached += usize::from(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
-    }
-    Ok(reached as f64 / seeds.len().max(1) as f64)
 }
 
 #[derive(Debug, Args)]
@@ -630,137 +566,60 @@ pub struct DemoArgs {
     out: PathBuf,
 }
 
-/// Fresh episodes for judging a stored schema (apart from training and evaluation seeds), and
-/// how many of them run as actor trees too.
-const TRIALS: u64 = 20;
-const ACTOR_TRIALS: u64 = 10;
-
-fn trial(store: &SchemaStore, name: &str, trials: u64, actors: bool) -> Result<f64> {
-    let seeds: Vec<u64> = (0..trials).map(|k| 3_000_000 + k).collect();
-    let rate = evaluate(&store.load(name)?, store, &seeds, actors)?;
-    println!(
-        "   {name} reaches its goal in {:.0}% of {trials} fresh episodes{}",
-        rate * 100.0,
-        if actors {
-            " run as actor trees (each law a supervisor on the node, torn down after its action)"
-        } else {
-            ""
-        }
-    );
-    Ok(rate)
-}
-
-/// `cb demo`: simulated Dexter learns SEARCHTRACK and then REACHGRAB (which uses SEARCHTRACK as
-/// an action) over many seeds and stores both; both are transferred without retraining —
-/// SEARCHTRACK to Dexter's other camera, REACHGRAB to Dexter's left arm and to uBot-5 — and run;
-/// the learning curves and policy graphs are written, and a summary printed.
+/// `cb demo` (`cb_sim::demo`): prints each step, draws learning progress, writes the learning
+/// curves and policy graphs, and prints the summary.
 pub fn demo(args: DemoArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let store_dir = args.out.join("schemas");
     let store = SchemaStore::open(&store_dir)?;
-    let spec = |shipped: Shipped| -> Result<SchemaSpec> {
-        let mut spec = shipped.spec();
-        Settings {
-            seeds: Some(args.seeds),
-            first_seed: Some(args.first_seed),
-            ..Settings::default()
-        }
-        .apply(&mut spec)?;
-        Ok(spec)
+    let config = DemoConfig {
+        seeds: args.seeds,
+        first_seed: args.first_seed,
+        ..DemoConfig::default()
     };
-    let mut summaries = Vec::new();
-    println!(
-        "1. simulated Dexter learns SEARCHTRACK (search: saccade to where red was seen; track: centre it)"
-    );
-    for (shipped, step) in [(Shipped::Searchtrack, 1), (Shipped::Reachgrab, 2)] {
-        if step == 2 {
-            println!(
-                "2. simulated Dexter learns REACHGRAB: SEARCHTRACK as one action, reach and grab \
-                 and their subject-to compositions as the others"
-            );
-        }
-        let spec = spec(shipped)?;
-        let learned = learn_schema(&spec, &store, false, false)?;
-        let line = summary(&learned.to_optimal);
-        println!("   {line}");
-        store.save(&learned.schema)?;
-        write_figures(&learned, &args.out)?;
-        let rate = trial(&store, &spec.name, TRIALS, false)?;
-        summaries.push(format!(
-            "{}: {line}; greedy success {:.0}%",
-            spec.name.to_uppercase(),
-            rate * 100.0
-        ));
-    }
-    println!("3. transfers (type-checked substitution), run without retraining");
-    let transfers: [(&str, &str, RobotKind, &[&str]); 3] = [
-        (
-            "searchtrack",
-            "searchtrack_right",
-            RobotKind::Dexter,
-            &["dexter/left_camera.red=dexter/right_camera.red"],
-        ),
-        (
-            "reachgrab",
-            "reachgrab_left",
-            RobotKind::Dexter,
-            &[
-                "dexter/right_hand.position=dexter/left_hand.position",
-                "dexter/right_arm=dexter/left_arm",
-                "dexter/right_hand.contact=dexter/left_hand.contact",
-                "dexter/right_hand=dexter/left_hand",
-            ],
-        ),
-        (
-            "reachgrab",
-            "reachgrab_ubot5",
-            RobotKind::Ubot5,
-            &[
-                "dexter/*=ubot5/*",
-                "ubot5/left_camera.red=ubot5/camera.red",
-                "ubot5/stereo.red=ubot5/depth.red",
-            ],
-        ),
-    ];
-    for (from, to, kind, maps) in transfers {
-        let schema = store.load(from)?;
-        let maps: Vec<String> = maps.iter().map(|m| m.to_string()).collect();
-        let map = parse_maps(&maps, &bindings_of_tree(&store, &schema)?)?;
-        let resources = robot_resources(kind, kind.name())?;
-        match store.transfer_tree(from, to, &map, &resources) {
-            Ok(saved) => {
-                let names: Vec<&str> = saved.iter().map(|s| s.name.as_str()).collect();
-                println!("   {from} -> {} on {}", names.join(" + "), kind.name());
-                let rate = trial(&store, to, TRIALS, false)?;
-                summaries.push(format!(
-                    "{to} (transferred from {from}): greedy success {:.0}%",
-                    rate * 100.0
-                ));
-                if kind == RobotKind::Ubot5 {
-                    let rate = trial(&store, to, ACTOR_TRIALS, true)?;
-                    summaries.push(format!(
-                        "{to} as actor trees: greedy success {:.0}% of {ACTOR_TRIALS}",
-                        rate * 100.0
-                    ));
-                }
-            }
-            Err(e) => {
-                println!("   {from} -> {to}: refused by the type check: {e}");
-                summaries.push(format!("{to}: refused ({e})"));
+    let mut bar: Option<LearnBar> = None;
+    let mut failed: Option<anyhow::Error> = None;
+    let reports = cb_sim::demo::run(&store, config, |event| match event {
+        Event::Step { number, title } => println!("{number}. {title}"),
+        Event::Learning(spec) => bar = Some(LearnBar::start(spec, false)),
+        Event::Progress(p) => {
+            if let Some(bar) = &bar {
+                bar.progress(&p);
             }
         }
-    }
-    println!("4. an ill-typed substitution is refused");
-    let schema = store.load("searchtrack")?;
-    let map = parse_maps(&["dexter/head=dexter/right_arm".into()], &schema.bindings())?;
-    let resources = robot_resources(RobotKind::Dexter, "dexter")?;
-    match store.transfer_tree("searchtrack", "searchtrack_arm", &map, &resources) {
-        Ok(_) => bail!("the head's saccade was accepted on an arm"),
-        Err(e) => println!("   searchtrack on the right arm: {e}"),
+        Event::Learned(learned) => {
+            if let Some(bar) = bar.take() {
+                bar.finish(learned);
+            }
+            println!("   {}", summary(&learned.to_optimal));
+            if let Err(e) = write_figures(learned, &args.out) {
+                failed.get_or_insert(e);
+            }
+        }
+        Event::Trial(t) => println!(
+            "   {} reaches its goal in {:.0}% of {} fresh episodes{}",
+            t.name,
+            t.rate * 100.0,
+            t.episodes,
+            if t.actors {
+                " run as actor trees (each law a supervisor on the node, torn down after its action)"
+            } else {
+                ""
+            }
+        ),
+        Event::Transferred { from, saved, robot } => {
+            println!("   {from} -> {} on {}", saved.join(" + "), robot.name())
+        }
+        Event::Refused { from, to, error } => {
+            println!("   {from} -> {to}: refused by the type check: {error}")
+        }
+    })?;
+    if let Some(e) = failed {
+        return Err(e);
     }
     println!("summary:");
-    for s in &summaries {
-        println!("   {s}");
+    for r in &reports {
+        println!("   {}", r.0);
     }
     println!(
         "done in {:.1} s: schemas in {}, plots in {}",

@@ -139,6 +139,7 @@ mod tests {
             ],
             goals: vec!["1".parse().unwrap()],
             references: Vec::new(),
+            convergence: Default::default(),
             table,
             provenance: Provenance {
                 robot: "r".into(),

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use cb_runtime::wire::{Segment, WireError};
-use cb_services::learn::{LearnConfig, Table};
+use cb_services::learn::{Convergence, LearnConfig, Table};
 use cb_services::resource::TypeError;
 use cb_services::{
     ControlLaw, ControllerSpec, Resource, ResourceName, ResourceSet, State, StatePattern,
@@ -58,9 +58,10 @@ pub enum Element {
     /// run in the episode, then the predicate it ended its latest run with.
     Controller { controller: ControllerSpec },
     /// A stored schema's predicate, from the convergence of its value: `X` until it has run;
-    /// then `1` when its own state is one of its goals (its value has converged: nothing is left
-    /// to gain), `0` while its greedy value there is positive (it expects to get there), `-`
-    /// when it expects nothing (an unknown state, or no action that leads to a goal).
+    /// then `1` in its own state now if that is a goal or another maximum of its value (no
+    /// action likely to reach a higher value), `0` if some action is likely to climb, `-` if
+    /// it never saw the state (`cb_services::learn::convergence`, thresholds in
+    /// [`Schema::convergence`]).
     Schema { name: String },
 }
 
@@ -136,6 +137,10 @@ pub struct Schema {
     /// their types and values: they travel with the schema, and a transfer type-checks them too.
     #[serde(default)]
     pub references: Vec<Reference>,
+    /// When this schema's own predicate reads converged, for the schemas that use it (absent:
+    /// the defaults); see `cb_services::learn::convergence`.
+    #[serde(default, skip_serializing_if = "Convergence::is_default")]
+    pub convergence: Convergence,
     pub table: Table,
     pub provenance: Provenance,
 }
@@ -156,6 +161,8 @@ pub enum SchemaError {
     Reference { name: ResourceName, dim: usize },
     #[error("the values of state {0} do not fit the schema")]
     Values(State),
+    #[error("{0}")]
+    Convergence(String),
 }
 
 /// Why a schema could not be stored, read or transferred.
@@ -276,6 +283,7 @@ impl Schema {
         if self.actions.is_empty() {
             return Err(SchemaError::NoActions);
         }
+        self.convergence.check().map_err(SchemaError::Convergence)?;
         if self.table.actions != self.actions.len() {
             return Err(SchemaError::Table {
                 table: self.table.actions,
@@ -487,6 +495,25 @@ impl SchemaStore {
             MemoryError::Missing(name) => MemoryError::Needed(name),
             e => e,
         })
+    }
+
+    /// Every resource `schema` and the schemas it uses (from this store, all the way down) name,
+    /// sorted, once each.
+    pub fn bindings_of_tree(&self, schema: &Schema) -> Result<Vec<ResourceName>, MemoryError> {
+        let mut out = schema.bindings();
+        let mut todo = schema.uses();
+        let mut seen = std::collections::BTreeSet::new();
+        while let Some(name) = todo.pop() {
+            if !seen.insert(name.clone()) {
+                continue;
+            }
+            let used = self.load_used(&name)?;
+            out.extend(used.bindings());
+            todo.extend(used.uses());
+        }
+        out.sort();
+        out.dedup();
+        Ok(out)
     }
 
     /// Every schema file, sorted by name, each read or with the reason it does not read.

@@ -18,7 +18,7 @@
 
 use std::collections::BTreeMap;
 
-use cb_services::learn::{Algorithm, Epsilon, LearnConfig, LearnError};
+use cb_services::learn::{Algorithm, Convergence, Epsilon, LearnConfig, LearnError};
 use cb_services::resource::{Role, TypeError};
 use cb_services::{
     BoundLaw, ControlLaw, ControllerSpec, PotentialKind, Resource, ResourceName, ResourceSet,
@@ -63,6 +63,10 @@ pub struct SchemaSpec {
     pub learning: LearningSpec,
     #[serde(default)]
     pub judge: JudgeSpec,
+    /// When the learned schema's own predicate reads converged (its value's maxima, the paper's
+    /// |dΦ/dt| < ε); see `cb_services::learn::convergence`.
+    #[serde(default)]
+    pub convergence: Convergence,
     /// Where each episode puts the ball; by default the robot's table (within the arm's span
     /// when an arm is among the resources).
     #[serde(default)]
@@ -480,9 +484,11 @@ impl SchemaSpec {
                 "reward.goal and reward.step must be finite, reward.max_actions above zero".into(),
             ));
         }
+        self.convergence.check().map_err(SpecError::Invalid)?;
         let schema = Schema {
             version: SCHEMA_VERSION,
             name: self.name.clone(),
+            convergence: self.convergence,
             table: cb_services::learn::Table::new(actions.len()),
             state,
             actions,

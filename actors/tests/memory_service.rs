@@ -27,6 +27,7 @@ fn schema(name: &str) -> Schema {
         }],
         goals: vec!["1".parse().unwrap()],
         references: Vec::new(),
+        convergence: Default::default(),
         table: Table::new(1),
         provenance: Provenance {
             robot: "dexter".into(),

@@ -10,6 +10,9 @@
 //! from the state reached, as if the episode went on). All randomness comes from one seeded
 //! ChaCha stream, and ties between equal values break toward the lowest action index, so a run
 //! repeats bit for bit for a seed.
+//!
+//! A learned table also gives its schema's own predicate, from the convergence of its value
+//! ([`convergence`]).
 
 use std::collections::BTreeMap;
 
@@ -18,6 +21,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::predicate::State;
+
+pub mod convergence;
+pub use convergence::Convergence;
 
 /// Which update rule.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

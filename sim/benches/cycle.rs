@@ -17,8 +17,7 @@
 //! simulation steps between cycles, untimed. Then the law against a child paced at 1,000
 //! frames a second: cycles run and frames skipped.
 //!
-//! Then the learner: SEARCHTRACK learning episodes on Dexter in one process, as episodes and
-//! simulation steps per wall second and simulated time against wall time.
+//! (Learning episodes per second, on both paths, are the `episodes` bench's.)
 //!
 //! Run: `cargo bench -p cb-sim --bench cycle`
 
@@ -438,59 +437,6 @@ fn paced(link: &str) {
     std::thread::sleep(Duration::from_secs(600));
 }
 
-fn learning() {
-    use cb_actors::assembler::{Environment, learn_episode};
-    use cb_services::learn::{LearnConfig, Learner};
-    use cb_sim::tasks::{self, Placement, SchemaEnv};
-    let searchtrack =
-        tasks::searchtrack_schema(RobotKind::Dexter, "left_camera").expect("dexter has it");
-    let mut env = SchemaEnv::new(
-        RobotKind::Dexter,
-        &searchtrack,
-        &|n| Err(cb_actors::memory::MemoryError::Missing(n.to_string())),
-        Placement::DEXTER_TABLE,
-    )
-    .expect("dexter builds");
-    let run = |env: &mut SchemaEnv, task: &cb_actors::assembler::Task, label: &str, episodes| {
-        let mut learner =
-            Learner::new(env.actions(), LearnConfig::default(), 0).expect("valid settings");
-        let before = env.total_steps();
-        let mut actions = 0;
-        let t = Instant::now();
-        for k in 0..episodes {
-            actions += learn_episode(env, &mut learner, task, k)
-                .expect("episodes run")
-                .actions;
-        }
-        let wall = t.elapsed().as_secs_f64();
-        let steps = env.total_steps() - before;
-        let simulated = steps as f64 * SimConfig::default().dt;
-        println!(
-            "{label} learning: {:.0} episodes/s, {:.0} actions/s, {:.0} simulation steps/s, \
-             {simulated:.0} s simulated in {wall:.2} s wall ({:.0}x real time)",
-            episodes as f64 / wall,
-            actions as f64 / wall,
-            steps as f64 / wall,
-            simulated / wall
-        );
-        learner.into_table()
-    };
-    let table = run(&mut env, &tasks::searchtrack_task(), "SEARCHTRACK", 300);
-    let searchtrack = cb_actors::memory::Schema {
-        table,
-        ..env.with_memory(&searchtrack)
-    };
-    let reachgrab = tasks::reachgrab_schema(2).expect("dexter builds");
-    let mut env = SchemaEnv::new(
-        RobotKind::Dexter,
-        &reachgrab,
-        &|_| Ok(searchtrack.clone()),
-        Placement::DEXTER_REACH,
-    )
-    .expect("dexter builds");
-    run(&mut env, &tasks::reachgrab_task(), "REACHGRAB", 60);
-}
-
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--react") {
@@ -514,5 +460,4 @@ fn main() {
         remote.quantile(0.99) / raw.quantile(0.99)
     );
     at_one_khz();
-    learning();
 }

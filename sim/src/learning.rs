@@ -2,14 +2,16 @@
 //! seed's schema kept, with what its searches remember), each run judged after every episode
 //! against the policy the spec knows to be optimal, or else against the optimal values of the
 //! model a long reference run's transition counts define, in the states where the choice
-//! matters.
+//! matters. [`evaluate`] runs a stored schema's greedy policy on fresh episodes of the robot it
+//! is bound to, without learning.
 
 use std::collections::BTreeMap;
 
 use cb_actors::assembler::{
-    Curve, EpisodeError, Watch, decisive_states, matches_reference, model_values, train,
-    train_watched,
+    Curve, EpisodeError, Task, Watch, decisive_states, greedy_episode, matches_reference,
+    model_values, train, train_watched,
 };
+use cb_actors::contract::Address;
 use cb_actors::memory::{MemoryError, Provenance, Schema};
 use cb_actors::spec::{Judge, SchemaSpec};
 use cb_services::State;
@@ -229,6 +231,71 @@ pub fn learn(
     })
 }
 
+/// Why a stored schema could not be run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvalError {
+    #[error("`{schema}` names no robot")]
+    NoRobot { schema: String },
+    #[error("`{schema}` is bound to `{node}`, not a simulated robot")]
+    NotSimulated { schema: String, node: String },
+    #[error("`{schema}` is bound to {} robots ({}): a schema runs on one", nodes.len(), nodes.join(", "))]
+    Robots { schema: String, nodes: Vec<String> },
+    #[error(transparent)]
+    Bind(#[from] BindError),
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+}
+
+/// The simulated robot a schema's resources are on (every one `<robot>/<name>`).
+pub fn robot_of(schema: &Schema) -> Result<RobotKind, EvalError> {
+    let nodes: std::collections::BTreeSet<String> = schema
+        .bindings()
+        .iter()
+        .filter_map(|b| Address::parse(b).ok().map(|a| a.node().to_string()))
+        .collect();
+    let nodes: Vec<String> = nodes.into_iter().collect();
+    match &nodes[..] {
+        [] => Err(EvalError::NoRobot {
+            schema: schema.name.clone(),
+        }),
+        [node] => RobotKind::parse(node).ok_or_else(|| EvalError::NotSimulated {
+            schema: schema.name.clone(),
+            node: node.clone(),
+        }),
+        _ => Err(EvalError::Robots {
+            schema: schema.name.clone(),
+            nodes,
+        }),
+    }
+}
+
+/// Runs `schema`'s greedy policy (the schemas it uses from `lookup`) on a fresh episode of the
+/// robot it is bound to for each of `seeds`, on the direct path or as actor trees; the fraction
+/// of episodes that reached a goal.
+pub fn evaluate(
+    schema: &Schema,
+    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    seeds: &[u64],
+    actors: bool,
+) -> Result<f64, EvalError> {
+    let kind = robot_of(schema)?;
+    let placement = Placement::for_schema(kind, schema);
+    let mut env = environment(actors, kind, schema, lookup, placement)?;
+    // The task's rewards do not change a greedy episode; its length is a learning run's.
+    let task = Task {
+        goals: schema.goals.clone(),
+        goal_reward: 1.0,
+        step_reward: -0.1,
+        max_actions: 8,
+    };
+    let mut reached = 0;
+    for &s in seeds {
+        reached += usize::from(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
+    }
+    Ok(reached as f64 / seeds.len().max(1) as f64)
+}
+
 /// Median, quartiles and range of the episodes each run took until its greedy policy was optimal
 /// (and stayed so); a run that never got there counts as more than any that did.
 pub fn summary(to_optimal: &[Option<usize>]) -> String {
@@ -356,6 +423,26 @@ mod tests {
         .unwrap_err();
         assert!(matches!(err, LearningError::Stopped), "{err}");
         assert_eq!(seen, [(0, 0, 1), (0, 1, 2), (0, 2, 3)]);
+    }
+
+    #[test]
+    fn a_stored_schema_is_run_on_the_robot_it_names_and_a_schema_on_none_is_refused() {
+        let mut searchtrack = shipped("searchtrack");
+        searchtrack.learning.seeds = 1;
+        searchtrack.learning.episodes = 6;
+        let learned = learn(&searchtrack, &none, false, |_| true).unwrap();
+        assert_eq!(robot_of(&learned.schema).unwrap(), RobotKind::Dexter);
+        let rate = evaluate(&learned.schema, &none, &[5, 6, 7], false).unwrap();
+        assert!((0.0..=1.0).contains(&rate));
+        assert!(rate > 0.5, "a learned SEARCHTRACK finds the ball: {rate}");
+        let text = serde_json::to_string(&learned.schema).unwrap();
+        let elsewhere: Schema = serde_json::from_str(&text.replace("dexter/", "mars/")).unwrap();
+        let err = evaluate(&elsewhere, &none, &[1], false).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("bound to `mars`, not a simulated robot"),
+            "{err}"
+        );
     }
 
     #[test]

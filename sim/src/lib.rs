@@ -16,8 +16,11 @@
 //! - [`learner`]: the learner as a service (`cb/<node>/manager/learning` starts and stops runs
 //!   of schema specs, each served as `cb/<node>/learner/<run>` with its progress).
 //! - [`learning`]: a spec learned over its seeds, each run judged against a known optimal
-//!   policy or a long run's model; the episodes-to-optimal summary.
-//! - [`specs`]: schema specs (`cb_actors::spec`) bound to the simulated robot they name.
+//!   policy or a long run's model; the episodes-to-optimal summary; a stored schema run.
+//! - [`demo`]: the paper's workflow end to end (`cb demo`): learn SEARCHTRACK and REACHGRAB,
+//!   store, transfer to the other arm and to uBot-5, run, refuse the ill-typed.
+//! - [`specs`]: schema specs (`cb_actors::spec`) bound to the simulated robot they name; the
+//!   two shipped in `specs/`.
 //! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
 //!   by its owner (lockstep).
 //!
@@ -26,6 +29,7 @@
 //! advances it, so a run is deterministic for a seed. Pacing against the wall clock is the
 //! host's, outside the simulation.
 
+pub mod demo;
 pub mod host;
 pub mod learner;
 pub mod learning;

@@ -1,12 +1,36 @@
 //! Schema specs bound to the simulated robots: the robot a spec names, its resources for the
-//! spec's checks, and where the spec's episodes put the ball.
+//! spec's checks, and where the spec's episodes put the ball; the two specs shipped in `specs/`
+//! (SEARCHTRACK and REACHGRAB), built in.
 
 use cb_actors::Robot;
+use cb_actors::contract::{self, QualifyError};
 use cb_actors::spec::{Built, SchemaSpec, SpecError};
+use cb_services::ResourceSet;
 
 use crate::model::RobotKind;
 use crate::sim::{Sim, SimConfig, SimError};
 use crate::tasks::Placement;
+
+/// The specs shipped in `specs/`, by name: SEARCHTRACK on Dexter, and REACHGRAB on Dexter's
+/// right arm (which uses a stored SEARCHTRACK).
+pub const SHIPPED: [(&str, &str); 2] = [
+    ("searchtrack", include_str!("../../specs/searchtrack.toml")),
+    ("reachgrab", include_str!("../../specs/reachgrab.toml")),
+];
+
+/// The shipped spec named `name`, if there is one.
+pub fn shipped(name: &str) -> Option<SchemaSpec> {
+    SHIPPED.iter().find(|(n, _)| *n == name).map(|(_, text)| {
+        SchemaSpec::from_toml(text).expect("the shipped specs read (a test checks them)")
+    })
+}
+
+/// A simulated robot's resources in its default world, named as node `node` serves them
+/// (`<node>/<name>`): what a schema transferred onto it is type-checked against.
+pub fn robot_resources(kind: RobotKind, node: &str) -> Result<ResourceSet, SpecBindError> {
+    let sim = Sim::new(kind, kind.default_world(), SimConfig::default()).map_err(Box::new)?;
+    Ok(contract::qualify(&sim.resources(), node)?)
+}
 
 /// A spec checked against the simulated robot it names.
 #[derive(Clone, Debug, PartialEq)]
@@ -26,6 +50,8 @@ pub enum SpecBindError {
     Spec(#[from] SpecError),
     #[error(transparent)]
     Sim(#[from] Box<SimError>),
+    #[error(transparent)]
+    Qualify(#[from] QualifyError),
 }
 
 /// Checks `spec` against the robot it names, in its default world, and builds it.
@@ -55,9 +81,28 @@ mod tests {
     use crate::tasks;
 
     fn shipped(name: &str) -> SchemaSpec {
-        let path = format!("{}/../specs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-        let text = std::fs::read_to_string(&path).unwrap();
-        SchemaSpec::from_toml(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+        super::shipped(name).unwrap_or_else(|| panic!("no shipped spec {name}"))
+    }
+
+    #[test]
+    fn the_built_in_specs_are_the_files_in_specs() {
+        for (name, text) in SHIPPED {
+            let path = format!("{}/../specs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+            assert_eq!(std::fs::read_to_string(&path).unwrap(), text, "{path}");
+            assert!(SchemaSpec::from_toml(text).is_ok(), "{path}");
+        }
+        assert!(super::shipped("nothing").is_none());
+    }
+
+    #[test]
+    fn a_robots_resources_are_named_after_the_node() {
+        let set = robot_resources(RobotKind::Ubot5, "ubot5").unwrap();
+        assert!(!set.resources().is_empty());
+        assert!(
+            set.resources()
+                .iter()
+                .all(|r| r.name.as_str().starts_with("ubot5/"))
+        );
     }
 
     /// The shipped spec files build exactly the schemas and tasks the project learned before

@@ -46,6 +46,7 @@ fn schema(n: &str) -> Schema {
         ],
         goals: vec!["1".parse().unwrap()],
         references: Vec::new(),
+        convergence: Default::default(),
         table: learner.into_table(),
         provenance: Provenance {
             robot: "dexter".into(),
@@ -254,4 +255,66 @@ fn a_tree_transfers_whole_or_not_at_all() {
     let left = store.load("left").unwrap();
     assert_eq!(left.uses(), ["left.sub"]);
     assert_eq!(saved.len(), 2);
+}
+
+#[test]
+fn the_bindings_of_a_tree_are_its_own_and_those_of_every_schema_it_uses() {
+    let store = temp_store("bindings");
+    let mut sub = schema("sub");
+    sub.state = vec![Element::Controller {
+        controller: reach("left"),
+    }];
+    sub.actions = vec![Action::Law {
+        name: "reach".into(),
+        law: ControlLaw::prioritized([reach("left")]),
+    }];
+    sub.table = Table::new(1);
+    store.save(&sub).unwrap();
+    let mut top = schema("top");
+    top.actions[1] = Action::Schema { name: "sub".into() };
+    let names: Vec<String> = store
+        .bindings_of_tree(&top)
+        .unwrap()
+        .iter()
+        .map(|n| n.to_string())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "r/left_arm",
+            "r/left_hand.position",
+            "r/right_arm",
+            "r/right_hand.position",
+            "r/stereo.red"
+        ]
+    );
+    top.actions[1] = Action::Schema {
+        name: "gone".into(),
+    };
+    assert!(matches!(
+        store.bindings_of_tree(&top),
+        Err(MemoryError::Needed(n)) if n == "gone"
+    ));
+}
+
+#[test]
+fn a_schema_keeps_its_convergence_thresholds_and_refuses_bad_ones() {
+    let store = temp_store("convergence");
+    let mut s = schema("c");
+    let text = serde_json::to_string(&s).unwrap();
+    assert!(
+        !text.contains("convergence"),
+        "the default thresholds are not written: older files and readers agree"
+    );
+    s.convergence.probability = 0.25;
+    store.save(&s).unwrap();
+    assert_eq!(store.load("c").unwrap().convergence.probability, 0.25);
+    s.convergence.probability = 1.5;
+    assert!(matches!(s.check(), Err(SchemaError::Convergence(_))));
+    assert!(store.save(&s).is_err(), "a bad schema is not stored");
+    assert_eq!(
+        store.load("c").unwrap().convergence.probability,
+        0.25,
+        "the stored one is kept"
+    );
 }

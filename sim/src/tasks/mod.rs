@@ -9,9 +9,10 @@
 //! **State.** Each [`Element`] of the schema's state gives one predicate:
 //! - a controller: `-` while its stimulus (feedback or reference) is absent; otherwise `X` until
 //!   it has run in the episode, then the predicate it ended its latest run with;
-//! - a schema: `X` until it has run; then, from the convergence of its value, `1` when its own
-//!   state is one of its goals, `0` while its greedy value there is positive, `-` when it expects
-//!   nothing.
+//! - a schema: `X` until it has run; then the convergence of its value in its own state now
+//!   (`cb_services::learn::convergence`): `1` at its goals and the other maxima of its value
+//!   (no action likely to climb), `0` where an action is likely to climb, `-` in a state it never
+//!   saw.
 //!
 //! **Actions.** A law runs until no controller in it is active (each is quiescent or without a
 //! stimulus), until a state element it does not run changes (a fingertip comes into range, the
@@ -20,14 +21,16 @@
 //! reference is drawn anew whenever a law that uses it starts, and a schema that reaches its goal
 //! remembers where (SEARCH's saccades to where the cue was seen before).
 //!
-//! **Two paths.** [`SchemaEnv::new`] steps laws directly on the simulation (no services in
-//! between: the deterministic fast path), so an episode takes milliseconds and repeats bit for
-//! bit for a seed; learning uses it. [`SchemaEnv::with_actors`] runs the same episodes as actor
-//! trees on a node: the simulated robot is served (lockstep), the schema's references are
-//! reference services, and each law an episode takes is a [`Law`] supervisor that binds it by
-//! URI, reads the robot's frames, owns its controllers' services, steps once per frame and is
-//! stopped (its controllers torn down, its effectors holding) when the action ends. Both paths
-//! give the same episodes, bit for bit, for a seed (a test checks it).
+//! **Two paths.** [`SchemaEnv::with_actors`] runs episodes as actor trees on a node: the
+//! simulated robot is served (lockstep), the schema's references are reference services, and
+//! each episode is one supervisor tree ([`episode`]): the episode's supervisor starts a [`Law`]
+//! supervisor for each law action (it binds the law by URI, reads the robot's frames, owns its
+//! controllers' actors and steps once per frame), stops it when the action ends (its
+//! controllers torn down, its effectors holding), and tears down what is left at the episode's
+//! end. [`SchemaEnv::new`] steps the same laws directly on the simulation (no services in
+//! between): the oracle, and the fast path, where an episode takes milliseconds. Both give the
+//! same episodes, bit for bit, for a seed (a test checks it, and the `episodes` bench on every
+//! run).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
@@ -230,8 +233,9 @@ pub enum RunError {
     Sim(Box<SimError>),
 }
 
-/// The actor-tree path: the robot served on a node in lockstep, the references as services, and
-/// a runtime to drive the laws' supervisors from the environment's synchronous calls.
+/// The actor-tree path: the robot served on a node in lockstep, the references as services, the
+/// supervisor of the episode in progress, and a runtime to drive the supervisors from the
+/// environment's synchronous calls.
 #[derive(Debug)]
 struct Live {
     rt: tokio::runtime::Runtime,
@@ -239,7 +243,24 @@ struct Live {
     host: SimHost,
     _references: Vec<ServiceHandle>,
     config: LawConfig,
-    laws: u64,
+    /// The supervisor of the episode in progress.
+    episode: EpisodeTree,
+}
+
+impl Live {
+    /// Ends the episode in progress (its tree torn down) and begins the next one.
+    fn next_episode(&mut self) {
+        let next = EpisodeTree::new(self.episode.number() + 1);
+        let done = std::mem::replace(&mut self.episode, next);
+        self.rt.block_on(done.end());
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        let done = std::mem::replace(&mut self.episode, EpisodeTree::new(0));
+        self.rt.block_on(done.end());
+    }
 }
 
 /// How long the environment waits for a supervisor's cycle.
@@ -409,7 +430,7 @@ impl SchemaEnv {
                 stale_after: None,
                 ..LawConfig::default()
             },
-            laws: 0,
+            episode: EpisodeTree::new(0),
         });
         Ok(env)
     }
@@ -452,6 +473,10 @@ impl Environment for SchemaEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<State, RunError> {
+        // The last episode's tree is torn down before the robot starts the next.
+        if let Some(live) = &mut self.body.live {
+            live.next_episode();
+        }
         let kind = self.body.kind;
         let config = SimConfig {
             seed,
@@ -485,11 +510,13 @@ impl Environment for SchemaEnv {
     }
 }
 
+mod episode;
 mod paper;
 mod program;
 #[cfg(test)]
 mod tests;
 
+use episode::EpisodeTree;
 pub use paper::{
     reachgrab_schema, reachgrab_task, searchtrack_optimal, searchtrack_schema, searchtrack_task,
 };

@@ -113,6 +113,7 @@ pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Result<Schema, BindE
                 }),
             },
         ],
+        convergence: Default::default(),
         table: Table::new(2),
         provenance: blank_provenance(kind),
     })
@@ -209,6 +210,7 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
     Ok(Schema {
         version: SCHEMA_VERSION,
         name: "reachgrab".into(),
+        convergence: Default::default(),
         table: Table::new(actions.len()),
         state,
         actions,

@@ -3,6 +3,8 @@
 //! run greedily), its searched references.
 
 use super::*;
+use cb_services::learn::Convergence;
+use cb_services::learn::convergence;
 
 #[derive(Debug)]
 pub(super) enum Slot {
@@ -47,6 +49,8 @@ pub(super) struct Program {
     pub(super) name: String,
     pub(super) goals: Task,
     pub(super) table: Table,
+    /// When this schema's own predicate reads converged.
+    pub(super) convergence: Convergence,
     pub(super) state: Vec<Slot>,
     pub(super) actions: Vec<Act>,
     pub(super) subs: Vec<Program>,
@@ -256,6 +260,7 @@ impl Program {
                 max_actions: SUB_ACTIONS,
             },
             table: schema.table.clone(),
+            convergence: schema.convergence,
             state,
             actions,
             subs,
@@ -297,14 +302,7 @@ impl Program {
     /// documentation).
     pub(super) fn predicate(&self, plant: &Snapshot) -> Predicate {
         let s = self.observe(plant);
-        let all: Vec<usize> = (0..self.actions.len()).collect();
-        if self.goals.is_goal(&s) {
-            Predicate::Converged
-        } else if self.table.values.contains_key(&s) && self.table.max(&s, &all) > 0.0 {
-            Predicate::Active
-        } else {
-            Predicate::Absent
-        }
+        convergence::predicate(&self.table, |s| self.goals.is_goal(s), &s, self.convergence)
     }
 
     /// Remembers, for each search this schema defines, the value its feedback has now.
@@ -414,8 +412,9 @@ impl Program {
         (idle || moved || body.sim().time() - t0 > ACTION_LIMIT).then_some(now)
     }
 
-    /// [`run_law`](Self::run_law) as an actor tree: a supervisor binds the law by URI on the
-    /// node, cycles once per lockstep of the simulation, and is stopped when the action ends.
+    /// [`run_law`](Self::run_law) as an actor tree: the episode's supervisor starts the
+    /// action's law supervisor (it binds the law by URI on the node), which cycles once per
+    /// lockstep of the simulation, and stops it when the action ends.
     pub(super) fn run_law_live(
         &mut self,
         action: usize,
@@ -432,12 +431,10 @@ impl Program {
             t0,
         } = self.start_law(action, body)?;
         let live = body.live.as_mut().expect("the actor-tree path");
-        live.laws += 1;
-        let name = format!("episode-action-{}", live.laws);
         let (node, config) = (Arc::clone(&live.node), live.config);
-        let mut law = live
+        let (index, name) = live
             .rt
-            .block_on(Law::start(node, &name, spec, config))
+            .block_on(live.episode.start_action(node, spec, config))
             .map_err(|e| RunError::Bind {
                 schema: self.name.clone(),
                 source: Box::new(SetLawError::Bind(e)),
@@ -445,7 +442,8 @@ impl Program {
         let result = loop {
             // The supervisor's cycle on the robot's current clock.
             let now = body.sim().time();
-            let live = body.live.as_ref().expect("the actor-tree path");
+            let live = body.live.as_mut().expect("the actor-tree path");
+            let law = live.episode.action(index);
             let status = live.rt.block_on(async {
                 tokio::time::timeout(CYCLE_WAIT, async {
                     loop {
@@ -468,8 +466,8 @@ impl Program {
                 break Ok(now);
             }
         };
-        let live = body.live.as_ref().expect("the actor-tree path");
-        live.rt.block_on(law.stop());
+        let live = body.live.as_mut().expect("the actor-tree path");
+        live.rt.block_on(live.episode.end_action(index));
         result
     }
 

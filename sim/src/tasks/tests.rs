@@ -145,6 +145,64 @@ fn episodes_as_actor_trees_are_the_direct_episodes_bit_for_bit() {
     drop(live);
 }
 
+/// The laws served on the actor-tree path's node now.
+fn laws_on(env: &SchemaEnv) -> Vec<String> {
+    let live = env.body.live.as_ref().expect("the actor-tree path");
+    let filter = cb_runtime::node::Filter {
+        kind: Some(ServiceKind::Law.as_str().into()),
+        ..Default::default()
+    };
+    live.rt
+        .block_on(live.node.lookup(&filter))
+        .unwrap()
+        .into_iter()
+        .map(|i| i.uri.name.to_string())
+        .collect()
+}
+
+#[test]
+fn an_episode_is_one_supervisor_tree_torn_down_at_its_end() {
+    let (_, schema) = learned_searchtrack(2, 8);
+    let mut env = SchemaEnv::with_actors(
+        RobotKind::Dexter,
+        &schema,
+        &|n| Err(MemoryError::Missing(n.to_string())),
+        Placement::DEXTER_TABLE,
+        &cb_testkit::socket("episode-tree"),
+    )
+    .unwrap();
+    let task = searchtrack_task();
+    let episode = greedy_episode(&mut env, &schema.table, &task, 40).unwrap();
+    let live = env.body.live.as_mut().unwrap();
+    let tree = &live.episode;
+    assert_eq!(tree.name(), "episode-1");
+    assert_eq!(
+        tree.laws(),
+        episode.actions as u64,
+        "one law supervisor per action of the episode"
+    );
+    // Each action's supervisor was stopped when its action ended.
+    assert_eq!(laws_on(&env), Vec::<String>::new());
+    // A supervisor still running when the episode ends is torn down with it.
+    let live = env.body.live.as_mut().unwrap();
+    let law = syntax::parse("hooke(dexter/head.joints, dexter/glance, dexter/head)").unwrap();
+    let (node, config) = (Arc::clone(&live.node), live.config);
+    let tree = &mut live.episode;
+    live.rt
+        .block_on(tree.start_action(node, law, config))
+        .unwrap();
+    let running = laws_on(&env);
+    assert_eq!(running, [format!("episode-1.{}", episode.actions + 1)]);
+    env.reset(41).unwrap();
+    assert_eq!(
+        laws_on(&env),
+        Vec::<String>::new(),
+        "nothing outlives its episode"
+    );
+    let live = env.body.live.as_ref().unwrap();
+    assert_eq!(live.episode.name(), "episode-2");
+}
+
 #[test]
 fn a_schema_that_names_what_the_robot_lacks_is_refused() {
     let none = |n: &str| Err(MemoryError::Missing(n.to_string()));

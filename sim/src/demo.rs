@@ -1,0 +1,322 @@
+//! The paper's workflow end to end, as `cb demo` shows it: simulated Dexter learns SEARCHTRACK
+//! and then REACHGRAB (which uses the stored SEARCHTRACK as one of its actions) over many seeds,
+//! each stored and judged on fresh episodes; both are transferred without retraining by
+//! type-checked substitution (SEARCHTRACK to Dexter's other camera, REACHGRAB to Dexter's left
+//! arm and to uBot-5), and the transfers are run; an ill-typed substitution is refused.
+//!
+//! [`run`] does it all and tells the caller of each step as an [`Event`] (the caller prints,
+//! draws progress and writes figures); it returns the one-line [`Report`]s of the summary.
+
+use cb_actors::maps::{self, MapError};
+use cb_actors::memory::{MemoryError, SchemaStore};
+use cb_actors::spec::SchemaSpec;
+
+use crate::learning::{self, EvalError, Learned, LearningError, Progress, summary};
+use crate::model::RobotKind;
+use crate::specs::{self, SpecBindError};
+
+/// How many runs, from which seed, and how many fresh episodes judge each stored schema.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DemoConfig {
+    /// Training runs of each schema (seeds `first_seed..first_seed + seeds`).
+    pub seeds: u64,
+    pub first_seed: u64,
+    /// Fresh episodes each stored and each transferred schema is run on, directly.
+    pub trials: u64,
+    /// Fresh episodes the uBot-5 transfer is run on as actor trees too.
+    pub actor_trials: u64,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        Self {
+            seeds: 20,
+            first_seed: 0,
+            trials: 20,
+            actor_trials: 10,
+        }
+    }
+}
+
+/// A stored schema's greedy policy run on fresh episodes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trial {
+    pub name: String,
+    /// The fraction of episodes that reached a goal.
+    pub rate: f64,
+    pub episodes: u64,
+    /// Whether the episodes ran as actor trees.
+    pub actors: bool,
+}
+
+/// What the demo is doing, as it goes.
+#[derive(Debug)]
+pub enum Event<'a> {
+    /// A numbered step begins.
+    Step { number: usize, title: &'a str },
+    /// A spec's learning begins.
+    Learning(&'a SchemaSpec),
+    /// The learning of the spec in progress goes on.
+    Progress(Progress<'a>),
+    /// A spec learned over its seeds; its first seed's schema is stored.
+    Learned(&'a Learned),
+    /// A stored schema was run on fresh episodes.
+    Trial(&'a Trial),
+    /// A schema tree was transferred onto `robot`, saved as `saved` (the top schema first).
+    Transferred {
+        from: &'a str,
+        saved: &'a [String],
+        robot: RobotKind,
+    },
+    /// The type check refused a transfer.
+    Refused {
+        from: &'a str,
+        to: &'a str,
+        error: &'a MemoryError,
+    },
+}
+
+/// One line of the demo's summary.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report(pub String);
+
+/// Why the demo stopped.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DemoError {
+    #[error(transparent)]
+    Learning(#[from] LearningError),
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+    #[error(transparent)]
+    Memory(#[from] MemoryError),
+    #[error(transparent)]
+    Map(#[from] MapError),
+    #[error(transparent)]
+    Robot(#[from] SpecBindError),
+    #[error(
+        "the head's saccade was accepted on an arm: the type check let an ill-typed transfer through"
+    )]
+    IllTypedAccepted,
+}
+
+/// The seeds of the fresh episodes that judge a stored schema: apart from the training and
+/// the evaluation seeds.
+fn trial_seeds(n: u64) -> Vec<u64> {
+    (0..n).map(|k| 3_000_000 + k).collect()
+}
+
+/// The three transfers: from, to, onto which robot, and the substitutions.
+const TRANSFERS: [(&str, &str, RobotKind, &[&str]); 3] = [
+    (
+        "searchtrack",
+        "searchtrack_right",
+        RobotKind::Dexter,
+        &["dexter/left_camera.red=dexter/right_camera.red"],
+    ),
+    (
+        "reachgrab",
+        "reachgrab_left",
+        RobotKind::Dexter,
+        &[
+            "dexter/right_hand.position=dexter/left_hand.position",
+            "dexter/right_arm=dexter/left_arm",
+            "dexter/right_hand.contact=dexter/left_hand.contact",
+            "dexter/right_hand=dexter/left_hand",
+        ],
+    ),
+    (
+        "reachgrab",
+        "reachgrab_ubot5",
+        RobotKind::Ubot5,
+        &[
+            "dexter/*=ubot5/*",
+            "ubot5/left_camera.red=ubot5/camera.red",
+            "ubot5/stereo.red=ubot5/depth.red",
+        ],
+    ),
+];
+
+/// Runs the demo (see the module documentation) with its schemas in `store`, telling `event`
+/// of each step.
+pub fn run(
+    store: &SchemaStore,
+    config: DemoConfig,
+    mut event: impl FnMut(Event<'_>),
+) -> Result<Vec<Report>, DemoError> {
+    let mut reports = Vec::new();
+    let lookup = |name: &str| store.load_used(name);
+    let trial = |name: &str, episodes: u64, actors: bool, event: &mut dyn FnMut(Event<'_>)| {
+        let schema = store.load(name)?;
+        let rate = learning::evaluate(&schema, &lookup, &trial_seeds(episodes), actors)?;
+        let t = Trial {
+            name: name.to_string(),
+            rate,
+            episodes,
+            actors,
+        };
+        event(Event::Trial(&t));
+        Ok::<_, DemoError>(t)
+    };
+    let steps = [
+        (
+            "searchtrack",
+            "simulated Dexter learns SEARCHTRACK (search: saccade to where red was seen; track: centre it)",
+        ),
+        (
+            "reachgrab",
+            "simulated Dexter learns REACHGRAB: SEARCHTRACK as one action, reach and grab and their subject-to compositions as the others",
+        ),
+    ];
+    for (number, (name, title)) in steps.into_iter().enumerate() {
+        event(Event::Step {
+            number: number + 1,
+            title,
+        });
+        let mut spec = specs::shipped(name).expect("a shipped spec");
+        spec.learning.seeds = config.seeds;
+        spec.learning.first_seed = config.first_seed;
+        event(Event::Learning(&spec));
+        let learned = learning::learn(&spec, &lookup, false, |p| {
+            event(Event::Progress(p));
+            true
+        })?;
+        store.save(&learned.schema)?;
+        event(Event::Learned(&learned));
+        let t = trial(name, config.trials, false, &mut event)?;
+        reports.push(Report(format!(
+            "{}: {}; greedy success {:.0}%",
+            name.to_uppercase(),
+            summary(&learned.to_optimal),
+            t.rate * 100.0
+        )));
+    }
+    event(Event::Step {
+        number: 3,
+        title: "transfers (type-checked substitution), run without retraining",
+    });
+    for (from, to, robot, pairs) in TRANSFERS {
+        let schema = store.load(from)?;
+        let pairs: Vec<String> = pairs.iter().map(|m| m.to_string()).collect();
+        let map = maps::resource_map(&pairs, &store.bindings_of_tree(&schema)?)?;
+        let resources = specs::robot_resources(robot, robot.name())?;
+        match store.transfer_tree(from, to, &map, &resources) {
+            Ok(saved) => {
+                let names: Vec<String> = saved.into_iter().rev().map(|s| s.name).collect();
+                event(Event::Transferred {
+                    from,
+                    saved: &names,
+                    robot,
+                });
+                let t = trial(to, config.trials, false, &mut event)?;
+                reports.push(Report(format!(
+                    "{to} (transferred from {from}): greedy success {:.0}%",
+                    t.rate * 100.0
+                )));
+                if robot == RobotKind::Ubot5 && config.actor_trials > 0 {
+                    let t = trial(to, config.actor_trials, true, &mut event)?;
+                    reports.push(Report(format!(
+                        "{to} as actor trees: greedy success {:.0}% of {}",
+                        t.rate * 100.0,
+                        t.episodes
+                    )));
+                }
+            }
+            Err(error) => {
+                event(Event::Refused {
+                    from,
+                    to,
+                    error: &error,
+                });
+                reports.push(Report(format!("{to}: refused ({error})")));
+            }
+        }
+    }
+    event(Event::Step {
+        number: 4,
+        title: "an ill-typed substitution is refused",
+    });
+    let schema = store.load("searchtrack")?;
+    let map = maps::resource_map(
+        &["dexter/head=dexter/right_arm".to_string()],
+        &schema.bindings(),
+    )?;
+    let resources = specs::robot_resources(RobotKind::Dexter, "dexter")?;
+    match store.transfer_tree("searchtrack", "searchtrack_arm", &map, &resources) {
+        Ok(_) => Err(DemoError::IllTypedAccepted),
+        Err(error) => {
+            event(Event::Refused {
+                from: "searchtrack",
+                to: "searchtrack_arm",
+                error: &error,
+            });
+            Ok(reports)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The whole demo on one seed: every step reported in order, both schemas and the three
+    /// transfers stored, the ill-typed one refused and not stored.
+    #[test]
+    fn the_demo_learns_stores_transfers_and_refuses_the_ill_typed() {
+        let dir = std::env::temp_dir().join(format!("cb-demo-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let store = SchemaStore::open(&dir).unwrap();
+        let config = DemoConfig {
+            seeds: 1,
+            first_seed: 0,
+            trials: 2,
+            actor_trials: 1,
+        };
+        let mut seen = Vec::new();
+        let reports = run(&store, config, |e| match e {
+            Event::Step { number, .. } => seen.push(format!("step {number}")),
+            Event::Learning(spec) => seen.push(format!("learn {}", spec.name)),
+            Event::Progress(_) => {}
+            Event::Learned(l) => seen.push(format!("learned {}", l.schema.name)),
+            Event::Trial(t) => seen.push(format!("trial {} {}", t.name, t.actors)),
+            Event::Transferred { saved, .. } => seen.push(format!("saved {}", saved.join("+"))),
+            Event::Refused { to, .. } => seen.push(format!("refused {to}")),
+        })
+        .unwrap();
+        assert_eq!(
+            seen,
+            [
+                "step 1",
+                "learn searchtrack",
+                "learned searchtrack",
+                "trial searchtrack false",
+                "step 2",
+                "learn reachgrab",
+                "learned reachgrab",
+                "trial reachgrab false",
+                "step 3",
+                "saved searchtrack_right",
+                "trial searchtrack_right false",
+                "saved reachgrab_left+reachgrab_left.searchtrack",
+                "trial reachgrab_left false",
+                "saved reachgrab_ubot5+reachgrab_ubot5.searchtrack",
+                "trial reachgrab_ubot5 false",
+                "trial reachgrab_ubot5 true",
+                "step 4",
+                "refused searchtrack_arm",
+            ]
+        );
+        assert_eq!(reports.len(), 6, "{reports:?}");
+        assert!(reports[0].0.starts_with("SEARCHTRACK: episodes until"));
+        let stored: Vec<String> = store.list().unwrap().into_iter().map(|l| l.name).collect();
+        assert!(
+            !stored.contains(&"searchtrack_arm".to_string()),
+            "{stored:?}"
+        );
+        assert!(
+            stored.contains(&"reachgrab_ubot5".to_string()),
+            "{stored:?}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
