@@ -65,11 +65,12 @@ pub struct LearnArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Run every episode as an actor tree (the robot served on a node, each law a supervisor
-    /// torn down when its action ends) rather than on the direct path: the same learning, far
-    /// slower.
+    /// Run every episode on the direct path (each law stepped on the simulation by function
+    /// calls) rather than as an actor tree (the robot served on a node, each episode a
+    /// supervisor tree, each law a supervisor torn down when its action ends): the same
+    /// learning, bit for bit, faster.
     #[arg(long)]
-    actors: bool,
+    direct: bool,
     /// Learn on that node's learner (`cb sim ... --store DIR` serves one) rather than here,
     /// watching its progress; the schema goes to that node's store.
     #[arg(long, value_name = "NODE")]
@@ -272,7 +273,7 @@ pub fn learn(args: LearnArgs) -> Result<()> {
         return crate::learner::learn_on(&args.net, on, &spec);
     }
     let store = SchemaStore::open(&args.store)?;
-    let learned = learn_schema(&spec, &store, args.quiet, args.actors)?;
+    let learned = learn_schema(&spec, &store, args.quiet, !args.direct)?;
     println!("{}", summary(&learned.to_optimal));
     let path = store.save(&learned.schema)?;
     println!("saved {}", path.display());
@@ -406,10 +407,12 @@ pub enum SchemaCommand {
         name: String,
         #[arg(long, default_value_t = 20)]
         episodes: u64,
-        /// Run each episode as an actor tree: the robot served on a node, each law a supervisor
-        /// that binds it by URI and is torn down when the action ends.
+        /// Run each episode on the direct path (laws stepped on the simulation by function
+        /// calls) rather than as an actor tree (the robot served on a node, each episode a
+        /// supervisor tree, each law a supervisor that binds it by URI and is torn down when
+        /// its action ends).
         #[arg(long)]
-        actors: bool,
+        direct: bool,
         #[arg(long, default_value = DEFAULT_STORE)]
         store: PathBuf,
     },
@@ -532,13 +535,13 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
         SchemaCommand::Run {
             name,
             episodes,
-            actors,
+            direct,
             store,
         } => {
             let store = SchemaStore::open(store)?;
             let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
-            let rate = learning::evaluate(&s, &lookup(&store), &seeds, actors)?;
+            let rate = learning::evaluate(&s, &lookup(&store), &seeds, !direct)?;
             println!(
                 "{name}: reached its goal in {:.0}% of {episodes} episodes",
                 rate * 100.0

@@ -588,8 +588,8 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
     ]);
     let rm = cb(&["schema", "rm", "right", "--store", store]);
     assert!(rm.status.success());
-    // Learning with every episode an actor tree.
-    let actors = dir.join("actors");
+    // Learning with every episode on the direct path.
+    let actors = dir.join("direct");
     let learned = cb(&[
         "learn",
         "searchtrack",
@@ -599,7 +599,7 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
         "2",
         "--evaluations",
         "0",
-        "--actors",
+        "--direct",
         "--quiet",
         "--store",
         actors.to_str().unwrap(),

@@ -362,6 +362,7 @@ impl Program {
                 sim.step(STEPS_PER_CYCLE);
             }
             if let Some(now) = self.after_cycle(&step.state, &slots, &others, &start, t0, body) {
+                hold(&law, body)?;
                 return Ok(now);
             }
         }
@@ -491,4 +492,22 @@ impl Program {
         }
         Ok(s)
     }
+}
+
+/// Each effector of `law` told to stay where it is, as a stopped supervisor does (the next law
+/// may leave it alone: a head that tracked holds while an arm reaches).
+fn hold(law: &BoundLaw, body: &Body) -> Result<(), RunError> {
+    let mut sim = body.sim();
+    let mut done: Vec<&ResourceName> = Vec::new();
+    for e in &law.law().controllers {
+        let effector = &e.controller.effector;
+        if done.contains(&effector) {
+            continue;
+        }
+        done.push(effector);
+        if let Some(status) = sim.effector(effector) {
+            sim.command(effector, &status.position)?;
+        }
+    }
+    Ok(())
 }

@@ -251,3 +251,43 @@ fn a_schema_that_names_what_the_robot_lacks_is_refused() {
     .unwrap_err();
     assert!(err.to_string().contains("too deep"), "{err}");
 }
+
+/// REACHGRAB uses SEARCHTRACK, whose head must hold still while the arm reaches: both paths
+/// hold a finished law's effectors where they are (as a stopped supervisor does), so learning
+/// gives the same episodes and the same table on both.
+#[test]
+fn reachgrab_learning_as_actor_trees_is_the_direct_learning_bit_for_bit() {
+    use cb_actors::assembler::learn_episode;
+    use cb_services::learn::Learner;
+    let (_, searchtrack) = learned_searchtrack(0, 100);
+    let schema = reachgrab_schema(2).unwrap();
+    let lookup = |n: &str| {
+        (n == "searchtrack")
+            .then(|| searchtrack.clone())
+            .ok_or_else(|| MemoryError::Missing(n.to_string()))
+    };
+    let task = reachgrab_task();
+    let mut direct =
+        SchemaEnv::new(RobotKind::Dexter, &schema, &lookup, Placement::DEXTER_REACH).unwrap();
+    let mut live = SchemaEnv::with_actors(
+        RobotKind::Dexter,
+        &schema,
+        &lookup,
+        Placement::DEXTER_REACH,
+        &cb_testkit::socket("reachgrab-learning"),
+    )
+    .unwrap();
+    let mut d = Learner::new(schema.actions.len(), LearnConfig::default(), 0).unwrap();
+    let mut l = Learner::new(schema.actions.len(), LearnConfig::default(), 0).unwrap();
+    // One path after the other, as the `episodes` bench runs them.
+    let a: Vec<_> = (0..25)
+        .map(|k| learn_episode(&mut direct, &mut d, &task, k).unwrap())
+        .collect();
+    let b: Vec<_> = (0..25)
+        .map(|k| learn_episode(&mut live, &mut l, &task, k).unwrap())
+        .collect();
+    for k in 0..25 {
+        assert_eq!(b[k], a[k], "learning episode {k}: the same, bit for bit");
+    }
+    assert_eq!(l.table(), d.table());
+}
