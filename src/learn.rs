@@ -270,7 +270,7 @@ pub fn learn(args: LearnArgs) -> Result<()> {
     };
     args.settings.apply(&mut spec)?;
     if let Some(on) = &args.on {
-        return crate::learner::learn_on(&args.net, on, &spec);
+        return crate::learner::learn_on(&args.net, on, &spec, args.direct);
     }
     let store = SchemaStore::open(&args.store)?;
     let learned = learn_schema(&spec, &store, args.quiet, !args.direct)?;
@@ -567,6 +567,10 @@ pub struct DemoArgs {
     /// Where the schemas, the learning curves and the policy graphs go.
     #[arg(long, default_value = "target/cb-demo")]
     out: PathBuf,
+    /// Learn as actor trees too (the trials always are): the same episodes, bit for bit, as the
+    /// direct path's, about three times slower (ten minutes or more).
+    #[arg(long)]
+    actors: bool,
 }
 
 /// `cb demo` (`cb_sim::demo`): prints each step, draws learning progress, writes the learning
@@ -578,8 +582,20 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     let config = DemoConfig {
         seeds: args.seeds,
         first_seed: args.first_seed,
+        learn_as_actors: args.actors,
         ..DemoConfig::default()
     };
+    println!(
+        "learning {}; every stored and transferred schema run as actor trees (the robot served \
+         on a node, each episode a supervisor tree whose law supervisors bind by URI, own their \
+         controllers' actors and are torn down when their action ends)",
+        if config.learn_as_actors {
+            "as actor trees"
+        } else {
+            "on the direct path (laws stepped on the simulation by function calls: the same \
+             episodes bit for bit, faster; --actors to learn as actor trees too)"
+        }
+    );
     let mut bar: Option<LearnBar> = None;
     let mut failed: Option<anyhow::Error> = None;
     let reports = cb_sim::demo::run(&store, config, |event| match event {
@@ -605,9 +621,9 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             t.rate * 100.0,
             t.episodes,
             if t.actors {
-                " run as actor trees (each law a supervisor on the node, torn down after its action)"
+                " (actor trees)"
             } else {
-                ""
+                " (direct)"
             }
         ),
         Event::Transferred { from, saved, robot } => {

@@ -15,7 +15,7 @@ use crate::live::{Net, runtime};
 
 /// Starts `spec` on `on`'s learner as the run named after its schema, prints its progress, and
 /// returns when it is done (its schema in that node's store), failed or stopped; Ctrl-C stops it.
-pub fn learn_on(net: &Net, on: &str, spec: &SchemaSpec) -> Result<()> {
+pub fn learn_on(net: &Net, on: &str, spec: &SchemaSpec, direct: bool) -> Result<()> {
     let node = Arc::new(net.client("learn")?);
     let manager = Uri::new(on, ServiceKind::Manager.as_str(), MANAGER)
         .with_context(|| format!("--on `{on}`: not a node name"))?;
@@ -29,7 +29,8 @@ pub fn learn_on(net: &Net, on: &str, spec: &SchemaSpec) -> Result<()> {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
         let statuses = node.subscribe(&run).await?;
-        let start = serde_json::json!({"start": {"run": spec.name, "spec": spec}});
+        let start =
+            serde_json::json!({"start": {"run": spec.name, "spec": spec, "direct": direct}});
         node.call(&manager, Operation::Update { patch: start })
             .await
             .with_context(|| format!("{manager} did not start the run"))?;

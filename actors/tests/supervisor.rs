@@ -459,3 +459,60 @@ fn a_client_creates_a_reference_through_the_manager() {
         manager_until(&rig, |s| s.references.is_empty()).await;
     });
 }
+
+/// A law reads a reference service from its notifications (no request each cycle): a client's
+/// change reaches the running law, and a reference withdrawn under it reads as lost (`-`)
+/// within the staleness limit, the effector holding.
+#[test]
+fn a_watched_reference_follows_its_changes_and_reads_lost_once_withdrawn() {
+    block_on(async {
+        let rig = rig("watched");
+        let goal = |x: f64, y: f64| Signal::position(&Vector3::new(x, y, 0.0)).unwrap();
+        let moving = serve_reference(&rig.node, "moving", goal(0.2, 0.1)).unwrap();
+        let mut law = Law::start(
+            Arc::clone(&rig.node),
+            "follow",
+            syntax::parse("hooke(p/tip, p/moving, p/xy)").unwrap(),
+            LawConfig::default(),
+        )
+        .await
+        .unwrap();
+        until(&rig, &mut law, |s| s.phase == LawPhase::Quiescent).await;
+        let q = tip(&rig);
+        assert!(
+            (q[0] - 0.2).abs() < 1e-3 && (q[1] - 0.1).abs() < 1e-3,
+            "{q:?}"
+        );
+        let uri = Uri::new("p", "reference", "moving").unwrap();
+        timeout(
+            LIMIT,
+            rig.node.call(
+                &uri,
+                Operation::Replace {
+                    state: json!({"value": [-0.4, 0.3, 0.0]}),
+                },
+            ),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+        until(&rig, &mut law, |s| {
+            s.phase == LawPhase::Quiescent && {
+                let q = rig.robot.lock().unwrap().q;
+                (q[0] + 0.4).abs() < 1e-3 && (q[1] - 0.3).abs() < 1e-3
+            }
+        })
+        .await;
+        drop(moving);
+        let lost = until(&rig, &mut law, |s| s.state.to_string() == "-").await;
+        assert_eq!(lost.state.to_string(), "-");
+        let held = tip(&rig);
+        for _ in 0..5 {
+            rig.robot.lock().unwrap().step();
+            rig.services.feed().publish();
+            law.next_status().await;
+        }
+        assert_eq!(tip(&rig), held, "nothing moves toward a lost reference");
+        law.stop().await;
+    });
+}

@@ -4,6 +4,12 @@
 //! type-checked substitution (SEARCHTRACK to Dexter's other camera, REACHGRAB to Dexter's left
 //! arm and to uBot-5), and the transfers are run; an ill-typed substitution is refused.
 //!
+//! Every stored schema is judged, and every transfer run, on episodes as actor trees (the robot
+//! served on a node, each episode a supervisor tree; `cb_sim::tasks`). The learning runs are on
+//! the direct path unless [`DemoConfig::learn_as_actors`]: the same episodes bit for bit (tests
+//! and the `episodes` bench check it), about three times faster, which keeps the demo to a few
+//! minutes.
+//!
 //! [`run`] does it all and tells the caller of each step as an [`Event`] (the caller prints,
 //! draws progress and writes figures); it returns the one-line [`Report`]s of the summary.
 
@@ -21,10 +27,10 @@ pub struct DemoConfig {
     /// Training runs of each schema (seeds `first_seed..first_seed + seeds`).
     pub seeds: u64,
     pub first_seed: u64,
-    /// Fresh episodes each stored and each transferred schema is run on, directly.
+    /// Fresh episodes each stored and each transferred schema is run on, as actor trees.
     pub trials: u64,
-    /// Fresh episodes the uBot-5 transfer is run on as actor trees too.
-    pub actor_trials: u64,
+    /// Learning episodes as actor trees too (else on the direct path).
+    pub learn_as_actors: bool,
 }
 
 impl Default for DemoConfig {
@@ -33,7 +39,7 @@ impl Default for DemoConfig {
             seeds: 20,
             first_seed: 0,
             trials: 20,
-            actor_trials: 10,
+            learn_as_actors: false,
         }
     }
 }
@@ -146,14 +152,14 @@ pub fn run(
 ) -> Result<Vec<Report>, DemoError> {
     let mut reports = Vec::new();
     let lookup = |name: &str| store.load_used(name);
-    let trial = |name: &str, episodes: u64, actors: bool, event: &mut dyn FnMut(Event<'_>)| {
+    let trial = |name: &str, episodes: u64, event: &mut dyn FnMut(Event<'_>)| {
         let schema = store.load(name)?;
-        let rate = learning::evaluate(&schema, &lookup, &trial_seeds(episodes), actors)?;
+        let rate = learning::evaluate(&schema, &lookup, &trial_seeds(episodes), true)?;
         let t = Trial {
             name: name.to_string(),
             rate,
             episodes,
-            actors,
+            actors: true,
         };
         event(Event::Trial(&t));
         Ok::<_, DemoError>(t)
@@ -177,13 +183,13 @@ pub fn run(
         spec.learning.seeds = config.seeds;
         spec.learning.first_seed = config.first_seed;
         event(Event::Learning(&spec));
-        let learned = learning::learn(&spec, &lookup, false, |p| {
+        let learned = learning::learn(&spec, &lookup, config.learn_as_actors, |p| {
             event(Event::Progress(p));
             true
         })?;
         store.save(&learned.schema)?;
         event(Event::Learned(&learned));
-        let t = trial(name, config.trials, false, &mut event)?;
+        let t = trial(name, config.trials, &mut event)?;
         reports.push(Report(format!(
             "{}: {}; greedy success {:.0}%",
             name.to_uppercase(),
@@ -208,19 +214,11 @@ pub fn run(
                     saved: &names,
                     robot,
                 });
-                let t = trial(to, config.trials, false, &mut event)?;
+                let t = trial(to, config.trials, &mut event)?;
                 reports.push(Report(format!(
                     "{to} (transferred from {from}): greedy success {:.0}%",
                     t.rate * 100.0
                 )));
-                if robot == RobotKind::Ubot5 && config.actor_trials > 0 {
-                    let t = trial(to, config.actor_trials, true, &mut event)?;
-                    reports.push(Report(format!(
-                        "{to} as actor trees: greedy success {:.0}% of {}",
-                        t.rate * 100.0,
-                        t.episodes
-                    )));
-                }
             }
             Err(error) => {
                 event(Event::Refused {
@@ -259,7 +257,7 @@ pub fn run(
 mod tests {
     use super::*;
 
-    /// The whole demo on one seed: every step reported in order, both schemas and the three
+    /// The whole demo on one seed, every episode an actor tree: every step reported in order, both schemas and the three
     /// transfers stored, the ill-typed one refused and not stored.
     #[test]
     fn the_demo_learns_stores_transfers_and_refuses_the_ill_typed() {
@@ -270,7 +268,7 @@ mod tests {
             seeds: 1,
             first_seed: 0,
             trials: 2,
-            actor_trials: 1,
+            learn_as_actors: true,
         };
         let mut seen = Vec::new();
         let reports = run(&store, config, |e| match e {
@@ -289,24 +287,23 @@ mod tests {
                 "step 1",
                 "learn searchtrack",
                 "learned searchtrack",
-                "trial searchtrack false",
+                "trial searchtrack true",
                 "step 2",
                 "learn reachgrab",
                 "learned reachgrab",
-                "trial reachgrab false",
+                "trial reachgrab true",
                 "step 3",
                 "saved searchtrack_right",
-                "trial searchtrack_right false",
+                "trial searchtrack_right true",
                 "saved reachgrab_left+reachgrab_left.searchtrack",
-                "trial reachgrab_left false",
+                "trial reachgrab_left true",
                 "saved reachgrab_ubot5+reachgrab_ubot5.searchtrack",
-                "trial reachgrab_ubot5 false",
                 "trial reachgrab_ubot5 true",
                 "step 4",
                 "refused searchtrack_arm",
             ]
         );
-        assert_eq!(reports.len(), 6, "{reports:?}");
+        assert_eq!(reports.len(), 5, "{reports:?}");
         assert!(reports[0].0.starts_with("SEARCHTRACK: episodes until"));
         let stored: Vec<String> = store.list().unwrap().into_iter().map(|l| l.name).collect();
         assert!(

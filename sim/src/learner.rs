@@ -4,7 +4,8 @@
 //! `cb/<node>/manager/learning`, contract `cb.learner`:
 //! - `get` → [`LearnerState`]: every run started (its URI, spec, phase, episodes done, error);
 //! - `update` or `replace` with [`LearnerRequest`]: `{"start": {"run": "...", "spec": <schema
-//!   spec JSON>}}` or `{"stop": "<run>"}`. A run name that is not a URI segment or already
+//!   spec JSON>}}` (episodes as actor trees; `"direct": true` for the direct path) or
+//!   `{"stop": "<run>"}`. A run name that is not a URI segment or already
 //!   learning, a spec that does not check against its robot, or one that uses a schema the store
 //!   lacks is refused at once (`invalid_state`, with the reason); a stop ends the run after the
 //!   episode in progress;
@@ -42,7 +43,14 @@ const EVERY: Duration = Duration::from_millis(50);
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum LearnerRequest {
-    Start { run: String, spec: Box<SchemaSpec> },
+    Start {
+        run: String,
+        spec: Box<SchemaSpec>,
+        /// Every episode on the direct path rather than as an actor tree (the same episodes,
+        /// faster).
+        #[serde(default)]
+        direct: bool,
+    },
     Stop(String),
 }
 
@@ -166,7 +174,7 @@ impl Service for ManagerService {
                 }
                 None => Err(ServiceError::invalid_state(format!("no run `{run}`"))),
             },
-            LearnerRequest::Start { run, spec } => self.start(run, *spec),
+            LearnerRequest::Start { run, spec, direct } => self.start(run, *spec, !direct),
         }
     }
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
@@ -180,8 +188,9 @@ impl Service for ManagerService {
 }
 
 impl ManagerService {
-    /// Checks the run and its spec, then learns on a thread of its own.
-    fn start(&mut self, run: String, spec: SchemaSpec) -> Result<(), ServiceError> {
+    /// Checks the run and its spec, then learns on a thread of its own (its episodes as actor
+    /// trees, or on the direct path).
+    fn start(&mut self, run: String, spec: SchemaSpec, actors: bool) -> Result<(), ServiceError> {
         Segment::new(&run).map_err(|e| ServiceError::invalid_state(format!("run `{run}`: {e}")))?;
         let running = lock(&self.state)
             .runs
@@ -247,6 +256,7 @@ impl ManagerService {
             listing: Arc::clone(&self.state),
             status: Arc::new(Mutex::new(status)),
             stop,
+            actors,
         };
         std::thread::Builder::new()
             .name(format!("cb-learn-{run}"))
@@ -275,6 +285,7 @@ struct Job {
     listing: Arc<Mutex<LearnerState>>,
     status: Arc<Mutex<RunStatus>>,
     stop: Arc<AtomicBool>,
+    actors: bool,
 }
 
 impl Job {
@@ -300,7 +311,7 @@ impl Job {
         };
         let mut published = Instant::now() - EVERY;
         let lookup = |n: &str| store.load_used(n);
-        let result = learning::learn(spec, &lookup, false, |p| {
+        let result = learning::learn(spec, &lookup, self.actors, |p| {
             let changed = {
                 let mut s = lock(&self.status);
                 let before = s.phase;

@@ -138,6 +138,10 @@ enum Source {
     Frame { robot: usize, local: ResourceName },
     /// A request each cycle (and an `update` to command): a service no robot's frame carries.
     Poll,
+    /// A reference service no robot's frame carries, read from its state notifications (its
+    /// state requested when bound, and again every `stale_after` to find it gone): no request
+    /// on the cycle's path.
+    Watch,
 }
 
 impl Bound {

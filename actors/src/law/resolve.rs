@@ -95,11 +95,16 @@ pub(super) async fn resolve(
         };
         set.add(Resource::new(name.clone(), role, ty))
             .map_err(|e| bad(e.to_string()))?;
+        let source = if k == ServiceKind::Reference {
+            Source::Watch
+        } else {
+            Source::Poll
+        };
         bound.push(Bound {
             address,
             uri,
             role,
-            source: Source::Poll,
+            source,
         });
     }
     let mut nodes: Vec<&str> = bound.iter().map(|b| b.address.node().as_str()).collect();

@@ -5,11 +5,11 @@ use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::task::Poll;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use actix::Addr;
 use cb_runtime::ccr::Port;
-use cb_runtime::node::{CommandSender, FrameStream, Node, Stamped};
+use cb_runtime::node::{CommandSender, FrameStream, Node, Stamped, Subscription};
 use cb_runtime::wire::{Operation, TraceContext, Uri};
 use cb_services::control::{Contribution, StepError};
 use cb_services::kinematics::JointRange;
@@ -85,6 +85,54 @@ pub struct LawRunner {
     removed: Vec<String>,
     /// Every controller was removed by the restart limit.
     failed: bool,
+    /// The watched references, by index in `resources`.
+    watches: BTreeMap<usize, Watched>,
+}
+
+/// A reference read from its state notifications (see [`Source::Watch`]).
+#[derive(Debug)]
+struct Watched {
+    subscription: Subscription,
+    /// Its latest state; `None` once a request for it failed (lost until it answers again).
+    latest: Option<SensorState>,
+    /// When its state was last requested.
+    asked: Instant,
+}
+
+/// Subscribes to the state of every watched reference among `resources`, then requests it (so
+/// no change between the request and the subscription is missed).
+async fn watch(node: &Node, resources: &[Bound], timeout: Duration) -> BTreeMap<usize, Watched> {
+    let mut out = BTreeMap::new();
+    for (i, b) in resources.iter().enumerate() {
+        if b.source != Source::Watch {
+            continue;
+        }
+        let Ok(subscription) = node.subscribe(&b.uri).await else {
+            tracing::debug!(uri = %b.uri, "cannot watch; read as lost until it answers");
+            continue;
+        };
+        let latest = ask(node, &b.uri, b.role, timeout).await;
+        out.insert(
+            i,
+            Watched {
+                subscription,
+                latest,
+                asked: Instant::now(),
+            },
+        );
+    }
+    out
+}
+
+/// A reference's state by request; `None` if it does not answer with one.
+async fn ask(node: &Node, uri: &Uri, role: Role, timeout: Duration) -> Option<SensorState> {
+    match tokio::time::timeout(timeout, node.call(uri, Operation::Get)).await {
+        Ok(Ok(value)) => match decode(role, value) {
+            Read::Sensor(s) => Some(s),
+            _ => None,
+        },
+        _ => None,
+    }
 }
 
 impl LawRunner {
@@ -100,6 +148,7 @@ impl LawRunner {
         let bound = BoundLaw::bind(law, &set)?;
         let senders = senders(&node, &resources);
         let actors = controller::start(&node, bound.controllers());
+        let watches = watch(&node, &resources, config.call_timeout).await;
         Ok(Self {
             node,
             config,
@@ -116,6 +165,7 @@ impl LawRunner {
             clean_cycles: 0,
             removed: Vec::new(),
             failed: false,
+            watches,
         })
     }
 
@@ -178,6 +228,7 @@ impl LawRunner {
             })
             .collect();
         self.senders = senders(&self.node, &resources);
+        self.watches = watch(&self.node, &resources, self.config.call_timeout).await;
         self.set = set;
         self.resources = resources;
         Ok(())
@@ -247,10 +298,22 @@ impl LawRunner {
         self.frame_trace = frames.iter().flatten().map(|f| f.trace).next();
         let frames: Vec<Option<Arc<RobotFrame>>> =
             frames.into_iter().map(|f| f.map(|f| f.frame)).collect();
+        // A watched reference is asked again once its answer is older than the staleness
+        // limit (never in lockstep: its notifications say everything).
+        let due = |w: &Watched| stale_after.is_some_and(|limit| w.asked.elapsed() > limit);
         let mut set = JoinSet::new();
         for (i, b) in self.resources.iter().enumerate() {
-            if b.source != Source::Poll {
+            let asked = match b.source {
+                Source::Poll => true,
+                Source::Watch => self.watches.get(&i).is_none_or(due),
+                Source::Frame { .. } => false,
+            };
+            if !asked {
                 continue;
+            }
+            if let Some(w) = self.watches.get(&i) {
+                // What came before the request is no newer than its answer.
+                while w.subscription.try_next().is_some() {}
             }
             let node = Arc::clone(&self.node);
             let (uri, role, timeout) = (b.uri.clone(), b.role, self.config.call_timeout);
@@ -270,7 +333,29 @@ impl LawRunner {
         let mut reads: Vec<Option<Read>> = (0..self.resources.len()).map(|_| None).collect();
         while let Some(done) = set.join_next().await {
             if let Ok((i, read)) = done {
+                if let Some(w) = self.watches.get_mut(&i) {
+                    w.asked = Instant::now();
+                    w.latest = match &read {
+                        Read::Sensor(s) => Some(s.clone()),
+                        _ => None,
+                    };
+                }
                 reads[i] = Some(read);
+            }
+        }
+        for (&i, w) in &mut self.watches {
+            let mut changed = None;
+            while let Some(n) = w.subscription.try_next() {
+                changed = Some(n.state);
+            }
+            if let Some(state) = changed {
+                w.latest = match decode(Role::Reference, state) {
+                    Read::Sensor(s) => Some(s),
+                    _ => None,
+                };
+            }
+            if reads[i].is_none() {
+                reads[i] = Some(w.latest.clone().map_or(Read::Lost, Read::Sensor));
             }
         }
         for (b, read) in self.resources.iter().zip(&mut reads) {

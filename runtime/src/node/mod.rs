@@ -178,6 +178,19 @@ impl std::fmt::Debug for Subscription {
 }
 
 impl Subscription {
+    /// The next notification that has already arrived, without waiting (`None`: none has);
+    /// notifications that do not decode are skipped with a warning.
+    pub fn try_next(&self) -> Option<Notification> {
+        let subscriber = self.subscriber.as_ref()?;
+        while let Ok(Some(sample)) = subscriber.try_recv() {
+            match serde_json::from_slice::<Notification>(&sample.payload().to_bytes()) {
+                Ok(n) => return Some(n),
+                Err(e) => tracing::warn!("skipping a notification that does not decode: {e}"),
+            }
+        }
+        None
+    }
+
     /// The next notification; notifications that do not decode are skipped with a warning.
     pub async fn next(&self) -> Option<Notification> {
         loop {
