@@ -164,6 +164,20 @@ fn tip(rig: &Rig) -> [f64; 2] {
     rig.robot.lock().unwrap().q
 }
 
+/// Whether the point is within a millimetre of `(x, y)`.
+fn near(rig: &Rig, x: f64, y: f64) -> bool {
+    let q = tip(rig);
+    (q[0] - x).abs() < 1e-3 && (q[1] - y).abs() < 1e-3
+}
+
+/// Starts `text` as the law `name` with the default settings.
+async fn start(rig: &Rig, name: &str, text: &str) -> Law {
+    let law = syntax::parse(text).unwrap();
+    Law::start(Arc::clone(&rig.node), name, law, LawConfig::default())
+        .await
+        .unwrap()
+}
+
 const TO_A: &str = "hooke(p/tip, p/a, p/xy)";
 const TO_B: &str = "hooke(p/tip, p/b, p/xy)";
 
@@ -440,20 +454,9 @@ fn a_client_creates_a_reference_through_the_manager() {
         let s = manager_until(&rig, |s| s.errors.contains_key("a")).await;
         assert!(s.errors["a"].contains("already served"), "{:?}", s.errors);
         // A law binds to the new reference and reaches it.
-        let mut law = Law::start(
-            Arc::clone(&rig.node),
-            "to-goal",
-            syntax::parse("hooke(p/tip, p/goal, p/xy)").unwrap(),
-            LawConfig::default(),
-        )
-        .await
-        .unwrap();
+        let mut law = start(&rig, "to-goal", "hooke(p/tip, p/goal, p/xy)").await;
         until(&rig, &mut law, |s| s.phase == LawPhase::Quiescent).await;
-        let q = tip(&rig);
-        assert!(
-            (q[0] - 0.1).abs() < 1e-3 && (q[1] + 0.2).abs() < 1e-3,
-            "{q:?}"
-        );
+        assert!(near(&rig, 0.1, -0.2), "{:?}", tip(&rig));
         law.stop().await;
         call(json!({"remove_reference": "goal"})).await.unwrap();
         manager_until(&rig, |s| s.references.is_empty()).await;
@@ -469,20 +472,9 @@ fn a_watched_reference_follows_its_changes_and_reads_lost_once_withdrawn() {
         let rig = rig("watched");
         let goal = |x: f64, y: f64| Signal::position(&Vector3::new(x, y, 0.0)).unwrap();
         let moving = serve_reference(&rig.node, "moving", goal(0.2, 0.1)).unwrap();
-        let mut law = Law::start(
-            Arc::clone(&rig.node),
-            "follow",
-            syntax::parse("hooke(p/tip, p/moving, p/xy)").unwrap(),
-            LawConfig::default(),
-        )
-        .await
-        .unwrap();
+        let mut law = start(&rig, "follow", "hooke(p/tip, p/moving, p/xy)").await;
         until(&rig, &mut law, |s| s.phase == LawPhase::Quiescent).await;
-        let q = tip(&rig);
-        assert!(
-            (q[0] - 0.2).abs() < 1e-3 && (q[1] - 0.1).abs() < 1e-3,
-            "{q:?}"
-        );
+        assert!(near(&rig, 0.2, 0.1), "{:?}", tip(&rig));
         let uri = Uri::new("p", "reference", "moving").unwrap();
         timeout(
             LIMIT,
@@ -497,10 +489,7 @@ fn a_watched_reference_follows_its_changes_and_reads_lost_once_withdrawn() {
         .unwrap()
         .unwrap();
         until(&rig, &mut law, |s| {
-            s.phase == LawPhase::Quiescent && {
-                let q = rig.robot.lock().unwrap().q;
-                (q[0] + 0.4).abs() < 1e-3 && (q[1] - 0.3).abs() < 1e-3
-            }
+            s.phase == LawPhase::Quiescent && near(&rig, -0.4, 0.3)
         })
         .await;
         drop(moving);
