@@ -309,6 +309,8 @@ impl Job {
                 return;
             }
         };
+        // Watchers see the run from its start (a reference run to judge by can take a while).
+        self.publish(handle.as_ref());
         let mut published = Instant::now() - EVERY;
         let lookup = |n: &str| store.load_used(n);
         let result = learning::learn(spec, &lookup, self.actors, |p| {

@@ -19,6 +19,8 @@ import unittest
 import zenoh
 
 TIMEOUT = 10.0
+# A learning run's episodes are actor trees in the simulator's process.
+LEARN_TIMEOUT = 120.0
 
 
 def free_port():
@@ -134,6 +136,8 @@ class Live(unittest.TestCase):
             "actions": [{"name": "centre", "law": "hooke(right_camera.red, middle, head)"}],
             "references": [{"name": "middle", "value": [0.0, 0.0]}],
             "learning": {"episodes": 4, "seeds": 2, "evaluations": 1},
+            # Judged against the model of a short reference run (every episode an actor tree).
+            "judge": {"reference_episodes": 20},
         }
         done = threading.Event()
         seen = []
@@ -148,7 +152,8 @@ class Live(unittest.TestCase):
         try:
             reply = self.request(learner, {"v": 1, "op": "update", "patch": {"start": {"run": "py1", "spec": spec}}})
             self.assertIn("ok", reply, reply)
-            self.assertTrue(done.wait(TIMEOUT), seen)
+            self.assertTrue(done.wait(LEARN_TIMEOUT), seen)
+            self.assertEqual(seen[0]["phase"], "judging", "the run is watched from its start")
         finally:
             subscriber.undeclare()
         last = seen[-1]
