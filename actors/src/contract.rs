@@ -414,6 +414,9 @@ pub struct FrameState {
 pub struct RobotInfo {
     /// The key its frames are published on (`<uri>/@frame`).
     pub frame: String,
+    /// The key its frames are published on packed (`<uri>/@frame/packed`; see
+    /// [`crate::packing`]).
+    pub packed: String,
     /// Frames published so far (the last frame's `seq`).
     pub frames: u64,
     pub time: f64,

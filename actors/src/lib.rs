@@ -8,6 +8,8 @@
 //! - [`robot`]: the [`Robot`] trait a simulated or real robot implements, and
 //!   [`serve_robot`], which serves each of its resources as a sensor, reference or effector
 //!   service, with the potentials' catalogue; [`ReferenceService`] for references a client sets.
+//! - [`packing`]: a robot frame's packed form (its layout once, then only numbers), which laws
+//!   in other processes read.
 //! - [`law`]: [`LawRunner`] (one law's control cycle over services: gather with join semantics,
 //!   step with nullspace composition, command) and [`Law`], its supervisor (status and
 //!   controller services, live law changes, one-for-one restarts with a limit, clean stop).
@@ -42,6 +44,7 @@ pub mod manager;
 pub mod maps;
 pub mod memory;
 pub mod memory_service;
+pub mod packing;
 pub mod robot;
 pub mod sequence;
 pub mod spec;

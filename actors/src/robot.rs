@@ -12,7 +12,9 @@
 //! **Frames.** Whatever steps the robot calls [`FrameFeed::publish`] after each control step:
 //! one [`RobotFrame`] (its clock, every sensor and reference with its Jacobians, every
 //! effector's state) on `cb/<node>/robot/<robot>/@frame`, shared as it is with laws in the same
-//! node and encoded once ([`FrameState`]) for laws elsewhere. Each effector also takes position
+//! node and encoded once for laws elsewhere: packed ([`crate::packing`]) on
+//! `cb/<node>/robot/<robot>/@frame/packed`, which laws read, and as JSON ([`FrameState`]) for
+//! clients, each only while someone elsewhere subscribes to it. Each effector also takes position
 //! commands put on `cb/<node>/effector/<name>/@command` ([`Command`]); a command it refuses is
 //! counted and logged, as a put has no reply.
 //!
@@ -26,7 +28,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use cb_runtime::node::{
     CommandInbox, FramePublisher, Message, Node, NodeError, Refused, Service, ServiceError,
-    ServiceHandle,
+    ServiceHandle, Unpacked,
 };
 use cb_runtime::wire::{Contract, Uri};
 use cb_services::math::DMatrix;
@@ -379,6 +381,7 @@ impl RobotFrame {
 
 impl Message for RobotFrame {
     type Wire = FrameState;
+    type Packing = crate::packing::FramePacking;
 
     fn to_wire(&self) -> FrameState {
         FrameState {
@@ -451,6 +454,7 @@ impl Message for RobotFrame {
 
 impl Message for Command {
     type Wire = Command;
+    type Packing = Unpacked;
     fn to_wire(&self) -> Command {
         self.clone()
     }
@@ -542,6 +546,7 @@ impl<R: Robot> Service for RobotService<R> {
     fn get(&self) -> Value {
         to_json(&RobotInfo {
             frame: self.feed.uri().frame_key(),
+            packed: self.feed.uri().packed_frame_key(),
             frames: self.feed.published(),
             time: lock(&self.robot).time(),
             sensors: self.sensors.clone(),

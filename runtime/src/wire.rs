@@ -98,6 +98,11 @@ impl Uri {
         format!("{}/@frame", self.key())
     }
 
+    /// Where the service streams its frames packed, for a frame type that has a packed form.
+    pub fn packed_frame_key(&self) -> String {
+        format!("{}/@frame/packed", self.key())
+    }
+
     /// Where the service takes commands put to it (an effector's position targets).
     pub fn command_key(&self) -> String {
         format!("{}/@command", self.key())

@@ -8,7 +8,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use cb_runtime::node::{Message, Node, NodeConfig, NodeError, Refused};
+use cb_runtime::node::{
+    Message, Node, NodeConfig, NodeError, PACKED_MAGIC, Packing, Refused, Unpacked,
+};
 use cb_runtime::wire::Uri;
 use cb_testkit::{bounded, socket};
 
@@ -23,6 +25,7 @@ struct Posture(Vec<f64>);
 
 impl Message for Posture {
     type Wire = Vec<f64>;
+    type Packing = Unpacked;
     fn to_wire(&self) -> Vec<f64> {
         TO_WIRE.fetch_add(1, Ordering::Relaxed);
         self.0.clone()
@@ -79,6 +82,7 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
         struct Other;
         impl Message for Other {
             type Wire = ();
+            type Packing = Unpacked;
             fn to_wire(&self) {}
             fn from_wire((): ()) -> Result<Self, Refused> {
                 Ok(Other)
@@ -238,5 +242,162 @@ fn a_subscriber_that_never_reads_holds_nothing_up() {
             slow.skipped() > 0,
             "frames were skipped for the slow subscriber"
         );
+    });
+}
+
+/// Packs and unpacks, counted: a frame is packed only while someone elsewhere reads the packed
+/// form, and unpacked once per node however many of its streams read it.
+static PACKS: AtomicUsize = AtomicUsize::new(0);
+static UNPACKS: AtomicUsize = AtomicUsize::new(0);
+
+/// A posture with a packed form: its three numbers as little-endian f64s.
+#[derive(Clone, Debug, PartialEq)]
+struct Packed(Vec<f64>);
+
+#[derive(Debug, Default)]
+struct ThreeNumbers;
+
+impl Packing<Packed> for ThreeNumbers {
+    fn pack(&mut self, value: &Packed, out: &mut Vec<u8>) {
+        PACKS.fetch_add(1, Ordering::Relaxed);
+        value
+            .0
+            .iter()
+            .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+    }
+    fn unpack(&mut self, body: &[u8]) -> Result<Packed, Refused> {
+        UNPACKS.fetch_add(1, Ordering::Relaxed);
+        if body.len() != 24 {
+            return Err(Refused::new(format!("24 bytes, not {}", body.len())));
+        }
+        let values = body
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        Ok(Packed(values))
+    }
+}
+
+impl Message for Packed {
+    type Wire = Vec<f64>;
+    type Packing = ThreeNumbers;
+    fn to_wire(&self) -> Vec<f64> {
+        self.0.clone()
+    }
+    fn from_wire(wire: Vec<f64>) -> Result<Self, Refused> {
+        Ok(Self(wire))
+    }
+}
+
+#[test]
+fn a_type_with_a_packed_form_crosses_packed_and_its_json_stays_for_clients() {
+    let link = socket("packed");
+    let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
+    let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
+    bounded(LIMIT, "packed frames", async {
+        let publisher = robot.publish_frames::<Packed>(&uri("robot")).unwrap();
+        let before = PACKS.load(Ordering::Relaxed);
+        for _ in 0..10 {
+            publisher.publish(Arc::new(Packed(vec![0.0; 3])));
+        }
+        assert_eq!(
+            PACKS.load(Ordering::Relaxed),
+            before,
+            "nobody reads it packed"
+        );
+
+        let mut stream = law.subscribe_frames::<Packed>(&uri("robot")).await.unwrap();
+        // A client of the JSON form, as any language's would be.
+        let json = law
+            .session()
+            .declare_subscriber(uri("robot").frame_key())
+            .await
+            .unwrap();
+        // Both subscriptions take a moment to reach the publisher: publish until each form
+        // has arrived.
+        let (mut i, mut got, mut text) = (0.0, None, None);
+        while got.is_none() || text.is_none() {
+            i += 1.0;
+            publisher.publish(Arc::new(Packed(vec![i, 0.1, -0.2])));
+            if tokio::time::timeout(Duration::from_millis(50), stream.changed())
+                .await
+                .is_ok()
+            {
+                got = stream.latest();
+            }
+            if let Ok(Some(sample)) = json.try_recv() {
+                text = Some(String::from_utf8(sample.payload().to_bytes().to_vec()).unwrap());
+            }
+        }
+        let (got, text) = (got.unwrap(), text.unwrap());
+        assert_eq!(got.frame.0[1..], [0.1, -0.2], "bit for bit");
+        assert!(PACKS.load(Ordering::Relaxed) > before);
+        assert!(text.starts_with(r#"{"v":1,"#), "{text}");
+
+        // Packed frames that are not (another header, short, refused by the codec) are
+        // counted and dropped; the stream goes on.
+        let key = uri("robot").packed_frame_key();
+        let mut wrong_body = PACKED_MAGIC.to_vec();
+        wrong_body.extend_from_slice(&5u64.to_le_bytes());
+        wrong_body.extend_from_slice(&[0; 16]);
+        for b in [b"{}".to_vec(), b"cbF1".to_vec(), wrong_body] {
+            robot.session().put(key.clone(), b).await.unwrap();
+        }
+        while stream.bad() < 3 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        publisher.publish(Arc::new(Packed(vec![7.0, 0.0, 0.0])));
+        let next = loop {
+            stream.changed().await;
+            let f = stream.latest().unwrap();
+            if f.frame.0[0] == 7.0 {
+                break f;
+            }
+        };
+        assert_eq!(next.seq, publisher.published());
+    });
+}
+
+#[test]
+fn streams_of_one_remote_publisher_in_a_node_share_one_decode() {
+    let link = socket("shared");
+    let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
+    let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
+    let arm = Uri::new("robot", "robot", "twin").unwrap();
+    bounded(LIMIT, "shared decode", async {
+        let publisher = robot.publish_frames::<Packed>(&arm).unwrap();
+        let mut first = law.subscribe_frames::<Packed>(&arm).await.unwrap();
+        let mut second = law.subscribe_frames::<Packed>(&arm).await.unwrap();
+        while !first.has_changed() {
+            publisher.publish(Arc::new(Packed(vec![0.0; 3])));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        first.latest();
+        second.latest();
+        let before = UNPACKS.load(Ordering::Relaxed);
+        for i in 1..=20 {
+            publisher.publish(Arc::new(Packed(vec![f64::from(i), 0.0, 0.0])));
+            for stream in [&mut first, &mut second] {
+                while stream.latest().is_none_or(|f| f.frame.0[0] != f64::from(i)) {
+                    stream.changed().await;
+                }
+            }
+        }
+        assert_eq!(
+            UNPACKS.load(Ordering::Relaxed) - before,
+            20,
+            "one unpack a frame"
+        );
+        // Another type on the same key is refused, not misread.
+        assert!(matches!(
+            law.subscribe_frames::<Posture>(&arm).await.unwrap_err(),
+            NodeError::WrongMessage(_)
+        ));
+        // The subscription lives while any stream of it does.
+        drop(first);
+        publisher.publish(Arc::new(Packed(vec![99.0, 0.0, 0.0])));
+        while second.latest().is_none_or(|f| f.frame.0[0] != 99.0) {
+            second.changed().await;
+        }
     });
 }

@@ -29,8 +29,9 @@ use std::time::{Duration, Instant};
 use cb_actors::RobotFrame;
 use cb_actors::contract::ServiceKind;
 use cb_actors::law::Snapshot;
+use cb_actors::packing::FramePacking;
 use cb_actors::{Cycle, LawConfig, LawRunner, Robot, syntax};
-use cb_runtime::node::{Filter, Message, Node, NodeConfig};
+use cb_runtime::node::{Filter, Message, Node, NodeConfig, PACKED_MAGIC, Packing};
 use cb_runtime::wire::{Uri, encode_envelope};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
@@ -257,30 +258,52 @@ fn across_processes() -> (Figures, Figures) {
             println!("  ({stalls} cycles found no frame within 50 ms: a command was lost)");
         }
         times.drain(..WARMUP);
-        // The payloads of one cycle, for the baseline.
+        // The payloads of one cycle, for the baseline: the frame as it crosses (packed).
         let latest = stream.latest().expect("frames arrived");
-        let bytes = encode_envelope(latest.seq, &latest.frame.to_wire());
+        let pack = |codec: &mut FramePacking| {
+            let mut bytes = PACKED_MAGIC.to_vec();
+            bytes.extend_from_slice(&latest.seq.to_le_bytes());
+            codec.pack(&latest.frame, &mut bytes);
+            bytes
+        };
+        let (mut packer, mut unpacker) = (FramePacking::default(), FramePacking::default());
+        let bytes = pack(&mut packer);
         let frame_bytes = bytes.len();
-        // What the boundary costs: a frame encoded, and decoded back into its typed form.
+        let json_bytes = encode_envelope(latest.seq, &latest.frame.to_wire()).len();
+        // What the boundary costs: a frame packed, and unpacked back into its typed form (the
+        // layout's bytes compared with the last frame's, then numbers copied); beside it the
+        // JSON envelope (which clients read) both ways.
         let n = 1000;
+        let per = |t: Instant| t.elapsed().as_secs_f64() / f64::from(n) * 1e6;
+        let t = Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(pack(&mut packer));
+        }
+        let packed = per(t);
+        let t = Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(unpacker.unpack(std::hint::black_box(&bytes[12..])).unwrap());
+        }
+        let unpacked = per(t);
         let t = Instant::now();
         for _ in 0..n {
             std::hint::black_box(encode_envelope(latest.seq, &latest.frame.to_wire()));
         }
-        let encode = t.elapsed().as_secs_f64() / f64::from(n);
+        let encoded = per(t);
+        let json = encode_envelope(latest.seq, &latest.frame.to_wire());
         let t = Instant::now();
         for _ in 0..n {
             let (_, wire) = cb_runtime::wire::decode_envelope::<<RobotFrame as Message>::Wire>(
-                std::hint::black_box(&bytes),
+                std::hint::black_box(&json),
             )
             .unwrap();
             std::hint::black_box(RobotFrame::from_wire(wire).unwrap());
         }
-        let decode = t.elapsed().as_secs_f64() / f64::from(n);
+        let decoded = per(t);
         println!(
-            "  a frame at the boundary: encoded in {:.1} us, decoded (checked, typed) in {:.1} us",
-            encode * 1e6,
-            decode * 1e6
+            "  a frame at the boundary, packed ({frame_bytes} bytes): packed in {packed:.1} us, \
+             unpacked (checked, typed) in {unpacked:.1} us; as JSON ({json_bytes} bytes): \
+             encoded in {encoded:.1} us, decoded in {decoded:.1} us"
         );
         let command = cb_actors::contract::Command {
             command: vec![0.123_456_789_012_345; 7],
@@ -291,7 +314,7 @@ fn across_processes() -> (Figures, Figures) {
     });
     let (times, frame_bytes, command_bytes) = block_on(done.1).expect("the law ran");
     println!(
-        "  a Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}"
+        "  a packed Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}"
     );
     let raw = pingpong(&node, command_bytes, frame_bytes);
     (

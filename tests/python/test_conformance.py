@@ -24,6 +24,9 @@ import unittest
 
 import zenoh
 
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "examples", "python"))
+import read_frames  # noqa: E402  (the documented reader of packed frames)
+
 TIMEOUT = 10.0  # seconds: every Zenoh get, and every poll for a state to come
 MIB = 1 << 20
 NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
@@ -283,10 +286,10 @@ class Sim(unittest.TestCase):
         self.start_law(name, law)
         return self.law_status(name, lambda s: s["phase"] not in ("starting",), f"law {name} runs")
 
-    def collect(self, key, count, timeout=TIMEOUT):
-        """Subscribe to `key` and gather `count` notifications."""
+    def collect(self, key, count, timeout=TIMEOUT, decode=json.loads):
+        """Subscribe to `key` and gather `count` notifications, each decoded by `decode`."""
         got = queue.Queue()
-        sub = self.session.declare_subscriber(key, lambda sample: got.put(json.loads(sample.payload.to_bytes())))
+        sub = self.session.declare_subscriber(key, lambda sample: got.put(decode(sample.payload.to_bytes())))
         notes = []
         try:
             deadline = time.monotonic() + timeout
@@ -633,6 +636,7 @@ class Frames(Sim):
     def test_robot_state_names_its_frame_key_and_resources_by_role(self):
         s = self.get(self.robot)
         self.assertEqual(s["frame"], self.robot + "/@frame")
+        self.assertEqual(s["packed"], self.robot + "/@frame/packed")
         self.assertIsInstance(s["frames"], int)
         self.assertTrue(is_number(s["time"]))
         self.assertEqual(set(s["sensors"]), self.names("sensor"))
@@ -684,6 +688,26 @@ class Frames(Sim):
             with self.subTest(effector=name):
                 self.assertLessEqual({"type", "position", "ranges", "target", "holding", "watchdog", "time"}, set(e))
                 self.assertEqual(len(e["position"]), e["type"]["dof"])
+
+    def test_a_packed_frame_holds_what_the_json_frame_of_the_same_seq_holds(self):
+        # Both forms at once: the robot encodes each while someone subscribes to it.
+        packed = queue.Queue()
+        sub = self.session.declare_subscriber(self.robot + "/@frame/packed",
+                                              lambda s: packed.put(read_frames.unpack(s.payload.to_bytes())))
+        try:
+            by_seq = {}
+            deadline = time.monotonic() + TIMEOUT
+            while True:
+                self.assertLess(time.monotonic(), deadline, "no packed frame matched a JSON frame")
+                for f in self.frames(5):
+                    by_seq[f["seq"]] = f
+                while not packed.empty():
+                    p = packed.get()
+                    if p["seq"] in by_seq:
+                        self.assertEqual(p, by_seq[p["seq"]])
+                        return
+        finally:
+            sub.undeclare()
 
     def test_command_put_sets_the_target(self):
         command = [0.3, 0.2]
@@ -777,6 +801,15 @@ class Frames(Sim):
             capture_output=True, text=True, timeout=60)
         self.assertEqual(out.returncode, 0, out.stderr)
         self.assertIn(f"{self.robot}/@frame", out.stdout)
+        self.assertEqual(out.stdout.count("\nframe "), 3, out.stdout)
+
+    def test_read_frames_example_reads_packed_frames(self):
+        out = subprocess.run(
+            [sys.executable, "examples/python/read_frames.py", "--connect", self.endpoint, "--node", self.node,
+             "--frames", "3", "--packed"],
+            capture_output=True, text=True, timeout=60)
+        self.assertEqual(out.returncode, 0, out.stderr)
+        self.assertIn(f"{self.robot}/@frame/packed", out.stdout)
         self.assertEqual(out.stdout.count("\nframe "), 3, out.stdout)
 
 

@@ -3,7 +3,7 @@
 //! A **frame stream** is one publisher's latest value, sent as often as it changes (a robot's
 //! state once per control step) on `<uri>/@frame`. A subscriber in the same node shares the
 //! publisher's values (an `Arc`, never encoded); one elsewhere gets them over Zenoh, decoded
-//! once on arrival. Every subscriber sees the latest frame and no queue: a slow one skips frames
+//! once on arrival for all the node's subscribers of that stream. Every subscriber sees the latest frame and no queue: a slow one skips frames
 //! (counted from the gaps in their sequence numbers) and never holds the publisher up.
 //!
 //! A **command inbox** takes values put on `<uri>/@command` (an effector's position targets). A
@@ -12,7 +12,10 @@
 //! or that the handler refuses, is counted and logged, and the inbox goes on taking commands.
 //!
 //! On the wire both are envelopes `{"v": 1, "seq": n, "state": <value>}` (see
-//! [`wire::encode_envelope`]).
+//! [`wire::encode_envelope`]). A frame type may also have a **packed** form (see [`Packing`]):
+//! its publisher then also puts each frame packed on `<uri>/@frame/packed`, and a subscriber in
+//! another process reads that stream instead of the JSON one. Each form is encoded only while
+//! someone elsewhere subscribes to it.
 
 use std::any::Any;
 use std::collections::HashMap;
@@ -48,6 +51,63 @@ pub trait Message: Send + Sync + Sized + 'static {
     fn to_wire(&self) -> Self::Wire;
     /// Checks and converts a received wire value; the error says what is wrong with it.
     fn from_wire(wire: Self::Wire) -> Result<Self, Refused>;
+    /// How a frame stream of this type is packed for other processes; [`Unpacked`] for one
+    /// that goes as JSON only.
+    type Packing: Packing<Self>;
+}
+
+/// A frame type's compact binary form, beside its JSON one: a codec that keeps what repeats
+/// from frame to frame (a robot's layout of sensors and effectors), so that packing and
+/// unpacking a frame is mostly copying numbers. A publisher holds one codec and a subscriber
+/// another; each sees every frame of its stream in order (a subscriber: every one it gets).
+///
+/// On the wire a packed frame is [`PACKED_MAGIC`], its `seq` (u64, little-endian), then the
+/// body [`pack`](Self::pack) writes.
+pub trait Packing<T>: Default + Send + 'static {
+    /// Whether the type has a packed form (false only for [`Unpacked`]).
+    const PACKED: bool = true;
+    /// Appends the body of `value`'s packed form to `out`.
+    fn pack(&mut self, value: &T, out: &mut Vec<u8>);
+    /// Checks and converts a received body; the error says what is wrong with it.
+    fn unpack(&mut self, body: &[u8]) -> Result<T, Refused>;
+}
+
+/// The first bytes of every packed frame.
+pub const PACKED_MAGIC: [u8; 4] = *b"cbF1";
+
+/// The [`Packing`] of a type that has no packed form: its frames go as JSON only.
+#[derive(Debug, Default)]
+pub struct Unpacked;
+
+impl<T> Packing<T> for Unpacked {
+    const PACKED: bool = false;
+    fn pack(&mut self, _: &T, _: &mut Vec<u8>) {}
+    fn unpack(&mut self, _: &[u8]) -> Result<T, Refused> {
+        Err(Refused::new("this stream has no packed form"))
+    }
+}
+
+/// A packed frame's `seq` and body, or why the bytes are not a packed frame.
+fn split_packed(bytes: &[u8]) -> Result<(u64, &[u8]), Refused> {
+    if bytes.len() > wire::MAX_PAYLOAD {
+        return Err(Refused::new(format!(
+            "a packed frame is at most {} bytes, this one is {}",
+            wire::MAX_PAYLOAD,
+            bytes.len()
+        )));
+    }
+    let Some((magic, rest)) = bytes.split_first_chunk::<4>() else {
+        return Err(Refused::new("a packed frame is too short for its header"));
+    };
+    if *magic != PACKED_MAGIC {
+        return Err(Refused::new(format!(
+            "a packed frame begins with {PACKED_MAGIC:?}, this one with {magic:?}"
+        )));
+    }
+    let Some((seq, body)) = rest.split_first_chunk::<8>() else {
+        return Err(Refused::new("a packed frame is too short for its header"));
+    };
+    Ok((u64::from_le_bytes(*seq), body))
 }
 
 /// Why a frame or a command was refused (it decoded, but breaks its contract, or its handler
@@ -90,6 +150,20 @@ fn decode<T: Message>(sample: &zenoh::sample::Sample) -> Result<(u64, T), Refuse
     Ok((seq, T::from_wire(wire)?))
 }
 
+/// A sample's packed frame unpacked and checked into `T`, with its `seq`.
+fn unpack<T: Message>(
+    sample: &zenoh::sample::Sample,
+    codec: &Mutex<T::Packing>,
+) -> Result<(u64, T), Refused> {
+    let bytes = sample.payload().to_bytes();
+    let (seq, body) = split_packed(&bytes)?;
+    let frame = codec
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner)
+        .unpack(body)?;
+    Ok((seq, frame))
+}
+
 /// The trace context in a sample's attachment, if it carries one.
 fn trace_of(sample: &zenoh::sample::Sample) -> Option<TraceContext> {
     let text = sample.attachment()?.try_to_string().ok()?;
@@ -103,6 +177,8 @@ type Slot<T> = watch::Sender<Option<Stamped<T>>>;
 pub(super) struct Registry {
     frames: HashMap<String, Arc<dyn Any + Send + Sync>>,
     inboxes: HashMap<String, Arc<dyn Any + Send + Sync>>,
+    /// This node's subscriptions to frame streams from elsewhere, by frame key.
+    feeds: HashMap<String, Weak<dyn Any + Send + Sync>>,
 }
 
 pub(super) type Shared = Arc<Mutex<Registry>>;
@@ -119,40 +195,97 @@ pub struct FramePublisher<T: Message> {
     seq: AtomicU64,
     registry: Weak<Mutex<Registry>>,
     /// The network side (taken only by `drop`, which lets it go off async code).
-    remote: Option<Arc<Remote>>,
+    remote: Option<Arc<Remote<T>>>,
     /// Frames for the pump, from callers that may not block (a current-thread runtime).
     pending: Slot<T>,
     pump: tokio::task::JoinHandle<()>,
 }
 
-/// A frame stream's network side: its Zenoh publisher, and whether anyone elsewhere subscribes.
-struct Remote {
+/// A frame stream's network side: a Zenoh publisher for each form (JSON, and packed if the type
+/// has a packed form), each with whether anyone elsewhere subscribes to it.
+struct Remote<T: Message> {
+    json: Outlet,
+    packed: Option<Outlet>,
+    codec: Mutex<T::Packing>,
+}
+
+/// One form's Zenoh publisher.
+struct Outlet {
     publisher: zenoh::pubsub::Publisher<'static>,
     matching: Arc<AtomicBool>,
     _listener: zenoh::matching::MatchingListener<()>,
 }
 
-impl Remote {
-    /// A frame's bytes, or `None` (logged) for one over the payload limit.
-    fn encode<T: Message>(uri: &Uri, seq: u64, frame: &T) -> Option<Vec<u8>> {
-        let bytes = wire::encode_envelope(seq, &frame.to_wire());
-        if bytes.len() > wire::MAX_PAYLOAD {
-            tracing::warn!(%uri, size = bytes.len(), "a frame is larger than the payload limit; not sent");
-            return None;
+impl Outlet {
+    async fn declare(session: &zenoh::Session, key: String) -> Result<Self, zenoh::Error> {
+        let publisher = session
+            .declare_publisher(key)
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .express(true)
+            .await?;
+        let matching = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&matching);
+        let listener = publisher
+            .matching_listener()
+            .callback(move |s| flag.store(s.matching(), Ordering::Relaxed))
+            .await?;
+        Ok(Self {
+            publisher,
+            matching,
+            _listener: listener,
+        })
+    }
+
+    fn matching(&self) -> bool {
+        self.matching.load(Ordering::Relaxed)
+    }
+}
+
+impl<T: Message> Remote<T> {
+    /// Whether anyone elsewhere subscribes to either form.
+    fn matching(&self) -> bool {
+        self.json.matching() || self.packed.as_ref().is_some_and(Outlet::matching)
+    }
+
+    /// Each form with a subscriber elsewhere, with its bytes; a form over the payload limit
+    /// is logged and left out.
+    fn encode(&self, uri: &Uri, seq: u64, frame: &T) -> Vec<(&Outlet, Vec<u8>)> {
+        let mut forms = Vec::with_capacity(2);
+        if self.json.matching() {
+            forms.push((&self.json, wire::encode_envelope(seq, &frame.to_wire())));
         }
-        Some(bytes)
+        if let Some(packed) = self.packed.as_ref().filter(|p| p.matching()) {
+            let mut bytes = Vec::with_capacity(4096);
+            bytes.extend_from_slice(&PACKED_MAGIC);
+            bytes.extend_from_slice(&seq.to_le_bytes());
+            self.codec
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .pack(frame, &mut bytes);
+            forms.push((packed, bytes));
+        }
+        forms.retain(|(_, bytes)| {
+            let fits = bytes.len() <= wire::MAX_PAYLOAD;
+            if !fits {
+                tracing::warn!(%uri, size = bytes.len(), "a frame is larger than the payload limit; not sent");
+            }
+            fits
+        });
+        forms
     }
 
     /// Encodes and puts one frame, from a caller that may block (never for long: puts drop
     /// under congestion rather than wait).
-    fn put<T: Message>(&self, uri: &Uri, seq: u64, frame: &T, trace: TraceContext) {
+    fn put(&self, uri: &Uri, seq: u64, frame: &T, trace: TraceContext) {
         use zenoh::Wait;
-        let Some(bytes) = Self::encode(uri, seq, frame) else {
-            return;
-        };
-        let put = self.publisher.put(bytes).attachment(trace.to_traceparent());
-        if let Err(e) = put.wait() {
-            tracing::warn!(%uri, "cannot publish a frame: {e}");
+        for (outlet, bytes) in self.encode(uri, seq, frame) {
+            let put = outlet
+                .publisher
+                .put(bytes)
+                .attachment(trace.to_traceparent());
+            if let Err(e) = put.wait() {
+                tracing::warn!(%uri, "cannot publish a frame: {e}");
+            }
         }
     }
 }
@@ -196,7 +329,7 @@ impl<T: Message> FramePublisher<T> {
             .remote
             .as_ref()
             .expect("the remote side lives until drop");
-        if remote.matching.load(Ordering::Relaxed) {
+        if remote.matching() {
             if may_block() {
                 remote.put(&self.uri, seq, &*stamped.frame, trace);
             } else {
@@ -233,8 +366,26 @@ pub struct FrameStream<T: Message> {
     skipped: u64,
     bad: Arc<AtomicU64>,
     local: bool,
-    /// The Zenoh subscriber of a stream from elsewhere (dropped off async code).
+    /// The node's one subscription to a stream from elsewhere, shared by its streams of it
+    /// (held, never read: it ends with the last of them).
+    _feed: Option<Arc<RemoteFeed<T>>>,
+}
+
+/// A node's subscription to a frame stream published elsewhere: each frame decoded once, on
+/// arrival, for every stream of it in the node. It ends when the last of them is dropped.
+struct RemoteFeed<T: Message> {
+    slot: Arc<Slot<T>>,
+    bad: Arc<AtomicU64>,
+    /// Dropped off async code.
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
+}
+
+impl<T: Message> Drop for RemoteFeed<T> {
+    fn drop(&mut self) {
+        if let Some(subscriber) = self.subscriber.take() {
+            off_async(move || drop(subscriber));
+        }
+    }
 }
 
 impl<T: Message> std::fmt::Debug for FrameStream<T> {
@@ -298,15 +449,6 @@ impl<T: Message> FrameStream<T> {
     /// Whether the stream has closed (see [`changed`](Self::changed)).
     pub fn is_closed(&self) -> bool {
         self.rx.has_changed().is_err()
-    }
-}
-
-impl<T: Message> Drop for FrameStream<T> {
-    fn drop(&mut self) {
-        // A stream of this node has no Zenoh subscriber to let go.
-        if let Some(subscriber) = self.subscriber.take() {
-            off_async(move || drop(subscriber));
-        }
     }
 }
 
@@ -391,6 +533,9 @@ pub struct CommandSender<T: Message> {
     registry: Weak<Mutex<Registry>>,
     /// For puts to an inbox elsewhere (taken only by `drop`, which lets it go off async code).
     session: Option<zenoh::Session>,
+    /// The command key's publisher once the node's runtime has declared it (its routes are
+    /// resolved once, not on every put); until then puts go through the session.
+    publisher: Arc<std::sync::OnceLock<zenoh::pubsub::Publisher<'static>>>,
     _type: std::marker::PhantomData<fn(T)>,
 }
 
@@ -426,15 +571,20 @@ impl<T: Message> CommandSender<T> {
             return Ok(());
         }
         let session = self.session.as_ref().ok_or(NodeError::Closed)?;
+        let bytes = wire::encode_envelope(seq, &command.to_wire());
         // A put is synchronous in Zenoh (its `await` is a ready future): it is made here, on any
         // thread or executor, a current-thread one included, and never blocks on the receiver.
-        session
-            .put(&self.key, wire::encode_envelope(seq, &command.to_wire()))
-            .attachment(trace.to_traceparent())
-            .congestion_control(zenoh::qos::CongestionControl::Drop)
-            .express(true)
-            .wait()
-            .map_err(zerr)
+        let attachment = trace.to_traceparent();
+        match self.publisher.get() {
+            Some(publisher) => publisher.put(bytes).attachment(attachment).wait(),
+            None => session
+                .put(&self.key, bytes)
+                .attachment(attachment)
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .express(true)
+                .wait(),
+        }
+        .map_err(zerr)
     }
 }
 
@@ -442,8 +592,8 @@ impl<T: Message> Drop for CommandSender<T> {
     fn drop(&mut self) {
         // The last handle on a session closes it, which may not happen on a current-thread
         // runtime.
-        let session = self.session.take();
-        off_async(move || drop(session));
+        let (session, publisher) = (self.session.take(), Arc::clone(&self.publisher));
+        off_async(move || drop((publisher, session)));
     }
 }
 
@@ -467,22 +617,17 @@ impl Node {
         let session = self.zenoh().clone();
         let pending: Slot<T> = watch::Sender::new(None);
         let (rx, from) = (pending.subscribe(), uri.clone());
+        let packed_key = T::Packing::PACKED.then(|| uri.packed_frame_key());
         let declared = self.block(async move {
-            let publisher = session
-                .declare_publisher(key)
-                .congestion_control(zenoh::qos::CongestionControl::Drop)
-                .express(true)
-                .await?;
-            let matching = Arc::new(AtomicBool::new(false));
-            let flag = Arc::clone(&matching);
-            let listener = publisher
-                .matching_listener()
-                .callback(move |s| flag.store(s.matching(), Ordering::Relaxed))
-                .await?;
+            let json = Outlet::declare(&session, key).await?;
+            let packed = match packed_key {
+                Some(key) => Some(Outlet::declare(&session, key).await?),
+                None => None,
+            };
             let remote = Arc::new(Remote {
-                publisher,
-                matching,
-                _listener: listener,
+                json,
+                packed,
+                codec: Mutex::new(T::Packing::default()),
             });
             let pump = tokio::spawn(pump(rx, Arc::clone(&remote), from));
             Ok::<_, zenoh::Error>((remote, pump))
@@ -519,44 +664,82 @@ impl Node {
                 skipped: 0,
                 bad,
                 local: true,
-                subscriber: None,
+                _feed: None,
             });
         }
-        let (tx, rx) = watch::channel(None);
+        let shared = registry(&self.frames)
+            .feeds
+            .get(&key)
+            .and_then(Weak::upgrade)
+            .map(|feed| feed.downcast::<RemoteFeed<T>>());
+        match shared {
+            Some(Ok(feed)) => return Ok(Self::remote_stream(uri, feed)),
+            Some(Err(_)) => return Err(wrong_type(uri)),
+            None => {}
+        }
+        let slot: Arc<Slot<T>> = Arc::new(watch::Sender::new(None));
+        let tx = Arc::clone(&slot);
         let session = self.zenoh().clone();
+        let wire_key = if T::Packing::PACKED {
+            uri.packed_frame_key()
+        } else {
+            key.clone()
+        };
         let counted = Arc::clone(&bad);
         let from = uri.clone();
         let subscriber = self
             .on_runtime(async move {
+                let codec = Mutex::new(T::Packing::default());
+                let key = wire_key;
                 session
                     .declare_subscriber(key)
-                    .callback(move |sample| match decode::<T>(&sample) {
-                        Ok((seq, frame)) => {
-                            tx.send_replace(Some(Stamped {
-                                seq,
-                                frame: Arc::new(frame),
-                                at: Instant::now(),
-                                trace: trace_of(&sample).unwrap_or_else(TraceContext::new_root),
-                            }));
-                        }
-                        Err(e) => {
-                            counted.fetch_add(1, Ordering::Relaxed);
-                            tracing::debug!(uri = %from, "dropped a frame: {e}");
+                    .callback(move |sample| {
+                        let decoded = if T::Packing::PACKED {
+                            unpack::<T>(&sample, &codec)
+                        } else {
+                            decode::<T>(&sample)
+                        };
+                        match decoded {
+                            Ok((seq, frame)) => {
+                                tx.send_replace(Some(Stamped {
+                                    seq,
+                                    frame: Arc::new(frame),
+                                    at: Instant::now(),
+                                    trace: trace_of(&sample).unwrap_or_else(TraceContext::new_root),
+                                }));
+                            }
+                            Err(e) => {
+                                counted.fetch_add(1, Ordering::Relaxed);
+                                tracing::debug!(uri = %from, "dropped a frame: {e}");
+                            }
                         }
                     })
                     .await
             })
             .await?
             .map_err(zerr)?;
-        Ok(FrameStream {
+        let feed = Arc::new(RemoteFeed {
+            slot,
+            bad,
+            subscriber: Some(subscriber),
+        });
+        let weak = Arc::downgrade(&(Arc::clone(&feed) as Arc<dyn Any + Send + Sync>));
+        let mut reg = registry(&self.frames);
+        reg.feeds.retain(|_, f| f.strong_count() > 0);
+        reg.feeds.insert(key, weak);
+        Ok(Self::remote_stream(uri, feed))
+    }
+
+    fn remote_stream<T: Message>(uri: &Uri, feed: Arc<RemoteFeed<T>>) -> FrameStream<T> {
+        FrameStream {
             uri: uri.clone(),
-            rx,
+            rx: feed.slot.subscribe(),
             last_seq: None,
             skipped: 0,
-            bad,
+            bad: Arc::clone(&feed.bad),
             local: false,
-            subscriber: Some(subscriber),
-        })
+            _feed: Some(feed),
+        }
     }
 
     /// Takes commands put to `<uri>/@command` with `handler`, from this node (directly, typed)
@@ -625,12 +808,33 @@ impl Node {
 
     /// A sender of commands to the inbox at `uri`, wherever it is.
     pub fn command_sender<T: Message>(&self, uri: &Uri) -> CommandSender<T> {
+        let publisher = Arc::new(std::sync::OnceLock::new());
+        let (session, key, slot) = (
+            self.zenoh().clone(),
+            uri.command_key(),
+            Arc::downgrade(&publisher),
+        );
+        self.spawn(async move {
+            let declared = session
+                .declare_publisher(key)
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .express(true)
+                .await;
+            match (declared, slot.upgrade()) {
+                (Ok(p), Some(slot)) => {
+                    let _ = slot.set(p);
+                }
+                (Ok(_), None) => {}
+                (Err(e), _) => tracing::debug!("commands go through the session: {e}"),
+            }
+        });
         CommandSender {
             uri: uri.clone(),
             key: uri.command_key(),
             seq: AtomicU64::new(0),
             registry: Arc::downgrade(&self.frames),
             session: Some(self.zenoh().clone()),
+            publisher,
             _type: std::marker::PhantomData,
         }
     }
@@ -640,22 +844,21 @@ impl Node {
 /// while the last one is still being sent is skipped for the network, never queued.
 async fn pump<T: Message>(
     mut rx: watch::Receiver<Option<Stamped<T>>>,
-    remote: Arc<Remote>,
+    remote: Arc<Remote<T>>,
     uri: Uri,
 ) {
     while rx.changed().await.is_ok() {
         let Some(latest) = rx.borrow_and_update().clone() else {
             continue;
         };
-        let Some(bytes) = Remote::encode(&uri, latest.seq, &*latest.frame) else {
-            continue;
-        };
-        let put = remote
-            .publisher
-            .put(bytes)
-            .attachment(latest.trace.to_traceparent());
-        if let Err(e) = put.await {
-            tracing::warn!(%uri, "cannot publish a frame: {e}");
+        for (outlet, bytes) in remote.encode(&uri, latest.seq, &*latest.frame) {
+            let put = outlet
+                .publisher
+                .put(bytes)
+                .attachment(latest.trace.to_traceparent());
+            if let Err(e) = put.await {
+                tracing::warn!(%uri, "cannot publish a frame: {e}");
+            }
         }
     }
 }

@@ -39,7 +39,8 @@ mod service;
 
 pub use config::{Mode, NodeConfig};
 pub use frames::{
-    CommandInbox, CommandSender, FramePublisher, FrameStream, Message, Refused, Stamped,
+    CommandInbox, CommandSender, FramePublisher, FrameStream, Message, PACKED_MAGIC, Packing,
+    Refused, Stamped, Unpacked,
 };
 pub use hosting::ServiceHandle;
 use hosting::{Hosted, Pending, Responder, dropped_reply};
