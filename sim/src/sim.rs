@@ -149,7 +149,7 @@ struct Frame {
     kin: Kinematics,
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 enum Source {
     Joints(usize),
     Position(usize),
@@ -193,6 +193,8 @@ pub struct Sim {
     frames: Vec<Frame>,
     sensors: Vec<Sensor>,
     readings: Vec<Sensed>,
+    /// What each camera frame sees of each hue, this refresh (see [`Sim::seen`]).
+    seen: Vec<(usize, &'static str, Option<Point3<f64>>)>,
     steps: u64,
     rng: ChaCha8Rng,
     tip_shape: world::SharedShape,
@@ -228,6 +230,7 @@ impl Sim {
             frames: Vec::new(),
             sensors: Vec::new(),
             readings: Vec::new(),
+            seen: Vec::new(),
             steps: 0,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             tip_shape: world::ball(TIP_RADIUS).expect("a positive radius"),
@@ -523,12 +526,15 @@ impl Sim {
 
     /// Recomputes every frame and reads every sensor.
     fn refresh(&mut self) {
+        let mut q = Vec::new();
         for f in &mut self.frames {
-            let q: Vec<f64> = f.joints.iter().map(|&j| self.joints[j].q).collect();
+            q.clear();
+            q.extend(f.joints.iter().map(|&j| self.joints[j].q));
             f.chain
                 .compute(&q, &mut f.kin)
                 .expect("joint values are finite and of the chain's length");
         }
+        self.seen.clear();
         let readings = (0..self.sensors.len()).map(|i| self.read(i)).collect();
         self.readings = readings;
     }
@@ -544,25 +550,23 @@ impl Sim {
     }
 
     fn read(&mut self, i: usize) -> Sensed {
-        let sensor = self.sensors[i].clone();
-        match sensor.source {
+        match self.sensors[i].source {
             Source::Joints(e) => {
                 let noise = self.config.encoder_noise;
-                let q: Vec<f64> = self.effectors[e]
-                    .joints
-                    .clone()
-                    .into_iter()
-                    .map(|j| self.joints[j].q + self.gauss(noise))
-                    .collect();
+                let mut q = Vec::with_capacity(self.effectors[e].joints.len());
+                for k in 0..self.effectors[e].joints.len() {
+                    let j = self.effectors[e].joints[k];
+                    q.push(self.joints[j].q + self.gauss(noise));
+                }
                 Sensed {
-                    value: Signal::new(sensor.ty, q).ok(),
+                    value: Signal::new(self.sensors[i].ty.clone(), q).ok(),
                     jacobians: Vec::new(),
                 }
             }
             Source::Position(f) => {
                 let kin = &self.frames[f].kin;
                 let value = Signal::position(kin.position()).ok();
-                let jacobians = sensor
+                let jacobians = self.sensors[i]
                     .maps
                     .iter()
                     .map(|&e| (self.effectors[e].name.clone(), self.columns(f, e, 0)))
@@ -576,20 +580,22 @@ impl Sim {
                     .iter()
                     .any(|&f| f > -CONTACT_STIFFNESS * CONTACT_RANGE);
                 Sensed {
-                    value: near.then(|| Signal::new(sensor.ty, forces).ok()).flatten(),
+                    value: near
+                        .then(|| Signal::new(self.sensors[i].ty.clone(), forces).ok())
+                        .flatten(),
                     jacobians: vec![(
                         self.effectors[hand].name.clone(),
                         DMatrix::from_diagonal_element(3, 3, k),
                     )],
                 }
             }
-            Source::Camera { frame, hue } => match self.sees(frame, hue) {
+            Source::Camera { frame, hue } => match self.seen(frame, hue) {
                 Some(p) => {
                     let noise = self.config.camera_noise;
                     let (u, v) = image(&self.frames[frame].kin, &p);
-                    let value =
-                        Signal::new(sensor.ty, [u + self.gauss(noise), v + self.gauss(noise)]).ok();
-                    let jacobians = sensor
+                    let (u, v) = (u + self.gauss(noise), v + self.gauss(noise));
+                    let value = Signal::new(self.sensors[i].ty.clone(), [u, v]).ok();
+                    let jacobians = self.sensors[i]
                         .maps
                         .iter()
                         .map(|&e| {
@@ -614,7 +620,7 @@ impl Sim {
                 }
             }
             Source::Depth { frame, hue } => {
-                let value = self.sees(frame, hue).and_then(|p| {
+                let value = self.seen(frame, hue).and_then(|p| {
                     let c = self.frames[frame].kin.position().to_owned();
                     let ray = p.coords - c;
                     let noise = self.config.camera_noise;
@@ -670,6 +676,17 @@ impl Sim {
         })
     }
 
+    /// [`sees`](Self::sees), computed once per frame and hue in a refresh (the world and the
+    /// frames do not move within one).
+    fn seen(&mut self, f: usize, hue: &'static str) -> Option<Point3<f64>> {
+        if let Some((_, _, p)) = self.seen.iter().find(|(g, h, _)| *g == f && *h == hue) {
+            return *p;
+        }
+        let p = self.sees(f, hue);
+        self.seen.push((f, hue, p));
+        p
+    }
+
     /// The centre of the nearest object of `hue` that frame `f`'s camera sees: in front, within
     /// the field of view, and reached first by the ray from the camera.
     fn sees(&self, f: usize, hue: &str) -> Option<Point3<f64>> {
@@ -698,9 +715,9 @@ impl Sim {
     }
 
     /// The hue's point triangulated from both cameras' (noisy) image headings.
-    fn triangulate(&mut self, left: usize, right: usize, hue: &str) -> Option<Signal> {
-        let l = self.sees(left, hue)?;
-        let r = self.sees(right, hue)?;
+    fn triangulate(&mut self, left: usize, right: usize, hue: &'static str) -> Option<Signal> {
+        let l = self.seen(left, hue)?;
+        let r = self.seen(right, hue)?;
         let noise = self.config.camera_noise;
         let heading = |sim: &mut Self, f: usize, p: &Point3<f64>| {
             let (u, v) = image(&sim.frames[f].kin, p);
