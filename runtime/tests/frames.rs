@@ -9,7 +9,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use cb_runtime::node::{
-    Message, Node, NodeConfig, NodeError, PACKED_MAGIC, Packing, Refused, Unpacked,
+    FramePublisher, FrameStream, Message, Node, NodeConfig, NodeError, PACKED_MAGIC, Packing,
+    Refused, Unpacked,
 };
 use cb_runtime::wire::Uri;
 use cb_testkit::{bounded, socket};
@@ -115,6 +116,35 @@ fn in_one_node_frames_and_commands_stay_typed_and_shared() {
     assert_eq!(*taken.lock().unwrap(), vec![Posture(vec![1.0, 2.0, 3.0])]);
 }
 
+/// Puts each of `bad` on `key`, waits until `stream` has counted them all as bad, then checks
+/// that it takes the publisher's next frame, `next`.
+async fn dropped_and_going_on<T: Message + PartialEq + std::fmt::Debug>(
+    robot: &Node,
+    key: String,
+    bad: &[&[u8]],
+    stream: &mut FrameStream<T>,
+    publisher: &FramePublisher<T>,
+    next: T,
+) {
+    let before = stream.bad();
+    for b in bad {
+        robot.session().put(key.clone(), b.to_vec()).await.unwrap();
+    }
+    while stream.bad() < before + bad.len() as u64 {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let next = Arc::new(next);
+    publisher.publish(Arc::clone(&next));
+    let got = loop {
+        stream.changed().await;
+        let f = stream.latest().unwrap();
+        if f.frame == next {
+            break f;
+        }
+    };
+    assert_eq!(got.seq, publisher.published());
+}
+
 #[test]
 fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
     let link = socket("frames");
@@ -144,26 +174,17 @@ fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
 
         // Frames that do not decode or that the subscriber refuses are counted and dropped;
         // the stream goes on.
-        let frame_key = uri("robot").frame_key();
-        for b in [&b"{]"[..], br#"{"v":1,"seq":9,"state":[-1,0,0]}"#] {
-            robot
-                .session()
-                .put(frame_key.clone(), b.to_vec())
-                .await
-                .unwrap();
-        }
-        while stream.bad() < 2 {
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-        publisher.publish(Arc::new(Posture(vec![7.0, 0.0, 0.0])));
-        let next = loop {
-            stream.changed().await;
-            let f = stream.latest().unwrap();
-            if f.frame.0[0] == 7.0 {
-                break f;
-            }
-        };
-        assert_eq!(next.seq, publisher.published());
+        let bad = [&b"{]"[..], br#"{"v":1,"seq":9,"state":[-1,0,0]}"#];
+        let seven = Posture(vec![7.0, 0.0, 0.0]);
+        dropped_and_going_on(
+            &robot,
+            uri("robot").frame_key(),
+            &bad,
+            &mut stream,
+            &publisher,
+            seven,
+        )
+        .await;
 
         // Commands across: good ones are taken, bad ones refused and counted.
         let log = Arc::clone(&taken);
@@ -340,21 +361,9 @@ fn a_type_with_a_packed_form_crosses_packed_and_its_json_stays_for_clients() {
         let mut wrong_body = PACKED_MAGIC.to_vec();
         wrong_body.extend_from_slice(&5u64.to_le_bytes());
         wrong_body.extend_from_slice(&[0; 16]);
-        for b in [b"{}".to_vec(), b"cbF1".to_vec(), wrong_body] {
-            robot.session().put(key.clone(), b).await.unwrap();
-        }
-        while stream.bad() < 3 {
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-        publisher.publish(Arc::new(Packed(vec![7.0, 0.0, 0.0])));
-        let next = loop {
-            stream.changed().await;
-            let f = stream.latest().unwrap();
-            if f.frame.0[0] == 7.0 {
-                break f;
-            }
-        };
-        assert_eq!(next.seq, publisher.published());
+        let bad = [&b"{}"[..], b"cbF1", &wrong_body];
+        let seven = Packed(vec![7.0, 0.0, 0.0]);
+        dropped_and_going_on(&robot, key, &bad, &mut stream, &publisher, seven).await;
     });
 }
 
