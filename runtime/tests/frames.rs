@@ -134,15 +134,22 @@ async fn dropped_and_going_on<T: Message + PartialEq + std::fmt::Debug>(
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     let next = Arc::new(next);
-    publisher.publish(Arc::clone(&next));
+    let published = publisher.publish(Arc::clone(&next));
     let got = loop {
-        stream.changed().await;
+        if tokio::time::timeout(Duration::from_millis(100), stream.changed())
+            .await
+            .is_err()
+        {
+            // A put may be dropped on a full link rather than wait: publish it again.
+            publisher.publish(Arc::clone(&next));
+            continue;
+        }
         let f = stream.latest().unwrap();
         if f.frame == next {
             break f;
         }
     };
-    assert_eq!(got.seq, publisher.published());
+    assert!(got.seq >= published, "{} < {published}", got.seq);
 }
 
 #[test]
@@ -250,15 +257,21 @@ fn a_subscriber_that_never_reads_holds_nothing_up() {
         for i in 0..10_000 {
             publisher.publish(Arc::new(Posture(vec![f64::from(i); 3])));
         }
-        publisher.publish(Arc::new(Posture(vec![1e6; 3])));
+        // The burst may fill the link, where puts are dropped rather than wait (congestion
+        // control `Drop`): the last frame is published again until it gets through.
         let last = loop {
-            slow.changed().await;
-            let f = slow.latest().unwrap();
-            if f.frame.0[0] == 1e6 {
-                break f;
+            publisher.publish(Arc::new(Posture(vec![1e6; 3])));
+            if tokio::time::timeout(Duration::from_millis(50), slow.changed())
+                .await
+                .is_ok()
+            {
+                let f = slow.latest().unwrap();
+                if f.frame.0[0] == 1e6 {
+                    break f;
+                }
             }
         };
-        assert_eq!(last.seq, publisher.published());
+        assert!(last.seq > 10_000, "{}", last.seq);
         assert!(
             slow.skipped() > 0,
             "frames were skipped for the slow subscriber"

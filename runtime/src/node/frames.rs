@@ -3,8 +3,9 @@
 //! A **frame stream** is one publisher's latest value, sent as often as it changes (a robot's
 //! state once per control step) on `<uri>/@frame`. A subscriber in the same node shares the
 //! publisher's values (an `Arc`, never encoded); one elsewhere gets them over Zenoh, decoded
-//! once on arrival for all the node's subscribers of that stream. Every subscriber sees the latest frame and no queue: a slow one skips frames
-//! (counted from the gaps in their sequence numbers) and never holds the publisher up.
+//! once on arrival for all the node's subscribers of that stream. Every subscriber sees the
+//! latest frame and no queue: a slow one skips frames (counted from the gaps in their sequence
+//! numbers) and never holds the publisher up.
 //!
 //! A **command inbox** takes values put on `<uri>/@command` (an effector's position targets). A
 //! sender in the same node calls the inbox's handler directly with the typed value; one
