@@ -277,6 +277,46 @@ fn a_running_law_takes_new_controllers_reorders_and_drops_them() {
     });
 }
 
+/// The supervisor is an actor that waits for frames between its turns without holding its
+/// messages back: a lockstep law (no staleness limit) whose robot has stopped stepping still
+/// takes a swap and a stop at once.
+#[test]
+fn a_law_waiting_for_a_frame_that_never_comes_still_swaps_and_stops() {
+    block_on(async {
+        let rig = rig("waiting");
+        let config = LawConfig {
+            stale_after: None,
+            ..LawConfig::default()
+        };
+        let mut law = Law::start(
+            Arc::clone(&rig.node),
+            "l",
+            syntax::parse(TO_A).unwrap(),
+            config,
+        )
+        .await
+        .unwrap();
+        until(&rig, &mut law, |s| s.cycle >= 1).await;
+        // No more frames from here on.
+        let swap = law.set_law(syntax::parse(TO_B).unwrap());
+        timeout(LIMIT, swap)
+            .await
+            .expect("swapped without a frame")
+            .unwrap();
+        let s = timeout(LIMIT, law.next_status()).await.unwrap().unwrap();
+        assert_eq!(s.text, TO_B);
+        assert_eq!(s.phase, LawPhase::Starting, "bound, not yet cycled: {s:?}");
+        let uri = law.uri().clone();
+        timeout(LIMIT, law.stop())
+            .await
+            .expect("stopped without a frame");
+        let gone = timeout(LIMIT, rig.node.call(&uri, Operation::Get))
+            .await
+            .unwrap();
+        assert!(gone.is_err(), "the law's service is withdrawn: {gone:?}");
+    });
+}
+
 #[test]
 fn a_failing_controller_is_restarted_then_removed_one_for_one() {
     block_on(async {

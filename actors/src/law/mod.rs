@@ -14,7 +14,7 @@
 //! have stopped, reads as absent: its controllers report `-` and send no command, and the
 //! effectors' watchdogs hold them.
 //!
-//! [`Law::start`] runs a runner as a supervisor task on the node and serves it: the law at
+//! [`Law::start`] runs a runner in a supervisor actor on the node's arbiter and serves it: the law at
 //! `cb/<node>/law/<name>` ([`LawStatus`], published every cycle; `replace` with a new law swaps
 //! it between cycles; `drop` stops it) and each controller at
 //! `cb/<node>/controller/<name>.<priority>` ([`ControllerStatus`]).
@@ -31,7 +31,7 @@
 //! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `resolve` (the
 //! law's resources found by URI, typed, and their robots' frames subscribed), `controller` (each
 //! controller as an actix actor on the node's arbiter), `snapshot` ([`Snapshot`], a cycle's view
-//! of the robot as a plant), `supervisor` ([`Law`] and its services, on the same arbiter);
+//! of the robot as a plant), `supervisor` ([`Law`], its actor and its services, on the same arbiter);
 //! here, what they share (configuration, errors, the law's phase).
 
 use std::time::Duration;

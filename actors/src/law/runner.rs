@@ -255,29 +255,40 @@ impl LawRunner {
     }
 
     /// Waits until one of the law's robots has a frame the last cycle did not use, or `within`
-    /// has passed; returns whether there is one. Returns at once if there already is.
-    pub async fn wait_frame(&mut self, within: Option<Duration>) -> bool {
+    /// has passed; gives whether there is one, at once if there already is. The future borrows
+    /// nothing, so the law's actor goes on taking messages while it waits.
+    pub fn wait_frame(
+        &self,
+        within: Option<Duration>,
+    ) -> impl Future<Output = bool> + Send + 'static {
         let fresh = |f: &Feed| f.stream.peek().is_some_and(|seq| Some(seq) != f.used);
-        if self.feeds.iter().any(fresh) {
-            return true;
-        }
-        let mut waits: Vec<Pin<Box<dyn Future<Output = bool> + Send + '_>>> = self
+        let ready = self.feeds.iter().any(fresh);
+        // A stream that closes while waited on is not polled again (it has ended).
+        let mut arrivals: Vec<Option<Pin<Box<dyn Future<Output = bool> + Send>>>> = self
             .feeds
-            .iter_mut()
-            .filter(|f| !f.stream.is_closed())
-            .map(|f| Box::pin(f.stream.changed()) as _)
+            .iter()
+            .filter(|f| !ready && !f.stream.is_closed())
+            .map(|f| Some(Box::pin(f.stream.arrival()) as _))
             .collect();
-        let any = std::future::poll_fn(|cx| {
-            for w in &mut waits {
-                if let Poll::Ready(true) = w.as_mut().poll(cx) {
-                    return Poll::Ready(true);
+        let any = std::future::poll_fn(move |cx| {
+            if ready {
+                return Poll::Ready(true);
+            }
+            for slot in &mut arrivals {
+                let Some(a) = slot else { continue };
+                match a.as_mut().poll(cx) {
+                    Poll::Ready(true) => return Poll::Ready(true),
+                    Poll::Ready(false) => *slot = None,
+                    Poll::Pending => {}
                 }
             }
             Poll::Pending
         });
-        match within {
-            Some(limit) => tokio::time::timeout(limit, any).await.unwrap_or(false),
-            None => any.await,
+        async move {
+            match within {
+                Some(limit) => tokio::time::timeout(limit, any).await.unwrap_or(false),
+                None => any.await,
+            }
         }
     }
 

@@ -1,14 +1,22 @@
-//! The law as a supervisor task on its node: the law and controller services, status each
+//! The law as a supervisor actor on its node: the law and controller services, status each
 //! cycle, live law changes, one-for-one restarts, a clean stop.
+//!
+//! [`LawActor`] is an actix actor on the node's arbiter, beside its controllers' actors (so a
+//! cycle's messages stay on one thread). Its turns are exclusive: a cycle, a swap of the law or
+//! the stop runs with every other message held until it is done; between turns it waits for its
+//! robots' next frame (or its period, for a law that reads no frames) while it goes on taking
+//! messages, so a swap or a stop never waits for a frame.
 
+use std::future::Future;
 use std::sync::{Arc, Mutex, PoisonError};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use actix::fut::{ActorFutureExt, WrapFuture};
+use actix::{Actor, ActorContext, Addr, AsyncContext, Context, Handler, SpawnHandle};
 use cb_runtime::node::{Node, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::{Contract, Uri};
 use cb_services::{ControlLaw, Predicate, State, Step};
 use serde_json::Value;
-use tokio::sync::mpsc;
 
 use super::{BindError, Cycle, LawConfig, LawRunner, SetLawError, phase_of};
 use crate::contract::{
@@ -16,18 +24,24 @@ use crate::contract::{
 };
 use crate::syntax;
 
-enum Control {
-    Set(
-        ControlLaw,
-        Option<tokio::sync::oneshot::Sender<Result<(), BindError>>>,
-    ),
-    Stop,
+/// Swap the running law between two cycles (bound first; one that does not bind leaves the old
+/// law running), answering on `reply` if given.
+#[derive(actix::Message)]
+#[rtype(result = "()")]
+struct Swap {
+    law: ControlLaw,
+    reply: Option<tokio::sync::oneshot::Sender<Result<(), BindError>>>,
 }
+
+/// Stop the law: its effectors hold, its services are withdrawn, the actor ends.
+#[derive(actix::Message)]
+#[rtype(result = "()")]
+struct Stop;
 
 /// The law service: its status, and requests to swap or stop the law.
 struct LawService {
     status: Arc<Mutex<LawStatus>>,
-    control: mpsc::UnboundedSender<Control>,
+    supervisor: Addr<LawActor>,
 }
 
 impl Service for LawService {
@@ -53,16 +67,18 @@ impl Service for LawService {
             LawSource::Json(law) => law,
             LawSource::Text(text) => syntax::parse(&text).map_err(ServiceError::invalid_state)?,
         };
-        self.control
-            .send(Control::Set(law, None))
-            .map_err(|_| ServiceError::invalid_state(SetLawError::Stopped))
+        if !self.supervisor.connected() {
+            return Err(ServiceError::invalid_state(SetLawError::Stopped));
+        }
+        self.supervisor.do_send(Swap { law, reply: None });
+        Ok(())
     }
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
         self.replace(patch)
     }
     /// Stops the law (its effectors hold); never refused.
     fn on_drop(&mut self) -> Result<(), ServiceError> {
-        let _ = self.control.send(Control::Stop);
+        self.supervisor.do_send(Stop);
         Ok(())
     }
     fn drop_ends(&self) -> bool {
@@ -101,7 +117,7 @@ impl Service for ControllerService {
 pub struct Law {
     uri: Uri,
     status: Arc<Mutex<LawStatus>>,
-    control: mpsc::UnboundedSender<Control>,
+    supervisor: Addr<LawActor>,
     updates: tokio::sync::watch::Receiver<LawStatus>,
 }
 
@@ -115,34 +131,46 @@ impl Law {
     ) -> Result<Self, BindError> {
         let runner = LawRunner::bind(Arc::clone(&node), law, config).await?;
         let status = Arc::new(Mutex::new(initial_status(&runner)));
-        let (control, rx) = mpsc::unbounded_channel();
+        let (tx, updates) = tokio::sync::watch::channel(initial_status(&runner));
+        // The actor's mailbox first: its address is the law service's way to it, and the
+        // actor needs the service's handle. Messages sent before it runs wait in the mailbox.
+        let (mailbox, inbox) = actix::dev::channel::channel(16);
+        let supervisor = Addr::new(mailbox);
         let service = LawService {
             status: Arc::clone(&status),
-            control: control.clone(),
+            supervisor: supervisor.clone(),
         };
         let handle = node
             .serve_as_actor_async(ServiceKind::Law.as_str(), name, service)
             .await?;
         let uri = handle.uri().clone();
-        let (tx, updates) = tokio::sync::watch::channel(initial_status(&runner));
-        let supervisor = Supervisor {
-            node: Arc::clone(&node),
-            name: name.to_string(),
-            runner,
-            status: Arc::clone(&status),
-            handle,
-            controllers: Vec::new(),
-            updates: tx,
+        let actor = LawActor {
+            core: Some(Core {
+                node: Arc::clone(&node),
+                name: name.to_string(),
+                runner,
+                status: Arc::clone(&status),
+                handle,
+                controllers: Vec::new(),
+                updates: tx,
+                swap_error: None,
+                cycle_error: None,
+            }),
+            waiting: None,
+            period: config.period,
+            next_tick: Instant::now(),
         };
-        // On the node's arbiter, beside its controllers' actors: a cycle's messages to them
-        // stay on one thread.
-        if !node.arbiter().spawn(supervisor.run(rx, config.period)) {
+        let started = node.arbiter().spawn_fn(move || {
+            let context = Context::with_receiver(inbox);
+            actix::spawn(context.into_future(actor));
+        });
+        if !started {
             return Err(BindError::Node(cb_runtime::node::NodeError::Closed));
         }
         Ok(Self {
             uri,
             status,
-            control,
+            supervisor,
             updates,
         })
     }
@@ -167,16 +195,18 @@ impl Law {
     /// Swaps the running law between two cycles; a law that does not bind leaves the old one
     /// running.
     pub async fn set_law(&self, law: ControlLaw) -> Result<(), SetLawError> {
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        self.control
-            .send(Control::Set(law, Some(tx)))
-            .map_err(|_| SetLawError::Stopped)?;
-        Ok(rx.await.map_err(|_| SetLawError::Stopped)??)
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        self.supervisor.do_send(Swap {
+            law,
+            reply: Some(reply),
+        });
+        // An actor that has ended drops the message, and with it the reply.
+        Ok(answer.await.map_err(|_| SetLawError::Stopped)??)
     }
 
     /// Stops the law: its effectors are told to hold where they are, its services withdrawn.
     pub async fn stop(self) {
-        let _ = self.control.send(Control::Stop);
+        self.supervisor.do_send(Stop);
         let mut updates = self.updates.clone();
         while updates.changed().await.is_ok() {}
     }
@@ -189,7 +219,7 @@ impl Law {
 
 impl Drop for Law {
     fn drop(&mut self) {
-        let _ = self.control.send(Control::Stop);
+        self.supervisor.do_send(Stop);
     }
 }
 
@@ -209,7 +239,8 @@ fn initial_status(runner: &LawRunner) -> LawStatus {
     }
 }
 
-struct Supervisor {
+/// What the supervisor actor works on; taken out of the actor for each exclusive turn.
+struct Core {
     node: Arc<Node>,
     name: String,
     runner: LawRunner,
@@ -217,60 +248,151 @@ struct Supervisor {
     handle: ServiceHandle,
     controllers: Vec<(Arc<Mutex<ControllerStatus>>, ServiceHandle)>,
     updates: tokio::sync::watch::Sender<LawStatus>,
+    /// A refused swap, reported until a later swap binds.
+    swap_error: Option<String>,
+    /// A cycle's problem, reported until the next clean cycle.
+    cycle_error: Option<String>,
 }
 
-impl Supervisor {
-    async fn run(mut self, mut control: mpsc::UnboundedReceiver<Control>, period: Duration) {
-        let mut ticks = tokio::time::interval(period);
-        ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        // A refused swap is reported until a later swap succeeds; a cycle's problem until the
-        // next clean cycle.
-        let mut swap_error: Option<String> = None;
-        let mut cycle_error: Option<String> = None;
-        let stale_after = self.runner.config().stale_after;
-        loop {
-            // A law that reads a robot's frames steps on their arrival (and, when none comes
-            // within the staleness limit, reads its resources as lost); any other on a timer.
-            let framed = self.runner.has_frames();
-            tokio::select! {
-                _ = ticks.tick(), if !framed => {}
-                _ = self.runner.wait_frame(stale_after), if framed => {}
-                msg = control.recv() => match msg {
-                    None | Some(Control::Stop) => break,
-                    Some(Control::Set(law, reply)) => {
-                        let result = self.runner.rebind(law).await;
-                        swap_error = result.as_ref().err().map(ToString::to_string);
-                        if result.is_ok() {
-                            self.starting_over();
-                        }
-                        if let Some(reply) = reply {
-                            let _ = reply.send(result);
-                        }
-                        let error = swap_error.clone().or_else(|| cycle_error.clone());
-                        self.publish(None, error, self.runner.is_failed()).await;
-                        continue;
-                    }
-                },
-            }
-            let phase = match self.runner.cycle().await {
-                Cycle::Stepped(step) => {
-                    cycle_error = None;
-                    self.publish_controllers(&step).await;
-                    Some((phase_of(&step.state), step))
-                }
-                Cycle::Idle => None,
-                Cycle::Failed { error: e, .. } => {
-                    cycle_error = Some(e);
-                    None
-                }
-            };
-            let error = swap_error.clone().or_else(|| cycle_error.clone());
-            let failed = self.runner.is_failed();
-            self.publish(phase, error, failed).await;
-            if failed {
-                break;
-            }
+/// The law's supervisor (see the module documentation).
+pub(super) struct LawActor {
+    /// `None` only during a turn (when no message is taken).
+    core: Option<Core>,
+    /// The wait for the next cycle, cancelled by a swap or a stop.
+    waiting: Option<SpawnHandle>,
+    period: Duration,
+    /// When a law that reads no frames cycles next.
+    next_tick: Instant,
+}
+
+impl Actor for LawActor {
+    type Context = Context<Self>;
+
+    fn started(&mut self, ctx: &mut Context<Self>) {
+        self.await_turn(ctx);
+    }
+}
+
+impl Handler<Swap> for LawActor {
+    type Result = ();
+
+    fn handle(&mut self, msg: Swap, ctx: &mut Context<Self>) {
+        self.exclusive(ctx, move |mut core| async move {
+            core.swap(msg.law, msg.reply).await;
+            (core, true)
+        });
+    }
+}
+
+impl Handler<Stop> for LawActor {
+    type Result = ();
+
+    fn handle(&mut self, _: Stop, ctx: &mut Context<Self>) {
+        self.exclusive(ctx, |mut core| async move {
+            core.finish().await;
+            (core, false)
+        });
+    }
+}
+
+impl LawActor {
+    /// Waits, without holding messages back, for the next cycle: a frame of the law's robots
+    /// (or the staleness limit, to read them lost) for a law that reads frames, its period
+    /// otherwise.
+    fn await_turn(&mut self, ctx: &mut Context<Self>) {
+        let Some(core) = &self.core else { return };
+        let stale_after = core.runner.config().stale_after;
+        let due: std::pin::Pin<Box<dyn Future<Output = ()>>> = if core.runner.has_frames() {
+            let frame = core.runner.wait_frame(stale_after);
+            Box::pin(async move {
+                frame.await;
+            })
+        } else {
+            Box::pin(tokio::time::sleep_until(self.next_tick.into()))
+        };
+        let turn = due.into_actor(self).map(|(), act: &mut Self, ctx| {
+            act.waiting = None;
+            act.next_tick = Instant::now() + act.period;
+            act.exclusive(ctx, |mut core| async move {
+                let go_on = core.turn().await;
+                (core, go_on)
+            });
+        });
+        self.waiting = Some(ctx.spawn(turn));
+    }
+
+    /// Runs `work` on the core with every other message held until it is done, then waits for
+    /// the next turn if it says to go on, or ends the actor.
+    fn exclusive<W, F>(&mut self, ctx: &mut Context<Self>, work: W)
+    where
+        W: FnOnce(Core) -> F,
+        F: Future<Output = (Core, bool)> + 'static,
+    {
+        if let Some(waiting) = self.waiting.take() {
+            ctx.cancel_future(waiting);
         }
+        // Already ended (a second stop): nothing to do.
+        let Some(core) = self.core.take() else { return };
+        let done = work(core)
+            .into_actor(self)
+            .map(|(core, go_on), act: &mut Self, ctx| {
+                act.core = Some(core);
+                if go_on {
+                    act.await_turn(ctx);
+                } else {
+                    act.waiting = None;
+                    ctx.stop();
+                }
+            });
+        ctx.wait(done);
+    }
+}
+
+impl Core {
+    /// One cycle, its status published; `false` once the law has failed (its effectors then
+    /// hold and its status says so).
+    async fn turn(&mut self) -> bool {
+        let phase = match self.runner.cycle().await {
+            Cycle::Stepped(step) => {
+                self.cycle_error = None;
+                self.publish_controllers(&step).await;
+                Some((phase_of(&step.state), step))
+            }
+            Cycle::Idle => None,
+            Cycle::Failed { error: e, .. } => {
+                self.cycle_error = Some(e);
+                None
+            }
+        };
+        let failed = self.runner.is_failed();
+        self.publish(phase, self.error(), failed).await;
+        if failed {
+            self.finish().await;
+        }
+        !failed
+    }
+
+    /// Binds `law` in place of the running one; one that does not bind leaves the old law
+    /// running, with the reason in the status's `error`.
+    async fn swap(
+        &mut self,
+        law: ControlLaw,
+        reply: Option<tokio::sync::oneshot::Sender<Result<(), BindError>>>,
+    ) {
+        let result = self.runner.rebind(law).await;
+        self.swap_error = result.as_ref().err().map(ToString::to_string);
+        if result.is_ok() {
+            self.starting_over();
+        }
+        if let Some(reply) = reply {
+            let _ = reply.send(result);
+        }
+        self.publish(None, self.error(), self.runner.is_failed())
+            .await;
+    }
+
+    /// The effectors told to hold, the final phase published.
+    async fn finish(&mut self) {
         self.runner.hold().await;
         let final_phase = if self.status().phase == LawPhase::Failed {
             LawPhase::Failed
@@ -278,6 +400,10 @@ impl Supervisor {
             LawPhase::Stopped
         };
         self.set_phase(final_phase).await;
+    }
+
+    fn error(&self) -> Option<String> {
+        self.swap_error.clone().or_else(|| self.cycle_error.clone())
     }
 
     /// After a swap that bound: the status describes the new law, not yet cycled (`starting`,

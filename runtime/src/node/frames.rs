@@ -415,6 +415,15 @@ impl<T: Message> FrameStream<T> {
         self.rx.changed().await.is_ok()
     }
 
+    /// What [`changed`](Self::changed) waits for, as a future that borrows nothing (for an
+    /// actor that waits for frames while it goes on taking messages): `true` once a frame
+    /// arrives that this subscriber had not taken when it was made, `false` once the stream has
+    /// closed. Taking nothing, it marks nothing taken.
+    pub fn arrival(&self) -> impl Future<Output = bool> + Send + 'static {
+        let mut rx = self.rx.clone();
+        async move { rx.changed().await.is_ok() }
+    }
+
     /// The latest frame's sequence number, without taking it.
     pub fn peek(&self) -> Option<u64> {
         self.rx.borrow().as_ref().map(|s| s.seq)
