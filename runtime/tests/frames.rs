@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use cb_runtime::node::{
     FramePublisher, FrameStream, Message, Node, NodeConfig, NodeError, PACKED_MAGIC, Packing,
-    Refused, Unpacked,
+    Refused, Unpacked, pack_frame, unpack_frame,
 };
 use cb_runtime::wire::Uri;
 use cb_testkit::{bounded, socket};
@@ -422,4 +422,65 @@ fn streams_of_one_remote_publisher_in_a_node_share_one_decode() {
             second.changed().await;
         }
     });
+}
+
+/// Two numbers packed as f64s, for the header tests (apart from `Packed`, whose packs and unpacks
+/// other tests count).
+#[derive(Debug, PartialEq)]
+struct Pair([f64; 2]);
+
+#[derive(Debug, Default)]
+struct TwoNumbers;
+
+impl Packing<Pair> for TwoNumbers {
+    fn pack(&mut self, value: &Pair, out: &mut Vec<u8>) {
+        value
+            .0
+            .iter()
+            .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+    }
+    fn unpack(&mut self, body: &[u8]) -> Result<Pair, Refused> {
+        let (a, b) = body
+            .split_at_checked(8)
+            .filter(|(_, b)| b.len() == 8)
+            .ok_or_else(|| Refused::new(format!("16 bytes, not {}", body.len())))?;
+        let number = |b: &[u8]| f64::from_le_bytes(b.try_into().unwrap());
+        Ok(Pair([number(a), number(b)]))
+    }
+}
+
+impl Message for Pair {
+    type Wire = [f64; 2];
+    type Packing = TwoNumbers;
+    fn to_wire(&self) -> [f64; 2] {
+        self.0
+    }
+    fn from_wire(wire: [f64; 2]) -> Result<Self, Refused> {
+        Ok(Self(wire))
+    }
+}
+
+#[test]
+fn a_packed_frame_is_its_header_then_its_body_and_bad_headers_are_refused() {
+    let mut bytes = Vec::new();
+    pack_frame(42, &Pair([0.5, -1.25]), &mut TwoNumbers, &mut bytes);
+    assert_eq!(bytes[..4], PACKED_MAGIC);
+    assert_eq!(bytes[4..12], 42u64.to_le_bytes());
+    assert_eq!(bytes.len(), 12 + 16);
+    let (seq, pair) = unpack_frame::<Pair>(&bytes, &mut TwoNumbers).unwrap();
+    assert_eq!((seq, pair), (42, Pair([0.5, -1.25])));
+
+    let refused = |bytes: &[u8]| unpack_frame::<Pair>(bytes, &mut TwoNumbers).unwrap_err();
+    assert!(refused(&bytes[..3]).to_string().contains("too short"));
+    assert!(refused(&bytes[..11]).to_string().contains("too short"));
+    let mut other = bytes.clone();
+    other[0] = b'x';
+    assert!(refused(&other).to_string().contains("begins with"));
+    assert!(
+        refused(&bytes[..20])
+            .to_string()
+            .contains("16 bytes, not 8")
+    );
+    let huge = [&bytes[..12], &vec![0; cb_runtime::wire::MAX_PAYLOAD]].concat();
+    assert!(refused(&huge).to_string().contains("at most"));
 }

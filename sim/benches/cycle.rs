@@ -31,7 +31,7 @@ use cb_actors::contract::ServiceKind;
 use cb_actors::law::Snapshot;
 use cb_actors::packing::FramePacking;
 use cb_actors::{Cycle, LawConfig, LawRunner, Robot, syntax};
-use cb_runtime::node::{Filter, Message, Node, NodeConfig, PACKED_MAGIC, Packing};
+use cb_runtime::node::{Filter, Message, Node, NodeConfig, pack_frame, unpack_frame};
 use cb_runtime::wire::{Uri, encode_envelope};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
@@ -261,9 +261,8 @@ fn across_processes() -> (Figures, Figures) {
         // The payloads of one cycle, for the baseline: the frame as it crosses (packed).
         let latest = stream.latest().expect("frames arrived");
         let pack = |codec: &mut FramePacking| {
-            let mut bytes = PACKED_MAGIC.to_vec();
-            bytes.extend_from_slice(&latest.seq.to_le_bytes());
-            codec.pack(&latest.frame, &mut bytes);
+            let mut bytes = Vec::with_capacity(4096);
+            pack_frame(latest.seq, &*latest.frame, codec, &mut bytes);
             bytes
         };
         let (mut packer, mut unpacker) = (FramePacking::default(), FramePacking::default());
@@ -282,7 +281,8 @@ fn across_processes() -> (Figures, Figures) {
         let packed = per(t);
         let t = Instant::now();
         for _ in 0..n {
-            std::hint::black_box(unpacker.unpack(std::hint::black_box(&bytes[12..])).unwrap());
+            let bytes = std::hint::black_box(&bytes);
+            std::hint::black_box(unpack_frame::<RobotFrame>(bytes, &mut unpacker).unwrap());
         }
         let unpacked = per(t);
         let t = Instant::now();
