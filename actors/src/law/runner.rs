@@ -87,6 +87,9 @@ pub struct LawRunner {
     failed: bool,
     /// The watched references, by index in `resources`.
     watches: BTreeMap<usize, Watched>,
+    /// By index in `resources`: the qualified names of the effectors its frames' Jacobians
+    /// name locally, found once.
+    siblings: Vec<BTreeMap<ResourceName, ResourceName>>,
 }
 
 /// A reference read from its state notifications (see [`Source::Watch`]).
@@ -154,7 +157,6 @@ impl LawRunner {
             config,
             bound,
             actors,
-            resources,
             feeds,
             senders,
             frame_trace: None,
@@ -166,6 +168,8 @@ impl LawRunner {
             removed: Vec::new(),
             failed: false,
             watches,
+            siblings: vec![BTreeMap::new(); resources.len()],
+            resources,
         })
     }
 
@@ -230,6 +234,7 @@ impl LawRunner {
         self.senders = senders(&self.node, &resources);
         self.watches = watch(&self.node, &resources, self.config.call_timeout).await;
         self.set = set;
+        self.siblings = vec![BTreeMap::new(); resources.len()];
         self.resources = resources;
         Ok(())
     }
@@ -294,7 +299,7 @@ impl LawRunner {
 
     /// Reads every resource: each robot's latest frame (if not stale), and every other resource
     /// by a request, all at once, each under the call timeout.
-    async fn gather(&mut self) -> Vec<(Bound, Read)> {
+    async fn gather(&mut self) -> Vec<Read> {
         let stale_after = self.config.stale_after;
         let frames: Vec<Option<Stamped<RobotFrame>>> = self
             .feeds
@@ -312,7 +317,8 @@ impl LawRunner {
         // A watched reference is asked again once its answer is older than the staleness
         // limit (never in lockstep: its notifications say everything).
         let due = |w: &Watched| stale_after.is_some_and(|limit| w.asked.elapsed() > limit);
-        let mut set = JoinSet::new();
+        // Made only when something is asked (a law that reads frames only asks nothing).
+        let mut set: Option<JoinSet<(usize, Read)>> = None;
         for (i, b) in self.resources.iter().enumerate() {
             let asked = match b.source {
                 Source::Poll => true,
@@ -328,7 +334,7 @@ impl LawRunner {
             }
             let node = Arc::clone(&self.node);
             let (uri, role, timeout) = (b.uri.clone(), b.role, self.config.call_timeout);
-            set.spawn(async move {
+            set.get_or_insert_with(JoinSet::new).spawn(async move {
                 let reply = tokio::time::timeout(timeout, node.call(&uri, Operation::Get)).await;
                 let read = match reply {
                     Ok(Ok(value)) => decode(role, value),
@@ -342,7 +348,10 @@ impl LawRunner {
             });
         }
         let mut reads: Vec<Option<Read>> = (0..self.resources.len()).map(|_| None).collect();
-        while let Some(done) = set.join_next().await {
+        while let Some(done) = match set.as_mut() {
+            Some(set) => set.join_next().await,
+            None => None,
+        } {
             if let Ok((i, read)) = done {
                 if let Some(w) = self.watches.get_mut(&i) {
                     w.asked = Instant::now();
@@ -376,10 +385,9 @@ impl LawRunner {
                     .map(|f| from_frame(f, local, b.role));
             }
         }
-        self.resources
-            .iter()
-            .cloned()
-            .zip(reads.into_iter().map(|r| r.unwrap_or(Read::Lost)))
+        reads
+            .into_iter()
+            .map(|r| r.unwrap_or(Read::Lost))
             .collect()
     }
 
@@ -397,15 +405,17 @@ impl LawRunner {
         self.step_on(reads, trace).instrument(span).await
     }
 
-    async fn step_on(&mut self, reads: Vec<(Bound, Read)>, trace: TraceContext) -> Cycle {
+    async fn step_on(&mut self, reads: Vec<Read>, trace: TraceContext) -> Cycle {
         let mut snapshot = Snapshot::default();
         let mut time: Option<f64> = None;
         let mut broken: Vec<(ResourceName, String)> = Vec::new();
-        for (b, read) in reads {
+        for (i, read) in reads.into_iter().enumerate() {
+            let b = &self.resources[i];
             match read {
                 Read::Framed(frame) => {
                     time = Some(time.map_or(frame.time, |t: f64| t.max(frame.time)));
-                    if let Err(reason) = take_framed(&b, &frame, &mut snapshot) {
+                    let siblings = &mut self.siblings[i];
+                    if let Err(reason) = take_framed(b, &frame, siblings, &mut snapshot) {
                         broken.push((b.name().clone(), reason));
                     }
                 }
@@ -413,7 +423,7 @@ impl LawRunner {
                     if let Some(st) = s.time {
                         time = Some(time.map_or(st, |t: f64| t.max(st)));
                     }
-                    if let Err(reason) = self.take_sensor(&b, s, &mut snapshot) {
+                    if let Err(reason) = take_sensor(b, s, &mut snapshot) {
                         broken.push((b.name().clone(), reason));
                     }
                 }
@@ -514,35 +524,12 @@ impl LawRunner {
         Ok(contributions)
     }
 
-    fn take_sensor(
-        &self,
-        b: &Bound,
-        s: SensorState,
-        snapshot: &mut Snapshot,
-    ) -> Result<(), String> {
-        let Some(values) = s.value else {
-            return Ok(());
-        };
-        let signal = Signal::new(s.ty, values).map_err(|e| e.to_string())?;
-        snapshot.signals.insert(b.name().clone(), signal);
-        for block in s.jacobians {
-            let effector = b
-                .address
-                .sibling(&block.effector)
-                .map_err(|e| e.to_string())?;
-            let j = block.jacobian.to_dmatrix().map_err(|e| e.to_string())?;
-            snapshot
-                .jacobians
-                .insert((b.name().clone(), effector.name().clone()), j);
-        }
-        Ok(())
-    }
-
     /// Sends each effector its command, all at once: a put on its command key for a robot
     /// that streams frames, an `update` otherwise. An effector that does not take it holds by
     /// its watchdog.
     async fn command(&self, step: &Step, trace: TraceContext) {
-        let mut set = JoinSet::new();
+        // Made only for an effector commanded by a request.
+        let mut set: Option<JoinSet<()>> = None;
         for cmd in &step.commands {
             let command = Command {
                 command: cmd.position.clone(),
@@ -560,7 +547,7 @@ impl LawRunner {
             let uri = b.uri.clone();
             let patch = serde_json::to_value(command).expect("commands serialize");
             let timeout = self.config.call_timeout;
-            set.spawn(async move {
+            set.get_or_insert_with(JoinSet::new).spawn(async move {
                 let op = Operation::Update { patch };
                 let call = node.call_traced(&uri, op, trace.child());
                 match tokio::time::timeout(timeout, call).await {
@@ -570,14 +557,18 @@ impl LawRunner {
                 }
             });
         }
-        while set.join_next().await.is_some() {}
+        if let Some(mut set) = set {
+            while set.join_next().await.is_some() {}
+        }
     }
 
     /// Commands every reachable effector to stay where it is (a clean stop).
     pub async fn hold(&mut self) {
         let reads = self.gather().await;
-        let commands = reads
-            .into_iter()
+        let commands = self
+            .resources
+            .iter()
+            .zip(reads)
             .filter_map(|(b, r)| {
                 let position = match (r, &b.source) {
                     (Read::Effector(e), _) => e.position,
@@ -664,7 +655,12 @@ fn from_frame(frame: &Arc<RobotFrame>, local: &ResourceName, role: Role) -> Read
 }
 
 /// Copies a resource's typed values out of a frame into the cycle's snapshot.
-fn take_framed(b: &Bound, frame: &RobotFrame, snapshot: &mut Snapshot) -> Result<(), String> {
+fn take_framed(
+    b: &Bound,
+    frame: &RobotFrame,
+    siblings: &mut BTreeMap<ResourceName, ResourceName>,
+    snapshot: &mut Snapshot,
+) -> Result<(), String> {
     let Source::Frame { local, .. } = &b.source else {
         return Ok(());
     };
@@ -682,14 +678,39 @@ fn take_framed(b: &Bound, frame: &RobotFrame, snapshot: &mut Snapshot) -> Result
         return Ok(());
     };
     snapshot.signals.insert(b.name().clone(), value.clone());
-    for (effector, j) in &reading.sensed.jacobians {
-        let effector = b
-            .address
-            .sibling(effector.as_str())
-            .map_err(|e| e.to_string())?;
+    for (local, j) in &reading.sensed.jacobians {
+        let effector = match siblings.get(local) {
+            Some(name) => name.clone(),
+            None => {
+                let address = b.address.sibling(local.as_str());
+                let name = address.map_err(|e| e.to_string())?.name().clone();
+                siblings.insert(local.clone(), name.clone());
+                name
+            }
+        };
         snapshot
             .jacobians
-            .insert((b.name().clone(), effector.name().clone()), j.clone());
+            .insert((b.name().clone(), effector), j.clone());
+    }
+    Ok(())
+}
+
+/// Copies a sensor's state, read by a request, into the cycle's snapshot.
+fn take_sensor(b: &Bound, s: SensorState, snapshot: &mut Snapshot) -> Result<(), String> {
+    let Some(values) = s.value else {
+        return Ok(());
+    };
+    let signal = Signal::new(s.ty, values).map_err(|e| e.to_string())?;
+    snapshot.signals.insert(b.name().clone(), signal);
+    for block in s.jacobians {
+        let effector = b
+            .address
+            .sibling(&block.effector)
+            .map_err(|e| e.to_string())?;
+        let j = block.jacobian.to_dmatrix().map_err(|e| e.to_string())?;
+        snapshot
+            .jacobians
+            .insert((b.name().clone(), effector.name().clone()), j);
     }
     Ok(())
 }
