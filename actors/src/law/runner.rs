@@ -385,10 +385,7 @@ impl LawRunner {
                     .map(|f| from_frame(f, local, b.role));
             }
         }
-        reads
-            .into_iter()
-            .map(|r| r.unwrap_or(Read::Lost))
-            .collect()
+        reads.into_iter().map(|r| r.unwrap_or(Read::Lost)).collect()
     }
 
     /// Runs one cycle: gather, step, command. Failures are the cycle's outcome

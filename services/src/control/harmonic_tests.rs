@@ -7,6 +7,7 @@ use crate::kinematics::RobotModel;
 use crate::math::{Isometry3, Point3, Vector3};
 use crate::plant::ChainPlant;
 use crate::potential::PotentialKind;
+use crate::predicate::Predicate;
 use crate::resource::ControllerSpec;
 use crate::world::{Body, Occupancy, World, cuboid};
 

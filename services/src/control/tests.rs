@@ -3,9 +3,12 @@ use proptest::prelude::*;
 use super::*;
 use crate::kinematics::RobotModel;
 use crate::math::Vector3;
+use crate::math::{DMatrix, DVector};
 use crate::plant::ChainPlant;
 use crate::potential::PotentialKind;
+use crate::predicate::Predicate;
 use crate::resource::ControllerSpec;
+use crate::resource::ResourceName;
 use crate::signal::Signal;
 
 pub(super) fn name(s: &str) -> ResourceName {
