@@ -11,7 +11,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use cb_actors::contract::{Address, LawPhase, LawStatus, SensorState, ServiceKind};
 use cb_actors::{Law, LawConfig, syntax};
-use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
 use cb_runtime::wire::{Operation, ServiceInfo, Uri};
 use cb_services::{ControlLaw, PotentialKind, Resource, ResourceSet};
 use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
@@ -32,9 +32,20 @@ pub(crate) struct Net {
     /// A Zenoh JSON5 configuration file (TLS, access control), applied first.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
+    /// How to join: as a peer (talking to the others directly), or as a client of the routers
+    /// given by --connect (see `cb router`).
+    #[arg(long, value_enum, default_value_t = NetMode::Peer)]
+    mode: NetMode,
     /// Seconds to wait for an answer.
     #[arg(long, default_value_t = 2.0)]
     timeout: f64,
+}
+
+/// How a command joins the network (`--mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub(crate) enum NetMode {
+    Peer,
+    Client,
 }
 
 impl Net {
@@ -53,8 +64,25 @@ impl Net {
             self.timeout > 0.0 && self.timeout.is_finite(),
             "--timeout must be a number of seconds above zero"
         );
+        anyhow::ensure!(
+            self.mode == NetMode::Peer || self.listen.is_empty(),
+            "a client does not listen: give the routers it connects to with --connect"
+        );
+        anyhow::ensure!(
+            self.mode == NetMode::Peer || !connect.is_empty(),
+            "a client needs the routers to connect to: give --connect ENDPOINT"
+        );
         let mut config = NodeConfig::new(name, &[], &[]);
-        config.listen = listen;
+        config.mode = match self.mode {
+            NetMode::Peer => Mode::Peer,
+            NetMode::Client => Mode::Client,
+        };
+        // A client listens nowhere, whatever a command's default.
+        config.listen = if self.mode == NetMode::Client {
+            Vec::new()
+        } else {
+            listen
+        };
         config.connect = connect;
         config.zenoh_config = self.zenoh_config.clone();
         config.timeout = Duration::from_secs_f64(self.timeout);
@@ -167,6 +195,57 @@ pub fn sim(args: SimArgs) -> Result<()> {
     drop(store);
     drop(manager);
     drop(host);
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    /// Endpoints to listen on (repeatable; default tcp/127.0.0.1:7447).
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Other routers to connect to (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A Zenoh JSON5 configuration file (TLS, access control), applied first.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
+    /// The router's node name.
+    #[arg(long, default_value = "router")]
+    name: String,
+}
+
+/// `cb router`: a Zenoh router (the zenoh crate's, in this binary) until Ctrl-C.
+pub fn router(args: RouterArgs) -> Result<()> {
+    let listen = if args.listen.is_empty() && args.zenoh_config.is_none() {
+        vec![DEFAULT_ENDPOINT.to_string()]
+    } else {
+        args.listen
+    };
+    let mut config = NodeConfig::new(&args.name, &[], &[]);
+    config.mode = Mode::Router;
+    config.listen = listen.clone();
+    config.connect = args.connect.clone();
+    config.zenoh_config = args.zenoh_config;
+    let node =
+        Node::start(&config).with_context(|| format!("cannot start router `{}`", args.name))?;
+    // One write: a reader of the first line only (a test waiting for it) may close the pipe.
+    println!(
+        "router `{}` listening on {}{}; Ctrl-C to stop\n  robots, laws and clients join it \
+         with `--mode client --connect <endpoint>`",
+        args.name,
+        if listen.is_empty() {
+            "what its Zenoh configuration says".to_string()
+        } else {
+            listen.join(", ")
+        },
+        if args.connect.is_empty() {
+            String::new()
+        } else {
+            format!(", connected to {}", args.connect.join(", "))
+        }
+    );
+    wait_for_ctrl_c()?;
+    drop(node);
     Ok(())
 }
 

@@ -4,7 +4,7 @@
 //! - `robot`: `cb robot inspect`, a chain's joints, tip pose and Jacobian from a URDF.
 //! - `plan`: `cb plan`, a harmonic-function plan on a 2D occupancy map or a 3D scene.
 //! - `scene`: scene files (bodies of the collision world, and a planning grid) as JSON.
-//! - `live`: `cb sim`, `cb ls`, `cb run`, `cb stop` — robots and laws over Zenoh.
+//! - `live`: `cb sim`, `cb router`, `cb ls`, `cb run`, `cb stop` — robots and laws over Zenoh.
 //! - `learn`: `cb learn`, `cb schema` — the developmental assembler and the schema store.
 
 use std::process::ExitCode;
@@ -38,6 +38,9 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Serve a simulated robot (Dexter or uBot-5) over Zenoh until Ctrl-C.
     Sim(live::SimArgs),
+    /// Run a Zenoh router until Ctrl-C: robots, laws, learners and clients on other machines
+    /// join it with `--mode client --connect <endpoint>` (`zenohd` works as well).
+    Router(live::RouterArgs),
     /// List the sensors, references, effectors, potentials, controllers and laws being served.
     Ls(live::LsArgs),
     /// Compose a control law and run it, printing phi, phidot and the predicates live.
@@ -88,6 +91,7 @@ fn main() -> ExitCode {
         Command::Robot { command } => robot::run(command),
         Command::Plan(args) => plan::run(args),
         Command::Sim(args) => live::sim(args),
+        Command::Router(args) => live::router(args),
         Command::Ls(args) => live::ls(args),
         Command::Run(args) => live::run(args),
         Command::Seq(args) => seq::seq(args),

@@ -68,13 +68,15 @@ def unpack(payload, cache={}):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument("--mode", choices=["peer", "client"], default="peer",
+                        help="client: through the router at --connect (cb router, or zenohd)")
     parser.add_argument("--node", default="dexter")
     parser.add_argument("--frames", type=int, default=5)
     parser.add_argument("--packed", action="store_true", help="read the packed frames")
     args = parser.parse_args()
 
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("mode", json.dumps(args.mode))
     conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     with zenoh.open(conf) as session:

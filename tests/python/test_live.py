@@ -11,6 +11,7 @@ import json
 import os
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -189,6 +190,56 @@ class Live(unittest.TestCase):
         self.assertEqual(reply["error"]["code"], "invalid_state")
         self.assertIn("2 joints, got 1", reply["error"]["message"])
         self.assertEqual(len(self.get("cb/pydexter/effector/head")["position"]), 2)
+
+
+class Routed(unittest.TestCase):
+    """A routed deployment: `cb router`, `cb sim` as its client, and Python clients through it
+    (this session, and the documented frame reader), none of them talking to another directly."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        exe = os.environ.get("CB", "target/debug/cb")
+        cls.router = subprocess.Popen([exe, "router", "--listen", cls.endpoint], stdout=subprocess.PIPE, text=True)
+        line = cls.router.stdout.readline()
+        assert "listening on" in line, line
+        cls.sim = subprocess.Popen(
+            [exe, "sim", "dexter", "--mode", "client", "--connect", cls.endpoint, "--name", "routed"],
+            stdout=subprocess.DEVNULL,
+        )
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([cls.endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        cls.session = zenoh.open(conf)
+        deadline = time.time() + TIMEOUT
+        while not Live.live_keys_of(cls.session, "effector"):
+            assert time.time() < deadline, "the simulator did not come up through the router"
+            time.sleep(0.1)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.session.close()
+        for child in (cls.sim, cls.router):
+            child.kill()
+            child.wait()
+
+    def test_reads_a_sensor_through_the_router(self):
+        replies = list(self.session.get("cb/routed/sensor/right_hand.position",
+                                        payload=json.dumps({"v": 1, "op": "get"}).encode(), timeout=TIMEOUT))
+        self.assertEqual(len(replies), 1)
+        state = json.loads(replies[0].ok.payload.to_bytes())["ok"]
+        self.assertEqual(state["type"], {"kind": "position"})
+        self.assertEqual(len(state["value"]), 3)
+
+    def test_read_frames_example_reads_frames_through_the_router(self):
+        for packed in ([], ["--packed"]):
+            out = subprocess.run(
+                [sys.executable, "examples/python/read_frames.py", "--mode", "client", "--connect", self.endpoint,
+                 "--node", "routed", "--frames", "3", *packed],
+                capture_output=True, text=True, timeout=60)
+            self.assertEqual(out.returncode, 0, out.stderr)
+            self.assertEqual(out.stdout.count("\nframe "), 3, out.stdout)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,22 @@ pub enum Mode {
     /// An embedded peer: a single machine needs no router.
     #[default]
     Peer,
-    /// A client of the routers in `connect`.
+    /// A client of the routers in `connect`: it talks to no one directly, and reconnects to
+    /// them when a router goes away and comes back.
     Client,
+    /// A Zenoh router: it routes between the clients and peers that connect to it (and other
+    /// routers it connects to), listening only where `listen` says.
+    Router,
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+            Self::Router => "router",
+        })
+    }
 }
 
 /// Everything needed to start a node.
@@ -68,10 +82,29 @@ impl NodeConfig {
         let mode = match self.mode {
             Mode::Peer => "\"peer\"",
             Mode::Client => "\"client\"",
+            Mode::Router => "\"router\"",
         };
+        if self.mode == Mode::Client && !self.listen.is_empty() {
+            return Err(NodeError::Config(
+                "a client does not listen: it connects to routers (give --connect)".into(),
+            ));
+        }
+        let endpoints = !self.connect.is_empty() || !self.listen.is_empty();
+        if self.mode != Mode::Peer && !endpoints && self.zenoh_config.is_none() {
+            return Err(NodeError::Config(format!(
+                "a {} needs an endpoint: {}",
+                self.mode,
+                match self.mode {
+                    Mode::Client => "the routers to connect to",
+                    _ => "where to listen",
+                }
+            )));
+        }
         config.insert_json5("mode", mode).map_err(bad)?;
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
-        if !self.listen.is_empty() {
+        // A router listens only where told (Zenoh's own default is every interface).
+        let router_default = self.mode == Mode::Router && self.zenoh_config.is_none();
+        if !self.listen.is_empty() || router_default {
             config
                 .insert_json5("listen/endpoints", &list(&self.listen))
                 .map_err(bad)?;
@@ -88,5 +121,32 @@ impl NodeConfig {
             )
             .map_err(bad)?;
         Ok(config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(mode: Mode, listen: &[&str], connect: &[&str]) -> NodeConfig {
+        NodeConfig {
+            mode,
+            ..NodeConfig::new("n", listen, connect)
+        }
+    }
+
+    #[test]
+    fn clients_and_routers_are_checked_and_a_router_listens_only_where_told() {
+        let link = "tcp/127.0.0.1:7447";
+        let error = |c: NodeConfig| c.zenoh().unwrap_err().to_string();
+        assert!(error(with(Mode::Client, &[link], &[link])).contains("a client does not listen"));
+        assert!(error(with(Mode::Client, &[], &[])).contains("the routers to connect to"));
+        assert!(error(with(Mode::Router, &[], &[])).contains("where to listen"));
+
+        let router = with(Mode::Router, &[], &["tcp/127.0.0.1:7448"]).zenoh().unwrap();
+        assert_eq!(router.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(router.get_json("listen/endpoints").unwrap(), "[]");
+        let client = with(Mode::Client, &[], &[link]).zenoh().unwrap();
+        assert_eq!(client.get_json("mode").unwrap(), "\"client\"");
     }
 }

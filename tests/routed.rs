@@ -1,0 +1,128 @@
+//! A routed deployment, every part a process of its own: `cb router`, `cb sim` as its client,
+//! and a law in this process, a client too. The router killed under the running law makes its
+//! controllers read `-` while the law keeps running; a router started again on the same endpoint
+//! is found by both clients, and the law drives the robot again, with nothing else restarted.
+//!
+//! Hermetic: a unix socket of the test's own, multicast scouting off, every wait bounded, every
+//! child killed by a guard when the test ends.
+
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::time::Duration;
+
+use cb_actors::contract::{LawPhase, LawStatus, ServiceKind};
+use cb_actors::{Law, LawConfig, ReferenceService, syntax};
+use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
+use cb_services::{Signal, SignalType};
+use cb_testkit::{ChildGuard, block_on, bounded, socket};
+
+const LIMIT: Duration = Duration::from_secs(30);
+
+fn cb(args: &[&str], stdout: Stdio) -> ChildGuard {
+    ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_cb"))
+            .args(args)
+            .stdout(stdout)
+            .stderr(Stdio::inherit()),
+    )
+    .expect("cb starts")
+}
+
+/// `cb router` on `link`, once it says it listens.
+fn router(link: &str) -> ChildGuard {
+    let _ = std::fs::remove_file(link.trim_start_matches("unixsock-stream/"));
+    let mut router = cb(&["router", "--listen", link], Stdio::piped());
+    let line = router.first_line(LIMIT);
+    assert!(line.contains("listening on"), "{line}");
+    router
+}
+
+async fn wait_for(law: &mut Law, state: &str) -> LawStatus {
+    let deadline = tokio::time::Instant::now() + LIMIT;
+    let mut last = None;
+    loop {
+        let Ok(next) = tokio::time::timeout_at(deadline, law.next_status()).await else {
+            panic!("the law never read {state}; its last status: {last:?}");
+        };
+        let s = next.expect("the law runs");
+        if s.state == state.parse().expect("a state") {
+            return s;
+        }
+        last = Some(format!("{s}"));
+    }
+}
+
+#[test]
+fn through_a_router_that_is_killed_and_started_again_the_law_holds_then_resumes() {
+    let link = socket("routed");
+    let mut first = router(&link);
+    let sim = ["sim", "dexter", "--mode", "client", "--connect", &link];
+    let _sim = cb(&sim, Stdio::null());
+    let mut config = NodeConfig::new("test", &[], &[&link]);
+    config.mode = Mode::Client;
+    let node = Arc::new(Node::start(&config).expect("a client of the router"));
+    let effectors = Filter {
+        kind: Some(ServiceKind::Effector.to_string()),
+        ..Filter::default()
+    };
+    bounded(LIMIT, "the simulator through the router", async {
+        while node.lookup(&effectors).await.unwrap().is_empty() {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    let law_config = LawConfig {
+        call_timeout: Duration::from_millis(300),
+        ..LawConfig::default()
+    };
+    block_on(async {
+        // A slow head sweep far out, so the law is still active when the router goes.
+        let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
+        let _look = node
+            .serve_async(
+                ServiceKind::Reference.as_str(),
+                "look",
+                ReferenceService::holding(far),
+            )
+            .await
+            .unwrap();
+        let law = syntax::parse("hooke(dexter/head.joints, test/look, dexter/head)").unwrap();
+        let start = Law::start(Arc::clone(&node), "sweep", law, law_config);
+        let mut law = tokio::time::timeout(LIMIT, start).await.unwrap().unwrap();
+        wait_for(&mut law, "0").await;
+
+        first.0.kill().expect("the router is killed");
+        let _ = first.0.wait();
+        let lost = wait_for(&mut law, "-").await;
+        assert_eq!(lost.phase, LawPhase::Lost);
+        assert!(lost.controllers[0].phi.is_none());
+        assert!(
+            !law.is_finished(),
+            "the law keeps running, commanding nothing"
+        );
+
+        // (`router` blocks on its child's first line: from a thread of its own.)
+        let _again = std::thread::scope(|s| s.spawn(|| router(&link)).join())
+            .expect("the router starts again");
+        let back = wait_for(&mut law, "0").await;
+        assert_eq!(back.phase, LawPhase::Running);
+        assert!(back.controllers[0].phi.is_some());
+        law.stop().await;
+    });
+}
+
+#[test]
+fn a_client_without_a_router_or_that_listens_is_refused_clearly() {
+    let refused = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_cb"))
+            .args(args)
+            .output()
+            .expect("cb runs");
+        assert!(!out.status.success(), "{args:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let listens = refused(&["ls", "--mode", "client", "--listen", "tcp/127.0.0.1:0"]);
+    assert!(listens.contains("a client does not listen"), "{listens}");
+    let link = socket("nowhere");
+    let nobody = refused(&["ls", "--mode", "client", "--connect", &link]);
+    assert!(nobody.contains("cannot start node"), "{nobody}");
+}
