@@ -9,6 +9,7 @@ kills it at the end. Run: python -m unittest tests/python/test_live.py
 
 import json
 import os
+import queue
 import socket
 import subprocess
 import sys
@@ -193,16 +194,15 @@ class Live(unittest.TestCase):
 
 
 class Routed(unittest.TestCase):
-    """A routed deployment: `cb router`, `cb sim` as its client, and Python clients through it
-    (this session, and the documented frame reader), none of them talking to another directly."""
+    """A routed deployment: `cb router`, `cb sim` as its client, a law from `cb run` as another,
+    and Python clients through it (this session, and the documented frame reader), none of them
+    talking to another directly; the router killed and started again under the running law."""
 
     @classmethod
     def setUpClass(cls):
         cls.endpoint = f"tcp/127.0.0.1:{free_port()}"
         exe = os.environ.get("CB", "target/debug/cb")
-        cls.router = subprocess.Popen([exe, "router", "--listen", cls.endpoint], stdout=subprocess.PIPE, text=True)
-        line = cls.router.stdout.readline()
-        assert "listening on" in line, line
+        cls.start_router()
         cls.sim = subprocess.Popen(
             [exe, "sim", "dexter", "--mode", "client", "--connect", cls.endpoint, "--name", "routed"],
             stdout=subprocess.DEVNULL,
@@ -223,6 +223,55 @@ class Routed(unittest.TestCase):
         for child in (cls.sim, cls.router):
             child.kill()
             child.wait()
+        cls.router.stdout.close()
+
+    @classmethod
+    def start_router(cls):
+        exe = os.environ.get("CB", "target/debug/cb")
+        cls.router = subprocess.Popen([exe, "router", "--listen", cls.endpoint], stdout=subprocess.PIPE, text=True)
+        line = cls.router.stdout.readline()
+        assert "listening on" in line, line
+
+    def test_a_law_through_the_router_reads_lost_while_it_is_gone_and_resumes(self):
+        # The law in a process of its own (`cb run`, a client too), sweeping the head far out.
+        exe = os.environ.get("CB", "target/debug/cb")
+        run = subprocess.Popen(
+            [exe, "run", "hooke(routed/head.joints, pyrun/look, routed/head)", "--ref", "look=2.4,1.2",
+             "--node", "pyrun", "--hold", "--limit", "60", "--mode", "client", "--connect", self.endpoint],
+            stdout=subprocess.PIPE, text=True)
+        lines = queue.Queue()
+        threading.Thread(target=lambda: [lines.put(l) for l in run.stdout], daemon=True).start()
+
+        def until(states):
+            deadline = time.time() + 30
+            while True:
+                self.assertLess(time.time(), deadline, f"cb run never printed a state in {states}")
+                try:
+                    line = lines.get(timeout=1)
+                except queue.Empty:
+                    continue
+                if any(f"state {s} " in line for s in states):
+                    return line
+
+        try:
+            until(["0", "1"])
+            self.router.kill()
+            self.router.wait()
+            self.router.stdout.close()
+            lost = until(["-"])
+            self.assertIn("phi -", lost)
+            self.assertIsNone(run.poll(), "the law keeps running, commanding nothing")
+            self.start_router()
+            until(["0", "1"])
+            # This session is back as well.
+            deadline = time.time() + TIMEOUT
+            while not Live.live_keys_of(self.session, "effector"):
+                self.assertLess(time.time(), deadline, "this client did not find the robot again")
+                time.sleep(0.1)
+        finally:
+            run.kill()
+            run.wait()
+            run.stdout.close()
 
     def test_reads_a_sensor_through_the_router(self):
         replies = list(self.session.get("cb/routed/sensor/right_hand.position",
