@@ -143,7 +143,9 @@ mod tests {
         assert!(error(with(Mode::Client, &[], &[])).contains("the routers to connect to"));
         assert!(error(with(Mode::Router, &[], &[])).contains("where to listen"));
 
-        let router = with(Mode::Router, &[], &["tcp/127.0.0.1:7448"]).zenoh().unwrap();
+        let router = with(Mode::Router, &[], &["tcp/127.0.0.1:7448"])
+            .zenoh()
+            .unwrap();
         assert_eq!(router.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(router.get_json("listen/endpoints").unwrap(), "[]");
         let client = with(Mode::Client, &[], &[link]).zenoh().unwrap();
