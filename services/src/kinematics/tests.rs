@@ -283,3 +283,103 @@ fn manipulability_is_zero_with_a_usable_gradient_at_a_singularity() {
             > 1e-6
     );
 }
+
+/// A description as robot packages ship them: materials with textures that name no file,
+/// `package://` meshes, inertials, transmissions, Gazebo and `ros2_control` tags.
+const DECORATED: &str = r#"<?xml version="1.0"?>
+<robot name="decorated" xmlns:xacro="http://www.ros.org/wiki/xacro">
+  <material name="skin"><color rgba="1 0.8 0.6 1"/><texture/></material>
+  <link name="base">
+    <inertial><mass value="2"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>
+    <visual>
+      <geometry><mesh filename="package://decorated_description/meshes/base.dae"/></geometry>
+      <material name="skin"/>
+    </visual>
+    <collision><geometry><mesh filename="package://decorated_description/meshes/base.stl"/></geometry></collision>
+  </link>
+  <link name="upper"><visual><geometry><cylinder radius="0.05" length="0.3"/></geometry></visual></link>
+  <link name="tip"/>
+  <joint name="shoulder" type="revolute">
+    <origin xyz="0 0 0.1" rpy="0 0 0"/>
+    <parent link="base"/><child link="upper"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-1.5" upper="1.5" effort="10" velocity="1"/>
+    <dynamics damping="0.1"/>
+  </joint>
+  <joint name="wrist" type="fixed">
+    <origin xyz="0 0 0.3"/>
+    <parent link="upper"/><child link="tip"/>
+  </joint>
+  <transmission name="shoulder_transmission">
+    <type>transmission_interface/SimpleTransmission</type>
+    <joint name="shoulder"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
+  </transmission>
+  <gazebo reference="upper"><material>Gazebo/Orange</material></gazebo>
+  <ros2_control name="arm" type="system"><hardware><plugin>mock_components/GenericSystem</plugin></hardware></ros2_control>
+</robot>"#;
+
+#[test]
+fn descriptions_from_robot_packages_load_for_their_kinematics() {
+    let model = RobotModel::from_urdf_str(DECORATED).expect("the kinematics reads");
+    let chain = model.chain("tip").unwrap();
+    assert_eq!(chain.dof(), 1);
+    let plain = r#"<robot name="plain"><link name="base"/><link name="upper"/><link name="tip"/>
+      <joint name="shoulder" type="revolute"><origin xyz="0 0 0.1"/><parent link="base"/>
+        <child link="upper"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="10" velocity="1"/></joint>
+      <joint name="wrist" type="fixed"><origin xyz="0 0 0.3"/><parent link="upper"/><child link="tip"/></joint>
+    </robot>"#;
+    let same = RobotModel::from_urdf_str(plain)
+        .unwrap()
+        .chain("tip")
+        .unwrap();
+    let mut a = Kinematics::new(chain.dof());
+    let mut b = Kinematics::new(same.dof());
+    chain.compute(&[0.4], &mut a).unwrap();
+    same.compute(&[0.4], &mut b).unwrap();
+    assert_eq!(a.position(), b.position(), "bit for bit");
+    assert_eq!(a.jacobian(), b.jacobian());
+}
+
+#[test]
+fn a_joint_that_breaks_kinematics_is_refused_by_name() {
+    let err = |joint: &str| {
+        let xml =
+            format!(r#"<robot name="r"><link name="a"/><link name="b"/>{joint}<gazebo/></robot>"#);
+        RobotModel::from_urdf_str(&xml).unwrap_err().to_string()
+    };
+    let cases = [
+        (
+            r#"<joint name="elbow" type="revolute"><origin xyz="1 2"/><parent link="a"/><child link="b"/></joint>"#,
+            r#"joint `elbow`: <origin xyz="1 2"> is not 3 finite numbers"#,
+        ),
+        (
+            r#"<joint name="elbow" type="revolute"><axis xyz="0 nan 1"/><parent link="a"/><child link="b"/></joint>"#,
+            r#"joint `elbow`: <axis xyz="0 nan 1">"#,
+        ),
+        (
+            r#"<joint name="elbow" type="revolute"><parent link="a"/><child link="b"/><limit lower="low" upper="1"/></joint>"#,
+            r#"joint `elbow`: <limit lower="low"> is not 1 finite number"#,
+        ),
+        (
+            r#"<joint name="elbow" type="hinge"><parent link="a"/><child link="b"/></joint>"#,
+            "joint `elbow`: type `hinge` is not one of revolute",
+        ),
+        (
+            r#"<joint name="elbow" type="fixed"><child link="b"/></joint>"#,
+            r#"joint `elbow`: no <parent link="...">"#,
+        ),
+        (
+            r#"<joint type="fixed"><parent link="a"/><child link="b"/></joint>"#,
+            "a <joint> has no name",
+        ),
+    ];
+    for (joint, expected) in cases {
+        let error = err(joint);
+        assert!(error.contains(expected), "{joint}: {error}");
+    }
+    let other = RobotModel::from_urdf_str("<sdf version=\"1.6\"/>").unwrap_err();
+    assert!(
+        other.to_string().contains("root element is <sdf>"),
+        "{other}"
+    );
+}

@@ -20,9 +20,17 @@ pub struct RobotModel {
 
 impl RobotModel {
     /// Reads a URDF document.
+    ///
+    /// Only the kinematics is read: each link's name and every joint. What kinematics does not
+    /// need — visuals, collisions, inertials, materials and their textures, meshes (`package://`
+    /// or not), transmissions, Gazebo and `ros2_control` tags — is left out before the document
+    /// is parsed, so descriptions as they come from robot packages load. A joint that breaks
+    /// kinematics (no name, an unknown type, a missing parent or child, an origin, axis or limit
+    /// that is not numbers) is refused by name.
     pub fn from_urdf_str(xml: &str) -> Result<Self, KinematicsError> {
-        let robot =
-            urdf_rs::read_from_string(xml).map_err(|e| KinematicsError::Urdf(e.to_string()))?;
+        let kinematic = kinematic_part(xml)?;
+        let robot = urdf_rs::read_from_string(&kinematic)
+            .map_err(|e| KinematicsError::Urdf(e.to_string()))?;
         Self::from_urdf(robot)
     }
 
@@ -180,4 +188,93 @@ fn path_joint(joint: &urdf_rs::Joint) -> Result<PathJoint, KinematicsError> {
         axis: Vector3::from(joint.axis.xyz.0),
         range,
     })
+}
+
+/// The part of a URDF document kinematics reads (see [`RobotModel::from_urdf_str`]), each joint
+/// checked so that an error names it.
+fn kinematic_part(document: &str) -> Result<String, KinematicsError> {
+    let invalid = |msg: String| KinematicsError::Urdf(msg);
+    let mut robot: xml::Element = document
+        .parse()
+        .map_err(|e| invalid(format!("not an XML document: {e}")))?;
+    if robot.name != "robot" {
+        return Err(invalid(format!(
+            "the document's root element is <{}>, not <robot>",
+            robot.name
+        )));
+    }
+    robot.children.retain_mut(|child| match child {
+        xml::Xml::ElementNode(e) if e.name == "link" => {
+            e.children.clear();
+            true
+        }
+        xml::Xml::ElementNode(e) => e.name == "joint",
+        _ => false,
+    });
+    for child in &robot.children {
+        if let xml::Xml::ElementNode(joint) = child
+            && joint.name == "joint"
+        {
+            check_joint(joint).map_err(invalid)?;
+        }
+    }
+    Ok(robot.to_string())
+}
+
+const JOINT_TYPES: [&str; 6] = [
+    "revolute",
+    "continuous",
+    "prismatic",
+    "fixed",
+    "floating",
+    "planar",
+];
+
+/// What kinematics needs of one `<joint>`, or what is wrong with it, naming it.
+fn check_joint(joint: &xml::Element) -> Result<(), String> {
+    let Some(name) = joint.get_attribute("name", None) else {
+        return Err("a <joint> has no name".into());
+    };
+    let ty = joint.get_attribute("type", None).unwrap_or("");
+    if !JOINT_TYPES.contains(&ty) {
+        return Err(format!(
+            "joint `{name}`: type `{ty}` is not one of {}",
+            JOINT_TYPES.join(", ")
+        ));
+    }
+    for end in ["parent", "child"] {
+        let link = joint
+            .get_child(end, None)
+            .and_then(|e| e.get_attribute("link", None));
+        if link.is_none_or(str::is_empty) {
+            return Err(format!("joint `{name}`: no <{end} link=\"...\">"));
+        }
+    }
+    let numbers = |element: &str, attribute: &str, count: usize| -> Result<(), String> {
+        let Some(text) = joint
+            .get_child(element, None)
+            .and_then(|e| e.get_attribute(attribute, None))
+        else {
+            return Ok(());
+        };
+        let parsed: Vec<Option<f64>> = text
+            .split_whitespace()
+            .map(|v| v.parse::<f64>().ok().filter(|v| v.is_finite()))
+            .collect();
+        if parsed.len() == count && parsed.iter().all(Option::is_some) {
+            Ok(())
+        } else {
+            Err(format!(
+                "joint `{name}`: <{element} {attribute}=\"{text}\"> is not {count} finite \
+                 number{}",
+                if count == 1 { "" } else { "s" }
+            ))
+        }
+    };
+    numbers("origin", "xyz", 3)?;
+    numbers("origin", "rpy", 3)?;
+    numbers("axis", "xyz", 3)?;
+    numbers("limit", "lower", 1)?;
+    numbers("limit", "upper", 1)?;
+    Ok(())
 }
