@@ -483,6 +483,48 @@ mod tests {
         }
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config {
+            cases: 128,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x3A9),
+            failure_persistence: None,
+            ..proptest::test_runner::Config::default()
+        })]
+
+        /// Hostile map files (issue 17): a PGM with its header or pixels changed, or cut short,
+        /// is read or refused with a reason, never a panic.
+        #[test]
+        fn mutated_maps_are_read_or_refused(
+            edits in proptest::collection::vec(
+                proptest::prelude::any::<(proptest::sample::Index, u8)>(),
+                0..6,
+            ),
+            cut in proptest::prelude::any::<proptest::sample::Index>(),
+            ascii in proptest::prelude::any::<bool>(),
+        ) {
+            let seed: Vec<u8> = if ascii {
+                b"P2\n4 3\n255\n0 255 255 0\n255 0 0 255\n0 0 255 255\n".to_vec()
+            } else {
+                [&b"P5\n4 3\n255\n"[..], &[0, 255, 255, 0, 255, 0, 0, 255, 0, 0, 255, 255]].concat()
+            };
+            let mut bytes = seed[..cut.index(seed.len() + 1)].to_vec();
+            for (at, byte) in edits {
+                if !bytes.is_empty() {
+                    let i = at.index(bytes.len());
+                    bytes[i] = byte;
+                }
+            }
+            let path = std::env::temp_dir().join(format!("cb-map-{}.pgm", std::process::id()));
+            std::fs::write(&path, &bytes).unwrap();
+            let read = read_map(&path, 0.65, 0.2, Unknown::Occupied);
+            let _ = std::fs::remove_file(&path);
+            if let Err(e) = read {
+                let reason = format!("{e:#}");
+                proptest::prop_assert!(!reason.is_empty());
+            }
+        }
+    }
+
     #[test]
     fn the_ramp_spans_dark_to_light() {
         assert_eq!(shade(0.0), [30, 30, 110]);

@@ -162,4 +162,38 @@ mod tests {
         assert!(err(r#"{"bodies": [{"name": "b", "kind": "obstacle", "colour": [1,0,0], "shape": {"type": "ball", "radius": 1}}]}"#).contains("no colour"));
         assert!(err(r#"{"bodies": [{"name": "b", "kind": "object", "colour": [2,0,0], "shape": {"type": "ball", "radius": 1}}]}"#).contains("colour component"));
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config {
+            cases: 256,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x5CE),
+            failure_persistence: None,
+            ..proptest::test_runner::Config::default()
+        })]
+
+        /// Hostile scene files (issue 17): a scene with bytes replaced or cut is read or refused
+        /// with a reason, never a panic.
+        #[test]
+        fn mutated_scenes_are_read_or_refused(
+            edits in proptest::collection::vec(
+                proptest::prelude::any::<(proptest::sample::Index, u8)>(),
+                0..6,
+            ),
+            cut in 0..SCENE.len() + 1,
+        ) {
+            let mut bytes = SCENE.as_bytes()[..cut].to_vec();
+            for (at, byte) in edits {
+                if !bytes.is_empty() {
+                    let i = at.index(bytes.len());
+                    bytes[i] = byte;
+                }
+            }
+            if let Err(e) = parse(&String::from_utf8_lossy(&bytes)) {
+                let reason = format!("{e:#}");
+                proptest::prop_assert!(!reason.is_empty());
+            }
+        }
+    }
+
+    const SCENE: &str = include_str!("../models/wall_scene.json");
 }
