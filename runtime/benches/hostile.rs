@@ -146,9 +146,6 @@ fn main() {
     let mut node = ChildGuard::spawn(
         Command::new(env!("CARGO_BIN_EXE_cb-runtime-serve"))
             .args(["hostile", &endpoint])
-            // The node logs each refused request at `warn`; a million of them would drown
-            // the figures.
-            .env("RUST_LOG", "error")
             .stdout(Stdio::piped()),
     )
     .expect("the node starts");

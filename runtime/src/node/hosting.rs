@@ -514,8 +514,15 @@ impl Node {
                         }
                     }
                     Err(e) => {
-                        h.bad_requests.fetch_add(1, Ordering::Relaxed);
-                        tracing::warn!(uri = %h.uri, "refused a request: {e}");
+                        let n = h.bad_requests.fetch_add(1, Ordering::Relaxed) + 1;
+                        // A client sending bad requests in a loop must not flood the log: the
+                        // first ten are logged, then the 16th, 32nd, 64th... (with the count),
+                        // the rest at `debug`.
+                        if n <= 10 || n.is_power_of_two() {
+                            tracing::warn!(uri = %h.uri, refused = n, "refused a request: {e}");
+                        } else {
+                            tracing::debug!(uri = %h.uri, refused = n, "refused a request: {e}");
+                        }
                         let reply = wire::encode(&Reply::error(e.code(), e.to_string()));
                         if let Err(e) = query.reply(query.key_expr().clone(), reply).await {
                             tracing::warn!("cannot answer: {e}");
