@@ -20,9 +20,9 @@ use clap::{Args, ValueEnum};
 /// The endpoint `cb sim` listens on and the other commands connect to by default.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
-/// Where a command joins the Zenoh network.
+/// The endpoints a command listens on and connects to, and a Zenoh configuration file.
 #[derive(Debug, Args)]
-pub(crate) struct Net {
+pub(crate) struct Endpoints {
     /// Endpoints to listen on (repeatable), e.g. `tcp/127.0.0.1:7447` or `unixsock-stream//tmp/cb.sock`.
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
@@ -32,6 +32,13 @@ pub(crate) struct Net {
     /// A Zenoh JSON5 configuration file (TLS, access control), applied first.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
+}
+
+/// Where a command joins the Zenoh network.
+#[derive(Debug, Args)]
+pub(crate) struct Net {
+    #[command(flatten)]
+    endpoints: Endpoints,
     /// How to join: as a peer (talking to the others directly), or as a client of the routers
     /// given by --connect (see `cb router`).
     #[arg(long, value_enum, default_value_t = NetMode::Peer)]
@@ -52,20 +59,25 @@ impl Net {
     /// A node named `name`; listens on `default_listen` and connects to `default_connect` when
     /// no endpoint is given.
     fn node(&self, name: &str, default_listen: &[&str], default_connect: &[&str]) -> Result<Node> {
-        let (listen, connect) = if self.listen.is_empty() && self.connect.is_empty() {
+        let Endpoints {
+            listen,
+            connect,
+            zenoh_config,
+        } = &self.endpoints;
+        let (listen, connect) = if listen.is_empty() && connect.is_empty() {
             (
                 default_listen.iter().map(|s| s.to_string()).collect(),
                 default_connect.iter().map(|s| s.to_string()).collect(),
             )
         } else {
-            (self.listen.clone(), self.connect.clone())
+            (listen.clone(), connect.clone())
         };
         anyhow::ensure!(
             self.timeout > 0.0 && self.timeout.is_finite(),
             "--timeout must be a number of seconds above zero"
         );
         anyhow::ensure!(
-            self.mode == NetMode::Peer || self.listen.is_empty(),
+            self.mode == NetMode::Peer || self.endpoints.listen.is_empty(),
             "a client does not listen: give the routers it connects to with --connect"
         );
         anyhow::ensure!(
@@ -84,7 +96,7 @@ impl Net {
             listen
         };
         config.connect = connect;
-        config.zenoh_config = self.zenoh_config.clone();
+        config.zenoh_config = zenoh_config.clone();
         config.timeout = Duration::from_secs_f64(self.timeout);
         Node::start(&config).with_context(|| format!("cannot start node `{name}`"))
     }
@@ -200,15 +212,9 @@ pub fn sim(args: SimArgs) -> Result<()> {
 
 #[derive(Debug, Args)]
 pub struct RouterArgs {
-    /// Endpoints to listen on (repeatable; default tcp/127.0.0.1:7447).
-    #[arg(long, value_name = "ENDPOINT")]
-    listen: Vec<String>,
-    /// Other routers to connect to (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    connect: Vec<String>,
-    /// A Zenoh JSON5 configuration file (TLS, access control), applied first.
-    #[arg(long, value_name = "FILE")]
-    zenoh_config: Option<PathBuf>,
+    /// Where it listens (default tcp/127.0.0.1:7447) and the other routers it connects to.
+    #[command(flatten)]
+    endpoints: Endpoints,
     /// The router's node name.
     #[arg(long, default_value = "router")]
     name: String,
@@ -216,16 +222,21 @@ pub struct RouterArgs {
 
 /// `cb router`: a Zenoh router (the zenoh crate's, in this binary) until Ctrl-C.
 pub fn router(args: RouterArgs) -> Result<()> {
-    let listen = if args.listen.is_empty() && args.zenoh_config.is_none() {
+    let Endpoints {
+        listen,
+        connect,
+        zenoh_config,
+    } = args.endpoints;
+    let listen = if listen.is_empty() && zenoh_config.is_none() {
         vec![DEFAULT_ENDPOINT.to_string()]
     } else {
-        args.listen
+        listen
     };
     let mut config = NodeConfig::new(&args.name, &[], &[]);
     config.mode = Mode::Router;
     config.listen = listen.clone();
-    config.connect = args.connect.clone();
-    config.zenoh_config = args.zenoh_config;
+    config.connect = connect.clone();
+    config.zenoh_config = zenoh_config;
     let node =
         Node::start(&config).with_context(|| format!("cannot start router `{}`", args.name))?;
     // One write: a reader of the first line only (a test waiting for it) may close the pipe.
@@ -238,10 +249,10 @@ pub fn router(args: RouterArgs) -> Result<()> {
         } else {
             listen.join(", ")
         },
-        if args.connect.is_empty() {
+        if connect.is_empty() {
             String::new()
         } else {
-            format!(", connected to {}", args.connect.join(", "))
+            format!(", connected to {}", connect.join(", "))
         }
     );
     wait_for_ctrl_c()?;

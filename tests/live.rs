@@ -15,6 +15,9 @@ use cb_runtime::node::{Filter, Node, NodeConfig};
 use cb_services::{Signal, SignalType};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
+mod common;
+use common::wait_for;
+
 const LIMIT: Duration = Duration::from_secs(30);
 
 fn cb() -> Command {
@@ -548,20 +551,6 @@ fn bad_laws_and_bad_input_get_clear_errors() {
 }
 
 /// The next status of `law` whose state is `state`.
-async fn wait_for(law: &mut Law, state: &str) -> cb_actors::contract::LawStatus {
-    let deadline = tokio::time::Instant::now() + LIMIT;
-    let mut last = None;
-    loop {
-        let Ok(next) = tokio::time::timeout_at(deadline, law.next_status()).await else {
-            panic!("the law never read {state}; its last status: {last:?}");
-        };
-        let s = next.expect("the law runs");
-        if s.state == state.parse().expect("a state") {
-            return s;
-        }
-        last = Some(format!("{s}"));
-    }
-}
 
 #[test]
 fn killing_the_simulator_turns_its_controllers_to_absent_and_a_restarted_one_is_picked_up() {

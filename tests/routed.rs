@@ -10,11 +10,14 @@ use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
 
-use cb_actors::contract::{LawPhase, LawStatus, ServiceKind};
+use cb_actors::contract::{LawPhase, ServiceKind};
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
 use cb_services::{Signal, SignalType};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
+
+mod common;
+use common::wait_for;
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -35,21 +38,6 @@ fn router(link: &str) -> ChildGuard {
     let line = router.first_line(LIMIT);
     assert!(line.contains("listening on"), "{line}");
     router
-}
-
-async fn wait_for(law: &mut Law, state: &str) -> LawStatus {
-    let deadline = tokio::time::Instant::now() + LIMIT;
-    let mut last = None;
-    loop {
-        let Ok(next) = tokio::time::timeout_at(deadline, law.next_status()).await else {
-            panic!("the law never read {state}; its last status: {last:?}");
-        };
-        let s = next.expect("the law runs");
-        if s.state == state.parse().expect("a state") {
-            return s;
-        }
-        last = Some(format!("{s}"));
-    }
 }
 
 #[test]

@@ -172,8 +172,13 @@ fn near(rig: &Rig, x: f64, y: f64) -> bool {
 
 /// Starts `text` as the law `name` with the default settings.
 async fn start(rig: &Rig, name: &str, text: &str) -> Law {
+    start_with(rig, name, text, LawConfig::default()).await
+}
+
+/// Starts `text` as the law `name` with `config`.
+async fn start_with(rig: &Rig, name: &str, text: &str, config: LawConfig) -> Law {
     let law = syntax::parse(text).unwrap();
-    Law::start(Arc::clone(&rig.node), name, law, LawConfig::default())
+    Law::start(Arc::clone(&rig.node), name, law, config)
         .await
         .unwrap()
 }
@@ -186,14 +191,7 @@ fn a_running_law_takes_new_controllers_reorders_and_drops_them() {
     block_on(async {
         let rig = rig("rebind");
         let config = LawConfig::default();
-        let mut law = Law::start(
-            Arc::clone(&rig.node),
-            "l",
-            syntax::parse(TO_A).unwrap(),
-            config,
-        )
-        .await
-        .unwrap();
+        let mut law = start_with(&rig, "l", TO_A, config).await;
         until(&rig, &mut law, |s| s.phase == LawPhase::Quiescent).await;
         let q = tip(&rig);
         assert!(
@@ -288,14 +286,7 @@ fn a_law_waiting_for_a_frame_that_never_comes_still_swaps_and_stops() {
             stale_after: None,
             ..LawConfig::default()
         };
-        let mut law = Law::start(
-            Arc::clone(&rig.node),
-            "l",
-            syntax::parse(TO_A).unwrap(),
-            config,
-        )
-        .await
-        .unwrap();
+        let mut law = start_with(&rig, "l", TO_A, config).await;
         until(&rig, &mut law, |s| s.cycle >= 1).await;
         // No more frames from here on.
         let swap = law.set_law(syntax::parse(TO_B).unwrap());
@@ -326,14 +317,7 @@ fn a_failing_controller_is_restarted_then_removed_one_for_one() {
             ..LawConfig::default()
         };
         let text = format!("hooke(p/broken, p/b, p/xy) <| {TO_A}");
-        let mut law = Law::start(
-            Arc::clone(&rig.node),
-            "l",
-            syntax::parse(&text).unwrap(),
-            config,
-        )
-        .await
-        .unwrap();
+        let mut law = start_with(&rig, "l", &text, config).await;
         let s = until(&rig, &mut law, |s| !s.removed.is_empty()).await;
         assert!(
             s.removed[0].contains("p/broken") && s.removed[0].contains("3 values, got 1"),

@@ -31,6 +31,23 @@ def free_port():
         return s.getsockname()[1]
 
 
+def open_session(endpoint, mode):
+    """A Zenoh session joining `endpoint` as a `peer` or as a `client` of the router there."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def wait_for_robot(session, why):
+    """Waits until `session` sees a robot's effectors (their liveliness tokens)."""
+    deadline = time.time() + TIMEOUT
+    while not Live.live_keys_of(session, "effector"):
+        assert time.time() < deadline, why
+        time.sleep(0.1)
+
+
 class Live(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
@@ -44,15 +61,8 @@ class Live(unittest.TestCase):
         )
         line = cls.sim.stdout.readline()
         assert line.startswith("serving dexter"), line
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        cls.session = zenoh.open(conf)
-        deadline = time.time() + TIMEOUT
-        while not cls.live_keys_of(cls.session, "effector"):
-            assert time.time() < deadline, "the simulator did not come up"
-            time.sleep(0.1)
+        cls.session = open_session(endpoint, "peer")
+        wait_for_robot(cls.session, "the simulator did not come up")
 
     @classmethod
     def tearDownClass(cls):
@@ -207,15 +217,8 @@ class Routed(unittest.TestCase):
             [exe, "sim", "dexter", "--mode", "client", "--connect", cls.endpoint, "--name", "routed"],
             stdout=subprocess.DEVNULL,
         )
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps([cls.endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        cls.session = zenoh.open(conf)
-        deadline = time.time() + TIMEOUT
-        while not Live.live_keys_of(cls.session, "effector"):
-            assert time.time() < deadline, "the simulator did not come up through the router"
-            time.sleep(0.1)
+        cls.session = open_session(cls.endpoint, "client")
+        wait_for_robot(cls.session, "the simulator did not come up through the router")
 
     @classmethod
     def tearDownClass(cls):
@@ -264,10 +267,7 @@ class Routed(unittest.TestCase):
             self.start_router()
             until(["0", "1"])
             # This session is back as well.
-            deadline = time.time() + TIMEOUT
-            while not Live.live_keys_of(self.session, "effector"):
-                self.assertLess(time.time(), deadline, "this client did not find the robot again")
-                time.sleep(0.1)
+            wait_for_robot(self.session, "this client did not find the robot again")
         finally:
             run.kill()
             run.wait()
