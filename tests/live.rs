@@ -10,13 +10,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use cb_actors::contract::{LawPhase, ServiceKind};
-use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig};
-use cb_services::{Signal, SignalType};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 mod common;
-use common::wait_for;
+use common::{start_sweep, wait_for};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -550,34 +548,14 @@ fn bad_laws_and_bad_input_get_clear_errors() {
     }
 }
 
-/// The next status of `law` whose state is `state`.
-
 #[test]
 fn killing_the_simulator_turns_its_controllers_to_absent_and_a_restarted_one_is_picked_up() {
     let link = socket("kill");
     let mut sim = simulator("dexter", &link);
     let node = Arc::new(Node::start(&NodeConfig::new("test", &[], &[&link])).unwrap());
-    let config = LawConfig {
-        call_timeout: Duration::from_millis(300),
-        ..LawConfig::default()
-    };
     block_on(async {
-        // A slow head sweep far out, so the law is still active when the simulator dies.
-        let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
-        let _look = node
-            .serve_async(
-                ServiceKind::Reference.as_str(),
-                "look",
-                ReferenceService::holding(far),
-            )
-            .await
-            .unwrap();
-        let law = syntax::parse("hooke(dexter/head.joints, test/look, dexter/head)").unwrap();
-        let mut law =
-            tokio::time::timeout(LIMIT, Law::start(Arc::clone(&node), "sweep", law, config))
-                .await
-                .unwrap()
-                .unwrap();
+        // Still active when the simulator dies.
+        let (mut law, _look) = start_sweep(&node).await;
         wait_for(&mut law, "0").await;
         sim.kill();
         let lost = wait_for(&mut law, "-").await;

@@ -11,13 +11,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use cb_actors::contract::{LawPhase, ServiceKind};
-use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
-use cb_services::{Signal, SignalType};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 mod common;
-use common::wait_for;
+use common::{start_sweep, wait_for};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -58,24 +56,9 @@ fn through_a_router_that_is_killed_and_started_again_the_law_holds_then_resumes(
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
-    let law_config = LawConfig {
-        call_timeout: Duration::from_millis(300),
-        ..LawConfig::default()
-    };
     block_on(async {
-        // A slow head sweep far out, so the law is still active when the router goes.
-        let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
-        let _look = node
-            .serve_async(
-                ServiceKind::Reference.as_str(),
-                "look",
-                ReferenceService::holding(far),
-            )
-            .await
-            .unwrap();
-        let law = syntax::parse("hooke(dexter/head.joints, test/look, dexter/head)").unwrap();
-        let start = Law::start(Arc::clone(&node), "sweep", law, law_config);
-        let mut law = tokio::time::timeout(LIMIT, start).await.unwrap().unwrap();
+        // Still active when the router goes.
+        let (mut law, _look) = start_sweep(&node).await;
         wait_for(&mut law, "0").await;
 
         first.0.kill().expect("the router is killed");

@@ -1,9 +1,12 @@
 //! What the live integration tests share.
 
+use std::sync::Arc;
 use std::time::Duration;
 
-use cb_actors::Law;
-use cb_actors::contract::LawStatus;
+use cb_actors::contract::{LawStatus, ServiceKind};
+use cb_actors::{Law, LawConfig, ReferenceService, syntax};
+use cb_runtime::node::{Node, ServiceHandle};
+use cb_services::{Signal, SignalType};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -22,4 +25,26 @@ pub async fn wait_for(law: &mut Law, state: &str) -> LawStatus {
         }
         last = Some(format!("{s}"));
     }
+}
+
+/// A slow sweep of Dexter's head far out, `hooke(dexter/head.joints, test/look, dexter/head)`,
+/// started on `node` (named `test`) with the reference `look` it serves (held by the caller).
+pub async fn start_sweep(node: &Arc<Node>) -> (Law, ServiceHandle) {
+    let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
+    let look = node
+        .serve_async(
+            ServiceKind::Reference.as_str(),
+            "look",
+            ReferenceService::holding(far),
+        )
+        .await
+        .unwrap();
+    let law = syntax::parse("hooke(dexter/head.joints, test/look, dexter/head)").unwrap();
+    let config = LawConfig {
+        call_timeout: Duration::from_millis(300),
+        ..LawConfig::default()
+    };
+    let start = Law::start(Arc::clone(node), "sweep", law, config);
+    let law = tokio::time::timeout(LIMIT, start).await.unwrap().unwrap();
+    (law, look)
 }
