@@ -64,9 +64,12 @@ impl Net {
             connect,
             zenoh_config,
         } = &self.endpoints;
+        let client = self.mode == NetMode::Client;
         let (listen, connect) = if listen.is_empty() && connect.is_empty() {
+            // A client listens nowhere, whatever the command's default.
+            let listen = if client { &[][..] } else { default_listen };
             (
-                default_listen.iter().map(|s| s.to_string()).collect(),
+                listen.iter().map(|s| s.to_string()).collect(),
                 default_connect.iter().map(|s| s.to_string()).collect(),
             )
         } else {
@@ -76,25 +79,10 @@ impl Net {
             self.timeout > 0.0 && self.timeout.is_finite(),
             "--timeout must be a number of seconds above zero"
         );
-        anyhow::ensure!(
-            self.mode == NetMode::Peer || self.endpoints.listen.is_empty(),
-            "a client does not listen: give the routers it connects to with --connect"
-        );
-        anyhow::ensure!(
-            self.mode == NetMode::Peer || !connect.is_empty(),
-            "a client needs the routers to connect to: give --connect ENDPOINT"
-        );
+        // A client that is told to listen, or given no router, is refused by `NodeConfig`.
         let mut config = NodeConfig::new(name, &[], &[]);
-        config.mode = match self.mode {
-            NetMode::Peer => Mode::Peer,
-            NetMode::Client => Mode::Client,
-        };
-        // A client listens nowhere, whatever a command's default.
-        config.listen = if self.mode == NetMode::Client {
-            Vec::new()
-        } else {
-            listen
-        };
+        config.mode = if client { Mode::Client } else { Mode::Peer };
+        config.listen = listen;
         config.connect = connect;
         config.zenoh_config = zenoh_config.clone();
         config.timeout = Duration::from_secs_f64(self.timeout);
