@@ -17,10 +17,9 @@
 
 use std::sync::Arc;
 
-use crate::control::{EffectorState, Plant, Step};
+use crate::control::{EffectorState, JacobianView, Plant, Step};
 use crate::harmonic::HarmonicField;
 use crate::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
-use crate::math::DMatrix;
 use crate::resource::{NameError, Resource, ResourceName, ResourceSet, Role};
 use crate::signal::{Signal, SignalType};
 
@@ -152,26 +151,32 @@ impl ChainPlant {
         set
     }
 
-    /// Moves the joints to `q` (clamped to the ranges).
+    /// Moves the joints to `q` (clamped to the ranges). Allocates nothing: the kinematics and
+    /// the chain's own signals are updated in place.
     pub fn set_q(&mut self, q: &[f64]) -> Result<(), PlantError> {
         self.chain.check(q)?;
-        self.q = q
-            .iter()
-            .zip(&self.ranges)
-            .map(|(v, r)| r.clamp(*v))
-            .collect();
+        for ((mine, v), r) in self.q.iter_mut().zip(q).zip(&self.ranges) {
+            *mine = r.clamp(*v);
+        }
         self.chain.compute(&self.q, &mut self.kin)?;
-        self.own = own_signals(&self.chain, &self.q, &self.kin);
+        let rot = self.kin.orientation();
+        let [joints, position, orientation] = &mut self.own;
+        joints
+            .set(&self.q)
+            .expect("q was checked finite and of the chain's dof");
+        position
+            .set(self.kin.position().as_slice())
+            .expect("finite joint values give a finite tip position");
+        orientation
+            .set(&[rot.w, rot.i, rot.j, rot.k])
+            .expect("finite joint values give a finite orientation");
         Ok(())
     }
 
     /// Applies a step's command for this chain's effector: the ideal position servo.
     pub fn apply(&mut self, step: &Step) -> Result<(), PlantError> {
         match step.commands.iter().find(|c| c.effector == self.effector) {
-            Some(cmd) => {
-                let q = cmd.position.clone();
-                self.set_q(&q)
-            }
+            Some(cmd) => self.set_q(&cmd.position),
             None => Ok(()),
         }
     }
@@ -208,7 +213,7 @@ impl Plant for ChainPlant {
         }
     }
 
-    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<DMatrix<f64>> {
+    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<JacobianView<'_>> {
         if effector != &self.effector {
             return None;
         }
@@ -219,8 +224,15 @@ impl Plant for ChainPlant {
         } else {
             return None;
         };
+        // Three of the six rows of the column-major geometric Jacobian.
         let j = self.kin.jacobian();
-        Some(DMatrix::from_fn(3, j.ncols(), |r, c| j[(row + r, c)]))
+        Some(JacobianView::from_slice_with_strides(
+            &j.as_slice()[row..],
+            3,
+            j.ncols(),
+            1,
+            6,
+        ))
     }
 
     fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>> {

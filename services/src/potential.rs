@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::harmonic::{HarmonicError, HarmonicField};
 use crate::kinematics::{Chain, JointRange, KinematicsError, ManipulabilityRows};
-use crate::math::{DVector, Point3};
+use crate::math::{DVector, Point3, fit};
 use crate::signal::{Signal, SignalError, SignalType};
 
 /// The potential functions of the control basis (the set Omega_phi).
@@ -108,34 +108,70 @@ pub fn hooke(error: DVector<f64>) -> Evaluation {
     }
 }
 
+impl Evaluation {
+    /// An evaluation to fill in (`phi` 0, no gradient; allocates nothing).
+    pub fn empty() -> Self {
+        Self {
+            phi: 0.0,
+            gradient: DVector::zeros(0),
+        }
+    }
+}
+
 /// Hooke's law between a feedback and a reference of the same type (refused otherwise).
 pub fn hooke_between(feedback: &Signal, reference: &Signal) -> Result<Evaluation, SignalError> {
-    Ok(hooke(feedback.ty().error(feedback, reference)?))
+    let mut out = Evaluation::empty();
+    hooke_between_into(feedback, reference, &mut out)?;
+    Ok(out)
+}
+
+/// [`hooke_between`] into `out`, reusing its gradient's storage.
+pub fn hooke_between_into(
+    feedback: &Signal,
+    reference: &Signal,
+    out: &mut Evaluation,
+) -> Result<(), SignalError> {
+    feedback
+        .ty()
+        .error_into(feedback, reference, &mut out.gradient)?;
+    out.phi = 0.5 * out.gradient.norm_squared();
+    Ok(())
 }
 
 /// Joint-range centring at `q` for `ranges` (one per joint value, or refused; unbounded joints
 /// weigh nothing).
 pub fn joint_centring(q: &[f64], ranges: &[JointRange]) -> Result<Evaluation, KinematicsError> {
+    let mut out = Evaluation::empty();
+    joint_centring_into(q, ranges, &mut out)?;
+    Ok(out)
+}
+
+/// [`joint_centring`] into `out`, reusing its gradient's storage.
+pub fn joint_centring_into(
+    q: &[f64],
+    ranges: &[JointRange],
+    out: &mut Evaluation,
+) -> Result<(), KinematicsError> {
     if q.len() != ranges.len() {
         return Err(KinematicsError::JointCount {
             expected: ranges.len(),
             got: q.len(),
         });
     }
+    fit(&mut out.gradient, q.len());
     let mut phi = 0.0;
-    let gradient = DVector::from_iterator(
-        q.len(),
-        q.iter().zip(ranges).map(|(&qi, r)| {
-            if !r.is_bounded() || r.upper() <= r.lower() {
-                return 0.0;
-            }
+    for ((g, &qi), r) in out.gradient.iter_mut().zip(q).zip(ranges) {
+        *g = if !r.is_bounded() || r.upper() <= r.lower() {
+            0.0
+        } else {
             let half = 0.5 * (r.upper() - r.lower());
             let d = (qi - 0.5 * (r.upper() + r.lower())) / half;
             phi += 0.5 * d * d;
             d / half
-        }),
-    );
-    Ok(Evaluation { phi, gradient })
+        };
+    }
+    out.phi = phi;
+    Ok(())
 }
 
 /// The harmonic potential of `field` at a position signal's values `[x, y, z]` (world frame):

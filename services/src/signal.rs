@@ -11,7 +11,7 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{DVector, UnitQuaternion, Vector3};
+use crate::math::{DVector, UnitQuaternion, Vector3, fit};
 
 /// How a heading is measured.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -83,6 +83,19 @@ impl SignalType {
         feedback: &Signal,
         reference: &Signal,
     ) -> Result<DVector<f64>, SignalError> {
+        let mut out = DVector::zeros(self.error_dim());
+        self.error_into(feedback, reference, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`error`](Self::error) into `out`, which is resized only when its length is not the
+    /// error dimension (so a buffer reused every cycle allocates once).
+    pub fn error_into(
+        &self,
+        feedback: &Signal,
+        reference: &Signal,
+        out: &mut DVector<f64>,
+    ) -> Result<(), SignalError> {
         if let Some(other) = [feedback.ty(), reference.ty()]
             .into_iter()
             .find(|t| *t != self)
@@ -93,18 +106,27 @@ impl SignalType {
             });
         }
         let (f, r) = (feedback.values(), reference.values());
-        Ok(match self {
+        fit(out, self.error_dim());
+        match self {
             Self::Orientation => {
                 let qf = quaternion(f);
                 let qr = quaternion(r);
-                let v = (qf * qr.inverse()).scaled_axis();
-                DVector::from_column_slice(v.as_slice())
+                out.copy_from(&(qf * qr.inverse()).scaled_axis());
             }
             Self::Heading {
                 frame: HeadingFrame::PanTilt,
-            } => DVector::from_iterator(2, f.iter().zip(r).map(|(a, b)| wrap_angle(a - b))),
-            _ => DVector::from_iterator(f.len(), f.iter().zip(r).map(|(a, b)| a - b)),
-        })
+            } => {
+                for ((e, a), b) in out.iter_mut().zip(f).zip(r) {
+                    *e = wrap_angle(a - b);
+                }
+            }
+            _ => {
+                for ((e, a), b) in out.iter_mut().zip(f).zip(r) {
+                    *e = a - b;
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -165,24 +187,19 @@ impl Signal {
     /// Checks `values` against `ty`.
     pub fn new(ty: SignalType, values: impl Into<Vec<f64>>) -> Result<Self, SignalError> {
         let mut values = values.into();
-        if values.len() != ty.dim() {
-            return Err(SignalError::Dimension {
-                expected: ty.dim(),
-                got: values.len(),
-                ty,
-            });
-        }
-        if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(SignalError::NotFinite { ty, index, value });
-        }
-        if ty == SignalType::Orientation {
-            let norm = values.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if (norm - 1.0).abs() > 1e-3 {
-                return Err(SignalError::NotUnit { norm });
-            }
-            values.iter_mut().for_each(|v| *v /= norm);
-        }
+        let norm = check(&ty, &values)?;
+        values.iter_mut().for_each(|v| *v /= norm);
         Ok(Self { ty, values })
+    }
+
+    /// Replaces the values in place (the type stays), checked as [`Signal::new`] checks them;
+    /// on error the signal is unchanged. Allocates nothing: for sensors updated every cycle.
+    pub fn set(&mut self, values: &[f64]) -> Result<(), SignalError> {
+        let norm = check(&self.ty, values)?;
+        for (v, x) in self.values.iter_mut().zip(values) {
+            *v = x / norm;
+        }
+        Ok(())
     }
 
     /// An orientation signal from a rotation.
@@ -205,6 +222,33 @@ impl Signal {
     }
 }
 
+/// Checks `values` against `ty`; the norm to divide them by (that of an orientation's
+/// quaternion, 1 for other types).
+fn check(ty: &SignalType, values: &[f64]) -> Result<f64, SignalError> {
+    if values.len() != ty.dim() {
+        return Err(SignalError::Dimension {
+            expected: ty.dim(),
+            got: values.len(),
+            ty: ty.clone(),
+        });
+    }
+    if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(SignalError::NotFinite {
+            ty: ty.clone(),
+            index,
+            value,
+        });
+    }
+    if *ty != SignalType::Orientation {
+        return Ok(1.0);
+    }
+    let norm = values.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if (norm - 1.0).abs() > 1e-3 {
+        return Err(SignalError::NotUnit { norm });
+    }
+    Ok(norm)
+}
+
 impl<'de> Deserialize<'de> for Signal {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         #[derive(Deserialize)]
@@ -217,8 +261,9 @@ impl<'de> Deserialize<'de> for Signal {
     }
 }
 
+/// An orientation signal's values as a rotation (unit by the signal's invariant).
 fn quaternion(v: &[f64]) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[0], v[1], v[2], v[3]))
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(v[0], v[1], v[2], v[3]))
 }
 
 /// Wraps an angle to (-pi, pi].

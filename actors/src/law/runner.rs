@@ -685,9 +685,7 @@ fn take_framed(
                 name
             }
         };
-        snapshot
-            .jacobians
-            .insert((b.name().clone(), effector), j.clone());
+        snapshot.insert_jacobian(b.name().clone(), effector, j.clone());
     }
     Ok(())
 }
@@ -705,9 +703,7 @@ fn take_sensor(b: &Bound, s: SensorState, snapshot: &mut Snapshot) -> Result<(),
             .sibling(&block.effector)
             .map_err(|e| e.to_string())?;
         let j = block.jacobian.to_dmatrix().map_err(|e| e.to_string())?;
-        snapshot
-            .jacobians
-            .insert((b.name().clone(), effector.name().clone()), j);
+        snapshot.insert_jacobian(b.name().clone(), effector.name().clone(), j);
     }
     Ok(())
 }

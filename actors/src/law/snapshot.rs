@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use cb_services::control::EffectorState;
+use cb_services::control::{EffectorState, JacobianView};
 use cb_services::kinematics::JointRange;
 use cb_services::math::DMatrix;
 use cb_services::{Plant, ResourceName, ResourceSet, Role, Signal};
@@ -15,7 +15,8 @@ use super::runner::effector_state;
 #[derive(Debug, Default)]
 pub struct Snapshot {
     pub(super) signals: BTreeMap<ResourceName, Signal>,
-    pub(super) jacobians: BTreeMap<(ResourceName, ResourceName), DMatrix<f64>>,
+    /// By sensor, then by effector (so a lookup borrows the names instead of cloning them).
+    pub(super) jacobians: BTreeMap<ResourceName, BTreeMap<ResourceName, DMatrix<f64>>>,
     pub(super) effectors: BTreeMap<ResourceName, (Vec<f64>, Vec<JointRange>)>,
 }
 
@@ -24,6 +25,19 @@ impl Snapshot {
     /// robot.
     pub fn insert_signal(&mut self, name: ResourceName, signal: Signal) {
         self.signals.insert(name, signal);
+    }
+
+    /// Adds (or replaces) `d(signal)/d(effector)`.
+    pub(super) fn insert_jacobian(
+        &mut self,
+        signal: ResourceName,
+        effector: ResourceName,
+        j: DMatrix<f64>,
+    ) {
+        self.jacobians
+            .entry(signal)
+            .or_default()
+            .insert(effector, j);
     }
 
     /// The current state of every resource in `resources` on `robot`, under the robot's own
@@ -46,7 +60,7 @@ impl Snapshot {
                 snapshot.signals.insert(r.name.clone(), value);
             }
             for (effector, j) in sensed.jacobians {
-                snapshot.jacobians.insert((r.name.clone(), effector), j);
+                snapshot.insert_jacobian(r.name.clone(), effector, j);
             }
         }
         snapshot
@@ -57,10 +71,8 @@ impl Plant for Snapshot {
     fn signal(&self, name: &ResourceName) -> Option<&Signal> {
         self.signals.get(name)
     }
-    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<DMatrix<f64>> {
-        self.jacobians
-            .get(&(signal.clone(), effector.clone()))
-            .cloned()
+    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<JacobianView<'_>> {
+        self.jacobians.get(signal)?.get(effector).map(|j| j.into())
     }
     fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>> {
         self.effectors.get(name).map(|(p, r)| EffectorState {

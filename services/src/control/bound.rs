@@ -5,13 +5,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::harmonic::HarmonicField;
 use crate::kinematics::{Chain, JointRange};
-use crate::math::{DMatrix, DVector};
+use crate::math::{DVector, fit};
 use crate::potential::{self, Evaluation, PotentialKind};
 use crate::predicate::{PhiDot, Predicate, State};
 use crate::resource::{ControllerSpec, EffectorMap, ResourceName, ResourceSet, TypedController};
 use crate::signal::Signal;
 
-use super::compose::{Task, TaskJacobian, bounded_sum, contributions};
+use super::compose::{RowBasis, Task, TaskJacobian, bounded_sum_into, contributions_into};
+use super::damping::JacobianView;
 use super::damping::positive;
 use super::law::{ControlLaw, LawError};
 
@@ -20,9 +21,10 @@ use super::law::{ControlLaw, LawError};
 pub trait Plant {
     /// The current value of a sensor; `None` when its stimulus is absent or its data is lost.
     fn signal(&self, name: &ResourceName) -> Option<&Signal>;
-    /// `d(signal)/d(effector)` now, `error_dim x dim`, for a declared mapping; `None` when it
-    /// cannot be had this cycle (the controller then reads as absent).
-    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<DMatrix<f64>>;
+    /// `d(signal)/d(effector)` now, `error_dim x dim`, for a declared mapping, borrowed from
+    /// where the plant keeps it (`(&matrix).into()` views a whole one); `None` when it cannot
+    /// be had this cycle (the controller then reads as absent).
+    fn jacobian(&self, signal: &ResourceName, effector: &ResourceName) -> Option<JacobianView<'_>>;
     /// The effector's current position and joint ranges; `None` when it is not reachable.
     fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>>;
     /// The kinematic chain an effector drives (for conditioning potentials).
@@ -74,7 +76,7 @@ pub struct EffectorCommand {
 }
 
 /// The outcome of one control cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Step {
     /// Commands for every effector that was reachable (those with no active controller hold).
     pub commands: Vec<EffectorCommand>,
@@ -115,6 +117,19 @@ impl BoundController {
     /// Evaluates the controller on the plant: `None` when its stimulus, effector or Jacobian is
     /// not available this cycle.
     pub fn evaluate(&self, plant: &dyn Plant) -> Result<Option<Contribution>, StepError> {
+        let mut out = Contribution::empty();
+        Ok(self.evaluate_into(plant, &mut out)?.then_some(out))
+    }
+
+    /// [`evaluate`](Self::evaluate) into `out`, reusing its storage: `Ok(false)` when the
+    /// controller reads absent (and `out` is then meaningless). For Hooke's law and joint
+    /// centring it allocates nothing once `out` has held this controller's contribution; the
+    /// harmonic and manipulability potentials still allocate their own evaluations.
+    pub fn evaluate_into(
+        &self,
+        plant: &dyn Plant,
+        out: &mut Contribution,
+    ) -> Result<bool, StepError> {
         let c = &self.typed;
         let spec = &c.spec;
         let bad = |name: &ResourceName, reason: String| StepError::Plant {
@@ -122,7 +137,7 @@ impl BoundController {
             reason,
         };
         let Some(feedback) = plant.signal(&spec.feedback) else {
-            return Ok(None);
+            return Ok(false);
         };
         if feedback.ty() != &c.feedback_ty {
             return Err(bad(
@@ -137,7 +152,7 @@ impl BoundController {
         let reference = match &spec.reference {
             None => None,
             Some(r) => match plant.signal(r) {
-                None => return Ok(None),
+                None => return Ok(false),
                 Some(s) if s.ty() != &c.feedback_ty => {
                     return Err(bad(
                         r,
@@ -152,26 +167,27 @@ impl BoundController {
             },
         };
         let Some(effector) = plant.effector(&spec.effector) else {
-            return Ok(None);
+            return Ok(false);
         };
         check_effector(&spec.effector, &effector, self.dim)?;
+        let Contribution { eval, task } = out;
         // The harmonic controller descends its field's direction by a bounded step, not along
         // the log-form gradient itself (see `HarmonicField::descent`).
         let mut descent = None;
-        let eval = match (spec.potential, reference) {
-            (PotentialKind::Hooke, Some(r)) => potential::hooke_between(feedback, r)
+        match (spec.potential, reference) {
+            (PotentialKind::Hooke, Some(r)) => potential::hooke_between_into(feedback, r, eval)
                 .map_err(|e| bad(&spec.feedback, e.to_string()))?,
             (PotentialKind::Harmonic, _) => {
                 let Some(field) = plant.field(&spec.feedback) else {
-                    return Ok(None);
+                    return Ok(false);
                 };
                 // Outside the grid, in an occupied cell or cut off from the goal the field has
                 // no value: no stimulus, like a lost sensor.
-                let Ok(eval) = potential::harmonic(field, feedback.values()) else {
-                    return Ok(None);
+                let Ok(e) = potential::harmonic(field, feedback.values()) else {
+                    return Ok(false);
                 };
-                descent = Some(field.descent(&eval));
-                eval
+                descent = Some(field.descent(&e));
+                *eval = e;
             }
             (PotentialKind::JointCentring, _) => {
                 if effector.ranges.len() != feedback.values().len() {
@@ -180,7 +196,7 @@ impl BoundController {
                         "its ranges do not match the feedback configuration".into(),
                     ));
                 }
-                potential::joint_centring(feedback.values(), effector.ranges)
+                potential::joint_centring_into(feedback.values(), effector.ranges, eval)
                     .map_err(|e| bad(&spec.effector, e.to_string()))?
             }
             (PotentialKind::Manipulability, _) => {
@@ -190,20 +206,22 @@ impl BoundController {
                         "the plant has no kinematic chain for it".into(),
                     )
                 })?;
-                potential::manipulability(chain, feedback.values())
-                    .map_err(|e| bad(&spec.feedback, e.to_string()))?
+                *eval = potential::manipulability(chain, feedback.values())
+                    .map_err(|e| bad(&spec.feedback, e.to_string()))?;
             }
             (PotentialKind::Hooke, None) => {
                 unreachable!("the type check requires Hooke's reference")
             }
-        };
-        let jacobian = match c.map {
-            EffectorMap::Direct => TaskJacobian::Identity {
-                offset: self.offset,
-            },
+        }
+        match c.map {
+            EffectorMap::Direct => {
+                task.jacobian = TaskJacobian::Identity {
+                    offset: self.offset,
+                }
+            }
             EffectorMap::Jacobian => {
                 let Some(j) = plant.jacobian(&spec.feedback, &spec.effector) else {
-                    return Ok(None);
+                    return Ok(false);
                 };
                 let m = c.feedback_ty.error_dim();
                 if j.shape() != (m, self.dim) {
@@ -220,19 +238,39 @@ impl BoundController {
                 if j.iter().any(|v| !v.is_finite()) {
                     return Err(bad(&spec.feedback, "its Jacobian is not finite".into()));
                 }
-                TaskJacobian::Block {
-                    offset: self.offset,
-                    block: j,
+                match &mut task.jacobian {
+                    TaskJacobian::Block { offset, block } if block.shape() == j.shape() => {
+                        *offset = self.offset;
+                        block.copy_from(&j);
+                    }
+                    other => {
+                        *other = TaskJacobian::Block {
+                            offset: self.offset,
+                            block: j.into_owned(),
+                        }
+                    }
                 }
             }
-        };
-        let gradient = descent.unwrap_or_else(|| eval.gradient.clone());
-        let task = Task {
-            gradient,
-            jacobian,
-            gain: self.gain,
-        };
-        Ok(Some(Contribution { eval, task }))
+        }
+        match descent {
+            Some(d) => task.gradient = d,
+            None => {
+                fit(&mut task.gradient, eval.gradient.len());
+                task.gradient.copy_from(&eval.gradient);
+            }
+        }
+        task.gain = self.gain;
+        Ok(true)
+    }
+}
+
+impl Contribution {
+    /// A contribution to fill in with [`BoundController::evaluate_into`] (allocates nothing).
+    pub fn empty() -> Self {
+        Self {
+            eval: Evaluation::empty(),
+            task: Task::empty(),
+        }
     }
 }
 
@@ -245,6 +283,34 @@ pub struct BoundLaw {
     motors: Vec<Motor>,
     dim: usize,
     pub(super) phidot: Vec<PhiDot>,
+    scratch: Scratch,
+}
+
+/// The buffers of a step, sized on the first cycles and reused: after those, a step of Hooke
+/// and joint-centring controllers allocates nothing.
+#[derive(Clone, Debug)]
+struct Scratch {
+    /// One per controller, by priority; `present[i]` when controller `i` has a stimulus.
+    contributions: Vec<Contribution>,
+    present: Vec<bool>,
+    /// Each present task's projected step (the first entries; see `contributions_into`).
+    parts: Vec<DVector<f64>>,
+    basis: RowBasis,
+    dtau: DVector<f64>,
+    locked: Vec<bool>,
+}
+
+impl Scratch {
+    fn new(controllers: usize, dim: usize) -> Self {
+        Self {
+            contributions: (0..controllers).map(|_| Contribution::empty()).collect(),
+            present: vec![false; controllers],
+            parts: Vec::with_capacity(controllers),
+            basis: RowBasis::new(dim),
+            dtau: DVector::zeros(dim),
+            locked: vec![false; dim],
+        }
+    }
 }
 
 impl BoundLaw {
@@ -298,12 +364,14 @@ impl BoundLaw {
             });
         }
         let phidot = vec![PhiDot::new(); controllers.len()];
+        let scratch = Scratch::new(controllers.len(), dim);
         Ok(Self {
             law,
             controllers,
             motors,
             dim,
             phidot,
+            scratch,
         })
     }
 
@@ -337,20 +405,35 @@ impl BoundLaw {
         &self.controllers
     }
 
-    /// Composes the tasks, bounds the step by priority, and handles joint limits by locking: a
-    /// joint the step would drive past a limit stops and drops out of every task, and the rest is
-    /// composed again, so the other joints take over its share instead of the law stalling against
-    /// the limit. At most one pass per motor variable.
-    fn limited_step(&self, tasks: &[Task], states: &[Option<EffectorState<'_>>]) -> DVector<f64> {
+    /// Composes the present tasks, bounds the step by priority, and handles joint limits by
+    /// locking: a joint the step would drive past a limit stops and drops out of every task, and
+    /// the rest is composed again, so the other joints take over its share instead of the law
+    /// stalling against the limit. At most one pass per motor variable. The step is left in
+    /// `scratch.dtau`.
+    fn limited_step(&mut self, plant: &dyn Plant) {
         let settings = &self.law.settings;
-        let mut locked = vec![false; self.dim];
-        let mut tasks = tasks.to_vec();
+        let Scratch {
+            contributions,
+            present,
+            parts,
+            basis,
+            dtau,
+            locked,
+        } = &mut self.scratch;
+        locked.fill(false);
         loop {
-            let parts = contributions(&tasks, self.dim, self.law.projection, &settings.damping);
-            let dtau = bounded_sum(&parts, self.dim, settings.max_step);
+            let tasks = contributions
+                .iter()
+                .zip(present.iter())
+                .filter(|(_, p)| **p)
+                .map(|(c, _)| &c.task);
+            let k = contributions_into(tasks, self.law.projection, &settings.damping, basis, parts);
+            bounded_sum_into(&parts[..k], settings.max_step, dtau);
             let mut newly = false;
-            for (motor, state) in self.motors.iter().zip(states) {
-                let Some(state) = state else { continue };
+            for motor in &self.motors {
+                let Some(state) = plant.effector(&motor.name) else {
+                    continue;
+                };
                 for (k, (q, r)) in state.position.iter().zip(state.ranges).enumerate() {
                     let i = motor.offset + k;
                     let target = q + dtau[i];
@@ -361,10 +444,14 @@ impl BoundLaw {
                 }
             }
             if !newly {
-                return dtau;
+                return;
             }
-            for task in &mut tasks {
-                task.lock(&locked);
+            for (c, _) in contributions
+                .iter_mut()
+                .zip(present.iter())
+                .filter(|(_, p)| **p)
+            {
+                c.task.lock(locked);
             }
         }
     }
@@ -372,12 +459,25 @@ impl BoundLaw {
     /// Runs one control cycle `dt` seconds after the previous one: every controller evaluated
     /// in turn, then [`compose`](Self::compose)d.
     pub fn step(&mut self, plant: &dyn Plant, dt: f64) -> Result<Step, StepError> {
-        let contributions = self
-            .controllers
-            .iter()
-            .map(|c| c.evaluate(plant))
-            .collect::<Result<Vec<_>, _>>()?;
-        self.compose(contributions, plant, dt)
+        let mut out = Step::default();
+        self.step_into(plant, dt, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`step`](Self::step) into `out`, reusing its storage and the law's own buffers: with
+    /// Hooke and joint-centring controllers, a cycle allocates nothing once the first cycles
+    /// have sized them (when `out` is the previous cycle's step). On error `out` is left
+    /// partly written.
+    pub fn step_into(
+        &mut self,
+        plant: &dyn Plant,
+        dt: f64,
+        out: &mut Step,
+    ) -> Result<(), StepError> {
+        for (i, c) in self.controllers.iter().enumerate() {
+            self.scratch.present[i] = c.evaluate_into(plant, &mut self.scratch.contributions[i])?;
+        }
+        self.compose_present(plant, dt, out)
     }
 
     /// Composes the controllers' contributions (one per controller, by priority: `None` without
@@ -389,62 +489,79 @@ impl BoundLaw {
         plant: &dyn Plant,
         dt: f64,
     ) -> Result<Step, StepError> {
-        if !(dt > 0.0 && dt.is_finite()) {
-            return Err(StepError::Period(dt));
-        }
         assert_eq!(
             contributions.len(),
             self.controllers.len(),
             "one contribution per controller"
         );
-        let settings = self.law.settings;
-        let mut tasks = Vec::with_capacity(self.controllers.len());
-        let mut phis = Vec::with_capacity(self.controllers.len());
-        for c in contributions {
-            match c {
-                Some(Contribution { eval, task }) => {
-                    phis.push(Some(eval.phi));
-                    tasks.push(task);
-                }
-                None => phis.push(None),
+        for (i, c) in contributions.into_iter().enumerate() {
+            self.scratch.present[i] = c.is_some();
+            if let Some(c) = c {
+                self.scratch.contributions[i] = c;
             }
         }
-        let mut states = Vec::with_capacity(self.motors.len());
+        let mut out = Step::default();
+        self.compose_present(plant, dt, &mut out)?;
+        Ok(out)
+    }
+
+    /// Composes what `scratch.contributions` and `scratch.present` hold into `out`.
+    fn compose_present(
+        &mut self,
+        plant: &dyn Plant,
+        dt: f64,
+        out: &mut Step,
+    ) -> Result<(), StepError> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(StepError::Period(dt));
+        }
         for motor in &self.motors {
-            let state = plant.effector(&motor.name);
-            if let Some(state) = &state {
-                check_effector(&motor.name, state, motor.dim)?;
+            if let Some(state) = plant.effector(&motor.name) {
+                check_effector(&motor.name, &state, motor.dim)?;
             }
-            states.push(state);
         }
-        let dtau = self.limited_step(&tasks, &states);
+        self.limited_step(plant);
+        let dtau = &self.scratch.dtau;
         if dtau.iter().any(|v| !v.is_finite()) {
             return Err(StepError::NotFinite);
         }
+        let settings = self.law.settings;
         let max_step = settings.max_step;
-        let commands = self
-            .motors
-            .iter()
-            .zip(&states)
-            .filter_map(|(motor, state)| {
-                let state = state.as_ref()?;
-                let position = state
+        let mut written = 0;
+        for motor in &self.motors {
+            let Some(state) = plant.effector(&motor.name) else {
+                continue;
+            };
+            if out
+                .commands
+                .get(written)
+                .is_none_or(|c| c.effector != motor.name)
+            {
+                out.commands.truncate(written);
+                out.commands.push(EffectorCommand {
+                    effector: motor.name.clone(),
+                    position: Vec::with_capacity(motor.dim),
+                });
+            }
+            let position = &mut out.commands[written].position;
+            position.clear();
+            position.extend(
+                state
                     .position
                     .iter()
                     .zip(state.ranges)
                     .zip(dtau.rows(motor.offset, motor.dim).iter())
-                    .map(|((q, r), d)| r.clamp(q + d).clamp(q - max_step, q + max_step))
-                    .collect();
-                Some(EffectorCommand {
-                    effector: motor.name.clone(),
-                    position,
-                })
-            })
-            .collect();
+                    .map(|((q, r), d)| r.clamp(q + d).clamp(q - max_step, q + max_step)),
+            );
+            written += 1;
+        }
+        out.commands.truncate(written);
 
-        let mut reports = Vec::with_capacity(self.controllers.len());
-        for (i, phi) in phis.into_iter().enumerate() {
+        out.controllers.truncate(self.controllers.len());
+        out.state.0.clear();
+        for (i, controller) in self.controllers.iter().enumerate() {
             let estimator = &mut self.phidot[i];
+            let phi = self.scratch.present[i].then(|| self.scratch.contributions[i].eval.phi);
             let predicate = match phi {
                 Some(phi) => {
                     estimator.update(phi, dt, &settings.predicates);
@@ -455,19 +572,31 @@ impl BoundLaw {
                     Predicate::Absent
                 }
             };
-            reports.push(ControllerReport {
-                controller: self.controllers[i].typed.spec.clone(),
-                phi,
-                phidot: estimator.rate(),
-                predicate,
-            });
+            let spec = &controller.typed.spec;
+            let phidot = estimator.rate();
+            match out.controllers.get_mut(i) {
+                Some(r) if &r.controller == spec => {
+                    r.phi = phi;
+                    r.phidot = phidot;
+                    r.predicate = predicate;
+                }
+                _ => {
+                    let report = ControllerReport {
+                        controller: spec.clone(),
+                        phi,
+                        phidot,
+                        predicate,
+                    };
+                    if i < out.controllers.len() {
+                        out.controllers[i] = report;
+                    } else {
+                        out.controllers.push(report);
+                    }
+                }
+            }
+            out.state.0.push(predicate);
         }
-        let state = State(reports.iter().map(|r| r.predicate).collect());
-        Ok(Step {
-            commands,
-            controllers: reports,
-            state,
-        })
+        Ok(())
     }
 }
 

@@ -3,9 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{DMatrix, DVector};
+use crate::math::{DMatrix, DVector, fit};
 
-use super::damping::{Damping, damped_solve};
+use super::damping::{Damping, damped_solve_into};
 
 /// Which rows the superiors of a controller constrain (see the module documentation).
 ///
@@ -25,10 +25,15 @@ pub enum Projection {
 }
 
 /// An orthonormal basis of constrained directions in motor space.
+///
+/// Its rows live in one buffer of `dim x dim` values made with the basis, so adding and
+/// projecting allocate nothing: a law keeps one and [`clear`](Self::clear)s it every cycle.
 #[derive(Clone, Debug)]
 pub struct RowBasis {
     dim: usize,
-    rows: Vec<DVector<f64>>,
+    rank: usize,
+    /// Row `r` is `rows[r * dim .. (r + 1) * dim]`; rows at and past `rank` are scratch.
+    rows: Vec<f64>,
 }
 
 impl RowBasis {
@@ -39,37 +44,110 @@ impl RowBasis {
     pub fn new(dim: usize) -> Self {
         Self {
             dim,
-            rows: Vec::new(),
+            rank: 0,
+            rows: vec![0.0; dim * dim],
         }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
     }
 
     pub fn rank(&self) -> usize {
-        self.rows.len()
+        self.rank
     }
 
-    /// `v <- (I - B^T B) v`, with one re-orthogonalization pass ("twice is enough").
+    /// Empties the basis (keeping its storage).
+    pub fn clear(&mut self) {
+        self.rank = 0;
+    }
+
+    /// `v <- (I - B^T B) v`, re-orthogonalized when one pass cancels most of `v`.
     pub fn project_out(&self, v: &mut DVector<f64>) {
-        for _ in 0..2 {
-            for b in &self.rows {
-                let c = b.dot(v);
-                v.axpy(-c, b, 1.0);
-            }
-        }
+        let v = v.as_mut_slice();
+        let before = norm_of(v);
+        project(&self.rows[..self.rank * self.dim], self.dim, v, before);
     }
 
     /// Adds `row` to the constrained directions.
     pub fn add(&mut self, row: DVector<f64>) {
         debug_assert_eq!(row.len(), self.dim);
-        if self.rows.len() == self.dim {
+        self.add_with(|slot| slot.copy_from_slice(row.as_slice()));
+    }
+
+    /// Adds the row that `fill` writes into a zeroed slot of length `dim` (no allocation).
+    pub fn add_with(&mut self, fill: impl FnOnce(&mut [f64])) {
+        if self.rank == self.dim {
             return;
         }
-        let norm = row.norm();
-        let mut r = row;
-        self.project_out(&mut r);
-        let rest = r.norm();
+        let (basis, rest) = self.rows.split_at_mut(self.rank * self.dim);
+        let slot = &mut rest[..self.dim];
+        slot.fill(0.0);
+        fill(slot);
+        let norm = norm_of(slot);
+        let rest = project(basis, self.dim, slot, norm);
         if rest > Self::TOLERANCE && rest > 1e-9 * norm {
-            r /= rest;
-            self.rows.push(r);
+            slot.iter_mut().for_each(|x| *x /= rest);
+            self.rank += 1;
+        }
+    }
+}
+
+fn norm_of(v: &[f64]) -> f64 {
+    dot(v, v).sqrt()
+}
+
+/// `a . b` in four independent sums, so that a short product is not one chain of dependent
+/// additions (the motor spaces here are 7 to 14 long).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// `v <- (I - B^T B) v` for the rows of `basis` (each `dim` long), with a second pass when the
+/// first removed most of `v` ("twice is enough", with the selective test of Daniel, Gragg,
+/// Kaufman and Stewart: a pass that keeps more than `1/sqrt(2)` of the norm loses no
+/// orthogonality worth a second).
+/// Returns the norm of `v` after, given its norm before.
+fn project(basis: &[f64], dim: usize, v: &mut [f64], before: f64) -> f64 {
+    if basis.is_empty() {
+        return before;
+    }
+    pass(basis, dim, v);
+    let after = norm_of(v);
+    if after >= std::f64::consts::FRAC_1_SQRT_2 * before {
+        return after;
+    }
+    pass(basis, dim, v);
+    norm_of(v)
+}
+
+/// One pass of classical Gram–Schmidt in blocks of eight rows: the products of a block are
+/// taken against the same `v`, so they do not wait on each other (with the second pass when
+/// needed this is "CGS2", as orthogonal as the modified form run twice).
+fn pass(basis: &[f64], dim: usize, v: &mut [f64]) {
+    const BLOCK: usize = 8;
+    for block in basis.chunks(BLOCK * dim) {
+        let mut c = [0.0; BLOCK];
+        for (ci, b) in c.iter_mut().zip(block.chunks_exact(dim)) {
+            *ci = dot(b, v);
+        }
+        for (ci, b) in c.iter().zip(block.chunks_exact(dim)) {
+            for (vi, bi) in v.iter_mut().zip(b) {
+                *vi -= ci * bi;
+            }
         }
     }
 }
@@ -96,41 +174,60 @@ pub struct Task {
 }
 
 impl Task {
+    /// A task to fill in (allocates nothing).
+    pub fn empty() -> Self {
+        Self {
+            gradient: DVector::zeros(0),
+            jacobian: TaskJacobian::Identity { offset: 0 },
+            gain: 0.0,
+        }
+    }
+
     /// `-gain * J# grad`, full width.
     pub fn step(&self, n: usize, damping: &Damping) -> DVector<f64> {
         let mut out = DVector::zeros(n);
+        self.step_into(damping, out.as_mut_slice());
+        out
+    }
+
+    /// [`step`](Self::step) into `out` (the motor space's width, overwritten).
+    pub fn step_into(&self, damping: &Damping, out: &mut [f64]) {
+        out.fill(0.0);
         match &self.jacobian {
             TaskJacobian::Identity { offset } => {
-                let l2 = damping.lambda_squared(1.0);
-                out.rows_mut(*offset, self.gradient.len()).axpy(
-                    -self.gain / (1.0 + l2),
-                    &self.gradient,
-                    0.0,
-                );
+                let scale = -self.gain / (1.0 + damping.lambda_squared(1.0));
+                for (o, g) in out[*offset..].iter_mut().zip(self.gradient.iter()) {
+                    *o = scale * g;
+                }
             }
             TaskJacobian::Block { offset, block } => {
-                let x = damped_solve(block, &self.gradient, damping);
-                out.rows_mut(*offset, block.ncols())
-                    .axpy(-self.gain, &x, 0.0);
+                let part = &mut out[*offset..*offset + block.ncols()];
+                damped_solve_into(block, self.gradient.as_slice(), damping, part);
+                part.iter_mut().for_each(|x| *x *= -self.gain);
             }
         }
-        out
     }
 
     /// `d(phi)/d(tau) = grad^T J`, as a column.
     pub fn gradient_row(&self, n: usize) -> DVector<f64> {
         let mut out = DVector::zeros(n);
+        self.gradient_row_into(out.as_mut_slice());
+        out
+    }
+
+    /// [`gradient_row`](Self::gradient_row) into a zeroed `out` of the motor space's width.
+    fn gradient_row_into(&self, out: &mut [f64]) {
         match &self.jacobian {
             TaskJacobian::Identity { offset } => {
-                out.rows_mut(*offset, self.gradient.len())
-                    .copy_from(&self.gradient);
+                out[*offset..*offset + self.gradient.len()]
+                    .copy_from_slice(self.gradient.as_slice());
             }
             TaskJacobian::Block { offset, block } => {
-                out.rows_mut(*offset, block.ncols())
-                    .copy_from(&block.tr_mul(&self.gradient));
+                for (c, o) in out[*offset..*offset + block.ncols()].iter_mut().enumerate() {
+                    *o = block.column(c).dot(&self.gradient);
+                }
             }
         }
-        out
     }
 
     /// The task's first-order motion `J dtau` (what the non-interference property is about).
@@ -163,22 +260,21 @@ impl Task {
         }
     }
 
-    fn constrain(&self, n: usize, projection: Projection, basis: &mut RowBasis) {
+    fn constrain(&self, projection: Projection, basis: &mut RowBasis) {
         match (projection, &self.jacobian) {
-            (Projection::Gradient, _) => basis.add(self.gradient_row(n)),
+            (Projection::Gradient, _) => basis.add_with(|row| self.gradient_row_into(row)),
             (Projection::Task, TaskJacobian::Identity { offset }) => {
                 for i in 0..self.gradient.len() {
-                    let mut e = DVector::zeros(n);
-                    e[offset + i] = 1.0;
-                    basis.add(e);
+                    basis.add_with(|row| row[offset + i] = 1.0);
                 }
             }
             (Projection::Task, TaskJacobian::Block { offset, block }) => {
                 for r in 0..block.nrows() {
-                    let mut row = DVector::zeros(n);
-                    row.rows_mut(*offset, block.ncols())
-                        .tr_copy_from(&block.row(r));
-                    basis.add(row);
+                    basis.add_with(|row| {
+                        for (o, v) in row[*offset..].iter_mut().zip(block.row(r).iter()) {
+                            *o = *v;
+                        }
+                    });
                 }
             }
         }
@@ -193,17 +289,40 @@ pub fn contributions(
     projection: Projection,
     damping: &Damping,
 ) -> Vec<DVector<f64>> {
-    let mut basis = RowBasis::new(n);
-    let mut out = Vec::with_capacity(tasks.len());
-    for (k, task) in tasks.iter().enumerate() {
-        let mut step = task.step(n, damping);
-        basis.project_out(&mut step);
-        out.push(step);
-        if k + 1 < tasks.len() {
-            task.constrain(n, projection, &mut basis);
-        }
-    }
+    let mut out = Vec::new();
+    let k = contributions_into(tasks, projection, damping, &mut RowBasis::new(n), &mut out);
+    out.truncate(k);
     out
+}
+
+/// [`contributions`] of the tasks in `tasks`' order into the first entries of `out` (grown,
+/// never shrunk, so its vectors are reused from cycle to cycle), with `basis` as scratch (its
+/// dimension is the motor space's). Returns how many entries it wrote.
+pub fn contributions_into<'a>(
+    tasks: impl IntoIterator<Item = &'a Task>,
+    projection: Projection,
+    damping: &Damping,
+    basis: &mut RowBasis,
+    out: &mut Vec<DVector<f64>>,
+) -> usize {
+    let n = basis.dim();
+    basis.clear();
+    let mut tasks = tasks.into_iter().peekable();
+    let mut k = 0;
+    while let Some(task) = tasks.next() {
+        if out.len() == k {
+            out.push(DVector::zeros(n));
+        }
+        let step = &mut out[k];
+        fit(step, n);
+        task.step_into(damping, step.as_mut_slice());
+        basis.project_out(step);
+        if tasks.peek().is_some() {
+            task.constrain(projection, basis);
+        }
+        k += 1;
+    }
+    k
 }
 
 /// Composes tasks by priority into one motor step, before step bounds and joint limits.
@@ -223,6 +342,13 @@ pub fn compose(
 /// left. A superior is never slowed down to make room for an inferior.
 pub fn bounded_sum(contributions: &[DVector<f64>], n: usize, max_step: f64) -> DVector<f64> {
     let mut sum = DVector::zeros(n);
+    bounded_sum_into(contributions, max_step, &mut sum);
+    sum
+}
+
+/// [`bounded_sum`] into `sum` (overwritten; its length is the motor space's).
+pub fn bounded_sum_into(contributions: &[DVector<f64>], max_step: f64, sum: &mut DVector<f64>) {
+    sum.fill(0.0);
     for c in contributions {
         let mut alpha: f64 = 1.0;
         for (s, d) in sum.iter().zip(c.iter()) {
@@ -234,5 +360,4 @@ pub fn bounded_sum(contributions: &[DVector<f64>], n: usize, max_step: f64) -> D
         }
         sum.axpy(alpha.max(0.0), c, 1.0);
     }
-    sum
 }

@@ -2,6 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use nalgebra::storage::Storage;
+use nalgebra::{DMatrixView, Dyn, Matrix, SMatrix, SVector};
+
 use crate::math::{DMatrix, DVector};
 
 /// Why settings were refused.
@@ -96,13 +99,128 @@ impl Default for Damping {
     }
 }
 
+/// The solve with a `K x K` Gram matrix on the stack (a macro rather than a function generic
+/// over `K`: nalgebra's decompositions need bounds that only concrete sizes meet).
+macro_rules! solve_fixed {
+    ($k:literal, $j:expr, $g:expr, $damping:expr, $out:expr) => {{
+        let (j, g, damping, out) = ($j, $g, $damping, $out);
+        let (m, n) = j.shape();
+        let wide = m <= n;
+        let mut gram = SMatrix::<f64, $k, $k>::zeros();
+        let mut rhs = SVector::<f64, $k>::zeros();
+        if wide {
+            // J J^T as the sum of each column's outer product (columns are contiguous).
+            for c in 0..n {
+                let col = j.column(c);
+                for a in 0..$k {
+                    for b in 0..=a {
+                        gram[(a, b)] += col[a] * col[b];
+                    }
+                }
+            }
+            for a in 0..$k {
+                rhs[a] = g[a];
+            }
+        } else {
+            for a in 0..$k {
+                let ca = j.column(a);
+                for b in 0..=a {
+                    gram[(a, b)] = ca.dot(&j.column(b));
+                }
+                rhs[a] = ca.iter().zip(g).map(|(x, y)| x * y).sum();
+            }
+        }
+        for a in 0..$k {
+            for b in 0..a {
+                gram[(b, a)] = gram[(a, b)];
+            }
+        }
+        let identity = SMatrix::<f64, $k, $k>::identity();
+        let t2 = damping.threshold() * damping.threshold();
+        let l2 = if (gram - identity * t2).cholesky().is_some() {
+            0.0
+        } else {
+            let smallest = gram.symmetric_eigenvalues().min().max(0.0);
+            damping.lambda_squared(smallest.sqrt())
+        };
+        let y = match (gram + identity * l2).cholesky() {
+            Some(c) => c.solve(&rhs),
+            // Only when `G` is singular to rounding and `lambda^2` is at rounding level too:
+            // the eigenvalue form, its divisors kept above zero.
+            None => {
+                let eig = gram.symmetric_eigen();
+                let mut y = eig.eigenvectors.transpose() * rhs;
+                for (yi, &ev) in y.iter_mut().zip(eig.eigenvalues.iter()) {
+                    *yi /= (ev.max(0.0) + l2).max(f64::MIN_POSITIVE);
+                }
+                eig.eigenvectors * y
+            }
+        };
+        if wide {
+            for (c, o) in out.iter_mut().enumerate() {
+                *o = j.column(c).dot(&y);
+            }
+        } else {
+            out.copy_from_slice(y.as_slice());
+        }
+    }};
+}
+
 /// `J# g` by damped least squares (see [`Damping`]). Never NaN for finite input.
 pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DVector<f64> {
+    let mut out = DVector::zeros(j.ncols());
+    damped_solve_into(j, g.as_slice(), damping, out.as_mut_slice());
+    out
+}
+
+/// A Jacobian borrowed from wherever it is kept: a whole matrix, or some rows of a larger one
+/// (a position sensor's rows of a geometric Jacobian).
+pub type JacobianView<'a> = DMatrixView<'a, f64, Dyn, Dyn>;
+
+/// [`damped_solve`] into `out` (`J`'s column count long, overwritten). Allocates nothing when
+/// `J` has at most six rows or at most six columns (every signal of the control basis through
+/// any effector), and is then a Cholesky solve on the stack.
+///
+/// With `G` the smaller Gram matrix (`J J^T`, or `J^T J` for a tall `J`), its smallest
+/// eigenvalue is at least `threshold^2` exactly when `G - threshold^2 I` has a Cholesky
+/// factor: then there is no damping and no eigenvalue is computed, which is the case away from
+/// singularities. Otherwise the smallest eigenvalue gives `lambda^2` by the rule. The rule is
+/// continuous at the threshold (`lambda^2` reaches zero there), so rounding on either side of
+/// the test changes the step only at rounding level.
+pub fn damped_solve_into<S: Storage<f64, Dyn, Dyn>>(
+    j: &Matrix<f64, Dyn, Dyn, S>,
+    g: &[f64],
+    damping: &Damping,
+    out: &mut [f64],
+) {
     let (m, n) = j.shape();
+    assert_eq!(g.len(), m, "one gradient value per Jacobian row");
+    assert_eq!(out.len(), n, "one output value per Jacobian column");
     if m == 0 || n == 0 {
-        return DVector::zeros(n);
+        out.fill(0.0);
+        return;
     }
+    match m.min(n) {
+        1 => solve_fixed!(1, j, g, damping, out),
+        2 => solve_fixed!(2, j, g, damping, out),
+        3 => solve_fixed!(3, j, g, damping, out),
+        4 => solve_fixed!(4, j, g, damping, out),
+        5 => solve_fixed!(5, j, g, damping, out),
+        6 => solve_fixed!(6, j, g, damping, out),
+        _ => solve_dynamic(j, g, damping, out),
+    }
+}
+
+/// The solve for larger Gram matrices (allocates), by eigendecomposition.
+fn solve_dynamic<S: Storage<f64, Dyn, Dyn>>(
+    j: &Matrix<f64, Dyn, Dyn, S>,
+    g: &[f64],
+    damping: &Damping,
+    out: &mut [f64],
+) {
+    let (m, n) = j.shape();
     let wide = m <= n;
+    let g = DVector::from_column_slice(g);
     let gram = if wide {
         j * j.transpose()
     } else {
@@ -116,12 +234,13 @@ pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DV
         .fold(f64::INFINITY, f64::min)
         .max(0.0);
     let l2 = damping.lambda_squared(smallest.sqrt());
-    let rhs = if wide { g.clone() } else { j.transpose() * g };
+    let rhs = if wide { g } else { j.transpose() * g };
     let mut y = eig.eigenvectors.transpose() * rhs;
     for (yi, &ev) in y.iter_mut().zip(eig.eigenvalues.iter()) {
         // ev.max(0) + l2 > 0: l2 is zero only when every eigenvalue is at least threshold^2.
         *yi /= ev.max(0.0) + l2;
     }
     let x = eig.eigenvectors * y;
-    if wide { j.transpose() * x } else { x }
+    let x = if wide { j.transpose() * x } else { x };
+    out.copy_from_slice(x.as_slice());
 }

@@ -42,6 +42,14 @@
 //! does not move this cycle — and removed from every task, and the step is composed again without
 //! it, so the law does not stall against a limit while other joints could move.
 //!
+//! # Allocation
+//! A cycle on the per-cycle path ([`BoundLaw::step_into`], reusing the previous cycle's
+//! [`Step`]) allocates nothing once its buffers are sized, for Hooke's law and joint centring:
+//! each controller evaluates into its own [`Contribution`] buffer, the plant lends Jacobians as
+//! views, the basis of the superiors' rows lives in one buffer, and the damped solve runs on the
+//! stack. The `*_into` functions are that path; the functions without the suffix return new
+//! values and are built on them.
+//!
 //! Modules: `damping` ([`Damping`], [`damped_solve`]), `compose` (the projections, each
 //! [`Task`]'s contribution, [`compose`], [`bounded_sum`]), `law` ([`ControlLaw`] and its
 //! settings), `bound` ([`Plant`], [`BoundController`], [`BoundLaw`]: a law stepped on a robot).
@@ -55,8 +63,11 @@ pub use bound::{
     BoundController, BoundLaw, Contribution, ControllerReport, EffectorCommand, EffectorState,
     Plant, Step, StepError,
 };
-pub use compose::{Projection, RowBasis, Task, TaskJacobian, bounded_sum, compose, contributions};
-pub use damping::{Damping, SettingsError, damped_solve};
+pub use compose::{
+    Projection, RowBasis, Task, TaskJacobian, bounded_sum, bounded_sum_into, compose,
+    contributions, contributions_into,
+};
+pub use damping::{Damping, JacobianView, SettingsError, damped_solve, damped_solve_into};
 pub use law::{ControlLaw, LawEntry, LawError, StepSettings};
 
 #[cfg(test)]

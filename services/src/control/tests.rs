@@ -171,6 +171,106 @@ proptest! {
     }
 }
 
+/// The damped least-squares step by the eigendecomposition of the Gram matrix, as the rule in
+/// [`Damping`] states it: the reference the stack solve is checked against.
+fn damped_solve_by_eigen(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DVector<f64> {
+    let (m, n) = j.shape();
+    let wide = m <= n;
+    let gram = if wide {
+        j * j.transpose()
+    } else {
+        j.transpose() * j
+    };
+    let eig = gram.symmetric_eigen();
+    let smallest = eig.eigenvalues.min().max(0.0);
+    let l2 = damping.lambda_squared(smallest.sqrt());
+    let rhs = if wide { g.clone() } else { j.transpose() * g };
+    let mut y = eig.eigenvectors.transpose() * rhs;
+    for (yi, &ev) in y.iter_mut().zip(eig.eigenvalues.iter()) {
+        *yi /= ev.max(0.0) + l2;
+    }
+    let x = &eig.eigenvectors * y;
+    if wide { j.transpose() * x } else { x }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// The stack solve (Cholesky, with the threshold test) is the damped least-squares step of
+    /// the rule, wide and tall, well conditioned, near singular and singular, for Gram matrices
+    /// of every fixed size and a larger one.
+    #[test]
+    fn damped_solve_agrees_with_the_eigendecomposition(
+        m in 1usize..=8,
+        n in 1usize..=9,
+        values in prop::collection::vec(-1.0f64..1.0, 72),
+        g in prop::collection::vec(-5.0f64..5.0, 8),
+        scale in prop::sample::select(vec![1.0, 0.1, 0.03, 1e-3, 0.0]),
+        dependent in any::<bool>(),
+    ) {
+        // Scaling the last row (or making it a copy of the first) moves the smallest singular
+        // value through the damping threshold (0.05) and down to zero.
+        let j = DMatrix::from_fn(m, n, |r, c| {
+            if r + 1 == m && m > 1 {
+                if dependent { values[c] } else { scale * values[r * 9 + c] }
+            } else {
+                values[r * 9 + c]
+            }
+        });
+        let g = DVector::from_iterator(m, g.iter().copied().take(m));
+        let d = Damping::default();
+        let want = damped_solve_by_eigen(&j, &g, &d);
+        let mut got = vec![f64::NAN; n];
+        damped_solve_into(&j, g.as_slice(), &d, &mut got);
+        let got = DVector::from_vec(got);
+        prop_assert!(got.iter().all(|v| v.is_finite()));
+        prop_assert!(
+            (&got - &want).norm() <= 1e-9 * (1.0 + want.norm()),
+            "{got} against {want}"
+        );
+    }
+}
+
+/// `step_into` reusing the previous cycle's step gives what `step` gives, cycle after cycle,
+/// while a sensor is lost and found again and after the law is rebound with other controllers.
+#[test]
+fn a_reused_step_is_the_same_as_a_new_one() {
+    let mut plant = panda_plant(&[0.3, -0.4, 0.2, -1.8, 0.1, 1.6, 0.5]);
+    let goal = Signal::position(&Vector3::new(0.4, 0.2, 0.5)).unwrap();
+    plant.set_reference("goal/position", goal).unwrap();
+    let up = plant.kinematics().orientation();
+    plant
+        .set_reference("goal/orientation", Signal::orientation(&up).unwrap())
+        .unwrap();
+    let law = ControlLaw::prioritized([
+        reach("goal/position"),
+        orient("goal/orientation"),
+        centring(),
+    ]);
+    let mut reused = BoundLaw::bind(law.clone(), &plant.resources()).unwrap();
+    let mut fresh = BoundLaw::bind(law, &plant.resources()).unwrap();
+    let mut out = Step::default();
+    for cycle in 0..60 {
+        if cycle == 40 {
+            let other = ControlLaw::prioritized([centring(), reach("goal/position")]);
+            reused.rebind(other.clone(), &plant.resources()).unwrap();
+            fresh.rebind(other, &plant.resources()).unwrap();
+        }
+        let blind = (10..15).contains(&cycle);
+        let (want, got) = if blind {
+            let want = fresh.step(&Blind(&plant), 0.01).unwrap();
+            reused.step_into(&Blind(&plant), 0.01, &mut out).unwrap();
+            (want, &out)
+        } else {
+            let want = fresh.step(&plant, 0.01).unwrap();
+            reused.step_into(&plant, 0.01, &mut out).unwrap();
+            (want, &out)
+        };
+        assert_eq!(&want, got, "cycle {cycle}");
+        plant.apply(&want).unwrap();
+    }
+}
+
 /// (b) At an exact singularity (the arm stretched straight) and with zero gradients, every step is
 /// finite and within the step bound.
 #[test]
@@ -392,7 +492,7 @@ impl Plant for Blind<'_> {
             self.0.signal(name)
         }
     }
-    fn jacobian(&self, s: &ResourceName, e: &ResourceName) -> Option<DMatrix<f64>> {
+    fn jacobian(&self, s: &ResourceName, e: &ResourceName) -> Option<JacobianView<'_>> {
         self.0.jacobian(s, e)
     }
     fn effector(&self, name: &ResourceName) -> Option<EffectorState<'_>> {
