@@ -65,8 +65,8 @@ impl RowBasis {
     /// `v <- (I - B^T B) v`, re-orthogonalized when one pass cancels most of `v`.
     pub fn project_out(&self, v: &mut DVector<f64>) {
         let v = v.as_mut_slice();
-        let before = norm_of(v);
-        project(&self.rows[..self.rank * self.dim], self.dim, v, before);
+        let before2 = dot(v, v);
+        project(&self.rows[..self.rank * self.dim], self.dim, v, before2);
     }
 
     /// Adds `row` to the constrained directions.
@@ -84,17 +84,15 @@ impl RowBasis {
         let slot = &mut rest[..self.dim];
         slot.fill(0.0);
         fill(slot);
-        let norm = norm_of(slot);
-        let rest = project(basis, self.dim, slot, norm);
-        if rest > Self::TOLERANCE && rest > 1e-9 * norm {
-            slot.iter_mut().for_each(|x| *x /= rest);
+        let norm2 = dot(slot, slot);
+        let rest2 = project(basis, self.dim, slot, norm2);
+        // `rest > TOLERANCE && rest > 1e-9 * norm`, in squares.
+        if rest2 > Self::TOLERANCE * Self::TOLERANCE && rest2 > 1e-18 * norm2 {
+            let scale = 1.0 / rest2.sqrt();
+            slot.iter_mut().for_each(|x| *x *= scale);
             self.rank += 1;
         }
     }
-}
-
-fn norm_of(v: &[f64]) -> f64 {
-    dot(v, v).sqrt()
 }
 
 /// `a . b` in four independent sums, so that a short product is not one chain of dependent
@@ -119,19 +117,18 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// `v <- (I - B^T B) v` for the rows of `basis` (each `dim` long), with a second pass when the
 /// first removed most of `v` ("twice is enough", with the selective test of Daniel, Gragg,
 /// Kaufman and Stewart: a pass that keeps more than `1/sqrt(2)` of the norm loses no
-/// orthogonality worth a second).
-/// Returns the norm of `v` after, given its norm before.
-fn project(basis: &[f64], dim: usize, v: &mut [f64], before: f64) -> f64 {
+/// orthogonality worth a second). Takes and returns the squared norm of `v`, before and after.
+fn project(basis: &[f64], dim: usize, v: &mut [f64], before2: f64) -> f64 {
     if basis.is_empty() {
-        return before;
+        return before2;
     }
     pass(basis, dim, v);
-    let after = norm_of(v);
-    if after >= std::f64::consts::FRAC_1_SQRT_2 * before {
-        return after;
+    let after2 = dot(v, v);
+    if after2 >= 0.5 * before2 {
+        return after2;
     }
     pass(basis, dim, v);
-    norm_of(v)
+    dot(v, v)
 }
 
 /// One pass of classical Gram–Schmidt in blocks of eight rows: the products of a block are
@@ -352,10 +349,14 @@ pub fn bounded_sum_into(contributions: &[DVector<f64>], max_step: f64, sum: &mut
     for c in contributions {
         let mut alpha: f64 = 1.0;
         for (s, d) in sum.iter().zip(c.iter()) {
-            if *d > 0.0 {
-                alpha = alpha.min((max_step - s) / d);
-            } else if *d < 0.0 {
-                alpha = alpha.min((-max_step - s) / d);
+            // `alpha = min(alpha, room / d)`, dividing only where `alpha` does not fit.
+            let room = if *d > 0.0 {
+                max_step - s
+            } else {
+                -max_step - s
+            };
+            if (*d > 0.0 && alpha * d > room) || (*d < 0.0 && alpha * d < room) {
+                alpha = room / d;
             }
         }
         sum.axpy(alpha.max(0.0), c, 1.0);
