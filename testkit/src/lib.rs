@@ -7,7 +7,8 @@
 //!   runtime of its own, so this is how a test proves its calls work from one).
 //! - [`bounded`]: [`block_on`] under a time limit, so a hang fails the test instead of stalling it.
 //! - [`socket`]: a unix-socket endpoint of this process's own, so tests never meet another's
-//!   nodes (hermetic, and no network beyond the machine).
+//!   nodes (hermetic, and no network beyond the machine); [`free_port`]: a loopback TCP port,
+//!   for transports that need one (TLS).
 //! - [`ChildGuard`]: a child process killed when the guard drops, however the test ends.
 
 use std::future::Future;
@@ -36,6 +37,15 @@ pub fn socket(tag: &str) -> String {
     let path = std::env::temp_dir().join(format!("cb-test-{}-{tag}.sock", std::process::id()));
     let _ = std::fs::remove_file(&path);
     format!("unixsock-stream/{}", path.display())
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (bound and let go), for endpoints that
+/// cannot be unix sockets, such as TLS.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free loopback port")
+        .port()
 }
 
 /// A child process, killed (and reaped) when dropped.

@@ -12,9 +12,12 @@ use crate::resource::{ControllerSpec, EffectorMap, ResourceName, ResourceSet, Ty
 use crate::signal::Signal;
 
 use super::compose::{RowBasis, Task, TaskJacobian, bounded_sum_into, contributions_into};
-use super::damping::JacobianView;
 use super::damping::positive;
 use super::law::{ControlLaw, LawError};
+
+/// A Jacobian a [`Plant`] lends from wherever it keeps it: a whole matrix, or some rows of a
+/// larger one (a position sensor's rows of a geometric Jacobian).
+pub type JacobianView<'a> = nalgebra::DMatrixView<'a, f64, nalgebra::Dyn, nalgebra::Dyn>;
 
 /// What the robot provides each cycle. Implemented by simulators, by the actor layer over live
 /// sensors, and by tests.

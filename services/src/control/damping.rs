@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use nalgebra::storage::Storage;
-use nalgebra::{DMatrixView, Dyn, Matrix, SMatrix, SVector};
+use nalgebra::{Dyn, Matrix, SMatrix, SVector};
 
 use crate::math::{DMatrix, DVector};
 
@@ -173,13 +173,10 @@ pub fn damped_solve(j: &DMatrix<f64>, g: &DVector<f64>, damping: &Damping) -> DV
     out
 }
 
-/// A Jacobian borrowed from wherever it is kept: a whole matrix, or some rows of a larger one
-/// (a position sensor's rows of a geometric Jacobian).
-pub type JacobianView<'a> = DMatrixView<'a, f64, Dyn, Dyn>;
-
 /// [`damped_solve`] into `out` (`J`'s column count long, overwritten). Allocates nothing when
-/// `J` has at most six rows or at most six columns (every signal of the control basis through
-/// any effector), and is then a Cholesky solve on the stack.
+/// `J` has at most six rows or at most six columns (positions, orientations, forces and
+/// headings through any effector, any signal into an effector of up to six joints), and is then
+/// a Cholesky solve on the stack.
 ///
 /// With `G` the smaller Gram matrix (`J J^T`, or `J^T J` for a tall `J`), its smallest
 /// eigenvalue is at least `threshold^2` exactly when `G - threshold^2 I` has a Cholesky

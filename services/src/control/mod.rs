@@ -61,13 +61,13 @@ mod law;
 
 pub use bound::{
     BoundController, BoundLaw, Contribution, ControllerReport, EffectorCommand, EffectorState,
-    Plant, Step, StepError,
+    JacobianView, Plant, Step, StepError,
 };
 pub use compose::{
     Projection, RowBasis, Task, TaskJacobian, bounded_sum, bounded_sum_into, compose,
     contributions, contributions_into,
 };
-pub use damping::{Damping, JacobianView, SettingsError, damped_solve, damped_solve_into};
+pub use damping::{Damping, SettingsError, damped_solve, damped_solve_into};
 pub use law::{ControlLaw, LawEntry, LawError, StepSettings};
 
 #[cfg(test)]
