@@ -14,7 +14,7 @@ use cb_runtime::node::{Filter, Node, NodeConfig};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 mod common;
-use common::{start_sweep, wait_for};
+use common::{start_sweep, wait_for, wait_until};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -572,10 +572,13 @@ fn killing_the_simulator_turns_its_controllers_to_absent_and_a_restarted_one_is_
         let _again = std::thread::scope(|s| s.spawn(|| simulator("dexter", &link)).join())
             .expect("the simulator starts again");
         // (Its clock starts over, but at ten times real time it may pass the old one's before
-        // the link is back, so the test does not compare them.)
-        let back = wait_for(&mut law, "0").await;
+        // the link is back, so the test does not compare them. Nor does it wait for `0`: at ten
+        // times real time the head may reach the far reference before a status is read.)
+        let back = wait_until(&mut law, "a value again", |s| {
+            s.controllers[0].phi.is_some()
+        })
+        .await;
         assert_eq!(back.phase, LawPhase::Running);
-        assert!(back.controllers[0].phi.is_some());
         law.stop().await;
     });
 }

@@ -15,7 +15,7 @@ use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 mod common;
-use common::{start_sweep, wait_for};
+use common::{start_sweep, wait_for, wait_until};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -74,9 +74,11 @@ fn through_a_router_that_is_killed_and_started_again_the_law_holds_then_resumes(
         // (`router` blocks on its child's first line: from a thread of its own.)
         let _again = std::thread::scope(|s| s.spawn(|| router(&link)).join())
             .expect("the router starts again");
-        let back = wait_for(&mut law, "0").await;
+        let back = wait_until(&mut law, "a value again", |s| {
+            s.controllers[0].phi.is_some()
+        })
+        .await;
         assert_eq!(back.phase, LawPhase::Running);
-        assert!(back.controllers[0].phi.is_some());
         law.stop().await;
     });
 }

@@ -13,14 +13,21 @@ const LIMIT: Duration = Duration::from_secs(30);
 /// The law's next status whose state is `state` (a predicate tuple such as `0` or `-`); panics
 /// with the last status seen if none comes within 30 s.
 pub async fn wait_for(law: &mut Law, state: &str) -> LawStatus {
+    let state = state.parse().expect("a state");
+    wait_until(law, &format!("{state}"), |s| s.state == state).await
+}
+
+/// The law's next status for which `ok` holds (`what` names it); panics with the last status
+/// seen if none comes within 30 s.
+pub async fn wait_until(law: &mut Law, what: &str, ok: impl Fn(&LawStatus) -> bool) -> LawStatus {
     let deadline = tokio::time::Instant::now() + LIMIT;
     let mut last = None;
     loop {
         let Ok(next) = tokio::time::timeout_at(deadline, law.next_status()).await else {
-            panic!("the law never read {state}; its last status: {last:?}");
+            panic!("the law never read {what}; its last status: {last:?}");
         };
         let s = next.expect("the law runs");
-        if s.state == state.parse().expect("a state") {
+        if ok(&s) {
             return s;
         }
         last = Some(format!("{s}"));
