@@ -15,19 +15,9 @@ use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 mod common;
-use common::{start_sweep, wait_for, wait_until};
+use common::{cb, start_sweep, wait_for, wait_until};
 
 const LIMIT: Duration = Duration::from_secs(30);
-
-fn cb(args: &[&str], stdout: Stdio) -> ChildGuard {
-    ChildGuard::spawn(
-        Command::new(env!("CARGO_BIN_EXE_cb"))
-            .args(args)
-            .stdout(stdout)
-            .stderr(Stdio::inherit()),
-    )
-    .expect("cb starts")
-}
 
 /// `cb router` on `link`, once it says it listens.
 fn router(link: &str) -> ChildGuard {

@@ -11,17 +11,20 @@
 use std::collections::hash_map::RandomState;
 use std::hash::{BuildHasher, Hasher};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use cb_runtime::node::{Mode, Node, NodeConfig};
 use cb_runtime::wire::{Operation, Uri};
-use cb_testkit::{ChildGuard, bounded, free_port};
+use cb_testkit::{bounded, free_port};
 use rcgen::{
     BasicConstraints, Certificate, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa,
     KeyPair, KeyUsagePurpose,
 };
 use serde_json::{Value, json};
+
+mod common;
+use common::cb;
 
 const LIMIT: Duration = Duration::from_secs(30);
 const IDENTITIES: [&str; 3] = ["robot", "controller", "reader"];
@@ -98,16 +101,6 @@ fn client(name: &str, link: &str, file: Option<PathBuf>) -> Result<Node, String>
     config.timeout = Duration::from_secs(2);
     config.open_timeout = Duration::from_secs(10);
     Node::start(&config).map_err(|e| e.to_string())
-}
-
-fn cb(args: &[&str], stdout: Stdio) -> ChildGuard {
-    ChildGuard::spawn(
-        Command::new(env!("CARGO_BIN_EXE_cb"))
-            .args(args)
-            .stdout(stdout)
-            .stderr(Stdio::inherit()),
-    )
-    .expect("cb starts")
 }
 
 /// `cb args` run to its end (failing the test after `LIMIT`): whether it succeeded, and its

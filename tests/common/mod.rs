@@ -1,5 +1,8 @@
 //! What the live integration tests share.
+// Each test binary uses a part of it.
+#![allow(dead_code)]
 
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -7,8 +10,20 @@ use cb_actors::contract::{LawStatus, ServiceKind};
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Node, ServiceHandle};
 use cb_services::{Signal, SignalType};
+use cb_testkit::ChildGuard;
 
 const LIMIT: Duration = Duration::from_secs(30);
+
+/// `cb args` as a child under a guard, its stdout as given and its stderr the test's.
+pub fn cb(args: &[&str], stdout: Stdio) -> ChildGuard {
+    ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_cb"))
+            .args(args)
+            .stdout(stdout)
+            .stderr(Stdio::inherit()),
+    )
+    .expect("cb starts")
+}
 
 /// The law's next status whose state is `state` (a predicate tuple such as `0` or `-`); panics
 /// with the last status seen if none comes within 30 s.
