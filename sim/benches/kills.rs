@@ -1,9 +1,13 @@
-//! A learner's saves survive `kill -9`: a child process saves schemas into a store in a loop
-//! (three names, a generation number that goes up with every round, each save reported on its
-//! stdout once `SchemaStore::save` returned), and is killed with SIGKILL — no chance to clean up —
-//! at a seeded random moment, 200 times over the same store. After each kill every schema file
-//! must read, and every save the child reported must be there, at its generation or a later
-//! one. The program fails otherwise, and prints the counts.
+//! Processes killed with `kill -9` (SIGKILL: no chance to clean up), and what survives.
+//!
+//! - **A robot under a running law.** Dexter served in a child process at real time, a law in
+//!   this process driving its head (default `LawConfig`); the child killed, and the wall time
+//!   until the law's status reads its controller absent (`-`), five times.
+//! - **A learner in a loop of saves.** A child saves schemas into a store in a loop (three names,
+//!   a generation number that goes up with every round, each save reported on its stdout once
+//!   `SchemaStore::save` returned) and is killed at a seeded random moment, 200 times over the
+//!   same store. After each kill every schema file must read, and every save the child reported
+//!   must be there, at its generation or a later one. The program fails otherwise.
 //!
 //! Run: `cargo bench --workspace --bench kills` (about half a minute).
 
@@ -13,9 +17,19 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use std::sync::Arc;
+
+use cb_actors::contract::ServiceKind;
 use cb_actors::memory::SchemaStore;
-use cb_testkit::ChildGuard;
+use cb_actors::{Law, LawConfig, ReferenceService, syntax};
+use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_services::{Signal, SignalType};
+use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_testkit::{ChildGuard, bounded, socket};
 use rand::{Rng, SeedableRng};
+
+const LIMIT: Duration = Duration::from_secs(30);
+const ROBOT_KILLS: usize = 5;
 
 const KILLS: usize = 200;
 const NAMES: [&str; 3] = ["alpha", "beta", "gamma"];
@@ -38,16 +52,95 @@ fn saver(dir: &str, from: u64) {
     }
 }
 
+/// The child of [`robot_killed`]: Dexter served at real time as node `remote`.
+fn robot(link: &str) {
+    let node = Node::start(&NodeConfig::new("remote", &[link], &[])).expect("the robot's node");
+    let sim = Sim::new(
+        RobotKind::Dexter,
+        RobotKind::Dexter.default_world(),
+        SimConfig::default(),
+    )
+    .expect("dexter builds");
+    let _host = SimHost::start(&node, sim, Pace::Fast { factor: 1.0 }).expect("served");
+    std::thread::sleep(Duration::from_secs(600));
+}
+
+/// The wall time from the robot's kill to its law's controller reading `-`, each time.
+fn robot_killed(me: &std::path::Path) -> Vec<Duration> {
+    let mut times = Vec::new();
+    for round in 0..ROBOT_KILLS {
+        let link = socket(&format!("robot-{round}"));
+        let mut child = ChildGuard::spawn(
+            Command::new(me)
+                .args(["--robot", &link])
+                .stdout(Stdio::null()),
+        )
+        .expect("the robot starts");
+        let node = Arc::new(Node::start(&NodeConfig::new("bench", &[], &[&link])).unwrap());
+        let took = bounded(LIMIT, "the robot's kill", async {
+            let robots = Filter {
+                kind: Some(ServiceKind::Robot.to_string()),
+                ..Filter::default()
+            };
+            while node.lookup(&robots).await.unwrap().is_empty() {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
+            let _look = node
+                .serve_async("reference", "look", ReferenceService::holding(far))
+                .await
+                .unwrap();
+            let text = "hooke(remote/head.joints, bench/look, remote/head)";
+            let law = syntax::parse(text).unwrap();
+            let mut law = Law::start(Arc::clone(&node), "sweep", law, LawConfig::default())
+                .await
+                .expect("the law binds");
+            while law.next_status().await.expect("a status").controllers[0]
+                .phi
+                .is_none()
+            {}
+            let killed = Instant::now();
+            child.kill();
+            while law.next_status().await.expect("a status").controllers[0]
+                .phi
+                .is_some()
+            {}
+            let took = killed.elapsed();
+            law.stop().await;
+            took
+        });
+        times.push(took);
+    }
+    times
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--saver") {
         saver(&args[i + 1], args[i + 2].parse().expect("a generation"));
         return;
     }
+    if let Some(i) = args.iter().position(|a| a == "--robot") {
+        robot(&args[i + 1]);
+        return;
+    }
+    let me = std::env::current_exe().expect("this program");
+    let mut times = robot_killed(&me);
+    let ms: Vec<String> = times
+        .iter()
+        .map(|t| format!("{:.0}", t.as_secs_f64() * 1e3))
+        .collect();
+    times.sort();
+    println!(
+        "robot killed under a running law, {ROBOT_KILLS} times: its controller read `-` after {} ms \
+         (median {:.0} ms; the law's default staleness limit is {:?}; target 100 ms)",
+        ms.join(", "),
+        times[times.len() / 2].as_secs_f64() * 1e3,
+        LawConfig::default().stale_after.expect("a limit"),
+    );
     let dir = std::env::temp_dir().join(format!("cb-kills-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let store = SchemaStore::open(&dir).expect("the store opens");
-    let me = std::env::current_exe().expect("this program");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(200);
     let mut confirmed: BTreeMap<String, u64> = BTreeMap::new();
     let (mut next, mut saves, mut leftovers) = (0u64, 0usize, 0usize);
