@@ -8,7 +8,8 @@
 //! [`SchemaStore`] keeps them in a directory as `<name>.schema.json`. Writes are atomic: the new
 //! file is written beside the old one under a hidden temporary name, flushed to disk, and renamed
 //! over it (then the directory is flushed), so a crash at any moment leaves the old schema or the
-//! new one, never a mix; leftover temporary files are ignored. A file that does not read (hand
+//! new one, never a mix; leftover temporary files are ignored, and removed when the store is
+//! opened once they are an hour old. A file that does not read (hand
 //! edits, another version) is listed with the reason and never touched.
 
 use std::collections::BTreeMap;
@@ -422,11 +423,42 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MemoryError + '_ {
 }
 
 impl SchemaStore {
-    /// The store in `dir`, created if needed.
+    /// How old a save's temporary file must be to count as abandoned: a save writes and
+    /// renames its own within milliseconds, so one an hour old belongs to a process that died.
+    pub const ABANDONED: std::time::Duration = std::time::Duration::from_secs(3600);
+
+    /// The store in `dir`, created if needed. Temporary files of saves that were interrupted
+    /// (their process killed) and are older than [`ABANDONED`](Self::ABANDONED) are removed;
+    /// anything else in the directory is left as it is.
     pub fn open(dir: impl Into<PathBuf>) -> Result<Self, MemoryError> {
         let dir = dir.into();
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        Ok(Self { dir })
+        let store = Self { dir };
+        store.remove_abandoned();
+        Ok(store)
+    }
+
+    /// Removes the abandoned temporaries (see [`open`](Self::open)); errors leave them be.
+    fn remove_abandoned(&self) {
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        let marker = format!("{SUFFIX}.tmp.");
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let is_temp = name
+                .to_str()
+                .is_some_and(|n| n.starts_with('.') && n.contains(&marker));
+            let old = entry
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age > Self::ABANDONED);
+            if is_temp && old {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
     }
 
     pub fn dir(&self) -> &Path {

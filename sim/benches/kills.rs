@@ -202,7 +202,7 @@ fn main() {
     println!(
         "{KILLS} kills (SIGKILL at a random moment of a loop of saves) in {:.1} s: {saves} saves \
          reported done, 0 schemas corrupt, 0 lost or gone back; {leftovers} temporary files \
-         left by interrupted saves (ignored by the store)",
+         left by interrupted saves (ignored by the store, which removes them when it opens once an hour old)",
         start.elapsed().as_secs_f64()
     );
     let _ = std::fs::remove_dir_all(&dir);

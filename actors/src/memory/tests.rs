@@ -117,6 +117,28 @@ fn a_save_that_fails_half_way_leaves_the_old_schema() {
     assert_eq!(listed[0].schema.as_ref().unwrap(), &old);
 }
 
+/// Issue 17: temporaries of saves killed half-way are removed when the store opens, once an
+/// hour old; a fresh one (a save in progress elsewhere) and other hidden files stay.
+#[test]
+fn abandoned_temporaries_are_removed_when_the_store_opens() {
+    let store = temp_store("abandoned");
+    store.save(&schema("s")).unwrap();
+    let file = |name: &str, age: u64| {
+        let path = store.dir().join(name);
+        let f = std::fs::File::create(&path).unwrap();
+        let when = std::time::SystemTime::now() - std::time::Duration::from_secs(age);
+        f.set_modified(when).unwrap();
+        path
+    };
+    let old = file(".s.schema.json.tmp.1.1", 2 * 3600);
+    let fresh = file(".s.schema.json.tmp.2.1", 1);
+    let other = file(".keep", 2 * 3600);
+    let again = SchemaStore::open(store.dir()).unwrap();
+    assert!(!old.exists(), "an abandoned temporary is removed");
+    assert!(fresh.exists() && other.exists(), "the rest stays");
+    assert_eq!(again.load("s").unwrap(), schema("s"));
+}
+
 #[test]
 fn unreadable_files_are_listed_with_the_reason_and_kept() {
     let store = temp_store("corrupt");
