@@ -28,18 +28,24 @@ pub struct FrameStream<T: Message> {
 
 /// A node's subscription to a frame stream published elsewhere: each frame decoded once, on
 /// arrival, for every stream of it in the node. It ends when the last of them is dropped.
+///
+/// It also watches the publisher's liveliness token: when the token goes (the publisher's
+/// service dropped, or its process dead and its session closed), the latest frame is cleared at
+/// once, so a law reads its robot as lost without waiting for the last frame to grow stale.
+/// (A client may not see the token go when the router it joined through dies; staleness
+/// covers that case.)
 struct RemoteFeed<T: Message> {
     slot: Arc<Slot<T>>,
     bad: Arc<AtomicU64>,
-    /// Dropped off async code.
+    /// Dropped off async code, both.
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
+    liveliness: Option<zenoh::pubsub::Subscriber<()>>,
 }
 
 impl<T: Message> Drop for RemoteFeed<T> {
     fn drop(&mut self) {
-        if let Some(subscriber) = self.subscriber.take() {
-            off_async(move || drop(subscriber));
-        }
+        let subscribers = (self.subscriber.take(), self.liveliness.take());
+        off_async(move || drop(subscribers));
     }
 }
 
@@ -189,10 +195,26 @@ impl Node {
             })
             .await?
             .map_err(zerr)?;
+        let (gone, session, live) = (Arc::clone(&slot), self.zenoh().clone(), uri.live_key());
+        let liveliness = self
+            .on_runtime(async move {
+                session
+                    .liveliness()
+                    .declare_subscriber(live)
+                    .callback(move |sample| {
+                        if sample.kind() == zenoh::sample::SampleKind::Delete {
+                            gone.send_replace(None);
+                        }
+                    })
+                    .await
+            })
+            .await?
+            .map_err(zerr)?;
         let feed = Arc::new(RemoteFeed {
             slot,
             bad,
             subscriber: Some(subscriber),
+            liveliness: Some(liveliness),
         });
         let weak = Arc::downgrade(&(Arc::clone(&feed) as Arc<dyn Any + Send + Sync>));
         let mut reg = registry(&self.frames);
