@@ -449,13 +449,15 @@ impl SchemaStore {
             let is_temp = name
                 .to_str()
                 .is_some_and(|n| n.starts_with('.') && n.contains(&marker));
-            let old = entry
-                .metadata()
-                .and_then(|m| m.modified())
-                .ok()
-                .and_then(|t| t.elapsed().ok())
-                .is_some_and(|age| age > Self::ABANDONED);
-            if is_temp && old {
+            let old = || {
+                entry
+                    .metadata()
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > Self::ABANDONED)
+            };
+            if is_temp && old() {
                 let _ = std::fs::remove_file(entry.path());
             }
         }

@@ -69,13 +69,8 @@ impl RowBasis {
         project(&self.rows[..self.rank * self.dim], self.dim, v, before2);
     }
 
-    /// Adds `row` to the constrained directions.
-    pub fn add(&mut self, row: DVector<f64>) {
-        debug_assert_eq!(row.len(), self.dim);
-        self.add_with(|slot| slot.copy_from_slice(row.as_slice()));
-    }
-
-    /// Adds the row that `fill` writes into a zeroed slot of length `dim` (no allocation).
+    /// Adds to the constrained directions the row that `fill` writes into a zeroed slot of
+    /// length `dim` (no allocation).
     pub fn add_with(&mut self, fill: impl FnOnce(&mut [f64])) {
         if self.rank == self.dim {
             return;

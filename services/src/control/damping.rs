@@ -143,19 +143,12 @@ macro_rules! solve_fixed {
             let smallest = gram.symmetric_eigenvalues().min().max(0.0);
             damping.lambda_squared(smallest.sqrt())
         };
-        let y = match (gram + identity * l2).cholesky() {
-            Some(c) => c.solve(&rhs),
+        let Some(factor) = (gram + identity * l2).cholesky() else {
             // Only when `G` is singular to rounding and `lambda^2` is at rounding level too:
-            // the eigenvalue form, its divisors kept above zero.
-            None => {
-                let eig = gram.symmetric_eigen();
-                let mut y = eig.eigenvectors.transpose() * rhs;
-                for (yi, &ev) in y.iter_mut().zip(eig.eigenvalues.iter()) {
-                    *yi /= (ev.max(0.0) + l2).max(f64::MIN_POSITIVE);
-                }
-                eig.eigenvectors * y
-            }
+            // the eigenvalue form.
+            return solve_dynamic(j, g, damping, out);
         };
+        let y = factor.solve(&rhs);
         if wide {
             for (c, o) in out.iter_mut().enumerate() {
                 *o = j.column(c).dot(&y);
