@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use cb_services::RobotModel;
-use cb_services::kinematics::{JointKind, Kinematics};
+use cb_services::kinematics::JointKind;
 use clap::Subcommand;
 use serde::Serialize;
 
@@ -111,7 +111,7 @@ fn inspect(urdf: &std::path::Path, tip: Option<&str>, q: Option<&str>) -> Result
         Some(text) => parse_q(text).context("bad --q")?,
         None => vec![0.0; chain.dof()],
     };
-    let mut kin = Kinematics::new(chain.dof());
+    let mut kin = chain.workspace();
     chain.compute(&q, &mut kin).context("bad --q")?;
     let warnings = chain
         .joints()

@@ -66,7 +66,7 @@ impl ChainPlant {
         let q: Vec<f64> = q.iter().zip(&ranges).map(|(v, r)| r.clamp(*v)).collect();
         let effector = ResourceName::new(name)?;
         let sub = |s: &str| ResourceName::new(format!("{name}/{s}"));
-        let mut kin = Kinematics::new(chain.dof());
+        let mut kin = chain.workspace();
         chain.compute(&q, &mut kin)?;
         let own = own_signals(&chain, &q, &kin);
         Ok(Self {

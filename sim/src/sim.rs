@@ -261,7 +261,7 @@ impl Sim {
                 });
                 joints.push(i);
             }
-            let kin = Kinematics::new(chain.dof());
+            let kin = chain.workspace();
             sim.frames.push(Frame { chain, joints, kin });
             frame_of.insert(link.to_string(), sim.frames.len() - 1);
             Ok(sim.frames.len() - 1)

@@ -4,6 +4,12 @@
 //! URDF). Fixed joints are folded into the origin of the next moving joint when the chain is built,
 //! so a cycle of forward kinematics costs two 3x3 products per moving joint and nothing per fixed
 //! one. Jacobians are geometric, in the world (base) frame, linear rows first.
+//!
+//! A joint that mimics another (URDF `<mimic>`: `q = multiplier * q_master + offset`) is not a
+//! degree of freedom of its chain: the chain's joints are the masters of its moving joints, each
+//! once, in the order they first drive the path (a master off the path, such as the other finger
+//! of a gripper, is one of them), and a master's Jacobian column sums the columns of the joints
+//! it drives, each times its multiplier.
 
 mod urdf;
 
@@ -39,6 +45,8 @@ pub enum KinematicsError {
     JointCount { expected: usize, got: usize },
     #[error("joint value {index} is not finite ({value})")]
     NotFinite { index: usize, value: f64 },
+    #[error("joint `{joint}` mimics {reason}")]
+    BadMimic { joint: String, reason: String },
 }
 
 /// The range a joint may move in.
@@ -113,7 +121,7 @@ impl JointKind {
     }
 }
 
-/// A moving joint of a chain, as a user sees it.
+/// A degree of freedom of a chain, as a user sees it: a moving joint that mimics no other.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JointInfo {
     pub name: String,
@@ -155,6 +163,9 @@ impl Frame {
 /// For a revolute joint with origin rotation `R` and unit axis `a` (skew matrix `K`), the rotation
 /// of its child frame relative to its parent is `R (c I + s K + (1 - c) a a^T)` (Rodrigues), kept as
 /// the three matrices `R`, `R K` and `R a a^T`.
+///
+/// Its angle (or travel) is `multiplier * q[input] + offset`: `1 * q[i] + 0` for the chain's own
+/// joint `i`, the `<mimic>` coefficients for a joint that mimics the chain's joint `input`.
 #[derive(Clone, Debug)]
 struct Segment {
     origin: Frame,
@@ -162,9 +173,15 @@ struct Segment {
     rot_aa: Matrix3<f64>,
     axis: Vector3<f64>,
     kind: JointKind,
+    input: usize,
+    multiplier: f64,
+    offset: f64,
 }
 
 /// A serial chain of moving joints from a base link to a tip link.
+///
+/// **Invariant**: every segment's `input` is below `joints.len()`; `direct` holds exactly when
+/// segment `i` is the chain's joint `i` itself (no mimic joints).
 #[derive(Clone, Debug)]
 pub struct Chain {
     base: String,
@@ -172,6 +189,7 @@ pub struct Chain {
     joints: Vec<JointInfo>,
     segments: Vec<Segment>,
     tip_offset: Frame,
+    direct: bool,
 }
 
 /// Forward kinematics and the geometric Jacobian of a chain at one configuration.
@@ -182,20 +200,25 @@ pub struct Kinematics {
     rotation: Matrix3<f64>,
     position: Vector3<f64>,
     jacobian: Jacobian,
-    /// World-frame axis and origin of each moving joint.
+    /// World-frame axis and origin of each moving joint (mimic joints included).
     axes: Vec<Vector3<f64>>,
     origins: Vec<Vector3<f64>>,
 }
 
 impl Kinematics {
-    /// A workspace for a chain of `dof` moving joints.
+    /// A workspace for a chain of `dof` moving joints (a chain with mimic joints resizes it on
+    /// its first [`Chain::compute`]; [`Chain::workspace`] is sized for it from the start).
     pub fn new(dof: usize) -> Self {
+        Self::sized(dof, dof)
+    }
+
+    fn sized(dof: usize, segments: usize) -> Self {
         Self {
             rotation: Matrix3::identity(),
             position: Vector3::zeros(),
             jacobian: Jacobian::zeros(dof),
-            axes: vec![Vector3::zeros(); dof],
-            origins: vec![Vector3::zeros(); dof],
+            axes: vec![Vector3::zeros(); segments],
+            origins: vec![Vector3::zeros(); segments],
         }
     }
 
@@ -222,6 +245,18 @@ impl Kinematics {
     pub fn jacobian(&self) -> &Jacobian {
         &self.jacobian
     }
+
+    /// The tip's velocity per unit speed of moving joint `s` of `segments` (before mimic
+    /// multipliers), from the axes and origins [`Chain::compute`] left.
+    fn segment_column(&self, segments: &[Segment], s: usize) -> nalgebra::Vector6<f64> {
+        let z = self.axes[s];
+        if segments[s].kind.rotates() {
+            let v = z.cross(&(self.position - self.origins[s]));
+            nalgebra::Vector6::new(v.x, v.y, v.z, z.x, z.y, z.z)
+        } else {
+            nalgebra::Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0)
+        }
+    }
 }
 
 /// Which rows of the Jacobian the manipulability measure is taken over.
@@ -238,7 +273,7 @@ pub enum ManipulabilityRows {
 impl Chain {
     fn build(base: String, tip: String, path: Vec<PathJoint>) -> Result<Self, KinematicsError> {
         let mut pending = Frame::IDENTITY;
-        let mut joints = Vec::new();
+        let mut joints: Vec<JointInfo> = Vec::new();
         let mut segments = Vec::new();
         for joint in path {
             let origin = pending.then(&joint.origin);
@@ -253,26 +288,54 @@ impl Chain {
             }
             let a = joint.axis / norm;
             let k = Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0);
+            let (driver, multiplier, offset) = match joint.mimic {
+                Some(m) => (m.master, m.multiplier, m.offset),
+                None => (
+                    JointInfo {
+                        name: joint.name,
+                        kind,
+                        range: joint.range,
+                    },
+                    1.0,
+                    0.0,
+                ),
+            };
+            let input = match joints.iter().position(|j| j.name == driver.name) {
+                Some(i) => i,
+                None => {
+                    joints.push(driver);
+                    joints.len() - 1
+                }
+            };
             segments.push(Segment {
                 rot_k: origin.rot * k,
                 rot_aa: origin.rot * (a * a.transpose()),
                 origin,
                 axis: a,
                 kind,
-            });
-            joints.push(JointInfo {
-                name: joint.name,
-                kind,
-                range: joint.range,
+                input,
+                multiplier,
+                offset,
             });
         }
+        let direct = segments.len() == joints.len()
+            && segments
+                .iter()
+                .enumerate()
+                .all(|(i, s)| s.input == i && s.multiplier == 1.0 && s.offset == 0.0);
         Ok(Self {
             base,
             tip,
             joints,
             segments,
             tip_offset: pending,
+            direct,
         })
+    }
+
+    /// A [`Kinematics`] workspace sized for this chain.
+    pub fn workspace(&self) -> Kinematics {
+        Kinematics::sized(self.dof(), self.segments.len())
     }
 
     pub fn base(&self) -> &str {
@@ -315,12 +378,17 @@ impl Chain {
     /// [`Kinematics::new`] with this chain's dof).
     pub fn compute(&self, q: &[f64], out: &mut Kinematics) -> Result<(), KinematicsError> {
         self.check(q)?;
-        if out.axes.len() != self.dof() {
-            *out = Kinematics::new(self.dof());
+        if out.axes.len() != self.segments.len() || out.jacobian.ncols() != self.dof() {
+            *out = self.workspace();
         }
         let mut rot = Matrix3::identity();
         let mut pos = Vector3::zeros();
-        for (i, (seg, &qi)) in self.segments.iter().zip(q).enumerate() {
+        for (i, seg) in self.segments.iter().enumerate() {
+            let qi = if self.direct {
+                q[i]
+            } else {
+                seg.multiplier * q[seg.input] + seg.offset
+            };
             pos += rot * seg.origin.pos;
             if seg.kind.rotates() {
                 let (s, c) = qi.sin_cos();
@@ -340,14 +408,17 @@ impl Chain {
         rot *= self.tip_offset.rot;
         out.rotation = rot;
         out.position = pos;
-        for (i, seg) in self.segments.iter().enumerate() {
-            let z = out.axes[i];
-            let mut col = out.jacobian.column_mut(i);
-            if seg.kind.rotates() {
-                let v = z.cross(&(pos - out.origins[i]));
-                col.copy_from_slice(&[v.x, v.y, v.z, z.x, z.y, z.z]);
-            } else {
-                col.copy_from_slice(&[z.x, z.y, z.z, 0.0, 0.0, 0.0]);
+        if self.direct {
+            for i in 0..self.segments.len() {
+                let column = out.segment_column(&self.segments, i);
+                out.jacobian.column_mut(i).copy_from(&column);
+            }
+        } else {
+            out.jacobian.fill(0.0);
+            for (i, seg) in self.segments.iter().enumerate() {
+                let column = out.segment_column(&self.segments, i) * seg.multiplier;
+                let mut col = out.jacobian.column_mut(seg.input);
+                col += column;
             }
         }
         Ok(())
@@ -355,14 +426,14 @@ impl Chain {
 
     /// The tip pose at `q`.
     pub fn forward(&self, q: &[f64]) -> Result<Isometry3<f64>, KinematicsError> {
-        let mut k = Kinematics::new(self.dof());
+        let mut k = self.workspace();
         self.compute(q, &mut k)?;
         Ok(k.pose())
     }
 
     /// The geometric Jacobian of the tip at `q` (6 x dof, linear rows first, world frame).
     pub fn jacobian(&self, q: &[f64]) -> Result<Jacobian, KinematicsError> {
-        let mut k = Kinematics::new(self.dof());
+        let mut k = self.workspace();
         self.compute(q, &mut k)?;
         Ok(k.jacobian)
     }
@@ -370,28 +441,44 @@ impl Chain {
     /// `dJ/dq_i` for every joint `i`, from the kinematics at one configuration (analytic: for a
     /// revolute joint `i`, columns at or after `i` turn with `z_i`; columns before it see the tip
     /// move by `J_i`).
+    ///
+    /// With mimic joints the same holds joint by joint, and a master's derivative sums those of
+    /// the joints it drives, each times its multiplier.
     pub fn jacobian_derivatives(&self, k: &Kinematics) -> Vec<Jacobian> {
         let n = self.dof();
-        let lin = |j: usize| -> Vector3<f64> { k.jacobian.fixed_view::<3, 1>(0, j).into_owned() };
+        let segments = &self.segments;
+        let lin = |s: usize| -> Vector3<f64> {
+            if self.direct {
+                k.jacobian.fixed_view::<3, 1>(0, s).into_owned()
+            } else {
+                k.segment_column(segments, s)
+                    .fixed_rows::<3>(0)
+                    .into_owned()
+            }
+        };
         (0..n)
-            .map(|i| {
-                let zi = k.axes[i];
+            .map(|input| {
                 let mut d = Jacobian::zeros(n);
-                for j in 0..n {
-                    let zj = k.axes[j];
-                    let (dv, dw) = match (
-                        self.joints[i].kind.rotates(),
-                        self.joints[j].kind.rotates(),
-                        j >= i,
-                    ) {
-                        (true, true, true) => (zi.cross(&lin(j)), zi.cross(&zj)),
-                        (true, false, true) => (zi.cross(&zj), Vector3::zeros()),
-                        (true, true, false) => (zj.cross(&lin(i)), Vector3::zeros()),
-                        (false, true, false) => (zj.cross(&zi), Vector3::zeros()),
-                        _ => continue,
-                    };
-                    d.column_mut(j)
-                        .copy_from_slice(&[dv.x, dv.y, dv.z, dw.x, dw.y, dw.z]);
+                for (i, si) in segments.iter().enumerate() {
+                    if si.input != input {
+                        continue;
+                    }
+                    let zi = k.axes[i];
+                    for (j, sj) in segments.iter().enumerate() {
+                        let zj = k.axes[j];
+                        let (dv, dw) = match (si.kind.rotates(), sj.kind.rotates(), j >= i) {
+                            (true, true, true) => (zi.cross(&lin(j)), zi.cross(&zj)),
+                            (true, false, true) => (zi.cross(&zj), Vector3::zeros()),
+                            (true, true, false) => (zj.cross(&lin(i)), Vector3::zeros()),
+                            (false, true, false) => (zj.cross(&zi), Vector3::zeros()),
+                            _ => continue,
+                        };
+                        let scale = si.multiplier * sj.multiplier;
+                        let dv = dv * scale;
+                        let dw = dw * scale;
+                        let mut col = d.column_mut(sj.input);
+                        col += nalgebra::Vector6::new(dv.x, dv.y, dv.z, dw.x, dw.y, dw.z);
+                    }
                 }
                 d
             })
@@ -409,7 +496,7 @@ impl Chain {
         q: &[f64],
         rows: ManipulabilityRows,
     ) -> Result<(f64, DVector<f64>), KinematicsError> {
-        let mut k = Kinematics::new(self.dof());
+        let mut k = self.workspace();
         self.compute(q, &mut k)?;
         let m = match rows {
             ManipulabilityRows::Position => 3,
@@ -456,6 +543,16 @@ struct PathJoint {
     origin: Frame,
     axis: Vector3<f64>,
     range: JointRange,
+    /// For a joint that mimics another: the chain joint that drives it.
+    mimic: Option<Mimic>,
+}
+
+/// `q = multiplier * q_master + offset`, with `master` a joint that mimics no other.
+#[derive(Clone, Debug)]
+struct Mimic {
+    master: JointInfo,
+    multiplier: f64,
+    offset: f64,
 }
 
 #[cfg(test)]

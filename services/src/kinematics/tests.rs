@@ -383,3 +383,177 @@ fn a_joint_that_breaks_kinematics_is_refused_by_name() {
         "{other}"
     );
 }
+
+/// A two-finger gripper on a one-joint arm: the right finger mimics the left one (`<mimic>`,
+/// multiplier -1), and a wrist joint mimics the shoulder with a multiplier and an offset.
+const GRIPPER: &str = r#"<robot name="gripper">
+  <link name="base"/><link name="upper"/><link name="hand"/><link name="left"/><link name="right"/>
+  <link name="left_tip"/><link name="right_tip"/>
+  <joint name="shoulder" type="revolute"><origin xyz="0 0 0.1"/><parent link="base"/>
+    <child link="upper"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5"/></joint>
+  <joint name="wrist" type="revolute"><origin xyz="0.3 0 0" rpy="0.2 0 0"/><parent link="upper"/>
+    <child link="hand"/><axis xyz="0 0 1"/><limit lower="-3" upper="3"/>
+    <mimic joint="shoulder" multiplier="2" offset="0.1"/></joint>
+  <joint name="left_finger" type="prismatic"><origin xyz="0.1 0.02 0"/><parent link="hand"/>
+    <child link="left"/><axis xyz="0 1 0"/><limit lower="0" upper="0.04"/></joint>
+  <joint name="right_finger" type="prismatic"><origin xyz="0.1 -0.02 0"/><parent link="hand"/>
+    <child link="right"/><axis xyz="0 1 0"/><limit lower="-0.04" upper="0"/>
+    <mimic joint="left_finger" multiplier="-1"/></joint>
+  <joint name="left_pad" type="fixed"><origin xyz="0.05 0 0"/><parent link="left"/><child link="left_tip"/></joint>
+  <joint name="right_pad" type="fixed"><origin xyz="0.05 0 0"/><parent link="right"/><child link="right_tip"/></joint>
+</robot>"#;
+
+/// The same robot with every mimic joint free.
+fn unmimicked() -> RobotModel {
+    let free = GRIPPER
+        .replace(
+            r#"<mimic joint="shoulder" multiplier="2" offset="0.1"/>"#,
+            "",
+        )
+        .replace(r#"<mimic joint="left_finger" multiplier="-1"/>"#, "");
+    RobotModel::from_urdf_str(&free).unwrap()
+}
+
+#[test]
+fn mimic_joints_are_driven_by_their_masters() {
+    let model = RobotModel::from_urdf_str(GRIPPER).unwrap();
+    let free = unmimicked();
+    // The right fingertip: the shoulder drives the wrist; the left finger, off the path, drives
+    // the right one.
+    let right = model.chain("right_tip").unwrap();
+    let names: Vec<&str> = right.joints().iter().map(|j| j.name.as_str()).collect();
+    assert_eq!(names, ["shoulder", "left_finger"]);
+    assert_eq!(right.joints()[1].kind, JointKind::Prismatic);
+    assert_eq!(right.ranges()[1], JointRange::new(0.0, 0.04).unwrap());
+    let full = free.chain("right_tip").unwrap();
+    assert_eq!(full.dof(), 3);
+    for q in [[0.0, 0.0], [0.4, 0.01], [-1.2, 0.035]] {
+        let expanded = [q[0], 2.0 * q[0] + 0.1, -q[1]];
+        let (a, b) = (right.forward(&q).unwrap(), full.forward(&expanded).unwrap());
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-12);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-12);
+        let (j, jf) = (
+            right.jacobian(&q).unwrap(),
+            full.jacobian(&expanded).unwrap(),
+        );
+        let shoulder = jf.column(0) + jf.column(1) * 2.0;
+        assert!((j.column(0) - shoulder).norm() < 1e-12, "{j} vs {jf}");
+        assert!((j.column(1) + jf.column(2)).norm() < 1e-12, "{j} vs {jf}");
+        check_finite_differences(&right, &q);
+        // dJ/dq against finite differences of the Jacobian.
+        let mut k = right.workspace();
+        right.compute(&q, &mut k).unwrap();
+        for (i, d) in right.jacobian_derivatives(&k).iter().enumerate() {
+            let h = 1e-6;
+            let (mut qp, mut qm) = (q.to_vec(), q.to_vec());
+            qp[i] += h;
+            qm[i] -= h;
+            let fd = (right.jacobian(&qp).unwrap() - right.jacobian(&qm).unwrap()) / (2.0 * h);
+            assert!((d - &fd).abs().max() < 1e-6, "joint {i}: {d} vs {fd}");
+        }
+        let (_, grad) = right
+            .manipulability(&q, ManipulabilityRows::Position)
+            .unwrap();
+        assert!(grad.iter().all(|g| g.is_finite()));
+    }
+    // A workspace made for the dof alone is resized, once, by the first compute.
+    let mut k = Kinematics::new(right.dof());
+    right.compute(&[0.4, 0.01], &mut k).unwrap();
+    assert_eq!(k.jacobian(), &right.jacobian(&[0.4, 0.01]).unwrap());
+    // A chain without mimic joints is unchanged by the others' mimics.
+    let left = model.chain_between("hand", "left_tip").unwrap();
+    assert_eq!(left.dof(), 1);
+    assert_eq!(left.joints()[0].name, "left_finger");
+}
+
+#[test]
+fn a_mimic_that_breaks_kinematics_is_refused_by_name() {
+    let with =
+        |mimic: &str| GRIPPER.replace(r#"<mimic joint="left_finger" multiplier="-1"/>"#, mimic);
+    let cases = [
+        (
+            r#"<mimic joint="thumb"/>"#,
+            "joint `right_finger` mimics unknown joint `thumb`",
+        ),
+        (
+            r#"<mimic joint="left_pad"/>"#,
+            "joint `right_finger` mimics `left_pad`, a fixed joint",
+        ),
+        (
+            r#"<mimic/>"#,
+            "joint `right_finger`: <mimic> names no joint",
+        ),
+        (
+            r#"<mimic joint="left_finger" multiplier="two"/>"#,
+            r#"joint `right_finger`: <mimic multiplier="two"> is not 1 finite number"#,
+        ),
+        (
+            r#"<mimic joint="left_finger" offset="inf"/>"#,
+            r#"joint `right_finger`: <mimic offset="inf"> is not 1 finite number"#,
+        ),
+    ];
+    for (mimic, expected) in cases {
+        let error = RobotModel::from_urdf_str(&with(mimic))
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains(expected), "{mimic}: {error}");
+    }
+    let cycle = with(r#"<mimic joint="left_finger"/>"#).replace(
+        r#"<limit lower="0" upper="0.04"/></joint>"#,
+        r#"<limit lower="0" upper="0.04"/><mimic joint="right_finger"/></joint>"#,
+    );
+    let error = RobotModel::from_urdf_str(&cycle).unwrap_err().to_string();
+    assert!(
+        error.contains("in a cycle of mimics: left_finger -> right_finger -> left_finger"),
+        "{error}"
+    );
+    let twice = GRIPPER.replace(r#"name="right_pad""#, r#"name="left_pad""#);
+    let error = RobotModel::from_urdf_str(&twice).unwrap_err().to_string();
+    assert!(
+        error.contains("joint `left_pad` is defined twice"),
+        "{error}"
+    );
+}
+
+/// Mimics of mimics compose: `q3 = 3 q2 + 1`, `q2 = 2 q1 + 0.5`, so `q3 = 6 q1 + 2.5`.
+#[test]
+fn mimics_of_mimics_compose() {
+    let joint = |name: &str, parent: &str, child: &str, mimic: &str| {
+        format!(
+            r#"<joint name="{name}" type="revolute"><origin xyz="0.2 0 0"/><parent link="{parent}"/>
+            <child link="{child}"/><axis xyz="0 0 1"/><limit lower="-9" upper="9"/>{mimic}</joint>"#
+        )
+    };
+    let xml = format!(
+        r#"<robot name="r"><link name="a"/><link name="b"/><link name="c"/><link name="d"/>{}{}{}</robot>"#,
+        joint("j1", "a", "b", ""),
+        joint(
+            "j2",
+            "b",
+            "c",
+            r#"<mimic joint="j1" multiplier="2" offset="0.5"/>"#
+        ),
+        joint(
+            "j3",
+            "c",
+            "d",
+            r#"<mimic joint="j2" multiplier="3" offset="1"/>"#
+        ),
+    );
+    let chain = RobotModel::from_urdf_str(&xml).unwrap().chain("d").unwrap();
+    assert_eq!(chain.dof(), 1);
+    let free = xml
+        .replace(r#"<mimic joint="j1" multiplier="2" offset="0.5"/>"#, "")
+        .replace(r#"<mimic joint="j2" multiplier="3" offset="1"/>"#, "");
+    let full = RobotModel::from_urdf_str(&free)
+        .unwrap()
+        .chain("d")
+        .unwrap();
+    let q = 0.3;
+    let (a, b) = (
+        chain.forward(&[q]).unwrap(),
+        full.forward(&[q, 2.0 * q + 0.5, 6.0 * q + 2.5]).unwrap(),
+    );
+    assert!((a.translation.vector - b.translation.vector).norm() < 1e-12);
+    check_finite_differences(&chain, &[q]);
+}

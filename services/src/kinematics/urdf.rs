@@ -2,13 +2,15 @@
 
 use std::collections::HashMap;
 
-use super::{Chain, Frame, JointKind, JointRange, KinematicsError, PathJoint};
+use super::{Chain, Frame, JointInfo, JointKind, JointRange, KinematicsError, Mimic, PathJoint};
 use crate::math::Vector3;
 
 /// The kinematic tree of a robot.
 ///
-/// **Invariant**: link names are unique, every joint connects two known links, every link but the
-/// root has exactly one parent joint, and there is exactly one root (so the tree has no cycle).
+/// **Invariant**: link and joint names are unique, every joint connects two known links, every
+/// link but the root has exactly one parent joint, and there is exactly one root (so the tree has
+/// no cycle); every moving joint that mimics another is in `mimics`, driven by a moving joint
+/// that mimics none.
 #[derive(Clone, Debug)]
 pub struct RobotModel {
     name: String,
@@ -16,6 +18,9 @@ pub struct RobotModel {
     links: Vec<String>,
     /// For each link but the root, the joint whose child it is.
     parent: HashMap<String, urdf_rs::Joint>,
+    /// For each moving joint with a `<mimic>`, what drives it (mimics of mimics followed to the
+    /// end).
+    mimics: HashMap<String, Mimic>,
 }
 
 impl RobotModel {
@@ -23,7 +28,8 @@ impl RobotModel {
     ///
     /// Only the kinematics is read: each link's name and every joint. What kinematics does not
     /// need — visuals, collisions, inertials, materials and their textures, meshes (`package://`
-    /// or not), transmissions, Gazebo and `ros2_control` tags — is left out before the document
+    /// or not), transmissions, Gazebo and `ros2_control` tags, a limit's effort and velocity (which
+    /// may be left out) — is left out before the document
     /// is parsed, so descriptions as they come from robot packages load. A joint that breaks
     /// kinematics (no name, an unknown type, a missing parent or child, an origin, axis or limit
     /// that is not numbers) is refused by name.
@@ -87,11 +93,13 @@ impl RobotModel {
                 return invalid(format!("link `{link}` is on a cycle"));
             }
         }
+        let mimics = mimics(&parent)?;
         Ok(Self {
             name: robot.name,
             root,
             links,
             parent,
+            mimics,
         })
     }
 
@@ -141,12 +149,93 @@ impl RobotModel {
                     tip: tip.to_string(),
                 });
             };
-            path.push(path_joint(joint)?);
+            let mut step = path_joint(joint)?;
+            if step.kind.is_some() {
+                step.mimic = self.mimics.get(&joint.name).cloned();
+            }
+            path.push(step);
             at = &joint.parent.link;
         }
         path.reverse();
         Chain::build(base.to_string(), tip.to_string(), path)
     }
+}
+
+/// What drives each moving joint that has a `<mimic>`: `q = m * q_master + o`, followed
+/// through mimics of mimics (`m = m1 * m2`, `o = m1 * o2 + o1`) to a joint that mimics none.
+/// Refused: a joint name used twice, a mimic of an unknown or fixed joint, a cycle of mimics.
+fn mimics(
+    parent: &HashMap<String, urdf_rs::Joint>,
+) -> Result<HashMap<String, Mimic>, KinematicsError> {
+    let mut by_name: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
+    for joint in parent.values() {
+        if by_name.insert(&joint.name, joint).is_some() {
+            return Err(KinematicsError::Urdf(format!(
+                "joint `{}` is defined twice",
+                joint.name
+            )));
+        }
+    }
+    let mut joints: Vec<&urdf_rs::Joint> = parent.values().collect();
+    joints.sort_by(|a, b| a.name.cmp(&b.name));
+    let mut resolved = HashMap::new();
+    for joint in joints {
+        let Some(first) = &joint.mimic else { continue };
+        if path_joint(joint)?.kind.is_none() {
+            continue;
+        }
+        let bad = |reason: String| KinematicsError::BadMimic {
+            joint: joint.name.clone(),
+            reason,
+        };
+        let (mut multiplier, mut offset) = (1.0, 0.0);
+        let mut mimic = Some(first);
+        let mut at = joint;
+        let mut seen = vec![joint.name.as_str()];
+        while let Some(m) = mimic {
+            let Some(&master) = by_name.get(m.joint.as_str()) else {
+                return Err(bad(format!("unknown joint `{}`", m.joint)));
+            };
+            if seen.contains(&master.name.as_str()) {
+                return Err(bad(format!(
+                    "in a cycle of mimics: {} -> {}",
+                    seen.join(" -> "),
+                    master.name
+                )));
+            }
+            seen.push(&master.name);
+            // q_at = k * q_master + c, so q = multiplier * (k q_master + c) + offset.
+            let (k, c) = (m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0));
+            offset += multiplier * c;
+            multiplier *= k;
+            at = master;
+            mimic = master.mimic.as_ref();
+        }
+        let driver = path_joint(at)?;
+        let Some(kind) = driver.kind else {
+            return Err(bad(format!("`{}`, a fixed joint", at.name)));
+        };
+        if !multiplier.is_finite() || !offset.is_finite() {
+            return Err(bad(format!(
+                "`{}` with multiplier {multiplier} and offset {offset}",
+                at.name
+            )));
+        }
+        let master = JointInfo {
+            name: at.name.clone(),
+            kind,
+            range: driver.range,
+        };
+        resolved.insert(
+            joint.name.clone(),
+            Mimic {
+                master,
+                multiplier,
+                offset,
+            },
+        );
+    }
+    Ok(resolved)
 }
 
 fn path_joint(joint: &urdf_rs::Joint) -> Result<PathJoint, KinematicsError> {
@@ -187,6 +276,7 @@ fn path_joint(joint: &urdf_rs::Joint) -> Result<PathJoint, KinematicsError> {
         origin: Frame::from_xyz_rpy(joint.origin.xyz.0, joint.origin.rpy.0),
         axis: Vector3::from(joint.axis.xyz.0),
         range,
+        mimic: None,
     })
 }
 
@@ -208,7 +298,21 @@ fn kinematic_part(document: &str) -> Result<String, KinematicsError> {
             e.children.clear();
             true
         }
-        xml::Xml::ElementNode(e) => e.name == "joint",
+        xml::Xml::ElementNode(e) if e.name == "joint" => {
+            // A limit's effort and velocity are for dynamics: one left out is not refused.
+            for limit in e.children.iter_mut() {
+                if let xml::Xml::ElementNode(limit) = limit
+                    && limit.name == "limit"
+                {
+                    for attribute in ["effort", "velocity"] {
+                        if limit.get_attribute(attribute, None).is_none() {
+                            limit.set_attribute(attribute.into(), None, "0".into());
+                        }
+                    }
+                }
+            }
+            true
+        }
         _ => false,
     });
     for child in &robot.children {
@@ -276,5 +380,12 @@ fn check_joint(joint: &xml::Element) -> Result<(), String> {
     numbers("axis", "xyz", 3)?;
     numbers("limit", "lower", 1)?;
     numbers("limit", "upper", 1)?;
+    if let Some(mimic) = joint.get_child("mimic", None)
+        && mimic.get_attribute("joint", None).is_none_or(str::is_empty)
+    {
+        return Err(format!("joint `{name}`: <mimic> names no joint"));
+    }
+    numbers("mimic", "multiplier", 1)?;
+    numbers("mimic", "offset", 1)?;
     Ok(())
 }
