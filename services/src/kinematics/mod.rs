@@ -248,6 +248,7 @@ impl Kinematics {
 
     /// The tip's velocity per unit speed of moving joint `s` of `segments` (before mimic
     /// multipliers), from the axes and origins [`Chain::compute`] left.
+    #[inline]
     fn segment_column(&self, segments: &[Segment], s: usize) -> nalgebra::Vector6<f64> {
         let z = self.axes[s];
         if segments[s].kind.rotates() {
@@ -409,9 +410,15 @@ impl Chain {
         out.rotation = rot;
         out.position = pos;
         if self.direct {
-            for i in 0..self.segments.len() {
-                let column = out.segment_column(&self.segments, i);
-                out.jacobian.column_mut(i).copy_from(&column);
+            for (i, seg) in self.segments.iter().enumerate() {
+                let z = out.axes[i];
+                let mut col = out.jacobian.column_mut(i);
+                if seg.kind.rotates() {
+                    let v = z.cross(&(pos - out.origins[i]));
+                    col.copy_from_slice(&[v.x, v.y, v.z, z.x, z.y, z.z]);
+                } else {
+                    col.copy_from_slice(&[z.x, z.y, z.z, 0.0, 0.0, 0.0]);
+                }
             }
         } else {
             out.jacobian.fill(0.0);
@@ -447,14 +454,25 @@ impl Chain {
     pub fn jacobian_derivatives(&self, k: &Kinematics) -> Vec<Jacobian> {
         let n = self.dof();
         let segments = &self.segments;
-        let lin = |s: usize| -> Vector3<f64> {
-            if self.direct {
-                k.jacobian.fixed_view::<3, 1>(0, s).into_owned()
-            } else {
-                k.segment_column(segments, s)
-                    .fixed_rows::<3>(0)
-                    .into_owned()
-            }
+        if self.direct {
+            let lin = |j: usize| k.jacobian.fixed_view::<3, 1>(0, j).into_owned();
+            return (0..n)
+                .map(|i| {
+                    let mut d = Jacobian::zeros(n);
+                    for j in 0..n {
+                        if let Some((dv, dw)) = pair_derivative(segments, k, i, j, &lin) {
+                            d.column_mut(j)
+                                .copy_from_slice(&[dv.x, dv.y, dv.z, dw.x, dw.y, dw.z]);
+                        }
+                    }
+                    d
+                })
+                .collect();
+        }
+        let lin = |s: usize| {
+            k.segment_column(segments, s)
+                .fixed_rows::<3>(0)
+                .into_owned()
         };
         (0..n)
             .map(|input| {
@@ -463,21 +481,13 @@ impl Chain {
                     if si.input != input {
                         continue;
                     }
-                    let zi = k.axes[i];
                     for (j, sj) in segments.iter().enumerate() {
-                        let zj = k.axes[j];
-                        let (dv, dw) = match (si.kind.rotates(), sj.kind.rotates(), j >= i) {
-                            (true, true, true) => (zi.cross(&lin(j)), zi.cross(&zj)),
-                            (true, false, true) => (zi.cross(&zj), Vector3::zeros()),
-                            (true, true, false) => (zj.cross(&lin(i)), Vector3::zeros()),
-                            (false, true, false) => (zj.cross(&zi), Vector3::zeros()),
-                            _ => continue,
-                        };
-                        let scale = si.multiplier * sj.multiplier;
-                        let dv = dv * scale;
-                        let dw = dw * scale;
-                        let mut col = d.column_mut(sj.input);
-                        col += nalgebra::Vector6::new(dv.x, dv.y, dv.z, dw.x, dw.y, dw.z);
+                        if let Some((dv, dw)) = pair_derivative(segments, k, i, j, &lin) {
+                            let scale = si.multiplier * sj.multiplier;
+                            let mut col = d.column_mut(sj.input);
+                            col +=
+                                nalgebra::Vector6::new(dv.x, dv.y, dv.z, dw.x, dw.y, dw.z) * scale;
+                        }
                     }
                 }
                 d
@@ -531,6 +541,31 @@ impl Chain {
             }),
         );
         Ok((w, grad))
+    }
+}
+
+/// How column `j` of the segments' Jacobian (linear part `lin(j)`) changes with segment `i`'s
+/// angle or travel: for a revolute joint `i`, columns at or after `i` turn with `z_i`; columns
+/// before it see the tip move by `lin(i)`; `None` where it does not change.
+#[inline(always)]
+fn pair_derivative(
+    segments: &[Segment],
+    k: &Kinematics,
+    i: usize,
+    j: usize,
+    lin: &impl Fn(usize) -> Vector3<f64>,
+) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let (zi, zj) = (k.axes[i], k.axes[j]);
+    match (
+        segments[i].kind.rotates(),
+        segments[j].kind.rotates(),
+        j >= i,
+    ) {
+        (true, true, true) => Some((zi.cross(&lin(j)), zi.cross(&zj))),
+        (true, false, true) => Some((zi.cross(&zj), Vector3::zeros())),
+        (true, true, false) => Some((zj.cross(&lin(i)), Vector3::zeros())),
+        (false, true, false) => Some((zj.cross(&zi), Vector3::zeros())),
+        _ => None,
     }
 }
 
