@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use cb_actors::contract::{EffectorStatus, LawPhase, LawStatus, Range, ServiceKind};
+use cb_actors::law::faults;
 use cb_actors::manager::ManagerState;
 use cb_actors::robot::CommandError;
 use cb_actors::{Law, LawConfig, LawManager, Robot, Sensed, serve_reference, serve_robot, syntax};
@@ -120,6 +121,7 @@ fn rig(tag: &str) -> Rig {
     let mut handles = vec![
         serve_reference(&node, "a", goal(0.5, 0.2)).unwrap(),
         serve_reference(&node, "b", goal(-0.3, 0.4)).unwrap(),
+        serve_reference(&node, "c", goal(0.1, -0.6)).unwrap(),
         serve_reference(&node, "home", centre).unwrap(),
     ];
     // A sensor that breaks its contract: a position with one value.
@@ -354,6 +356,93 @@ fn a_law_whose_every_controller_fails_stops_as_failed() {
         })
         .await
         .unwrap();
+    });
+}
+
+/// Issue 17: a controller that panics in its actor is restarted by its supervisor (the arbiter
+/// and every other actor on it survive), and the law goes on to converge.
+#[test]
+fn a_panicking_controller_is_restarted_by_its_supervisor() {
+    block_on(async {
+        let rig = rig("panic");
+        let config = LawConfig {
+            max_restarts: 3,
+            ..LawConfig::default()
+        };
+        // Faults are process-wide: no other test here runs this controller (or the next test's).
+        let text = "hooke(p/xy.joints, p/home, p/xy) <| hooke(p/tip, p/a, p/xy)";
+        let law = syntax::parse(text).unwrap();
+        let armed = law.controllers[1].controller.clone();
+        let mut law = Law::start(Arc::clone(&rig.node), "l", law, config)
+            .await
+            .unwrap();
+        until(&rig, &mut law, |s| s.cycle >= 2).await;
+        faults::panic_controller(&armed, 2);
+        // `a <| b`: b is superior (priority 0), the centring toward home is priority 1.
+        let s = until(&rig, &mut law, |s| s.restarts.get(1) == Some(&2)).await;
+        assert_eq!(
+            s.restarts[0], 0,
+            "only the panicking controller restarts: {s:?}"
+        );
+        assert!(s.removed.is_empty(), "{:?}", s.removed);
+        let error = s.error.expect("the cycle's failure is reported");
+        assert!(
+            error.contains("the controller panicked: a fault armed"),
+            "{error}"
+        );
+        let s = until(&rig, &mut law, |s| s.phase == LawPhase::Quiescent).await;
+        assert_eq!(s.law.controllers.len(), 2, "both controllers stay: {s:?}");
+        assert!(near(&rig, 0.5, 0.2), "{:?}", tip(&rig));
+        // The node's other actors still answer.
+        timeout(LIMIT, rig.node.call(law.uri(), Operation::Get))
+            .await
+            .unwrap()
+            .unwrap();
+        law.stop().await;
+    });
+}
+
+/// Issue 17: a law whose every controller panics past its restart limit stops as failed, sends
+/// no command after, and its effector holds where it was.
+#[test]
+fn a_law_past_its_restart_limit_stops_with_its_effector_holding() {
+    block_on(async {
+        let rig = rig("panic-limit");
+        let config = LawConfig {
+            max_restarts: 2,
+            ..LawConfig::default()
+        };
+        let law = syntax::parse("hooke(p/tip, p/c, p/xy)").unwrap();
+        let armed = law.controllers[0].controller.clone();
+        let mut law = Law::start(Arc::clone(&rig.node), "l", law, config)
+            .await
+            .unwrap();
+        until(&rig, &mut law, |s| s.cycle >= 1).await;
+        faults::panic_controller(&armed, u64::MAX);
+        let s = until(&rig, &mut law, |s| s.phase == LawPhase::Failed).await;
+        faults::disarm(&armed);
+        assert_eq!(s.removed.len(), 1, "{s:?}");
+        assert!(s.removed[0].contains("panicked"), "{:?}", s.removed);
+        timeout(LIMIT, async {
+            while !law.is_finished() {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        })
+        .await
+        .expect("the law's task ends");
+        // The robot steps on with no new command: it stays where the last one put it.
+        rig.robot.lock().unwrap().step();
+        let held = tip(&rig);
+        for _ in 0..20 {
+            rig.robot.lock().unwrap().step();
+            rig.services.feed().publish();
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        assert_eq!(tip(&rig), held, "no command after the law failed");
+        assert!(
+            !near(&rig, 0.1, -0.6),
+            "stopped before it reached c: {held:?}"
+        );
     });
 }
 

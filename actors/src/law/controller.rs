@@ -58,6 +58,7 @@ impl Handler<Evaluate> for ControllerActor {
         .entered();
         // A panic must not take the arbiter (and every actor of the node) down with it.
         let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            super::faults::check(self.controller.spec());
             self.controller.evaluate(&*msg.snapshot)
         }));
         let outcome = match outcome {

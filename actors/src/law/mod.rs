@@ -31,7 +31,8 @@
 //! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `resolve` (the
 //! law's resources found by URI, typed, and their robots' frames subscribed), `controller` (each
 //! controller as an actix actor on the node's arbiter), `snapshot` ([`Snapshot`], a cycle's view
-//! of the robot as a plant), `supervisor` ([`Law`], its actor and its services, on the same arbiter);
+//! of the robot as a plant), `supervisor` ([`Law`], its actor and its services, on the same arbiter),
+//! [`faults`] (panics armed in controllers' actors, for tests and fault drills);
 //! here, what they share (configuration, errors, the law's phase).
 
 use std::time::Duration;
@@ -45,6 +46,7 @@ use crate::contract::{Address, AddressError, LawPhase, ServiceKind};
 use crate::syntax;
 
 mod controller;
+pub mod faults;
 mod resolve;
 mod runner;
 mod snapshot;
