@@ -171,6 +171,42 @@ struct TypedSensor {
 }
 
 impl Typed {
+    /// Whether `frame` is laid out as this layout's frames are, so that its numbers can be
+    /// overwritten in place.
+    fn fits(&self, frame: &RobotFrame) -> bool {
+        let sensors = self.sensors.len() == frame.sensors.len()
+            && self
+                .sensors
+                .iter()
+                .zip(&frame.sensors)
+                .all(|(s, (name, r))| {
+                    &s.name == name
+                        && s.ty == r.ty
+                        && s.maps == r.maps
+                        && s.value == r.sensed.value.as_ref().map(|v| v.values().len())
+                        && s.jacobians.len() == r.sensed.jacobians.len()
+                        && s.jacobians.iter().zip(&r.sensed.jacobians).all(
+                            |((e, rows, cols), (f, j))| {
+                                e == f && *rows == j.nrows() && *cols == j.ncols()
+                            },
+                        )
+                });
+        sensors
+            && self.effectors.len() == frame.effectors.len()
+            && self
+                .effectors
+                .iter()
+                .zip(&frame.effectors)
+                .all(|((name, slot), (n, e))| {
+                    name == n
+                        && slot.ty == e.ty
+                        && slot.ranges == e.ranges
+                        && slot.watchdog.to_bits() == e.watchdog.to_bits()
+                        && slot.position == e.position.len()
+                        && slot.target == e.target.len()
+                })
+    }
+
     fn check(layout: PackedLayout) -> Result<Self, Refused> {
         let name = |s: &str| ResourceName::new(s).map_err(Refused::new);
         let too_many = || Refused::new("a packed frame's layout holds more numbers than fit");
@@ -232,6 +268,8 @@ impl Typed {
 pub struct FramePacking {
     packed: Option<(PackedLayout, Vec<u8>)>,
     unpacked: Option<(Vec<u8>, Typed)>,
+    /// The last frame's numbers, read and checked (kept for its storage).
+    numbers: Vec<f64>,
 }
 
 impl Packing<RobotFrame> for FramePacking {
@@ -266,6 +304,28 @@ impl Packing<RobotFrame> for FramePacking {
     }
 
     fn unpack(&mut self, body: &[u8]) -> Result<RobotFrame, Refused> {
+        self.read(body)?;
+        let (_, typed) = self.unpacked.as_ref().expect("read sets it");
+        build(typed, &self.numbers)
+    }
+
+    /// In place when `into` has this frame's layout (the same sensors, values, Jacobians and
+    /// effectors, in order): only numbers are copied, nothing allocated.
+    fn unpack_into(&mut self, body: &[u8], into: &mut RobotFrame) -> Result<(), Refused> {
+        self.read(body)?;
+        let (_, typed) = self.unpacked.as_ref().expect("read sets it");
+        if !typed.fits(into) {
+            *into = build(typed, &self.numbers)?;
+            return Ok(());
+        }
+        fill(typed, &self.numbers, into)
+    }
+}
+
+impl FramePacking {
+    /// Checks `body` against its layout (parsed and checked only when its bytes changed) and
+    /// reads its numbers into `self.numbers`, each checked finite.
+    fn read(&mut self, body: &[u8]) -> Result<(), Refused> {
         let Some((n, rest)) = body.split_first_chunk::<4>() else {
             return Err(Refused::new(
                 "a packed frame's body is too short for its layout",
@@ -293,73 +353,117 @@ impl Packing<RobotFrame> for FramePacking {
                 numbers.len()
             )));
         }
-        let mut values = numbers
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().expect("chunks of 8")));
-        let mut take = |k: usize| -> Result<Vec<f64>, Refused> {
-            let v: Vec<f64> = values.by_ref().take(k).collect();
-            match v.iter().position(|x| !x.is_finite()) {
-                Some(i) => Err(Refused::new(format!(
-                    "a packed frame holds a number that is not finite: {}",
-                    v[i]
-                ))),
-                None => Ok(v),
-            }
-        };
-        let time = take(1)?[0];
-        let mut sensors = BTreeMap::new();
-        for s in &typed.sensors {
-            let value = match s.value {
-                Some(k) => Some(
-                    Signal::new(s.ty.clone(), take(k)?)
-                        .map_err(|e| Refused::new(format!("`{}`: {e}", s.name)))?,
-                ),
-                None => None,
-            };
-            let jacobians = s
-                .jacobians
-                .iter()
-                .map(|(e, rows, cols)| {
-                    Ok((
-                        e.clone(),
-                        DMatrix::from_row_slice(*rows, *cols, &take(rows * cols)?),
-                    ))
-                })
-                .collect::<Result<Vec<_>, Refused>>()?;
-            sensors.insert(
-                s.name.clone(),
-                SensorReading {
-                    ty: s.ty.clone(),
-                    maps: s.maps.clone(),
-                    sensed: Sensed { value, jacobians },
-                },
-            );
+        self.numbers.clear();
+        self.numbers.extend(
+            numbers
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().expect("chunks of 8"))),
+        );
+        match self.numbers.iter().find(|x| !x.is_finite()) {
+            Some(x) => Err(Refused::new(format!(
+                "a packed frame holds a number that is not finite: {x}"
+            ))),
+            None => Ok(()),
         }
-        let mut effectors = BTreeMap::new();
-        for (name, e) in &typed.effectors {
-            let position = take(e.position)?;
-            let target = take(e.target)?;
-            let rest = take(2)?;
-            let (holding, time) = (rest[0], rest[1]);
-            effectors.insert(
-                name.clone(),
-                EffectorStatus {
-                    ty: e.ty.clone(),
-                    position,
-                    ranges: e.ranges.clone(),
-                    target,
-                    holding: holding != 0.0,
-                    watchdog: e.watchdog,
-                    time,
-                },
-            );
-        }
-        Ok(RobotFrame {
-            time,
-            sensors,
-            effectors,
-        })
     }
+}
+
+/// Hands out a frame's numbers in order (their count was checked against the layout).
+struct Numbers<'a>(std::slice::Iter<'a, f64>);
+
+impl<'a> Numbers<'a> {
+    fn take(&mut self, k: usize) -> &'a [f64] {
+        let rest = self.0.as_slice();
+        let (taken, _) = rest.split_at(k);
+        self.0 = rest[k..].iter();
+        taken
+    }
+}
+
+/// A new frame of layout `typed` from its numbers.
+fn build(typed: &Typed, numbers: &[f64]) -> Result<RobotFrame, Refused> {
+    let mut values = Numbers(numbers.iter());
+    let time = values.take(1)[0];
+    let mut sensors = BTreeMap::new();
+    for s in &typed.sensors {
+        let value = match s.value {
+            Some(k) => Some(
+                Signal::new(s.ty.clone(), values.take(k))
+                    .map_err(|e| Refused::new(format!("`{}`: {e}", s.name)))?,
+            ),
+            None => None,
+        };
+        let jacobians = s
+            .jacobians
+            .iter()
+            .map(|(e, rows, cols)| {
+                let m = DMatrix::from_row_slice(*rows, *cols, values.take(rows * cols));
+                (e.clone(), m)
+            })
+            .collect();
+        sensors.insert(
+            s.name.clone(),
+            SensorReading {
+                ty: s.ty.clone(),
+                maps: s.maps.clone(),
+                sensed: Sensed { value, jacobians },
+            },
+        );
+    }
+    let mut effectors = BTreeMap::new();
+    for (name, e) in &typed.effectors {
+        let position = values.take(e.position).to_vec();
+        let target = values.take(e.target).to_vec();
+        let rest = values.take(2);
+        effectors.insert(
+            name.clone(),
+            EffectorStatus {
+                ty: e.ty.clone(),
+                position,
+                ranges: e.ranges.clone(),
+                target,
+                holding: rest[0] != 0.0,
+                watchdog: e.watchdog,
+                time: rest[1],
+            },
+        );
+    }
+    Ok(RobotFrame {
+        time,
+        sensors,
+        effectors,
+    })
+}
+
+/// Copies a frame's numbers into `into`, which [`Typed::fits`].
+fn fill(typed: &Typed, numbers: &[f64], into: &mut RobotFrame) -> Result<(), Refused> {
+    let mut values = Numbers(numbers.iter());
+    into.time = values.take(1)[0];
+    for (s, reading) in typed.sensors.iter().zip(into.sensors.values_mut()) {
+        if let (Some(k), Some(signal)) = (s.value, reading.sensed.value.as_mut()) {
+            signal
+                .set(values.take(k))
+                .map_err(|e| Refused::new(format!("`{}`: {e}", s.name)))?;
+        }
+        for ((_, rows, cols), (_, m)) in s.jacobians.iter().zip(&mut reading.sensed.jacobians) {
+            let entries = values.take(rows * cols);
+            // Row by row on the wire, column-major in the matrix.
+            for (r, row) in entries.chunks_exact(*cols).enumerate() {
+                for (c, &x) in row.iter().enumerate() {
+                    m[(r, c)] = x;
+                }
+            }
+        }
+    }
+    for e in into.effectors.values_mut() {
+        let (position, target) = (e.position.len(), e.target.len());
+        e.position.copy_from_slice(values.take(position));
+        e.target.copy_from_slice(values.take(target));
+        let rest = values.take(2);
+        e.holding = rest[0] != 0.0;
+        e.time = rest[1];
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -471,6 +575,50 @@ mod tests {
         assert_eq!(values, 1 + 2 + 3 + 6 + 2 + 2 + 2);
     }
 
+    /// Issue 13: a frame unpacked into the storage of an earlier one is the same, bit for bit,
+    /// as one unpacked afresh, whether the earlier one had the same layout (numbers copied in
+    /// place) or another (built again).
+    #[test]
+    fn a_frame_unpacked_in_place_is_the_frame() {
+        let (mut packer, mut unpacker) = (FramePacking::default(), FramePacking::default());
+        let mut into = frame(0.0, true);
+        for (time, seen) in [
+            (0.01, true),
+            (0.02, true),
+            (0.03, false),
+            (0.04, false),
+            (0.05, true),
+        ] {
+            let f = frame(time, seen);
+            let body = pack(&mut packer, &f);
+            unpacker.unpack_into(&body, &mut into).unwrap();
+            assert_eq!(into, f, "at {time}");
+        }
+        let mut same = frame(9.0, true);
+        let storage_same = same.sensors[&name("hand.position")].sensed.jacobians[0]
+            .1
+            .as_ptr();
+        unpacker
+            .unpack_into(&pack(&mut packer, &frame(0.06, true)), &mut same)
+            .unwrap();
+        assert_eq!(same, frame(0.06, true));
+        assert_eq!(
+            same.sensors[&name("hand.position")].sensed.jacobians[0]
+                .1
+                .as_ptr(),
+            storage_same,
+            "the same layout: numbers copied in place"
+        );
+        // A bad frame is refused in place too, and the next good one fills the storage.
+        let good = pack(&mut packer, &frame(0.07, true));
+        let e = unpacker
+            .unpack_into(&good[..good.len() - 8], &mut same)
+            .unwrap_err();
+        assert!(e.to_string().contains("values are"), "{e}");
+        unpacker.unpack_into(&good, &mut same).unwrap();
+        assert_eq!(same, frame(0.07, true));
+    }
+
     /// A packed body with its layout replaced by `layout` (the values kept).
     fn with_layout(body: &[u8], layout: &[u8]) -> Vec<u8> {
         let values = &body[4 + layout_of(body).len()..];
@@ -549,6 +697,12 @@ mod tests {
             let _ = unpacker.unpack(&flipped);
             let _ = unpacker.unpack(&good[..cut.index(good.len())]);
             prop_assert_eq!(unpacker.unpack(&good).unwrap(), frame(0.5, true));
+            // In place as well.
+            let mut into = frame(0.25, true);
+            let _ = unpacker.unpack_into(&noise, &mut into);
+            let _ = unpacker.unpack_into(&flipped, &mut into);
+            unpacker.unpack_into(&good, &mut into).unwrap();
+            prop_assert_eq!(into, frame(0.5, true));
         }
     }
 }

@@ -31,7 +31,9 @@ use cb_actors::contract::ServiceKind;
 use cb_actors::law::Snapshot;
 use cb_actors::packing::FramePacking;
 use cb_actors::{Cycle, LawConfig, LawRunner, Robot, syntax};
-use cb_runtime::node::{Filter, Message, Node, NodeConfig, pack_frame, unpack_frame};
+use cb_runtime::node::{
+    Filter, Message, Node, NodeConfig, pack_frame, unpack_frame, unpack_frame_into,
+};
 use cb_runtime::wire::{Uri, encode_envelope};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
@@ -285,6 +287,15 @@ fn across_processes() -> (Figures, Figures) {
             std::hint::black_box(unpack_frame::<RobotFrame>(bytes, &mut unpacker).unwrap());
         }
         let unpacked = per(t);
+        // Into the storage of an earlier frame, as a node's stream from elsewhere does.
+        let mut into = unpack_frame::<RobotFrame>(&bytes, &mut unpacker).unwrap().1;
+        let t = Instant::now();
+        for _ in 0..n {
+            let bytes = std::hint::black_box(&bytes);
+            unpack_frame_into::<RobotFrame>(bytes, &mut unpacker, &mut into).unwrap();
+            std::hint::black_box(&into);
+        }
+        let in_place = per(t);
         let t = Instant::now();
         for _ in 0..n {
             std::hint::black_box(encode_envelope(latest.seq, &latest.frame.to_wire()));
@@ -302,7 +313,7 @@ fn across_processes() -> (Figures, Figures) {
         let decoded = per(t);
         println!(
             "  a frame at the boundary, packed ({frame_bytes} bytes): packed in {packed:.1} us, \
-             unpacked (checked, typed) in {unpacked:.1} us; as JSON ({json_bytes} bytes): \
+             unpacked (checked, typed) in {unpacked:.1} us, in place in {in_place:.1} us; as JSON ({json_bytes} bytes): \
              encoded in {encoded:.1} us, decoded in {decoded:.1} us"
         );
         let command = cb_actors::contract::Command {

@@ -40,7 +40,7 @@ mod service;
 pub use config::{Mode, NodeConfig};
 pub use frames::{
     CommandInbox, CommandSender, FramePublisher, FrameStream, Message, PACKED_MAGIC, Packing,
-    Refused, Stamped, Unpacked, pack_frame, unpack_frame,
+    Refused, Stamped, Unpacked, pack_frame, unpack_frame, unpack_frame_into,
 };
 pub use hosting::ServiceHandle;
 use hosting::{Hosted, Pending, Responder, dropped_reply};

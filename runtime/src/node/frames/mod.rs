@@ -55,7 +55,7 @@ mod publisher;
 mod stream;
 
 pub use command::{CommandInbox, CommandSender};
-pub use packing::{PACKED_MAGIC, Packing, Unpacked, pack_frame, unpack_frame};
+pub use packing::{PACKED_MAGIC, Packing, Unpacked, pack_frame, unpack_frame, unpack_frame_into};
 pub use publisher::FramePublisher;
 pub use stream::FrameStream;
 

@@ -1,6 +1,6 @@
 //! A frame type's packed form: the [`Packing`] codecs and the packed frame's header.
 
-use std::sync::{Mutex, PoisonError};
+use std::sync::Arc;
 
 use super::{Message, Refused};
 use crate::wire;
@@ -19,6 +19,12 @@ pub trait Packing<T>: Default + Send + 'static {
     fn pack(&mut self, value: &T, out: &mut Vec<u8>);
     /// Checks and converts a received body; the error says what is wrong with it.
     fn unpack(&mut self, body: &[u8]) -> Result<T, Refused>;
+    /// [`unpack`](Self::unpack) into `into`, a frame this codec unpacked before, reusing its
+    /// storage where it can. On error `into` holds a value that must not be used.
+    fn unpack_into(&mut self, body: &[u8], into: &mut T) -> Result<(), Refused> {
+        *into = self.unpack(body)?;
+        Ok(())
+    }
 }
 
 /// The first bytes of every packed frame.
@@ -74,12 +80,56 @@ pub fn unpack_frame<T: Message>(bytes: &[u8], codec: &mut T::Packing) -> Result<
     Ok((seq, codec.unpack(body)?))
 }
 
-/// A sample's packed frame unpacked and checked into `T`, with its `seq`.
-pub(super) fn unpack<T: Message>(
-    sample: &zenoh::sample::Sample,
-    codec: &Mutex<T::Packing>,
-) -> Result<(u64, T), Refused> {
-    let bytes = sample.payload().to_bytes();
-    let mut codec = codec.lock().unwrap_or_else(PoisonError::into_inner);
-    unpack_frame::<T>(&bytes, &mut codec)
+/// [`unpack_frame`] into `into`, a frame `codec` unpacked before (reusing its storage where
+/// the codec can); on error `into` holds a value that must not be used.
+pub fn unpack_frame_into<T: Message>(
+    bytes: &[u8],
+    codec: &mut T::Packing,
+    into: &mut T,
+) -> Result<u64, Refused> {
+    let (seq, body) = split_packed(bytes)?;
+    codec.unpack_into(body, into)?;
+    Ok(seq)
+}
+
+/// A node's decoder of one stream from elsewhere: its codec, and the frame the next one is
+/// unpacked into.
+pub(super) struct Decoder<T: Message> {
+    codec: T::Packing,
+    /// The frame before the latest: once no reader holds it any more, the next frame is
+    /// unpacked into it in place (for a robot's frames, only numbers copied).
+    spare: Option<Arc<T>>,
+}
+
+impl<T: Message> Default for Decoder<T> {
+    fn default() -> Self {
+        Self {
+            codec: T::Packing::default(),
+            spare: None,
+        }
+    }
+}
+
+impl<T: Message> Decoder<T> {
+    /// A sample's packed frame unpacked and checked, with its `seq`.
+    pub(super) fn unpack(
+        &mut self,
+        sample: &zenoh::sample::Sample,
+    ) -> Result<(u64, Arc<T>), Refused> {
+        let bytes = sample.payload().to_bytes();
+        if let Some(mut spare) = self.spare.take()
+            && let Some(frame) = Arc::get_mut(&mut spare)
+        {
+            // On error the spare is dropped: what it holds is not a frame.
+            let seq = unpack_frame_into::<T>(&bytes, &mut self.codec, frame)?;
+            return Ok((seq, spare));
+        }
+        let (seq, frame) = unpack_frame::<T>(&bytes, &mut self.codec)?;
+        Ok((seq, Arc::new(frame)))
+    }
+
+    /// Keeps the frame the latest replaced, to unpack a later one into.
+    pub(super) fn recycle(&mut self, replaced: Option<Arc<T>>) {
+        self.spare = replaced;
+    }
 }

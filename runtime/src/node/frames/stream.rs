@@ -3,12 +3,12 @@
 
 use std::any::Any;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::{Arc, Mutex, PoisonError, Weak};
 use std::time::Instant;
 
 use tokio::sync::watch;
 
-use super::packing::unpack;
+use super::packing::Decoder;
 use super::{Message, Packing, Slot, Stamped, decode, registry, trace_of, wrong_type};
 use crate::node::{Node, NodeError, off_async, zerr};
 use crate::wire::{TraceContext, Uri};
@@ -166,24 +166,26 @@ impl Node {
         let from = uri.clone();
         let subscriber = self
             .on_runtime(async move {
-                let codec = Mutex::new(T::Packing::default());
+                let decoder = Mutex::new(Decoder::<T>::default());
                 let key = wire_key;
                 session
                     .declare_subscriber(key)
                     .callback(move |sample| {
+                        let mut decoder = decoder.lock().unwrap_or_else(PoisonError::into_inner);
                         let decoded = if T::Packing::PACKED {
-                            unpack::<T>(&sample, &codec)
+                            decoder.unpack(&sample)
                         } else {
-                            decode::<T>(&sample)
+                            decode::<T>(&sample).map(|(seq, frame)| (seq, Arc::new(frame)))
                         };
                         match decoded {
                             Ok((seq, frame)) => {
-                                tx.send_replace(Some(Stamped {
+                                let replaced = tx.send_replace(Some(Stamped {
                                     seq,
-                                    frame: Arc::new(frame),
+                                    frame,
                                     at: Instant::now(),
                                     trace: trace_of(&sample).unwrap_or_else(TraceContext::new_root),
                                 }));
+                                decoder.recycle(replaced.map(|s| s.frame));
                             }
                             Err(e) => {
                                 counted.fetch_add(1, Ordering::Relaxed);
