@@ -19,13 +19,9 @@ use common::{cb, start_sweep, wait_for, wait_until};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
-/// `cb router` on `link`, once it says it listens.
+/// The router on `link` (`cb router`, or `zenohd` under `CB_ZENOHD`: `common::router`).
 fn router(link: &str) -> ChildGuard {
-    let _ = std::fs::remove_file(link.trim_start_matches("unixsock-stream/"));
-    let mut router = cb(&["router", "--listen", link], Stdio::piped());
-    let line = router.first_line(LIMIT);
-    assert!(line.contains("listening on"), "{line}");
-    router
+    common::router(link, None)
 }
 
 #[test]

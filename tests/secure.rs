@@ -170,18 +170,7 @@ fn only_authenticated_controllers_command_the_robot_through_a_tls_router() {
     let tls = format!("tls/127.0.0.1:{}", free_port());
     let tcp = tls.replace("tls/", "tcp/");
 
-    let mut router = cb(
-        &[
-            "router",
-            "--listen",
-            &tls,
-            "--zenoh-config",
-            router_config.to_str().unwrap(),
-        ],
-        Stdio::piped(),
-    );
-    let line = router.first_line(LIMIT);
-    assert!(line.contains("listening on"), "{line}");
+    let _router = common::router(&tls, Some(&router_config));
     let robot_config = config(&dir, "robot", &password("robot"), "robot", &same);
     let sim = [
         "sim",

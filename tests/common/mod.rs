@@ -25,6 +25,48 @@ pub fn cb(args: &[&str], stdout: Stdio) -> ChildGuard {
     .expect("cb starts")
 }
 
+/// A Zenoh router listening on `endpoint` (with the Zenoh configuration `config`, if any), once
+/// it listens: `cb router`, or `zenohd` when the environment variable `CB_ZENOHD` names one
+/// (`CB_ZENOHD=/path/to/zenohd cargo test --test routed --test secure` runs the router tests
+/// against it).
+pub fn router(endpoint: &str, config: Option<&std::path::Path>) -> ChildGuard {
+    if let Some(socket) = endpoint.strip_prefix("unixsock-stream/") {
+        let _ = std::fs::remove_file(socket);
+    }
+    let Some(zenohd) = std::env::var_os("CB_ZENOHD") else {
+        let mut args = vec!["router", "--listen", endpoint];
+        if let Some(c) = config {
+            args.extend(["--zenoh-config", c.to_str().expect("a UTF-8 path")]);
+        }
+        let mut router = cb(&args, Stdio::piped());
+        let line = router.first_line(LIMIT);
+        assert!(line.contains("listening on"), "{line}");
+        return router;
+    };
+    let mut command = Command::new(zenohd);
+    command.args(["--listen", endpoint, "--no-multicast-scouting"]);
+    if let Some(c) = config {
+        command.arg("--config").arg(c);
+    }
+    let router = ChildGuard::spawn(command.stdout(Stdio::null()).stderr(Stdio::inherit()))
+        .expect("zenohd starts");
+    // zenohd says nothing when it listens: wait until its socket takes a connection.
+    let deadline = std::time::Instant::now() + LIMIT;
+    let listening = || match endpoint.split_once('/') {
+        Some(("unixsock-stream", path)) => std::path::Path::new(path).exists(),
+        Some((_, address)) => std::net::TcpStream::connect(address).is_ok(),
+        None => panic!("an endpoint without a protocol: {endpoint}"),
+    };
+    while !listening() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "zenohd never listened on {endpoint}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    router
+}
+
 /// The law's next status whose state is `state` (a predicate tuple such as `0` or `-`); panics
 /// with the last status seen if none comes within 30 s.
 pub async fn wait_for(law: &mut Law, state: &str) -> LawStatus {
