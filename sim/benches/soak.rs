@@ -95,16 +95,20 @@ fn request(body: serde_json::Value) -> Vec<u8> {
 #[derive(Default)]
 struct Churn {
     answers: BTreeMap<(String, String), u64>,
+    /// The first 20 answers not as documented, and how many more there were.
     wrong: Vec<String>,
+    more: u64,
 }
 
 impl Churn {
     fn note(&mut self, op: &str, expected: &str, got: String) {
-        if got != expected && self.wrong.len() < 20 {
-            self.wrong
-                .push(format!("{op}: expected {expected}, got {got}"));
-        } else if got != expected {
-            self.wrong.push(String::new());
+        if got != expected {
+            if self.wrong.len() < 20 {
+                self.wrong
+                    .push(format!("{op}: expected {expected}, got {got}"));
+            } else {
+                self.more += 1;
+            }
         }
         *self.answers.entry((op.into(), got)).or_default() += 1;
     }
@@ -281,12 +285,11 @@ fn churn(links: &[&str], seconds: u64) {
     for ((op, code), n) in &churn.answers {
         println!("{op}\t{code}\t{n}");
     }
-    for wrong in churn.wrong.iter().filter(|w| !w.is_empty()) {
+    for wrong in &churn.wrong {
         println!("wrong: {wrong}");
     }
-    let more = churn.wrong.iter().filter(|w| w.is_empty()).count();
-    if more > 0 {
-        println!("wrong: {more} more");
+    if churn.more > 0 {
+        println!("wrong: {} more", churn.more);
     }
     println!("done");
 }

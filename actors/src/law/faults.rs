@@ -1,6 +1,6 @@
 //! Fault injection for tests and fault drills: panics armed in the controllers' actors, so the
 //! supervisor's restart strategy can be exercised on a real law. Nothing is armed unless a
-//! caller arms it; when nothing is, a controller pays one relaxed atomic load per cycle.
+//! caller arms it; when nothing is, a controller pays one atomic load per evaluation.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
