@@ -171,42 +171,6 @@ struct TypedSensor {
 }
 
 impl Typed {
-    /// Whether `frame` is laid out as this layout's frames are, so that its numbers can be
-    /// overwritten in place.
-    fn fits(&self, frame: &RobotFrame) -> bool {
-        let sensors = self.sensors.len() == frame.sensors.len()
-            && self
-                .sensors
-                .iter()
-                .zip(&frame.sensors)
-                .all(|(s, (name, r))| {
-                    &s.name == name
-                        && s.ty == r.ty
-                        && s.maps == r.maps
-                        && s.value == r.sensed.value.as_ref().map(|v| v.values().len())
-                        && s.jacobians.len() == r.sensed.jacobians.len()
-                        && s.jacobians.iter().zip(&r.sensed.jacobians).all(
-                            |((e, rows, cols), (f, j))| {
-                                e == f && *rows == j.nrows() && *cols == j.ncols()
-                            },
-                        )
-                });
-        sensors
-            && self.effectors.len() == frame.effectors.len()
-            && self
-                .effectors
-                .iter()
-                .zip(&frame.effectors)
-                .all(|((name, slot), (n, e))| {
-                    name == n
-                        && slot.ty == e.ty
-                        && slot.ranges == e.ranges
-                        && slot.watchdog.to_bits() == e.watchdog.to_bits()
-                        && slot.position == e.position.len()
-                        && slot.target == e.target.len()
-                })
-    }
-
     fn check(layout: PackedLayout) -> Result<Self, Refused> {
         let name = |s: &str| ResourceName::new(s).map_err(Refused::new);
         let too_many = || Refused::new("a packed frame's layout holds more numbers than fit");
@@ -267,7 +231,8 @@ impl Typed {
 #[derive(Debug, Default)]
 pub struct FramePacking {
     packed: Option<(PackedLayout, Vec<u8>)>,
-    unpacked: Option<(Vec<u8>, Typed)>,
+    /// The last layout received: its bytes, parsed, and checked and typed.
+    unpacked: Option<(Vec<u8>, PackedLayout, Typed)>,
     /// The last frame's numbers, read and checked (kept for its storage).
     numbers: Vec<f64>,
 }
@@ -305,7 +270,7 @@ impl Packing<RobotFrame> for FramePacking {
 
     fn unpack(&mut self, body: &[u8]) -> Result<RobotFrame, Refused> {
         self.read(body)?;
-        let (_, typed) = self.unpacked.as_ref().expect("read sets it");
+        let (_, _, typed) = self.unpacked.as_ref().expect("read sets it");
         build(typed, &self.numbers)
     }
 
@@ -313,8 +278,8 @@ impl Packing<RobotFrame> for FramePacking {
     /// effectors, in order): only numbers are copied, nothing allocated.
     fn unpack_into(&mut self, body: &[u8], into: &mut RobotFrame) -> Result<(), Refused> {
         self.read(body)?;
-        let (_, typed) = self.unpacked.as_ref().expect("read sets it");
-        if !typed.fits(into) {
+        let (_, layout, typed) = self.unpacked.as_ref().expect("read sets it");
+        if !layout.fits(into) {
             *into = build(typed, &self.numbers)?;
             return Ok(());
         }
@@ -339,12 +304,13 @@ impl FramePacking {
             )));
         }
         let (layout, numbers) = rest.split_at(n);
-        if self.unpacked.as_ref().is_none_or(|(b, _)| b != layout) {
+        if self.unpacked.as_ref().is_none_or(|(b, _, _)| b != layout) {
             let parsed: PackedLayout = serde_json::from_slice(layout)
                 .map_err(|e| Refused::new(format!("a packed frame's layout: {e}")))?;
-            self.unpacked = Some((layout.to_vec(), Typed::check(parsed)?));
+            let typed = Typed::check(parsed.clone())?;
+            self.unpacked = Some((layout.to_vec(), parsed, typed));
         }
-        let (_, typed) = self.unpacked.as_ref().expect("set above");
+        let (_, _, typed) = self.unpacked.as_ref().expect("set above");
         if numbers.len() != typed.values.saturating_mul(8) {
             return Err(Refused::new(format!(
                 "a packed frame's layout has {} numbers ({} bytes), its values are {} bytes",
@@ -435,7 +401,7 @@ fn build(typed: &Typed, numbers: &[f64]) -> Result<RobotFrame, Refused> {
     })
 }
 
-/// Copies a frame's numbers into `into`, which [`Typed::fits`].
+/// Copies a frame's numbers into `into`, which the layout of `typed` [`fits`](PackedLayout::fits).
 fn fill(typed: &Typed, numbers: &[f64], into: &mut RobotFrame) -> Result<(), Refused> {
     let mut values = Numbers(numbers.iter());
     into.time = values.take(1)[0];

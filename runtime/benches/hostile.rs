@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use cb_runtime::wire::{self, MAX_PAYLOAD, Outcome};
-use cb_testkit::ChildGuard;
+use cb_testkit::{ChildGuard, rss_kib};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tokio::task::JoinSet;
@@ -64,16 +64,6 @@ fn message(i: u64, rng: &mut ChaCha8Rng) -> (Vec<u8>, &'static str) {
 
 fn json(v: &impl serde::Serialize) -> String {
     serde_json::to_string(v).expect("serializes")
-}
-
-/// The resident memory of process `pid`, in KiB.
-fn rss_kib(pid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or(0)
 }
 
 #[derive(Default)]

@@ -11,6 +11,8 @@
 //!
 //! Run: `cargo bench --workspace --bench kills` (about half a minute).
 
+mod support;
+
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
@@ -19,12 +21,10 @@ use std::time::{Duration, Instant};
 
 use std::sync::Arc;
 
-use cb_actors::contract::ServiceKind;
 use cb_actors::memory::SchemaStore;
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
-use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_runtime::node::{Node, NodeConfig};
 use cb_services::{Signal, SignalType};
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
 use cb_testkit::{ChildGuard, bounded, socket};
 use rand::{Rng, SeedableRng};
 
@@ -52,19 +52,6 @@ fn saver(dir: &str, from: u64) {
     }
 }
 
-/// The child of [`robot_killed`]: Dexter served at real time as node `remote`.
-fn robot(link: &str) {
-    let node = Node::start(&NodeConfig::new("remote", &[link], &[])).expect("the robot's node");
-    let sim = Sim::new(
-        RobotKind::Dexter,
-        RobotKind::Dexter.default_world(),
-        SimConfig::default(),
-    )
-    .expect("dexter builds");
-    let _host = SimHost::start(&node, sim, Pace::Fast { factor: 1.0 }).expect("served");
-    std::thread::sleep(Duration::from_secs(600));
-}
-
 /// The wall time from the robot's kill to its law's controller reading `-`, each time.
 fn robot_killed(me: &std::path::Path) -> Vec<Duration> {
     let mut times = Vec::new();
@@ -78,13 +65,7 @@ fn robot_killed(me: &std::path::Path) -> Vec<Duration> {
         .expect("the robot starts");
         let node = Arc::new(Node::start(&NodeConfig::new("bench", &[], &[&link])).unwrap());
         let took = bounded(LIMIT, "the robot's kill", async {
-            let robots = Filter {
-                kind: Some(ServiceKind::Robot.to_string()),
-                ..Filter::default()
-            };
-            while node.lookup(&robots).await.unwrap().is_empty() {
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
+            support::robot_found(&node).await;
             let far = Signal::new(SignalType::configuration("pan_tilt", 2), [2.4, 1.2]).unwrap();
             let _look = node
                 .serve_async("reference", "look", ReferenceService::holding(far))
@@ -121,7 +102,7 @@ fn main() {
         return;
     }
     if let Some(i) = args.iter().position(|a| a == "--robot") {
-        robot(&args[i + 1]);
+        support::serve_dexter(&args[i + 1]);
         return;
     }
     let me = std::env::current_exe().expect("this program");

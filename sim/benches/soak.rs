@@ -16,6 +16,8 @@
 //!
 //! `cargo bench --workspace --bench soak [-- --minutes N]` (default 10 minutes).
 
+mod support;
+
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -27,8 +29,8 @@ use cb_actors::{Law, LawConfig, ReferenceService, syntax};
 use cb_runtime::node::{Filter, Node, NodeConfig, NodeError};
 use cb_runtime::wire::{self, Operation, Outcome, Uri};
 use cb_services::{Signal, SignalType};
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
-use cb_testkit::{ChildGuard, socket};
+use cb_sim::SimConfig;
+use cb_testkit::{ChildGuard, rss_kib, socket};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -39,30 +41,6 @@ const MISSED_BOUND: f64 = 1e-3;
 /// The most a process's resident memory may grow from the first sample to the last.
 const GROWTH_BOUND_KIB: i64 = 8 * 1024;
 const LAW: &str = "hooke(remote/head.joints, bench/look, remote/head)";
-
-/// The resident memory of process `pid`, in KiB.
-fn rss_kib(pid: u32) -> i64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or(0)
-}
-
-/// The child that is the robot: Dexter served at real time as node `remote`.
-fn robot(link: &str) {
-    let node = Node::start(&NodeConfig::new("remote", &[link], &[])).expect("the robot's node");
-    let sim = Sim::new(
-        RobotKind::Dexter,
-        RobotKind::Dexter.default_world(),
-        SimConfig::default(),
-    )
-    .expect("dexter builds");
-    let _host = SimHost::start(&node, sim, Pace::Fast { factor: 1.0 }).expect("served");
-    println!("ready");
-    std::thread::sleep(Duration::from_secs(24 * 3600));
-}
 
 /// The code of a raw reply (`ok` for a served request).
 fn code_of(reply: Result<Vec<u8>, NodeError>) -> String {
@@ -307,7 +285,7 @@ fn sample(started: Instant, status: &LawStatus, pids: [u32; 3]) -> Sample {
         at: started.elapsed(),
         cycle: status.cycle,
         time: status.time,
-        rss: pids.map(rss_kib),
+        rss: pids.map(|pid| rss_kib(pid) as i64),
     }
 }
 
@@ -319,7 +297,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let after = |flag: &str| args.iter().position(|a| a == flag).map(|i| &args[i + 1..]);
     if let Some(rest) = after("--robot") {
-        return robot(&rest[0]);
+        return support::serve_dexter(&rest[0]);
     }
     if let Some(rest) = after("--churn") {
         return churn(&[&rest[0], &rest[1]], rest[2].parse().expect("seconds"));
@@ -345,13 +323,7 @@ fn main() {
         .expect("a runtime");
     let begun = rt.block_on(async {
         tokio::time::timeout(LIMIT, async {
-            let robots = Filter {
-                kind: Some(ServiceKind::Robot.to_string()),
-                ..Filter::default()
-            };
-            while node.lookup(&robots).await.unwrap().is_empty() {
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
+            support::robot_found(&node).await;
             let start = Signal::new(SignalType::configuration("pan_tilt", 2), [0.6, 0.3]).unwrap();
             let look = node
                 .serve_async("reference", "look", ReferenceService::holding(start))

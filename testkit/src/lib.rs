@@ -10,6 +10,7 @@
 //!   nodes (hermetic, and no network beyond the machine); [`free_port`]: a loopback TCP port,
 //!   for transports that need one (TLS).
 //! - [`ChildGuard`]: a child process killed when the guard drops, however the test ends.
+//! - [`rss_kib`]: a process's resident memory, for the benchmarks that show it stays flat.
 
 use std::future::Future;
 use std::io::{BufRead, BufReader};
@@ -29,6 +30,16 @@ pub fn block_on<F: Future>(f: F) -> F::Output {
 pub fn bounded<F: Future>(limit: Duration, what: &str, f: F) -> F::Output {
     block_on(async { tokio::time::timeout(limit, f).await })
         .unwrap_or_else(|_| panic!("{what} did not finish within {limit:?}"))
+}
+
+/// The resident memory of process `pid` in KiB (from `/proc`; 0 when it cannot be read).
+pub fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
 }
 
 /// A Zenoh endpoint on a unix socket named after this process and `tag` (a stale file of the
