@@ -172,6 +172,24 @@ fn near(rig: &Rig, x: f64, y: f64) -> bool {
     (q[0] - x).abs() < 1e-3 && (q[1] - y).abs() < 1e-3
 }
 
+/// Waits until the law's task has ended.
+async fn finished(law: &Law) {
+    timeout(LIMIT, async {
+        while !law.is_finished() {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await
+    .expect("the law's task ends");
+}
+
+/// The controller of priority `priority` in `text`.
+fn controller(text: &str, priority: usize) -> cb_services::ControllerSpec {
+    syntax::parse(text).unwrap().controllers[priority]
+        .controller
+        .clone()
+}
+
 /// Starts `text` as the law `name` with the default settings.
 async fn start(rig: &Rig, name: &str, text: &str) -> Law {
     start_with(rig, name, text, LawConfig::default()).await
@@ -349,13 +367,7 @@ fn a_law_whose_every_controller_fails_stops_as_failed() {
             .unwrap();
         let s = until(&rig, &mut law, |s| s.phase == LawPhase::Failed).await;
         assert_eq!(s.removed.len(), 1);
-        timeout(LIMIT, async {
-            while !law.is_finished() {
-                tokio::time::sleep(Duration::from_millis(10)).await;
-            }
-        })
-        .await
-        .unwrap();
+        finished(&law).await;
     });
 }
 
@@ -371,11 +383,8 @@ fn a_panicking_controller_is_restarted_by_its_supervisor() {
         };
         // Faults are process-wide: no other test here runs this controller (or the next test's).
         let text = "hooke(p/xy.joints, p/home, p/xy) <| hooke(p/tip, p/a, p/xy)";
-        let law = syntax::parse(text).unwrap();
-        let armed = law.controllers[1].controller.clone();
-        let mut law = Law::start(Arc::clone(&rig.node), "l", law, config)
-            .await
-            .unwrap();
+        let armed = controller(text, 1);
+        let mut law = start_with(&rig, "l", text, config).await;
         until(&rig, &mut law, |s| s.cycle >= 2).await;
         faults::panic_controller(&armed, 2);
         // `a <| b`: b is superior (priority 0), the centring toward home is priority 1.
@@ -412,24 +421,16 @@ fn a_law_past_its_restart_limit_stops_with_its_effector_holding() {
             max_restarts: 2,
             ..LawConfig::default()
         };
-        let law = syntax::parse("hooke(p/tip, p/c, p/xy)").unwrap();
-        let armed = law.controllers[0].controller.clone();
-        let mut law = Law::start(Arc::clone(&rig.node), "l", law, config)
-            .await
-            .unwrap();
+        let text = "hooke(p/tip, p/c, p/xy)";
+        let armed = controller(text, 0);
+        let mut law = start_with(&rig, "l", text, config).await;
         until(&rig, &mut law, |s| s.cycle >= 1).await;
         faults::panic_controller(&armed, u64::MAX);
         let s = until(&rig, &mut law, |s| s.phase == LawPhase::Failed).await;
         faults::disarm(&armed);
         assert_eq!(s.removed.len(), 1, "{s:?}");
         assert!(s.removed[0].contains("panicked"), "{:?}", s.removed);
-        timeout(LIMIT, async {
-            while !law.is_finished() {
-                tokio::time::sleep(Duration::from_millis(10)).await;
-            }
-        })
-        .await
-        .expect("the law's task ends");
+        finished(&law).await;
         // The robot steps on with no new command: it stays where the last one put it.
         rig.robot.lock().unwrap().step();
         let held = tip(&rig);
