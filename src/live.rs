@@ -495,34 +495,11 @@ struct Managed {
 
 impl Managed {
     async fn start(node: &Arc<Node>, on: &str, name: &str, law: &ControlLaw) -> Result<Self> {
-        let manager = Uri::new(on, ServiceKind::Manager.as_str(), "laws")
-            .with_context(|| format!("--on `{on}`: not a node name"))?;
+        let manager = manager_of(on)?;
         let uri = Uri::new(on, ServiceKind::Law.as_str(), name)?;
         let statuses = node.subscribe(&uri).await?;
-        let start = serde_json::json!({"start": {"name": name, "law": law}});
-        node.call(&manager, Operation::Update { patch: start })
-            .await
-            .with_context(|| format!("cannot start the law through {manager}"))?;
-        // The manager binds it in the background: it is served, or listed with its error.
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Ok(value) = node.call(&uri, Operation::Get).await {
-                let status: LawStatus =
-                    serde_json::from_value(value).with_context(|| format!("{uri} is not a law"))?;
-                println!("running {} as {uri}", syntax::print(&status.law));
-                break;
-            }
-            let listing = node.call(&manager, Operation::Get).await?;
-            let listing: cb_actors::manager::ManagerState = serde_json::from_value(listing)
-                .with_context(|| format!("{manager} is not a law manager"))?;
-            if let Some(error) = listing.errors.get(name) {
-                bail!("cannot bind the law on `{on}`: {error}");
-            }
-            if tokio::time::Instant::now() > deadline {
-                bail!("the law did not start on `{on}` within 10 s");
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
+        let status = start_managed(node, on, name, law).await?;
+        println!("running {} as {uri}", syntax::print(&status.law));
         Ok(Self {
             node: Arc::clone(node),
             manager,
@@ -550,6 +527,46 @@ impl Managed {
         {
             eprintln!("cannot stop the law through {}: {e}", self.manager);
         }
+    }
+}
+
+/// The law manager of node `on` (`cb/<on>/manager/laws`).
+pub(crate) fn manager_of(on: &str) -> Result<Uri> {
+    Uri::new(on, ServiceKind::Manager.as_str(), "laws")
+        .with_context(|| format!("`{on}` is not a node name"))
+}
+
+/// Starts `law` as `name` through the law manager of node `on` and waits (10 s at most) until it
+/// is served, or the manager lists why it did not bind; its first status.
+pub(crate) async fn start_managed(
+    node: &Node,
+    on: &str,
+    name: &str,
+    law: &ControlLaw,
+) -> Result<LawStatus> {
+    let manager = manager_of(on)?;
+    let uri = Uri::new(on, ServiceKind::Law.as_str(), name)
+        .with_context(|| format!("`{name}` is not a law name (a URI segment)"))?;
+    let start = serde_json::json!({"start": {"name": name, "law": law}});
+    node.call(&manager, Operation::Update { patch: start })
+        .await
+        .with_context(|| format!("cannot start the law through {manager}"))?;
+    // The manager binds it in the background: it is served, or listed with its error.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        if let Ok(value) = node.call(&uri, Operation::Get).await {
+            return serde_json::from_value(value).with_context(|| format!("{uri} is not a law"));
+        }
+        let listing = node.call(&manager, Operation::Get).await?;
+        let listing: cb_actors::manager::ManagerState = serde_json::from_value(listing)
+            .with_context(|| format!("{manager} is not a law manager"))?;
+        if let Some(error) = listing.errors.get(name) {
+            bail!("cannot bind the law on `{on}`: {error}");
+        }
+        if tokio::time::Instant::now() > deadline {
+            bail!("the law did not start on `{on}` within 10 s");
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
 

@@ -6,11 +6,13 @@
 //! - `scene`: scene files (bodies of the collision world, and a planning grid) as JSON.
 //! - `live`: `cb sim`, `cb router`, `cb ls`, `cb run`, `cb stop` — robots and laws over Zenoh.
 //! - `learn`: `cb learn`, `cb schema` — the developmental assembler and the schema store.
+//! - `console`: `cb console`, the control-basis GUI in a browser, a client of the network.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod console;
 mod learn;
 mod learner;
 mod live;
@@ -64,6 +66,9 @@ enum Command {
     Seq(seq::SeqArgs),
     /// Stop running laws (all, or those of one name); their effectors hold.
     Stop(live::StopArgs),
+    /// Serve the browser console on a local port: the resources in type-filtered boxes,
+    /// controllers added by priority, laws run and changed while their potentials are plotted.
+    Console(console::ConsoleArgs),
     /// Learn a schema with the developmental assembler, store it, plot its learning curve.
     Learn(learn::LearnArgs),
     /// The main job: Dexter learns SEARCHTRACK, stores it, transfers it, runs it, plots it.
@@ -96,6 +101,7 @@ fn main() -> ExitCode {
         Command::Run(args) => live::run(args),
         Command::Seq(args) => seq::seq(args),
         Command::Stop(args) => live::stop(args),
+        Command::Console(args) => console::console(args),
         Command::Learn(args) => learn::learn(args),
         Command::Demo(args) => learn::demo(args),
         Command::Schema { command } => learn::schema(command),

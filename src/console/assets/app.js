@@ -1,0 +1,525 @@
+// The controlbasis console: the control-basis GUI of the paper's figure 3.
+//
+// The directory and the laws' statuses arrive as server-sent events from /api/events; the
+// boxes are filled by /api/options from the choices made (the server type-checks, the page only
+// shows); laws are started, changed and stopped through /api/laws. Nothing here is trusted by
+// the server: it checks every request again.
+"use strict";
+
+const state = {
+  directory: null,
+  // The choices made in the four boxes (names, or null).
+  choice: { potential: null, feedback: null, reference: null, effector: null },
+  needsReference: null,
+  // The controllers of the law being built, most superior first.
+  draft: [],
+  // Each law seen: uri -> { card, status, plot, data, key, ended }.
+  laws: new Map(),
+};
+
+const $ = (selector, root = document) => root.querySelector(selector);
+
+function el(tag, attributes = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attributes)) {
+    if (k === "class") e.className = v;
+    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else if (v !== null && v !== undefined && v !== false) e.setAttribute(k, v === true ? "" : v);
+  }
+  for (const c of children) {
+    if (c !== null && c !== undefined) e.append(c);
+  }
+  return e;
+}
+
+async function api(method, path, body) {
+  const init = { method, headers: {} };
+  if (body !== undefined) {
+    init.headers["content-type"] = "application/json";
+    init.body = JSON.stringify(body);
+  }
+  let response;
+  try {
+    response = await fetch(path, init);
+  } catch (e) {
+    throw new Error("the console's server does not answer (is `cb console` still running?)");
+  }
+  let value = null;
+  try {
+    value = await response.json();
+  } catch (e) {
+    throw new Error(`the server answered ${response.status} without JSON`);
+  }
+  if (!response.ok) throw new Error(value && value.error ? value.error : `error ${response.status}`);
+  return value;
+}
+
+// ---- The connection -------------------------------------------------------------------------
+
+function connect() {
+  const events = new EventSource("/api/events");
+  const badge = $("#connection");
+  events.addEventListener("open", () => {
+    badge.textContent = "connected";
+    badge.className = "connection ok";
+  });
+  events.addEventListener("error", () => {
+    // EventSource reconnects by itself; say so until it does.
+    badge.textContent = "connection lost; reconnecting…";
+    badge.className = "connection lost";
+  });
+  events.addEventListener("directory", (e) => {
+    state.directory = JSON.parse(e.data);
+    const error = $("#network-error");
+    error.hidden = !state.directory.error;
+    error.textContent = state.directory.error || "";
+    refreshBoxes();
+    refreshLaws();
+  });
+  events.addEventListener("status", (e) => {
+    const { uri, status, samples } = JSON.parse(e.data);
+    showStatus(uri, status, samples);
+  });
+}
+
+// ---- The four boxes -------------------------------------------------------------------------
+
+const BOXES = [
+  ["potentials", "potential"],
+  ["feedback", "feedback"],
+  ["references", "reference"],
+  ["effectors", "effector"],
+];
+
+let refreshing = null;
+
+async function refreshBoxes() {
+  // One request at a time; a click during one asks for another after it.
+  if (refreshing) {
+    refreshing.again = true;
+    return;
+  }
+  refreshing = { again: false };
+  try {
+    const { potential, feedback, reference } = state.choice;
+    let boxes;
+    try {
+      boxes = await api("POST", "/api/options", { potential, feedback, reference });
+    } catch (e) {
+      // A choice that went away (its robot stopped): start the choices again.
+      state.choice = { potential: null, feedback: null, reference: null, effector: null };
+      boxes = await api("POST", "/api/options", {});
+    }
+    state.needsReference = boxes.needs_reference;
+    for (const [box, slot] of BOXES) renderBox(box, slot, boxes[box]);
+    updateAdd();
+  } catch (e) {
+    for (const [box] of BOXES) $(`#box-${box} .why`).textContent = e.message;
+  } finally {
+    const again = refreshing.again;
+    refreshing = null;
+    if (again) refreshBoxes();
+  }
+}
+
+function renderBox(box, slot, items) {
+  const list = $(`#box-${box} ul`);
+  const why = $(`#box-${box} .why`);
+  // A chosen entry that is no longer legal is unchosen.
+  const chosen = state.choice[slot];
+  if (chosen && !items.some((i) => i.name === chosen && i.legal)) {
+    state.choice[slot] = null;
+  }
+  // Unchanged entries are left as they are (no flicker, no lost hover).
+  const rendered = JSON.stringify([items, state.choice[slot]]);
+  if (list.dataset.rendered === rendered) return;
+  list.dataset.rendered = rendered;
+  list.replaceChildren(
+    ...items.map((item) => {
+      const selected = state.choice[slot] === item.name;
+      const li = el(
+        "li",
+        {
+          class: `${item.legal ? "legal" : "illegal"}${selected ? " selected" : ""}`,
+          "data-name": item.name,
+          "aria-disabled": item.legal ? null : "true",
+          title: item.reason || item.type,
+          onclick: () => choose(box, slot, item),
+        },
+        el("span", { class: "name" }, item.name),
+        el("span", { class: "type" }, item.type),
+      );
+      if (!item.legal) li.append(el("span", { class: "reason" }, item.reason));
+      return li;
+    }),
+  );
+  if (items.length === 0) {
+    list.append(el("li", { class: "empty" }, "none served"));
+  }
+  if (!why.dataset.sticky) why.textContent = "";
+}
+
+function choose(box, slot, item) {
+  const why = $(`#box-${box} .why`);
+  if (!item.legal) {
+    why.textContent = `${item.name}: ${item.reason}`;
+    why.dataset.sticky = "1";
+    return;
+  }
+  delete why.dataset.sticky;
+  why.textContent = "";
+  const order = BOXES.map(([, s]) => s);
+  const unchoosing = state.choice[slot] === item.name;
+  state.choice[slot] = unchoosing ? null : item.name;
+  // Later choices depend on this one.
+  for (const later of order.slice(order.indexOf(slot) + 1)) state.choice[later] = null;
+  for (const [b] of BOXES) delete $(`#box-${b} .why`).dataset.sticky;
+  refreshBoxes();
+}
+
+function updateSetPoint() {
+  const feedback = state.choice.feedback;
+  const resource =
+    feedback && state.directory && state.directory.resources.find((r) => r.name === feedback);
+  const usable = Boolean(resource && state.needsReference);
+  $("#ref-serve").disabled = !usable;
+  $("#ref-hint").textContent = usable
+    ? `a set-point of ${resource.type}, served on ${feedback.split("/")[0]}`
+    : "a set-point takes the type of the chosen feedback sensor";
+}
+
+$("#new-reference").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const error = $("#ref-error");
+  const name = $("#ref-name").value.trim();
+  const text = $("#ref-value").value.trim();
+  const value = text === "" ? [] : text.split(/[\s,]+/).map(Number);
+  if (!/^[A-Za-z0-9_.-]{1,64}$/.test(name)) {
+    error.textContent = "a set-point's name is 1 to 64 letters, digits, `_`, `-` or `.`";
+    return;
+  }
+  if (value.length === 0 || value.some((v) => !Number.isFinite(v))) {
+    error.textContent = "the values are numbers separated by commas";
+    return;
+  }
+  error.textContent = "";
+  try {
+    await api("POST", "/api/references", { name, like: state.choice.feedback, value });
+  } catch (err) {
+    error.textContent = err.message;
+  }
+});
+
+function updateAdd() {
+  updateSetPoint();
+  const c = state.choice;
+  const ready =
+    c.potential && c.feedback && c.effector && (state.needsReference ? c.reference : true);
+  $("#add").disabled = !ready;
+  $("#add-hint").textContent = ready
+    ? `add ${controllerText(current())} at priority ${state.draft.length}`
+    : "choose a potential, a feedback sensor, a reference if it takes one, and an effector";
+}
+
+function current() {
+  const c = state.choice;
+  const spec = { potential: c.potential, feedback: c.feedback, effector: c.effector };
+  if (state.needsReference) spec.reference = c.reference;
+  return spec;
+}
+
+function controllerText(c) {
+  const args = [c.feedback, c.reference, c.effector].filter((a) => a);
+  return `${c.potential}(${args.join(", ")})`;
+}
+
+// ---- The law being built ---------------------------------------------------------------------
+
+async function renderDraft() {
+  const list = $("#draft");
+  list.replaceChildren(
+    ...state.draft.map((c, i) =>
+      el(
+        "li",
+        { "data-priority": i },
+        el("span", { class: "controller" }, controllerText(c)),
+        el("button", { class: "small", title: "remove", onclick: () => editDraft(i, null) }, "✕"),
+      ),
+    ),
+  );
+  $("#run").disabled = state.draft.length === 0;
+  const text = $("#draft-text");
+  const error = $("#draft-error");
+  if (state.draft.length === 0) {
+    text.textContent = "";
+    error.textContent = "";
+    return;
+  }
+  try {
+    const checked = await api("POST", "/api/law", { law: { controllers: state.draft } });
+    text.textContent = checked.text;
+    error.textContent = checked.error || "";
+  } catch (e) {
+    error.textContent = e.message;
+  }
+}
+
+function editDraft(index, replacement) {
+  if (replacement === null) state.draft.splice(index, 1);
+  renderDraft();
+  updateAdd();
+}
+
+$("#add").addEventListener("click", () => {
+  state.draft.push(current());
+  state.choice = { potential: null, feedback: null, reference: null, effector: null };
+  renderDraft();
+  refreshBoxes();
+});
+
+$("#clear").addEventListener("click", () => {
+  state.draft = [];
+  $("#run-error").textContent = "";
+  renderDraft();
+  updateAdd();
+});
+
+$("#run").addEventListener("click", async () => {
+  const name = $("#law-name").value.trim();
+  const error = $("#run-error");
+  if (!/^[A-Za-z0-9_.-]{1,64}$/.test(name)) {
+    error.textContent = "a law's name is 1 to 64 letters, digits, `_`, `-` or `.`";
+    return;
+  }
+  error.textContent = "";
+  $("#run").disabled = true;
+  try {
+    const started = await api("POST", "/api/laws", {
+      name,
+      law: { controllers: state.draft },
+    });
+    showStatus(started.uri, started.status);
+  } catch (e) {
+    error.textContent = e.message;
+  } finally {
+    $("#run").disabled = state.draft.length === 0;
+  }
+});
+
+// ---- Running laws ---------------------------------------------------------------------------
+
+function refreshLaws() {
+  const running = new Set(state.directory.laws);
+  for (const uri of running) {
+    if (!state.laws.has(uri)) showStatus(uri, null);
+  }
+  for (const [uri, law] of state.laws) {
+    const ended = !running.has(uri);
+    if (ended !== law.ended) {
+      law.ended = ended;
+      law.card.classList.toggle("ended", ended);
+      if (ended) $(".phase", law.card).textContent = endedPhase(law.status);
+      for (const b of law.card.querySelectorAll("button.live")) b.disabled = ended;
+    }
+  }
+  $("#no-laws").hidden = state.laws.size > 0;
+}
+
+function endedPhase(status) {
+  const phase = status ? status.phase : "unknown";
+  return phase === "stopped" || phase === "failed" ? phase : `ended (${phase})`;
+}
+
+function lawCard(uri) {
+  const [, node, , name] = uri.split("/");
+  const card = el(
+    "article",
+    { class: "law", "data-uri": uri },
+    el(
+      "header",
+      {},
+      el("span", { class: "uri" }, uri),
+      el("span", { class: "phase" }, "starting"),
+      el("span", { class: "state" }, ""),
+      el("button", { class: "live stop", onclick: () => stopLaw(node, name, card) }, "Stop"),
+      el(
+        "button",
+        { class: "dismiss", title: "forget this card", onclick: () => dismiss(uri) },
+        "✕",
+      ),
+    ),
+    el("pre", { class: "law-text" }, ""),
+    el("p", { class: "error" }, ""),
+    el(
+      "table",
+      { class: "controllers" },
+      el(
+        "thead",
+        {},
+        el(
+          "tr",
+          {},
+          ...["priority", "controller", "φ", "dφ/dt", "predicate", ""].map((h) => el("th", {}, h)),
+        ),
+      ),
+      el("tbody"),
+    ),
+    el("div", { class: "plot" }),
+  );
+  $("#laws").prepend(card);
+  return card;
+}
+
+function dismiss(uri) {
+  const law = state.laws.get(uri);
+  if (!law) return;
+  if (law.plot) law.plot.destroy();
+  law.card.remove();
+  state.laws.delete(uri);
+  $("#no-laws").hidden = state.laws.size > 0;
+}
+
+function showStatus(uri, status, samples = []) {
+  let law = state.laws.get(uri);
+  if (!law) {
+    law = { card: lawCard(uri), status: null, plot: null, data: null, key: null, ended: false };
+    state.laws.set(uri, law);
+    $("#no-laws").hidden = true;
+  }
+  if (!status) return;
+  law.status = status;
+  const card = law.card;
+  $(".phase", card).textContent = law.ended ? endedPhase(status) : status.phase;
+  $(".phase", card).dataset.phase = status.phase;
+  $(".state", card).textContent = `state ${status.state}`;
+  $(".law-text", card).textContent = status.text;
+  const problems = [status.error, ...(status.removed || []).map((r) => `removed: ${r}`)];
+  $(".error", card).textContent = problems.filter((p) => p).join("; ");
+  const entries = status.law.controllers;
+  const key = entries.map(controllerText).join(" | ");
+  const rows = $("table.controllers tbody", card);
+  if (law.key !== key) {
+    law.key = key;
+    rows.replaceChildren(
+      ...entries.map((c, i) =>
+        el(
+          "tr",
+          { "data-priority": i },
+          el("td", {}, String(i)),
+          el("td", { class: "controller" }, controllerText(c)),
+          el("td", { class: "phi" }, "-"),
+          el("td", { class: "phidot" }, "-"),
+          el("td", { class: "predicate" }, "X"),
+          el(
+            "td",
+            { class: "actions" },
+            el("button", { class: "live small", title: "raise priority", onclick: () => reorder(uri, i, -1) }, "↑"),
+            el("button", { class: "live small", title: "lower priority", onclick: () => reorder(uri, i, 1) }, "↓"),
+            el("button", { class: "live small", title: "remove", onclick: () => reorder(uri, i, 0) }, "✕"),
+          ),
+        ),
+      ),
+    );
+    newPlot(law, entries);
+  }
+  status.controllers.forEach((report, i) => {
+    const row = rows.children[i];
+    if (!row) return;
+    $(".phi", row).textContent = report.phi === null ? "-" : report.phi.toExponential(3);
+    $(".phidot", row).textContent = report.phidot.toExponential(2);
+    $(".predicate", row).textContent = report.predicate;
+  });
+  if (samples.length > 0) plotSamples(law, samples);
+  else if (status.controllers.length > 0) {
+    plotSamples(law, [[status.time, status.controllers.map((c) => c.phi)]]);
+  }
+}
+
+const WINDOW = 2000;
+const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
+
+function newPlot(law, entries) {
+  if (law.plot) law.plot.destroy();
+  const target = $(".plot", law.card);
+  target.replaceChildren();
+  law.data = [[], ...entries.map(() => [])];
+  const options = {
+    width: Math.max(320, Math.min(760, target.clientWidth || 640)),
+    height: 220,
+    title: "φ per controller",
+    scales: { x: { time: false }, y: { distr: 3 } },
+    legend: { live: false },
+    axes: [
+      { label: "robot time (s)" },
+      { label: "φ", size: 70, values: (u, ticks) => ticks.map((v) => (v === null ? "" : v.toExponential(0))) },
+    ],
+    series: [
+      { label: "t" },
+      ...entries.map((c, i) => ({
+        label: `${i}: ${c.potential}`,
+        stroke: COLOURS[i % COLOURS.length],
+        width: 2,
+        spanGaps: false,
+      })),
+    ],
+  };
+  law.plot = new uPlot(options, law.data, target);
+}
+
+// Appends samples `[t, [phi per controller]]` to a law's plot.
+function plotSamples(law, samples) {
+  const data = law.data;
+  const t = data[0];
+  for (const [time, phis] of samples) {
+    if (t.length > 0 && time < t[t.length - 1]) {
+      // The robot's clock went back (it restarted): start the plot again.
+      for (const series of data) series.length = 0;
+    }
+    if (t.length > 0 && time === t[t.length - 1]) continue;
+    t.push(time);
+    for (let i = 1; i < data.length; i++) {
+      const phi = phis[i - 1];
+      // A log scale: an exact zero is drawn at the floor; `-` (no stimulus) is a gap.
+      data[i].push(phi === null || phi === undefined ? null : Math.max(phi, 1e-12));
+    }
+  }
+  if (t.length > WINDOW) for (const series of data) series.splice(0, series.length - WINDOW);
+  law.plot.setData(data);
+}
+
+async function reorder(uri, index, move) {
+  const law = state.laws.get(uri);
+  if (!law || !law.status) return;
+  const controllers = law.status.law.controllers.slice();
+  if (move === 0) {
+    controllers.splice(index, 1);
+  } else {
+    const other = index + move;
+    if (other < 0 || other >= controllers.length) return;
+    [controllers[index], controllers[other]] = [controllers[other], controllers[index]];
+  }
+  const [, node, , name] = uri.split("/");
+  const error = $(".error", law.card);
+  if (controllers.length === 0) {
+    error.textContent = "a law needs a controller: stop it instead";
+    return;
+  }
+  try {
+    await api("PUT", `/api/laws/${encodeURIComponent(node)}/${encodeURIComponent(name)}`, {
+      law: { ...law.status.law, controllers },
+    });
+  } catch (e) {
+    error.textContent = e.message;
+  }
+}
+
+async function stopLaw(node, name, card) {
+  try {
+    await api("DELETE", `/api/laws/${encodeURIComponent(node)}/${encodeURIComponent(name)}`);
+  } catch (e) {
+    $(".error", card).textContent = e.message;
+  }
+}
+
+renderDraft();
+connect();

@@ -1,0 +1,364 @@
+"""The browser console (`cb console`) in real Chromium, against `cb sim dexter`.
+
+Starts the simulator and the console on free loopback ports, drives Debian's Chromium through
+its chromedriver (Selenium, nothing downloaded), and kills both processes at the end. Checks:
+the console's API refuses bad requests with clear errors and keeps serving; the four boxes list
+Dexter's resources, filtered by type with the reason shown for what cannot be chosen; the
+README's reach law, built by clicks, runs until quiescent while its plot of phi falls; a
+running law is changed (a controller removed) and stopped; the page says when it loses the
+console's server and reconnects when the server is back. A screenshot of the Control tab is
+written to target/console/control.png.
+
+Run: CB=target/debug/cb python -m unittest -v tests/browser/test_console.py
+(CHROMIUM and CHROMEDRIVER name the browser and its driver; default /usr/bin/chromium and
+/usr/bin/chromedriver.)
+"""
+
+import json
+import os
+import socket
+import subprocess
+import tempfile
+import time
+import unittest
+import urllib.error
+import urllib.request
+
+from selenium import webdriver
+from selenium.common.exceptions import StaleElementReferenceException
+from selenium.webdriver.chrome.service import Service
+from selenium.webdriver.common.by import By
+from selenium.webdriver.support.ui import WebDriverWait
+
+TIMEOUT = 20.0
+REACH = "cb/dexter/law/reach"
+SHOTS = os.path.join("target", "console")
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Process:
+    """A child process killed when the test is done with it."""
+
+    def __init__(self, args, first_line):
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+        self.line = self.proc.stdout.readline()
+        if not self.line.startswith(first_line):
+            self.kill()
+            raise AssertionError(f"{args[1]} did not start: {self.line!r}")
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        self.proc.stdout.close()
+
+
+def start_console(exe, endpoint, port=0):
+    console = Process(
+        [exe, "console", "--port", str(port), "--connect", endpoint, "--node", f"console{os.getpid()}"],
+        "console at http://",
+    )
+    console.url = console.line.split()[2]
+    return console
+
+
+class Console(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        exe = os.environ.get("CB", "target/debug/cb")
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        cls.exe, cls.endpoint = exe, endpoint
+        cls.sim = Process([exe, "sim", "dexter", "--listen", endpoint], "serving dexter")
+        try:
+            cls.console = start_console(exe, endpoint)
+            cls.url = cls.console.url
+            options = webdriver.ChromeOptions()
+            options.binary_location = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+            cls.profile = tempfile.TemporaryDirectory()
+            for flag in [
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-dev-shm-usage",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--window-size=1400,1300",
+                f"--user-data-dir={cls.profile.name}",
+            ]:
+                options.add_argument(flag)
+            # The page's console messages, to fail on its errors.
+            options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+            service = Service(executable_path=os.environ.get("CHROMEDRIVER", "/usr/bin/chromedriver"))
+            cls.browser = webdriver.Chrome(service=service, options=options)
+            cls.browser.set_page_load_timeout(TIMEOUT)
+        except BaseException:
+            cls.sim.kill()
+            if getattr(cls, "console", None):
+                cls.console.kill()
+            raise
+        os.makedirs(SHOTS, exist_ok=True)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.browser.quit()
+        cls.console.kill()
+        cls.sim.kill()
+        cls.profile.cleanup()
+
+    def tearDown(self):
+        # A script error in the page fails the test that caused it. (Refusals the tests provoke
+        # are logged as failed loads of /api/ routes; the page shows them where they happened.)
+        errors = [
+            e["message"]
+            for e in self.browser.get_log("browser")
+            if e["level"] == "SEVERE"
+            and not ("/api/" in e["message"] and "Failed to load resource" in e["message"])
+        ]
+        self.assertEqual(errors, [], "the page logged errors")
+
+    # ---- helpers ----------------------------------------------------------------------------
+
+    def http(self, method, path, body=None, raw=None):
+        """(status, JSON answer) of one request to the console's API."""
+        data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
+        request = urllib.request.Request(self.url.rstrip("/") + path, data=data, method=method)
+        if data is not None:
+            request.add_header("content-type", "application/json")
+        try:
+            with urllib.request.urlopen(request, timeout=TIMEOUT) as response:
+                return response.status, json.loads(response.read())
+        except urllib.error.HTTPError as e:
+            return e.code, json.loads(e.read())
+
+    def wait(self, condition, why, timeout=TIMEOUT):
+        # The page redraws a box when what it offers changes: an element found a moment ago
+        # may be gone, so each condition finds its elements again.
+        return WebDriverWait(
+            self.browser,
+            timeout,
+            poll_frequency=0.1,
+            ignored_exceptions=(StaleElementReferenceException,),
+        ).until(lambda b: condition(b), message=why)
+
+    def item(self, box, name):
+        return self.wait(
+            lambda b: b.find_element(By.CSS_SELECTOR, f'#box-{box} li[data-name="{name}"]'),
+            f"{name} not in the {box} box",
+        )
+
+    def classes(self, box, name):
+        return self.item(box, name).get_attribute("class").split()
+
+    def click_legal(self, box, name):
+        """Clicks an entry once it is legal, and waits until it shows as chosen."""
+
+        def chosen(b):
+            classes = self.classes(box, name)
+            if "selected" in classes:
+                return True
+            if "legal" in classes:
+                self.item(box, name).click()
+            return False
+
+        self.wait(chosen, f"{name} never became legal in the {box} box, or was not chosen")
+
+    def add(self, potential, feedback, reference, effector):
+        self.click_legal("potentials", potential)
+        self.click_legal("feedback", feedback)
+        if reference:
+            self.click_legal("references", reference)
+        self.click_legal("effectors", effector)
+        add = self.browser.find_element(By.ID, "add")
+        self.wait(lambda b: add.is_enabled(), "Add controller stayed disabled")
+        add.click()
+
+    def open_page(self):
+        self.browser.get(self.url)
+        self.wait(
+            lambda b: b.find_element(By.ID, "connection").text == "connected",
+            "the page did not connect",
+        )
+
+    def law_card(self, uri):
+        return self.wait(
+            lambda b: b.find_element(By.CSS_SELECTOR, f'article.law[data-uri="{uri}"]'),
+            f"no card for {uri}",
+        )
+
+    def stop_all(self):
+        for uri in self.http("GET", "/api/directory")[1]["laws"]:
+            _, node, _, name = uri.split("/")
+            self.http("DELETE", f"/api/laws/{node}/{name}")
+
+    # ---- tests ------------------------------------------------------------------------------
+
+    def test_a_the_api_refuses_bad_requests_and_keeps_serving(self):
+        status, answer = self.http("POST", "/api/options", raw=b"{not json")
+        self.assertEqual(status, 400)
+        self.assertIn("not what this route takes", answer["error"])
+        status, answer = self.http("POST", "/api/options", {"potential": "gravity"})
+        self.assertEqual(status, 422)
+        self.assertIn("not a potential served here", answer["error"])
+        status, answer = self.http("POST", "/api/options", {"colour": "red"})
+        self.assertEqual(status, 400)
+        self.assertIn("unknown field", answer["error"])
+        wrong_effector = "hooke(dexter/right_hand.position, dexter/stereo.red, dexter/head)"
+        status, answer = self.http("POST", "/api/laws", {"name": "bad", "law": wrong_effector})
+        self.assertEqual(status, 422)
+        self.assertIn("dexter/head", answer["error"])
+        status, answer = self.http("POST", "/api/laws", {"name": "bad", "law": "hooke("})
+        self.assertEqual(status, 422)
+        good = "joint_centring(dexter/right_arm.joints, dexter/right_arm)"
+        status, answer = self.http("POST", "/api/laws", {"name": "two words", "law": good})
+        self.assertEqual(status, 422)
+        self.assertIn("not a law name", answer["error"])
+        status, answer = self.http("POST", "/api/laws", {"name": "x", "law": {"controllers": []}})
+        self.assertEqual(status, 422)
+        status, answer = self.http("DELETE", "/api/laws/dexter/nothing")
+        self.assertEqual(status, 404)
+        self.assertIn("no law `nothing` runs on `dexter`", answer["error"])
+        status, answer = self.http("PUT", "/api/laws/dexter/nothing", {"law": good})
+        self.assertEqual(status, 404)
+        status, answer = self.http(
+            "POST", "/api/references", {"name": "p", "like": "dexter/head.joints", "value": [1.0]}
+        )
+        self.assertEqual(status, 422)
+        self.assertIn("configuration(pan_tilt, 2)", answer["error"])
+        status, answer = self.http(
+            "POST", "/api/references", {"name": "p", "like": "dexter/nose", "value": [1.0]}
+        )
+        self.assertEqual(status, 422)
+        self.assertIn("no sensor named `dexter/nose`", answer["error"])
+        status, answer = self.http("PUT", "/api/references/dexter/nothing", {"value": [1.0]})
+        self.assertEqual(status, 404)
+        status, answer = self.http("GET", "/no/such/page")
+        self.assertEqual(status, 404)
+        status, answer = self.http("POST", "/api/law", {"law": wrong_effector})
+        self.assertEqual(status, 200)
+        self.assertIn("neither matches", answer["error"])
+        # Still serving.
+        status, directory = self.http("GET", "/api/directory")
+        self.assertEqual(status, 200)
+        self.assertIn("dexter", directory["managers"])
+
+    def test_b_the_boxes_list_dexters_resources_filtered_by_type(self):
+        self.open_page()
+        for box, name in [
+            ("potentials", "hooke"),
+            ("potentials", "joint_centring"),
+            ("feedback", "dexter/right_hand.position"),
+            ("feedback", "dexter/right_arm.joints"),
+            ("references", "dexter/stereo.red"),
+            ("effectors", "dexter/right_arm"),
+            ("effectors", "dexter/head"),
+        ]:
+            self.item(box, name)
+        # Nothing but a potential can be chosen first.
+        self.assertIn("illegal", self.classes("feedback", "dexter/right_arm.joints"))
+        self.click_legal("potentials", "hooke")
+        self.click_legal("feedback", "dexter/right_hand.position")
+        # A reference of another type is refused, with the reason.
+        self.click_legal("references", "dexter/stereo.red")
+        self.wait(lambda b: "illegal" in self.classes("effectors", "dexter/head"), "the head stayed legal")
+        why = self.browser.find_element(By.CSS_SELECTOR, "#box-effectors .why")
+
+        def refused(b):
+            self.item("effectors", "dexter/head").click()
+            return "neither matches" in why.text
+
+        self.wait(refused, f"no reason shown: {why.text!r}")
+        self.assertIn("dexter/head", why.text)
+        self.assertNotIn("selected", self.classes("effectors", "dexter/head"))
+        self.assertTrue(self.browser.find_element(By.ID, "add").get_attribute("disabled"))
+
+    def run_law(self, name):
+        field = self.browser.find_element(By.ID, "law-name")
+        field.clear()
+        field.send_keys(name)
+        self.browser.find_element(By.ID, "run").click()
+        card = self.law_card(f"cb/dexter/law/{name}")
+        phase = card.find_element(By.CSS_SELECTOR, ".phase")
+        self.wait(lambda b: phase.text == "quiescent", f"law {name} is {phase.text}", timeout=60)
+        return card
+
+    def test_c_the_readme_reach_law_built_by_clicks_runs_until_quiescent(self):
+        self.stop_all()
+        self.open_page()
+        self.browser.find_element(By.ID, "clear").click()
+        # As in the README, the head first looks where the ball is: a set-point made here.
+        self.click_legal("potentials", "hooke")
+        self.click_legal("feedback", "dexter/head.joints")
+        serve = self.browser.find_element(By.ID, "ref-serve")
+        self.wait(lambda b: serve.is_enabled(), "New set-point stayed disabled")
+        for field, text in [("ref-name", "look"), ("ref-value", "-0.35, 0.95")]:
+            self.browser.find_element(By.ID, field).clear()
+            self.browser.find_element(By.ID, field).send_keys(text)
+        serve.click()
+        self.click_legal("references", "dexter/look")
+        self.click_legal("effectors", "dexter/head")
+        self.browser.find_element(By.ID, "add").click()
+        self.run_law("look")
+        self.browser.find_element(By.ID, "clear").click()
+        self.add("hooke", "dexter/right_hand.position", "dexter/stereo.red", "dexter/right_arm")
+        self.add("joint_centring", "dexter/right_arm.joints", None, "dexter/right_arm")
+        text = self.browser.find_element(By.ID, "draft-text")
+        expected = (
+            "joint_centring(dexter/right_arm.joints, dexter/right_arm) <| "
+            "hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)"
+        )
+        self.wait(lambda b: text.text == expected, f"the law reads {text.text!r}")
+        card = self.run_law("reach")
+        state = card.find_element(By.CSS_SELECTOR, ".state").text
+        self.assertTrue(state.startswith("state 1"), state)
+        phi = self.browser.execute_script(
+            "return state.laws.get(arguments[0]).data[1].filter(v => v !== null)", REACH
+        )
+        self.assertGreater(len(phi), 3, phi)
+        self.assertLess(phi[-1], phi[0] / 10, f"phi did not fall: {phi[0]} .. {phi[-1]}")
+        self.assertEqual(len(card.find_elements(By.CSS_SELECTOR, ".plot canvas")), 1)
+        self.browser.save_screenshot(os.path.join(SHOTS, "control.png"))
+
+        # Change the running law: remove its inferior controller.
+        rows = card.find_elements(By.CSS_SELECTOR, "table.controllers tbody tr")
+        self.assertEqual(len(rows), 2)
+        rows[1].find_element(By.CSS_SELECTOR, 'button[title="remove"]').click()
+        law_text = card.find_element(By.CSS_SELECTOR, ".law-text")
+        self.wait(
+            lambda b: law_text.text == "hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)",
+            f"the law was not changed: {law_text.text!r}",
+        )
+        # A second law of the same name is refused with the reason.
+        self.browser.find_element(By.ID, "run").click()
+        error = self.browser.find_element(By.ID, "run-error")
+        self.wait(lambda b: "already runs" in error.text, f"no refusal shown: {error.text!r}")
+
+        card.find_element(By.CSS_SELECTOR, "button.stop").click()
+        self.wait(
+            lambda b: "ended" in card.get_attribute("class").split(), "the law's card did not end"
+        )
+        self.assertNotIn(REACH, self.http("GET", "/api/directory")[1]["laws"])
+        self.stop_all()
+        status, _ = self.http("DELETE", "/api/references/dexter/look")
+        self.assertEqual(status, 200)
+
+    def test_d_the_page_reconnects_when_the_console_restarts(self):
+        self.open_page()
+        port = self.url.rstrip("/").rsplit(":", 1)[1]
+        type(self).console.kill()
+        badge = self.browser.find_element(By.ID, "connection")
+        self.wait(lambda b: "reconnecting" in badge.text, f"the page says {badge.text!r}")
+        type(self).console = start_console(self.exe, self.endpoint, port)
+        self.wait(lambda b: badge.text == "connected", f"the page says {badge.text!r}", timeout=30)
+        self.item("effectors", "dexter/right_arm")
+
+
+if __name__ == "__main__":
+    unittest.main()
