@@ -69,6 +69,7 @@ pub fn routes(console: Console) -> Router {
             put(set_reference).delete(remove_reference),
         )
         .route("/api/events", get(events))
+        .merge(super::schemas::routes())
         .fallback(|| async { refuse(StatusCode::NOT_FOUND, "no such page or route") })
         .with_state(console)
 }
@@ -84,12 +85,12 @@ async fn asset(content_type: &'static str, body: &'static str) -> Response {
 }
 
 /// A refusal: its status and `{"error": why}`.
-fn refuse(status: StatusCode, why: impl std::fmt::Display) -> Response {
+pub(super) fn refuse(status: StatusCode, why: impl std::fmt::Display) -> Response {
     (status, axum::Json(json!({"error": why.to_string()}))).into_response()
 }
 
 /// A request body as `T`, or a 400 that says what is wrong with it.
-fn body<T: for<'de> Deserialize<'de>>(bytes: &Bytes) -> Result<T, Response> {
+pub(super) fn body<T: for<'de> Deserialize<'de>>(bytes: &Bytes) -> Result<T, Response> {
     serde_json::from_slice(bytes).map_err(|e| {
         refuse(
             StatusCode::BAD_REQUEST,
@@ -98,7 +99,7 @@ fn body<T: for<'de> Deserialize<'de>>(bytes: &Bytes) -> Result<T, Response> {
     })
 }
 
-fn snapshot(console: &Console) -> Arc<Snapshot> {
+pub(super) fn snapshot(console: &Console) -> Arc<Snapshot> {
     Arc::clone(&console.directory.snapshot.borrow())
 }
 
@@ -634,7 +635,7 @@ async fn remove_reference(
 /// ready to go.
 struct Events {
     snapshot: tokio::sync::watch::Receiver<Arc<Snapshot>>,
-    statuses: broadcast::Receiver<Arc<str>>,
+    statuses: broadcast::Receiver<(&'static str, Arc<str>)>,
     ready: VecDeque<Event>,
 }
 
@@ -670,7 +671,7 @@ async fn events(State(console): State<Console>) -> Response {
                     s.ready.push_back(directory_event(&now));
                 }
                 status = s.statuses.recv() => match status {
-                    Ok(text) => s.ready.push_back(Event::default().event("status").data(&*text)),
+                    Ok((name, text)) => s.ready.push_back(Event::default().event(name).data(&*text)),
                     // A page too slow for every status skips to the next ones.
                     Err(broadcast::error::RecvError::Lagged(_)) => {}
                     Err(broadcast::error::RecvError::Closed) => return None,
@@ -725,6 +726,8 @@ mod tests {
             potentials: vec!["hooke".into(), "joint_centring".into()],
             managers: vec!["r".into()],
             laws: vec![],
+            stores: vec![],
+            learners: vec![],
             error: None,
         }
     }

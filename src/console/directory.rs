@@ -51,6 +51,10 @@ pub struct Snapshot {
     pub managers: Vec<String>,
     /// The running laws' URIs.
     pub laws: Vec<String>,
+    /// The nodes with a schema store (`cb/<node>/memory/schemas`).
+    pub stores: Vec<String>,
+    /// The nodes with a learner (`cb/<node>/manager/learning`).
+    pub learners: Vec<String>,
     /// Why the last lookup failed, if it did.
     pub error: Option<String>,
 }
@@ -88,8 +92,9 @@ impl Snapshot {
 #[derive(Clone, Debug)]
 pub struct Directory {
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
-    /// `{"uri": ..., "status": <the law's status>}` as JSON text.
-    pub statuses: broadcast::Sender<Arc<str>>,
+    /// Events for the pages: `status` (`{"uri", "status", "samples"}`, a law's) and `learning`
+    /// (`{"uri", "state"}`, a learning run's), as JSON text.
+    pub statuses: broadcast::Sender<(&'static str, Arc<str>)>,
     /// The latest status of each law followed, for a page that connects later.
     pub latest: Arc<Mutex<BTreeMap<String, Arc<str>>>>,
     followed: Arc<Mutex<HashMap<String, Followed>>>,
@@ -147,6 +152,30 @@ impl Directory {
         {
             old.task.abort();
         }
+    }
+
+    /// Passes on the states of the learning run at `uri` until it ends (done, stopped or
+    /// failed); the subscription is made before this returns, so no state is missed after it.
+    pub async fn follow_run(&self, node: &Arc<Node>, uri: &Uri) {
+        let Ok(subscription) = node.subscribe(uri).await else {
+            return;
+        };
+        let statuses = self.statuses.clone();
+        let key = uri.to_string();
+        tokio::spawn(async move {
+            while let Some(note) = subscription.next().await {
+                let text: Arc<str> = serde_json::json!({"uri": key, "state": note.state})
+                    .to_string()
+                    .into();
+                let _ = statuses.send(("learning", text));
+                if matches!(
+                    note.state["phase"].as_str(),
+                    Some("done" | "stopped" | "failed")
+                ) {
+                    break;
+                }
+            }
+        });
     }
 
     /// Stops following `uri` (its start failed).
@@ -218,6 +247,12 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
                         ServiceKind::Manager if info.uri.name.as_str() == "laws" => {
                             next.managers.push(info.uri.node.to_string())
                         }
+                        ServiceKind::Manager if info.uri.name.as_str() == "learning" => {
+                            next.learners.push(info.uri.node.to_string())
+                        }
+                        ServiceKind::Memory if info.uri.name.as_str() == "schemas" => {
+                            next.stores.push(info.uri.node.to_string())
+                        }
                         ServiceKind::Law => {
                             next.laws.push(key.clone());
                             laws_missed.insert(key.clone(), 0);
@@ -254,6 +289,8 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
                 next.laws = tx.borrow().laws.clone();
                 next.managers = tx.borrow().managers.clone();
                 next.potentials = tx.borrow().potentials.clone();
+                next.stores = tx.borrow().stores.clone();
+                next.learners = tx.borrow().learners.clone();
             }
         }
         next.resources = known.values().map(|k| k.view.clone()).collect();
@@ -264,6 +301,10 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
         next.managers.dedup();
         next.laws.sort();
         next.laws.dedup();
+        for nodes in [&mut next.stores, &mut next.learners] {
+            nodes.sort();
+            nodes.dedup();
+        }
         directory.follow_listed(&node, &next.laws).await;
         tx.send_if_modified(|current| {
             if **current == next {
@@ -321,7 +362,7 @@ async fn follow(node: Arc<Node>, uri: Uri, subscription: Subscription, directory
             .expect("not poisoned")
             .insert(key.clone(), Arc::clone(&text));
         // No page listening is not an error.
-        let _ = directory.statuses.send(text);
+        let _ = directory.statuses.send(("status", text));
     };
     // The status now (a quiescent law may not cycle again for a while).
     if let Ok(status) = node.call(&uri, Operation::Get).await {

@@ -11,7 +11,9 @@
 //! - `directory`: what the network serves, refreshed twice a second, with each resource's type
 //!   and Jacobian mappings, and the statuses of the laws it finds.
 //! - `api`: the HTTP routes: the type-filtered boxes, a law's check and text, starting, changing
-//!   and stopping laws, the event stream, and the page's assets.
+//!   and stopping laws, set-points, the event stream, and the page's assets.
+//! - `schemas`: the schema routes: the stores' schemas and their policy graphs, learning a
+//!   schema spec on a node's learner.
 
 use std::io::Write;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -24,6 +26,7 @@ use crate::live::{Net, runtime};
 
 mod api;
 mod directory;
+mod schemas;
 
 /// The port `cb console` serves on unless told otherwise.
 pub const DEFAULT_PORT: u16 = 7880;

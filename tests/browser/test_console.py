@@ -73,7 +73,10 @@ class Console(unittest.TestCase):
         exe = os.environ.get("CB", "target/debug/cb")
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         cls.exe, cls.endpoint = exe, endpoint
-        cls.sim = Process([exe, "sim", "dexter", "--listen", endpoint], "serving dexter")
+        cls.store = tempfile.TemporaryDirectory()
+        cls.sim = Process(
+            [exe, "sim", "dexter", "--listen", endpoint, "--store", cls.store.name], "serving dexter"
+        )
         try:
             cls.console = start_console(exe, endpoint)
             cls.url = cls.console.url
@@ -112,6 +115,7 @@ class Console(unittest.TestCase):
         cls.console.kill()
         cls.sim.kill()
         cls.profile.cleanup()
+        cls.store.cleanup()
 
     def tearDown(self):
         # A script error in the page fails the test that caused it. (Refusals the tests provoke
@@ -349,7 +353,71 @@ class Console(unittest.TestCase):
         status, _ = self.http("DELETE", "/api/references/dexter/look")
         self.assertEqual(status, 200)
 
-    def test_d_the_page_reconnects_when_the_console_restarts(self):
+    def test_d_a_schema_built_in_the_form_learns_and_is_stored(self):
+        self.open_page()
+        self.browser.find_element(By.CSS_SELECTOR, 'nav .tab[data-tab="schemas"]').click()
+        self.wait(
+            lambda b: b.find_element(By.ID, "tab-schemas").is_displayed(), "the Schemas tab did not open"
+        )
+
+        def tick(box, value):
+            self.wait(
+                lambda b: b.find_element(By.CSS_SELECTOR, f'#{box} input[value="{value}"]'),
+                f"{value} is not offered in {box}",
+            ).click()
+
+        for field, text in [("sch-name", "centre_head"), ("sch-goals", "1"), ("sch-episodes", "5"), ("sch-seeds", "1"), ("sch-depth", "1")]:
+            self.browser.find_element(By.ID, field).clear()
+            self.browser.find_element(By.ID, field).send_keys(text)
+        tick("sch-resources", "head.joints")
+        tick("sch-resources", "head")
+        tick("sch-potentials", "joint_centring")
+        spec = json.loads(self.browser.find_element(By.ID, "sch-spec").get_attribute("value"))
+        self.assertEqual(
+            spec["assemble"],
+            {"resources": ["head", "head.joints"], "potentials": ["joint_centring"], "depth": 1},
+        )
+
+        # A spec the learner refuses: the reason is shown, nothing is learned.
+        text = self.browser.find_element(By.ID, "sch-spec")
+        good = text.get_attribute("value")
+        text.clear()
+        text.send_keys(json.dumps({**spec, "goals": ["11"]}))
+        self.browser.find_element(By.ID, "sch-learn").click()
+        error = self.browser.find_element(By.ID, "sch-error")
+        self.wait(lambda b: "goal" in error.text, f"no refusal shown: {error.text!r}")
+        text.clear()
+        text.send_keys("{not json")
+        self.browser.find_element(By.ID, "sch-learn").click()
+        self.wait(lambda b: "not JSON" in error.text, f"no refusal shown: {error.text!r}")
+        self.browser.find_element(By.ID, "sch-reset").click()
+        self.assertEqual(json.loads(text.get_attribute("value")), json.loads(good))
+
+        self.browser.find_element(By.ID, "sch-learn").click()
+        progress = self.browser.find_element(By.ID, "sch-progress")
+        self.wait(
+            lambda b: progress.get_attribute("data-phase") == "done",
+            f"learning did not finish: {progress.text!r}",
+            timeout=120,
+        )
+        self.assertIn("saved centre_head", progress.text)
+        points = self.browser.execute_script("return schemas.run.data[1].length")
+        self.assertEqual(points, 5)
+        self.assertTrue(os.path.exists(os.path.join(self.store.name, "centre_head.schema.json")))
+        self.wait(
+            lambda b: b.find_element(By.CSS_SELECTOR, '#schema-list li[data-name="dexter/centre_head"]'),
+            "the schema is not listed",
+        ).click()
+        graph = self.browser.find_element(By.ID, "detail-graph")
+        self.wait(
+            lambda b: b.execute_script("return arguments[0].complete && arguments[0].naturalWidth", graph),
+            "the policy graph did not load",
+        )
+        facts = self.browser.find_element(By.ID, "detail-facts").text
+        self.assertIn("joint_centring(dexter/head.joints, dexter/head)", facts)
+        self.browser.save_screenshot(os.path.join(SHOTS, "schemas.png"))
+
+    def test_e_the_page_reconnects_when_the_console_restarts(self):
         self.open_page()
         port = self.url.rstrip("/").rsplit(":", 1)[1]
         type(self).console.kill()

@@ -75,6 +75,11 @@ function connect() {
     error.textContent = state.directory.error || "";
     refreshBoxes();
     refreshLaws();
+    fillForm();
+  });
+  events.addEventListener("learning", (e) => {
+    const { uri, state: run } = JSON.parse(e.data);
+    showLearning(uri, run);
   });
   events.addEventListener("status", (e) => {
     const { uri, status, samples } = JSON.parse(e.data);
@@ -518,6 +523,286 @@ async function stopLaw(node, name, card) {
     await api("DELETE", `/api/laws/${encodeURIComponent(node)}/${encodeURIComponent(name)}`);
   } catch (e) {
     $(".error", card).textContent = e.message;
+  }
+}
+
+
+// ---- Tabs -----------------------------------------------------------------------------------
+
+for (const tab of document.querySelectorAll("nav .tab")) {
+  tab.addEventListener("click", () => {
+    for (const t of document.querySelectorAll("nav .tab")) t.classList.toggle("active", t === tab);
+    for (const page of document.querySelectorAll("main .page")) {
+      page.hidden = page.id !== `tab-${tab.dataset.tab}`;
+    }
+    if (tab.dataset.tab === "schemas") loadSchemas();
+  });
+}
+
+// ---- Schemas (the paper's figure 5) ----------------------------------------------------------
+
+const schemas = {
+  // node -> the store's listing.
+  stores: {},
+  // The run being watched: { node, run, uri, plot, data }.
+  run: null,
+  // Whether the spec text was edited by hand (then the form no longer rewrites it).
+  edited: false,
+};
+
+async function loadSchemas() {
+  const error = $("#schema-list-error");
+  try {
+    schemas.stores = await api("GET", "/api/schemas");
+    error.textContent = "";
+  } catch (e) {
+    error.textContent = e.message;
+    return;
+  }
+  const list = $("#schema-list");
+  const items = [];
+  for (const [node, store] of Object.entries(schemas.stores)) {
+    if (store.error) {
+      items.push(el("li", { class: "unreadable" }, `${node}: ${store.error}`));
+      continue;
+    }
+    for (const [name, entry] of Object.entries(store.schemas)) {
+      const full = `${node}/${name}`;
+      if (entry.unreadable) {
+        items.push(el("li", { class: "unreadable", "data-name": full }, `${full}: ${entry.unreadable}`));
+      } else {
+        items.push(
+          el("li", { class: "schema", "data-name": full, onclick: () => showSchema(node, name) }, full),
+        );
+      }
+    }
+  }
+  list.replaceChildren(...items);
+  $("#no-stores").hidden = Object.keys(schemas.stores).length > 0;
+  fillForm();
+}
+
+function showSchema(node, name) {
+  const entry = schemas.stores[node] && schemas.stores[node].schemas[name];
+  if (!entry || !entry.schema) return;
+  const schema = entry.schema;
+  for (const li of document.querySelectorAll("#schema-list li")) {
+    li.classList.toggle("selected", li.dataset.name === `${node}/${name}`);
+  }
+  $("#detail-title").textContent = `${node}/${name}`;
+  const element = (e) => (e.kind === "schema" ? `schema ${e.name}` : controllerText(e.controller));
+  const greedy = Object.entries(schema.table.values).map(([s, values]) => {
+    const best = values.indexOf(Math.max(...values));
+    return `${s} → ${schema.actions[best] ? schema.actions[best].name : "?"}`;
+  });
+  const p = schema.provenance || {};
+  const facts = [
+    ["state", schema.state.map(element).join(", ")],
+    ["actions", schema.actions.map((a) => a.name).join(", ")],
+    ["goals", schema.goals.join(", ")],
+    ["greedy policy", greedy.join("; ")],
+    ["learned", `on ${p.robot}, seed ${p.seed}, ${p.episodes} episodes`],
+  ];
+  $("#detail-facts").replaceChildren(
+    ...facts.flatMap(([k, v]) => [el("dt", {}, k), el("dd", {}, v)]),
+  );
+  const graph = $("#detail-graph");
+  const error = $("#detail-error");
+  error.textContent = "";
+  graph.hidden = false;
+  graph.alt = `the policy graph of ${name}`;
+  graph.onerror = () => {
+    graph.hidden = true;
+    error.textContent = `the policy graph of ${name} could not be drawn`;
+  };
+  graph.src = `/api/schemas/${encodeURIComponent(node)}/${encodeURIComponent(name)}/graph.svg?${Date.now()}`;
+}
+
+function checks(target, names, checked) {
+  const before = new Set(
+    [...target.querySelectorAll("input:checked")].map((i) => i.value).concat(checked || []),
+  );
+  const rendered = JSON.stringify(names);
+  if (target.dataset.rendered === rendered) return;
+  target.dataset.rendered = rendered;
+  target.replaceChildren(
+    ...names.map((n) =>
+      el(
+        "label",
+        {},
+        el("input", { type: "checkbox", value: n, checked: before.has(n) ? true : null }),
+        ` ${n}`,
+      ),
+    ),
+  );
+  if (names.length === 0) target.append(el("span", { class: "hint" }, "none"));
+}
+
+// Fills the form's choices from the directory and the stores.
+function fillForm() {
+  const dir = state.directory;
+  if (!dir) return;
+  const nodeSelect = $("#sch-node");
+  const learners = dir.learners || [];
+  const chosen = nodeSelect.value;
+  if (nodeSelect.dataset.rendered !== JSON.stringify(learners)) {
+    nodeSelect.dataset.rendered = JSON.stringify(learners);
+    nodeSelect.replaceChildren(...learners.map((n) => el("option", { value: n }, n)));
+    if (learners.includes(chosen)) nodeSelect.value = chosen;
+  }
+  const node = nodeSelect.value;
+  const local = dir.resources
+    .filter((r) => r.name.startsWith(`${node}/`))
+    .map((r) => r.name.slice(node.length + 1));
+  checks($("#sch-resources"), local);
+  checks($("#sch-potentials"), dir.potentials.filter((p, i, all) => all.indexOf(p) === i));
+  const store = schemas.stores[node];
+  checks($("#sch-use"), store && store.schemas ? Object.keys(store.schemas) : []);
+  if (!schemas.edited) $("#sch-spec").value = JSON.stringify(specFromForm(), null, 2);
+}
+
+function checked(id) {
+  return [...document.querySelectorAll(`#${id} input:checked`)].map((i) => i.value);
+}
+
+function lines(id) {
+  return $(`#${id}`)
+    .value.split("\n")
+    .map((l) => l.trim())
+    .filter((l) => l);
+}
+
+function specFromForm() {
+  const number = (id) => Number($(`#${id}`).value);
+  const spec = {
+    name: $("#sch-name").value.trim(),
+    robot: $("#sch-robot").value,
+    goals: $("#sch-goals")
+      .value.split(/[\s,]+/)
+      .filter((g) => g),
+    learning: {
+      algorithm: $("#sch-algorithm").value,
+      alpha: number("sch-alpha"),
+      episodes: number("sch-episodes"),
+      seeds: number("sch-seeds"),
+    },
+  };
+  const uses = checked("sch-use");
+  if (uses.length) spec.schemas = uses;
+  const stateLaws = lines("sch-state");
+  if (stateLaws.length) spec.state = stateLaws;
+  const actions = lines("sch-actions").map((l) => {
+    const at = l.indexOf(":");
+    return at < 0 ? { name: l, law: "" } : { name: l.slice(0, at).trim(), law: l.slice(at + 1).trim() };
+  });
+  if (actions.length) spec.actions = actions;
+  const resources = checked("sch-resources");
+  if (resources.length) {
+    const potentials = checked("sch-potentials");
+    spec.assemble = { resources, potentials: potentials.length ? potentials : ["hooke"], depth: number("sch-depth") };
+  }
+  return spec;
+}
+
+$("#schema-form").addEventListener("input", (e) => {
+  if (e.target.id === "sch-spec") {
+    schemas.edited = true;
+    return;
+  }
+  if (e.target.id === "sch-node") fillForm();
+  if (!schemas.edited) $("#sch-spec").value = JSON.stringify(specFromForm(), null, 2);
+});
+
+$("#sch-reset").addEventListener("click", () => {
+  schemas.edited = false;
+  $("#sch-spec").value = JSON.stringify(specFromForm(), null, 2);
+});
+
+$("#schema-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const error = $("#sch-error");
+  let spec;
+  try {
+    spec = JSON.parse($("#sch-spec").value);
+  } catch (err) {
+    error.textContent = `the spec is not JSON: ${err.message}`;
+    return;
+  }
+  if (!spec || typeof spec !== "object" || Array.isArray(spec)) {
+    error.textContent = "the spec is a JSON object";
+    return;
+  }
+  const node = $("#sch-node").value;
+  if (!node) {
+    error.textContent = "no learner is served: `cb sim dexter --store DIR` serves one";
+    return;
+  }
+  const run = `${spec.name || "run"}-${Date.now() % 100000}`.replace(/[^A-Za-z0-9_.-]/g, "_").slice(0, 64);
+  error.textContent = "";
+  try {
+    const started = await api("POST", "/api/learn", { node, run, spec, direct: true });
+    watchRun(node, run, started.uri);
+  } catch (err) {
+    error.textContent = err.message;
+  }
+});
+
+$("#sch-stop").addEventListener("click", async () => {
+  const r = schemas.run;
+  if (!r) return;
+  try {
+    await api("POST", `/api/learn/${encodeURIComponent(r.node)}/${encodeURIComponent(r.run)}/stop`);
+  } catch (err) {
+    $("#sch-error").textContent = err.message;
+  }
+});
+
+function watchRun(node, run, uri) {
+  if (schemas.run && schemas.run.plot) schemas.run.plot.destroy();
+  const target = $("#sch-curve");
+  target.replaceChildren();
+  const data = [[], []];
+  const plot = new uPlot(
+    {
+      width: Math.max(320, Math.min(760, target.clientWidth || 640)),
+      height: 220,
+      title: "learning curve: greedy return after each episode",
+      scales: { x: { time: false } },
+      legend: { live: false },
+      axes: [{ label: "episode" }, { label: "return", size: 60 }],
+      series: [{ label: "episode" }, { label: "return", stroke: COLOURS[0], width: 2 }],
+    },
+    data,
+    target,
+  );
+  schemas.run = { node, run, uri, plot, data, seed: null };
+  $("#sch-stop").disabled = false;
+  $("#sch-learn").disabled = true;
+  $("#sch-progress").textContent = `started ${uri}`;
+}
+
+function showLearning(uri, run) {
+  const r = schemas.run;
+  if (!r || r.uri !== uri) return;
+  if (r.seed !== run.seed) {
+    r.seed = run.seed;
+    r.data[0].length = 0;
+    r.data[1].length = 0;
+  }
+  r.data[0].splice(0, r.data[0].length, ...run.returns.map((_, i) => i + 1));
+  r.data[1].splice(0, r.data[1].length, ...run.returns);
+  r.plot.setData(r.data);
+  const optimal = run.to_optimal.map((n) => (n === null ? "never" : n)).join(", ");
+  let text = `${run.phase}: seed ${run.seed} (${run.seeds} in all), episode ${run.episode} of ${run.episodes}`;
+  if (optimal) text += `; episodes until optimal: ${optimal}`;
+  if (run.saved) text += `; saved ${run.saved}`;
+  $("#sch-progress").textContent = text;
+  $("#sch-progress").dataset.phase = run.phase;
+  if (run.error) $("#sch-error").textContent = run.error;
+  if (["done", "stopped", "failed"].includes(run.phase)) {
+    $("#sch-stop").disabled = true;
+    $("#sch-learn").disabled = false;
+    loadSchemas();
   }
 }
 
