@@ -63,6 +63,11 @@ pub trait Robot: Send + 'static {
     fn effector(&self, name: &ResourceName) -> Option<EffectorStatus>;
     /// Sets an effector's position target (clamped to its ranges); an error names what is wrong.
     fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), CommandError>;
+    /// A picture of the robot in its world for viewers (the robot service's `scene`); `None`
+    /// (the default) for a robot that has none.
+    fn scene(&self) -> Option<crate::contract::Scene> {
+        None
+    }
 }
 
 /// Why a robot refused a position command.
@@ -544,14 +549,19 @@ impl<R: Robot> Service for RobotService<R> {
         ServiceKind::Robot.as_str().into()
     }
     fn get(&self) -> Value {
+        let (time, scene) = {
+            let robot = lock(&self.robot);
+            (robot.time(), robot.scene())
+        };
         to_json(&RobotInfo {
             frame: self.feed.uri().frame_key(),
             packed: self.feed.uri().packed_frame_key(),
             frames: self.feed.published(),
-            time: lock(&self.robot).time(),
+            time,
             sensors: self.sensors.clone(),
             references: self.references.clone(),
             effectors: self.effectors.clone(),
+            scene,
         })
     }
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {

@@ -31,7 +31,7 @@
 
 use std::collections::BTreeMap;
 
-use cb_actors::contract::{EffectorStatus, Range};
+use cb_actors::contract::{EffectorStatus, Range, Scene, SceneBody, SceneCamera, SceneLink};
 use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
 use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
@@ -621,6 +621,67 @@ impl Robot for Sim {
         e.last_command = Some(now);
         e.holding = false;
         Ok(())
+    }
+
+    fn scene(&self) -> Option<Scene> {
+        let point = |v: &cb_services::math::Vector3<f64>| [v.x, v.y, v.z];
+        let links = self
+            .frames
+            .iter()
+            .map(|f| {
+                let mut points = vec![[0.0; 3]];
+                points.extend(f.kin.joint_origins().iter().map(point));
+                points.push(point(f.kin.position()));
+                SceneLink {
+                    name: f.chain.tip().to_string(),
+                    points,
+                }
+            })
+            .collect();
+        let bodies = self
+            .world
+            .bodies()
+            .iter()
+            .map(|b| {
+                let aabb = b.shape().compute_aabb(b.pose());
+                let centre = b.pose().translation.vector;
+                SceneBody {
+                    name: b.name().to_string(),
+                    kind: match b.kind() {
+                        world::BodyKind::Obstacle => "obstacle",
+                        world::BodyKind::Object => "object",
+                        _ => "other",
+                    }
+                    .to_string(),
+                    centre: point(&centre),
+                    min: point(&aabb.mins.coords),
+                    max: point(&aabb.maxs.coords),
+                    radius: b.shape().as_ball().map(|ball| ball.radius),
+                    colour: b.colour().components(),
+                }
+            })
+            .collect();
+        let cameras = self
+            .sensors
+            .iter()
+            .zip(&self.readings)
+            .filter_map(|(s, reading)| match s.source {
+                Source::Camera { frame, .. } => Some(SceneCamera {
+                    name: s.name.to_string(),
+                    position: point(self.frames[frame].kin.position()),
+                    heading: reading
+                        .value
+                        .as_ref()
+                        .and_then(|v| <[f64; 2]>::try_from(v.values()).ok()),
+                }),
+                _ => None,
+            })
+            .collect();
+        Some(Scene {
+            links,
+            bodies,
+            cameras,
+        })
     }
 }
 

@@ -14,7 +14,8 @@
 //!   set-point) of the type of the sensor `like`, through the law manager of that sensor's node.
 //! - `PUT /api/references/{node}/{name}` `{"value"}`: sets it; `DELETE` withdraws it.
 //! - `GET /api/events`: server-sent events, `directory` (a [`Snapshot`], at connection and at
-//!   each change) and `status` (`{"uri", "status"}`, a law's status).
+//!   each change), `status` (`{"uri", "status", "samples"}`, a law's status), `learning`
+//!   (`{"uri", "state"}`, a learning run's) and `scene` (`{"uri", "time", "scene"}`, a robot's).
 
 use std::collections::VecDeque;
 use std::convert::Infallible;
@@ -728,6 +729,7 @@ mod tests {
             laws: vec![],
             stores: vec![],
             learners: vec![],
+            robots: vec![],
             error: None,
         }
     }

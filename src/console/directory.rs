@@ -6,7 +6,9 @@
 //! once (a `get`) when it appears; one that is missing from two lookups in a row is gone (a
 //! lookup just after a peer connects may miss some). Each law found is followed through its
 //! status notifications, passed on at most [`STATUS_RATE`] times a second (a law cycles once
-//! per frame of its robot) and at every change of phase or state.
+//! per frame of its robot) and at every change of phase or state. While a page listens, each
+//! robot's scene (its chains, the bodies around it, what its cameras see) is read ten times a
+//! second.
 
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
@@ -21,6 +23,8 @@ use tokio::sync::{broadcast, watch};
 
 /// How often the network is looked up.
 const REFRESH: Duration = Duration::from_millis(500);
+/// How often the robots' scenes are read while a page listens.
+const SCENE_PERIOD: Duration = Duration::from_millis(100);
 /// Statuses passed on per law and second, besides every change of phase or state.
 pub const STATUS_RATE: u32 = 25;
 /// Robot seconds between two samples of a law's potentials.
@@ -55,6 +59,8 @@ pub struct Snapshot {
     pub stores: Vec<String>,
     /// The nodes with a learner (`cb/<node>/manager/learning`).
     pub learners: Vec<String>,
+    /// The robots' URIs (`cb/<node>/robot/<robot>`).
+    pub robots: Vec<String>,
     /// Why the last lookup failed, if it did.
     pub error: Option<String>,
 }
@@ -123,6 +129,7 @@ impl Directory {
             latest: Arc::default(),
             followed: Arc::default(),
         };
+        tokio::spawn(scenes(Arc::clone(&node), directory.clone()));
         tokio::spawn(refresh(node, tx, directory.clone()));
         directory
     }
@@ -253,6 +260,7 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
                         ServiceKind::Memory if info.uri.name.as_str() == "schemas" => {
                             next.stores.push(info.uri.node.to_string())
                         }
+                        ServiceKind::Robot => next.robots.push(key.clone()),
                         ServiceKind::Law => {
                             next.laws.push(key.clone());
                             laws_missed.insert(key.clone(), 0);
@@ -291,6 +299,7 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
                 next.potentials = tx.borrow().potentials.clone();
                 next.stores = tx.borrow().stores.clone();
                 next.learners = tx.borrow().learners.clone();
+                next.robots = tx.borrow().robots.clone();
             }
         }
         next.resources = known.values().map(|k| k.view.clone()).collect();
@@ -301,7 +310,7 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
         next.managers.dedup();
         next.laws.sort();
         next.laws.dedup();
-        for nodes in [&mut next.stores, &mut next.learners] {
+        for nodes in [&mut next.stores, &mut next.learners, &mut next.robots] {
             nodes.sort();
             nodes.dedup();
         }
@@ -315,6 +324,38 @@ async fn refresh(node: Arc<Node>, tx: watch::Sender<Arc<Snapshot>>, directory: D
             }
         });
         tokio::time::sleep(REFRESH).await;
+    }
+}
+
+/// While a page listens, reads each robot's scene (`docs/PROTOCOL.md`, the robot service) every
+/// [`SCENE_PERIOD`] and passes it on as a `scene` event `{"uri", "time", "scene"}`.
+async fn scenes(node: Arc<Node>, directory: Directory) {
+    let mut ticks = tokio::time::interval(SCENE_PERIOD);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        ticks.tick().await;
+        if directory.statuses.receiver_count() == 0 {
+            continue;
+        }
+        let robots = directory.snapshot.borrow().robots.clone();
+        for uri in robots {
+            let Ok(parsed) = Uri::parse(&uri) else {
+                continue;
+            };
+            let Ok(info) = node.call(&parsed, Operation::Get).await else {
+                continue;
+            };
+            let Ok(info) = serde_json::from_value::<cb_actors::contract::RobotInfo>(info) else {
+                continue;
+            };
+            if let Some(scene) = info.scene {
+                let text: Arc<str> =
+                    serde_json::json!({"uri": uri, "time": info.time, "scene": scene})
+                        .to_string()
+                        .into();
+                let _ = directory.statuses.send(("scene", text));
+            }
+        }
     }
 }
 

@@ -328,6 +328,22 @@ class Console(unittest.TestCase):
         self.assertGreater(len(phi), 3, phi)
         self.assertLess(phi[-1], phi[0] / 10, f"phi did not fall: {phi[0]} .. {phi[-1]}")
         self.assertEqual(len(card.find_elements(By.CSS_SELECTOR, ".plot canvas")), 1)
+        # The robot's view shows the hand at the ball, and both cameras seeing it.
+        self.wait(
+            lambda b: b.execute_script(
+                """const latest = view.robots.get("cb/dexter/robot/dexter");
+                if (!latest) return false;
+                const ball = latest.scene.bodies.find(b => b.kind === "object" && b.colour[0] > 0.5 && b.colour[2] < 0.5);
+                return latest.scene.links.some(l => {
+                  const p = l.points[l.points.length - 1];
+                  return Math.hypot(p[0] - ball.centre[0], p[1] - ball.centre[1], p[2] - ball.centre[2]) < 0.06;
+                });"""
+            ),
+            "the view does not show a hand at the red ball",
+        )
+        for camera in ["left_camera", "right_camera"]:
+            canvas = self.browser.find_element(By.CSS_SELECTOR, f'#cameras canvas[data-camera="{camera}"]')
+            self.assertIn("red", canvas.get_attribute("data-sees").split(","))
         self.browser.save_screenshot(os.path.join(SHOTS, "control.png"))
 
         # Change the running law: remove its inferior controller.

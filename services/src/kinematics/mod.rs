@@ -232,6 +232,11 @@ impl Kinematics {
         &self.position
     }
 
+    /// The world-frame origin of each moving joint, base first (mimic joints included).
+    pub fn joint_origins(&self) -> &[Vector3<f64>] {
+        &self.origins
+    }
+
     pub fn rotation(&self) -> &Matrix3<f64> {
         &self.rotation
     }

@@ -77,6 +77,10 @@ function connect() {
     refreshLaws();
     fillForm();
   });
+  events.addEventListener("scene", (e) => {
+    const { uri, time, scene } = JSON.parse(e.data);
+    showScene(uri, time, scene);
+  });
   events.addEventListener("learning", (e) => {
     const { uri, state: run } = JSON.parse(e.data);
     showLearning(uri, run);
@@ -449,7 +453,7 @@ function newPlot(law, entries) {
   target.replaceChildren();
   law.data = [[], ...entries.map(() => [])];
   const options = {
-    width: Math.max(320, Math.min(760, target.clientWidth || 640)),
+    width: Math.max(300, Math.min(720, (target.clientWidth || 640) - 10)),
     height: 220,
     title: "φ per controller",
     scales: { x: { time: false }, y: { distr: 3 } },
@@ -805,6 +809,143 @@ function showLearning(uri, run) {
     loadSchemas();
   }
 }
+
+// ---- The robot in its world ------------------------------------------------------------------
+
+const view = {
+  // uri -> the latest { time, scene }.
+  robots: new Map(),
+  // uri -> the views' bounds, fixed when its first scene arrives.
+  bounds: new Map(),
+};
+
+function showScene(uri, time, scene) {
+  view.robots.set(uri, { time, scene });
+  const choice = $("#robot-choice");
+  if (![...choice.options].some((o) => o.value === uri)) {
+    choice.append(el("option", { value: uri }, uri.split("/")[3]));
+  }
+  $("#no-robot").hidden = true;
+  if (choice.value !== uri) return;
+  if (!view.bounds.has(uri)) view.bounds.set(uri, boundsOf(scene));
+  $("#robot-time").textContent = `t ${time.toFixed(2)} s`;
+  const b = view.bounds.get(uri);
+  drawView($("#view-top"), scene, 0, 1, b);
+  drawView($("#view-side"), scene, 0, 2, b);
+  drawCameras(scene.cameras);
+}
+
+function boundsOf(scene) {
+  const lo = [Infinity, Infinity, Infinity];
+  const hi = [-Infinity, -Infinity, -Infinity];
+  const grow = (p) => {
+    for (let a = 0; a < 3; a++) {
+      lo[a] = Math.min(lo[a], p[a]);
+      hi[a] = Math.max(hi[a], p[a]);
+    }
+  };
+  for (const link of scene.links) link.points.forEach(grow);
+  for (const body of scene.bodies) {
+    // A floor or a wall far away would shrink everything else: keep to two metres around.
+    grow(body.min.map((v) => Math.max(v, -2)));
+    grow(body.max.map((v) => Math.min(v, 2)));
+  }
+  return { lo: lo.map((v) => v - 0.15), hi: hi.map((v) => v + 0.15) };
+}
+
+const HUES = { red: "#d62728", blue: "#1f77b4", green: "#2ca02c", yellow: "#e3b505" };
+
+function rgb(c) {
+  return `rgb(${c.map((v) => Math.round(v * 255)).join(",")})`;
+}
+
+function drawView(canvas, scene, ax, ay, bounds) {
+  const g = canvas.getContext("2d");
+  const w = canvas.width;
+  const h = canvas.height;
+  g.clearRect(0, 0, w, h);
+  const span = Math.max(bounds.hi[ax] - bounds.lo[ax], bounds.hi[ay] - bounds.lo[ay]);
+  const scale = Math.min(w, h) / span;
+  const x = (p) => (p[ax] - bounds.lo[ax]) * scale + (w - (bounds.hi[ax] - bounds.lo[ax]) * scale) / 2;
+  const y = (p) => h - ((p[ay] - bounds.lo[ay]) * scale + (h - (bounds.hi[ay] - bounds.lo[ay]) * scale) / 2);
+  g.strokeStyle = "#eaecf0";
+  g.strokeRect(0.5, 0.5, w - 1, h - 1);
+  for (const body of scene.bodies) {
+    g.fillStyle = rgb(body.colour);
+    g.globalAlpha = body.kind === "object" ? 0.9 : 0.35;
+    if (body.radius) {
+      g.beginPath();
+      g.arc(x(body.centre), y(body.centre), Math.max(2, body.radius * scale), 0, 2 * Math.PI);
+      g.fill();
+    } else {
+      const x0 = x(body.min);
+      const x1 = x(body.max);
+      const y0 = y(body.min);
+      const y1 = y(body.max);
+      g.fillRect(Math.min(x0, x1), Math.min(y0, y1), Math.abs(x1 - x0), Math.abs(y1 - y0));
+    }
+  }
+  g.globalAlpha = 1;
+  g.lineWidth = 3;
+  g.lineJoin = "round";
+  g.strokeStyle = "#344054";
+  for (const link of scene.links) {
+    g.beginPath();
+    link.points.forEach((p, i) => (i === 0 ? g.moveTo(x(p), y(p)) : g.lineTo(x(p), y(p))));
+    g.stroke();
+  }
+  g.fillStyle = "#1f5fbf";
+  for (const camera of scene.cameras) {
+    g.fillRect(x(camera.position) - 3, y(camera.position) - 3, 6, 6);
+  }
+}
+
+function drawCameras(cameras) {
+  // One image plane per camera, each hue a dot where the camera sees it.
+  const byCamera = new Map();
+  for (const c of cameras) {
+    const [camera, hue] = c.name.split(".");
+    if (!byCamera.has(camera)) byCamera.set(camera, []);
+    byCamera.get(camera).push({ hue, heading: c.heading });
+  }
+  const box = $("#cameras");
+  for (const [camera, seen] of byCamera) {
+    let canvas = box.querySelector(`canvas[data-camera="${camera}"]`);
+    if (!canvas) {
+      canvas = el("canvas", { width: 150, height: 110, "data-camera": camera });
+      box.append(el("figure", {}, canvas, el("figcaption", {}, camera)));
+    }
+    const g = canvas.getContext("2d");
+    g.fillStyle = "#101828";
+    g.fillRect(0, 0, canvas.width, canvas.height);
+    g.strokeStyle = "#475467";
+    g.beginPath();
+    g.moveTo(canvas.width / 2, 0);
+    g.lineTo(canvas.width / 2, canvas.height);
+    g.moveTo(0, canvas.height / 2);
+    g.lineTo(canvas.width, canvas.height / 2);
+    g.stroke();
+    const labels = [];
+    for (const { hue, heading } of seen) {
+      if (!heading) continue;
+      labels.push(hue);
+      // Headings on the image plane, the centre at 0; the box spans -1..1 across.
+      const u = Math.max(-1, Math.min(1, heading[0]));
+      const v = Math.max(-1, Math.min(1, heading[1]));
+      g.fillStyle = HUES[hue] || "#fff";
+      g.beginPath();
+      g.arc((u + 1) * canvas.width / 2, (1 - v) * canvas.height / 2, 5, 0, 2 * Math.PI);
+      g.fill();
+    }
+    canvas.dataset.sees = labels.join(",");
+  }
+}
+
+$("#robot-choice").addEventListener("change", () => {
+  const uri = $("#robot-choice").value;
+  const latest = view.robots.get(uri);
+  if (latest) showScene(uri, latest.time, latest.scene);
+});
 
 renderDraft();
 connect();
