@@ -15,7 +15,8 @@
 //! - `PUT /api/references/{node}/{name}` `{"value"}`: sets it; `DELETE` withdraws it.
 //! - `GET /api/events`: server-sent events, `directory` (a [`Snapshot`], at connection and at
 //!   each change), `status` (`{"uri", "status", "samples"}`, a law's status), `learning`
-//!   (`{"uri", "state"}`, a learning run's) and `scene` (`{"uri", "time", "scene"}`, a robot's).
+//!   (`{"uri", "state"}`, a learning run's), `scene` (`{"uri", "time", "scene"}`, a robot's) and
+//!   `sequence` (a sequence's progress, see `sequences`).
 
 use std::collections::VecDeque;
 use std::convert::Infallible;
@@ -44,6 +45,7 @@ use super::directory::{Directory, Snapshot};
 pub struct Console {
     pub node: Arc<Node>,
     pub directory: Directory,
+    pub sequences: super::sequences::Running,
 }
 
 pub fn routes(console: Console) -> Router {
@@ -71,6 +73,7 @@ pub fn routes(console: Console) -> Router {
         )
         .route("/api/events", get(events))
         .merge(super::schemas::routes())
+        .merge(super::sequences::routes())
         .fallback(|| async { refuse(StatusCode::NOT_FOUND, "no such page or route") })
         .with_state(console)
 }
@@ -271,7 +274,7 @@ fn first_clause(message: &str) -> String {
 }
 
 /// A law from the page: JSON (`{"controllers": [...]}`) or text.
-fn parse_law(source: LawSource) -> Result<ControlLaw, String> {
+pub(super) fn parse_law(source: LawSource) -> Result<ControlLaw, String> {
     match source {
         LawSource::Json(law) => Ok(law),
         LawSource::Text(text) => syntax::parse(&text).map_err(|e| e.to_string()),
@@ -279,7 +282,7 @@ fn parse_law(source: LawSource) -> Result<ControlLaw, String> {
 }
 
 /// `Ok` if `law` binds against what the network serves now, else why not.
-fn type_check(snapshot: &Snapshot, law: &ControlLaw) -> Result<(), String> {
+pub(super) fn type_check(snapshot: &Snapshot, law: &ControlLaw) -> Result<(), String> {
     BoundLaw::bind(law.clone(), &snapshot.resource_set())
         .map(|_| ())
         .map_err(|e| e.to_string())

@@ -12,6 +12,7 @@
 //!   and Jacobian mappings, and the statuses of the laws it finds.
 //! - `api`: the HTTP routes: the type-filtered boxes, a law's check and text, starting, changing
 //!   and stopping laws, set-points, the event stream, and the page's assets.
+//! - `sequences`: laws run one after another, each until quiescent or lost (the sequence tab).
 //! - `schemas`: the schema routes: the stores' schemas and their policy graphs, learning a
 //!   schema spec on a node's learner.
 
@@ -27,6 +28,7 @@ use crate::live::{Net, runtime};
 mod api;
 mod directory;
 mod schemas;
+mod sequences;
 
 /// The port `cb console` serves on unless told otherwise.
 pub const DEFAULT_PORT: u16 = 7880;
@@ -60,6 +62,7 @@ pub fn console(args: ConsoleArgs) -> Result<()> {
         let app = api::routes(api::Console {
             node: Arc::clone(&node),
             directory,
+            sequences: Arc::default(),
         });
         // One line, flushed: a test (or a script) waits for it to learn the port.
         let mut out = std::io::stdout().lock();

@@ -366,8 +366,6 @@ class Console(unittest.TestCase):
         )
         self.assertNotIn(REACH, self.http("GET", "/api/directory")[1]["laws"])
         self.stop_all()
-        status, _ = self.http("DELETE", "/api/references/dexter/look")
-        self.assertEqual(status, 200)
 
     def test_d_a_schema_built_in_the_form_learns_and_is_stored(self):
         self.open_page()
@@ -433,7 +431,54 @@ class Console(unittest.TestCase):
         self.assertIn("joint_centring(dexter/head.joints, dexter/head)", facts)
         self.browser.save_screenshot(os.path.join(SHOTS, "schemas.png"))
 
-    def test_e_the_page_reconnects_when_the_console_restarts(self):
+    def test_e_a_sequence_moves_on_at_each_quiescence(self):
+        self.stop_all()
+        status, _ = self.http(
+            "POST", "/api/references", {"name": "look", "like": "dexter/head.joints", "value": [-0.35, 0.95]}
+        )
+        self.assertIn(status, (200, 409))
+        status, answer = self.http("POST", "/api/sequences", {"name": "two words", "laws": ["x"]})
+        self.assertEqual(status, 422)
+        status, answer = self.http("DELETE", "/api/sequences/nothing")
+        self.assertEqual(status, 404)
+        self.open_page()
+        self.browser.find_element(By.CSS_SELECTOR, 'nav .tab[data-tab="sequence"]').click()
+        area = self.browser.find_element(By.ID, "seq-laws")
+        error = self.browser.find_element(By.ID, "seq-error")
+        area.send_keys("hooke(")
+        self.browser.find_element(By.ID, "seq-run").click()
+        self.wait(lambda b: error.text.startswith("law 1:"), f"no refusal shown: {error.text!r}")
+        steps = [
+            "joint_centring(dexter/right_arm.joints, dexter/right_arm)",
+            "hooke(dexter/head.joints, dexter/look, dexter/head)",
+            "hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)",
+        ]
+        area.clear()
+        area.send_keys("\n".join(steps))
+        self.browser.find_element(By.ID, "seq-run").click()
+        phase = self.browser.find_element(By.ID, "seq-phase")
+        self.wait(
+            lambda b: phase.get_attribute("data-phase") in ("done", "failed"),
+            f"the sequence did not end: {phase.text!r}",
+            timeout=90,
+        )
+        self.assertEqual(phase.get_attribute("data-phase"), "done", phase.text)
+        log = [li.text for li in self.browser.find_elements(By.CSS_SELECTOR, "#seq-log li")]
+        self.assertEqual(len(log), 3, log)
+        for k, line in enumerate(log, 1):
+            self.assertTrue(line.startswith(f"step {k} quiescent"), line)
+        self.assertTrue(log[0].endswith("→ step 2"), log[0])
+        self.assertTrue(log[2].endswith("→ the end"), log[2])
+        self.browser.save_screenshot(os.path.join(SHOTS, "sequence.png"))
+        # Each step's law was stopped when the sequence moved on.
+        self.wait(
+            lambda b: not any(u.startswith("cb/dexter/law/seq.") for u in self.http("GET", "/api/directory")[1]["laws"]),
+            "a step's law is still running",
+        )
+        status, _ = self.http("DELETE", "/api/references/dexter/look")
+        self.assertEqual(status, 200)
+
+    def test_f_the_page_reconnects_when_the_console_restarts(self):
         self.open_page()
         port = self.url.rstrip("/").rsplit(":", 1)[1]
         type(self).console.kill()

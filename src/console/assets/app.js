@@ -77,6 +77,7 @@ function connect() {
     refreshLaws();
     fillForm();
   });
+  events.addEventListener("sequence", (e) => showSequence(JSON.parse(e.data)));
   events.addEventListener("scene", (e) => {
     const { uri, time, scene } = JSON.parse(e.data);
     showScene(uri, time, scene);
@@ -717,6 +718,11 @@ $("#schema-form").addEventListener("input", (e) => {
   if (!schemas.edited) $("#sch-spec").value = JSON.stringify(specFromForm(), null, 2);
 });
 
+// Once the spec's text has the focus, it is the user's: the form no longer rewrites it.
+$("#sch-spec").addEventListener("focus", () => {
+  schemas.edited = true;
+});
+
 $("#sch-reset").addEventListener("click", () => {
   schemas.edited = false;
   $("#sch-spec").value = JSON.stringify(specFromForm(), null, 2);
@@ -808,6 +814,94 @@ function showLearning(uri, run) {
     $("#sch-learn").disabled = false;
     loadSchemas();
   }
+}
+
+// ---- Sequences -------------------------------------------------------------------------------
+
+const sequence = { name: null, logged: 0, steps: [] };
+
+$("#seq-add-draft").addEventListener("click", () => {
+  const text = $("#draft-text").textContent.trim();
+  const error = $("#seq-error");
+  if (!text) {
+    error.textContent = "build a law in the Control tab first";
+    return;
+  }
+  error.textContent = "";
+  const area = $("#seq-laws");
+  area.value = area.value.trim() ? `${area.value.trim()}\n${text}` : text;
+});
+
+$("#seq-run").addEventListener("click", async () => {
+  const error = $("#seq-error");
+  const laws = lines("seq-laws");
+  const name = $("#seq-name").value.trim();
+  const limit = Number($("#seq-limit").value);
+  if (laws.length === 0) {
+    error.textContent = "write at least one law, one per line";
+    return;
+  }
+  if (!/^[A-Za-z0-9_.-]{1,60}$/.test(name)) {
+    error.textContent = "a sequence's name is 1 to 60 letters, digits, `_`, `-` or `.`";
+    return;
+  }
+  if (!(limit > 0 && limit <= 3600)) {
+    error.textContent = "the step limit is seconds above zero, an hour at most";
+    return;
+  }
+  error.textContent = "";
+  try {
+    const progress = await api("POST", "/api/sequences", { name, laws, step_limit: limit });
+    sequence.name = name;
+    sequence.logged = 0;
+    $("#seq-log").replaceChildren();
+    showSequence(progress);
+  } catch (err) {
+    error.textContent = err.message;
+  }
+});
+
+$("#seq-stop").addEventListener("click", async () => {
+  if (!sequence.name) return;
+  try {
+    await api("DELETE", `/api/sequences/${encodeURIComponent(sequence.name)}`);
+  } catch (err) {
+    $("#seq-error").textContent = err.message;
+  }
+});
+
+function showSequence(progress) {
+  if (progress.name !== sequence.name) return;
+  const phase = $("#seq-phase");
+  phase.textContent = progress.phase + (progress.error ? `: ${progress.error}` : "");
+  phase.dataset.phase = progress.phase;
+  $("#seq-stop").disabled = progress.phase !== "running";
+  $("#seq-run").disabled = progress.phase === "running";
+  if (progress.phase === "stopped" || !progress.laws) return;
+  sequence.steps = progress.steps;
+  $("#seq-steps").replaceChildren(
+    ...progress.laws.map((text, i) => {
+      const step = progress.steps[i];
+      const status = !step ? "waiting" : step.outcome ? `${step.outcome}, state ${step.state ?? "?"}` : "running";
+      return el(
+        "li",
+        { "data-step": i + 1, class: step ? (step.outcome ? "ended" : "current") : "waiting" },
+        el("code", {}, text),
+        el("span", { class: "step-status" }, ` — ${status}`),
+      );
+    }),
+  );
+  // Each step that ended is a transition, logged once.
+  const ended = progress.steps.filter((s) => s.outcome);
+  for (const step of ended.slice(sequence.logged)) {
+    const k = progress.steps.indexOf(step) + 1;
+    const next = k < progress.laws.length && progress.phase === "running" ? `step ${k + 1}` : "the end";
+    const at = step.time === null ? "" : ` at t ${step.time.toFixed(2)} s`;
+    $("#seq-log").append(
+      el("li", {}, `step ${k} ${step.outcome} (state ${step.state ?? "?"})${at} → ${next}`),
+    );
+  }
+  sequence.logged = ended.length;
 }
 
 // ---- The robot in its world ------------------------------------------------------------------
