@@ -208,6 +208,14 @@ pub enum MemoryError {
 }
 
 impl Schema {
+    /// The effectors its controllers drive, sorted, once each.
+    pub fn effectors(&self) -> Vec<ResourceName> {
+        let mut names: Vec<ResourceName> = self.controllers().map(|c| c.effector.clone()).collect();
+        names.sort();
+        names.dedup();
+        names
+    }
+
     /// Every resource the schema names.
     pub fn bindings(&self) -> Vec<ResourceName> {
         let mut names: Vec<ResourceName> = self
@@ -534,20 +542,7 @@ impl SchemaStore {
     /// Every resource `schema` and the schemas it uses (from this store, all the way down) name,
     /// sorted, once each.
     pub fn bindings_of_tree(&self, schema: &Schema) -> Result<Vec<ResourceName>, MemoryError> {
-        let mut out = schema.bindings();
-        let mut todo = schema.uses();
-        let mut seen = std::collections::BTreeSet::new();
-        while let Some(name) = todo.pop() {
-            if !seen.insert(name.clone()) {
-                continue;
-            }
-            let used = self.load_used(&name)?;
-            out.extend(used.bindings());
-            todo.extend(used.uses());
-        }
-        out.sort();
-        out.dedup();
-        Ok(out)
+        bindings_of_tree(schema, &|name| self.load_used(name))
     }
 
     /// Every schema file, sorted by name, each read or with the reason it does not read.
@@ -582,38 +577,11 @@ impl SchemaStore {
         map: &BTreeMap<ResourceName, ResourceName>,
         resources: &ResourceSet,
     ) -> Result<Vec<Schema>, MemoryError> {
-        let mut out = Vec::new();
-        self.transfer_into(name, new_name, map, resources, &mut out, 0)?;
+        let out = transfer_tree(&|n| self.load(n), name, new_name, map, resources)?;
         for s in &out {
             self.save(s)?;
         }
         Ok(out)
-    }
-
-    fn transfer_into(
-        &self,
-        name: &str,
-        new_name: &str,
-        map: &BTreeMap<ResourceName, ResourceName>,
-        resources: &ResourceSet,
-        out: &mut Vec<Schema>,
-        depth: usize,
-    ) -> Result<(), MemoryError> {
-        if depth > MAX_DEPTH {
-            return Err(MemoryError::Cycle(name.to_string()));
-        }
-        let schema = self.load(name)?;
-        let mut renames = BTreeMap::new();
-        for used in schema.uses() {
-            let root = new_name.split('.').next().unwrap_or(new_name);
-            let sub = format!("{root}.{}", used.rsplit('.').next().unwrap_or(&used));
-            self.transfer_into(&used, &sub, map, resources, out, depth + 1)?;
-            renames.insert(used, sub);
-        }
-        let mut t = schema.transfer(new_name, map, resources)?;
-        t.rename_uses(&renames);
-        out.push(t);
-        Ok(())
     }
 
     /// Deletes a schema.
@@ -624,6 +592,70 @@ impl SchemaStore {
         }
         std::fs::remove_file(&path).map_err(io(&path))
     }
+}
+
+/// Reads a schema by name: from a store on disk, or from the listing a store serves.
+pub type Load<'a> = dyn Fn(&str) -> Result<Schema, MemoryError> + 'a;
+
+/// Every resource `schema` and the schemas it uses (read by `load`, all the way down) name,
+/// sorted, once each.
+pub fn bindings_of_tree(schema: &Schema, load: &Load) -> Result<Vec<ResourceName>, MemoryError> {
+    let mut out = schema.bindings();
+    let mut todo = schema.uses();
+    let mut seen = std::collections::BTreeSet::new();
+    while let Some(name) = todo.pop() {
+        if !seen.insert(name.clone()) {
+            continue;
+        }
+        let used = load(&name)?;
+        out.extend(used.bindings());
+        todo.extend(used.uses());
+    }
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+/// Transfers `name` (read by `load`) and, recursively, every schema it uses (see
+/// [`Schema::transfer`]): the root becomes `new_name` and each schema it uses
+/// `<new_name>.<used>`, renamed in the schemas that use it. Nothing is stored: the caller saves
+/// them all, or none if this fails.
+pub fn transfer_tree(
+    load: &Load,
+    name: &str,
+    new_name: &str,
+    map: &BTreeMap<ResourceName, ResourceName>,
+    resources: &ResourceSet,
+) -> Result<Vec<Schema>, MemoryError> {
+    let mut out = Vec::new();
+    transfer_into(load, name, new_name, map, resources, &mut out, 0)?;
+    Ok(out)
+}
+
+fn transfer_into(
+    load: &Load,
+    name: &str,
+    new_name: &str,
+    map: &BTreeMap<ResourceName, ResourceName>,
+    resources: &ResourceSet,
+    out: &mut Vec<Schema>,
+    depth: usize,
+) -> Result<(), MemoryError> {
+    if depth > MAX_DEPTH {
+        return Err(MemoryError::Cycle(name.to_string()));
+    }
+    let schema = load(name)?;
+    let mut renames = BTreeMap::new();
+    for used in schema.uses() {
+        let root = new_name.split('.').next().unwrap_or(new_name);
+        let sub = format!("{root}.{}", used.rsplit('.').next().unwrap_or(&used));
+        transfer_into(load, &used, &sub, map, resources, out, depth + 1)?;
+        renames.insert(used, sub);
+    }
+    let mut t = schema.transfer(new_name, map, resources)?;
+    t.rename_uses(&renames);
+    out.push(t);
+    Ok(())
 }
 
 fn read(path: &Path) -> Result<Schema, MemoryError> {

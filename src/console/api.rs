@@ -75,7 +75,30 @@ pub fn routes(console: Console) -> Router {
         .merge(super::schemas::routes())
         .merge(super::sequences::routes())
         .fallback(|| async { refuse(StatusCode::NOT_FOUND, "no such page or route") })
+        .layer(axum::middleware::from_fn(json_only))
         .with_state(console)
+}
+
+/// Refuses a `POST` or `PUT` that is not JSON. Besides saying so, this keeps other sites'
+/// pages from acting through a browser on this machine: a cross-origin request can only be
+/// JSON after a preflight, which this server never grants.
+async fn json_only(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    let writes = matches!(
+        *request.method(),
+        axum::http::Method::POST | axum::http::Method::PUT
+    );
+    let json = request
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if writes && !json {
+        return refuse(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "send JSON, with `content-type: application/json`",
+        );
+    }
+    next.run(request).await
 }
 
 const INDEX: &str = include_str!("assets/index.html");

@@ -9,6 +9,13 @@
 //!   JSON form of docs/SCHEMA_SPEC.md) on that node's learner; the run's states then come as
 //!   `learning` events on `/api/events`, and the schema is saved to that node's store.
 //! - `POST /api/learn/{node}/{run}/stop`: stops a run after its episode in progress.
+//! - `GET /api/schemas/{node}/{name}/bindings`: the resources a stored schema and the schemas it
+//!   uses name, each with its role, its type where it is served, and the served resources of
+//!   that role and type that could take its place.
+//! - `POST /api/schemas/{node}/{name}/transfer` `{"new_name", "map": ["FROM=TO", ...]}`: the
+//!   schema and those it uses transferred (as `cb schema transfer --map` does: every controller
+//!   type-checked against what the network serves) and saved to the same store; nothing is
+//!   saved unless all of them fit.
 
 use axum::Router;
 use axum::body::Bytes;
@@ -17,9 +24,12 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use cb_actors::contract::ServiceKind;
+use cb_actors::maps::resource_map;
+use cb_actors::memory::{self, MemoryError, Schema};
 use cb_actors::memory_service::{StoreState, Stored};
 use cb_runtime::wire::{Operation, Uri};
-use serde::Deserialize;
+use cb_services::Role;
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
 use super::api::{Console, body, refuse, snapshot};
@@ -28,6 +38,8 @@ pub fn routes() -> Router<Console> {
     Router::new()
         .route("/api/schemas", get(list))
         .route("/api/schemas/{node}/{name}/graph.svg", get(graph))
+        .route("/api/schemas/{node}/{name}/bindings", get(bindings))
+        .route("/api/schemas/{node}/{name}/transfer", post(transfer))
         .route("/api/learn", post(learn))
         .route("/api/learn/{node}/{run}/stop", post(stop))
 }
@@ -57,50 +69,214 @@ async fn list(State(console): State<Console>) -> Response {
     axum::Json(Value::Object(stores)).into_response()
 }
 
+/// The store of `node` as it lists itself.
+async fn store_state(console: &Console, node: &str) -> Result<StoreState, Response> {
+    let uri = store_of(node)?;
+    if !snapshot(console).stores.contains(&node.to_string()) {
+        return Err(refuse(
+            StatusCode::NOT_FOUND,
+            format!("node `{node}` serves no schema store"),
+        ));
+    }
+    let state = console
+        .node
+        .call(&uri, Operation::Get)
+        .await
+        .map_err(|e| refuse(StatusCode::BAD_GATEWAY, format!("{uri}: {e}")))?;
+    serde_json::from_value(state).map_err(|e| {
+        refuse(
+            StatusCode::BAD_GATEWAY,
+            format!("{uri} is not a schema store: {e}"),
+        )
+    })
+}
+
+/// Reads a schema from a store's listing as [`memory::Load`] does from its directory.
+fn loader(state: &StoreState) -> impl Fn(&str) -> Result<Schema, MemoryError> + '_ {
+    move |name| match state.schemas.get(name) {
+        None => Err(MemoryError::Needed(name.to_string())),
+        Some(Stored::Unreadable(reason)) => Err(MemoryError::Corrupt {
+            path: std::path::Path::new(&state.dir).join(format!("{name}.schema.json")),
+            reason: reason.clone(),
+        }),
+        Some(Stored::Schema(schema)) => Ok((**schema).clone()),
+    }
+}
+
+/// The stored schema `name`, or a refusal that says why not.
+fn stored<'a>(state: &'a StoreState, node: &str, name: &str) -> Result<&'a Schema, Response> {
+    match state.schemas.get(name) {
+        None => Err(refuse(
+            StatusCode::NOT_FOUND,
+            format!("no schema `{name}` in the store of `{node}`"),
+        )),
+        Some(Stored::Unreadable(why)) => Err(refuse(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("schema `{name}` does not read: {why}"),
+        )),
+        Some(Stored::Schema(schema)) => Ok(schema),
+    }
+}
+
 async fn graph(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
 ) -> Response {
-    let uri = match store_of(&node) {
-        Ok(u) => u,
+    let state = match store_state(&console, &node).await {
+        Ok(s) => s,
         Err(refusal) => return refusal,
     };
-    if !snapshot(&console).stores.contains(&node) {
+    let schema = match stored(&state, &node, &name) {
+        Ok(s) => s,
+        Err(refusal) => return refusal,
+    };
+    match cb_actors::graph::policy_svg(schema) {
+        Ok(svg) => ([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response(),
+        Err(e) => refuse(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("cannot draw `{name}`: {e}"),
+        ),
+    }
+}
+
+/// One resource a schema tree names, and what could take its place.
+#[derive(Debug, Serialize)]
+struct Binding {
+    name: String,
+    role: Role,
+    /// Its type, where it is served.
+    #[serde(rename = "type")]
+    ty: Option<String>,
+    /// The served resources that could take its place: sensors of its type, effectors of its
+    /// size (of its role only when it is not served).
+    substitutes: Vec<String>,
+}
+
+async fn bindings(
+    State(console): State<Console>,
+    Path((node, name)): Path<(String, String)>,
+) -> Response {
+    let state = match store_state(&console, &node).await {
+        Ok(s) => s,
+        Err(refusal) => return refusal,
+    };
+    let schema = match stored(&state, &node, &name) {
+        Ok(s) => s,
+        Err(refusal) => return refusal,
+    };
+    let load = loader(&state);
+    let names = match memory::bindings_of_tree(schema, &load) {
+        Ok(n) => n,
+        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
+    };
+    // A name some controller of the tree drives is an effector; any other is a sensor.
+    let mut effectors = schema.effectors();
+    for used in schema.uses() {
+        if let Ok(u) = load(&used) {
+            effectors.extend(u.effectors());
+        }
+    }
+    let snap = snapshot(&console);
+    let out: Vec<Binding> = names
+        .iter()
+        .map(|n| {
+            let role = if effectors.contains(n) {
+                Role::Effector
+            } else {
+                Role::Feedback
+            };
+            let fits_role = |r: Role| (r == Role::Effector) == (role == Role::Effector);
+            let served = snap.resources.iter().find(|r| r.name == n.as_str());
+            let substitutes = snap
+                .resources
+                .iter()
+                .filter(|r| r.name != n.as_str() && fits_role(r.role))
+                // A sensor of the same type; an effector of the same size (a law's effector
+                // may take another chain's configuration: the transfer's type check decides).
+                .filter(|r| {
+                    served.is_none_or(|s| {
+                        if role == Role::Effector {
+                            s.signal.dim() == r.signal.dim()
+                        } else {
+                            s.signal == r.signal
+                        }
+                    })
+                })
+                .map(|r| r.name.clone())
+                .collect();
+            Binding {
+                name: n.to_string(),
+                role,
+                ty: served.map(|s| s.ty.clone()),
+                substitutes,
+            }
+        })
+        .collect();
+    axum::Json(json!({ "bindings": out })).into_response()
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Transfer {
+    new_name: String,
+    #[serde(default)]
+    map: Vec<String>,
+}
+
+async fn transfer(
+    State(console): State<Console>,
+    Path((node, name)): Path<(String, String)>,
+    bytes: Bytes,
+) -> Response {
+    let Transfer { new_name, map } = match body(&bytes) {
+        Ok(b) => b,
+        Err(refusal) => return refusal,
+    };
+    let state = match store_state(&console, &node).await {
+        Ok(s) => s,
+        Err(refusal) => return refusal,
+    };
+    let schema = match stored(&state, &node, &name) {
+        Ok(s) => s,
+        Err(refusal) => return refusal,
+    };
+    if state.schemas.contains_key(&new_name) {
         return refuse(
-            StatusCode::NOT_FOUND,
-            format!("node `{node}` serves no schema store"),
+            StatusCode::CONFLICT,
+            format!("the store of `{node}` already has a schema `{new_name}`"),
         );
     }
-    let state = match console.node.call(&uri, Operation::Get).await {
-        Ok(s) => s,
-        Err(e) => return refuse(StatusCode::BAD_GATEWAY, format!("{uri}: {e}")),
+    let load = loader(&state);
+    let renames = match memory::bindings_of_tree(schema, &load)
+        .map_err(|e| e.to_string())
+        .and_then(|b| resource_map(&map, &b).map_err(|e| e.to_string()))
+    {
+        Ok(r) => r,
+        Err(why) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, why),
     };
-    let state: StoreState = match serde_json::from_value(state) {
-        Ok(s) => s,
-        Err(e) => {
+    let resources = snapshot(&console).resource_set();
+    let transferred = match memory::transfer_tree(&load, &name, &new_name, &renames, &resources) {
+        Ok(t) => t,
+        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
+    };
+    let Ok(uri) = store_of(&node) else {
+        return refuse(StatusCode::BAD_REQUEST, "not a node name");
+    };
+    let mut saved = Vec::new();
+    for t in transferred {
+        let patch = json!({ "save": t });
+        if let Err(e) = console.node.call(&uri, Operation::Update { patch }).await {
             return refuse(
                 StatusCode::BAD_GATEWAY,
-                format!("{uri} is not a schema store: {e}"),
+                format!(
+                    "{uri} did not save `{}` (saved before it: {saved:?}): {e}",
+                    t.name
+                ),
             );
         }
-    };
-    match state.schemas.get(&name) {
-        None => refuse(
-            StatusCode::NOT_FOUND,
-            format!("no schema `{name}` in the store of `{node}`"),
-        ),
-        Some(Stored::Unreadable(why)) => refuse(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            format!("schema `{name}` does not read: {why}"),
-        ),
-        Some(Stored::Schema(schema)) => match cb_actors::graph::policy_svg(schema) {
-            Ok(svg) => ([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response(),
-            Err(e) => refuse(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                format!("cannot draw `{name}`: {e}"),
-            ),
-        },
+        saved.push(t.name);
     }
+    axum::Json(json!({ "saved": saved })).into_response()
 }
 
 #[derive(Debug, Deserialize)]

@@ -28,7 +28,7 @@ from selenium import webdriver
 from selenium.common.exceptions import StaleElementReferenceException
 from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
-from selenium.webdriver.support.ui import WebDriverWait
+from selenium.webdriver.support.ui import Select, WebDriverWait
 
 TIMEOUT = 20.0
 REACH = "cb/dexter/law/reach"
@@ -58,9 +58,10 @@ class Process:
         self.proc.stdout.close()
 
 
-def start_console(exe, endpoint, port=0):
+def start_console(exe, endpoints, port=0):
+    connect = [arg for e in endpoints for arg in ("--connect", e)]
     console = Process(
-        [exe, "console", "--port", str(port), "--connect", endpoint, "--node", f"console{os.getpid()}"],
+        [exe, "console", "--port", str(port), *connect, "--node", f"console{os.getpid()}"],
         "console at http://",
     )
     console.url = console.line.split()[2]
@@ -77,8 +78,12 @@ class Console(unittest.TestCase):
         cls.sim = Process(
             [exe, "sim", "dexter", "--listen", endpoint, "--store", cls.store.name], "serving dexter"
         )
+        cls.ubot_endpoint = f"tcp/127.0.0.1:{free_port()}"
+        cls.console = None
         try:
-            cls.console = start_console(exe, endpoint)
+            # A second robot, for transfers onto it.
+            cls.ubot = Process([exe, "sim", "ubot5", "--listen", cls.ubot_endpoint], "serving ubot5")
+            cls.console = start_console(exe, [endpoint, cls.ubot_endpoint])
             cls.url = cls.console.url
             options = webdriver.ChromeOptions()
             options.binary_location = os.environ.get("CHROMIUM", "/usr/bin/chromium")
@@ -104,8 +109,9 @@ class Console(unittest.TestCase):
             cls.browser.set_page_load_timeout(TIMEOUT)
         except BaseException:
             cls.sim.kill()
-            if getattr(cls, "console", None):
-                cls.console.kill()
+            for p in [getattr(cls, "ubot", None), cls.console]:
+                if p:
+                    p.kill()
             raise
         os.makedirs(SHOTS, exist_ok=True)
 
@@ -113,6 +119,7 @@ class Console(unittest.TestCase):
     def tearDownClass(cls):
         cls.browser.quit()
         cls.console.kill()
+        cls.ubot.kill()
         cls.sim.kill()
         cls.profile.cleanup()
         cls.store.cleanup()
@@ -130,12 +137,12 @@ class Console(unittest.TestCase):
 
     # ---- helpers ----------------------------------------------------------------------------
 
-    def http(self, method, path, body=None, raw=None):
+    def http(self, method, path, body=None, raw=None, content_type="application/json"):
         """(status, JSON answer) of one request to the console's API."""
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
         request = urllib.request.Request(self.url.rstrip("/") + path, data=data, method=method)
         if data is not None:
-            request.add_header("content-type", "application/json")
+            request.add_header("content-type", content_type)
         try:
             with urllib.request.urlopen(request, timeout=TIMEOUT) as response:
                 return response.status, json.loads(response.read())
@@ -205,6 +212,12 @@ class Console(unittest.TestCase):
     # ---- tests ------------------------------------------------------------------------------
 
     def test_a_the_api_refuses_bad_requests_and_keeps_serving(self):
+        # A write that is not JSON (what another site's form could send) is refused.
+        status, answer = self.http(
+            "POST", "/api/laws", raw=b"name=x", content_type="application/x-www-form-urlencoded"
+        )
+        self.assertEqual(status, 415)
+        self.assertIn("content-type: application/json", answer["error"])
         status, answer = self.http("POST", "/api/options", raw=b"{not json")
         self.assertEqual(status, 400)
         self.assertIn("not what this route takes", answer["error"])
@@ -478,13 +491,97 @@ class Console(unittest.TestCase):
         status, _ = self.http("DELETE", "/api/references/dexter/look")
         self.assertEqual(status, 200)
 
-    def test_f_the_page_reconnects_when_the_console_restarts(self):
+    def test_f_a_stored_schema_is_transferred_to_another_robot(self):
+        # The schema learned in test_d, or learned here if this test runs alone.
+        if not os.path.exists(os.path.join(self.store.name, "centre_head.schema.json")):
+            spec = {
+                "name": "centre_head",
+                "robot": "dexter",
+                "goals": ["1"],
+                "assemble": {"resources": ["head", "head.joints"], "potentials": ["joint_centring"], "depth": 1},
+                "learning": {"episodes": 3, "seeds": 1},
+            }
+            status, _ = self.http("POST", "/api/learn", {"node": "dexter", "run": "t", "spec": spec, "direct": True})
+            self.assertEqual(status, 200)
+            deadline = time.time() + 60
+            while not os.path.exists(os.path.join(self.store.name, "centre_head.schema.json")):
+                self.assertLess(time.time(), deadline, "the schema was not learned")
+                time.sleep(0.2)
+        status, answer = self.http("POST", "/api/schemas/dexter/centre_head/transfer", {"new_name": "centre_head", "map": []})
+        self.assertEqual(status, 409)
+        status, answer = self.http("POST", "/api/schemas/dexter/nothing/transfer", {"new_name": "x"})
+        self.assertEqual(status, 404)
+        status, answer = self.http(
+            "POST", "/api/schemas/dexter/centre_head/transfer", {"new_name": "x", "map": ["dexter/head"]}
+        )
+        self.assertEqual(status, 422)
+        self.assertIn("FROM=TO", answer["error"])
+
+        self.open_page()
+        self.browser.find_element(By.CSS_SELECTOR, 'nav .tab[data-tab="schemas"]').click()
+        self.wait(
+            lambda b: b.find_element(By.CSS_SELECTOR, '#schema-list li[data-name="dexter/centre_head"]'),
+            "the schema is not listed",
+        ).click()
+        for resource, substitute in [("dexter/head", "ubot5/head"), ("dexter/head.joints", "ubot5/head.joints")]:
+            select = self.wait(
+                lambda b: b.find_element(By.CSS_SELECTOR, f'#transfer-map select[data-from="{resource}"]'),
+                f"no choice for {resource}",
+            )
+            self.wait(
+                lambda b: select.find_elements(By.CSS_SELECTOR, f'option[value="{substitute}"]'),
+                f"{substitute} is not offered for {resource}",
+            )
+            Select(select).select_by_value(substitute)
+        name = self.browser.find_element(By.ID, "transfer-name")
+        name.clear()
+        name.send_keys("centre_head_ubot5")
+        self.browser.find_element(By.ID, "transfer-go").click()
+        done = self.browser.find_element(By.ID, "transfer-done")
+        self.wait(lambda b: done.text == "saved centre_head_ubot5", f"not transferred: {done.text!r}")
+        self.assertTrue(os.path.exists(os.path.join(self.store.name, "centre_head_ubot5.schema.json")))
+        self.wait(
+            lambda b: b.find_element(By.CSS_SELECTOR, '#schema-list li[data-name="dexter/centre_head_ubot5"]'),
+            "the transferred schema is not listed",
+        ).click()
+        facts = self.browser.find_element(By.ID, "detail-facts")
+        self.wait(
+            lambda b: "joint_centring(ubot5/head.joints, ubot5/head)" in facts.text,
+            f"the transferred schema reads {facts.text!r}",
+        )
+        # Transferring again under the same name is refused, with the reason shown.
+        name = self.browser.find_element(By.ID, "transfer-name")
+        name.clear()
+        name.send_keys("centre_head")
+        self.browser.find_element(By.ID, "transfer-go").click()
+        error = self.browser.find_element(By.ID, "transfer-error")
+        self.wait(lambda b: "already has a schema" in error.text, f"no refusal shown: {error.text!r}")
+
+    def test_y_the_page_follows_the_robot_restarting(self):
+        self.stop_all()
+        self.open_page()
+        self.item("effectors", "dexter/right_arm")
+        type(self).sim.kill()
+        robot_time = self.browser.find_element(By.ID, "robot-time")
+        self.wait(
+            lambda b: not b.find_elements(By.CSS_SELECTOR, '#box-effectors li[data-name="dexter/right_arm"]'),
+            "the boxes still list the robot that went",
+        )
+        self.wait(lambda b: "gone" in robot_time.text, f"the view says {robot_time.text!r}")
+        type(self).sim = Process(
+            [self.exe, "sim", "dexter", "--listen", self.endpoint, "--store", self.store.name], "serving dexter"
+        )
+        self.item("effectors", "dexter/right_arm")
+        self.wait(lambda b: robot_time.text.startswith("t "), f"the view says {robot_time.text!r}", timeout=30)
+        self.assertEqual(self.browser.find_element(By.ID, "connection").text, "connected")
+
+    def test_z_the_page_reconnects_when_the_console_restarts(self):
         self.open_page()
         port = self.url.rstrip("/").rsplit(":", 1)[1]
         type(self).console.kill()
         badge = self.browser.find_element(By.ID, "connection")
         self.wait(lambda b: "reconnecting" in badge.text, f"the page says {badge.text!r}")
-        type(self).console = start_console(self.exe, self.endpoint, port)
+        type(self).console = start_console(self.exe, [self.endpoint, self.ubot_endpoint], port)
         self.wait(lambda b: badge.text == "connected", f"the page says {badge.text!r}", timeout=30)
         self.item("effectors", "dexter/right_arm")
 

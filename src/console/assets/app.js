@@ -34,10 +34,9 @@ function el(tag, attributes = {}, ...children) {
 
 async function api(method, path, body) {
   const init = { method, headers: {} };
-  if (body !== undefined) {
-    init.headers["content-type"] = "application/json";
-    init.body = JSON.stringify(body);
-  }
+  // Every write is JSON (the server refuses any other, see json_only).
+  if (method !== "GET") init.headers["content-type"] = "application/json";
+  if (body !== undefined) init.body = JSON.stringify(body);
   let response;
   try {
     response = await fetch(path, init);
@@ -76,6 +75,7 @@ function connect() {
     refreshBoxes();
     refreshLaws();
     fillForm();
+    markGoneRobots();
   });
   events.addEventListener("sequence", (e) => showSequence(JSON.parse(e.data)));
   events.addEventListener("scene", (e) => {
@@ -621,7 +621,84 @@ function showSchema(node, name) {
     error.textContent = `the policy graph of ${name} could not be drawn`;
   };
   graph.src = `/api/schemas/${encodeURIComponent(node)}/${encodeURIComponent(name)}/graph.svg?${Date.now()}`;
+  showTransfer(node, name);
 }
+
+async function showTransfer(node, name) {
+  const box = $("#transfer");
+  const error = $("#transfer-error");
+  error.textContent = "";
+  $("#transfer-done").textContent = "";
+  $("#transfer-name").value = `${name}_2`;
+  box.dataset.schema = `${node}/${name}`;
+  let bindings;
+  try {
+    ({ bindings } = await api(
+      "GET",
+      `/api/schemas/${encodeURIComponent(node)}/${encodeURIComponent(name)}/bindings`,
+    ));
+  } catch (e) {
+    box.hidden = false;
+    $("#transfer-map").replaceChildren();
+    error.textContent = e.message;
+    return;
+  }
+  if (box.dataset.schema !== `${node}/${name}`) return;
+  $("#transfer-map").replaceChildren(
+    el("tr", {}, el("th", {}, "resource"), el("th", {}, "type"), el("th", {}, "becomes")),
+    ...bindings.map((b) =>
+      el(
+        "tr",
+        {},
+        el("td", {}, el("code", {}, b.name)),
+        el("td", {}, b.type || "(not served here)"),
+        el(
+          "td",
+          {},
+          el(
+            "select",
+            { "data-from": b.name },
+            el("option", { value: "" }, "(unchanged)"),
+            ...b.substitutes.map((n) => el("option", { value: n }, n)),
+          ),
+        ),
+      ),
+    ),
+  );
+  box.hidden = false;
+}
+
+$("#transfer-go").addEventListener("click", async () => {
+  const [node, name] = $("#transfer").dataset.schema.split("/");
+  const error = $("#transfer-error");
+  const done = $("#transfer-done");
+  const newName = $("#transfer-name").value.trim();
+  if (!/^[A-Za-z0-9_.-]{1,64}$/.test(newName)) {
+    error.textContent = "a schema's name is 1 to 64 letters, digits, `_`, `-` or `.`";
+    return;
+  }
+  const map = [...document.querySelectorAll("#transfer-map select")]
+    .filter((s) => s.value)
+    .map((s) => `${s.dataset.from}=${s.value}`)
+    .concat(
+      $("#transfer-extra")
+        .value.split(/[\s,]+/)
+        .filter((p) => p),
+    );
+  error.textContent = "";
+  done.textContent = "";
+  try {
+    const { saved } = await api(
+      "POST",
+      `/api/schemas/${encodeURIComponent(node)}/${encodeURIComponent(name)}/transfer`,
+      { new_name: newName, map },
+    );
+    done.textContent = `saved ${saved.join(", ")}`;
+    await loadSchemas();
+  } catch (e) {
+    error.textContent = e.message;
+  }
+});
 
 function checks(target, names, checked) {
   const before = new Set(
@@ -1032,6 +1109,18 @@ function drawCameras(cameras) {
       g.fill();
     }
     canvas.dataset.sees = labels.join(",");
+  }
+}
+
+// A robot no longer served says so in the view (its last picture stays).
+function markGoneRobots() {
+  const served = new Set(state.directory.robots);
+  for (const option of $("#robot-choice").options) {
+    const gone = !served.has(option.value);
+    option.textContent = option.value.split("/")[3] + (gone ? " (gone)" : "");
+    if (gone && option.value === $("#robot-choice").value) {
+      $("#robot-time").textContent = "gone: not served any more";
+    }
   }
 }
 
