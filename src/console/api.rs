@@ -111,6 +111,19 @@ async fn asset(content_type: &'static str, body: &'static str) -> Response {
     ([(header::CONTENT_TYPE, content_type)], body).into_response()
 }
 
+/// What a route answers: its response, or a refusal.
+pub(super) type Answer = Result<Response, Response>;
+
+/// A JSON answer.
+pub(super) fn ok(value: impl Serialize) -> Answer {
+    Ok(axum::Json(value).into_response())
+}
+
+/// A refusal, as an [`Answer`].
+pub(super) fn refused<T>(status: StatusCode, why: impl std::fmt::Display) -> Result<T, Response> {
+    Err(refuse(status, why))
+}
+
 /// A refusal: its status and `{"error": why}`.
 pub(super) fn refuse(status: StatusCode, why: impl std::fmt::Display) -> Response {
     (status, axum::Json(json!({"error": why.to_string()}))).into_response()
@@ -165,14 +178,14 @@ struct Boxes {
     effectors: Vec<Item>,
 }
 
-async fn options(State(console): State<Console>, bytes: Bytes) -> Response {
+async fn options(State(console): State<Console>, bytes: Bytes) -> Answer {
     let choice: Choice = match body(&bytes) {
         Ok(c) => c,
-        Err(refusal) => return refusal,
+        Err(refusal) => return Err(refusal),
     };
     match boxes(&snapshot(&console), &choice) {
-        Ok(b) => axum::Json(b).into_response(),
-        Err(why) => refuse(StatusCode::UNPROCESSABLE_ENTITY, why),
+        Ok(b) => ok(b),
+        Err(why) => refused(StatusCode::UNPROCESSABLE_ENTITY, why),
     }
 }
 
@@ -317,21 +330,15 @@ struct LawBody {
     law: LawSource,
 }
 
-async fn check(State(console): State<Console>, bytes: Bytes) -> Response {
-    let LawBody { law } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
-    let law = match parse_law(law) {
-        Ok(l) => l,
-        Err(why) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, why),
-    };
+async fn check(State(console): State<Console>, bytes: Bytes) -> Answer {
+    let LawBody { law } = body(&bytes)?;
+    let law = parse_law(law).map_err(|why| refuse(StatusCode::UNPROCESSABLE_ENTITY, why))?;
     let error = if law.controllers.is_empty() {
         None
     } else {
         type_check(&snapshot(&console), &law).err()
     };
-    axum::Json(json!({"text": syntax::print(&law), "law": law, "error": error})).into_response()
+    ok(json!({"text": syntax::print(&law), "law": law, "error": error}))
 }
 
 #[derive(Debug, Deserialize)]
@@ -341,37 +348,31 @@ struct StartBody {
     law: LawSource,
 }
 
-async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
-    let StartBody { name, law } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
-    let law = match parse_law(law) {
-        Ok(l) => l,
-        Err(why) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, why),
-    };
+async fn start(State(console): State<Console>, bytes: Bytes) -> Answer {
+    let StartBody { name, law } = body(&bytes)?;
+    let law = parse_law(law).map_err(|why| refuse(StatusCode::UNPROCESSABLE_ENTITY, why))?;
     let snapshot = snapshot(&console);
     if let Err(why) = type_check(&snapshot, &law) {
-        return refuse(StatusCode::UNPROCESSABLE_ENTITY, why);
+        return refused(StatusCode::UNPROCESSABLE_ENTITY, why);
     }
     let Some(first) = law.controllers.first() else {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             "the law has no controller",
         );
     };
     let on = match Address::parse(&first.controller.effector) {
         Ok(a) => a.node().to_string(),
-        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
+        Err(e) => return refused(StatusCode::UNPROCESSABLE_ENTITY, e),
     };
     if !snapshot.managers.contains(&on) {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("node `{on}` serves no law manager to start the law on"),
         );
     }
     if Uri::new(&on, ServiceKind::Law.as_str(), &name).is_err() {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!(
                 "`{name}` is not a law name: 1 to 64 letters, digits, `_`, `-` or `.`, no spaces"
@@ -380,25 +381,22 @@ async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
     }
     let uri = format!("cb/{on}/law/{name}");
     if snapshot.laws.contains(&uri) {
-        return refuse(
+        return refused(
             StatusCode::CONFLICT,
             format!("a law named `{name}` already runs on `{on}`: stop it or choose another name"),
         );
     }
-    let law_uri = match Uri::parse(&uri) {
-        Ok(u) => u,
-        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
-    };
+    let law_uri = Uri::parse(&uri).map_err(|e| refuse(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     // Followed from before its first cycle, so the page sees its potentials from the start.
     console
         .directory
         .follow_from_start(&console.node, &law_uri)
         .await;
     match crate::live::start_managed(&console.node, &on, &name, &law).await {
-        Ok(status) => axum::Json(json!({"uri": uri, "status": status})).into_response(),
+        Ok(status) => ok(json!({"uri": uri, "status": status})),
         Err(e) => {
             console.directory.forget(&law_uri);
-            refuse(StatusCode::BAD_GATEWAY, format!("{e:#}"))
+            refused(StatusCode::BAD_GATEWAY, format!("{e:#}"))
         }
     }
 }
@@ -425,41 +423,27 @@ async fn replace(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
     bytes: Bytes,
-) -> Response {
-    let LawBody { law } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
-    let law = match parse_law(law) {
-        Ok(l) => l,
-        Err(why) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, why),
-    };
+) -> Answer {
+    let LawBody { law } = body(&bytes)?;
+    let law = parse_law(law).map_err(|why| refuse(StatusCode::UNPROCESSABLE_ENTITY, why))?;
     let snapshot = snapshot(&console);
-    let uri = match running(&snapshot, &node, &name) {
-        Ok(u) => u,
-        Err(refusal) => return refusal,
-    };
+    let uri = running(&snapshot, &node, &name)?;
     if let Err(why) = type_check(&snapshot, &law) {
-        return refuse(StatusCode::UNPROCESSABLE_ENTITY, why);
+        return refused(StatusCode::UNPROCESSABLE_ENTITY, why);
     }
     let state = json!({ "law": law });
     match console.node.call(&uri, Operation::Replace { state }).await {
-        Ok(_) => {
-            axum::Json(json!({"uri": uri.to_string(), "text": syntax::print(&law)})).into_response()
-        }
-        Err(e) => refuse(StatusCode::BAD_GATEWAY, format!("{uri}: {e}")),
+        Ok(_) => ok(json!({"uri": uri.to_string(), "text": syntax::print(&law)})),
+        Err(e) => refused(StatusCode::BAD_GATEWAY, format!("{uri}: {e}")),
     }
 }
 
 async fn stop(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
-) -> Response {
+) -> Answer {
     let snapshot = snapshot(&console);
-    let uri = match running(&snapshot, &node, &name) {
-        Ok(u) => u,
-        Err(refusal) => return refusal,
-    };
+    let uri = running(&snapshot, &node, &name)?;
     // Through the manager when it runs the law (it then forgets it), else at the law's URI
     // (a law `cb run` serves), as `cb stop` does.
     let managed = match crate::live::manager_of(&node) {
@@ -482,8 +466,8 @@ async fn stop(
         None => console.node.call(&uri, Operation::Drop).await,
     };
     match result {
-        Ok(_) => axum::Json(json!({"stopped": uri.to_string()})).into_response(),
-        Err(e) => refuse(StatusCode::BAD_GATEWAY, format!("cannot stop {uri}: {e}")),
+        Ok(_) => ok(json!({"stopped": uri.to_string()})),
+        Err(e) => refused(StatusCode::BAD_GATEWAY, format!("cannot stop {uri}: {e}")),
     }
 }
 
@@ -496,24 +480,21 @@ struct NewReference {
     value: Vec<f64>,
 }
 
-async fn new_reference(State(console): State<Console>, bytes: Bytes) -> Response {
-    let NewReference { name, like, value } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
+async fn new_reference(State(console): State<Console>, bytes: Bytes) -> Answer {
+    let NewReference { name, like, value } = body(&bytes)?;
     let snapshot = snapshot(&console);
     let Some(sensor) = snapshot
         .resources
         .iter()
         .find(|r| r.name == like && r.role != Role::Effector)
     else {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("no sensor named `{like}` is served"),
         );
     };
     if let Err(e) = cb_services::Signal::new(sensor.signal.clone(), value.clone()) {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("a value for `{like}` ({}): {e}", sensor.ty),
         );
@@ -525,7 +506,7 @@ async fn new_reference(State(console): State<Console>, bytes: Bytes) -> Response
         .unwrap_or_default()
         .to_string();
     if !snapshot.managers.contains(&node) {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("node `{node}` serves no law manager to serve the reference on"),
         );
@@ -533,7 +514,7 @@ async fn new_reference(State(console): State<Console>, bytes: Bytes) -> Response
     let uri = match Uri::new(&node, ServiceKind::Reference.as_str(), &name) {
         Ok(u) => u,
         Err(_) => {
-            return refuse(
+            return refused(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 format!(
                     "`{name}` is not a reference name: 1 to 64 letters, digits, `_`, `-` or `.`"
@@ -546,38 +527,35 @@ async fn new_reference(State(console): State<Console>, bytes: Bytes) -> Response
         .iter()
         .any(|r| r.name == format!("{node}/{name}"))
     {
-        return refuse(
+        return refused(
             StatusCode::CONFLICT,
             format!("`{node}/{name}` is already served: choose another name"),
         );
     }
-    let manager = match crate::live::manager_of(&node) {
-        Ok(m) => m,
-        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
-    };
+    let manager =
+        crate::live::manager_of(&node).map_err(|e| refuse(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     let patch = json!({"reference": {"name": name, "type": sensor.signal, "value": value}});
     if let Err(e) = console
         .node
         .call(&manager, Operation::Update { patch })
         .await
     {
-        return refuse(StatusCode::BAD_GATEWAY, format!("{manager}: {e}"));
+        return refused(StatusCode::BAD_GATEWAY, format!("{manager}: {e}"));
     }
     // The manager serves it after its reply: wait until it answers, or says why not.
     let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(5);
     loop {
         if console.node.call(&uri, Operation::Get).await.is_ok() {
-            return axum::Json(json!({"uri": uri.to_string(), "name": format!("{node}/{name}")}))
-                .into_response();
+            return ok(json!({"uri": uri.to_string(), "name": format!("{node}/{name}")}));
         }
         if let Ok(listing) = console.node.call(&manager, Operation::Get).await
             && let Ok(listing) = serde_json::from_value::<cb_actors::manager::ManagerState>(listing)
             && let Some(error) = listing.errors.get(&name)
         {
-            return refuse(StatusCode::UNPROCESSABLE_ENTITY, error);
+            return refused(StatusCode::UNPROCESSABLE_ENTITY, error);
         }
         if tokio::time::Instant::now() > deadline {
-            return refuse(
+            return refused(
                 StatusCode::GATEWAY_TIMEOUT,
                 format!("{uri} was not served within 5 s"),
             );
@@ -619,42 +597,31 @@ async fn set_reference(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
     bytes: Bytes,
-) -> Response {
-    let ReferenceValue { value } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
-    let uri = match served_reference(&snapshot(&console), &node, &name) {
-        Ok(u) => u,
-        Err(refusal) => return refusal,
-    };
+) -> Answer {
+    let ReferenceValue { value } = body(&bytes)?;
+    let uri = served_reference(&snapshot(&console), &node, &name)?;
     let patch = json!({ "value": value });
     match console.node.call(&uri, Operation::Update { patch }).await {
-        Ok(state) => axum::Json(state).into_response(),
+        Ok(state) => ok(state),
         // The reference checks the value (its dimension, finiteness) and says why not.
-        Err(e) => refuse(StatusCode::UNPROCESSABLE_ENTITY, format!("{uri}: {e}")),
+        Err(e) => refused(StatusCode::UNPROCESSABLE_ENTITY, format!("{uri}: {e}")),
     }
 }
 
 async fn remove_reference(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
-) -> Response {
-    if let Err(refusal) = served_reference(&snapshot(&console), &node, &name) {
-        return refusal;
-    }
-    let manager = match crate::live::manager_of(&node) {
-        Ok(m) => m,
-        Err(e) => return refuse(StatusCode::BAD_REQUEST, e),
-    };
+) -> Answer {
+    served_reference(&snapshot(&console), &node, &name)?;
+    let manager = crate::live::manager_of(&node).map_err(|e| refuse(StatusCode::BAD_REQUEST, e))?;
     let patch = json!({ "remove_reference": name });
     match console
         .node
         .call(&manager, Operation::Update { patch })
         .await
     {
-        Ok(_) => axum::Json(json!({"removed": format!("{node}/{name}")})).into_response(),
-        Err(e) => refuse(StatusCode::BAD_GATEWAY, format!("{manager}: {e}")),
+        Ok(_) => ok(json!({"removed": format!("{node}/{name}")})),
+        Err(e) => refused(StatusCode::BAD_GATEWAY, format!("{manager}: {e}")),
     }
 }
 

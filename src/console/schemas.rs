@@ -32,7 +32,7 @@ use cb_services::Role;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
-use super::api::{Console, body, refuse, snapshot};
+use super::api::{Answer, Console, body, ok, refuse, refused, snapshot};
 
 pub fn routes() -> Router<Console> {
     Router::new()
@@ -54,7 +54,7 @@ fn learner_of(node: &str) -> Result<Uri, Response> {
         .map_err(|e| refuse(StatusCode::BAD_REQUEST, format!("not a node name: {e}")))
 }
 
-async fn list(State(console): State<Console>) -> Response {
+async fn list(State(console): State<Console>) -> Answer {
     let mut stores = Map::new();
     for node in &snapshot(&console).stores {
         let answer = match store_of(node) {
@@ -66,7 +66,7 @@ async fn list(State(console): State<Console>) -> Response {
         };
         stores.insert(node.clone(), answer);
     }
-    axum::Json(Value::Object(stores)).into_response()
+    ok(Value::Object(stores))
 }
 
 /// The store of `node` as it lists itself.
@@ -121,18 +121,12 @@ fn stored<'a>(state: &'a StoreState, node: &str, name: &str) -> Result<&'a Schem
 async fn graph(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
-) -> Response {
-    let state = match store_state(&console, &node).await {
-        Ok(s) => s,
-        Err(refusal) => return refusal,
-    };
-    let schema = match stored(&state, &node, &name) {
-        Ok(s) => s,
-        Err(refusal) => return refusal,
-    };
+) -> Answer {
+    let state = store_state(&console, &node).await?;
+    let schema = stored(&state, &node, &name)?;
     match cb_actors::graph::policy_svg(schema) {
-        Ok(svg) => ([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response(),
-        Err(e) => refuse(
+        Ok(svg) => Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response()),
+        Err(e) => refused(
             StatusCode::INTERNAL_SERVER_ERROR,
             format!("cannot draw `{name}`: {e}"),
         ),
@@ -155,20 +149,12 @@ struct Binding {
 async fn bindings(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
-) -> Response {
-    let state = match store_state(&console, &node).await {
-        Ok(s) => s,
-        Err(refusal) => return refusal,
-    };
-    let schema = match stored(&state, &node, &name) {
-        Ok(s) => s,
-        Err(refusal) => return refusal,
-    };
+) -> Answer {
+    let state = store_state(&console, &node).await?;
+    let schema = stored(&state, &node, &name)?;
     let load = loader(&state);
-    let names = match memory::bindings_of_tree(schema, &load) {
-        Ok(n) => n,
-        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
-    };
+    let names = memory::bindings_of_tree(schema, &load)
+        .map_err(|e| refuse(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     // A name some controller of the tree drives is an effector; any other is a sensor.
     let mut effectors = schema.effectors();
     for used in schema.uses() {
@@ -212,7 +198,7 @@ async fn bindings(
             }
         })
         .collect();
-    axum::Json(json!({ "bindings": out })).into_response()
+    ok(json!({ "bindings": out }))
 }
 
 #[derive(Debug, Deserialize)]
@@ -227,46 +213,32 @@ async fn transfer(
     State(console): State<Console>,
     Path((node, name)): Path<(String, String)>,
     bytes: Bytes,
-) -> Response {
-    let Transfer { new_name, map } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
-    let state = match store_state(&console, &node).await {
-        Ok(s) => s,
-        Err(refusal) => return refusal,
-    };
-    let schema = match stored(&state, &node, &name) {
-        Ok(s) => s,
-        Err(refusal) => return refusal,
-    };
+) -> Answer {
+    let Transfer { new_name, map } = body(&bytes)?;
+    let state = store_state(&console, &node).await?;
+    let schema = stored(&state, &node, &name)?;
     if state.schemas.contains_key(&new_name) {
-        return refuse(
+        return refused(
             StatusCode::CONFLICT,
             format!("the store of `{node}` already has a schema `{new_name}`"),
         );
     }
     let load = loader(&state);
-    let renames = match memory::bindings_of_tree(schema, &load)
+    let renames = memory::bindings_of_tree(schema, &load)
         .map_err(|e| e.to_string())
         .and_then(|b| resource_map(&map, &b).map_err(|e| e.to_string()))
-    {
-        Ok(r) => r,
-        Err(why) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, why),
-    };
+        .map_err(|why| refuse(StatusCode::UNPROCESSABLE_ENTITY, why))?;
     let resources = snapshot(&console).resource_set();
-    let transferred = match memory::transfer_tree(&load, &name, &new_name, &renames, &resources) {
-        Ok(t) => t,
-        Err(e) => return refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
-    };
+    let transferred = memory::transfer_tree(&load, &name, &new_name, &renames, &resources)
+        .map_err(|e| refuse(StatusCode::UNPROCESSABLE_ENTITY, e))?;
     let Ok(uri) = store_of(&node) else {
-        return refuse(StatusCode::BAD_REQUEST, "not a node name");
+        return refused(StatusCode::BAD_REQUEST, "not a node name");
     };
     let mut saved = Vec::new();
     for t in transferred {
         let patch = json!({ "save": t });
         if let Err(e) = console.node.call(&uri, Operation::Update { patch }).await {
-            return refuse(
+            return refused(
                 StatusCode::BAD_GATEWAY,
                 format!(
                     "{uri} did not save `{}` (saved before it: {saved:?}): {e}",
@@ -276,7 +248,7 @@ async fn transfer(
         }
         saved.push(t.name);
     }
-    axum::Json(json!({ "saved": saved })).into_response()
+    ok(json!({ "saved": saved }))
 }
 
 #[derive(Debug, Deserialize)]
@@ -292,34 +264,28 @@ struct Learn {
     direct: bool,
 }
 
-async fn learn(State(console): State<Console>, bytes: Bytes) -> Response {
+async fn learn(State(console): State<Console>, bytes: Bytes) -> Answer {
     let Learn {
         node,
         run,
         spec,
         direct,
-    } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
+    } = body(&bytes)?;
     if !spec.is_object() {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             "the spec is a JSON object (docs/SCHEMA_SPEC.md)",
         );
     }
-    let learner = match learner_of(&node) {
-        Ok(u) => u,
-        Err(refusal) => return refusal,
-    };
+    let learner = learner_of(&node)?;
     if !snapshot(&console).learners.contains(&node) {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("node `{node}` serves no learner (`cb sim ... --store DIR` serves one)"),
         );
     }
     let Ok(run_uri) = Uri::new(&node, "learner", &run) else {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("`{run}` is not a run name: 1 to 64 letters, digits, `_`, `-` or `.`"),
         );
@@ -332,27 +298,21 @@ async fn learn(State(console): State<Console>, bytes: Bytes) -> Response {
         .call(&learner, Operation::Update { patch })
         .await
     {
-        Ok(_) => axum::Json(json!({"uri": run_uri.to_string()})).into_response(),
+        Ok(_) => ok(json!({"uri": run_uri.to_string()})),
         // The learner refuses a spec that does not check, with the reason.
-        Err(e) => refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
+        Err(e) => refused(StatusCode::UNPROCESSABLE_ENTITY, e),
     }
 }
 
-async fn stop(
-    State(console): State<Console>,
-    Path((node, run)): Path<(String, String)>,
-) -> Response {
-    let learner = match learner_of(&node) {
-        Ok(u) => u,
-        Err(refusal) => return refusal,
-    };
+async fn stop(State(console): State<Console>, Path((node, run)): Path<(String, String)>) -> Answer {
+    let learner = learner_of(&node)?;
     let patch = json!({ "stop": run });
     match console
         .node
         .call(&learner, Operation::Update { patch })
         .await
     {
-        Ok(_) => axum::Json(json!({"stopping": run})).into_response(),
-        Err(e) => refuse(StatusCode::UNPROCESSABLE_ENTITY, e),
+        Ok(_) => ok(json!({"stopping": run})),
+        Err(e) => refused(StatusCode::UNPROCESSABLE_ENTITY, e),
     }
 }

@@ -19,7 +19,6 @@ use axum::Router;
 use axum::body::Bytes;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::response::{IntoResponse, Response};
 use axum::routing::{delete, post};
 use cb_actors::contract::{Address, LawPhase, LawSource, LawStatus, ServiceKind};
 use cb_actors::syntax;
@@ -28,7 +27,7 @@ use cb_services::ControlLaw;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use super::api::{Console, body, parse_law, refuse, snapshot, type_check};
+use super::api::{Answer, Console, body, ok, parse_law, refused, snapshot, type_check};
 
 /// The sequences the console runs, by name: the task that runs each.
 pub type Running = Arc<Mutex<BTreeMap<String, tokio::task::JoinHandle<()>>>>;
@@ -72,29 +71,26 @@ struct Progress {
     error: Option<String>,
 }
 
-async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
+async fn start(State(console): State<Console>, bytes: Bytes) -> Answer {
     let Start {
         name,
         laws,
         step_limit,
-    } = match body(&bytes) {
-        Ok(b) => b,
-        Err(refusal) => return refusal,
-    };
+    } = body(&bytes)?;
     if !(step_limit > 0.0 && step_limit <= 3600.0) {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             "the step limit is seconds above zero, an hour at most",
         );
     }
     if laws.is_empty() {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             "a sequence needs at least one law",
         );
     }
     if cb_runtime::wire::Segment::new(format!("{name}.{}", laws.len())).is_err() {
-        return refuse(
+        return refused(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!("`{name}` is not a sequence name: letters, digits, `_`, `-` or `.`, no spaces"),
         );
@@ -106,14 +102,14 @@ async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
         let law = match parse_law(law) {
             Ok(l) => l,
             Err(why) => {
-                return refuse(
+                return refused(
                     StatusCode::UNPROCESSABLE_ENTITY,
                     format!("law {}: {why}", k + 1),
                 );
             }
         };
         if let Err(why) = type_check(&snap, &law) {
-            return refuse(
+            return refused(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 format!("law {}: {why}", k + 1),
             );
@@ -125,14 +121,14 @@ async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
         {
             Some(Ok(a)) => a.node().to_string(),
             _ => {
-                return refuse(
+                return refused(
                     StatusCode::UNPROCESSABLE_ENTITY,
                     format!("law {}: no effector", k + 1),
                 );
             }
         };
         if !snap.managers.contains(&node) {
-            return refuse(
+            return refused(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 format!("law {}: node `{node}` serves no law manager", k + 1),
             );
@@ -141,7 +137,7 @@ async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
     }
     let mut running = console.sequences.lock().expect("not poisoned");
     if running.get(&name).is_some_and(|t| !t.is_finished()) {
-        return refuse(
+        return refused(
             StatusCode::CONFLICT,
             format!("a sequence named `{name}` is running: stop it or choose another name"),
         );
@@ -160,7 +156,7 @@ async fn start(State(console): State<Console>, bytes: Bytes) -> Response {
         progress.clone(),
     ));
     running.insert(name, task);
-    axum::Json(progress).into_response()
+    ok(progress)
 }
 
 fn publish(console: &Console, progress: &Progress) {
@@ -256,14 +252,14 @@ async fn stop_law(console: &Console, node: &str, name: &str) {
     }
 }
 
-async fn stop(State(console): State<Console>, Path(name): Path<String>) -> Response {
+async fn stop(State(console): State<Console>, Path(name): Path<String>) -> Answer {
     let task = console
         .sequences
         .lock()
         .expect("not poisoned")
         .remove(&name);
     let Some(task) = task.filter(|t| !t.is_finished()) else {
-        return refuse(
+        return refused(
             StatusCode::NOT_FOUND,
             format!("no sequence `{name}` is running"),
         );
@@ -280,5 +276,5 @@ async fn stop(State(console): State<Console>, Path(name): Path<String>) -> Respo
     }
     let text: Arc<str> = json!({"name": name, "phase": "stopped"}).to_string().into();
     let _ = console.directory.statuses.send(("sequence", text));
-    axum::Json(json!({"stopped": name})).into_response()
+    ok(json!({"stopped": name}))
 }

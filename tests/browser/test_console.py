@@ -204,6 +204,13 @@ class Console(unittest.TestCase):
             f"no card for {uri}",
         )
 
+    def choose_schema(self, name):
+        """Clicks a stored schema in the Schemas tab's list once it is listed."""
+        self.wait(
+            lambda b: b.find_element(By.CSS_SELECTOR, f'#schema-list li[data-name="{name}"]'),
+            f"{name} is not listed",
+        ).click()
+
     def stop_all(self):
         for uri in self.http("GET", "/api/directory")[1]["laws"]:
             _, node, _, name = uri.split("/")
@@ -431,10 +438,7 @@ class Console(unittest.TestCase):
         points = self.browser.execute_script("return schemas.run.data[1].length")
         self.assertEqual(points, 5)
         self.assertTrue(os.path.exists(os.path.join(self.store.name, "centre_head.schema.json")))
-        self.wait(
-            lambda b: b.find_element(By.CSS_SELECTOR, '#schema-list li[data-name="dexter/centre_head"]'),
-            "the schema is not listed",
-        ).click()
+        self.choose_schema("dexter/centre_head")
         graph = self.browser.find_element(By.ID, "detail-graph")
         self.wait(
             lambda b: b.execute_script("return arguments[0].complete && arguments[0].naturalWidth", graph),
@@ -519,10 +523,7 @@ class Console(unittest.TestCase):
 
         self.open_page()
         self.browser.find_element(By.CSS_SELECTOR, 'nav .tab[data-tab="schemas"]').click()
-        self.wait(
-            lambda b: b.find_element(By.CSS_SELECTOR, '#schema-list li[data-name="dexter/centre_head"]'),
-            "the schema is not listed",
-        ).click()
+        self.choose_schema("dexter/centre_head")
         for resource, substitute in [("dexter/head", "ubot5/head"), ("dexter/head.joints", "ubot5/head.joints")]:
             select = self.wait(
                 lambda b: b.find_element(By.CSS_SELECTOR, f'#transfer-map select[data-from="{resource}"]'),
@@ -540,10 +541,7 @@ class Console(unittest.TestCase):
         done = self.browser.find_element(By.ID, "transfer-done")
         self.wait(lambda b: done.text == "saved centre_head_ubot5", f"not transferred: {done.text!r}")
         self.assertTrue(os.path.exists(os.path.join(self.store.name, "centre_head_ubot5.schema.json")))
-        self.wait(
-            lambda b: b.find_element(By.CSS_SELECTOR, '#schema-list li[data-name="dexter/centre_head_ubot5"]'),
-            "the transferred schema is not listed",
-        ).click()
+        self.choose_schema("dexter/centre_head_ubot5")
         facts = self.browser.find_element(By.ID, "detail-facts")
         self.wait(
             lambda b: "joint_centring(ubot5/head.joints, ubot5/head)" in facts.text,
