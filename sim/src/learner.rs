@@ -5,10 +5,12 @@
 //! - `get` → [`LearnerState`]: every run started (its URI, spec, phase, episodes done, error);
 //! - `update` or `replace` with [`LearnerRequest`]: `{"start": {"run": "...", "spec": <schema
 //!   spec JSON>}}` (episodes as actor trees; `"direct": true` for the direct path) or
-//!   `{"stop": "<run>"}`. A run name that is not a URI segment or already
-//!   learning, a spec that does not check against its robot, or one that uses a schema the store
-//!   lacks is refused at once (`invalid_state`, with the reason); a stop ends the run after the
-//!   episode in progress;
+//!   `{"stop": "<run>"}`, or `{"evaluate": {"run": "...", "schema": "<stored schema>",
+//!   "episodes": 10}}` (its greedy policy run on fresh episodes, nothing learned, as `cb schema
+//!   run` does). A run name that is not a URI segment or still running, a spec that does not
+//!   check against its robot, one that uses a schema the store lacks, or a schema to evaluate
+//!   that the store lacks is refused at once (`invalid_state`, with the reason); a stop ends the
+//!   run after the episode in progress;
 //! - `drop` is refused (`forbidden`).
 //!
 //! Each run is served as `cb/<node>/learner/<run>`, contract `cb.learning_run`: its
@@ -24,7 +26,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use cb_actors::contract::{self, ServiceKind};
-use cb_actors::memory::SchemaStore;
+use cb_actors::memory::{Schema, SchemaStore};
 use cb_actors::spec::SchemaSpec;
 use cb_runtime::node::{Node, NodeError, Service, ServiceError, ServiceHandle};
 use cb_runtime::wire::{Contract, Segment};
@@ -52,7 +54,24 @@ pub enum LearnerRequest {
         direct: bool,
     },
     Stop(String),
+    /// Runs a stored schema's greedy policy on fresh episodes (seeds `2000000..`, as
+    /// `cb schema run`), learning nothing.
+    Evaluate {
+        run: String,
+        schema: String,
+        #[serde(default = "default_trials")]
+        episodes: u64,
+        #[serde(default)]
+        direct: bool,
+    },
 }
+
+fn default_trials() -> u64 {
+    10
+}
+
+/// The most episodes one evaluation takes.
+const MAX_TRIALS: u64 = 1000;
 
 /// Where a run is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -61,7 +80,9 @@ pub enum RunPhase {
     /// Building the reference model that judges the runs.
     Judging,
     Learning,
-    /// Learned, and its schema saved.
+    /// Running a stored schema's greedy policy (an evaluation).
+    Evaluating,
+    /// Learned, and its schema saved (or evaluated).
     Done,
     Stopped,
     Failed,
@@ -112,6 +133,48 @@ pub struct RunStatus {
     /// The schema saved in the store when the run is done.
     #[serde(default)]
     pub saved: Option<String>,
+    /// An evaluation's episodes so far (absent from a learning run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub evaluation: Option<Evaluation>,
+}
+
+impl RunStatus {
+    /// A run of `schema` at its start: nothing done yet.
+    fn new(
+        run: &str,
+        schema: &str,
+        phase: RunPhase,
+        seed: u64,
+        episodes: usize,
+        seeds: u64,
+    ) -> Self {
+        Self {
+            run: run.to_string(),
+            schema: schema.to_string(),
+            phase,
+            seed,
+            episode: 0,
+            episodes,
+            seeds,
+            done: 0,
+            returns: Vec::new(),
+            to_optimal: Vec::new(),
+            policy: BTreeMap::new(),
+            error: None,
+            saved: None,
+            evaluation: None,
+        }
+    }
+}
+
+/// How a stored schema's greedy policy did on fresh episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub episodes: u64,
+    /// Episodes run so far.
+    pub done: u64,
+    /// Of those, the episodes that reached a goal.
+    pub reached: u64,
 }
 
 /// The learner service on a node; dropping it withdraws the manager (running runs go on until
@@ -163,7 +226,7 @@ impl Service for ManagerService {
     fn replace(&mut self, state: Value) -> Result<(), ServiceError> {
         let request: LearnerRequest = serde_json::from_value(state).map_err(|e| {
             ServiceError::invalid_state(format!(
-                "the learner takes {{\"start\": {{\"run\": ..., \"spec\": ...}}}} or {{\"stop\": run}}: {e}"
+                "the learner takes {{\"start\": {{\"run\": ..., \"spec\": ...}}}}, {{\"evaluate\": {{\"run\": ..., \"schema\": ...}}}} or {{\"stop\": run}}: {e}"
             ))
         })?;
         match request {
@@ -175,6 +238,12 @@ impl Service for ManagerService {
                 None => Err(ServiceError::invalid_state(format!("no run `{run}`"))),
             },
             LearnerRequest::Start { run, spec, direct } => self.start(run, *spec, !direct),
+            LearnerRequest::Evaluate {
+                run,
+                schema,
+                episodes,
+                direct,
+            } => self.evaluate(run, &schema, episodes, !direct),
         }
     }
     fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
@@ -191,16 +260,7 @@ impl ManagerService {
     /// Checks the run and its spec, then learns on a thread of its own (its episodes as actor
     /// trees, or on the direct path).
     fn start(&mut self, run: String, spec: SchemaSpec, actors: bool) -> Result<(), ServiceError> {
-        Segment::new(&run).map_err(|e| ServiceError::invalid_state(format!("run `{run}`: {e}")))?;
-        let running = lock(&self.state)
-            .runs
-            .get(&run)
-            .is_some_and(|r| matches!(r.phase, RunPhase::Judging | RunPhase::Learning));
-        if running {
-            return Err(ServiceError::invalid_state(format!(
-                "run `{run}` is still learning: stop it first"
-            )));
-        }
+        self.check_free(&run)?;
         let bound = specs::bind(&spec)
             .map_err(|e| ServiceError::invalid_state(format!("spec `{}`: {e}", spec.name)))?;
         let names: Vec<String> = bound
@@ -216,32 +276,52 @@ impl ManagerService {
                 ServiceError::invalid_state(format!("spec `{}` uses `{used}`: {e}", spec.name))
             })?;
         }
-        let uri = cb_runtime::wire::Uri::new(
+        let uri = self.uri_of(&run)?;
+        let l = spec.learning;
+        let phase = if spec.judge.optimal.is_empty() {
+            RunPhase::Judging
+        } else {
+            RunPhase::Learning
+        };
+        let status = RunStatus::new(&run, &spec.name, phase, l.first_seed, l.episodes, l.seeds);
+        let job = self.job(uri, status, actors);
+        std::thread::Builder::new()
+            .name(format!("cb-learn-{run}"))
+            .spawn(move || job.run(&spec, &store, &names))
+            .map_err(|e| ServiceError::invalid_state(format!("cannot start run `{run}`: {e}")))?;
+        Ok(())
+    }
+
+    /// Refuses a run name that is not a URI segment, or of a run still going.
+    fn check_free(&self, run: &str) -> Result<(), ServiceError> {
+        Segment::new(run).map_err(|e| ServiceError::invalid_state(format!("run `{run}`: {e}")))?;
+        let running = lock(&self.state).runs.get(run).is_some_and(|r| {
+            matches!(
+                r.phase,
+                RunPhase::Judging | RunPhase::Learning | RunPhase::Evaluating
+            )
+        });
+        if running {
+            return Err(ServiceError::invalid_state(format!(
+                "run `{run}` is still running: stop it first"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The run's URI on this node.
+    fn uri_of(&self, run: &str) -> Result<cb_runtime::wire::Uri, ServiceError> {
+        cb_runtime::wire::Uri::new(
             self.node.name().as_str(),
             ServiceKind::Learner.as_str(),
-            &run,
+            run,
         )
-        .map_err(ServiceError::invalid_state)?;
-        let l = spec.learning;
-        let status = RunStatus {
-            run: run.clone(),
-            schema: spec.name.clone(),
-            phase: if spec.judge.optimal.is_empty() {
-                RunPhase::Judging
-            } else {
-                RunPhase::Learning
-            },
-            seed: l.first_seed,
-            episode: 0,
-            episodes: l.episodes,
-            seeds: l.seeds,
-            done: 0,
-            returns: Vec::new(),
-            to_optimal: Vec::new(),
-            policy: BTreeMap::new(),
-            error: None,
-            saved: None,
-        };
+        .map_err(ServiceError::invalid_state)
+    }
+
+    /// Lists the run, arms its stop flag, and makes the job that runs it.
+    fn job(&mut self, uri: cb_runtime::wire::Uri, status: RunStatus, actors: bool) -> Job {
+        let run = status.run.clone();
         lock(&self.state)
             .runs
             .insert(run.clone(), summary(&uri, &status));
@@ -249,7 +329,7 @@ impl ManagerService {
         self.runs.insert(run.clone(), Arc::clone(&stop));
         // A run of the same name that ended: its service goes, for the new one.
         lock(&self.handles).remove(&run);
-        let job = Job {
+        Job {
             node: Arc::clone(&self.node),
             handles: Arc::clone(&self.handles),
             uri,
@@ -257,14 +337,55 @@ impl ManagerService {
             status: Arc::new(Mutex::new(status)),
             stop,
             actors,
-        };
+        }
+    }
+
+    /// Checks the run and the stored schema, then runs its greedy policy on a thread of its own.
+    fn evaluate(
+        &mut self,
+        run: String,
+        name: &str,
+        episodes: u64,
+        actors: bool,
+    ) -> Result<(), ServiceError> {
+        self.check_free(&run)?;
+        if !(1..=MAX_TRIALS).contains(&episodes) {
+            return Err(ServiceError::invalid_state(format!(
+                "an evaluation takes 1 to {MAX_TRIALS} episodes, not {episodes}"
+            )));
+        }
+        let store = SchemaStore::open(&self.store).map_err(ServiceError::invalid_state)?;
+        let schema = store
+            .load(name)
+            .map_err(|e| ServiceError::invalid_state(format!("schema `{name}`: {e}")))?;
+        learning::robot_of(&schema)
+            .map_err(|e| ServiceError::invalid_state(format!("schema `{name}`: {e}")))?;
+        let uri = self.uri_of(&run)?;
+        let episodes_now = usize::try_from(episodes).unwrap_or(usize::MAX);
+        let mut status = RunStatus::new(
+            &run,
+            name,
+            RunPhase::Evaluating,
+            TRIAL_SEEDS,
+            episodes_now,
+            1,
+        );
+        status.evaluation = Some(Evaluation {
+            episodes,
+            done: 0,
+            reached: 0,
+        });
+        let job = self.job(uri, status, actors);
         std::thread::Builder::new()
-            .name(format!("cb-learn-{run}"))
-            .spawn(move || job.run(&spec, &store, &names))
+            .name(format!("cb-eval-{run}"))
+            .spawn(move || job.evaluate(&schema, &store, episodes))
             .map_err(|e| ServiceError::invalid_state(format!("cannot start run `{run}`: {e}")))?;
         Ok(())
     }
 }
+
+/// The first seed of an evaluation's episodes (those of `cb schema run`).
+pub const TRIAL_SEEDS: u64 = 2_000_000;
 
 fn summary(uri: &cb_runtime::wire::Uri, s: &RunStatus) -> RunSummary {
     RunSummary {
@@ -289,14 +410,14 @@ struct Job {
 }
 
 impl Job {
-    /// Learns `spec`; `names` are its schema's actions, by index, for the greedy policy.
-    fn run(self, spec: &SchemaSpec, store: &SchemaStore, names: &[String]) {
+    /// Serves the run's status; `None` (the run failed, and says so) if it cannot be served.
+    fn serve(&self) -> Option<ServiceHandle> {
         let served = self.node.serve_as_actor(
             self.uri.kind.as_str(),
             self.uri.name.as_str(),
             RunService(Arc::clone(&self.status)),
         );
-        let handle = match served {
+        match served {
             Ok(h) => Some(h),
             Err(e) => {
                 self.finish(
@@ -306,9 +427,53 @@ impl Job {
                     None,
                 );
                 self.publish(None);
-                return;
+                None
             }
-        };
+        }
+    }
+
+    /// Runs `schema`'s greedy policy on `episodes` fresh episodes, one at a time, publishing
+    /// each outcome.
+    fn evaluate(self, schema: &Schema, store: &SchemaStore, episodes: u64) {
+        let Some(handle) = self.serve() else { return };
+        self.publish(Some(&handle));
+        let lookup = |n: &str| store.load_used(n);
+        let mut published = Instant::now() - EVERY;
+        let mut outcome = (RunPhase::Done, None);
+        for k in 0..episodes {
+            if self.stop.load(Ordering::SeqCst) {
+                outcome = (RunPhase::Stopped, None);
+                break;
+            }
+            match learning::evaluate(schema, &lookup, &[TRIAL_SEEDS + k], self.actors) {
+                Ok(rate) => {
+                    let mut s = lock(&self.status);
+                    s.episode = usize::try_from(k + 1).unwrap_or(usize::MAX);
+                    s.done = k + 1;
+                    if let Some(e) = &mut s.evaluation {
+                        e.done = k + 1;
+                        e.reached += u64::from(rate > 0.5);
+                    }
+                }
+                Err(e) => {
+                    outcome = (RunPhase::Failed, Some(e.to_string()));
+                    break;
+                }
+            }
+            if published.elapsed() >= EVERY {
+                published = Instant::now();
+                self.publish(Some(&handle));
+            }
+        }
+        self.finish(outcome.0, outcome.1, None, None);
+        self.publish(Some(&handle));
+        lock(&self.handles).insert(self.uri.name.to_string(), handle);
+    }
+
+    /// Learns `spec`; `names` are its schema's actions, by index, for the greedy policy.
+    fn run(self, spec: &SchemaSpec, store: &SchemaStore, names: &[String]) {
+        let Some(handle) = self.serve() else { return };
+        let handle = Some(handle);
         // Watchers see the run from its start (a reference run to judge by can take a while).
         self.publish(handle.as_ref());
         let mut published = Instant::now() - EVERY;

@@ -92,6 +92,30 @@ fn a_client_learns_a_spec_on_the_network_and_finds_it_in_the_store() {
             serde_json::from_value(client.call(&manager, Operation::Get).await.unwrap()).unwrap();
         assert_eq!(listing.runs["first"].phase, RunPhase::Done);
 
+        // The stored schema's greedy policy, run on fresh episodes through the learner.
+        let trial = Uri::new("lab", "learner", "trial").unwrap();
+        let trials = client.subscribe(&trial).await.unwrap();
+        let evaluate = json!({"evaluate": {"run": "trial", "schema": "searchtrack", "episodes": 3, "direct": true}});
+        client
+            .call(&manager, Operation::Update { patch: evaluate })
+            .await
+            .unwrap();
+        let evaluated = loop {
+            let note = trials.next().await.expect("the evaluation publishes");
+            let status: RunStatus = serde_json::from_value(note.state).unwrap();
+            match status.phase {
+                RunPhase::Evaluating => {}
+                RunPhase::Done => break status,
+                other => panic!("the evaluation went {other:?}: {:?}", status.error),
+            }
+        };
+        let e = evaluated
+            .evaluation
+            .expect("an evaluation says how it went");
+        assert_eq!((e.episodes, e.done), (3, 3));
+        assert!(e.reached <= 3);
+        assert_eq!(evaluated.saved, None, "an evaluation learns nothing");
+
         // Bad requests are refused at once, with the reason, and the learner goes on.
         let start = |run: &str, spec: Value| Operation::Update {
             patch: json!({"start": {"run": run, "spec": spec}}),
@@ -115,6 +139,18 @@ fn a_client_learns_a_spec_on_the_network_and_finds_it_in_the_store() {
                 "no run `nobody`",
             ),
             (Operation::Update { patch: json!(7) }, "the learner takes"),
+            (
+                Operation::Update {
+                    patch: json!({"evaluate": {"run": "e", "schema": "nothing_stored"}}),
+                },
+                "schema `nothing_stored`",
+            ),
+            (
+                Operation::Update {
+                    patch: json!({"evaluate": {"run": "e", "schema": "searchtrack", "episodes": 0}}),
+                },
+                "1 to 1000 episodes",
+            ),
         ] {
             let message = refused(client.call(&manager, op).await);
             assert!(message.contains(expected), "{message}");
@@ -133,7 +169,7 @@ fn a_client_learns_a_spec_on_the_network_and_finds_it_in_the_store() {
             .await
             .unwrap();
         let again = refused(client.call(&manager, start("long", spec(8, 1))).await);
-        assert!(again.contains("still learning"), "{again}");
+        assert!(again.contains("still running"), "{again}");
         client
             .call(
                 &manager,

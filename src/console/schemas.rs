@@ -9,6 +9,9 @@
 //!   JSON form of docs/SCHEMA_SPEC.md) on that node's learner; the run's states then come as
 //!   `learning` events on `/api/events`, and the schema is saved to that node's store.
 //! - `POST /api/learn/{node}/{run}/stop`: stops a run after its episode in progress.
+//! - `POST /api/schemas/{node}/{name}/evaluate` `{"episodes"}`: runs a stored schema's greedy
+//!   policy on fresh episodes through that node's learner (nothing learned); its progress comes
+//!   as `learning` events, as a run's.
 //! - `GET /api/schemas/{node}/{name}/bindings`: the resources a stored schema and the schemas it
 //!   uses name, each with its role, its type where it is served, and the served resources of
 //!   that role and type that could take its place.
@@ -40,6 +43,7 @@ pub fn routes() -> Router<Console> {
         .route("/api/schemas/{node}/{name}/graph.svg", get(graph))
         .route("/api/schemas/{node}/{name}/bindings", get(bindings))
         .route("/api/schemas/{node}/{name}/transfer", post(transfer))
+        .route("/api/schemas/{node}/{name}/evaluate", post(evaluate))
         .route("/api/learn", post(learn))
         .route("/api/learn/{node}/{run}/stop", post(stop))
 }
@@ -249,6 +253,49 @@ async fn transfer(
         saved.push(t.name);
     }
     ok(json!({ "saved": saved }))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Evaluate {
+    episodes: u64,
+}
+
+async fn evaluate(
+    State(console): State<Console>,
+    Path((node, name)): Path<(String, String)>,
+    bytes: Bytes,
+) -> Answer {
+    let Evaluate { episodes } = body(&bytes)?;
+    let state = store_state(&console, &node).await?;
+    stored(&state, &node, &name)?;
+    let learner = learner_of(&node)?;
+    if !snapshot(&console).learners.contains(&node) {
+        return refused(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("node `{node}` serves no learner to run `{name}` on"),
+        );
+    }
+    // One evaluation of a schema at a time from this console; its name says what it runs.
+    let run = format!("{name}.greedy");
+    let Ok(run_uri) = Uri::new(&node, "learner", &run) else {
+        return refused(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("`{name}` makes no run name"),
+        );
+    };
+    console.directory.follow_run(&console.node, &run_uri).await;
+    let patch =
+        json!({"evaluate": {"run": run, "schema": name, "episodes": episodes, "direct": true}});
+    match console
+        .node
+        .call(&learner, Operation::Update { patch })
+        .await
+    {
+        Ok(_) => ok(json!({ "uri": run_uri.to_string() })),
+        // The learner refuses a run still going, or a number of episodes out of range.
+        Err(e) => refused(StatusCode::UNPROCESSABLE_ENTITY, e),
+    }
 }
 
 #[derive(Debug, Deserialize)]

@@ -204,6 +204,16 @@ class Console(unittest.TestCase):
             f"no card for {uri}",
         )
 
+    def until_done(self, element, timeout):
+        """The element that shows a run's progress, once its phase is `done`."""
+        shown = self.browser.find_element(By.ID, element)
+        self.wait(
+            lambda b: shown.get_attribute("data-phase") == "done",
+            f"the run did not finish: {shown.text!r}",
+            timeout=timeout,
+        )
+        return shown
+
     def choose_schema(self, name):
         """Clicks a stored schema in the Schemas tab's list once it is listed."""
         self.wait(
@@ -428,12 +438,7 @@ class Console(unittest.TestCase):
         self.assertEqual(json.loads(text.get_attribute("value")), json.loads(good))
 
         self.browser.find_element(By.ID, "sch-learn").click()
-        progress = self.browser.find_element(By.ID, "sch-progress")
-        self.wait(
-            lambda b: progress.get_attribute("data-phase") == "done",
-            f"learning did not finish: {progress.text!r}",
-            timeout=120,
-        )
+        progress = self.until_done("sch-progress", 120)
         self.assertIn("saved centre_head", progress.text)
         points = self.browser.execute_script("return schemas.run.data[1].length")
         self.assertEqual(points, 5)
@@ -446,6 +451,18 @@ class Console(unittest.TestCase):
         )
         facts = self.browser.find_element(By.ID, "detail-facts").text
         self.assertIn("joint_centring(dexter/head.joints, dexter/head)", facts)
+        # Its greedy policy, run on fresh episodes through the learner.
+        episodes = self.browser.find_element(By.ID, "eval-episodes")
+        episodes.clear()
+        episodes.send_keys("3")
+        self.browser.find_element(By.ID, "eval-go").click()
+        trial = self.until_done("eval-progress", 60)
+        self.assertRegex(trial.text, r"^reached its goal in [0-3] of 3 fresh episodes$")
+        status, answer = self.http("POST", "/api/schemas/dexter/centre_head/evaluate", {"episodes": 0})
+        self.assertEqual(status, 422)
+        self.assertIn("1 to 1000 episodes", answer["error"])
+        status, answer = self.http("POST", "/api/schemas/dexter/nothing/evaluate", {"episodes": 3})
+        self.assertEqual(status, 404)
         self.browser.save_screenshot(os.path.join(SHOTS, "schemas.png"))
 
     def test_e_a_sequence_moves_on_at_each_quiescence(self):

@@ -85,6 +85,7 @@ function connect() {
   events.addEventListener("learning", (e) => {
     const { uri, state: run } = JSON.parse(e.data);
     showLearning(uri, run);
+    showEvaluation(uri, run);
   });
   events.addEventListener("status", (e) => {
     const { uri, status, samples } = JSON.parse(e.data);
@@ -622,6 +623,45 @@ function showSchema(node, name) {
   };
   graph.src = `/api/schemas/${encodeURIComponent(node)}/${encodeURIComponent(name)}/graph.svg?${Date.now()}`;
   showTransfer(node, name);
+  $("#evaluate").hidden = false;
+  $("#eval-progress").textContent = "";
+  $("#eval-error").textContent = "";
+}
+
+$("#eval-go").addEventListener("click", async () => {
+  const [node, name] = $("#transfer").dataset.schema.split("/");
+  const episodes = Number($("#eval-episodes").value);
+  const error = $("#eval-error");
+  if (!Number.isInteger(episodes) || episodes < 1 || episodes > 1000) {
+    error.textContent = "1 to 1000 episodes";
+    return;
+  }
+  error.textContent = "";
+  try {
+    const { uri } = await api(
+      "POST",
+      `/api/schemas/${encodeURIComponent(node)}/${encodeURIComponent(name)}/evaluate`,
+      { episodes },
+    );
+    schemas.evaluation = uri;
+    $("#eval-progress").textContent = `started ${uri}`;
+    $("#eval-progress").dataset.phase = "evaluating";
+  } catch (e) {
+    error.textContent = e.message;
+  }
+});
+
+// An evaluation's progress: episodes run and goals reached.
+function showEvaluation(uri, run) {
+  if (schemas.evaluation !== uri || !run.evaluation) return;
+  const e = run.evaluation;
+  const progress = $("#eval-progress");
+  progress.dataset.phase = run.phase;
+  progress.textContent =
+    run.phase === "done"
+      ? `reached its goal in ${e.reached} of ${e.episodes} fresh episodes`
+      : `${run.phase}: ${e.done} of ${e.episodes} episodes, the goal reached in ${e.reached}`;
+  if (run.error) $("#eval-error").textContent = run.error;
 }
 
 async function showTransfer(node, name) {
