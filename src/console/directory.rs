@@ -98,8 +98,9 @@ impl Snapshot {
 #[derive(Clone, Debug)]
 pub struct Directory {
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
-    /// Events for the pages: `status` (`{"uri", "status", "samples"}`, a law's) and `learning`
-    /// (`{"uri", "state"}`, a learning run's), as JSON text.
+    /// Events for the pages, by name, as JSON text: `status` (`{"uri", "status", "samples"}`, a
+    /// law's), `learning` (`{"uri", "state"}`, a learning run's), `scene` (a robot's) and
+    /// `sequence` (a sequence's progress).
     pub statuses: broadcast::Sender<(&'static str, Arc<str>)>,
     /// The latest status of each law followed, for a page that connects later.
     pub latest: Arc<Mutex<BTreeMap<String, Arc<str>>>>,
@@ -163,13 +164,16 @@ impl Directory {
 
     /// Passes on the states of the learning run at `uri` until it ends (done, stopped or
     /// failed); the subscription is made before this returns, so no state is missed after it.
-    pub async fn follow_run(&self, node: &Arc<Node>, uri: &Uri) {
-        let Ok(subscription) = node.subscribe(uri).await else {
-            return;
-        };
+    /// Abort the task it returns if the run does not start.
+    pub async fn follow_run(
+        &self,
+        node: &Arc<Node>,
+        uri: &Uri,
+    ) -> Option<tokio::task::AbortHandle> {
+        let subscription = node.subscribe(uri).await.ok()?;
         let statuses = self.statuses.clone();
         let key = uri.to_string();
-        tokio::spawn(async move {
+        let task = tokio::spawn(async move {
             while let Some(note) = subscription.next().await {
                 let text: Arc<str> = serde_json::json!({"uri": key, "state": note.state})
                     .to_string()
@@ -183,6 +187,7 @@ impl Directory {
                 }
             }
         });
+        Some(task.abort_handle())
     }
 
     /// Stops following `uri` (its start failed).

@@ -284,17 +284,31 @@ async fn evaluate(
             format!("`{name}` makes no run name"),
         );
     };
-    console.directory.follow_run(&console.node, &run_uri).await;
+    let following = console.directory.follow_run(&console.node, &run_uri).await;
     let patch =
         json!({"evaluate": {"run": run, "schema": name, "episodes": episodes, "direct": true}});
-    match console
+    let started = console
         .node
         .call(&learner, Operation::Update { patch })
-        .await
-    {
-        Ok(_) => ok(json!({ "uri": run_uri.to_string() })),
-        // The learner refuses a run still going, or a number of episodes out of range.
-        Err(e) => refused(StatusCode::UNPROCESSABLE_ENTITY, e),
+        .await;
+    // The learner refuses a run still going, or a number of episodes out of range.
+    answer_run(started, following, &run_uri)
+}
+
+/// The answer to a run's start: its URI, or the learner's refusal (and the run is not followed).
+fn answer_run(
+    started: Result<Value, cb_runtime::node::NodeError>,
+    following: Option<tokio::task::AbortHandle>,
+    uri: &Uri,
+) -> Answer {
+    match started {
+        Ok(_) => ok(json!({ "uri": uri.to_string() })),
+        Err(e) => {
+            if let Some(task) = following {
+                task.abort();
+            }
+            refused(StatusCode::UNPROCESSABLE_ENTITY, e)
+        }
     }
 }
 
@@ -338,17 +352,14 @@ async fn learn(State(console): State<Console>, bytes: Bytes) -> Answer {
         );
     };
     // Followed before it starts, so its first states reach the page.
-    console.directory.follow_run(&console.node, &run_uri).await;
+    let following = console.directory.follow_run(&console.node, &run_uri).await;
     let patch = json!({"start": {"run": run, "spec": spec, "direct": direct}});
-    match console
+    let started = console
         .node
         .call(&learner, Operation::Update { patch })
-        .await
-    {
-        Ok(_) => ok(json!({"uri": run_uri.to_string()})),
-        // The learner refuses a spec that does not check, with the reason.
-        Err(e) => refused(StatusCode::UNPROCESSABLE_ENTITY, e),
-    }
+        .await;
+    // The learner refuses a spec that does not check, with the reason.
+    answer_run(started, following, &run_uri)
 }
 
 async fn stop(State(console): State<Console>, Path((node, run)): Path<(String, String)>) -> Answer {
