@@ -1,8 +1,11 @@
-// The controlbasis console: the control-basis GUI of the paper's figure 3.
+// The controlbasis console: the paper's control-basis GUI (figure 3: the Control tab, with a
+// view of the robot, and the Sequence tab) and its schema GUI (figure 5: the Schemas tab).
 //
-// The directory and the laws' statuses arrive as server-sent events from /api/events; the
-// boxes are filled by /api/options from the choices made (the server type-checks, the page only
-// shows); laws are started, changed and stopped through /api/laws. Nothing here is trusted by
+// The directory, the laws' statuses, learning runs, robot scenes and sequences arrive as
+// server-sent events from /api/events; the boxes are filled by /api/options from the choices
+// made (the server type-checks, the page only shows); laws are started, changed and stopped
+// through /api/laws, schemas learned, run and transferred through /api/learn and
+// /api/schemas, sequences run through /api/sequences. Nothing here is trusted by
 // the server: it checks every request again.
 "use strict";
 
@@ -254,7 +257,7 @@ async function renderDraft() {
         "li",
         { "data-priority": i },
         el("span", { class: "controller" }, controllerText(c)),
-        el("button", { class: "small", title: "remove", onclick: () => editDraft(i, null) }, "✕"),
+        el("button", { class: "small", title: "remove", onclick: () => removeFromDraft(i) }, "✕"),
       ),
     ),
   );
@@ -275,8 +278,8 @@ async function renderDraft() {
   }
 }
 
-function editDraft(index, replacement) {
-  if (replacement === null) state.draft.splice(index, 1);
+function removeFromDraft(index) {
+  state.draft.splice(index, 1);
   renderDraft();
   updateAdd();
 }
@@ -740,10 +743,9 @@ $("#transfer-go").addEventListener("click", async () => {
   }
 });
 
-function checks(target, names, checked) {
-  const before = new Set(
-    [...target.querySelectorAll("input:checked")].map((i) => i.value).concat(checked || []),
-  );
+// Fills a box of checkboxes with `names`, keeping what was ticked.
+function checks(target, names) {
+  const before = new Set([...target.querySelectorAll("input:checked")].map((i) => i.value));
   const rendered = JSON.stringify(names);
   if (target.dataset.rendered === rendered) return;
   target.dataset.rendered = rendered;
