@@ -9,6 +9,9 @@
 //!   JSON form of docs/SCHEMA_SPEC.md) on that node's learner; the run's states then come as
 //!   `learning` events on `/api/events`, and the schema is saved to that node's store.
 //! - `POST /api/learn/{node}/{run}/stop`: stops a run after its episode in progress.
+//! - `GET /api/specs`: the specs the project ships (`specs/`), as JSON, to start a form from.
+//! - `POST /api/specs/read` `{"text"}`: a spec file's text (TOML, or JSON) read and checked for
+//!   its form (fields, values), as JSON; a file that does not read is refused with the reason.
 //! - `POST /api/schemas/{node}/{name}/evaluate` `{"episodes"}`: runs a stored schema's greedy
 //!   policy on fresh episodes through that node's learner (nothing learned); its progress comes
 //!   as `learning` events, as a run's.
@@ -30,6 +33,7 @@ use cb_actors::contract::ServiceKind;
 use cb_actors::maps::resource_map;
 use cb_actors::memory::{self, MemoryError, Schema};
 use cb_actors::memory_service::{StoreState, Stored};
+use cb_actors::spec::SchemaSpec;
 use cb_runtime::wire::{Operation, Uri};
 use cb_services::Role;
 use serde::{Deserialize, Serialize};
@@ -45,6 +49,8 @@ pub fn routes() -> Router<Console> {
         .route("/api/schemas/{node}/{name}/transfer", post(transfer))
         .route("/api/schemas/{node}/{name}/evaluate", post(evaluate))
         .route("/api/learn", post(learn))
+        .route("/api/specs", get(shipped_specs))
+        .route("/api/specs/read", post(read_spec))
         .route("/api/learn/{node}/{run}/stop", post(stop))
 }
 
@@ -253,6 +259,39 @@ async fn transfer(
         saved.push(t.name);
     }
     ok(json!({ "saved": saved }))
+}
+
+async fn shipped_specs() -> Answer {
+    let specs: Map<String, Value> = cb_sim::specs::SHIPPED
+        .iter()
+        .filter_map(|(name, _)| {
+            let spec = cb_sim::specs::shipped(name)?;
+            Some((name.to_string(), serde_json::to_value(spec).ok()?))
+        })
+        .collect();
+    ok(specs)
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpecText {
+    text: String,
+}
+
+async fn read_spec(bytes: Bytes) -> Answer {
+    let SpecText { text } = body(&bytes)?;
+    let read = if text.trim_start().starts_with('{') {
+        SchemaSpec::from_json(&text)
+    } else {
+        SchemaSpec::from_toml(&text)
+    };
+    match read {
+        Ok(spec) => ok(spec),
+        Err(e) => refused(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("not a schema spec: {e}"),
+        ),
+    }
 }
 
 #[derive(Debug, Deserialize)]

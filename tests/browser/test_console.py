@@ -463,6 +463,33 @@ class Console(unittest.TestCase):
         self.assertIn("1 to 1000 episodes", answer["error"])
         status, answer = self.http("POST", "/api/schemas/dexter/nothing/evaluate", {"episodes": 3})
         self.assertEqual(status, 404)
+
+        # A spec to start from: a shipped one, a file of the user's, and a file that is no spec.
+        Select(self.browser.find_element(By.ID, "sch-shipped")).select_by_value("searchtrack")
+        spec_text = self.browser.find_element(By.ID, "sch-spec")
+        self.wait(
+            lambda b: json.loads(spec_text.get_attribute("value")).get("name") == "searchtrack",
+            "the shipped spec did not load",
+        )
+        with tempfile.TemporaryDirectory() as files:
+            good = os.path.join(files, "glance.toml")
+            with open(good, "w") as f:
+                f.write('name = "glance"\nrobot = "dexter"\ngoals = ["1"]\n'
+                        '[assemble]\nresources = ["head", "head.joints"]\npotentials = ["joint_centring"]\n')
+            self.browser.find_element(By.ID, "sch-file").send_keys(good)
+            self.wait(
+                lambda b: json.loads(spec_text.get_attribute("value")).get("name") == "glance",
+                "the spec file did not load",
+            )
+            self.assertEqual(self.browser.find_element(By.ID, "sch-name").get_attribute("value"), "glance")
+            bad = os.path.join(files, "typo.toml")
+            with open(bad, "w") as f:
+                f.write('name = "typo"\nrobot = "dexter"\ngoalz = ["1"]\n')
+            self.browser.find_element(By.ID, "sch-file").send_keys(bad)
+            load_error = self.browser.find_element(By.ID, "sch-load-error")
+            self.wait(lambda b: "typo.toml: not a schema spec" in load_error.text, f"no refusal: {load_error.text!r}")
+        status, answer = self.http("POST", "/api/specs/read", {"text": "name = 1"})
+        self.assertEqual(status, 422)
         self.browser.save_screenshot(os.path.join(SHOTS, "schemas.png"))
 
     def test_e_a_sequence_moves_on_at_each_quiescence(self):

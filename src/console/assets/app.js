@@ -544,7 +544,10 @@ for (const tab of document.querySelectorAll("nav .tab")) {
     for (const page of document.querySelectorAll("main .page")) {
       page.hidden = page.id !== `tab-${tab.dataset.tab}`;
     }
-    if (tab.dataset.tab === "schemas") loadSchemas();
+    if (tab.dataset.tab === "schemas") {
+      loadSchemas();
+      fillShipped();
+    }
   });
 }
 
@@ -840,6 +843,51 @@ $("#schema-form").addEventListener("input", (e) => {
 // Once the spec's text has the focus, it is the user's: the form no longer rewrites it.
 $("#sch-spec").addEventListener("focus", () => {
   schemas.edited = true;
+});
+
+// A spec to start from: one the project ships, or a file of the user's (read by the server, so
+// TOML reads as `cb learn --spec` reads it). It goes into the spec's text, which is then the
+// user's.
+function loadSpec(spec) {
+  schemas.edited = true;
+  $("#sch-spec").value = JSON.stringify(spec, null, 2);
+  if (spec.name) $("#sch-name").value = spec.name;
+  $("#sch-load-error").textContent = "";
+}
+
+let shippedSpecs = {};
+
+async function fillShipped() {
+  try {
+    shippedSpecs = await api("GET", "/api/specs");
+  } catch (e) {
+    $("#sch-load-error").textContent = e.message;
+    return;
+  }
+  $("#sch-shipped").replaceChildren(
+    el("option", { value: "" }, "the form below"),
+    ...Object.keys(shippedSpecs).map((n) => el("option", { value: n }, `${n} (shipped)`)),
+  );
+}
+
+$("#sch-shipped").addEventListener("change", () => {
+  const name = $("#sch-shipped").value;
+  if (name && shippedSpecs[name]) loadSpec(shippedSpecs[name]);
+  else $("#sch-reset").click();
+});
+
+$("#sch-file").addEventListener("change", async () => {
+  const file = $("#sch-file").files[0];
+  if (!file) return;
+  if (file.size > 1 << 20) {
+    $("#sch-load-error").textContent = `${file.name} is over 1 MiB: not a spec`;
+    return;
+  }
+  try {
+    loadSpec(await api("POST", "/api/specs/read", { text: await file.text() }));
+  } catch (e) {
+    $("#sch-load-error").textContent = `${file.name}: ${e.message}`;
+  }
 });
 
 $("#sch-reset").addEventListener("click", () => {
