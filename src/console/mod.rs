@@ -11,7 +11,8 @@
 //! - `directory`: what the network serves, refreshed twice a second, with each resource's type
 //!   and Jacobian mappings, and the statuses of the laws it finds.
 //! - `api`: the HTTP routes: the type-filtered boxes, a law's check and text, starting, changing
-//!   and stopping laws, set-points, the event stream, and the page's assets.
+//!   and stopping laws, the event stream, and the page's assets.
+//! - `references`: set-points served through the law managers.
 //! - `sequences`: laws run one after another, each until quiescent or lost (the sequence tab).
 //! - `schemas`: the schema routes: the stores' schemas and their policy graphs, learning a
 //!   schema spec on a node's learner.
@@ -27,6 +28,7 @@ use crate::live::{Net, runtime};
 
 mod api;
 mod directory;
+mod references;
 mod schemas;
 mod sequences;
 
