@@ -9,14 +9,14 @@ mod support;
 
 use anyhow::{Context, Result, ensure};
 use cb_services::{Signal, SignalType};
-use cb_sim::RobotKind;
+use cb_sim::Model;
 
 const REACH: &str = "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
                      <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)";
 const GRIP: f64 = 1.0;
 
 fn main() -> Result<()> {
-    let mut live = support::start(RobotKind::Dexter)?;
+    let mut live = support::start(Model::dexter())?;
     live.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
     live.reference(
         "grip",

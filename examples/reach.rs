@@ -8,13 +8,13 @@
 mod support;
 
 use anyhow::{Context, Result, ensure};
-use cb_sim::RobotKind;
+use cb_sim::Model;
 
 pub const REACH: &str = "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
                          <| hooke(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)";
 
 fn main() -> Result<()> {
-    let live = support::start(RobotKind::Dexter)?;
+    let live = support::start(Model::dexter())?;
     // The head looks at the table, where both cameras see the ball.
     live.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
     live.host.step(1);

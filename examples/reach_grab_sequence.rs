@@ -14,7 +14,7 @@ use cb_actors::contract::LawPhase;
 use cb_actors::{sequence, syntax};
 use cb_services::signal::HeadingFrame;
 use cb_services::{Signal, SignalType};
-use cb_sim::RobotKind;
+use cb_sim::Model;
 
 const STEPS: [(&str, &str); 4] = [
     (
@@ -37,7 +37,7 @@ const STEPS: [(&str, &str); 4] = [
 ];
 
 fn main() -> Result<()> {
-    let mut live = support::start(RobotKind::Dexter)?;
+    let mut live = support::start(Model::dexter())?;
     let head = SignalType::configuration("pan_tilt", 2);
     live.reference("glance", Signal::new(head, [-0.35, 0.95])?)?;
     let image = SignalType::Heading {

@@ -10,10 +10,10 @@ mod support;
 use anyhow::{Result, ensure};
 use cb_services::signal::HeadingFrame;
 use cb_services::{Signal, SignalType};
-use cb_sim::RobotKind;
+use cb_sim::Model;
 
 fn main() -> Result<()> {
-    let mut live = support::start(RobotKind::Dexter)?;
+    let mut live = support::start(Model::dexter())?;
     // The head starts turned away: the ball sits near the corner of the left image.
     live.host.with(|s| s.place("head", &[-0.2, 0.8]))?;
     live.host.step(1);

@@ -10,13 +10,13 @@ mod support;
 
 use anyhow::{Context, Result, ensure};
 use cb_services::Signal;
-use cb_sim::RobotKind;
+use cb_sim::Model;
 
 const REACH: &str = "joint_centring(ubot5/right_arm.joints, ubot5/right_arm) \
                      <| hooke(ubot5/right_hand.position, ubot5/target, ubot5/right_arm)";
 
 fn main() -> Result<()> {
-    let mut live = support::start(RobotKind::Ubot5)?;
+    let mut live = support::start(Model::ubot5())?;
     let ball = live.body("red_ball")?;
     live.reference("target", Signal::position(&ball)?)?;
     let status = support::block_on(live.run("reach", REACH, 30.0))?;

@@ -393,9 +393,11 @@ pub enum SchemaCommand {
         /// The new schema's name.
         #[arg(long = "as")]
         new_name: String,
-        /// The robot whose resources it must fit.
+        /// The built-in robot whose resources it must fit (or --robot-file).
         #[arg(long, value_enum)]
-        robot: crate::live::Robot,
+        robot: Option<crate::live::Robot>,
+        #[command(flatten)]
+        robot_file: crate::live::RobotFile,
         #[arg(long = "map", value_name = "FROM=TO")]
         maps: Vec<String>,
         #[arg(long, default_value = DEFAULT_STORE)]
@@ -413,6 +415,10 @@ pub enum SchemaCommand {
         /// its action ends).
         #[arg(long)]
         direct: bool,
+        /// The robot's description file, for a schema bound to a robot of your own (see
+        /// `cb schema transfer --robot-file`).
+        #[command(flatten)]
+        robot_file: crate::live::RobotFile,
         #[arg(long, default_value = DEFAULT_STORE)]
         store: PathBuf,
     },
@@ -508,17 +514,15 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             name,
             new_name,
             robot,
+            robot_file,
             maps,
             store,
         } => {
+            let model = robot_file.model(robot)?;
             let store = SchemaStore::open(store)?;
             let s = store.load(&name)?;
-            let (kind, node) = match robot {
-                crate::live::Robot::Dexter => (cb_sim::RobotKind::Dexter, "dexter"),
-                crate::live::Robot::Ubot5 => (cb_sim::RobotKind::Ubot5, "ubot5"),
-            };
             let map = cb_actors::maps::resource_map(&maps, &store.bindings_of_tree(&s)?)?;
-            let resources = cb_sim::specs::robot_resources(kind, node)?;
+            let resources = cb_sim::specs::robot_resources(&model, model.name())?;
             for t in store.transfer_tree(&name, &new_name, &map, &resources)? {
                 println!(
                     "saved {} ({} -> {})",
@@ -536,12 +540,18 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             name,
             episodes,
             direct,
+            robot_file,
             store,
         } => {
             let store = SchemaStore::open(store)?;
             let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
-            let rate = learning::evaluate(&s, &lookup(&store), &seeds, !direct)?;
+            let rate = if robot_file.is_none() {
+                learning::evaluate(&s, &lookup(&store), &seeds, !direct)?
+            } else {
+                let model = robot_file.model(None)?;
+                learning::evaluate_on(&model, &s, &lookup(&store), &seeds, !direct)?
+            };
             println!(
                 "{name}: reached its goal in {:.0}% of {episodes} episodes",
                 rate * 100.0
@@ -627,7 +637,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             }
         ),
         Event::Transferred { from, saved, robot } => {
-            println!("   {from} -> {} on {}", saved.join(" + "), robot.name())
+            println!("   {from} -> {} on {robot}", saved.join(" + "))
         }
         Event::Refused { from, to, error } => {
             println!("   {from} -> {to}: refused by the type check: {error}")

@@ -14,7 +14,7 @@ use cb_actors::{Law, LawConfig, syntax};
 use cb_runtime::node::{Filter, Mode, Node, NodeConfig};
 use cb_runtime::wire::{Operation, ServiceInfo, Uri};
 use cb_services::{ControlLaw, PotentialKind, Resource, ResourceSet};
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_sim::{Model, Pace, Sim, SimConfig, SimHost};
 use clap::{Args, ValueEnum};
 
 /// The endpoint `cb sim` listens on and the other commands connect to by default.
@@ -94,16 +94,66 @@ impl Net {
     }
 }
 
+/// The built-in simulated robots.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Robot {
     Dexter,
     Ubot5,
 }
 
+impl Robot {
+    pub(crate) fn model(self) -> Model {
+        match self {
+            Self::Dexter => Model::dexter(),
+            Self::Ubot5 => Model::ubot5(),
+        }
+    }
+}
+
+/// A robot given by its description file (docs/ROBOT_DESCRIPTION.md).
+#[derive(Debug, Args)]
+pub(crate) struct RobotFile {
+    /// A robot description file (TOML beside a URDF) for a robot of your own, instead of a
+    /// built-in one.
+    #[arg(long = "robot-file", value_name = "FILE")]
+    file: Option<PathBuf>,
+    /// The URDF, when the description names none or another one.
+    #[arg(long, value_name = "FILE", requires = "file")]
+    urdf: Option<PathBuf>,
+}
+
+impl RobotFile {
+    /// Whether no file is given.
+    pub(crate) fn is_none(&self) -> bool {
+        self.file.is_none()
+    }
+
+    /// The robot this file describes, or `builtin`; one of the two is given.
+    pub(crate) fn model(&self, builtin: Option<Robot>) -> Result<Model> {
+        match (&self.file, builtin) {
+            (Some(file), None) => Model::load(file, self.urdf.as_deref())
+                .with_context(|| format!("robot description `{}`", file.display())),
+            (None, Some(robot)) => Ok(robot.model()),
+            (None, None) => bail!(
+                "give a robot: {} or --robot-file FILE",
+                Model::BUILTIN.join(", ")
+            ),
+            (Some(_), Some(_)) => bail!("give a built-in robot or --robot-file FILE, not both"),
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct SimArgs {
-    /// The robot.
-    robot: Robot,
+    /// The robot: a built-in one, or --robot-file FILE for your own.
+    robot: Option<Robot>,
+    /// A robot description file (TOML beside a URDF; docs/ROBOT_DESCRIPTION.md) for a robot of
+    /// your own, instead of a built-in one.
+    #[arg(long = "robot-file", visible_alias = "robot", value_name = "FILE")]
+    robot_file: Option<PathBuf>,
+    /// The URDF, when the description names none or another one.
+    #[arg(long, value_name = "FILE", requires = "robot_file")]
+    urdf: Option<PathBuf>,
     /// Pace simulated time to the wall clock (default: ten times faster).
     #[arg(long)]
     realtime: bool,
@@ -129,10 +179,11 @@ pub struct SimArgs {
 
 /// `cb sim`: serves a simulated robot until Ctrl-C.
 pub fn sim(args: SimArgs) -> Result<()> {
-    let kind = match args.robot {
-        Robot::Dexter => RobotKind::Dexter,
-        Robot::Ubot5 => RobotKind::Ubot5,
-    };
+    let kind = RobotFile {
+        file: args.robot_file.clone(),
+        urdf: args.urdf.clone(),
+    }
+    .model(args.robot)?;
     let world = match &args.scene {
         Some(path) => crate::scene::load(path)?.world,
         None => kind.default_world(),
@@ -142,7 +193,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
         watchdog: args.watchdog,
         ..SimConfig::default()
     };
-    let sim = Sim::new(kind, world, config).context("cannot build the simulation")?;
+    let sim = Sim::new(&kind, world, config).context("cannot build the simulation")?;
     let name = args.name.as_deref().unwrap_or(kind.name());
     let node = args.net.node(name, &[DEFAULT_ENDPOINT], &[])?;
     let pace = if args.realtime {

@@ -298,7 +298,7 @@ proptest! {
 }
 
 fn schema() -> Schema {
-    cb_sim::tasks::searchtrack_schema(cb_sim::RobotKind::Dexter, "left_camera")
+    cb_sim::tasks::searchtrack_schema(&cb_sim::Model::dexter(), "left_camera")
         .expect("the paper's SEARCHTRACK binds")
 }
 

@@ -13,7 +13,7 @@ use cb_actors::{Law, LawConfig, serve_reference, syntax};
 use cb_runtime::node::{Node, NodeConfig, ServiceHandle};
 use cb_services::Signal;
 use cb_services::math::Vector3;
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
 
 pub struct Live {
     pub node: Arc<Node>,
@@ -22,12 +22,12 @@ pub struct Live {
 }
 
 /// `kind` in its own scene, served on an embedded node that listens on a unix socket of its own.
-pub fn start(kind: RobotKind) -> Result<Live> {
+pub fn start(kind: Model) -> Result<Live> {
     let path = std::env::temp_dir().join(format!("cb-example-{}.sock", std::process::id()));
     let _ = std::fs::remove_file(&path);
     let link = format!("unixsock-stream/{}", path.display());
     let node = Arc::new(Node::start(&NodeConfig::new(kind.name(), &[&link], &[]))?);
-    let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+    let sim = Sim::new(&kind, kind.default_world(), SimConfig::default())?;
     let host = SimHost::start(&node, sim, Pace::FAST)?;
     Ok(Live {
         node,

@@ -37,7 +37,7 @@ use cb_runtime::node::{
 use cb_runtime::wire::{Uri, encode_envelope};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
 use cb_testkit::{ChildGuard, block_on, socket};
 use zenoh::Wait;
 
@@ -55,8 +55,8 @@ fn law_on(node: &str) -> String {
 
 fn dexter() -> Sim {
     let mut sim = Sim::new(
-        RobotKind::Dexter,
-        RobotKind::Dexter.default_world(),
+        &Model::dexter(),
+        Model::dexter().default_world(),
         SimConfig::default(),
     )
     .expect("dexter builds");

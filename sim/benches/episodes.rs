@@ -18,7 +18,7 @@ use cb_actors::assembler::{Environment, Task, learn_episode};
 use cb_actors::memory::{MemoryError, Schema};
 use cb_services::learn::{LearnConfig, Learner, Table};
 use cb_sim::tasks::{self, Placement, SchemaEnv};
-use cb_sim::{RobotKind, SimConfig};
+use cb_sim::{Model, SimConfig};
 
 /// Rates of one learning run.
 struct Rate {
@@ -59,7 +59,7 @@ fn both(
     episodes: u64,
 ) -> (SchemaEnv, Table) {
     let mut direct =
-        SchemaEnv::new(RobotKind::Dexter, schema, lookup, placement).expect("dexter binds");
+        SchemaEnv::new(&Model::dexter(), schema, lookup, placement).expect("dexter binds");
     let (table, d) = learn(&mut direct, task, episodes);
     let socket = std::env::temp_dir().join(format!(
         "cb-bench-episodes-{}-{label}.sock",
@@ -67,7 +67,7 @@ fn both(
     ));
     let _ = std::fs::remove_file(&socket);
     let link = format!("unixsock-stream/{}", socket.display());
-    let mut actors = SchemaEnv::with_actors(RobotKind::Dexter, schema, lookup, placement, &link)
+    let mut actors = SchemaEnv::with_actors(&Model::dexter(), schema, lookup, placement, &link)
         .expect("the actor-tree path starts");
     let (same, a) = learn(&mut actors, task, episodes);
     assert_eq!(
@@ -100,12 +100,12 @@ fn main() {
     println!("learning episodes per second, direct and as actor trees ({episodes} episodes each)");
     let none = |n: &str| Err(MemoryError::Missing(n.to_string()));
     let searchtrack =
-        tasks::searchtrack_schema(RobotKind::Dexter, "left_camera").expect("dexter has it");
+        tasks::searchtrack_schema(&Model::dexter(), "left_camera").expect("dexter has it");
     let (env, table) = both(
         "SEARCHTRACK",
         &searchtrack,
         &none,
-        Placement::DEXTER_TABLE,
+        Model::dexter().placement(false).unwrap(),
         &tasks::searchtrack_task(),
         episodes,
     );
@@ -118,7 +118,7 @@ fn main() {
         "REACHGRAB  ",
         &reachgrab,
         &|_| Ok(learned.clone()),
-        Placement::DEXTER_REACH,
+        Model::dexter().placement(true).unwrap(),
         &tasks::reachgrab_task(),
         (episodes / 4).max(1),
     );

@@ -18,7 +18,7 @@ use cb_actors::memory::{MemoryError, SchemaStore};
 use cb_actors::spec::SchemaSpec;
 
 use crate::learning::{self, EvalError, Learned, LearningError, Progress, summary};
-use crate::model::RobotKind;
+use crate::model::Model;
 use crate::specs::{self, SpecBindError};
 
 /// How many runs, from which seed, and how many fresh episodes judge each stored schema.
@@ -72,7 +72,7 @@ pub enum Event<'a> {
     Transferred {
         from: &'a str,
         saved: &'a [String],
-        robot: RobotKind,
+        robot: &'a str,
     },
     /// The type check refused a transfer.
     Refused {
@@ -113,17 +113,17 @@ fn trial_seeds(n: u64) -> Vec<u64> {
 }
 
 /// The three transfers: from, to, onto which robot, and the substitutions.
-const TRANSFERS: [(&str, &str, RobotKind, &[&str]); 3] = [
+const TRANSFERS: [(&str, &str, &str, &[&str]); 3] = [
     (
         "searchtrack",
         "searchtrack_right",
-        RobotKind::Dexter,
+        "dexter",
         &["dexter/left_camera.red=dexter/right_camera.red"],
     ),
     (
         "reachgrab",
         "reachgrab_left",
-        RobotKind::Dexter,
+        "dexter",
         &[
             "dexter/right_hand.position=dexter/left_hand.position",
             "dexter/right_arm=dexter/left_arm",
@@ -134,7 +134,7 @@ const TRANSFERS: [(&str, &str, RobotKind, &[&str]); 3] = [
     (
         "reachgrab",
         "reachgrab_ubot5",
-        RobotKind::Ubot5,
+        "ubot5",
         &[
             "dexter/*=ubot5/*",
             "ubot5/left_camera.red=ubot5/camera.red",
@@ -205,7 +205,8 @@ pub fn run(
         let schema = store.load(from)?;
         let pairs: Vec<String> = pairs.iter().map(|m| m.to_string()).collect();
         let map = maps::resource_map(&pairs, &store.bindings_of_tree(&schema)?)?;
-        let resources = specs::robot_resources(robot, robot.name())?;
+        let model = Model::builtin(robot).expect("the demo's robots are built in");
+        let resources = specs::robot_resources(&model, robot)?;
         match store.transfer_tree(from, to, &map, &resources) {
             Ok(saved) => {
                 let names: Vec<String> = saved.into_iter().rev().map(|s| s.name).collect();
@@ -239,7 +240,7 @@ pub fn run(
         &["dexter/head=dexter/right_arm".to_string()],
         &schema.bindings(),
     )?;
-    let resources = specs::robot_resources(RobotKind::Dexter, "dexter")?;
+    let resources = specs::robot_resources(&Model::dexter(), "dexter")?;
     match store.transfer_tree("searchtrack", "searchtrack_arm", &map, &resources) {
         Ok(_) => Err(DemoError::IllTypedAccepted),
         Err(error) => {

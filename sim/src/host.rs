@@ -79,9 +79,10 @@ impl SimHost {
         let name = sim
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
-            .kind()
-            .name();
-        let services = serve_robot(node, name, &sim)?;
+            .model()
+            .name()
+            .to_string();
+        let services = serve_robot(node, &name, &sim)?;
         services.feed().publish();
         let pacer = pace.factor().map(|factor| {
             let (sim, feed) = (Arc::clone(&sim), Arc::clone(services.feed()));

@@ -17,7 +17,7 @@ use cb_actors::spec::{Judge, SchemaSpec};
 use cb_services::State;
 use cb_services::learn::{Epsilon, LearnConfig, Table};
 
-use crate::model::RobotKind;
+use crate::model::Model;
 use crate::specs::{self, SimSpec, SpecBindError};
 use crate::tasks::{BindError, Placement, SchemaEnv};
 
@@ -82,20 +82,20 @@ pub enum LearningError {
 /// unix socket of its own).
 pub fn environment(
     actors: bool,
-    kind: RobotKind,
+    model: &Model,
     schema: &Schema,
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     placement: Placement,
 ) -> Result<SchemaEnv, BindError> {
     if !actors {
-        return SchemaEnv::new(kind, schema, lookup, placement);
+        return SchemaEnv::new(model, schema, lookup, placement);
     }
     static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let socket = std::env::temp_dir().join(format!("cb-episodes-{}-{n}.sock", std::process::id()));
     let _ = std::fs::remove_file(&socket);
     let link = format!("unixsock-stream/{}", socket.display());
-    SchemaEnv::with_actors(kind, schema, lookup, placement, &link)
+    SchemaEnv::with_actors(model, schema, lookup, placement, &link)
 }
 
 /// Learns `spec` (see the module documentation), with the schemas it uses from `lookup`, on
@@ -109,7 +109,7 @@ pub fn learn(
     mut progress: impl FnMut(Progress<'_>) -> bool,
 ) -> Result<Learned, LearningError> {
     let SimSpec {
-        kind,
+        model,
         built,
         placement,
     } = specs::bind(spec).map_err(|source| LearningError::Spec {
@@ -132,7 +132,7 @@ pub fn learn(
         Judge::Optimal(_) => None,
         Judge::Reference { episodes: long } => {
             let long = *long;
-            let mut env = environment(actors, kind, &blank, lookup, placement)?;
+            let mut env = environment(actors, &model, &blank, lookup, placement)?;
             let steady = LearnConfig {
                 epsilon: Epsilon {
                     start: REFERENCE_EPSILON,
@@ -183,7 +183,7 @@ pub fn learn(
     let mut steps = 0u64;
     let first = learning.first_seed;
     for seed in first..first.saturating_add(learning.seeds) {
-        let mut env = environment(actors, kind, &blank, lookup, placement)?;
+        let mut env = environment(actors, &model, &blank, lookup, placement)?;
         let mut stopped = false;
         let mut watch = |watch: Watch<'_>| {
             stopped = !progress(Progress::Episode { seed, watch });
@@ -213,7 +213,7 @@ pub fn learn(
     }
     let mut schema = kept.expect("a spec has at least one seed");
     schema.provenance = Provenance {
-        robot: kind.name().into(),
+        robot: model.name().into(),
         seed: first,
         episodes: episodes as u64,
         config,
@@ -237,8 +237,18 @@ pub fn learn(
 pub enum EvalError {
     #[error("`{schema}` names no robot")]
     NoRobot { schema: String },
-    #[error("`{schema}` is bound to `{node}`, not a simulated robot")]
+    #[error(
+        "`{schema}` is bound to `{node}`, not a built-in simulated robot ({}); for another \
+         robot give its description file",
+        Model::BUILTIN.join(", ")
+    )]
     NotSimulated { schema: String, node: String },
+    #[error("`{schema}` is bound to `{node}`, not to {robot}: transfer it onto {robot} first")]
+    OtherRobot {
+        schema: String,
+        node: String,
+        robot: String,
+    },
     #[error("`{schema}` is bound to {} robots ({}): a schema runs on one", nodes.len(), nodes.join(", "))]
     Robots { schema: String, nodes: Vec<String> },
     #[error(transparent)]
@@ -247,8 +257,8 @@ pub enum EvalError {
     Episode(#[from] EpisodeError),
 }
 
-/// The simulated robot a schema's resources are on (every one `<robot>/<name>`).
-pub fn robot_of(schema: &Schema) -> Result<RobotKind, EvalError> {
+/// The node a schema's resources are on (every one `<node>/<name>`).
+pub fn node_of(schema: &Schema) -> Result<String, EvalError> {
     let nodes: std::collections::BTreeSet<String> = schema
         .bindings()
         .iter()
@@ -259,10 +269,7 @@ pub fn robot_of(schema: &Schema) -> Result<RobotKind, EvalError> {
         [] => Err(EvalError::NoRobot {
             schema: schema.name.clone(),
         }),
-        [node] => RobotKind::parse(node).ok_or_else(|| EvalError::NotSimulated {
-            schema: schema.name.clone(),
-            node: node.clone(),
-        }),
+        [node] => Ok(node.clone()),
         _ => Err(EvalError::Robots {
             schema: schema.name.clone(),
             nodes,
@@ -270,18 +277,45 @@ pub fn robot_of(schema: &Schema) -> Result<RobotKind, EvalError> {
     }
 }
 
+/// The built-in simulated robot a schema's resources are on (every one `<robot>/<name>`).
+pub fn robot_of(schema: &Schema) -> Result<Model, EvalError> {
+    let node = node_of(schema)?;
+    Model::builtin(&node).ok_or_else(|| EvalError::NotSimulated {
+        schema: schema.name.clone(),
+        node,
+    })
+}
+
 /// Runs `schema`'s greedy policy (the schemas it uses from `lookup`) on a fresh episode of the
-/// robot it is bound to for each of `seeds`, on the direct path or as actor trees; the fraction
-/// of episodes that reached a goal.
+/// built-in robot it is bound to for each of `seeds`, on the direct path or as actor trees; the
+/// fraction of episodes that reached a goal.
 pub fn evaluate(
     schema: &Schema,
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     seeds: &[u64],
     actors: bool,
 ) -> Result<f64, EvalError> {
-    let kind = robot_of(schema)?;
-    let placement = Placement::for_schema(kind, schema);
-    let mut env = environment(actors, kind, schema, lookup, placement)?;
+    evaluate_on(&robot_of(schema)?, schema, lookup, seeds, actors)
+}
+
+/// [`evaluate`] on `model`, which must be the robot the schema is bound to (its node).
+pub fn evaluate_on(
+    model: &Model,
+    schema: &Schema,
+    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    seeds: &[u64],
+    actors: bool,
+) -> Result<f64, EvalError> {
+    let node = node_of(schema)?;
+    if node != model.name() {
+        return Err(EvalError::OtherRobot {
+            schema: schema.name.clone(),
+            node,
+            robot: model.name().to_string(),
+        });
+    }
+    let placement = Placement::for_schema(model, schema)?;
+    let mut env = environment(actors, model, schema, lookup, placement)?;
     // The task's rewards do not change a greedy episode; its length is a learning run's.
     let task = Task {
         goals: schema.goals.clone(),
@@ -431,7 +465,7 @@ mod tests {
         searchtrack.learning.seeds = 1;
         searchtrack.learning.episodes = 6;
         let learned = learn(&searchtrack, &none, false, |_| true).unwrap();
-        assert_eq!(robot_of(&learned.schema).unwrap(), RobotKind::Dexter);
+        assert_eq!(robot_of(&learned.schema).unwrap().name(), "dexter");
         let rate = evaluate(&learned.schema, &none, &[5, 6, 7], false).unwrap();
         assert!((0.0..=1.0).contains(&rate));
         assert!(rate > 0.5, "a learned SEARCHTRACK finds the ball: {rate}");
@@ -440,7 +474,7 @@ mod tests {
         let err = evaluate(&elsewhere, &none, &[1], false).unwrap_err();
         assert!(
             err.to_string()
-                .contains("bound to `mars`, not a simulated robot"),
+                .contains("bound to `mars`, not a built-in simulated robot (dexter, ubot5)"),
             "{err}"
         );
     }

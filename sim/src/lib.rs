@@ -39,5 +39,5 @@ pub mod specs;
 pub mod tasks;
 
 pub use host::{HostError, Pace, SimHost};
-pub use model::RobotKind;
+pub use model::{Model, Placement};
 pub use sim::{Sim, SimConfig, SimError};

@@ -35,15 +35,16 @@ use cb_actors::contract::{EffectorStatus, Range, Scene, SceneBody, SceneCamera, 
 use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
 use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
-use cb_services::math::Point3;
+use cb_services::math::{Isometry3, Point3};
 use cb_services::resource::Resource;
 use cb_services::signal::HeadingFrame;
 use cb_services::world::{self, World};
-use cb_services::{ResourceName, ResourceSet, RobotModel, Role, SignalType};
+use cb_services::{ResourceName, ResourceSet, Role, SignalType};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::model::{ModelSpec, RobotKind, SensorSpec};
+use crate::model::description::MAX_TIPS;
+use crate::model::{Model, SensorSpec};
 
 /// Fingertip contact stiffness, N/m.
 pub const CONTACT_STIFFNESS: f64 = 500.0;
@@ -155,7 +156,8 @@ enum Source {
     Position(usize),
     Contact {
         hand: usize,
-        tips: [usize; 3],
+        tips: [usize; MAX_TIPS],
+        count: usize,
     },
     Camera {
         frame: usize,
@@ -185,7 +187,7 @@ struct Sensor {
 /// One robot in its world (see the module documentation).
 #[derive(Clone, Debug)]
 pub struct Sim {
-    kind: RobotKind,
+    model: Model,
     config: SimConfig,
     world: World,
     joints: Vec<Joint>,
@@ -201,8 +203,8 @@ pub struct Sim {
 }
 
 impl Sim {
-    /// `kind` at home in `world`.
-    pub fn new(kind: RobotKind, world: World, config: SimConfig) -> Result<Self, SimError> {
+    /// `model` at home in `world`.
+    pub fn new(model: &Model, world: World, config: SimConfig) -> Result<Self, SimError> {
         if config.dt.is_nan() || config.dt <= 0.0 || config.dt.is_infinite() {
             return Err(SimError::Config(format!(
                 "dt must be above zero, got {}",
@@ -219,10 +221,8 @@ impl Sim {
         if !noise_ok(config.encoder_noise) || !noise_ok(config.camera_noise) {
             return Err(SimError::Config("noise must be at least zero".into()));
         }
-        let spec = kind.spec();
-        let model = RobotModel::from_urdf_str(spec.urdf)?;
         let mut sim = Self {
-            kind,
+            model: model.clone(),
             config,
             world,
             joints: Vec::new(),
@@ -235,13 +235,16 @@ impl Sim {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             tip_shape: world::ball(TIP_RADIUS).expect("a positive radius"),
         };
-        sim.build(&spec, &model)?;
+        sim.build(model)?;
         sim.refresh();
         Ok(sim)
     }
 
     /// Lays out the joint state, effectors, frames and sensors of `spec`.
-    fn build(&mut self, spec: &ModelSpec, model: &RobotModel) -> Result<(), SimError> {
+    fn build(&mut self, spec: &Model) -> Result<(), SimError> {
+        let model = spec.urdf();
+        let mount = *spec.mount();
+        let mounted = mount != Isometry3::identity();
         let mut index: BTreeMap<String, usize> = BTreeMap::new();
         let mut frame_of: BTreeMap<String, usize> = BTreeMap::new();
         let mut frame = |sim: &mut Self, link: &str| -> Result<usize, SimError> {
@@ -249,6 +252,7 @@ impl Sim {
                 return Ok(i);
             }
             let chain = model.chain(link)?;
+            let chain = if mounted { chain.mounted(&mount) } else { chain };
             let mut joints = Vec::with_capacity(chain.dof());
             for info in chain.joints() {
                 let i = *index.entry(info.name.clone()).or_insert_with(|| {
@@ -267,13 +271,13 @@ impl Sim {
             Ok(sim.frames.len() - 1)
         };
         // Every link a sensor uses, then every leaf, so every moving joint has a place.
-        let mut links: Vec<&'static str> = Vec::new();
-        for s in &spec.sensors {
+        let mut links: Vec<&str> = Vec::new();
+        for s in spec.sensors() {
             match s {
                 SensorSpec::Position { link, .. } | SensorSpec::Camera { link, .. } => {
                     links.push(link)
                 }
-                SensorSpec::Contact { tips, .. } => links.extend(tips),
+                SensorSpec::Contact { tips, .. } => links.extend(tips.iter().map(String::as_str)),
                 _ => {}
             }
         }
@@ -284,13 +288,13 @@ impl Sim {
         for leaf in &leaves {
             frame(self, leaf)?;
         }
-        for e in &spec.effectors {
+        for e in spec.effectors() {
             let joints = e
                 .joints
                 .iter()
                 .map(|j| {
                     index
-                        .get(*j)
+                        .get(j)
                         .copied()
                         .ok_or_else(|| SimError::Joint(j.to_string()))
                 })
@@ -301,10 +305,11 @@ impl Sim {
                 self.joints[j].target = q;
             }
             self.effectors.push(Effector {
-                name: name(e.name),
+                name: name(&e.name),
                 ty: SignalType::configuration(
                     e.space
-                        .map_or_else(|| format!("{}.{}", spec.name, e.name), str::to_string),
+                        .clone()
+                        .unwrap_or_else(|| format!("{}.{}", spec.name(), e.name)),
                     joints.len(),
                 ),
                 joints,
@@ -315,7 +320,7 @@ impl Sim {
             });
         }
         let hues = self.hues();
-        for s in &spec.sensors {
+        for s in spec.sensors() {
             match s {
                 SensorSpec::Joints { effector } => {
                     let e = self.effector_index(effector)?;
@@ -328,7 +333,7 @@ impl Sim {
                     });
                 }
                 SensorSpec::Position { name: n, link } => {
-                    let f = frame_of[*link];
+                    let f = frame_of[link];
                     let maps = self.moved_by(f);
                     self.sensors.push(Sensor {
                         name: name(n),
@@ -343,16 +348,17 @@ impl Sim {
                     self.sensors.push(Sensor {
                         name: name(&format!("{hand}.contact")),
                         role: Role::Feedback,
-                        ty: SignalType::Contact { points: 3 },
+                        ty: SignalType::Contact { points: tips.len() },
                         source: Source::Contact {
                             hand: h,
-                            tips: tips.map(|t| frame_of[t]),
+                            tips: std::array::from_fn(|i| tips.get(i).map_or(0, |t| frame_of[t])),
+                            count: tips.len(),
                         },
                         maps: vec![h],
                     });
                 }
                 SensorSpec::Camera { name: n, link } => {
-                    let f = frame_of[*link];
+                    let f = frame_of[link];
                     for &hue in &hues {
                         let maps = self.moved_by(f);
                         self.sensors.push(Sensor {
@@ -373,8 +379,8 @@ impl Sim {
                             role: Role::Reference,
                             ty: SignalType::Position,
                             source: Source::Stereo {
-                                left: frame_of[*left],
-                                right: frame_of[*right],
+                                left: frame_of[&camera_link(spec, left)?],
+                                right: frame_of[&camera_link(spec, right)?],
                                 hue,
                             },
                             maps: Vec::new(),
@@ -382,21 +388,14 @@ impl Sim {
                     }
                 }
                 SensorSpec::Depth { camera } => {
-                    let link = spec
-                        .sensors
-                        .iter()
-                        .find_map(|s| match s {
-                            SensorSpec::Camera { name, link } if name == camera => Some(*link),
-                            _ => None,
-                        })
-                        .ok_or_else(|| SimError::NoEffector(camera.to_string()))?;
+                    let link = camera_link(spec, camera)?;
                     for &hue in &hues {
                         self.sensors.push(Sensor {
                             name: name(&format!("depth.{hue}")),
                             role: Role::Reference,
                             ty: SignalType::Position,
                             source: Source::Depth {
-                                frame: frame_of[link],
+                                frame: frame_of[&link],
                                 hue,
                             },
                             maps: Vec::new(),
@@ -441,8 +440,9 @@ impl Sim {
             .collect()
     }
 
-    pub fn kind(&self) -> RobotKind {
-        self.kind
+    /// The robot simulated.
+    pub fn model(&self) -> &Model {
+        &self.model
     }
 
     pub fn config(&self) -> &SimConfig {
@@ -540,6 +540,17 @@ impl Sim {
     }
 }
 
+/// The link of the camera named `camera`.
+fn camera_link(spec: &Model, camera: &str) -> Result<String, SimError> {
+    spec.sensors()
+        .iter()
+        .find_map(|s| match s {
+            SensorSpec::Camera { name, link } if name == camera => Some(link.clone()),
+            _ => None,
+        })
+        .ok_or_else(|| SimError::Config(format!("no camera `{camera}`")))
+}
+
 fn name(s: &str) -> ResourceName {
     ResourceName::new(s).expect("the models' resource names are valid")
 }
@@ -629,7 +640,7 @@ impl Robot for Sim {
             .frames
             .iter()
             .map(|f| {
-                let mut points = vec![[0.0; 3]];
+                let mut points = vec![point(&self.model.mount().translation.vector)];
                 points.extend(f.kin.joint_origins().iter().map(point));
                 points.push(point(f.kin.position()));
                 SceneLink {

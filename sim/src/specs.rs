@@ -7,7 +7,7 @@ use cb_actors::contract::{self, QualifyError};
 use cb_actors::spec::{Built, SchemaSpec, SpecError};
 use cb_services::ResourceSet;
 
-use crate::model::RobotKind;
+use crate::model::Model;
 use crate::sim::{Sim, SimConfig, SimError};
 use crate::tasks::Placement;
 
@@ -27,15 +27,15 @@ pub fn shipped(name: &str) -> Option<SchemaSpec> {
 
 /// A simulated robot's resources in its default world, named as node `node` serves them
 /// (`<node>/<name>`): what a schema transferred onto it is type-checked against.
-pub fn robot_resources(kind: RobotKind, node: &str) -> Result<ResourceSet, SpecBindError> {
-    let sim = Sim::new(kind, kind.default_world(), SimConfig::default()).map_err(Box::new)?;
+pub fn robot_resources(model: &Model, node: &str) -> Result<ResourceSet, SpecBindError> {
+    let sim = Sim::new(model, model.default_world(), SimConfig::default()).map_err(Box::new)?;
     Ok(contract::qualify(&sim.resources(), node)?)
 }
 
 /// A spec checked against the simulated robot it names.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct SimSpec {
-    pub kind: RobotKind,
+    pub model: Model,
     pub built: Built,
     pub placement: Placement,
 }
@@ -52,13 +52,15 @@ pub enum SpecBindError {
     Sim(#[from] Box<SimError>),
     #[error(transparent)]
     Qualify(#[from] QualifyError),
+    #[error(transparent)]
+    Bind(#[from] Box<crate::tasks::BindError>),
 }
 
 /// Checks `spec` against the robot it names, in its default world, and builds it.
 pub fn bind(spec: &SchemaSpec) -> Result<SimSpec, SpecBindError> {
-    let kind =
-        RobotKind::parse(&spec.robot).ok_or_else(|| SpecBindError::Robot(spec.robot.clone()))?;
-    let sim = Sim::new(kind, kind.default_world(), SimConfig::default()).map_err(Box::new)?;
+    let model =
+        Model::builtin(&spec.robot).ok_or_else(|| SpecBindError::Robot(spec.robot.clone()))?;
+    let sim = Sim::new(&model, model.default_world(), SimConfig::default()).map_err(Box::new)?;
     let built = spec.build(&sim.resources())?;
     let placement = match spec.placement {
         Some(p) => Placement {
@@ -66,10 +68,10 @@ pub fn bind(spec: &SchemaSpec) -> Result<SimSpec, SpecBindError> {
             y: (p.y[0], p.y[1]),
             z: p.z,
         },
-        None => Placement::for_schema(kind, &built.schema),
+        None => Placement::for_schema(&model, &built.schema).map_err(Box::new)?,
     };
     Ok(SimSpec {
-        kind,
+        model,
         built,
         placement,
     })
@@ -96,7 +98,7 @@ mod tests {
 
     #[test]
     fn a_robots_resources_are_named_after_the_node() {
-        let set = robot_resources(RobotKind::Ubot5, "ubot5").unwrap();
+        let set = robot_resources(&Model::ubot5(), "ubot5").unwrap();
         assert!(!set.resources().is_empty());
         assert!(
             set.resources()
@@ -112,14 +114,14 @@ mod tests {
         let searchtrack = bind(&shipped("searchtrack")).unwrap();
         assert_eq!(
             searchtrack.built.schema,
-            tasks::searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap()
+            tasks::searchtrack_schema(&Model::dexter(), "left_camera").unwrap()
         );
         assert_eq!(searchtrack.built.task, tasks::searchtrack_task());
-        assert_eq!(searchtrack.placement, Placement::DEXTER_TABLE);
+        assert_eq!(searchtrack.placement, Model::dexter().placement(false).unwrap());
         let reachgrab = bind(&shipped("reachgrab")).unwrap();
         assert_eq!(reachgrab.built.schema, tasks::reachgrab_schema(2).unwrap());
         assert_eq!(reachgrab.built.task, tasks::reachgrab_task());
-        assert_eq!(reachgrab.placement, Placement::DEXTER_REACH);
+        assert_eq!(reachgrab.placement, Model::dexter().placement(true).unwrap());
     }
 }
 

@@ -15,7 +15,7 @@ use cb_actors::{Cycle, LawConfig, LawRunner, serve_reference, syntax};
 use cb_runtime::node::{Node, NodeConfig};
 use cb_services::signal::HeadingFrame;
 use cb_services::{Signal, SignalType, State};
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
 use cb_testkit::{block_on, socket};
 use tokio::time::timeout;
 
@@ -27,13 +27,13 @@ struct Rig {
     _refs: Vec<cb_runtime::node::ServiceHandle>,
 }
 
-fn rig(kind: RobotKind, tag: &str) -> Result<Rig> {
+fn rig(kind: Model, tag: &str) -> Result<Rig> {
     let node = Arc::new(Node::start(&NodeConfig::new(
         kind.name(),
         &[&socket(tag)],
         &[],
     ))?);
-    let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+    let sim = Sim::new(&kind, kind.default_world(), SimConfig::default())?;
     let host = SimHost::start(&node, sim, Pace::Lockstep)?;
     Ok(Rig {
         node,
@@ -72,7 +72,7 @@ impl Rig {
 #[test]
 fn track_centres_the_red_ball_in_the_left_camera() -> Result<()> {
     block_on(async {
-        let mut rig = rig(RobotKind::Dexter, "track")?;
+        let mut rig = rig(Model::dexter(), "track")?;
         rig.host.with(|s| s.place("head", &[-0.2, 0.8]))?;
         let centre = Signal::new(
             SignalType::Heading {
@@ -133,7 +133,7 @@ const REACH: &str = "joint_centring(dexter/right_arm.joints, dexter/right_arm) \
 #[test]
 fn reach_to_the_triangulated_ball_with_centring_subject_to_it() -> Result<()> {
     block_on(async {
-        let rig = rig(RobotKind::Dexter, "reach")?;
+        let rig = rig(Model::dexter(), "reach")?;
         look_at_ball(&rig)?;
         let state = timeout(LIMIT, rig.run(REACH, 3000, 2)).await??;
         let miss = (hand(&rig, "right_hand.position") - ball(&rig)).norm();
@@ -149,7 +149,7 @@ fn reach_to_the_triangulated_ball_with_centring_subject_to_it() -> Result<()> {
 #[test]
 fn grab_closes_the_fingers_to_the_reference_force() -> Result<()> {
     block_on(async {
-        let mut rig = rig(RobotKind::Dexter, "grab")?;
+        let mut rig = rig(Model::dexter(), "grab")?;
         look_at_ball(&rig)?;
         timeout(LIMIT, rig.run(REACH, 3000, 2)).await??;
         rig.reference(
@@ -182,7 +182,7 @@ fn grab_closes_the_fingers_to_the_reference_force() -> Result<()> {
 #[test]
 fn the_same_reach_binds_to_ubot5() -> Result<()> {
     block_on(async {
-        let mut rig = rig(RobotKind::Ubot5, "ubot")?;
+        let mut rig = rig(Model::ubot5(), "ubot")?;
         let target = ball(&rig);
         rig.reference("target", Signal::position(&target)?)?;
         let state = timeout(
@@ -207,7 +207,7 @@ fn the_same_reach_binds_to_ubot5() -> Result<()> {
 #[test]
 fn out_of_view_the_tracker_reads_absent_and_the_head_holds() -> Result<()> {
     block_on(async {
-        let mut rig = rig(RobotKind::Dexter, "lost")?;
+        let mut rig = rig(Model::dexter(), "lost")?;
         let centre = Signal::new(
             SignalType::Heading {
                 frame: HeadingFrame::ImagePlane,
@@ -234,7 +234,7 @@ fn out_of_view_the_tracker_reads_absent_and_the_head_holds() -> Result<()> {
 #[test]
 fn ill_typed_and_unknown_resources_are_refused_at_bind_time() -> Result<()> {
     block_on(async {
-        let mut rig = rig(RobotKind::Dexter, "refuse")?;
+        let mut rig = rig(Model::dexter(), "refuse")?;
         let centre = Signal::new(
             SignalType::Heading {
                 frame: HeadingFrame::ImagePlane,
@@ -278,8 +278,8 @@ fn a_converged_reach_stays_quiescent_under_sensor_noise() -> Result<()> {
     use cb_actors::Robot;
     use cb_actors::law::Snapshot;
     use cb_services::{BoundLaw, Predicate};
-    let kind = RobotKind::Dexter;
-    let mut sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+    let kind = Model::dexter();
+    let mut sim = Sim::new(&kind, kind.default_world(), SimConfig::default())?;
     anyhow::ensure!(SimConfig::default().camera_noise > 0.0, "noise is on");
     sim.place("head", &[-0.35, 0.95])?;
     sim.step(1);
@@ -326,8 +326,8 @@ fn the_actor_path_gives_the_direct_trajectory_bit_for_bit() -> Result<()> {
                  <| hooke(right_hand.position, stereo.red, right_arm)";
     let start = || -> Result<Sim> {
         let mut sim = Sim::new(
-            RobotKind::Dexter,
-            RobotKind::Dexter.default_world(),
+            &Model::dexter(),
+            Model::dexter().default_world(),
             SimConfig::default(),
         )?;
         sim.place("head", &[-0.35, 0.95])?;

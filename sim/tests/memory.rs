@@ -7,8 +7,8 @@ use std::alloc::System;
 
 use cb_actors::assembler::Environment;
 use cb_actors::memory::MemoryError;
-use cb_sim::RobotKind;
-use cb_sim::tasks::{Placement, SchemaEnv, searchtrack_schema};
+use cb_sim::Model;
+use cb_sim::tasks::{SchemaEnv, searchtrack_schema};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 
 #[global_allocator]
@@ -16,10 +16,10 @@ static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 
 #[test]
 fn episodes_do_not_grow_memory() {
-    let schema = searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap();
+    let schema = searchtrack_schema(&Model::dexter(), "left_camera").unwrap();
     let none = |n: &str| Err(MemoryError::Missing(n.to_string()));
     let mut env =
-        SchemaEnv::new(RobotKind::Dexter, &schema, &none, Placement::DEXTER_TABLE).unwrap();
+        SchemaEnv::new(&Model::dexter(), &schema, &none, Model::dexter().placement(false).unwrap()).unwrap();
     for seed in 0..5 {
         env.reset(seed).unwrap();
     }

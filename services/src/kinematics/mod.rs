@@ -339,6 +339,25 @@ impl Chain {
         })
     }
 
+    /// This chain with its base link at `pose`: its tip poses, joint axes and Jacobians come
+    /// out in the frame `pose` is given in (a robot mounted somewhere in a world).
+    pub fn mounted(&self, pose: &Isometry3<f64>) -> Chain {
+        let mount = Frame {
+            rot: *pose.rotation.to_rotation_matrix().matrix(),
+            pos: pose.translation.vector,
+        };
+        let mut chain = self.clone();
+        match chain.segments.first_mut() {
+            Some(first) => {
+                first.origin = mount.then(&first.origin);
+                first.rot_k = mount.rot * first.rot_k;
+                first.rot_aa = mount.rot * first.rot_aa;
+            }
+            None => chain.tip_offset = mount.then(&chain.tip_offset),
+        }
+        chain
+    }
+
     /// A [`Kinematics`] workspace sized for this chain.
     pub fn workspace(&self) -> Kinematics {
         Kinematics::sized(self.dof(), self.segments.len())

@@ -80,6 +80,33 @@ proptest! {
     }
 
     #[test]
+    fn a_mounted_chain_is_the_chain_moved_by_its_mount(
+        q in q_strategy(&mixed("tool")),
+        xyz in prop::array::uniform3(-2.0..2.0f64),
+        rpy in prop::array::uniform3(-3.0..3.0f64),
+    ) {
+        let mount = Isometry3::from_parts(
+            Translation3::new(xyz[0], xyz[1], xyz[2]),
+            UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+        );
+        for chain in [mixed("tool"), panda()] {
+            let q: Vec<f64> = q.iter().cycle().take(chain.dof()).copied().collect();
+            let (here, there) = (chain.forward(&q).unwrap(), chain.mounted(&mount).forward(&q).unwrap());
+            let moved = mount * here;
+            prop_assert!((there.translation.vector - moved.translation.vector).norm() < 1e-9);
+            prop_assert!(there.rotation.angle_to(&moved.rotation) < 1e-9);
+            let (j, jm) = (chain.jacobian(&q).unwrap(), chain.mounted(&mount).jacobian(&q).unwrap());
+            let r = mount.rotation.to_rotation_matrix();
+            for c in 0..chain.dof() {
+                let lin = r * j.fixed_view::<3, 1>(0, c).into_owned();
+                let ang = r * j.fixed_view::<3, 1>(3, c).into_owned();
+                prop_assert!((jm.fixed_view::<3, 1>(0, c) - lin).norm() < 1e-9);
+                prop_assert!((jm.fixed_view::<3, 1>(3, c) - ang).norm() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
     fn jacobian_matches_finite_differences(q in q_strategy(&panda())) {
         check_finite_differences(&panda(), &q);
     }

@@ -4,15 +4,15 @@ use std::time::Duration;
 
 use cb_actors::contract::ServiceKind;
 use cb_runtime::node::{Filter, Node, NodeConfig};
-use cb_sim::{Pace, RobotKind, Sim, SimConfig, SimHost};
+use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
 
 /// The child that is the robot: Dexter served at real time as node `remote`, listening on
 /// `link`; prints `ready` once served, then serves until it is killed.
 pub fn serve_dexter(link: &str) {
     let node = Node::start(&NodeConfig::new("remote", &[link], &[])).expect("the robot's node");
     let sim = Sim::new(
-        RobotKind::Dexter,
-        RobotKind::Dexter.default_world(),
+        &Model::dexter(),
+        Model::dexter().default_world(),
         SimConfig::default(),
     )
     .expect("dexter builds");

@@ -48,7 +48,8 @@ impl Sim {
                     .collect();
                 Sensed { value, jacobians }
             }
-            Source::Contact { hand, tips } => {
+            Source::Contact { hand, tips, count } => {
+                let tips = &tips[..count];
                 let forces: Vec<f64> = tips.iter().map(|&t| self.tip_force(t)).collect();
                 let k = CONTACT_STIFFNESS * FINGER_LENGTH;
                 let near = forces
@@ -60,7 +61,7 @@ impl Sim {
                         .flatten(),
                     jacobians: vec![(
                         self.effectors[hand].name.clone(),
-                        DMatrix::from_diagonal_element(3, 3, k),
+                        self.contact_jacobian(hand, tips, k),
                     )],
                 }
             }
@@ -111,6 +112,19 @@ impl Sim {
                 }
             }
         }
+    }
+
+    /// The compliant-grasp Jacobian of hand `hand`'s fingertips `tips`: closing any joint of a
+    /// finger presses its tip in, `k` per radian (the diagonal for one joint per finger).
+    fn contact_jacobian(&self, hand: usize, tips: &[usize], k: f64) -> DMatrix<f64> {
+        let joints = &self.effectors[hand].joints;
+        DMatrix::from_fn(tips.len(), joints.len(), |r, c| {
+            if self.frames[tips[r]].joints.contains(&joints[c]) {
+                k
+            } else {
+                0.0
+            }
+        })
     }
 
     /// Rows `row..row+3` of frame `f`'s Jacobian for effector `e`'s joints (zero for joints off

@@ -3,8 +3,8 @@ use cb_services::math::Vector3;
 
 fn dexter() -> Sim {
     Sim::new(
-        RobotKind::Dexter,
-        RobotKind::Dexter.default_world(),
+        &Model::dexter(),
+        Model::dexter().default_world(),
         SimConfig::default(),
     )
     .unwrap()
@@ -105,7 +105,7 @@ fn bad_settings_are_refused() {
             ..SimConfig::default()
         },
     ] {
-        let err = Sim::new(RobotKind::Dexter, World::new(), config).unwrap_err();
+        let err = Sim::new(&Model::dexter(), World::new(), config).unwrap_err();
         assert!(matches!(err, SimError::Config(_)), "{err}");
     }
 }
@@ -118,7 +118,7 @@ fn a_seed_makes_a_run_repeat_bit_for_bit() {
             ..SimConfig::default()
         };
         let mut sim =
-            Sim::new(RobotKind::Dexter, RobotKind::Dexter.default_world(), config).unwrap();
+            Sim::new(&Model::dexter(), Model::dexter().default_world(), config).unwrap();
         sim.place("head", &[-0.35, 0.95]).unwrap();
         sim.command(&r("right_arm"), &[0.1; 7]).unwrap();
         sim.step(40);
@@ -181,8 +181,8 @@ fn cameras_see_only_what_is_in_view_and_unoccluded() {
 #[test]
 fn camera_jacobians_match_finite_differences() {
     let mut sim = Sim::new(
-        RobotKind::Dexter,
-        RobotKind::Dexter.default_world(),
+        &Model::dexter(),
+        Model::dexter().default_world(),
         SimConfig {
             camera_noise: 0.0,
             encoder_noise: 0.0,
@@ -215,8 +215,8 @@ fn camera_jacobians_match_finite_differences() {
 #[test]
 fn ubot5_drives_its_base_and_sees_with_one_camera() {
     let mut sim = Sim::new(
-        RobotKind::Ubot5,
-        RobotKind::Ubot5.default_world(),
+        &Model::ubot5(),
+        Model::ubot5().default_world(),
         SimConfig::default(),
     )
     .unwrap();

@@ -60,7 +60,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::host::{HostError, Pace, SimHost};
-use crate::model::RobotKind;
+pub use crate::model::Placement;
+use crate::model::{Model, SensorSpec};
 use crate::sim::{Sim, SimConfig, SimError};
 
 /// Simulated seconds a law may run as one action.
@@ -70,53 +71,20 @@ const STEPS_PER_CYCLE: u64 = 2;
 /// Actions a schema used inside another may take before it gives up.
 const SUB_ACTIONS: usize = 8;
 
-/// Where an episode puts the red ball.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Placement {
-    /// Uniform ranges of the ball's centre in the world frame.
-    pub x: (f64, f64),
-    pub y: (f64, f64),
-    pub z: f64,
-}
-
 impl Placement {
-    /// Dexter's table, as SEARCHTRACK uses it: anywhere the head can look.
-    pub const DEXTER_TABLE: Self = Self {
-        x: (0.45, 0.9),
-        y: (-0.5, 0.5),
-        z: 0.74,
-    };
-    /// Dexter's table for REACHGRAB: the far side and the left end are out of the right arm's
-    /// reach.
-    pub const DEXTER_REACH: Self = Self {
-        x: (0.4, 1.0),
-        y: (-0.5, 0.55),
-        z: 0.74,
-    };
-    /// uBot-5's low table; its far edge is out of the arm's reach.
-    pub const UBOT5_TABLE: Self = Self {
-        x: (0.27, 0.62),
-        y: (-0.35, 0.3),
-        z: 0.335,
-    };
-
-    /// The placement a task uses on `kind`.
-    pub fn for_task(kind: RobotKind, reach: bool) -> Self {
-        match (kind, reach) {
-            (RobotKind::Dexter, false) => Self::DEXTER_TABLE,
-            (RobotKind::Dexter, true) => Self::DEXTER_REACH,
-            (RobotKind::Ubot5, _) => Self::UBOT5_TABLE,
-        }
-    }
-
-    /// Where `schema`'s episodes put the ball on `kind`: within the arm's span when one of its
-    /// resources is an arm.
-    pub fn for_schema(kind: RobotKind, schema: &Schema) -> Self {
-        let reaches = schema
-            .bindings()
-            .iter()
-            .any(|b| b.as_str().ends_with("_arm"));
-        Self::for_task(kind, reaches)
+    /// Where `schema`'s episodes put the ball on `model`: within (and beyond) the arm's span
+    /// when the schema controls a link's position, anywhere the robot can look otherwise.
+    pub fn for_schema(model: &Model, schema: &Schema) -> Result<Self, BindError> {
+        let reaches = schema.bindings().iter().any(|b| {
+            let local = b.as_str().split_once('/').map_or(b.as_str(), |(_, l)| l);
+            model
+                .sensors()
+                .iter()
+                .any(|s| matches!(s, SensorSpec::Position { name, .. } if name == local))
+        });
+        model
+            .placement(reaches)
+            .ok_or_else(|| BindError::NoPlacement(model.name().to_string()))
     }
 }
 
@@ -134,19 +102,19 @@ pub enum BindError {
     Missing {
         schema: String,
         name: String,
-        robot: &'static str,
+        robot: String,
     },
     #[error("{robot} has no camera `{camera}` that sees hues; its cameras: {}", cameras.join(", "))]
     Camera {
         camera: String,
-        robot: &'static str,
+        robot: String,
         cameras: Vec<String>,
     },
     #[error("schema `{schema}`: reference `{name}` is also a {robot} resource of another type")]
     Clash {
         schema: String,
         name: String,
-        robot: &'static str,
+        robot: String,
     },
     #[error("schema `{schema}`, action `{action}`: {reason}")]
     Law {
@@ -168,6 +136,11 @@ pub enum BindError {
         #[source]
         source: SignalError,
     },
+    #[error(
+        "{0} has no placement in its description: say where episodes put the red ball \
+         (`[placement]`)"
+    )]
+    NoPlacement(String),
     #[error("schema `{0}` uses schemas too deep (a cycle?)")]
     Depth(String),
     #[error("the episodes' node: {0}")]
@@ -271,7 +244,7 @@ const CYCLE_WAIT: Duration = Duration::from_secs(5);
 struct Body {
     sim: Arc<Mutex<Sim>>,
     live: Option<Live>,
-    kind: RobotKind,
+    model: Model,
     /// The resources the schemas name, under the robot's own (local) names, with their
     /// references.
     resources: ResourceSet,
@@ -326,7 +299,7 @@ impl Body {
             .ok_or_else(|| RunError::NoReference(name.clone()))?;
         let signal = Signal::new(ty, value)?;
         if let Some(live) = &self.live {
-            let uri = Address::new(self.kind.name(), name.as_str())
+            let uri = Address::new(self.model.name(), name.as_str())
                 .map_err(|_| RunError::NoReference(name.clone()))?
                 .uri(ServiceKind::Reference);
             let set = Operation::Replace {
@@ -355,19 +328,19 @@ pub struct SchemaEnv {
 
 impl SchemaEnv {
     /// Binds `schema` (its resources named `<robot>/<name>`) and, through `lookup`, every schema
-    /// it uses, to a simulated `kind`.
+    /// it uses, to a simulated `model`.
     pub fn new(
-        kind: RobotKind,
+        model: &Model,
         schema: &Schema,
         lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
         placement: Placement,
     ) -> Result<Self, BindError> {
-        let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+        let sim = Sim::new(model, model.default_world(), SimConfig::default())?;
         let all = sim.resources();
         let mut body = Body {
             sim: Arc::new(Mutex::new(sim)),
             live: None,
-            kind,
+            model: model.clone(),
             resources: ResourceSet::new(),
             values: BTreeMap::new(),
             searches: BTreeMap::new(),
@@ -392,14 +365,14 @@ impl SchemaEnv {
     /// episodes of [`new`](Self::new) (each supervisor cycles once on each frame the episode's
     /// lockstep publishes).
     pub fn with_actors(
-        kind: RobotKind,
+        model: &Model,
         schema: &Schema,
         lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
         placement: Placement,
         link: &str,
     ) -> Result<Self, BindError> {
-        let mut env = Self::new(kind, schema, lookup, placement)?;
-        let node = Arc::new(Node::start(&NodeConfig::new(kind.name(), &[link], &[]))?);
+        let mut env = Self::new(model, schema, lookup, placement)?;
+        let node = Arc::new(Node::start(&NodeConfig::new(model.name(), &[link], &[]))?);
         let host = SimHost::share(&node, Arc::clone(&env.body.sim), Pace::Lockstep)?;
         let robot = env.body.sim().resources();
         let mut references = Vec::new();
@@ -454,7 +427,7 @@ impl SchemaEnv {
         let memory = self.memory();
         let mut out = schema.clone();
         for r in &mut out.references {
-            let Ok(local) = contract::localize(&r.resource.name, self.body.kind.name()) else {
+            let Ok(local) = contract::localize(&r.resource.name, self.body.model.name()) else {
                 continue;
             };
             if let (Some(s), Some(m)) = (&mut r.search, memory.get(local.as_str())) {
@@ -477,12 +450,12 @@ impl Environment for SchemaEnv {
         if let Some(live) = &mut self.body.live {
             live.next_episode();
         }
-        let kind = self.body.kind;
+        let model = self.body.model.clone();
         let config = SimConfig {
             seed,
             ..SimConfig::default()
         };
-        let mut world = kind.default_world();
+        let mut world = model.default_world();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA4C4);
         let p = self.placement;
         let (x, y) = (rng.gen_range(p.x.0..p.x.1), rng.gen_range(p.y.0..p.y.1));
@@ -491,7 +464,7 @@ impl Environment for SchemaEnv {
             .map_err(|e| SimError::Config(e.to_string()))?;
         self.past_steps += self.body.sim().steps();
         // In place: on the actor-tree path the robot's services serve whatever it holds.
-        *self.body.sim() = Sim::new(kind, world, config)?;
+        *self.body.sim() = Sim::new(&model, world, config)?;
         if let Some(live) = &self.body.live {
             live.host.services().feed().publish();
         }

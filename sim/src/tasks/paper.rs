@@ -42,9 +42,9 @@ pub fn searchtrack_optimal(table: &Table) -> bool {
 ///
 /// A camera the robot does not have (or a name no resource can have) is refused, naming the
 /// robot's cameras.
-pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Result<Schema, BindError> {
-    let node = kind.name();
-    let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+pub fn searchtrack_schema(model: &Model, camera: &str) -> Result<Schema, BindError> {
+    let node = model.name();
+    let sim = Sim::new(model, model.default_world(), SimConfig::default())?;
     let cue = ResourceName::new(format!("{camera}.red")).ok().filter(|n| {
         sim.resources()
             .get(n)
@@ -60,7 +60,7 @@ pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Result<Schema, BindE
             .collect();
         return Err(BindError::Camera {
             camera: camera.to_string(),
-            robot: node,
+            robot: node.to_string(),
             cameras,
         });
     }
@@ -115,13 +115,13 @@ pub fn searchtrack_schema(kind: RobotKind, camera: &str) -> Result<Schema, BindE
         ],
         convergence: Default::default(),
         table: Table::new(2),
-        provenance: blank_provenance(kind),
+        provenance: blank_provenance(node),
     })
 }
 
-fn blank_provenance(kind: RobotKind) -> Provenance {
+fn blank_provenance(robot: &str) -> Provenance {
     Provenance {
-        robot: kind.name().into(),
+        robot: robot.into(),
         seed: 0,
         episodes: 0,
         config: LearnConfig::default(),
@@ -146,9 +146,9 @@ pub fn reachgrab_task() -> Task {
 /// `hooke(right_hand.contact, grip, right_hand)`), their subject-to compositions up to `depth`,
 /// and `searchtrack` as a temporally extended action. The grip reference is 1 N on each finger.
 pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
-    let kind = RobotKind::Dexter;
-    let node = kind.name();
-    let sim = Sim::new(kind, kind.default_world(), SimConfig::default())?;
+    let model = Model::dexter();
+    let node = model.name();
+    let sim = Sim::new(&model, model.default_world(), SimConfig::default())?;
     let all = sim.resources();
     let mut own = ResourceSet::new();
     for n in [
@@ -161,7 +161,7 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
         let r = all.get(&name(n)).ok_or_else(|| BindError::Missing {
             schema: "reachgrab".into(),
             name: n.to_string(),
-            robot: node,
+            robot: node.to_string(),
         })?;
         own.add(r.clone())?;
     }
@@ -220,6 +220,6 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
             value: Some(vec![1.0; 3]),
             search: None,
         }],
-        provenance: blank_provenance(kind),
+        provenance: blank_provenance(node),
     })
 }

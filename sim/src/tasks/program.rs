@@ -77,7 +77,8 @@ impl Program {
         if depth > cb_actors::memory::MAX_DEPTH {
             return Err(BindError::Depth(schema.name.clone()));
         }
-        let node = body.kind.name();
+        let model = body.model.clone();
+        let node = model.name();
         let local = |n: &ResourceName| -> Result<ResourceName, BindError> {
             contract::localize(n, node).map_err(|_: AddressError| BindError::Node {
                 schema: schema.name.clone(),
@@ -102,7 +103,7 @@ impl Program {
                     return Err(BindError::Clash {
                         schema: schema.name.clone(),
                         name: name.to_string(),
-                        robot: node,
+                        robot: node.to_string(),
                     });
                 }
                 Some(_) => {}
@@ -141,7 +142,7 @@ impl Program {
             let r = all.get(n).ok_or_else(|| BindError::Missing {
                 schema: schema.name.clone(),
                 name: n.to_string(),
-                robot: node,
+                robot: node.to_string(),
             })?;
             body.resources.add(r.clone()).expect("a new name");
             let names: Vec<ResourceName> = body

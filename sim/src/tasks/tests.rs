@@ -6,10 +6,10 @@ use cb_actors::assembler::{greedy_episode, train};
 
 fn searchtrack_env() -> SchemaEnv {
     SchemaEnv::new(
-        RobotKind::Dexter,
-        &searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap(),
+        &Model::dexter(),
+        &searchtrack_schema(&Model::dexter(), "left_camera").unwrap(),
         &|n| Err(MemoryError::Missing(n.to_string())),
-        Placement::DEXTER_TABLE,
+        Model::dexter().placement(false).unwrap(),
     )
     .unwrap()
 }
@@ -31,7 +31,7 @@ fn learned_searchtrack(seed: u64, episodes: usize) -> (SchemaEnv, Schema) {
     .unwrap();
     let schema = Schema {
         table,
-        ..env.with_memory(&searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap())
+        ..env.with_memory(&searchtrack_schema(&Model::dexter(), "left_camera").unwrap())
     };
     (env, schema)
 }
@@ -87,7 +87,7 @@ fn reachgrab_uses_searchtrack_and_is_learned() {
             .ok_or_else(|| MemoryError::Missing(n.to_string()))
     };
     let mut env =
-        SchemaEnv::new(RobotKind::Dexter, &schema, &lookup, Placement::DEXTER_REACH).unwrap();
+        SchemaEnv::new(&Model::dexter(), &schema, &lookup, Model::dexter().placement(true).unwrap()).unwrap();
     let task = reachgrab_task();
     let (table, _) = train(
         &mut env,
@@ -121,10 +121,10 @@ fn episodes_as_actor_trees_are_the_direct_episodes_bit_for_bit() {
     let (mut direct, schema) = learned_searchtrack(2, 8);
     let link = cb_testkit::socket("tasks");
     let mut live = SchemaEnv::with_actors(
-        RobotKind::Dexter,
+        &Model::dexter(),
         &schema,
         &|n| Err(MemoryError::Missing(n.to_string())),
-        Placement::DEXTER_TABLE,
+        Model::dexter().placement(false).unwrap(),
         &link,
     )
     .unwrap();
@@ -164,10 +164,10 @@ fn laws_on(env: &SchemaEnv) -> Vec<String> {
 fn an_episode_is_one_supervisor_tree_torn_down_at_its_end() {
     let (_, schema) = learned_searchtrack(2, 8);
     let mut env = SchemaEnv::with_actors(
-        RobotKind::Dexter,
+        &Model::dexter(),
         &schema,
         &|n| Err(MemoryError::Missing(n.to_string())),
-        Placement::DEXTER_TABLE,
+        Model::dexter().placement(false).unwrap(),
         &cb_testkit::socket("episode-tree"),
     )
     .unwrap();
@@ -208,34 +208,34 @@ fn a_schema_that_names_what_the_robot_lacks_is_refused() {
     let none = |n: &str| Err(MemoryError::Missing(n.to_string()));
     for (kind, schema, placement, expected) in [
         (
-            RobotKind::Ubot5,
-            searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap(),
-            Placement::UBOT5_TABLE,
+            Model::ubot5(),
+            searchtrack_schema(&Model::dexter(), "left_camera").unwrap(),
+            Model::ubot5().placement(false).unwrap(),
             "not on node `ubot5`",
         ),
         (
-            RobotKind::Dexter,
+            Model::dexter(),
             reachgrab_schema(2).unwrap(),
-            Placement::DEXTER_REACH,
+            Model::dexter().placement(true).unwrap(),
             "uses `searchtrack`: no schema `searchtrack` in the store",
         ),
     ] {
-        let err = SchemaEnv::new(kind, &schema, &none, placement).unwrap_err();
+        let err = SchemaEnv::new(&kind, &schema, &none, placement).unwrap_err();
         assert!(err.to_string().contains(expected), "{err}");
     }
     // Issue 14's defect: a camera name that is not a name panicked, and one the robot lacks
     // was taken.
     for camera in ["no_camera", "left camera!", "head"] {
-        let err = searchtrack_schema(RobotKind::Dexter, camera).unwrap_err();
+        let err = searchtrack_schema(&Model::dexter(), camera).unwrap_err();
         assert!(
             err.to_string()
                 .contains(&format!("dexter has no camera `{camera}` that sees hues; its cameras: left_camera, right_camera")),
             "{err}"
         );
     }
-    assert!(searchtrack_schema(RobotKind::Ubot5, "camera").is_ok());
+    assert!(searchtrack_schema(&Model::ubot5(), "camera").is_ok());
     // A schema that uses itself.
-    let mut looped = searchtrack_schema(RobotKind::Dexter, "left_camera").unwrap();
+    let mut looped = searchtrack_schema(&Model::dexter(), "left_camera").unwrap();
     looped.name = "loop".into();
     looped.actions.push(Action::Schema {
         name: "loop".into(),
@@ -243,10 +243,10 @@ fn a_schema_that_names_what_the_robot_lacks_is_refused() {
     looped.table = Table::new(3);
     let again = looped.clone();
     let err = SchemaEnv::new(
-        RobotKind::Dexter,
+        &Model::dexter(),
         &looped,
         &|_| Ok(again.clone()),
-        Placement::DEXTER_TABLE,
+        Model::dexter().placement(false).unwrap(),
     )
     .unwrap_err();
     assert!(err.to_string().contains("too deep"), "{err}");
@@ -268,12 +268,12 @@ fn reachgrab_learning_as_actor_trees_is_the_direct_learning_bit_for_bit() {
     };
     let task = reachgrab_task();
     let mut direct =
-        SchemaEnv::new(RobotKind::Dexter, &schema, &lookup, Placement::DEXTER_REACH).unwrap();
+        SchemaEnv::new(&Model::dexter(), &schema, &lookup, Model::dexter().placement(true).unwrap()).unwrap();
     let mut live = SchemaEnv::with_actors(
-        RobotKind::Dexter,
+        &Model::dexter(),
         &schema,
         &lookup,
-        Placement::DEXTER_REACH,
+        Model::dexter().placement(true).unwrap(),
         &cb_testkit::socket("reachgrab-learning"),
     )
     .unwrap();
