@@ -21,8 +21,8 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use cb_services::math::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use cb_services::world::{self, Body, Colour, World};
+use cb_services::world::World;
+use cb_sim::model::bodies::{BodySpec, world_of};
 use serde::Deserialize;
 
 #[derive(Debug, Deserialize)]
@@ -32,36 +32,6 @@ struct SceneFile {
     bodies: Vec<BodySpec>,
     #[serde(default)]
     plan: Option<PlanSpec>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct BodySpec {
-    name: String,
-    kind: Kind,
-    shape: ShapeSpec,
-    #[serde(default)]
-    position: [f64; 3],
-    #[serde(default)]
-    rpy: [f64; 3],
-    #[serde(default)]
-    colour: Option<[f64; 3]>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(rename_all = "snake_case")]
-enum Kind {
-    Obstacle,
-    Object,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-enum ShapeSpec {
-    Cuboid { half_extents: [f64; 3] },
-    Ball { radius: f64 },
-    Capsule { half_height: f64, radius: f64 },
-    Cylinder { half_height: f64, radius: f64 },
 }
 
 /// The planning grid of a scene: the box it covers, its cell size and the inflation margin.
@@ -92,47 +62,9 @@ pub fn load(path: &Path) -> Result<Scene> {
 /// Parses and checks a scene.
 pub fn parse(text: &str) -> Result<Scene> {
     let file: SceneFile = serde_json::from_str(text).context("not a valid scene file")?;
-    let mut world = World::new();
-    for spec in file.bodies {
-        let name = spec.name.clone();
-        world.add(body(spec).with_context(|| format!("body `{name}`"))?)?;
-    }
     Ok(Scene {
-        world,
+        world: world_of(&file.bodies)?,
         plan: file.plan,
-    })
-}
-
-fn body(spec: BodySpec) -> Result<Body> {
-    let shape = match spec.shape {
-        ShapeSpec::Cuboid { half_extents } => world::cuboid(Vector3::from(half_extents))?,
-        ShapeSpec::Ball { radius } => world::ball(radius)?,
-        ShapeSpec::Capsule {
-            half_height,
-            radius,
-        } => world::capsule(half_height, radius)?,
-        ShapeSpec::Cylinder {
-            half_height,
-            radius,
-        } => world::cylinder(half_height, radius)?,
-    };
-    let [r, p, y] = spec.rpy;
-    let pose = Isometry3::from_parts(
-        Translation3::from(Vector3::from(spec.position)),
-        UnitQuaternion::from_euler_angles(r, p, y),
-    );
-    Ok(match spec.kind {
-        Kind::Obstacle => {
-            anyhow::ensure!(
-                spec.colour.is_none(),
-                "obstacles have no colour (they are grey)"
-            );
-            Body::obstacle(&spec.name, shape, pose)?
-        }
-        Kind::Object => {
-            let [r, g, b] = spec.colour.unwrap_or([0.5, 0.5, 0.5]);
-            Body::object(&spec.name, shape, pose, Colour::rgb(r, g, b)?)?
-        }
     })
 }
 

@@ -13,7 +13,7 @@ use cb_actors::{Law, LawConfig, serve_reference, syntax};
 use cb_runtime::node::{Node, NodeConfig, ServiceHandle};
 use cb_services::Signal;
 use cb_services::math::Vector3;
-use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
+use cb_sim::{Model, Pace, Sim, SimConfig, SimHost};
 
 pub struct Live {
     pub node: Arc<Node>,

@@ -37,7 +37,7 @@ use cb_runtime::node::{
 use cb_runtime::wire::{Uri, encode_envelope};
 use cb_services::BoundLaw;
 use cb_services::ResourceName;
-use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
+use cb_sim::{Model, Pace, Sim, SimConfig, SimHost};
 use cb_testkit::{ChildGuard, block_on, socket};
 use zenoh::Wait;
 

@@ -252,7 +252,11 @@ impl Sim {
                 return Ok(i);
             }
             let chain = model.chain(link)?;
-            let chain = if mounted { chain.mounted(&mount) } else { chain };
+            let chain = if mounted {
+                chain.mounted(&mount)
+            } else {
+                chain
+            };
             let mut joints = Vec::with_capacity(chain.dof());
             for info in chain.joints() {
                 let i = *index.entry(info.name.clone()).or_insert_with(|| {

@@ -117,11 +117,17 @@ mod tests {
             tasks::searchtrack_schema(&Model::dexter(), "left_camera").unwrap()
         );
         assert_eq!(searchtrack.built.task, tasks::searchtrack_task());
-        assert_eq!(searchtrack.placement, Model::dexter().placement(false).unwrap());
+        assert_eq!(
+            searchtrack.placement,
+            Model::dexter().placement(false).unwrap()
+        );
         let reachgrab = bind(&shipped("reachgrab")).unwrap();
         assert_eq!(reachgrab.built.schema, tasks::reachgrab_schema(2).unwrap());
         assert_eq!(reachgrab.built.task, tasks::reachgrab_task());
-        assert_eq!(reachgrab.placement, Model::dexter().placement(true).unwrap());
+        assert_eq!(
+            reachgrab.placement,
+            Model::dexter().placement(true).unwrap()
+        );
     }
 }
 

@@ -15,7 +15,7 @@ use cb_actors::{Cycle, LawConfig, LawRunner, serve_reference, syntax};
 use cb_runtime::node::{Node, NodeConfig};
 use cb_services::signal::HeadingFrame;
 use cb_services::{Signal, SignalType, State};
-use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
+use cb_sim::{Model, Pace, Sim, SimConfig, SimHost};
 use cb_testkit::{block_on, socket};
 use tokio::time::timeout;
 

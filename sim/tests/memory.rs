@@ -18,8 +18,13 @@ static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 fn episodes_do_not_grow_memory() {
     let schema = searchtrack_schema(&Model::dexter(), "left_camera").unwrap();
     let none = |n: &str| Err(MemoryError::Missing(n.to_string()));
-    let mut env =
-        SchemaEnv::new(&Model::dexter(), &schema, &none, Model::dexter().placement(false).unwrap()).unwrap();
+    let mut env = SchemaEnv::new(
+        &Model::dexter(),
+        &schema,
+        &none,
+        Model::dexter().placement(false).unwrap(),
+    )
+    .unwrap();
     for seed in 0..5 {
         env.reset(seed).unwrap();
     }

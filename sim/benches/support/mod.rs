@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use cb_actors::contract::ServiceKind;
 use cb_runtime::node::{Filter, Node, NodeConfig};
-use cb_sim::{Pace, Model, Sim, SimConfig, SimHost};
+use cb_sim::{Model, Pace, Sim, SimConfig, SimHost};
 
 /// The child that is the robot: Dexter served at real time as node `remote`, listening on
 /// `link`; prints `ready` once served, then serves until it is killed.

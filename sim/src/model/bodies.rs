@@ -102,10 +102,12 @@ impl BodySpec {
 pub fn world_of(bodies: &[BodySpec]) -> Result<World, BodyError> {
     let mut world = World::new();
     for spec in bodies {
-        world.add(spec.build()?).map_err(|source| BodyError::World {
-            name: spec.name.clone(),
-            source,
-        })?;
+        world
+            .add(spec.build()?)
+            .map_err(|source| BodyError::World {
+                name: spec.name.clone(),
+                source,
+            })?;
     }
     Ok(world)
 }

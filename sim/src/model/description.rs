@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use cb_actors::contract::Address;
-use cb_services::math::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use cb_services::kinematics::KinematicsError;
+use cb_services::math::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use cb_services::world::BodyKind;
 use cb_services::{ResourceName, RobotModel};
 use serde::Deserialize;
@@ -408,7 +408,10 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
     };
     let (look, reach) = match file.placement {
         Some(p) => {
-            if world.get("red_ball").is_none_or(|b| b.kind() != BodyKind::Object) {
+            if world
+                .get("red_ball")
+                .is_none_or(|b| b.kind() != BodyKind::Object)
+            {
                 return Err(invalid(
                     "placement: episodes place the object `red_ball`, which the bodies do not have",
                 ));

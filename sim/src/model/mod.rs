@@ -120,8 +120,9 @@ impl Model {
             BUILTIN
                 .iter()
                 .map(|(name, text, urdf)| {
-                    description::parse(text, urdf)
-                        .unwrap_or_else(|e| panic!("the built-in {name} reads (a test checks): {e}"))
+                    description::parse(text, urdf).unwrap_or_else(|e| {
+                        panic!("the built-in {name} reads (a test checks): {e}")
+                    })
                 })
                 .collect()
         });

@@ -117,8 +117,7 @@ fn a_seed_makes_a_run_repeat_bit_for_bit() {
             seed,
             ..SimConfig::default()
         };
-        let mut sim =
-            Sim::new(&Model::dexter(), Model::dexter().default_world(), config).unwrap();
+        let mut sim = Sim::new(&Model::dexter(), Model::dexter().default_world(), config).unwrap();
         sim.place("head", &[-0.35, 0.95]).unwrap();
         sim.command(&r("right_arm"), &[0.1; 7]).unwrap();
         sim.step(40);

@@ -86,8 +86,13 @@ fn reachgrab_uses_searchtrack_and_is_learned() {
             .then(|| searchtrack.clone())
             .ok_or_else(|| MemoryError::Missing(n.to_string()))
     };
-    let mut env =
-        SchemaEnv::new(&Model::dexter(), &schema, &lookup, Model::dexter().placement(true).unwrap()).unwrap();
+    let mut env = SchemaEnv::new(
+        &Model::dexter(),
+        &schema,
+        &lookup,
+        Model::dexter().placement(true).unwrap(),
+    )
+    .unwrap();
     let task = reachgrab_task();
     let (table, _) = train(
         &mut env,
@@ -267,8 +272,13 @@ fn reachgrab_learning_as_actor_trees_is_the_direct_learning_bit_for_bit() {
             .ok_or_else(|| MemoryError::Missing(n.to_string()))
     };
     let task = reachgrab_task();
-    let mut direct =
-        SchemaEnv::new(&Model::dexter(), &schema, &lookup, Model::dexter().placement(true).unwrap()).unwrap();
+    let mut direct = SchemaEnv::new(
+        &Model::dexter(),
+        &schema,
+        &lookup,
+        Model::dexter().placement(true).unwrap(),
+    )
+    .unwrap();
     let mut live = SchemaEnv::with_actors(
         &Model::dexter(),
         &schema,
