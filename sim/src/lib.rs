@@ -1,12 +1,13 @@
 //! Simulated robots for the control basis: Dexter (two 7-DOF arms, three-finger hands, a pan/tilt
-//! stereo head) and uBot-5 (a planar mobile base, two 4-DOF arms with three-finger hands, a
-//! pan/tilt RGB-D camera head), each
+//! stereo head), uBot-5 (a planar mobile base, two 4-DOF arms with three-finger hands, a
+//! pan/tilt RGB-D camera head), or any URDF with a robot description file, each
 //! in a parry3d world of tables, obstacles and coloured objects, served over the runtime as
 //! sensor, reference and effector services with the same typed contracts (`cb-actors`).
 //!
 //! # Layout
-//! - [`model`]: the robots — URDF (`models/dexter.urdf`, `models/ubot5.urdf`), effectors (joint
-//!   groups and their drives), sensors, home poses and built-in scenes.
+//! - [`model`]: the robots, each a URDF and a robot description file (effectors as chains or
+//!   hands, sensors, mount, scene, placements): Dexter and uBot-5 built in
+//!   (`models/*.robot.toml`), any other read from its files.
 //! - [`sim`]: [`Sim`], one robot in its world stepped at a fixed period: servo motors with joint
 //!   limits and a command watchdog; encoders, link positions with Jacobians, fingertip contacts,
 //!   cameras that see saturated hues (field of view and occlusion by ray casts), stereo

@@ -1,0 +1,318 @@
+//! Robots of a user's own (issue 18), as a user brings them: two arms used nowhere else
+//! (`examples/robots/`: pedestal6 and desk5) served by `cb sim --robot-file`, listed by `cb ls`,
+//! driven by a reach law from `cb run`; a REACHGRAB learned on Dexter transferred onto the one
+//! whose types allow it and run there without retraining, and refused with the reason on the
+//! other; bad description files refused with clear errors.
+//!
+//! Hermetic: each test's nodes meet on a unix socket of its own, multicast scouting is off,
+//! every wait is bounded, and every child is killed by a guard when the test ends.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use cb_actors::contract::ServiceKind;
+use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_testkit::{ChildGuard, bounded, socket};
+
+const LIMIT: Duration = Duration::from_secs(60);
+
+fn cb() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cb"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn robots(file: &str) -> String {
+    format!("examples/robots/{file}")
+}
+
+/// `cb sim` with `args`, listening on `link`, once its effectors are served.
+fn simulator(args: &[&str], link: &str) -> ChildGuard {
+    let guard = ChildGuard::spawn(
+        cb().arg("sim")
+            .args(args)
+            .args(["--listen", link])
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    )
+    .expect("cb sim starts");
+    let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
+    let filter = Filter {
+        kind: Some(ServiceKind::Effector.to_string()),
+        ..Filter::default()
+    };
+    bounded(LIMIT, "the simulator coming up", async {
+        while node.lookup(&filter).await.unwrap().is_empty() {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    guard
+}
+
+/// `cb args` to its end (killed past [`LIMIT`]).
+fn run(args: &[&str]) -> Output {
+    let mut child = cb()
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("cb runs");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > LIMIT * 5 {
+            let _ = child.kill();
+            panic!("cb {args:?} did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn text(out: &[u8]) -> String {
+    String::from_utf8_lossy(out).into_owned()
+}
+
+/// `cb args` succeeds; its stdout.
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    let stdout = text(&out.stdout);
+    assert!(
+        out.status.success(),
+        "cb {args:?}\n{stdout}\n{}",
+        text(&out.stderr)
+    );
+    stdout
+}
+
+/// `cb args` fails; its stderr.
+fn fails(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "cb {args:?} succeeded");
+    text(&out.stderr)
+}
+
+fn temp(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cb-robots-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn each_arm_is_served_listed_and_reaches_a_set_point() {
+    let pedestal = robots("pedestal6.robot.toml");
+    let (desk, desk_urdf) = (robots("desk5.robot.toml"), robots("desk5.urdf"));
+    let cases: [(&[&str], &str, &str, &str); 2] = [
+        (
+            &["--robot-file", &pedestal],
+            "pedestal6",
+            "hooke(pedestal6/hand.position, run/target, pedestal6/arm)",
+            "target=0.55,-0.3,0.85",
+        ),
+        // `--robot` is the same option, as the issue writes it; the URDF given apart.
+        (
+            &["--urdf", &desk_urdf, "--robot", &desk],
+            "desk5",
+            "hooke(desk5/gripper.position, run/target, desk5/arm)",
+            "target=0.6,-0.15,0.85",
+        ),
+    ];
+    for (args, robot, law, target) in cases {
+        let link = socket(robot);
+        let _sim = simulator(args, &link);
+        let listed = ok(&["ls", "--connect", &link]);
+        for resource in ["arm", "arm.joints", "camera.red", "depth.red"] {
+            assert!(
+                listed.contains(&format!("{robot}/{resource}")),
+                "{robot}/{resource} not in\n{listed}"
+            );
+        }
+        let fits = ok(&[
+            "ls",
+            "--connect",
+            &link,
+            "--fits",
+            "hooke",
+            "--type",
+            "position",
+        ]);
+        assert!(fits.contains(&format!("{robot}/depth.red")), "{fits}");
+        let out = ok(&[
+            "run",
+            "--connect",
+            &link,
+            law,
+            "--ref",
+            target,
+            "--limit",
+            "30",
+        ]);
+        assert!(out.contains("quiescent: state 1"), "{robot}: {out}");
+    }
+}
+
+#[test]
+fn a_reachgrab_learned_on_dexter_runs_on_pedestal6_and_is_refused_on_desk5() {
+    let dir = temp("transfer");
+    let store = dir.join("schemas");
+    let store = store.to_str().unwrap();
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    for (spec, episodes) in [("searchtrack", "8"), ("reachgrab", "40")] {
+        ok(&[
+            "learn",
+            spec,
+            "--seeds",
+            "1",
+            "--episodes",
+            episodes,
+            "--evaluations",
+            "0",
+            "--direct",
+            "--quiet",
+            "--store",
+            store,
+            "--out",
+            out,
+        ]);
+    }
+    let pedestal = robots("pedestal6.robot.toml");
+    let maps = [
+        "dexter/*=pedestal6/*",
+        "pedestal6/left_camera.red=pedestal6/camera.red",
+        "pedestal6/stereo.red=pedestal6/depth.red",
+        "pedestal6/right_hand.position=pedestal6/hand.position",
+        "pedestal6/right_arm=pedestal6/arm",
+        "pedestal6/right_hand.contact=pedestal6/hand.contact",
+        "pedestal6/right_hand=pedestal6/hand",
+    ];
+    let mut args = vec![
+        "schema",
+        "transfer",
+        "reachgrab",
+        "--as",
+        "rg_pedestal",
+        "--robot-file",
+        &pedestal,
+        "--store",
+        store,
+    ];
+    for m in &maps {
+        args.extend(["--map", m]);
+    }
+    let saved = ok(&args);
+    assert!(saved.contains("rg_pedestal.searchtrack"), "{saved}");
+    let ran = ok(&[
+        "schema",
+        "run",
+        "rg_pedestal",
+        "--episodes",
+        "10",
+        "--direct",
+        "--robot-file",
+        &pedestal,
+        "--store",
+        store,
+    ]);
+    let rate: f64 = ran
+        .split("reached its goal in ")
+        .nth(1)
+        .and_then(|r| r.split('%').next())
+        .and_then(|r| r.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{ran}"));
+    assert!(
+        rate >= 30.0,
+        "the transferred REACHGRAB grasps the ball on pedestal6: {ran}"
+    );
+    // A schema bound to pedestal6 does not run on another robot, nor without its file.
+    let err = fails(&["schema", "run", "rg_pedestal", "--store", store]);
+    assert!(
+        err.contains("not a built-in simulated robot") && err.contains("description file"),
+        "{err}"
+    );
+
+    // desk5's camera is fixed: SEARCHTRACK's saccades have no head to move.
+    let (desk, desk_urdf) = (robots("desk5.robot.toml"), robots("desk5.urdf"));
+    let err = fails(&[
+        "schema",
+        "transfer",
+        "searchtrack",
+        "--as",
+        "st_desk",
+        "--robot-file",
+        &desk,
+        "--urdf",
+        &desk_urdf,
+        "--map",
+        "dexter/*=desk5/*",
+        "--map",
+        "desk5/left_camera.red=desk5/camera.red",
+        "--store",
+        store,
+    ]);
+    assert!(
+        err.contains("does not fit") && err.contains("desk5/head"),
+        "{err}"
+    );
+    assert!(!Path::new(store).join("st_desk.schema.json").exists());
+}
+
+#[test]
+fn bad_robot_descriptions_get_clear_errors() {
+    let dir = temp("bad");
+    let good = std::fs::read_to_string(robots("pedestal6.robot.toml")).unwrap();
+    let urdf = std::fs::canonicalize(robots("pedestal6.urdf")).unwrap();
+    let write = |name: &str, text: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let typo = write(
+        "typo.robot.toml",
+        &good.replace("tip = \"wrist_3_link\"", "tip = \"wrist3\""),
+    );
+    let no_urdf = write("lost.robot.toml", &good);
+    let bad_urdf = write("bad.urdf", "<robot name=\"x\"><link name=\"a\"/>");
+    let cases: [(Vec<&str>, &str); 6] = [
+        (
+            vec![
+                "sim",
+                "--robot-file",
+                &typo,
+                "--urdf",
+                urdf.to_str().unwrap(),
+            ],
+            "effector `arm`: the URDF has no link `wrist3`; its links: base_link",
+        ),
+        (vec!["sim", "--robot-file", &no_urdf], "cannot read"),
+        (
+            vec!["sim", "--robot-file", &no_urdf, "--urdf", &bad_urdf],
+            "the URDF: ",
+        ),
+        (
+            vec!["sim"],
+            "give a robot: dexter, ubot5 or --robot-file FILE",
+        ),
+        (
+            vec!["sim", "dexter", "--robot-file", &no_urdf],
+            "give a built-in robot or --robot-file FILE, not both",
+        ),
+        (
+            vec![
+                "schema",
+                "transfer",
+                "x",
+                "--as",
+                "y",
+                "--robot-file",
+                "/nonexistent.robot.toml",
+            ],
+            "robot description `/nonexistent.robot.toml`: cannot read",
+        ),
+    ];
+    for (args, reason) in cases {
+        let err = fails(&args);
+        assert!(err.contains(reason), "cb {args:?}: {err}");
+    }
+}
