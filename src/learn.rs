@@ -75,6 +75,9 @@ pub struct LearnArgs {
     /// watching its progress; the schema goes to that node's store.
     #[arg(long, value_name = "NODE")]
     on: Option<String>,
+    /// The description file of the robot the spec names, when it is a robot of your own.
+    #[command(flatten)]
+    robot_file: crate::live::RobotFile,
     #[command(flatten)]
     net: crate::live::Net,
 }
@@ -243,12 +246,13 @@ impl LearnBar {
 /// Learns `spec` with a progress bar (unless `quiet`), the schemas it uses from `store`.
 pub fn learn_schema(
     spec: &SchemaSpec,
+    robots: &[cb_sim::Model],
     store: &SchemaStore,
     quiet: bool,
     actors: bool,
 ) -> Result<Learned> {
     let bar = LearnBar::start(spec, quiet);
-    let learned = learning::learn(spec, &lookup(store), actors, |p| {
+    let learned = learning::learn(spec, robots, &lookup(store), actors, |p| {
         bar.progress(&p);
         true
     })?;
@@ -270,10 +274,14 @@ pub fn learn(args: LearnArgs) -> Result<()> {
     };
     args.settings.apply(&mut spec)?;
     if let Some(on) = &args.on {
+        if !args.robot_file.is_none() {
+            bail!("--on learns with that node's robots: give --robot-file to `cb sim` there");
+        }
         return crate::learner::learn_on(&args.net, on, &spec, args.direct);
     }
+    let robots = args.robot_file.models()?;
     let store = SchemaStore::open(&args.store)?;
-    let learned = learn_schema(&spec, &store, args.quiet, !args.direct)?;
+    let learned = learn_schema(&spec, &robots, &store, args.quiet, !args.direct)?;
     println!("{}", summary(&learned.to_optimal));
     let path = store.save(&learned.schema)?;
     println!("saved {}", path.display());
@@ -547,7 +555,7 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
             let rate = if robot_file.is_none() {
-                learning::evaluate(&s, &lookup(&store), &seeds, !direct)?
+                learning::evaluate(&s, &[], &lookup(&store), &seeds, !direct)?
             } else {
                 let model = robot_file.model(None)?;
                 learning::evaluate_on(&model, &s, &lookup(&store), &seeds, !direct)?

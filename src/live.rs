@@ -128,6 +128,14 @@ impl RobotFile {
         self.file.is_none()
     }
 
+    /// The robot the file describes, if one is given.
+    pub(crate) fn models(&self) -> Result<Vec<Model>> {
+        match &self.file {
+            Some(_) => Ok(vec![self.model(None)?]),
+            None => Ok(Vec::new()),
+        }
+    }
+
     /// The robot this file describes, or `builtin`; one of the two is given.
     pub(crate) fn model(&self, builtin: Option<Robot>) -> Result<Model> {
         match (&self.file, builtin) {
@@ -229,7 +237,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
             let store = cb_actors::memory::SchemaStore::open(dir)?;
             let handle = cb_actors::memory_service::serve_store(&node, store)
                 .context("cannot serve the schema store")?;
-            let learner = cb_sim::learner::serve_learner(&node, dir.clone())
+            let learner = cb_sim::learner::serve_learner(&node, dir.clone(), vec![kind.clone()])
                 .context("cannot serve the learner")?;
             println!(
                 "  cb/{name}/memory/schemas (the schema store in {})",

@@ -316,3 +316,91 @@ fn bad_robot_descriptions_get_clear_errors() {
         assert!(err.contains(reason), "cb {args:?}: {err}");
     }
 }
+
+/// A spec written for the robot of one's own learns there: here with its description file, or
+/// on the learner `cb sim --robot-file ... --store` serves beside it; the learned schema runs.
+#[test]
+fn a_spec_for_ones_own_robot_learns_here_and_on_its_node() {
+    let dir = temp("learn");
+    let pedestal = robots("pedestal6.robot.toml");
+    let spec = std::fs::read_to_string("specs/searchtrack.toml")
+        .unwrap()
+        .replace("name = \"searchtrack\"", "name = \"look\"")
+        .replace("robot = \"dexter\"", "robot = \"pedestal6\"")
+        .replace("left_camera.red", "camera.red");
+    let spec_file = dir.join("look.toml");
+    std::fs::write(&spec_file, spec).unwrap();
+    let spec_file = spec_file.to_str().unwrap();
+    let here = dir.join("here");
+    let here = here.to_str().unwrap();
+    let learn = |extra: &[&str]| {
+        let mut args = vec![
+            "learn",
+            "--spec",
+            spec_file,
+            "--seeds",
+            "1",
+            "--episodes",
+            "6",
+            "--quiet",
+            "--direct",
+            "--out",
+            here,
+            "--store",
+            here,
+        ];
+        args.extend(extra);
+        run(&args)
+    };
+    let refused = learn(&[]);
+    assert!(!refused.status.success());
+    let err = text(&refused.stderr);
+    assert!(
+        err.contains("no simulated robot `pedestal6`: the simulator has dexter, ubot5; for a robot of your own give its description file"),
+        "{err}"
+    );
+    let learned = learn(&["--robot-file", &pedestal]);
+    assert!(learned.status.success(), "{}", text(&learned.stderr));
+    let ran = ok(&[
+        "schema",
+        "run",
+        "look",
+        "--episodes",
+        "4",
+        "--robot-file",
+        &pedestal,
+        "--store",
+        here,
+    ]);
+    assert!(ran.contains("look: reached its goal in"), "{ran}");
+
+    let link = socket("learn-pedestal");
+    let store = dir.join("node");
+    let _sim = simulator(
+        &[
+            "--robot-file",
+            &pedestal,
+            "--store",
+            store.to_str().unwrap(),
+        ],
+        &link,
+    );
+    let on = ok(&[
+        "learn",
+        "--spec",
+        spec_file,
+        "--on",
+        "pedestal6",
+        "--connect",
+        &link,
+        "--seeds",
+        "1",
+        "--episodes",
+        "4",
+    ]);
+    assert!(
+        on.contains("saved look in the store of `pedestal6`"),
+        "{on}"
+    );
+    assert!(store.join("look.schema.json").exists());
+}

@@ -200,10 +200,11 @@ pub enum MemoryError {
     },
     #[error("`{0}` uses schemas more than {MAX_DEPTH} deep (a cycle?)")]
     Cycle(String),
-    #[error("transfer: controller {controller} does not fit its new resources: {source}")]
+    /// The reason is in the message, not a `source`, so a chain printed whole says it once.
+    #[error("transfer: controller {controller} does not fit its new resources: {reason}")]
     Transfer {
         controller: String,
-        source: Box<TypeError>,
+        reason: Box<TypeError>,
     },
 }
 
@@ -366,7 +367,7 @@ impl Schema {
                     .add(r.resource.clone())
                     .map_err(|e| MemoryError::Transfer {
                         controller: r.resource.name.to_string(),
-                        source: Box::new(e),
+                        reason: Box::new(e),
                     })?;
             }
         }
@@ -397,9 +398,9 @@ impl Schema {
             }
         }
         for c in out.controllers() {
-            resources.check(c).map_err(|source| MemoryError::Transfer {
+            resources.check(c).map_err(|reason| MemoryError::Transfer {
                 controller: crate::syntax::print_controller(c),
-                source: Box::new(source),
+                reason: Box::new(reason),
             })?;
         }
         out.provenance.transferred_from = Some(self.name.clone());

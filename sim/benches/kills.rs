@@ -39,7 +39,10 @@ const NAMES: [&str; 3] = ["alpha", "beta", "gamma"];
 fn saver(dir: &str, from: u64) {
     let store = SchemaStore::open(dir).expect("the store opens");
     let spec = cb_sim::specs::shipped("searchtrack").expect("a shipped spec");
-    let mut schema = cb_sim::specs::bind(&spec).expect("it binds").built.schema;
+    let mut schema = cb_sim::specs::bind(&spec, &[])
+        .expect("it binds")
+        .built
+        .schema;
     let mut out = std::io::stdout().lock();
     for generation in from.. {
         for name in NAMES {

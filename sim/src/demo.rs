@@ -154,7 +154,7 @@ pub fn run(
     let lookup = |name: &str| store.load_used(name);
     let trial = |name: &str, episodes: u64, event: &mut dyn FnMut(Event<'_>)| {
         let schema = store.load(name)?;
-        let rate = learning::evaluate(&schema, &lookup, &trial_seeds(episodes), true)?;
+        let rate = learning::evaluate(&schema, &[], &lookup, &trial_seeds(episodes), true)?;
         let t = Trial {
             name: name.to_string(),
             rate,
@@ -183,7 +183,7 @@ pub fn run(
         spec.learning.seeds = config.seeds;
         spec.learning.first_seed = config.first_seed;
         event(Event::Learning(&spec));
-        let learned = learning::learn(&spec, &lookup, config.learn_as_actors, |p| {
+        let learned = learning::learn(&spec, &[], &lookup, config.learn_as_actors, |p| {
             event(Event::Progress(p));
             true
         })?;

@@ -34,6 +34,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::learning::{self, LearningError, Progress};
+use crate::model::Model;
 use crate::specs;
 
 /// The manager's name on its node: `cb/<node>/manager/learning`.
@@ -184,10 +185,16 @@ pub struct Learner {
     _handle: ServiceHandle,
 }
 
-/// Serves the learner on `node`, saving what it learns to the store in `store`.
-pub fn serve_learner(node: &Arc<Node>, store: PathBuf) -> Result<Learner, NodeError> {
+/// Serves the learner on `node`, saving what it learns to the store in `store`; it learns and
+/// runs schemas on `robots` (the robot the node serves, say) and on the built-in ones.
+pub fn serve_learner(
+    node: &Arc<Node>,
+    store: PathBuf,
+    robots: Vec<Model>,
+) -> Result<Learner, NodeError> {
     let service = ManagerService {
         node: Arc::clone(node),
+        robots: robots.into(),
         handles: Arc::default(),
         store,
         state: Arc::new(Mutex::new(LearnerState::default())),
@@ -202,6 +209,8 @@ type Handles = Arc<Mutex<BTreeMap<String, ServiceHandle>>>;
 
 struct ManagerService {
     node: Arc<Node>,
+    /// The robots beside the built-in ones.
+    robots: Arc<[Model]>,
     handles: Handles,
     store: PathBuf,
     state: Arc<Mutex<LearnerState>>,
@@ -261,7 +270,7 @@ impl ManagerService {
     /// trees, or on the direct path).
     fn start(&mut self, run: String, spec: SchemaSpec, actors: bool) -> Result<(), ServiceError> {
         self.check_free(&run)?;
-        let bound = specs::bind(&spec)
+        let bound = specs::bind(&spec, &self.robots)
             .map_err(|e| ServiceError::invalid_state(format!("spec `{}`: {e}", spec.name)))?;
         let names: Vec<String> = bound
             .built
@@ -337,6 +346,7 @@ impl ManagerService {
             status: Arc::new(Mutex::new(status)),
             stop,
             actors,
+            robots: Arc::clone(&self.robots),
         }
     }
 
@@ -358,7 +368,7 @@ impl ManagerService {
         let schema = store
             .load(name)
             .map_err(|e| ServiceError::invalid_state(format!("schema `{name}`: {e}")))?;
-        learning::robot_of(&schema)
+        learning::robot_of(&schema, &self.robots)
             .map_err(|e| ServiceError::invalid_state(format!("schema `{name}`: {e}")))?;
         let uri = self.uri_of(&run)?;
         let episodes_now = usize::try_from(episodes).unwrap_or(usize::MAX);
@@ -407,6 +417,7 @@ struct Job {
     status: Arc<Mutex<RunStatus>>,
     stop: Arc<AtomicBool>,
     actors: bool,
+    robots: Arc<[Model]>,
 }
 
 impl Job {
@@ -445,7 +456,13 @@ impl Job {
                 outcome = (RunPhase::Stopped, None);
                 break;
             }
-            match learning::evaluate(schema, &lookup, &[TRIAL_SEEDS + k], self.actors) {
+            match learning::evaluate(
+                schema,
+                &self.robots,
+                &lookup,
+                &[TRIAL_SEEDS + k],
+                self.actors,
+            ) {
                 Ok(rate) => {
                     let mut s = lock(&self.status);
                     s.episode = usize::try_from(k + 1).unwrap_or(usize::MAX);
@@ -478,7 +495,7 @@ impl Job {
         self.publish(handle.as_ref());
         let mut published = Instant::now() - EVERY;
         let lookup = |n: &str| store.load_used(n);
-        let result = learning::learn(spec, &lookup, self.actors, |p| {
+        let result = learning::learn(spec, &self.robots, &lookup, self.actors, |p| {
             let changed = {
                 let mut s = lock(&self.status);
                 let before = s.phase;

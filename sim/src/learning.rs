@@ -104,6 +104,7 @@ pub fn environment(
 /// run it stops ends with [`LearningError::Stopped`] after the episode in progress).
 pub fn learn(
     spec: &SchemaSpec,
+    robots: &[Model],
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     actors: bool,
     mut progress: impl FnMut(Progress<'_>) -> bool,
@@ -112,7 +113,7 @@ pub fn learn(
         model,
         built,
         placement,
-    } = specs::bind(spec).map_err(|source| LearningError::Spec {
+    } = specs::bind(spec, robots).map_err(|source| LearningError::Spec {
         spec: spec.name.clone(),
         source,
     })?;
@@ -277,25 +278,27 @@ pub fn node_of(schema: &Schema) -> Result<String, EvalError> {
     }
 }
 
-/// The built-in simulated robot a schema's resources are on (every one `<robot>/<name>`).
-pub fn robot_of(schema: &Schema) -> Result<Model, EvalError> {
+/// The simulated robot a schema's resources are on (every one `<robot>/<name>`): one of
+/// `robots`, or a built-in one.
+pub fn robot_of(schema: &Schema, robots: &[Model]) -> Result<Model, EvalError> {
     let node = node_of(schema)?;
-    Model::builtin(&node).ok_or_else(|| EvalError::NotSimulated {
+    specs::robot_named(&node, robots).map_err(|_| EvalError::NotSimulated {
         schema: schema.name.clone(),
         node,
     })
 }
 
 /// Runs `schema`'s greedy policy (the schemas it uses from `lookup`) on a fresh episode of the
-/// built-in robot it is bound to for each of `seeds`, on the direct path or as actor trees; the
-/// fraction of episodes that reached a goal.
+/// robot it is bound to (one of `robots`, or a built-in one) for each of `seeds`, on the direct
+/// path or as actor trees; the fraction of episodes that reached a goal.
 pub fn evaluate(
     schema: &Schema,
+    robots: &[Model],
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     seeds: &[u64],
     actors: bool,
 ) -> Result<f64, EvalError> {
-    evaluate_on(&robot_of(schema)?, schema, lookup, seeds, actors)
+    evaluate_on(&robot_of(schema, robots)?, schema, lookup, seeds, actors)
 }
 
 /// [`evaluate`] on `model`, which must be the robot the schema is bound to (its node).
@@ -382,7 +385,7 @@ mod tests {
         searchtrack.learning.first_seed = 7;
         searchtrack.learning.episodes = 6;
         let mut episodes = 0;
-        let learned = learn(&searchtrack, &none, false, |p| {
+        let learned = learn(&searchtrack, &[], &none, false, |p| {
             assert!(
                 matches!(p, Progress::Episode { .. }),
                 "a known optimal policy needs no reference"
@@ -402,7 +405,7 @@ mod tests {
             "{:?}",
             learned.to_optimal
         );
-        let again = learn(&searchtrack, &none, false, |_| true).unwrap();
+        let again = learn(&searchtrack, &[], &none, false, |_| true).unwrap();
         assert_eq!(again.schema, learned.schema, "a run repeats for its seeds");
         assert_eq!(again.to_optimal, learned.to_optimal);
     }
@@ -415,7 +418,7 @@ mod tests {
         searchtrack.learning.seeds = 1;
         searchtrack.learning.episodes = 6;
         let mut judged = None;
-        learn(&searchtrack, &none, false, |p| {
+        learn(&searchtrack, &[], &none, false, |p| {
             if let Progress::Reference {
                 episodes,
                 judged_in,
@@ -432,7 +435,7 @@ mod tests {
 
     #[test]
     fn a_spec_that_uses_a_missing_schema_is_refused_before_learning() {
-        let err = learn(&shipped("reachgrab"), &none, false, |_| -> bool {
+        let err = learn(&shipped("reachgrab"), &[], &none, false, |_| -> bool {
             panic!("nothing is learned")
         })
         .unwrap_err();
@@ -448,7 +451,7 @@ mod tests {
         let mut searchtrack = shipped("searchtrack");
         searchtrack.learning.seeds = 5;
         let mut seen = Vec::new();
-        let err = learn(&searchtrack, &none, false, |p| {
+        let err = learn(&searchtrack, &[], &none, false, |p| {
             if let Progress::Episode { seed, watch } = p {
                 seen.push((seed, watch.episode, watch.curve.returns.len()));
             }
@@ -464,14 +467,14 @@ mod tests {
         let mut searchtrack = shipped("searchtrack");
         searchtrack.learning.seeds = 1;
         searchtrack.learning.episodes = 6;
-        let learned = learn(&searchtrack, &none, false, |_| true).unwrap();
-        assert_eq!(robot_of(&learned.schema).unwrap().name(), "dexter");
-        let rate = evaluate(&learned.schema, &none, &[5, 6, 7], false).unwrap();
+        let learned = learn(&searchtrack, &[], &none, false, |_| true).unwrap();
+        assert_eq!(robot_of(&learned.schema, &[]).unwrap().name(), "dexter");
+        let rate = evaluate(&learned.schema, &[], &none, &[5, 6, 7], false).unwrap();
         assert!((0.0..=1.0).contains(&rate));
         assert!(rate > 0.5, "a learned SEARCHTRACK finds the ball: {rate}");
         let text = serde_json::to_string(&learned.schema).unwrap();
         let elsewhere: Schema = serde_json::from_str(&text.replace("dexter/", "mars/")).unwrap();
-        let err = evaluate(&elsewhere, &none, &[1], false).unwrap_err();
+        let err = evaluate(&elsewhere, &[], &none, &[1], false).unwrap_err();
         assert!(
             err.to_string()
                 .contains("bound to `mars`, not a built-in simulated robot (dexter, ubot5)"),

@@ -44,8 +44,12 @@ pub struct SimSpec {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SpecBindError {
-    #[error("no simulated robot `{0}`: the simulator has dexter and ubot5")]
-    Robot(String),
+    #[error(
+        "no simulated robot `{name}`: the simulator has {}; for a robot of your own give its \
+         description file",
+        known.join(", ")
+    )]
+    Robot { name: String, known: Vec<String> },
     #[error(transparent)]
     Spec(#[from] SpecError),
     #[error(transparent)]
@@ -56,10 +60,28 @@ pub enum SpecBindError {
     Bind(#[from] Box<crate::tasks::BindError>),
 }
 
-/// Checks `spec` against the robot it names, in its default world, and builds it.
-pub fn bind(spec: &SchemaSpec) -> Result<SimSpec, SpecBindError> {
-    let model =
-        Model::builtin(&spec.robot).ok_or_else(|| SpecBindError::Robot(spec.robot.clone()))?;
+/// The robot named `name`: one of `robots`, or a built-in one.
+pub fn robot_named(name: &str, robots: &[Model]) -> Result<Model, SpecBindError> {
+    robots
+        .iter()
+        .find(|m| m.name() == name)
+        .cloned()
+        .or_else(|| Model::builtin(name))
+        .ok_or_else(|| SpecBindError::Robot {
+            name: name.to_string(),
+            known: robots
+                .iter()
+                .map(|m| m.name())
+                .chain(Model::BUILTIN)
+                .map(str::to_string)
+                .collect(),
+        })
+}
+
+/// Checks `spec` against the robot it names (one of `robots`, or a built-in one), in its
+/// default world, and builds it.
+pub fn bind(spec: &SchemaSpec, robots: &[Model]) -> Result<SimSpec, SpecBindError> {
+    let model = robot_named(&spec.robot, robots)?;
     let sim = Sim::new(&model, model.default_world(), SimConfig::default()).map_err(Box::new)?;
     let built = spec.build(&sim.resources())?;
     let placement = match spec.placement {
@@ -111,7 +133,7 @@ mod tests {
     /// specs existed, so learning them repeats those runs bit for bit.
     #[test]
     fn the_shipped_specs_build_searchtrack_and_reachgrab() {
-        let searchtrack = bind(&shipped("searchtrack")).unwrap();
+        let searchtrack = bind(&shipped("searchtrack"), &[]).unwrap();
         assert_eq!(
             searchtrack.built.schema,
             tasks::searchtrack_schema(&Model::dexter(), "left_camera").unwrap()
@@ -121,7 +143,7 @@ mod tests {
             searchtrack.placement,
             Model::dexter().placement(false).unwrap()
         );
-        let reachgrab = bind(&shipped("reachgrab")).unwrap();
+        let reachgrab = bind(&shipped("reachgrab"), &[]).unwrap();
         assert_eq!(reachgrab.built.schema, tasks::reachgrab_schema(2).unwrap());
         assert_eq!(reachgrab.built.task, tasks::reachgrab_task());
         assert_eq!(
@@ -154,7 +176,7 @@ value = [0.0, 0.0]
             Ok(spec) => spec,
             Err(e) => return e.to_string(),
         };
-        match bind(&spec) {
+        match bind(&spec, &[]) {
             Ok(_) => panic!("the spec was taken:\n{text}"),
             Err(e) => e.to_string(),
         }
@@ -177,12 +199,14 @@ value = [0.0, 0.0]
             .and_then(|rest| rest.split("```").next())
             .expect("the document has a TOML example");
         let spec = SchemaSpec::from_toml(example).unwrap();
-        assert_eq!(bind(&spec).unwrap().built.schema.name, "glance");
+        assert_eq!(bind(&spec, &[]).unwrap().built.schema.name, "glance");
     }
 
     #[test]
     fn a_spec_of_ones_own_builds() {
-        let built = bind(&SchemaSpec::from_toml(BASE).unwrap()).unwrap().built;
+        let built = bind(&SchemaSpec::from_toml(BASE).unwrap(), &[])
+            .unwrap()
+            .built;
         assert_eq!(built.schema.actions.len(), 1);
         assert_eq!(built.schema.name, "mine");
         assert_eq!(

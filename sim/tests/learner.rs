@@ -43,7 +43,7 @@ fn a_client_learns_a_spec_on_the_network_and_finds_it_in_the_store() {
     let dir = std::env::temp_dir().join(format!("cb-learner-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let host = Arc::new(Node::start(&NodeConfig::new("lab", &[&link], &[])).unwrap());
-    let _learner = serve_learner(&host, dir.clone()).unwrap();
+    let _learner = serve_learner(&host, dir.clone(), Vec::new()).unwrap();
     let client = Node::start(&NodeConfig::new("desk", &[], &[&link])).unwrap();
     let manager = Uri::new("lab", "manager", "learning").unwrap();
     let run = Uri::new("lab", "learner", "first").unwrap();
