@@ -2,7 +2,9 @@
 //! and then REACHGRAB (which uses the stored SEARCHTRACK as one of its actions) over many seeds,
 //! each stored and judged on fresh episodes; both are transferred without retraining by
 //! type-checked substitution (SEARCHTRACK to Dexter's other camera, REACHGRAB to Dexter's left
-//! arm and to uBot-5), and the transfers are run; an ill-typed substitution is refused.
+//! arm, to uBot-5 and to pedestal6, a robot of a user's own from `examples/robots/`), and the
+//! transfers are run; the transfer onto desk5 (a fixed camera, a two-jaw gripper) and an
+//! ill-typed substitution are refused.
 //!
 //! Every stored schema is judged, and every transfer run, on episodes as actor trees (the robot
 //! served on a node, each episode a supervisor tree; `cb_sim::tasks`). The learning runs are on
@@ -112,8 +114,10 @@ fn trial_seeds(n: u64) -> Vec<u64> {
     (0..n).map(|k| 3_000_000 + k).collect()
 }
 
-/// The three transfers: from, to, onto which robot, and the substitutions.
-const TRANSFERS: [(&str, &str, &str, &[&str]); 3] = [
+/// The transfers: from, to, onto which robot, and the substitutions. The last two are onto
+/// robots of a user's own ([`own_robots`]): the first fits, the second (a fixed camera, a
+/// two-jaw gripper) is refused by the type check.
+const TRANSFERS: [(&str, &str, &str, &[&str]); 5] = [
     (
         "searchtrack",
         "searchtrack_right",
@@ -141,7 +145,57 @@ const TRANSFERS: [(&str, &str, &str, &[&str]); 3] = [
             "ubot5/stereo.red=ubot5/depth.red",
         ],
     ),
+    (
+        "reachgrab",
+        "reachgrab_pedestal6",
+        "pedestal6",
+        &[
+            "dexter/*=pedestal6/*",
+            "pedestal6/left_camera.red=pedestal6/camera.red",
+            "pedestal6/stereo.red=pedestal6/depth.red",
+            "pedestal6/right_hand.position=pedestal6/hand.position",
+            "pedestal6/right_arm=pedestal6/arm",
+            "pedestal6/right_hand.contact=pedestal6/hand.contact",
+            "pedestal6/right_hand=pedestal6/hand",
+        ],
+    ),
+    (
+        "reachgrab",
+        "reachgrab_desk5",
+        "desk5",
+        &[
+            "dexter/*=desk5/*",
+            "desk5/left_camera.red=desk5/camera.red",
+            "desk5/stereo.red=desk5/depth.red",
+            "desk5/right_hand.position=desk5/gripper.position",
+            "desk5/right_arm=desk5/arm",
+            "desk5/right_hand.contact=desk5/gripper.contact",
+            "desk5/right_hand=desk5/gripper",
+        ],
+    ),
 ];
+
+/// The two robots of a user's own in `examples/robots/` (a URDF and a robot description file
+/// each), compiled in: pedestal6 (a 6-DOF arm, a three-finger hand, a pan/tilt RGB-D camera) and
+/// desk5 (a 5-DOF arm, a two-jaw gripper, a fixed camera).
+pub fn own_robots() -> Vec<Model> {
+    [
+        (
+            include_str!("../../examples/robots/pedestal6.robot.toml"),
+            include_str!("../../examples/robots/pedestal6.urdf"),
+        ),
+        (
+            include_str!("../../examples/robots/desk5.robot.toml"),
+            include_str!("../../examples/robots/desk5.urdf"),
+        ),
+    ]
+    .into_iter()
+    .map(|(text, urdf)| {
+        crate::model::description::parse(text, urdf)
+            .expect("the example robots read (a test checks)")
+    })
+    .collect()
+}
 
 /// Runs the demo (see the module documentation) with its schemas in `store`, telling `event`
 /// of each step.
@@ -151,10 +205,11 @@ pub fn run(
     mut event: impl FnMut(Event<'_>),
 ) -> Result<Vec<Report>, DemoError> {
     let mut reports = Vec::new();
+    let own = own_robots();
     let lookup = |name: &str| store.load_used(name);
     let trial = |name: &str, episodes: u64, event: &mut dyn FnMut(Event<'_>)| {
         let schema = store.load(name)?;
-        let rate = learning::evaluate(&schema, &[], &lookup, &trial_seeds(episodes), true)?;
+        let rate = learning::evaluate(&schema, &own, &lookup, &trial_seeds(episodes), true)?;
         let t = Trial {
             name: name.to_string(),
             rate,
@@ -205,7 +260,7 @@ pub fn run(
         let schema = store.load(from)?;
         let pairs: Vec<String> = pairs.iter().map(|m| m.to_string()).collect();
         let map = maps::resource_map(&pairs, &store.bindings_of_tree(&schema)?)?;
-        let model = Model::builtin(robot).expect("the demo's robots are built in");
+        let model = specs::robot_named(robot, &own)?;
         let resources = specs::robot_resources(&model, robot)?;
         match store.transfer_tree(from, to, &map, &resources) {
             Ok(saved) => {
@@ -258,8 +313,9 @@ pub fn run(
 mod tests {
     use super::*;
 
-    /// The whole demo on one seed, every episode an actor tree: every step reported in order, both schemas and the three
-    /// transfers stored, the ill-typed one refused and not stored.
+    /// The whole demo on one seed, every episode an actor tree: every step reported in order,
+    /// both schemas and the four transfers that fit stored, the ill-typed ones refused and not
+    /// stored.
     #[test]
     fn the_demo_learns_stores_transfers_and_refuses_the_ill_typed() {
         let dir = std::env::temp_dir().join(format!("cb-demo-test-{}", std::process::id()));
@@ -300,11 +356,18 @@ mod tests {
                 "trial reachgrab_left true",
                 "saved reachgrab_ubot5+reachgrab_ubot5.searchtrack",
                 "trial reachgrab_ubot5 true",
+                "saved reachgrab_pedestal6+reachgrab_pedestal6.searchtrack",
+                "trial reachgrab_pedestal6 true",
+                "refused reachgrab_desk5",
                 "step 4",
                 "refused searchtrack_arm",
             ]
         );
-        assert_eq!(reports.len(), 5, "{reports:?}");
+        assert_eq!(reports.len(), 7, "{reports:?}");
+        assert!(
+            reports[6].0.starts_with("reachgrab_desk5: refused"),
+            "{reports:?}"
+        );
         assert!(reports[0].0.starts_with("SEARCHTRACK: episodes until"));
         let stored: Vec<String> = store.list().unwrap().into_iter().map(|l| l.name).collect();
         assert!(

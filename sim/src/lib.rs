@@ -19,7 +19,8 @@
 //! - [`learning`]: a spec learned over its seeds, each run judged against a known optimal
 //!   policy or a long run's model; the episodes-to-optimal summary; a stored schema run.
 //! - [`demo`]: the paper's workflow end to end (`cb demo`): learn SEARCHTRACK and REACHGRAB,
-//!   store, transfer to the other arm and to uBot-5, run, refuse the ill-typed.
+//!   store, transfer to the other arm, to uBot-5 and to a robot of a user's own, run, refuse the
+//!   ill-typed.
 //! - [`specs`]: schema specs (`cb_actors::spec`) bound to the simulated robot they name; the
 //!   two shipped in `specs/`.
 //! - [`host`]: serving a [`Sim`] on a node, paced in real time, faster than real time, or stepped
