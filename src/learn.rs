@@ -252,10 +252,17 @@ pub fn learn_schema(
     actors: bool,
 ) -> Result<Learned> {
     let bar = LearnBar::start(spec, quiet);
-    let learned = learning::learn(spec, robots, &lookup(store), actors, |p| {
-        bar.progress(&p);
-        true
-    })?;
+    let learned = learning::learn(
+        spec,
+        robots,
+        &lookup(store),
+        actors,
+        learning::workers(),
+        |p| {
+            bar.progress(&p);
+            true
+        },
+    )?;
     bar.finish(&learned);
     Ok(learned)
 }

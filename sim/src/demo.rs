@@ -9,8 +9,9 @@
 //! Every stored schema is judged, and every transfer run, on episodes as actor trees (the robot
 //! served on a node, each episode a supervisor tree; `cb_sim::tasks`). The learning runs are on
 //! the direct path unless [`DemoConfig::learn_as_actors`]: the same episodes bit for bit (tests
-//! and the `episodes` bench check it), about three times faster, which keeps the demo to a few
-//! minutes.
+//! and the `episodes` bench check it), about three times faster, with the seeds' runs spread
+//! over the cores ([`learning::workers`]; the same learning bit for bit), which keeps the demo to
+//! a minute or two.
 //!
 //! [`run`] does it all and tells the caller of each step as an [`Event`] (the caller prints,
 //! draws progress and writes figures); it returns the one-line [`Report`]s of the summary.
@@ -202,7 +203,7 @@ pub fn own_robots() -> Vec<Model> {
 pub fn run(
     store: &SchemaStore,
     config: DemoConfig,
-    mut event: impl FnMut(Event<'_>),
+    mut event: impl FnMut(Event<'_>) + Send,
 ) -> Result<Vec<Report>, DemoError> {
     let mut reports = Vec::new();
     let own = own_robots();
@@ -238,10 +239,17 @@ pub fn run(
         spec.learning.seeds = config.seeds;
         spec.learning.first_seed = config.first_seed;
         event(Event::Learning(&spec));
-        let learned = learning::learn(&spec, &[], &lookup, config.learn_as_actors, |p| {
-            event(Event::Progress(p));
-            true
-        })?;
+        let learned = learning::learn(
+            &spec,
+            &[],
+            &lookup,
+            config.learn_as_actors,
+            learning::workers(),
+            |p| {
+                event(Event::Progress(p));
+                true
+            },
+        )?;
         store.save(&learned.schema)?;
         event(Event::Learned(&learned));
         let t = trial(name, config.trials, &mut event)?;

@@ -495,7 +495,8 @@ impl Job {
         self.publish(handle.as_ref());
         let mut published = Instant::now() - EVERY;
         let lookup = |n: &str| store.load_used(n);
-        let result = learning::learn(spec, &self.robots, &lookup, self.actors, |p| {
+        // One seed at a time: the run's status follows one seed's curve.
+        let result = learning::learn(spec, &self.robots, &lookup, self.actors, 1, |p| {
             let changed = {
                 let mut s = lock(&self.status);
                 let before = s.phase;

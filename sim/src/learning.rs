@@ -6,6 +6,8 @@
 //! is bound to, without learning.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Mutex, PoisonError};
 
 use cb_actors::assembler::{
     Curve, EpisodeError, Task, Watch, decisive_states, greedy_episode, matches_reference,
@@ -101,13 +103,18 @@ pub fn environment(
 /// Learns `spec` (see the module documentation), with the schemas it uses from `lookup`, on
 /// the direct path or as actor trees. The spec is checked, and the schemas it uses found,
 /// before anything is learned. `progress` is told of each step and says whether to go on (a
-/// run it stops ends with [`LearningError::Stopped`] after the episode in progress).
+/// run it stops ends with [`LearningError::Stopped`] after the episodes in progress).
+///
+/// The seeds' runs go `workers` at a time ([`workers`]: one per core), each on an environment
+/// of its own: what is learned is the same, bit for bit, for any number of workers (a test
+/// checks it); only the order in which `progress` hears of the seeds' episodes interleaves.
 pub fn learn(
     spec: &SchemaSpec,
     robots: &[Model],
-    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    lookup: &(dyn Fn(&str) -> Result<Schema, MemoryError> + Sync),
     actors: bool,
-    mut progress: impl FnMut(Progress<'_>) -> bool,
+    workers: usize,
+    mut progress: impl FnMut(Progress<'_>) -> bool + Send,
 ) -> Result<Learned, LearningError> {
     let SimSpec {
         model,
@@ -179,16 +186,20 @@ pub fn learn(
         (None, Judge::Optimal(pairs)) => pairs.iter().all(|(s, a)| t.greedy(s, &all) == Some(*a)),
         (None, Judge::Reference { .. }) => false,
     };
-    let mut curves = Vec::new();
-    let mut kept = None;
-    let mut steps = 0u64;
     let first = learning.first_seed;
-    for seed in first..first.saturating_add(learning.seeds) {
+    let seeds: Vec<u64> = (first..first.saturating_add(learning.seeds)).collect();
+    let progress = Mutex::new(progress);
+    let stopped = AtomicBool::new(false);
+    // One seed's run, on an environment of its own: independent of every other seed's.
+    let run = |seed: u64| -> Result<SeedRun, LearningError> {
         let mut env = environment(actors, &model, &blank, lookup, placement)?;
-        let mut stopped = false;
         let mut watch = |watch: Watch<'_>| {
-            stopped = !progress(Progress::Episode { seed, watch });
-            !stopped
+            let go = !stopped.load(Ordering::SeqCst)
+                && lock(&progress)(Progress::Episode { seed, watch });
+            if !go {
+                stopped.store(true, Ordering::SeqCst);
+            }
+            go
         };
         let (table, curve) = train_watched(
             &mut env,
@@ -200,17 +211,56 @@ pub fn learn(
             &judge,
             &mut watch,
         )?;
-        if stopped {
+        if stopped.load(Ordering::SeqCst) {
             return Err(LearningError::Stopped);
         }
-        steps += env.total_steps();
-        if kept.is_none() {
-            kept = Some(Schema {
-                table,
-                ..env.with_memory(&blank)
-            });
-        }
-        curves.push(curve);
+        let schema = (seed == first).then(|| Schema {
+            table,
+            ..env.with_memory(&blank)
+        });
+        Ok(SeedRun {
+            schema,
+            curve,
+            steps: env.total_steps(),
+        })
+    };
+    let next = AtomicUsize::new(0);
+    let mut runs: Vec<(usize, Result<SeedRun, LearningError>)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..workers.clamp(1, seeds.len().max(1)))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        if i >= seeds.len() || stopped.load(Ordering::SeqCst) {
+                            return done;
+                        }
+                        let result = run(seeds[i]);
+                        let failed = result.is_err();
+                        done.push((i, result));
+                        if failed {
+                            stopped.store(true, Ordering::SeqCst);
+                            return done;
+                        }
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a learning run does not panic"))
+            .collect()
+    });
+    // In seed order, as a serial run has them; the first seed's error if any failed.
+    runs.sort_by_key(|(i, _)| *i);
+    let mut curves = Vec::new();
+    let mut kept = None;
+    let mut steps = 0u64;
+    for (_, run) in runs {
+        let run = run?;
+        steps += run.steps;
+        kept = kept.or(run.schema);
+        curves.push(run.curve);
     }
     let mut schema = kept.expect("a spec has at least one seed");
     schema.provenance = Provenance {
@@ -230,6 +280,23 @@ pub fn learn(
         to_optimal,
         steps,
     })
+}
+
+/// One seed's training run.
+struct SeedRun {
+    /// The first seed's schema, with what its searches remember.
+    schema: Option<Schema>,
+    curve: Curve,
+    steps: u64,
+}
+
+fn lock<T: ?Sized>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The number of seeds [`learn`] runs at once by default: one per core.
+pub fn workers() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 /// Why a stored schema could not be run.
@@ -385,7 +452,7 @@ mod tests {
         searchtrack.learning.first_seed = 7;
         searchtrack.learning.episodes = 6;
         let mut episodes = 0;
-        let learned = learn(&searchtrack, &[], &none, false, |p| {
+        let learned = learn(&searchtrack, &[], &none, false, 1, |p| {
             assert!(
                 matches!(p, Progress::Episode { .. }),
                 "a known optimal policy needs no reference"
@@ -405,9 +472,23 @@ mod tests {
             "{:?}",
             learned.to_optimal
         );
-        let again = learn(&searchtrack, &[], &none, false, |_| true).unwrap();
+        let again = learn(&searchtrack, &[], &none, false, 1, |_| true).unwrap();
         assert_eq!(again.schema, learned.schema, "a run repeats for its seeds");
         assert_eq!(again.to_optimal, learned.to_optimal);
+        // Seeds run at once, as many workers as seeds or more: the same learning, bit for bit.
+        for workers in [2, 5] {
+            let parallel = learn(&searchtrack, &[], &none, false, workers, |_| true).unwrap();
+            assert_eq!(parallel.schema, learned.schema, "{workers} workers");
+            assert_eq!(parallel.to_optimal, learned.to_optimal);
+            assert_eq!(parallel.steps, learned.steps);
+            let returns = |l: &Learned| -> Vec<Vec<u64>> {
+                l.curves
+                    .iter()
+                    .map(|c| c.returns.iter().map(|r| r.to_bits()).collect())
+                    .collect()
+            };
+            assert_eq!(returns(&parallel), returns(&learned));
+        }
     }
 
     #[test]
@@ -418,7 +499,7 @@ mod tests {
         searchtrack.learning.seeds = 1;
         searchtrack.learning.episodes = 6;
         let mut judged = None;
-        learn(&searchtrack, &[], &none, false, |p| {
+        learn(&searchtrack, &[], &none, false, 1, |p| {
             if let Progress::Reference {
                 episodes,
                 judged_in,
@@ -435,7 +516,7 @@ mod tests {
 
     #[test]
     fn a_spec_that_uses_a_missing_schema_is_refused_before_learning() {
-        let err = learn(&shipped("reachgrab"), &[], &none, false, |_| -> bool {
+        let err = learn(&shipped("reachgrab"), &[], &none, false, 1, |_| -> bool {
             panic!("nothing is learned")
         })
         .unwrap_err();
@@ -451,7 +532,7 @@ mod tests {
         let mut searchtrack = shipped("searchtrack");
         searchtrack.learning.seeds = 5;
         let mut seen = Vec::new();
-        let err = learn(&searchtrack, &[], &none, false, |p| {
+        let err = learn(&searchtrack, &[], &none, false, 1, |p| {
             if let Progress::Episode { seed, watch } = p {
                 seen.push((seed, watch.episode, watch.curve.returns.len()));
             }
@@ -467,7 +548,7 @@ mod tests {
         let mut searchtrack = shipped("searchtrack");
         searchtrack.learning.seeds = 1;
         searchtrack.learning.episodes = 6;
-        let learned = learn(&searchtrack, &[], &none, false, |_| true).unwrap();
+        let learned = learn(&searchtrack, &[], &none, false, 1, |_| true).unwrap();
         assert_eq!(robot_of(&learned.schema, &[]).unwrap().name(), "dexter");
         let rate = evaluate(&learned.schema, &[], &none, &[5, 6, 7], false).unwrap();
         assert!((0.0..=1.0).contains(&rate));
