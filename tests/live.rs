@@ -9,19 +9,17 @@ use std::process::{Command, Output, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use cb_actors::contract::{LawPhase, ServiceKind};
-use cb_runtime::node::{Filter, Node, NodeConfig};
+use cb_actors::contract::LawPhase;
+use cb_runtime::node::{Node, NodeConfig};
 use cb_testkit::{ChildGuard, block_on, bounded, socket};
 
 mod common;
-use common::{start_sweep, wait_for, wait_until};
+use common::{start_sweep, text, wait_for, wait_until};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
 fn cb() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cb"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
+    common::command()
 }
 
 /// `cb sim <robot>` listening on `link`, once it serves.
@@ -31,24 +29,7 @@ fn simulator(robot: &str, link: &str) -> ChildGuard {
 
 /// [`simulator`] with environment variables set.
 fn simulator_with(robot: &str, link: &str, env: &[(&str, &std::path::Path)]) -> ChildGuard {
-    let guard = ChildGuard::spawn(
-        cb().args(["sim", robot, "--listen", link])
-            .envs(env.iter().copied())
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit()),
-    )
-    .expect("cb sim starts");
-    let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
-    let filter = Filter {
-        kind: Some(ServiceKind::Effector.to_string()),
-        ..Filter::default()
-    };
-    bounded(LIMIT, "the simulator coming up", async {
-        while node.lookup(&filter).await.unwrap().is_empty() {
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    });
-    guard
+    common::serve_sim(&[robot], link, env)
 }
 
 fn run(args: &[&str]) -> Output {
@@ -57,26 +38,7 @@ fn run(args: &[&str]) -> Output {
 
 /// [`run`] with environment variables set.
 fn run_with(args: &[&str], env: &[(&str, &std::path::Path)]) -> Output {
-    let mut child = cb()
-        .args(args)
-        .envs(env.iter().copied())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("cb runs");
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > LIMIT {
-            let _ = child.kill();
-            panic!("cb {args:?} did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
-
-fn text(out: &[u8]) -> String {
-    String::from_utf8_lossy(out).into_owned()
+    common::run_cb(args, env, LIMIT)
 }
 
 #[test]

@@ -8,20 +8,15 @@
 //! every wait is bounded, and every child is killed by a guard when the test ends.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Output;
+use std::time::Duration;
 
-use cb_actors::contract::ServiceKind;
-use cb_runtime::node::{Filter, Node, NodeConfig};
-use cb_testkit::{ChildGuard, bounded, socket};
+use cb_testkit::{ChildGuard, socket};
+
+mod common;
+use common::text;
 
 const LIMIT: Duration = Duration::from_secs(60);
-
-fn cb() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cb"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
 
 fn robots(file: &str) -> String {
     format!("examples/robots/{file}")
@@ -29,48 +24,12 @@ fn robots(file: &str) -> String {
 
 /// `cb sim` with `args`, listening on `link`, once its effectors are served.
 fn simulator(args: &[&str], link: &str) -> ChildGuard {
-    let guard = ChildGuard::spawn(
-        cb().arg("sim")
-            .args(args)
-            .args(["--listen", link])
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit()),
-    )
-    .expect("cb sim starts");
-    let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
-    let filter = Filter {
-        kind: Some(ServiceKind::Effector.to_string()),
-        ..Filter::default()
-    };
-    bounded(LIMIT, "the simulator coming up", async {
-        while node.lookup(&filter).await.unwrap().is_empty() {
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    });
-    guard
+    common::serve_sim(args, link, &[])
 }
 
-/// `cb args` to its end (killed past [`LIMIT`]).
+/// `cb args` to its end (learning takes a while in a debug build).
 fn run(args: &[&str]) -> Output {
-    let mut child = cb()
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("cb runs");
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > LIMIT * 5 {
-            let _ = child.kill();
-            panic!("cb {args:?} did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
-
-fn text(out: &[u8]) -> String {
-    String::from_utf8_lossy(out).into_owned()
+    common::run_cb(args, &[], LIMIT * 5)
 }
 
 /// `cb args` succeeds; its stdout.

@@ -2,15 +2,16 @@
 // Each test binary uses a part of it.
 #![allow(dead_code)]
 
-use std::process::{Command, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use cb_actors::contract::{LawStatus, ServiceKind};
 use cb_actors::{Law, LawConfig, ReferenceService, syntax};
+use cb_runtime::node::{Filter, NodeConfig};
 use cb_runtime::node::{Node, ServiceHandle};
 use cb_services::{Signal, SignalType};
-use cb_testkit::ChildGuard;
+use cb_testkit::{ChildGuard, bounded};
 
 const LIMIT: Duration = Duration::from_secs(30);
 
@@ -23,6 +24,63 @@ pub fn cb(args: &[&str], stdout: Stdio) -> ChildGuard {
             .stderr(Stdio::inherit()),
     )
     .expect("cb starts")
+}
+
+/// `cb`, run from the project's root (so the paths the tests give are the repository's).
+pub fn command() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cb"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+/// `cb sim <args> --listen <link>` with `env` set, once it serves an effector.
+pub fn serve_sim(args: &[&str], link: &str, env: &[(&str, &std::path::Path)]) -> ChildGuard {
+    let guard = ChildGuard::spawn(
+        command()
+            .arg("sim")
+            .args(args)
+            .args(["--listen", link])
+            .envs(env.iter().copied())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    )
+    .expect("cb sim starts");
+    let node = Node::start(&NodeConfig::new("probe", &[], &[link])).unwrap();
+    let filter = Filter {
+        kind: Some(ServiceKind::Effector.to_string()),
+        ..Filter::default()
+    };
+    bounded(LIMIT, "the simulator coming up", async {
+        while node.lookup(&filter).await.unwrap().is_empty() {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    guard
+}
+
+/// `cb args` with `env` set, to its end; killed (and the test failed) past `limit`.
+pub fn run_cb(args: &[&str], env: &[(&str, &std::path::Path)], limit: Duration) -> Output {
+    let mut child = command()
+        .args(args)
+        .envs(env.iter().copied())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("cb runs");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("cb {args:?} did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// Output as text.
+pub fn text(out: &[u8]) -> String {
+    String::from_utf8_lossy(out).into_owned()
 }
 
 /// A Zenoh router listening on `endpoint` (with the Zenoh configuration `config`, if any), once
