@@ -229,7 +229,7 @@ fn bad_robot_descriptions_get_clear_errors() {
     };
     let typo = write(
         "typo.robot.toml",
-        &good.replace("tip = \"wrist_3_link\"", "tip = \"wrist3\""),
+        &good.replace("tip = \"grasp\"", "tip = \"wrist3\""),
     );
     let no_urdf = write("lost.robot.toml", &good);
     let bad_urdf = write("bad.urdf", "<robot name=\"x\"><link name=\"a\"/>");

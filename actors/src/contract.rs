@@ -427,6 +427,29 @@ pub struct RobotInfo {
     /// absent for a robot that has no such picture.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene: Option<Scene>,
+    /// Its kinematics, for laws whose potentials need an effector's chain (manipulability);
+    /// absent for a robot that does not give them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematics: Option<RobotKinematics>,
+}
+
+/// A robot's kinematics as its service gives them: its URDF, and the links of the chain each
+/// effector drives (in the URDF's own frame: where the robot stands does not change a chain's
+/// manipulability).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotKinematics {
+    pub urdf: String,
+    /// By effector name (a chain effector: a hand's joints branch, and it has none).
+    pub chains: std::collections::BTreeMap<String, ChainLinks>,
+}
+
+/// The base and tip links of an effector's chain in a URDF.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainLinks {
+    pub base: String,
+    pub tip: String,
 }
 
 /// A picture of a robot in its world now, in the world frame (metres): its kinematic chains,

@@ -31,6 +31,7 @@ use cb_runtime::node::{
     ServiceHandle, Unpacked,
 };
 use cb_runtime::wire::{Contract, Uri};
+use cb_services::Chain;
 use cb_services::math::DMatrix;
 use cb_services::{PotentialKind, ResourceName, ResourceSet, Role, Signal, SignalType};
 use serde_json::Value;
@@ -66,6 +67,16 @@ pub trait Robot: Send + 'static {
     /// A picture of the robot in its world for viewers (the robot service's `scene`); `None`
     /// (the default) for a robot that has none.
     fn scene(&self) -> Option<crate::contract::Scene> {
+        None
+    }
+    /// Its kinematics for the robot service (`kinematics`): fixed for the robot's life; `None`
+    /// (the default) for a robot that gives none.
+    fn kinematics(&self) -> Option<crate::contract::RobotKinematics> {
+        None
+    }
+    /// The kinematic chain an effector drives, for in-process plants ([`crate::law::Snapshot::of_robot`]);
+    /// the one [`kinematics`](Self::kinematics) describes. `None` (the default) when it has none.
+    fn chain(&self, _effector: &ResourceName) -> Option<Arc<Chain>> {
         None
     }
 }
@@ -539,6 +550,7 @@ struct RobotService<R: Robot> {
     sensors: Vec<String>,
     references: Vec<String>,
     effectors: Vec<String>,
+    kinematics: Option<crate::contract::RobotKinematics>,
 }
 
 impl<R: Robot> Service for RobotService<R> {
@@ -562,6 +574,7 @@ impl<R: Robot> Service for RobotService<R> {
             references: self.references.clone(),
             effectors: self.effectors.clone(),
             scene,
+            kinematics: self.kinematics.clone(),
         })
     }
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
@@ -666,6 +679,7 @@ pub fn serve_robot<R: Robot>(
     };
     let (sensors, references) = (of_role(Role::Feedback), of_role(Role::Reference));
     let effectors = of_role(Role::Effector);
+    let kinematics = lock(robot).kinematics();
     let reader = Arc::clone(robot);
     let feed = Arc::new(FrameFeed {
         read: Box::new(move || RobotFrame::of(&*lock(&reader), &layout)),
@@ -680,6 +694,7 @@ pub fn serve_robot<R: Robot>(
             sensors,
             references,
             effectors,
+            kinematics,
         },
     )?);
     Ok(RobotServices {

@@ -30,8 +30,11 @@
 //! objects, and the fingertips are the only parts of the robot that touch it.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
-use cb_actors::contract::{EffectorStatus, Range, Scene, SceneBody, SceneCamera, SceneLink};
+use cb_actors::contract::{
+    ChainLinks, EffectorStatus, Range, RobotKinematics, Scene, SceneBody, SceneCamera, SceneLink,
+};
 use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
 use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
@@ -200,6 +203,8 @@ pub struct Sim {
     steps: u64,
     rng: ChaCha8Rng,
     tip_shape: world::SharedShape,
+    /// The chain each chain effector drives, in the URDF's frame (for manipulability).
+    chains: Vec<(ResourceName, Arc<Chain>)>,
 }
 
 impl Sim {
@@ -234,6 +239,7 @@ impl Sim {
             steps: 0,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             tip_shape: world::ball(TIP_RADIUS).expect("a positive radius"),
+            chains: Vec::new(),
         };
         sim.build(model)?;
         sim.refresh();
@@ -303,6 +309,10 @@ impl Sim {
                         .ok_or_else(|| SimError::Joint(j.to_string()))
                 })
                 .collect::<Result<Vec<_>, _>>()?;
+            if let Some((base, tip)) = &e.chain {
+                let chain = model.chain_between(base, tip)?;
+                self.chains.push((name(&e.name), Arc::new(chain)));
+            }
             for (&j, &h) in joints.iter().zip(&e.home) {
                 let q = self.joints[j].range.clamp(h);
                 self.joints[j].q = q;
@@ -636,6 +646,29 @@ impl Robot for Sim {
         e.last_command = Some(now);
         e.holding = false;
         Ok(())
+    }
+
+    fn kinematics(&self) -> Option<RobotKinematics> {
+        let chains = self
+            .model
+            .effectors()
+            .iter()
+            .filter_map(|e| {
+                let (base, tip) = e.chain.clone()?;
+                Some((e.name.clone(), ChainLinks { base, tip }))
+            })
+            .collect();
+        Some(RobotKinematics {
+            urdf: self.model.urdf_text().to_string(),
+            chains,
+        })
+    }
+
+    fn chain(&self, effector: &ResourceName) -> Option<Arc<Chain>> {
+        self.chains
+            .iter()
+            .find(|(n, _)| n == effector)
+            .map(|(_, c)| Arc::clone(c))
     }
 
     fn scene(&self) -> Option<Scene> {

@@ -204,6 +204,65 @@ fn the_same_reach_binds_to_ubot5() -> Result<()> {
     })
 }
 
+/// Issue 15, item 3: manipulability runs on the robots through their services (the law builds
+/// each arm's chain from the robot service's `kinematics`) and on the direct path (the robot's
+/// own chains), the same numbers on both, and it raises the arm's manipulability; on a robot of
+/// one's own too.
+#[test]
+fn manipulability_runs_on_each_robot_through_its_services() -> Result<()> {
+    use cb_actors::Robot;
+    use cb_actors::law::Snapshot;
+    use cb_services::BoundLaw;
+    let pedestal = Model::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../examples/robots/pedestal6.robot.toml"),
+        None,
+    )?;
+    for (model, arm) in [
+        (Model::dexter(), "right_arm"),
+        (Model::dexter(), "left_arm"),
+        (Model::ubot5(), "right_arm"),
+        (pedestal, "arm"),
+    ] {
+        let node = model.name().to_string();
+        let text = format!("manipulability({node}/{arm}.joints, {node}/{arm})");
+        let rig = rig(model.clone(), &format!("manip-{arm}"))?;
+        let phis: Vec<f64> = block_on(async {
+            let law = syntax::parse(&text)?;
+            let mut runner = LawRunner::bind(Arc::clone(&rig.node), law, LawConfig::default())
+                .await
+                .context("bind")?;
+            let mut phis = Vec::new();
+            for _ in 0..200 {
+                match timeout(LIMIT, runner.cycle()).await? {
+                    Cycle::Stepped(step) => phis.push(
+                        step.controllers[0]
+                            .phi
+                            .with_context(|| format!("{text}: absent ({:?})", step.state))?,
+                    ),
+                    Cycle::Idle => {}
+                    other => anyhow::bail!("{text}: {other:?}"),
+                }
+                rig.host.step(2);
+            }
+            anyhow::Ok(phis)
+        })?;
+        assert!(
+            phis.last() < phis.first(),
+            "{text}: phi = -manipulability falls: {:?} .. {:?}",
+            phis.first(),
+            phis.last()
+        );
+        // The direct path: the same first value from the robot's own chain.
+        let sim = Sim::new(&model, model.default_world(), SimConfig::default())?;
+        let local = syntax::parse(&format!("manipulability({arm}.joints, {arm})"))?;
+        let mut bound = BoundLaw::bind(local, &sim.resources())?;
+        let step = bound.step(&Snapshot::of_robot(&sim, &sim.resources()), 0.01)?;
+        assert_eq!(step.controllers[0].phi, phis.first().copied(), "{text}");
+    }
+    Ok(())
+}
+
 #[test]
 fn out_of_view_the_tracker_reads_absent_and_the_head_holds() -> Result<()> {
     block_on(async {

@@ -8,22 +8,28 @@ use std::time::Duration;
 
 use cb_runtime::node::{Node, NodeError};
 use cb_runtime::wire::Operation;
-use cb_services::{ControlLaw, Resource, ResourceName, ResourceSet, Role, SignalType};
+use cb_services::{
+    Chain, ControlLaw, Resource, ResourceName, ResourceSet, RobotModel, Role, SignalType,
+};
 
 use super::runner::{Feed, Read, decode};
 use super::{BindError, Bound, Source};
-use crate::contract::{Address, RobotInfo, ServiceKind};
+use crate::contract::{Address, RobotInfo, RobotKinematics, ServiceKind};
 use crate::robot::RobotFrame;
+
+/// The chains the effectors of the law's robots drive, by the effectors' names.
+pub(super) type Chains = BTreeMap<ResourceName, Arc<Chain>>;
 
 /// Finds each resource of `law`, reads its type, and builds the resource set it binds against;
 /// a resource whose robot streams frames is read from them (its feed added to `feeds`, or one
-/// already there reused), any other by requests.
+/// already there reused), any other by requests. Also the chains of the robots' effectors, as
+/// their robot services give them.
 pub(super) async fn resolve(
     node: &Arc<Node>,
     law: &ControlLaw,
     timeout: Duration,
     feeds: &mut Vec<Feed>,
-) -> Result<(ResourceSet, Vec<Bound>), BindError> {
+) -> Result<(ResourceSet, Vec<Bound>, Chains), BindError> {
     let mut wanted: BTreeMap<ResourceName, Role> = BTreeMap::new();
     for e in &law.controllers {
         let c = &e.controller;
@@ -111,8 +117,9 @@ pub(super) async fn resolve(
     nodes.sort_unstable();
     nodes.dedup();
     let mut carried: BTreeMap<(String, String), usize> = BTreeMap::new();
+    let mut chains = Chains::new();
     for on in nodes {
-        for (local, robot) in robots_on(node, on, feeds).await {
+        for (local, robot) in robots_on(node, on, feeds, &mut chains).await {
             carried.entry((on.to_string(), local)).or_insert(robot);
         }
     }
@@ -130,12 +137,17 @@ pub(super) async fn resolve(
                 .expect("both resources are in the set");
         }
     }
-    Ok((set, bound))
+    Ok((set, bound, chains))
 }
 
 /// The robots on node `on` that stream frames: each subscribed (or its feed in `feeds` reused),
 /// with the local names of the resources its frames carry and the feed's index.
-async fn robots_on(node: &Node, on: &str, feeds: &mut Vec<Feed>) -> Vec<(String, usize)> {
+async fn robots_on(
+    node: &Node,
+    on: &str,
+    feeds: &mut Vec<Feed>,
+    chains: &mut Chains,
+) -> Vec<(String, usize)> {
     let filter = cb_runtime::node::Filter {
         kind: Some(ServiceKind::Robot.to_string()),
         ..Default::default()
@@ -160,6 +172,9 @@ async fn robots_on(node: &Node, on: &str, feeds: &mut Vec<Feed>) -> Vec<(String,
             tracing::debug!(uri = %robot.uri, "not a robot's state; its resources are requested");
             continue;
         };
+        if let Some(k) = &info.kinematics {
+            chains_of(on, k, chains);
+        }
         let index = match feeds.iter().position(|f| f.uri == robot.uri) {
             Some(i) => i,
             None => match node.subscribe_frames::<RobotFrame>(&robot.uri).await {
@@ -187,6 +202,28 @@ async fn robots_on(node: &Node, on: &str, feeds: &mut Vec<Feed>) -> Vec<(String,
         }
     }
     carried
+}
+
+/// The chains `kinematics` describes, added to `chains` under node `on`'s names; one that does
+/// not build is left out (a controller that needs it then says the plant has no chain).
+fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
+    let model = match RobotModel::from_urdf_str(&kinematics.urdf) {
+        Ok(m) => m,
+        Err(e) => {
+            tracing::debug!(node = on, "the robot's URDF does not read: {e}");
+            return;
+        }
+    };
+    for (effector, links) in &kinematics.chains {
+        let (Ok(address), Ok(chain)) = (
+            Address::new(on, effector),
+            model.chain_between(&links.base, &links.tip),
+        ) else {
+            tracing::debug!(node = on, effector, "its chain does not build");
+            continue;
+        };
+        chains.insert(address.name().clone(), Arc::new(chain));
+    }
 }
 
 /// The names of the `kind` services on `node`, for an error message.

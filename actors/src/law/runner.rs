@@ -21,7 +21,7 @@ use tokio::task::JoinSet;
 use tracing::Instrument;
 
 use super::controller::{self, ControllerActor, Evaluate, Failure};
-use super::resolve::resolve;
+use super::resolve::{Chains, resolve};
 use super::{BindError, Bound, LawConfig, Snapshot, Source};
 use crate::contract::{self, Command, EffectorStatus, SensorState};
 use crate::robot::RobotFrame;
@@ -72,6 +72,9 @@ pub struct LawRunner {
     /// One actor per controller, by priority (see `controller`).
     actors: Vec<Addr<ControllerActor>>,
     resources: Vec<Bound>,
+    /// The chains the robots' effectors drive (for manipulability), shared by every cycle's
+    /// snapshot.
+    chains: Arc<Chains>,
     feeds: Vec<Feed>,
     /// Command senders of the effectors read from frames, by (qualified) name.
     senders: BTreeMap<ResourceName, CommandSender<Command>>,
@@ -146,7 +149,8 @@ impl LawRunner {
         config: LawConfig,
     ) -> Result<Self, BindError> {
         let mut feeds = Vec::new();
-        let (set, resources) = resolve(&node, &law, config.bind_timeout, &mut feeds).await?;
+        let (set, resources, chains) =
+            resolve(&node, &law, config.bind_timeout, &mut feeds).await?;
         let n = law.controllers.len();
         let bound = BoundLaw::bind(law, &set)?;
         let senders = senders(&node, &resources);
@@ -170,6 +174,7 @@ impl LawRunner {
             watches,
             siblings: vec![BTreeMap::new(); resources.len()],
             resources,
+            chains: Arc::new(chains),
         })
     }
 
@@ -216,7 +221,7 @@ impl LawRunner {
         let resolved = resolve(&self.node, &law, self.config.bind_timeout, &mut feeds).await;
         // Resolving only adds robots, so the old resources' indices hold either way.
         self.feeds = feeds;
-        let (set, resources) = resolved?;
+        let (set, resources, chains) = resolved?;
         let old: Vec<ControllerSpec> = self.specs();
         self.bound.rebind(law, &set)?;
         // Every controller starts afresh (a restart is a new actor); the law keeps the `phidot`
@@ -236,6 +241,7 @@ impl LawRunner {
         self.set = set;
         self.siblings = vec![BTreeMap::new(); resources.len()];
         self.resources = resources;
+        self.chains = Arc::new(chains);
         Ok(())
     }
 
@@ -403,7 +409,10 @@ impl LawRunner {
     }
 
     async fn step_on(&mut self, reads: Vec<Read>, trace: TraceContext) -> Cycle {
-        let mut snapshot = Snapshot::default();
+        let mut snapshot = Snapshot {
+            chains: Arc::clone(&self.chains),
+            ..Snapshot::default()
+        };
         let mut time: Option<f64> = None;
         let mut broken: Vec<(ResourceName, String)> = Vec::new();
         for (i, read) in reads.into_iter().enumerate() {

@@ -1,11 +1,12 @@
 //! A cycle's view of the robot, as the law's plant.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use cb_services::control::{EffectorState, JacobianView};
 use cb_services::kinematics::JointRange;
 use cb_services::math::DMatrix;
-use cb_services::{Plant, ResourceName, ResourceSet, Role, Signal};
+use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal};
 
 use super::runner::effector_state;
 
@@ -18,6 +19,8 @@ pub struct Snapshot {
     /// By sensor, then by effector (so a lookup borrows the names instead of cloning them).
     pub(super) jacobians: BTreeMap<ResourceName, BTreeMap<ResourceName, DMatrix<f64>>>,
     pub(super) effectors: BTreeMap<ResourceName, (Vec<f64>, Vec<JointRange>)>,
+    /// The chains the robots' effectors drive, fixed for the law's binding.
+    pub(super) chains: Arc<BTreeMap<ResourceName, Arc<Chain>>>,
 }
 
 impl Snapshot {
@@ -44,12 +47,16 @@ impl Snapshot {
     /// (local) names; a resource the robot does not have is left out (it reads as absent).
     pub fn of_robot(robot: &dyn crate::Robot, resources: &ResourceSet) -> Self {
         let mut snapshot = Self::default();
+        let mut chains = BTreeMap::new();
         for r in resources.resources() {
             if r.role == Role::Effector {
                 if let Some(e) = robot.effector(&r.name)
                     && let Ok(state) = effector_state(&e)
                 {
                     snapshot.effectors.insert(r.name.clone(), state);
+                }
+                if let Some(chain) = robot.chain(&r.name) {
+                    chains.insert(r.name.clone(), chain);
                 }
                 continue;
             }
@@ -63,6 +70,7 @@ impl Snapshot {
                 snapshot.insert_jacobian(r.name.clone(), effector, j);
             }
         }
+        snapshot.chains = Arc::new(chains);
         snapshot
     }
 }
@@ -79,5 +87,8 @@ impl Plant for Snapshot {
             position: p,
             ranges: r,
         })
+    }
+    fn chain(&self, effector: &ResourceName) -> Option<&Chain> {
+        self.chains.get(effector).map(|c| &**c)
     }
 }

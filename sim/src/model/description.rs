@@ -254,6 +254,7 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
         let what = format!("effector `{}`", e.name);
         claim(&what, e.name.clone())?;
         claim(&what, format!("{}.joints", e.name))?;
+        let chain = e.tip.as_ref().map(|tip| (e.base.clone(), tip.clone()));
         let joints = match (&e.tip, &e.tips) {
             (Some(tip), None) => joints_between(&model, &what, &e.base, tip)?,
             (None, Some(tips)) => {
@@ -330,6 +331,7 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
             max_velocity: e.max_velocity,
             home,
             space: e.space,
+            chain,
         });
     }
     let mut sensors: Vec<SensorSpec> = effectors
@@ -427,6 +429,7 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
         inner: Arc::new(Inner {
             name: file.name,
             urdf: model,
+            urdf_text: urdf.into(),
             mount,
             effectors,
             sensors,

@@ -35,6 +35,8 @@ pub struct EffectorSpec {
     /// `three_finger_hand`): the same kind of effector on two robots has one type, so a schema
     /// written for one fits the other. `None`: its own space, `<robot>.<effector>`.
     pub space: Option<String>,
+    /// The links of the chain it drives, base and tip (`None` for a hand, whose joints branch).
+    pub chain: Option<(String, String)>,
 }
 
 /// A sensor and where its signal comes from.
@@ -76,6 +78,7 @@ pub struct Model {
 struct Inner {
     name: String,
     urdf: RobotModel,
+    urdf_text: Arc<str>,
     mount: Isometry3<f64>,
     effectors: Vec<EffectorSpec>,
     sensors: Vec<SensorSpec>,
@@ -143,6 +146,11 @@ impl Model {
     /// Its kinematics.
     pub fn urdf(&self) -> &RobotModel {
         &self.inner.urdf
+    }
+
+    /// Its URDF, as read.
+    pub fn urdf_text(&self) -> &Arc<str> {
+        &self.inner.urdf_text
     }
 
     /// The pose of the URDF's root link in the world.

@@ -126,28 +126,28 @@ fn bad_descriptions_are_refused_with_the_reason() {
     for (from, to, reason) in [
         ("name = \"arm\"", "nmae = \"arm\"", "unknown field `nmae`"),
         (
-            "tip = \"wrist_3_link\"",
+            "tip = \"grasp\"",
             "tip = \"wrist_9\"",
             "effector `arm`: the URDF has no link `wrist_9`; its links: base_link, shoulder_link",
         ),
         (
             "base = \"base_link\"",
             "base = \"mast\"",
-            "effector `arm`: link `wrist_3_link` is not below link `mast`",
+            "effector `arm`: link `grasp` is not below link `mast`",
         ),
         (
-            "tip = \"wrist_3_link\"",
+            "tip = \"grasp\"",
             "tip = \"mast\"",
             "effector `arm`: no joint moves between `base_link` and `mast`",
         ),
         (
             "base = \"base_link\"",
-            "base = \"wrist_3_link\"",
-            "no joint moves between `wrist_3_link` and `wrist_3_link`",
+            "base = \"grasp\"",
+            "no joint moves between `grasp` and `grasp`",
         ),
         (
-            "tip = \"wrist_3_link\"",
-            "tip = \"wrist_3_link\"\ntips = [\"palm\"]",
+            "tip = \"grasp\"",
+            "tip = \"grasp\"\ntips = [\"palm\"]",
             "give `tip` (a chain from `base` to it) or `tips`",
         ),
         (
