@@ -38,7 +38,8 @@ enum Command {
     },
     /// Plan a collision-free path with a harmonic potential on an occupancy map.
     Plan(plan::PlanArgs),
-    /// Serve a simulated robot (Dexter or uBot-5) over Zenoh until Ctrl-C.
+    /// Serve a simulated robot (Dexter, uBot-5, or one of your own by its robot description
+    /// file) over Zenoh until Ctrl-C.
     Sim(live::SimArgs),
     /// Run a Zenoh router until Ctrl-C: robots, laws, learners and clients on other machines
     /// join it with `--mode client --connect <endpoint>` (`zenohd` works as well).

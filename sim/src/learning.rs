@@ -224,6 +224,9 @@ pub fn learn(
             steps: env.total_steps(),
         })
     };
+    // A failed run lets the runs in progress finish (a serial run would have finished the
+    // seeds before it) and starts no more.
+    let failed = AtomicBool::new(false);
     let next = AtomicUsize::new(0);
     let mut runs: Vec<(usize, Result<SeedRun, LearningError>)> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..workers.clamp(1, seeds.len().max(1)))
@@ -232,16 +235,17 @@ pub fn learn(
                     let mut done = Vec::new();
                     loop {
                         let i = next.fetch_add(1, Ordering::SeqCst);
-                        if i >= seeds.len() || stopped.load(Ordering::SeqCst) {
+                        if i >= seeds.len()
+                            || stopped.load(Ordering::SeqCst)
+                            || failed.load(Ordering::SeqCst)
+                        {
                             return done;
                         }
                         let result = run(seeds[i]);
-                        let failed = result.is_err();
-                        done.push((i, result));
-                        if failed {
-                            stopped.store(true, Ordering::SeqCst);
-                            return done;
+                        if result.is_err() {
+                            failed.store(true, Ordering::SeqCst);
                         }
+                        done.push((i, result));
                     }
                 })
             })
