@@ -354,6 +354,12 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
     for c in &file.cameras {
         let what = format!("camera `{}`", c.name);
         claim(&what, c.name.clone())?;
+        for (hue, _) in crate::sim::HUES {
+            claim(&what, format!("{}.{hue}", c.name))?;
+            if c.depth {
+                claim(&what, format!("depth.{hue}"))?;
+            }
+        }
         link_of(&model, &what, &c.link)?;
         sensors.push(SensorSpec::Camera {
             name: c.name.clone(),
@@ -385,6 +391,9 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
         }
         if s.left == s.right {
             return Err(invalid("stereo: the left and right cameras are one camera"));
+        }
+        for (hue, _) in crate::sim::HUES {
+            claim("stereo", format!("stereo.{hue}"))?;
         }
         sensors.push(SensorSpec::Stereo {
             left: s.left,

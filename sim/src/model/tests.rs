@@ -123,6 +123,7 @@ fn bad_descriptions_are_refused_with_the_reason() {
             .unwrap_err()
             .to_string()
     };
+    let long_camera = format!("name = \"{}\"\nlink", "c".repeat(124));
     for (from, to, reason) in [
         ("name = \"arm\"", "nmae = \"arm\"", "unknown field `nmae`"),
         (
@@ -169,6 +170,21 @@ fn bad_descriptions_are_refused_with_the_reason() {
             "name = \"hand.position\"",
             "name = \"camera\"",
             "the name `camera` is used twice",
+        ),
+        (
+            "name = \"hand.position\"",
+            "name = \"camera.red\"",
+            "camera `camera`: the name `camera.red` is used twice",
+        ),
+        (
+            "name = \"hand.position\"",
+            "name = \"depth.blue\"",
+            "camera `camera`: the name `depth.blue` is used twice",
+        ),
+        (
+            "name = \"camera\"\nlink",
+            long_camera.as_str(),
+            "is longer than 128 bytes",
         ),
         (
             "name = \"hand\"",
