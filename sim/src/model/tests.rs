@@ -306,3 +306,35 @@ proptest::proptest! {
         }
     }
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::test_runner::Config {
+        cases: 128,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x0A3E5),
+        failure_persistence: None,
+        ..proptest::test_runner::Config::default()
+    })]
+
+    /// Whatever names a description gives its sensors and effectors, from names that clash
+    /// with what the robot serves of itself, it is refused or it builds and lists its resources.
+    #[test]
+    fn any_names_are_refused_or_served(
+        names in proptest::collection::vec(
+            proptest::sample::select(vec![
+                "arm", "arm.joints", "hand", "hand.contact", "hand.position", "camera",
+                "camera.red", "depth.red", "stereo.blue", "head", "head.joints", "x", "x.joints",
+            ]),
+            4,
+        ),
+    ) {
+        let text = PEDESTAL
+            .replacen("name = \"hand.position\"", &format!("name = \"{}\"", names[0]), 1)
+            .replacen("name = \"camera\"", &format!("name = \"{}\"", names[1]), 1)
+            .replacen("name = \"head\"", &format!("name = \"{}\"", names[2]), 1)
+            .replacen("name = \"hand\"", &format!("name = \"{}\"", names[3]), 1);
+        if let Ok(model) = description::parse(&text, PEDESTAL_URDF) {
+            let sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+            proptest::prop_assert!(!sim.resources().resources().is_empty());
+        }
+    }
+}
