@@ -1360,7 +1360,8 @@ class Laws(Sim):
         self.assertTrue(m["errors"]["unknownres"])
 
     def test_law_that_fails_after_binding_stays_listed_as_failed_with_its_error(self):
-        law = f"manipulability({self.res('right_arm.joints')}, {self.res('right_arm')})"
+        # A hand's joints branch: it drives no chain, so its manipulability fails each cycle.
+        law = f"manipulability({self.res('right_hand.joints')}, {self.res('right_hand')})"
         self.start_law("fails", law)
         m = self.poll(lambda: self.get(self.manager),
                       lambda m: m["laws"].get("fails", {}).get("phase") == "failed", "the law fails")
@@ -1375,7 +1376,7 @@ class Laws(Sim):
             self.assertIn("fails", m["laws"], "it stays listed")
 
     def test_stop_removes_a_failed_law_from_the_list(self):
-        law = f"manipulability({self.res('right_arm.joints')}, {self.res('right_arm')})"
+        law = f"manipulability({self.res('right_hand.joints')}, {self.res('right_hand')})"
         self.start_law("failstop", law)
         self.poll(lambda: self.get(self.manager),
                   lambda m: m["laws"].get("failstop", {}).get("phase") == "failed", "the law fails")
@@ -1383,7 +1384,7 @@ class Laws(Sim):
         self.assertNotIn("failstop", self.get(self.manager)["laws"])
 
     def test_a_law_of_the_same_name_replaces_an_ended_one_in_the_list(self):
-        self.start_law("again", f"manipulability({self.res('right_arm.joints')}, {self.res('right_arm')})")
+        self.start_law("again", f"manipulability({self.res('right_hand.joints')}, {self.res('right_hand')})")
         self.poll(lambda: self.get(self.manager),
                   lambda m: m["laws"].get("again", {}).get("phase") == "failed", "the law fails")
         self.start_law("again", self.centring(), wait_listed=False)
@@ -1526,7 +1527,7 @@ class Laws(Sim):
 
 class EndedLaws(Sim):
     def test_manager_keeps_at_most_32_ended_laws_forgetting_the_oldest(self):
-        law = f"manipulability({self.res('right_arm.joints')}, {self.res('right_arm')})"
+        law = f"manipulability({self.res('right_hand.joints')}, {self.res('right_hand')})"
         names = [f"end{i:02d}" for i in range(35)]
         for name in names:
             self.start_law(name, law, wait_listed=False)
