@@ -1155,7 +1155,10 @@ class Drop(Sim):
     def test_dropped_law_answers_dropped_or_not_at_all(self):
         key, _ = self._dropped_law("dlater")
         for _ in range(10):
-            rs = self.replies(key, {"v": 1, "op": "get"})
+            # A query that reaches the queryable while it is being withdrawn can go unanswered:
+            # the client's own timeout (Zenoh's "Timeout" error reply) is no answer at all.
+            rs = [r for r in self.replies(key, {"v": 1, "op": "get"})
+                  if not (r.err is not None and r.err.payload.to_bytes() == b"Timeout")]
             self.assertLessEqual(len(rs), 1)
             if rs:
                 body = self.check_reply(rs[0], key)
