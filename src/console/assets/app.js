@@ -83,6 +83,9 @@ function connect() {
   events.addEventListener("sequence", (e) => showSequence(JSON.parse(e.data)));
   events.addEventListener("scene", (e) => {
     const { uri, time, scene } = JSON.parse(e.data);
+    // A picture read just before its robot went arrives after the directory says so: the
+    // view keeps saying gone.
+    if (state.directory && !state.directory.robots.includes(uri)) return;
     showScene(uri, time, scene);
   });
   events.addEventListener("learning", (e) => {
