@@ -114,6 +114,10 @@ fn main() {
         group.bench_function("ours", |b| {
             b.iter(|| harmonic::solve(black_box(&case.grid), &config, None).expect("solve"))
         });
+        let multigrid = config.with_elimination(false);
+        group.bench_function("ours_multigrid", |b| {
+            b.iter(|| harmonic::solve(black_box(&case.grid), &multigrid, None).expect("solve"))
+        });
         group.bench_function("ours_warm", |b| {
             b.iter(|| {
                 harmonic::solve(black_box(&case.changed), &config, Some(&ours)).expect("solve")
@@ -130,10 +134,10 @@ fn main() {
 
     println!("\nmedians (ms):");
     for case in &cases {
-        for id in ["ours", "ours_warm", "sor_500"] {
+        for id in ["ours", "ours_multigrid", "ours_warm", "sor_500"] {
             match median_ns(&dir, case.group, id) {
-                Some(ns) => println!("  {}/{id:<10} {:>10.2}", case.group, ns / 1e6),
-                None => println!("  {}/{id:<10} (not run)", case.group),
+                Some(ns) => println!("  {}/{id:<14} {:>10.2}", case.group, ns / 1e6),
+                None => println!("  {}/{id:<14} (not run)", case.group),
             }
         }
     }

@@ -41,7 +41,17 @@
 //! (a closed form down to `exp(-2632)`, elimination in a cancellation-free form on small mazes)
 //! `phi` is within `1e-6`, and the relative residual of every cell's equation stays below that.
 //!
-//! Each band is a symmetric M-matrix system, solved by aggregation multigrid: blocks of the next
+//! Each band is a symmetric M-matrix system. Where the map is thin (corridors, mazes), it is
+//! solved first by sparse elimination in minimum-degree order in the cancellation-free
+//! (Grassmann–Taksar–Heyman) form, which keeps every value's *relative* accuracy: such a band
+//! accepts values down to `1e-150` of its scale (cut where it has fallen to `1e-160`), so it
+//! spans 345 in `phi` instead of 16, each cell is solved about 1.2 times instead of 3, and no
+//! cycles are needed. Along a corridor the fill stays about the cross-section; where the band
+//! opens into a room the degrees grow, the elimination gives up, and the band is taken by
+//! multigrid as below (it waits longer after each failure, and stops trying after four in a
+//! row).
+//!
+//! A multigrid band is solved by aggregation multigrid: blocks of the next
 //! coarser grid split into their connected parts (so thin walls survive coarsening), Galerkin
 //! coarse operators, K-cycles under flexible conjugate gradients. A cycle costs a few sweeps of
 //! the band; a band takes at most about 20 cycles from scratch, 5 from the previous band's
@@ -90,6 +100,7 @@
 //! # Ok::<(), harmonic::HarmonicError>(())
 //! ```
 
+mod eliminate;
 mod field;
 mod grid;
 pub mod maps;

@@ -1,5 +1,7 @@
 //! A solved potential: values, gradients, descent.
 
+use std::sync::OnceLock;
+
 use super::solve::SolveStats;
 use super::{Cell, CellState, Grid, HarmonicError};
 use crate::math::{Point3, Vector3};
@@ -19,19 +21,18 @@ pub struct Potential {
     grid: Grid,
     phi: Vec<f64>,
     stats: SolveStats,
-    residual: f64,
-    relative_residual: f64,
+    /// The absolute and relative residuals, computed when first asked for (they cost an
+    /// exponential per neighbour of every cell, a good part of a solve).
+    residuals: OnceLock<(f64, f64)>,
 }
 
 impl Potential {
     pub(crate) fn new(grid: Grid, phi: Vec<f64>, stats: SolveStats) -> Self {
-        let (residual, relative_residual) = residuals(&grid, &phi);
         Self {
             grid,
             phi,
             stats,
-            residual,
-            relative_residual,
+            residuals: OnceLock::new(),
         }
     }
 
@@ -59,14 +60,20 @@ impl Potential {
     /// neighbours|` over free cells connected to a goal: comparable with any solver of the plain
     /// Dirichlet problem.
     pub fn residual(&self) -> f64 {
-        self.residual
+        self.residuals().0
     }
 
     /// The residual relative to each cell's own scale, `max |1 - mean of (1 - u) over i's
     /// neighbours / (1 - u_i)|`: small only if every cell, however far from the goal, satisfies
     /// its equation to that relative precision.
     pub fn relative_residual(&self) -> f64 {
-        self.relative_residual
+        self.residuals().1
+    }
+
+    fn residuals(&self) -> (f64, f64) {
+        *self
+            .residuals
+            .get_or_init(|| residuals(&self.grid, &self.phi))
     }
 
     fn reachable(&self, i: usize) -> bool {

@@ -5,6 +5,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
+use super::eliminate::{Eliminator, TooDense};
 use super::multigrid::{Csr, Multigrid};
 use super::{CellState, Dims, Grid, HarmonicError, Potential};
 
@@ -19,6 +20,18 @@ const SEED_WINDOW: f64 = 16.118_095_650_958_32;
 const MIN_DEPTH: usize = 8;
 /// The first band depth tried.
 const START_DEPTH: usize = 32;
+/// What an eliminated band accepts (relative to its largest boundary value): elimination keeps
+/// every value's relative accuracy, so only the cut and `f64`'s range bound how deep it goes.
+const DEEP_ACCEPT: f64 = 1e-150;
+/// Frontier cells within this of the lowest potential seed an eliminated band.
+const DEEP_SEED_WINDOW: f64 = 345.387_763_949_107;
+/// Where an eliminated band may be cut: the cut lowers the accepted values by at most this,
+/// `1e-10` of the smallest of them.
+const DEEP_CUT: f64 = 1e-160;
+/// The first depth of an eliminated band, and the smallest tried.
+const DEEP_START_DEPTH: usize = 128;
+/// After this many eliminations given up in a row, the march stops trying them.
+const DEEP_GIVE_UP: u32 = 4;
 
 /// Settings of [`solve`].
 ///
@@ -27,6 +40,7 @@ const START_DEPTH: usize = 32;
 pub struct SolverConfig {
     tolerance: f64,
     max_cycles: usize,
+    elimination: bool,
 }
 
 impl SolverConfig {
@@ -51,7 +65,23 @@ impl SolverConfig {
         Ok(Self {
             tolerance,
             max_cycles,
+            elimination: true,
         })
+    }
+
+    /// Whether thin parts of the map (corridors) are solved by elimination in bands reaching
+    /// down to `1e-100` (on by default), or every band by multigrid. Open space is solved by
+    /// multigrid either way: there elimination gives up.
+    pub fn with_elimination(self, elimination: bool) -> Self {
+        Self {
+            elimination,
+            ..self
+        }
+    }
+
+    /// See [`SolverConfig::with_elimination`].
+    pub fn elimination(&self) -> bool {
+        self.elimination
     }
 
     /// The residual tolerance of each scaled sub-problem.
@@ -77,6 +107,7 @@ impl Default for SolverConfig {
         Self {
             tolerance: 1e-14,
             max_cycles: 100,
+            elimination: true,
         }
     }
 }
@@ -93,6 +124,8 @@ pub struct SolveStats {
     pub work: f64,
     /// Cells taken unchanged from the warm start (far enough from every change).
     pub kept: usize,
+    /// Bands solved by elimination (no cycles), among [`SolveStats::bands`].
+    pub eliminated_bands: usize,
     /// The largest final residual of any band, relative to its scale.
     pub max_band_residual: f64,
 }
@@ -181,6 +214,12 @@ struct March<'a> {
     /// The band index of each cell in the current band, `u32::MAX` elsewhere.
     local: Vec<u32>,
     depth_limit: usize,
+    /// The depth of the next eliminated band.
+    deep_limit: usize,
+    /// Eliminations given up in a row, and march steps to take by multigrid before the next try.
+    deep_failures: u32,
+    deep_skip: usize,
+    eliminator: Eliminator,
 }
 
 impl<'a> March<'a> {
@@ -211,6 +250,10 @@ impl<'a> March<'a> {
             stats: SolveStats::default(),
             local: vec![u32::MAX; n],
             depth_limit: START_DEPTH,
+            deep_limit: DEEP_START_DEPTH,
+            deep_failures: 0,
+            deep_skip: if config.elimination { 0 } else { usize::MAX },
+            eliminator: Eliminator::default(),
         }
     }
 
@@ -310,43 +353,120 @@ impl<'a> March<'a> {
                 }
                 self.heap.pop();
             };
-            seeds.clear();
-            while let Some(top) = self.heap.peek().copied() {
-                if top.phi > phi_ref + SEED_WINDOW {
-                    break;
+            if self.deep_skip == 0 {
+                self.take_seeds(phi_ref + DEEP_SEED_WINDOW, &mut seeds);
+                if self.eliminated_band(&seeds, phi_ref, &mut band) {
+                    self.deep_failures = 0;
+                    self.accept(&band, phi_ref, &seeds, DEEP_ACCEPT, DEEP_CUT);
+                    continue;
                 }
-                self.heap.pop();
-                if self.has_unknown_neighbour(top.cell as usize) {
-                    seeds.push(top.cell);
+                self.deep_failures += 1;
+                self.deep_skip = if self.deep_failures >= DEEP_GIVE_UP {
+                    usize::MAX
+                } else {
+                    1 << (2 * self.deep_failures)
+                };
+                // Back to the frontier: the multigrid band seeds from a narrower window.
+                for &c in &seeds {
+                    self.heap.push(Front {
+                        phi: self.phi[c as usize],
+                        cell: c,
+                    });
                 }
             }
+            self.deep_skip = self.deep_skip.saturating_sub(1);
+            self.take_seeds(phi_ref + SEED_WINDOW, &mut seeds);
             loop {
-                self.build_band(&seeds, phi_ref, &mut band);
+                self.build_band(&seeds, phi_ref, self.depth_limit, true, &mut band);
                 self.solve_band(&mut band)?;
-                let felt = band
-                    .cells
-                    .iter()
-                    .enumerate()
-                    .filter(|&(k, _)| band.touches_cut[k])
-                    .fold(0.0, |m: f64, (k, _)| m.max(band.x[k]));
-                if felt <= self.config.cut() {
+                if band.felt() <= self.config.cut() {
                     break;
                 }
                 // Too shallow: the cut is still felt. Keep the values as a start, go deeper.
-                for (k, &i) in band.cells.iter().enumerate() {
-                    self.guess[i as usize] = log_guess(phi_ref, band.x[k]);
-                    self.local[i as usize] = u32::MAX;
-                }
+                self.forget(&band, phi_ref);
                 self.depth_limit *= 2;
             }
-            self.accept(&band, phi_ref, &seeds);
+            let deepest = self.accept(&band, phi_ref, &seeds, ACCEPT, self.config.cut());
+            // The next band needs about as much depth as this one's values reached.
+            self.depth_limit = MIN_DEPTH.max((deepest * 3).div_ceil(2) + 2);
         }
         Ok(())
     }
 
+    /// Pops the frontier cells up to `window` that are still next to unknown space.
+    fn take_seeds(&mut self, window: f64, seeds: &mut Vec<u32>) {
+        seeds.clear();
+        while let Some(top) = self.heap.peek().copied() {
+            if top.phi > window {
+                break;
+            }
+            self.heap.pop();
+            if self.has_unknown_neighbour(top.cell as usize) {
+                seeds.push(top.cell);
+            }
+        }
+    }
+
+    /// Solves a band by elimination, deep enough that the cut is not felt above
+    /// [`DEEP_CUT`]. False if the band's graph is too dense for it (nothing is changed then).
+    fn eliminated_band(&mut self, seeds: &[u32], phi_ref: f64, band: &mut Band) -> bool {
+        let degree = (2 * self.dims.rank()) as f64;
+        loop {
+            self.build_band(seeds, phi_ref, self.deep_limit, false, band);
+            let a = &band.matrix;
+            match self
+                .eliminator
+                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x)
+            {
+                Ok(_) => {}
+                Err(TooDense) => {
+                    for &i in &band.cells {
+                        self.local[i as usize] = u32::MAX;
+                    }
+                    return false;
+                }
+            }
+            self.stats.bands += 1;
+            self.stats.eliminated_bands += 1;
+            self.stats.work += band.cells.len() as f64;
+            if band.felt() <= DEEP_CUT {
+                break;
+            }
+            for &i in &band.cells {
+                self.local[i as usize] = u32::MAX;
+            }
+            self.deep_limit *= 2;
+        }
+        let deepest = band
+            .depth
+            .iter()
+            .zip(&band.x)
+            .filter(|&(_, &x)| x > DEEP_CUT)
+            .fold(0, |m, (&d, _)| m.max(d as usize));
+        self.deep_limit = DEEP_START_DEPTH.max((deepest * 9).div_ceil(8) + 2);
+        true
+    }
+
+    /// Leaves a band unsolved, its values kept as the next band's start.
+    fn forget(&mut self, band: &Band, phi_ref: f64) {
+        for (k, &i) in band.cells.iter().enumerate() {
+            self.guess[i as usize] = log_guess(phi_ref, band.x[k]);
+            self.local[i as usize] = u32::MAX;
+        }
+    }
+
     /// The band: unknown cells within `depth_limit` steps of a seed, and its scaled Dirichlet
     /// problem (known neighbours at `exp(phi_ref - phi)`, the cut and obstacles at 0).
-    fn build_band(&mut self, seeds: &[u32], phi_ref: f64, band: &mut Band) {
+    ///
+    /// With `guesses`, the band's values start from the guesses (for multigrid); else at 0.
+    fn build_band(
+        &mut self,
+        seeds: &[u32],
+        phi_ref: f64,
+        depth_limit: usize,
+        guesses: bool,
+        band: &mut Band,
+    ) {
         band.cells.clear();
         band.depth.clear();
         for &c in seeds {
@@ -363,7 +483,7 @@ impl<'a> March<'a> {
             let i = band.cells[head] as usize;
             let d = band.depth[head];
             head += 1;
-            if d as usize >= self.depth_limit {
+            if d as usize >= depth_limit {
                 continue;
             }
             self.dims.for_each_neighbour(i, |_, j| {
@@ -394,7 +514,11 @@ impl<'a> March<'a> {
                 if self.local[j] != u32::MAX {
                     a.col.push(self.local[j]);
                 } else if self.status[j] == KNOWN {
-                    b += (phi_ref - self.phi[j]).exp();
+                    let scaled = phi_ref - self.phi[j];
+                    // Below this the term is not a normal f64: nothing the band accepts.
+                    if scaled > -708.0 {
+                        b += scaled.exp();
+                    }
                 } else if self.status[j] == UNKNOWN {
                     cut = true;
                 }
@@ -402,8 +526,11 @@ impl<'a> March<'a> {
             a.ptr.push(a.col.len() as u32);
             band.b.push(b);
             band.touches_cut.push(cut);
-            band.x
-                .push(f64::min(1.0, (phi_ref - self.guess[i as usize]).exp()));
+            band.x.push(if guesses {
+                f64::min(1.0, (phi_ref - self.guess[i as usize]).exp())
+            } else {
+                0.0
+            });
         }
         band.matrix = a;
     }
@@ -433,27 +560,26 @@ impl<'a> March<'a> {
         }
     }
 
-    /// Accepts what the band resolved, keeps the rest as a start for the next band, and moves
-    /// the frontier.
-    fn accept(&mut self, band: &Band, phi_ref: f64, seeds: &[u32]) {
+    /// Accepts what the band resolved (values at or above `accept`), keeps the rest as a start
+    /// for the next band, and moves the frontier. Returns the deepest band depth whose values
+    /// are above `cut`.
+    fn accept(&mut self, band: &Band, phi_ref: f64, seeds: &[u32], accept: f64, cut: f64) -> usize {
         let mut deepest_felt = 0u32;
         for (k, &i) in band.cells.iter().enumerate() {
             let i = i as usize;
             let x = band.x[k];
             self.local[i] = u32::MAX;
-            if x >= ACCEPT {
+            if x >= accept {
                 self.status[i] = KNOWN;
                 self.phi[i] = phi_ref - x.ln();
                 self.unknown -= 1;
             } else {
                 self.guess[i] = log_guess(phi_ref, x);
             }
-            if x > self.config.cut() {
+            if x > cut {
                 deepest_felt = deepest_felt.max(band.depth[k]);
             }
         }
-        // The next band needs about as much depth as this one's values reached.
-        self.depth_limit = MIN_DEPTH.max((deepest_felt as usize * 3).div_ceil(2) + 2);
         for &i in band.cells.iter().chain(seeds) {
             let i = i as usize;
             if self.status[i] == KNOWN && self.has_unknown_neighbour(i) {
@@ -463,6 +589,7 @@ impl<'a> March<'a> {
                 });
             }
         }
+        deepest_felt as usize
     }
 }
 
@@ -475,6 +602,17 @@ struct Band {
     matrix: Csr,
     b: Vec<f64>,
     x: Vec<f64>,
+}
+
+impl Band {
+    /// The largest value next to the cut: how much the cut can have lowered the rest.
+    fn felt(&self) -> f64 {
+        self.x
+            .iter()
+            .zip(&self.touches_cut)
+            .filter(|&(_, &t)| t)
+            .fold(0.0, |m: f64, (&x, _)| m.max(x))
+    }
 }
 
 /// The potential a band value stands for, as a guess: `+inf` (no guess) where rounding left the

@@ -111,6 +111,19 @@ fn solve_default(grid: &Grid) -> Potential {
     solve(grid, &SolverConfig::default(), None).unwrap()
 }
 
+/// The default solver (elimination where the map is thin) and multigrid alone.
+fn configs() -> [SolverConfig; 2] {
+    [
+        SolverConfig::default(),
+        SolverConfig::default().with_elimination(false),
+    ]
+}
+
+/// The potential by each of [`configs`].
+fn solve_each(grid: &Grid) -> [Potential; 2] {
+    configs().map(|c| solve(grid, &c, None).unwrap())
+}
+
 fn corridor(n: usize) -> Grid {
     let cells = (0..n)
         .map(|i| {
@@ -217,7 +230,6 @@ fn agrees_with_a_dense_lu_solution_on_a_small_grid() {
         occupied[dims.index(Cell::xy(8, k)).unwrap()] = true;
     }
     let grid = Grid::from_occupancy(dims, &occupied, &[Cell::xy(1, 1)]).unwrap();
-    let p = solve_default(&grid);
     // The plain Dirichlet system for u: 4 u_i - sum of free neighbours = boundary values.
     let free: Vec<usize> = (0..dims.len())
         .filter(|&i| grid.cells()[i] == CellState::Free)
@@ -239,17 +251,19 @@ fn agrees_with_a_dense_lu_solution_on_a_small_grid() {
         b[k] += (4 - inside) as f64; // the outside of the grid is an obstacle
     }
     let u = a.lu().solve(&b).unwrap();
-    for (k, &i) in free.iter().enumerate() {
-        let ours = 1.0 - (-p.values()[i]).exp();
-        assert!((ours - u[k]).abs() < 1e-12, "cell {i}: {ours} vs {}", u[k]);
-        let v_ref = 1.0 - u[k];
-        let v = (-p.values()[i]).exp();
-        assert!(
-            (v - v_ref).abs() <= 1e-9 * v_ref,
-            "cell {i}: 1 - u {v} vs {v_ref}"
-        );
+    for p in solve_each(&grid) {
+        for (k, &i) in free.iter().enumerate() {
+            let ours = 1.0 - (-p.values()[i]).exp();
+            assert!((ours - u[k]).abs() < 1e-12, "cell {i}: {ours} vs {}", u[k]);
+            let v_ref = 1.0 - u[k];
+            let v = (-p.values()[i]).exp();
+            assert!(
+                (v - v_ref).abs() <= 1e-9 * v_ref,
+                "cell {i}: 1 - u {v} vs {v_ref}"
+            );
+        }
+        assert_sound(&p);
     }
-    assert_sound(&p);
 }
 
 #[test]
@@ -275,11 +289,13 @@ fn keeps_relative_accuracy_far_beyond_where_u_rounds_to_one() {
             25.0,
         ),
     ] {
-        let p = solve_default(&grid);
-        let (err, top) = max_phi_error(&p, &elimination_reference(&grid));
-        assert!(top > far, "the map reaches far: max phi {top}");
-        assert!(err < 1e-6, "phi off by {err} (max phi {top})");
-        assert_sound(&p);
+        let reference = elimination_reference(&grid);
+        for p in solve_each(&grid) {
+            let (err, top) = max_phi_error(&p, &reference);
+            assert!(top > far, "the map reaches far: max phi {top}");
+            assert!(err < 1e-6, "phi off by {err} (max phi {top})");
+            assert_sound(&p);
+        }
     }
 }
 
@@ -287,14 +303,24 @@ fn keeps_relative_accuracy_far_beyond_where_u_rounds_to_one() {
 fn a_long_corridor_matches_the_closed_form_to_one_part_in_a_million() {
     // 1 - u = exp(-phi) falls to exp(-2632): far below the smallest f64.
     let n = 2000;
-    let p = solve_default(&corridor(n));
     let exact = corridor_exact(n);
     assert!(exact[n - 1] > 2600.0);
-    for (i, (ours, e)) in p.values().iter().zip(&exact).enumerate() {
-        assert!((ours - e).abs() <= 1e-6, "cell {i}: {ours} vs {e}");
+    let [eliminated, multigrid] = solve_each(&corridor(n));
+    for p in [&eliminated, &multigrid] {
+        for (i, (ours, e)) in p.values().iter().zip(&exact).enumerate() {
+            assert!((ours - e).abs() <= 1e-6, "cell {i}: {ours} vs {e}");
+        }
+        assert_descends_everywhere(p);
     }
-    assert!(p.stats().bands > 100, "{:?}", p.stats());
-    assert_descends_everywhere(&p);
+    // Eliminated bands reach down to 1e-150 (phi 345 above their scale), multigrid bands to 1e-7.
+    let st = eliminated.stats();
+    assert!(
+        st.bands > 2632 / 345 && st.bands == st.eliminated_bands,
+        "{st:?}"
+    );
+    assert_eq!(st.cycles, 0);
+    let st = multigrid.stats();
+    assert!(st.bands > 100 && st.eliminated_bands == 0, "{st:?}");
 }
 
 #[test]
@@ -321,18 +347,26 @@ fn every_free_cell_descends_to_the_goal_on_mazes() {
             true,
         ),
     ] {
-        let p = solve_default(&grid);
-        let far = p
-            .values()
-            .iter()
-            .filter(|v| v.is_finite())
-            .fold(0.0, |a: f64, &b| a.max(b));
-        assert!(far > 150.0, "1 - u reaches exp(-{far})");
-        assert!(p.relative_residual() < 1e-6, "{}", p.relative_residual());
-        assert_sound(&p);
-        if everywhere {
-            assert_descends_everywhere(&p);
+        let [eliminated, multigrid] = solve_each(&grid);
+        assert!(eliminated.stats().eliminated_bands > 0);
+        for p in [&eliminated, &multigrid] {
+            let far = p
+                .values()
+                .iter()
+                .filter(|v| v.is_finite())
+                .fold(0.0, |a: f64, &b| a.max(b));
+            assert!(far > 150.0, "1 - u reaches exp(-{far})");
+            assert!(p.relative_residual() < 1e-6, "{}", p.relative_residual());
+            assert_sound(p);
+            if everywhere {
+                assert_descends_everywhere(p);
+            }
         }
+        let (err, top) = max_phi_error(&eliminated, multigrid.values());
+        assert!(
+            err < 1e-6 * top,
+            "the two solvers differ by {err} (max phi {top})"
+        );
     }
 }
 
@@ -353,20 +387,25 @@ proptest! {
             Dims::new_2d(nx, ny).unwrap()
         };
         let grid = maps::scattered(dims, density, seed).unwrap();
-        let p = solve_default(&grid);
-        assert_sound(&p);
-        assert_descends_everywhere(&p);
+        for p in solve_each(&grid) {
+            assert_sound(&p);
+            assert_descends_everywhere(&p);
+        }
     }
 }
 
 #[test]
-fn a_warm_start_after_a_small_change_takes_fewer_cycles_and_agrees() {
-    for grid in [
+fn a_warm_start_after_a_small_change_solves_less_and_agrees() {
+    for (grid, config) in [
         maps::scattered(Dims::new_2d(96, 96).unwrap(), 0.25, 11).unwrap(),
         maps::maze(Dims::new_2d(64, 64).unwrap(), 3, 1, 12).unwrap(),
         maps::maze(Dims::new_3d(20, 20, 20).unwrap(), 2, 1, 13).unwrap(),
-    ] {
-        let before = solve_default(&grid);
+    ]
+    .into_iter()
+    .flat_map(|g| configs().map(|c| (g.clone(), c)))
+    {
+        let solve_with = |g: &Grid, warm: Option<&Potential>| solve(g, &config, warm).unwrap();
+        let before = solve_with(&grid, None);
         // The free cell of median potential becomes an obstacle, then is freed again.
         let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
             .filter(|&i| grid.cells()[i] == CellState::Free && before.values()[i].is_finite())
@@ -376,26 +415,27 @@ fn a_warm_start_after_a_small_change_takes_fewer_cycles_and_agrees() {
         let cell = grid.dims().cell(free[free.len() / 2].1).unwrap();
         let mut changed = grid.clone();
         changed.set(cell, CellState::Obstacle).unwrap();
-        let cold = solve_default(&changed);
-        let warm = solve(&changed, &SolverConfig::default(), Some(&before)).unwrap();
+        let cold = solve_with(&changed, None);
+        let warm = solve_with(&changed, Some(&before));
+        // Work is per free cell of the map: fewer cells solved, or as many in fewer cycles.
+        let (w, c) = (warm.stats(), cold.stats());
         assert!(
-            warm.stats().cycles < cold.stats().cycles,
-            "warm {:?} vs cold {:?}",
-            warm.stats(),
-            cold.stats()
+            w.work < c.work || w.cycles < c.cycles,
+            "warm {w:?} vs cold {c:?}"
         );
-        assert!(warm.stats().kept > 0);
+        assert!(w.kept > 0);
         let (err, _) = max_phi_error(&warm, cold.values());
         assert!(err < 1e-5, "warm and cold differ by {err}");
         assert_sound(&warm);
         // Back again: an obstacle removed.
-        let back = solve(&grid, &SolverConfig::default(), Some(&warm)).unwrap();
+        let back = solve_with(&grid, Some(&warm));
         let (err, _) = max_phi_error(&back, before.values());
         assert!(err < 1e-5, "back differs by {err}");
-        assert!(back.stats().cycles < before.stats().cycles);
+        let (b, c) = (back.stats(), before.stats());
+        assert!(b.work < c.work || b.cycles < c.cycles, "{b:?} vs {c:?}");
         // No change at all: nothing to solve.
-        let same = solve(&grid, &SolverConfig::default(), Some(&before)).unwrap();
-        assert_eq!(same.stats().cycles, 0);
+        let same = solve_with(&grid, Some(&before));
+        assert_eq!(same.stats().bands, 0);
         assert_eq!(same.values(), before.values());
     }
 }
