@@ -1,14 +1,28 @@
 //! The harmonic planner against the baseline public planners use, in one run.
 //!
+//! The maps (all seeded, `harmonic::maps`):
 //! - `harmonic_2d`: a 512 x 512 corridor maze (corridors 3 cells wide, walls 1, goal in a
-//!   corner); `harmonic_3d`: a 64^3 corridor maze (corridors 2 wide, walls 1).
-//! - `ours`: [`harmonic::solve`] from scratch; `ours_warm`: the same after the free cell of
-//!   median potential became an obstacle, warm-started from the potential before; `sor_500`: 500 sweeps of SOR with `omega = 1.9`
-//!   on the plain Dirichlet problem (the iCub planner's budget).
+//!   corner); `harmonic_3d`: a 64^3 corridor maze (corridors 2 wide, walls 1) — the two maps
+//!   of the planner's targets;
+//! - `rooms_2d`: 512 x 512 of rooms 30 across with doors 4 wide and 10% scattered obstacles;
+//!   `rooms_3d`: 64^3 of rooms 14 across, doors 3, 10% obstacles (open space: multigrid);
+//! - `spiral_2d`: a 512 x 512 square spiral, corridor 3, wall 1 (one way of about 65 000
+//!   cells);
+//! - `maze_1024`: a 1024 x 1024 maze, corridors 3; `maze_128`: a 128^3 maze, corridors 2.
 //!
-//! After criterion's own report it prints the medians, the ratios ours / SOR, and for each
-//! solution its residual and the fraction of free cells whose gradient is usable (a neighbour
-//! is strictly lower). Run: `cargo bench -p cb-services --bench harmonic`.
+//! What is timed on each:
+//! - `ours`: [`harmonic::solve`] from scratch;
+//! - `ours_multigrid`: the same with every band by multigrid (no elimination: the solver
+//!   before elimination came);
+//! - `ours_warm`: after the free cell of median potential became an obstacle, warm-started
+//!   from the potential before;
+//! - `sor_500` (the first two maps): 500 sweeps of SOR with `omega = 1.9` on the plain
+//!   Dirichlet problem (the iCub planner's budget).
+//!
+//! After criterion's own report it prints the medians, the ratios, and for each solution its
+//! residual and the fraction of free cells whose gradient is usable (a neighbour is strictly
+//! lower). It writes the grids for `scripts/bench_harmonic.py`, which times scipy and pyamg on
+//! them. Run: `cargo bench -p cb-services --bench harmonic`.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -22,15 +36,26 @@ struct Case {
     group: &'static str,
     grid: Grid,
     changed: Grid,
+    sor: bool,
 }
 
 fn cases(config: &SolverConfig) -> Vec<Case> {
-    let maze2 = harmonic::maps::maze(Dims::new_2d(512, 512).expect("dims"), 3, 1, 1).expect("maze");
-    let maze3 =
-        harmonic::maps::maze(Dims::new_3d(64, 64, 64).expect("dims"), 2, 1, 1).expect("maze");
-    [("harmonic_2d", maze2), ("harmonic_3d", maze3)]
-        .into_iter()
-        .map(|(group, grid)| {
+    use harmonic::maps;
+    let d2 = |n| Dims::new_2d(n, n).expect("dims");
+    let d3 = |n| Dims::new_3d(n, n, n).expect("dims");
+    let maps = [
+        ("harmonic_2d", maps::maze(d2(512), 3, 1, 1)),
+        ("harmonic_3d", maps::maze(d3(64), 2, 1, 1)),
+        ("rooms_2d", maps::rooms(d2(512), 30, 4, 0.1, 1)),
+        ("spiral_2d", maps::spiral(d2(512), 3, 1)),
+        ("maze_1024", maps::maze(d2(1024), 3, 1, 2)),
+        ("rooms_3d", maps::rooms(d3(64), 14, 3, 0.1, 1)),
+        ("maze_128", maps::maze(d3(128), 2, 1, 2)),
+    ];
+    maps.into_iter()
+        .enumerate()
+        .map(|(k, (group, grid))| {
+            let grid = grid.expect("map");
             // A small change of the world: the free cell of median potential becomes an
             // obstacle (half the map lies beyond it and must be solved again).
             let p = harmonic::solve(&grid, config, None).expect("solve");
@@ -46,6 +71,7 @@ fn cases(config: &SolverConfig) -> Vec<Case> {
                 group,
                 grid,
                 changed,
+                sor: k < 2,
             }
         })
         .collect()
@@ -106,7 +132,7 @@ fn main() {
     let config = SolverConfig::default();
     let sor_config = SorConfig::default();
     let cases = cases(&config);
-    let mut results: Vec<(Potential, Potential, SorSolution)> = Vec::new();
+    let mut results: Vec<(Potential, Potential, Option<SorSolution>)> = Vec::new();
     for case in &cases {
         let ours = harmonic::solve(&case.grid, &config, None).expect("solve");
         let warm = harmonic::solve(&case.changed, &config, Some(&ours)).expect("warm solve");
@@ -123,11 +149,13 @@ fn main() {
                 harmonic::solve(black_box(&case.changed), &config, Some(&ours)).expect("solve")
             })
         });
-        group.bench_function("sor_500", |b| {
-            b.iter(|| harmonic::sor(black_box(&case.grid), &sor_config))
-        });
+        if case.sor {
+            group.bench_function("sor_500", |b| {
+                b.iter(|| harmonic::sor(black_box(&case.grid), &sor_config))
+            });
+        }
         group.finish();
-        let sor = harmonic::sor(&case.grid, &sor_config);
+        let sor = case.sor.then(|| harmonic::sor(&case.grid, &sor_config));
         results.push((ours, warm, sor));
     }
     c.final_summary();
@@ -135,6 +163,9 @@ fn main() {
     println!("\nmedians (ms):");
     for case in &cases {
         for id in ["ours", "ours_multigrid", "ours_warm", "sor_500"] {
+            if id == "sor_500" && !case.sor {
+                continue;
+            }
             match median_ns(&dir, case.group, id) {
                 Some(ns) => println!("  {}/{id:<14} {:>10.2}", case.group, ns / 1e6),
                 None => println!("  {}/{id:<14} (not run)", case.group),
@@ -149,31 +180,42 @@ fn main() {
         if let (Some(o), Some(s)) = (median_ns(&dir, g, "ours"), median_ns(&dir, g, "sor_500")) {
             println!("    ours / sor_500          = {:.3}", o / s);
         }
+        if let (Some(o), Some(m)) = (
+            median_ns(&dir, g, "ours"),
+            median_ns(&dir, g, "ours_multigrid"),
+        ) {
+            println!("    ours / ours_multigrid   = {:.3}", o / m);
+        }
         if let (Some(w), Some(o)) = (median_ns(&dir, g, "ours_warm"), median_ns(&dir, g, "ours")) {
             println!("    ours_warm / ours        = {:.3}", w / o);
         }
         let st = ours.stats();
         println!(
-            "    ours:    residual {:.1e} (relative {:.1e}), usable gradient in {:.4} of free cells; {} cycles over {} bands, work {:.2} x one solve",
+            "    ours:    residual {:.1e} (relative {:.1e}), usable gradient in {:.4} of free cells; {} bands ({} eliminated), {} cycles, work {:.2} x one solve",
             ours.residual(),
             ours.relative_residual(),
             ours.usable_fraction(),
-            st.cycles,
             st.bands,
+            st.eliminated_bands,
+            st.cycles,
             st.work
         );
         println!(
-            "    warm:    {} cycles (cold: {}), {} cells kept, usable {:.4}",
+            "    warm:    work {:.2} (cold: {:.2}), {} cycles (cold: {}), {} cells kept, usable {:.4}",
+            warm.stats().work,
+            st.work,
             warm.stats().cycles,
             st.cycles,
             warm.stats().kept,
             warm.usable_fraction()
         );
-        println!(
-            "    sor_500: residual {:.1e}, usable gradient in {:.4} of free cells",
-            sor.residual(),
-            sor.usable_fraction()
-        );
+        if let Some(sor) = sor {
+            println!(
+                "    sor_500: residual {:.1e}, usable gradient in {:.4} of free cells",
+                sor.residual(),
+                sor.usable_fraction()
+            );
+        }
         println!(
             "    plain Dirichlet u is exactly 1 (flat) in f64 in {:.4} of free cells",
             flat_fraction(ours)
@@ -188,13 +230,6 @@ fn main() {
         println!(
             "\n  grids written to {} for scripts/bench_harmonic.py",
             maps.display()
-        );
-    }
-    if let Some(o) = median_ns(&dir, "harmonic_2d", "ours") {
-        println!(
-            "\n  2D: ours {:.3} s vs pyamg 0.5 s and scipy direct 0.22 s (measured on this machine, plain u) = {:.2} x pyamg (target: below 1)",
-            o / 1e9,
-            o / 1e9 / 0.5
         );
     }
 }

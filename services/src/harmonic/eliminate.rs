@@ -55,12 +55,63 @@ pub(crate) struct Eliminator {
     /// non-empty.
     buckets: Vec<Vec<u32>>,
     lowest: usize,
+    factor: Factor,
+    /// The right-hand side as each node was eliminated.
+    rhs: Vec<f64>,
+}
+
+/// An elimination's result, enough to solve the same band again for another right-hand side
+/// (a replan whose change lies elsewhere): the pivots in elimination order, and each pivot's
+/// couplings to the nodes eliminated after it.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Factor {
     order: Vec<u32>,
     pivot: Vec<f64>,
-    rhs: Vec<f64>,
     fptr: Vec<u32>,
     fcol: Vec<u32>,
     fval: Vec<f64>,
+}
+
+impl Factor {
+    /// Solves the factored system for `b` (overwritten), into `x`: the same operations, in
+    /// the same order, as the elimination did, so the same `b` gives the same `x` bit for bit.
+    pub(crate) fn substitute(&self, b: &mut [f64], x: &mut [f64]) {
+        let mut rhs = Vec::with_capacity(self.order.len());
+        for (idx, &k) in self.order.iter().enumerate() {
+            let bk = b[k as usize];
+            rhs.push(bk);
+            let dk = self.pivot[idx];
+            for e in self.fptr[idx] as usize..self.fptr[idx + 1] as usize {
+                b[self.fcol[e] as usize] += self.fval[e] / dk * bk;
+            }
+        }
+        self.back_substitute(&rhs, x);
+    }
+
+    fn back_substitute(&self, rhs: &[f64], x: &mut [f64]) {
+        for idx in (0..self.order.len()).rev() {
+            let mut s = rhs[idx];
+            for e in self.fptr[idx] as usize..self.fptr[idx + 1] as usize {
+                s += self.fval[e] * x[self.fcol[e] as usize];
+            }
+            x[self.order[idx] as usize] = s / self.pivot[idx];
+        }
+    }
+
+    fn clear(&mut self) {
+        self.order.clear();
+        self.pivot.clear();
+        self.fptr.clear();
+        self.fptr.push(0);
+        self.fcol.clear();
+        self.fval.clear();
+    }
+
+    /// Bytes held.
+    pub(crate) fn bytes(&self) -> usize {
+        4 * (self.order.len() + self.fptr.len() + self.fcol.len())
+            + 8 * (self.pivot.len() + self.fval.len())
+    }
 }
 
 impl Eliminator {
@@ -91,13 +142,8 @@ impl Eliminator {
             bucket.clear();
         }
         self.lowest = 0;
-        self.order.clear();
-        self.pivot.clear();
+        self.factor.clear();
         self.rhs.clear();
-        self.fptr.clear();
-        self.fptr.push(0);
-        self.fcol.clear();
-        self.fval.clear();
         for k in 0..m {
             let row = &col[ptr[k] as usize..ptr[k + 1] as usize];
             let slots = &mut self.slots[k];
@@ -116,14 +162,14 @@ impl Eliminator {
             }
             fill += self.eliminate(k)?;
         }
-        for idx in (0..self.order.len()).rev() {
-            let mut s = self.rhs[idx];
-            for e in self.fptr[idx] as usize..self.fptr[idx + 1] as usize {
-                s += self.fval[e] * x[self.fcol[e] as usize];
-            }
-            x[self.order[idx] as usize] = s / self.pivot[idx];
-        }
+        self.factor.back_substitute(&self.rhs, x);
         Ok(fill)
+    }
+
+    /// A copy of the factor of the last successful [`Eliminator::solve`], exactly sized (the
+    /// buffers stay here, grown, for the next band).
+    pub(crate) fn factor(&self) -> Factor {
+        self.factor.clone()
     }
 
     /// The node of lowest degree not yet eliminated (the last pushed among equals).
@@ -149,15 +195,16 @@ impl Eliminator {
         let sk = self.excess[k];
         let bk = self.b[k];
         let dk = sk + pivot.w[..n].iter().sum::<f64>();
-        self.order.push(k as u32);
-        self.pivot.push(dk);
+        let factor = &mut self.factor;
+        factor.order.push(k as u32);
+        factor.pivot.push(dk);
         self.rhs.push(bk);
         // Element by element: the rows are too short for a call to memcpy to pay.
         for t in 0..n {
-            self.fcol.push(pivot.nbr[t]);
-            self.fval.push(pivot.w[t]);
+            factor.fcol.push(pivot.nbr[t]);
+            factor.fval.push(pivot.w[t]);
         }
-        self.fptr.push(self.fcol.len() as u32);
+        factor.fptr.push(factor.fcol.len() as u32);
         let mut fill = 0;
         for t in 0..n {
             let i = pivot.nbr[t] as usize;
@@ -240,6 +287,26 @@ mod tests {
             assert!((x[k] / v - 1.0).abs() < 1e-12, "node {k}: {} vs {v}", x[k]);
         }
         assert!(x[n - 1] < 1e-220);
+    }
+
+    #[test]
+    fn a_factor_solves_again_bit_for_bit() {
+        let (ptr, col, b) = path(50);
+        let mut x = vec![0.0; 50];
+        let mut e = Eliminator::default();
+        e.solve(&ptr, &col, 4.0, &b, &mut x).unwrap();
+        let factor = e.factor();
+        let mut again = vec![0.0; 50];
+        factor.substitute(&mut b.clone(), &mut again);
+        assert_eq!(again, x);
+        // Another right-hand side: the far end held at 1 as well, so the values are symmetric.
+        let mut b2 = b.clone();
+        b2[49] = 1.0;
+        factor.substitute(&mut b2, &mut again);
+        for k in 0..50 {
+            assert!((again[k] / again[49 - k] - 1.0).abs() < 1e-13);
+        }
+        assert!(factor.bytes() > 0);
     }
 
     #[test]

@@ -84,20 +84,40 @@ impl Dims {
         [1, self.shape[0], self.shape[0] * self.shape[1]]
     }
 
-    /// Calls `f(axis, neighbour_index)` for each face neighbour of `index` inside the grid.
+    /// Calls `f(axis, neighbour_index)` for each face neighbour of `index` inside the grid, the
+    /// last axis first.
     #[inline]
     pub(crate) fn for_each_neighbour(&self, index: usize, mut f: impl FnMut(usize, usize)) {
-        let strides = self.strides();
-        let mut rest = index;
-        for axis in (0..self.rank).rev() {
-            let c = rest / strides[axis];
-            rest %= strides[axis];
-            if c > 0 {
-                f(axis, index - strides[axis]);
+        let [nx, ny, nz] = self.shape;
+        // The coordinates by one or two 32-bit divisions (every index fits: MAX_CELLS).
+        let q = (index as u32 / nx as u32) as usize;
+        let x = index - q * nx;
+        let (y, z) = if self.rank == 3 {
+            let z = (q as u32 / ny as u32) as usize;
+            (q - z * ny, z)
+        } else {
+            (q, 0)
+        };
+        if self.rank == 3 {
+            let s = nx * ny;
+            if z > 0 {
+                f(2, index - s);
             }
-            if c + 1 < self.shape[axis] {
-                f(axis, index + strides[axis]);
+            if z + 1 < nz {
+                f(2, index + s);
             }
+        }
+        if y > 0 {
+            f(1, index - nx);
+        }
+        if y + 1 < ny {
+            f(1, index + nx);
+        }
+        if x > 0 {
+            f(0, index - 1);
+        }
+        if x + 1 < nx {
+            f(0, index + 1);
         }
     }
 }

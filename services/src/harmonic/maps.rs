@@ -1,5 +1,6 @@
-//! Seeded maps to plan on: corridor mazes and scattered obstacles, in 2D and 3D. Tests,
-//! benchmarks and examples use the same ones, so a figure can be reproduced from its seed.
+//! Seeded maps to plan on: corridor mazes, rooms with doors and scattered obstacles, and scattered
+//! obstacles in 2D and 3D, and a long spiral corridor in 2D. Tests, benchmarks and examples use
+//! the same ones, so a figure can be reproduced from its seed.
 
 use super::{Cell, CellState, Dims, Grid, HarmonicError};
 
@@ -148,6 +149,131 @@ pub fn scattered(dims: Dims, density: f64, seed: u64) -> Result<Grid, HarmonicEr
     Grid::new(dims, cells)
 }
 
+/// Rooms `room` cells across on a lattice, between walls one cell thick, a door `door` cells
+/// wide in the middle of every wall between two rooms (so the rooms form loops, not a tree),
+/// obstacles scattered in the rooms with probability `density`, and the goal in the centre of
+/// the room nearest the grid's centre. Cells beyond the last whole room are walls.
+///
+/// Fails unless `1 <= door <= room` and `0 <= density < 1`, or when not one room fits.
+pub fn rooms(
+    dims: Dims,
+    room: usize,
+    door: usize,
+    density: f64,
+    seed: u64,
+) -> Result<Grid, HarmonicError> {
+    if !(0.0..1.0).contains(&density) {
+        return Err(HarmonicError::InvalidSetting {
+            name: "the obstacle density",
+            value: density,
+        });
+    }
+    if door == 0 || door > room {
+        return Err(HarmonicError::InvalidSetting {
+            name: "the door width",
+            value: door as f64,
+        });
+    }
+    let rank = dims.rank();
+    let shape = dims.shape();
+    let pitch = room + 1;
+    if shape[..rank].iter().any(|&n| n < pitch + 1) {
+        return Err(HarmonicError::MapTooSmall { shape });
+    }
+    let door_lo = (room - door) / 2;
+    let mut end = [1usize; 3];
+    for a in 0..rank {
+        end[a] = (shape[a] - 1) / pitch * pitch;
+    }
+    let mut rng = SplitMix64(seed);
+    let mut cells = Vec::with_capacity(dims.len());
+    for i in 0..dims.len() {
+        let c = dims.cell(i).map(|c| c.coords()).unwrap_or_default();
+        let walls: Vec<usize> = (0..rank)
+            .filter(|&a| c[a].is_multiple_of(pitch) || c[a] > end[a])
+            .collect();
+        let state = match walls.as_slice() {
+            [] => {
+                if rng.unit() < density {
+                    CellState::Obstacle
+                } else {
+                    CellState::Free
+                }
+            }
+            // A door: in one wall between two rooms, in the middle of it along the others.
+            &[a] if c[a] > 0 && c[a] < end[a] => {
+                let in_door = (0..rank)
+                    .filter(|&b| b != a)
+                    .all(|b| (door_lo..door_lo + door).contains(&(c[b] % pitch - 1)));
+                if in_door {
+                    CellState::Free
+                } else {
+                    CellState::Obstacle
+                }
+            }
+            _ => CellState::Obstacle,
+        };
+        cells.push(state);
+    }
+    let mut goal = [0usize; 3];
+    for a in 0..rank {
+        let rooms_across = (shape[a] - 1) / pitch;
+        goal[a] = (shape[a] / 2 / pitch).min(rooms_across - 1) * pitch + 1 + room / 2;
+    }
+    if let Some(i) = dims.index(Cell::new(goal[0], goal[1], goal[2])) {
+        cells[i] = CellState::Goal;
+    }
+    Grid::new(dims, cells)
+}
+
+/// A square spiral corridor `corridor` cells wide between walls `wall` thick, wound from the
+/// goal at the grid's centre out to its edges: concentric square walls, each with a gap, and
+/// beside each gap a radial wall that sends the way around the whole ring to the next gap.
+/// 2D grids only.
+///
+/// Fails when `corridor` or `wall` is 0, on a 3D grid, or when not one turn fits.
+pub fn spiral(dims: Dims, corridor: usize, wall: usize) -> Result<Grid, HarmonicError> {
+    let shape = dims.shape();
+    let (nx, ny) = (shape[0], shape[1]);
+    let (cx, cy) = (nx / 2, ny / 2);
+    let half = cx.min(cy);
+    let pitch = corridor + wall;
+    if corridor == 0 || wall == 0 || dims.rank() != 2 || half < corridor + pitch + wall {
+        return Err(HarmonicError::MapTooSmall { shape });
+    }
+    // Ring k (from 0) is the wall at Chebyshev distances [r_k, r_k + wall) from the centre.
+    let ring_start = |k: usize| corridor + k * pitch;
+    let rings = (half - corridor - wall) / pitch + 1;
+    // Ring k's gap spans x in [gap_k, gap_k + corridor) on its top side; the radial wall
+    // right of it crosses the corridor outside ring k.
+    let gap = |k: usize| cx + k * pitch - corridor / 2;
+    let mut cells = vec![CellState::Free; dims.len()];
+    for y in 0..ny {
+        for x in 0..nx {
+            let d = x.abs_diff(cx).max(y.abs_diff(cy));
+            let k = d.saturating_sub(corridor) / pitch;
+            let in_ring = d >= corridor && k < rings && d < ring_start(k) + wall;
+            let top = y < cy && cy - y == d;
+            let blocked = if in_ring {
+                // The gap in the top side of ring k.
+                !(top && (gap(k)..gap(k) + corridor).contains(&x))
+            } else if top && d >= corridor + wall {
+                // In the corridor outside ring k (on the top side): the radial wall.
+                let k = (d - corridor - wall) / pitch;
+                let edge = gap(k) + corridor;
+                k + 1 < rings && cy - y == d && (edge..edge + wall).contains(&x)
+            } else {
+                false
+            };
+            if blocked {
+                cells[x + y * nx] = CellState::Obstacle;
+            }
+        }
+    }
+    cells[cx + cy * nx] = CellState::Goal;
+    Grid::new(dims, cells)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,6 +302,61 @@ mod tests {
             Err(HarmonicError::MapTooSmall { .. })
         ));
         assert!(maze(Dims::new_3d(9, 9, 9).unwrap(), 1, 1, 0).is_ok());
+    }
+
+    /// Free cells (and goals) not connected to a goal.
+    fn cut_off(g: &Grid) -> usize {
+        let reach = crate::harmonic::reachable(g);
+        (0..g.cells().len())
+            .filter(|&i| g.cells()[i] != CellState::Obstacle && !reach[i])
+            .count()
+    }
+
+    #[test]
+    fn rooms_connect_through_their_doors() {
+        for dims in [
+            Dims::new_2d(40, 31).unwrap(),
+            Dims::new_3d(19, 19, 12).unwrap(),
+        ] {
+            let g = rooms(dims, 8, 2, 0.0, 1).unwrap();
+            assert_eq!(g.goal_count(), 1);
+            assert_eq!(cut_off(&g), 0);
+            assert_eq!(g, rooms(dims, 8, 2, 0.0, 1).unwrap());
+            let cluttered = rooms(dims, 8, 2, 0.2, 1).unwrap();
+            let free = |g: &Grid| g.cells().iter().filter(|&&c| c == CellState::Free).count();
+            assert!(free(&cluttered) < free(&g));
+        }
+        let dims = Dims::new_2d(40, 40).unwrap();
+        assert!(rooms(dims, 8, 0, 0.0, 1).is_err());
+        assert!(rooms(dims, 8, 9, 0.0, 1).is_err());
+        assert!(rooms(dims, 8, 2, 1.0, 1).is_err());
+        assert!(rooms(Dims::new_2d(9, 40).unwrap(), 8, 2, 0.0, 1).is_err());
+    }
+
+    #[test]
+    fn a_spiral_is_one_long_way_round() {
+        let dims = Dims::new_2d(64, 64).unwrap();
+        let g = spiral(dims, 3, 1).unwrap();
+        assert_eq!(cut_off(&g), 0);
+        // Breadth-first distance from the goal to the corner: about the spiral's length, far
+        // more than the straight line.
+        let goal = dims.index(Cell::xy(32, 32)).unwrap();
+        let mut dist = vec![usize::MAX; dims.len()];
+        dist[goal] = 0;
+        let mut queue = std::collections::VecDeque::from([goal]);
+        while let Some(i) = queue.pop_front() {
+            dims.for_each_neighbour(i, |_, j| {
+                if g.cells()[j] != CellState::Obstacle && dist[j] == usize::MAX {
+                    dist[j] = dist[i] + 1;
+                    queue.push_back(j);
+                }
+            });
+        }
+        let corner = dist[dims.index(Cell::xy(0, 0)).unwrap()];
+        assert!(corner > 700, "the corner is {corner} steps away");
+        assert!(spiral(Dims::new_3d(64, 64, 4).unwrap(), 3, 1).is_err());
+        assert!(spiral(Dims::new_2d(8, 8).unwrap(), 3, 1).is_err());
+        assert!(spiral(dims, 0, 1).is_err());
     }
 
     #[test]

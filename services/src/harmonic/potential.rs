@@ -1,8 +1,8 @@
 //! A solved potential: values, gradients, descent.
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
-use super::solve::SolveStats;
+use super::solve::{Plan, SolveStats};
 use super::{Cell, CellState, Grid, HarmonicError};
 use crate::math::{Point3, Vector3};
 
@@ -24,15 +24,18 @@ pub struct Potential {
     /// The absolute and relative residuals, computed when first asked for (they cost an
     /// exponential per neighbour of every cell, a good part of a solve).
     residuals: OnceLock<(f64, f64)>,
+    /// How the solve went, for a replan from this potential (shared by clones).
+    plan: Arc<Plan>,
 }
 
 impl Potential {
-    pub(crate) fn new(grid: Grid, phi: Vec<f64>, stats: SolveStats) -> Self {
+    pub(crate) fn new(grid: Grid, phi: Vec<f64>, stats: SolveStats, plan: Arc<Plan>) -> Self {
         Self {
             grid,
             phi,
             stats,
             residuals: OnceLock::new(),
+            plan,
         }
     }
 
@@ -68,6 +71,15 @@ impl Potential {
     /// its equation to that relative precision.
     pub fn relative_residual(&self) -> f64 {
         self.residuals().1
+    }
+
+    /// Bytes kept for replanning from this potential (the factors of its eliminated bands).
+    pub fn plan_bytes(&self) -> usize {
+        self.plan.bytes()
+    }
+
+    pub(crate) fn plan(&self) -> &Plan {
+        &self.plan
     }
 
     fn residuals(&self) -> (f64, f64) {

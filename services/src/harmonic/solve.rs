@@ -4,8 +4,9 @@
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+use std::sync::Arc;
 
-use super::eliminate::{Eliminator, TooDense};
+use super::eliminate::{Eliminator, Factor, TooDense};
 use super::multigrid::{Csr, Multigrid};
 use super::{CellState, Dims, Grid, HarmonicError, Potential};
 
@@ -30,6 +31,9 @@ const DEEP_SEED_WINDOW: f64 = 345.387_763_949_107;
 const DEEP_CUT: f64 = 1e-160;
 /// The first depth of an eliminated band, and the smallest tried.
 const DEEP_START_DEPTH: usize = 128;
+/// The depth of the trial band eliminated first while elimination has not yet succeeded in a
+/// row: cheap, and in open space it gives up as surely as a deep band would.
+const TRIAL_DEPTH: usize = 24;
 /// After this many eliminations given up in a row, the march stops trying them.
 const DEEP_GIVE_UP: u32 = 4;
 
@@ -126,6 +130,9 @@ pub struct SolveStats {
     pub kept: usize,
     /// Bands solved by elimination (no cycles), among [`SolveStats::bands`].
     pub eliminated_bands: usize,
+    /// Bands of a warm start's plan taken again with their stored factors (by substitution, or
+    /// copied where nothing they depend on changed): not counted in [`SolveStats::bands`].
+    pub reused_bands: usize,
     /// The largest final residual of any band, relative to its scale.
     pub max_band_residual: f64,
 }
@@ -166,8 +173,12 @@ impl Ord for Front {
 /// [`crate::harmonic`]).
 ///
 /// With `warm_start`, a potential of a grid of the same shape (typically the same world before
-/// a small change): cells whose value the change cannot have moved by more than `1e-12`
-/// relative are kept as they are, and every band starts from the old values.
+/// a small change). If the only changes are new obstacles, the old solve's eliminated bands
+/// are taken again in order: copied where nothing they depend on changed, solved again with
+/// their stored factors where only their boundary values did, eliminated again where their
+/// own cells changed. Otherwise (or from where that stops), cells whose value the change
+/// cannot have moved by more than `1e-12` relative are kept as they are, and every band starts
+/// from the old values.
 pub fn solve(
     grid: &Grid,
     config: &SolverConfig,
@@ -183,11 +194,18 @@ pub fn solve(
         });
     }
     let mut march = March::new(grid, config);
-    if let Some(w) = warm_start {
+    if let Some(w) = warm_start
+        && !march.replay(w, grid)
+    {
         march.keep_from(w, grid);
     }
     march.run()?;
-    let March { phi, mut stats, .. } = march;
+    let March {
+        phi,
+        mut stats,
+        plan,
+        ..
+    } = march;
     let reachable = phi
         .iter()
         .zip(grid.cells())
@@ -198,7 +216,35 @@ pub fn solve(
     } else {
         0.0
     };
-    Ok(Potential::new(grid.clone(), phi, stats))
+    Ok(Potential::new(grid.clone(), phi, stats, Arc::new(plan)))
+}
+
+/// How a solve went, band by band, kept with its potential for replanning: the eliminated
+/// bands in order, each with its factor, up to the first band solved by multigrid.
+#[derive(Debug, Default)]
+pub(crate) struct Plan {
+    bands: Vec<Arc<PlannedBand>>,
+}
+
+impl Plan {
+    /// Bytes held by the factors and cell lists.
+    pub(crate) fn bytes(&self) -> usize {
+        self.bands
+            .iter()
+            .map(|b| b.factor.bytes() + 5 * b.cells.len())
+            .sum()
+    }
+}
+
+/// One eliminated band of a [`Plan`].
+#[derive(Debug)]
+struct PlannedBand {
+    phi_ref: f64,
+    /// The band's cells, in its local order.
+    cells: Vec<u32>,
+    /// Which of them the band accepted.
+    accepted: Vec<bool>,
+    factor: Factor,
 }
 
 /// The state of the march: what is known, the frontier, the guesses for the rest.
@@ -220,6 +266,9 @@ struct March<'a> {
     deep_failures: u32,
     deep_skip: usize,
     eliminator: Eliminator,
+    /// The eliminated bands so far; `recording` until the first multigrid band.
+    plan: Plan,
+    recording: bool,
 }
 
 impl<'a> March<'a> {
@@ -254,7 +303,227 @@ impl<'a> March<'a> {
             deep_failures: 0,
             deep_skip: if config.elimination { 0 } else { usize::MAX },
             eliminator: Eliminator::default(),
+            plan: Plan::default(),
+            recording: true,
         }
+    }
+
+    /// Replans from `old`'s plan when the only changes are new obstacles: its bands are taken
+    /// again in order, each copied where nothing it depends on changed, solved again with its
+    /// stored factor where only its boundary values did, and eliminated again where its own
+    /// cells changed. Stops at the first band it cannot take (the plan's end, a band that no
+    /// longer separates what it accepted from its cut as well as it did, or one too dense);
+    /// the march goes on from there, the old values as guesses. False if nothing was taken
+    /// (other changes, or no plan).
+    fn replay(&mut self, old: &Potential, grid: &Grid) -> bool {
+        let plan = old.plan();
+        if plan.bands.is_empty() {
+            return false;
+        }
+        let old_phi = old.values();
+        let n = self.dims.len();
+        let mut dirty = vec![false; n];
+        for (i, (&was, &is)) in old.grid().cells().iter().zip(grid.cells()).enumerate() {
+            match (was, is) {
+                _ if was == is => {}
+                (CellState::Free, CellState::Obstacle) => dirty[i] = true,
+                _ => return false,
+            }
+        }
+        // Cells the new obstacles cut off are no longer unknown: their bands change too.
+        for i in 0..n {
+            if old_phi[i].is_finite() && self.status[i] == OUTSIDE {
+                dirty[i] = true;
+            }
+        }
+        let degree = (2 * self.dims.rank()) as f64;
+        let mut band = Band::default();
+        let mut taken = 0;
+        for planned in &plan.bands {
+            let own_changed = planned.cells.iter().any(|&c| dirty[c as usize]);
+            for (k, &c) in planned.cells.iter().enumerate() {
+                self.local[c as usize] = k as u32;
+            }
+            let inputs_changed = planned.cells.iter().any(|&c| {
+                let mut any = false;
+                self.dims.for_each_neighbour(c as usize, |_, j| {
+                    any |= self.local[j] == u32::MAX && dirty[j];
+                });
+                any
+            });
+            let outcome = if !own_changed && !inputs_changed {
+                for (k, &c) in planned.cells.iter().enumerate() {
+                    if planned.accepted[k] {
+                        self.know(c as usize, old_phi[c as usize]);
+                        self.stats.kept += 1;
+                    }
+                }
+                Some(Arc::clone(planned))
+            } else if !own_changed {
+                self.boundary(planned, &mut band);
+                band.x.resize(planned.cells.len(), 0.0);
+                planned.factor.substitute(&mut band.b, &mut band.x);
+                let (phi_ref, cells) = (planned.phi_ref, &planned.cells);
+                self.take_band(
+                    phi_ref,
+                    cells,
+                    &planned.accepted,
+                    &band,
+                    old_phi,
+                    &mut dirty,
+                )
+                .then(|| Arc::clone(planned))
+            } else {
+                self.rebuilt(planned, &mut band, degree, old_phi, &mut dirty)
+            };
+            for &c in &planned.cells {
+                self.local[c as usize] = u32::MAX;
+            }
+            let Some(taken_band) = outcome else { break };
+            self.plan.bands.push(taken_band);
+            taken += 1;
+        }
+        self.stats.reused_bands += taken;
+        if self.unknown > 0 {
+            // The march goes on from here: the old values are its start.
+            for (i, &p) in old_phi.iter().enumerate() {
+                if self.status[i] == UNKNOWN {
+                    self.guess[i] = p;
+                }
+            }
+        }
+        taken > 0
+    }
+
+    /// A cell becomes known with potential `phi`.
+    fn know(&mut self, i: usize, phi: f64) {
+        if self.status[i] == UNKNOWN {
+            self.status[i] = KNOWN;
+            self.phi[i] = phi;
+            self.unknown -= 1;
+        }
+    }
+
+    /// The right-hand side of a planned band (its cells marked in `local`) from the values
+    /// known now, and whether each cell touches the cut.
+    fn boundary(&self, planned: &PlannedBand, band: &mut Band) {
+        band.b.clear();
+        band.touches_cut.clear();
+        for &c in &planned.cells {
+            let (b, cut) = self.boundary_of(c as usize, planned.phi_ref);
+            band.b.push(b);
+            band.touches_cut.push(cut);
+        }
+    }
+
+    fn boundary_of(&self, i: usize, phi_ref: f64) -> (f64, bool) {
+        let mut b = 0.0;
+        let mut cut = false;
+        self.dims.for_each_neighbour(i, |_, j| {
+            if self.local[j] != u32::MAX {
+                return;
+            }
+            if self.status[j] == KNOWN {
+                let scaled = phi_ref - self.phi[j];
+                if scaled > -708.0 {
+                    b += scaled.exp();
+                }
+            } else if self.status[j] == UNKNOWN {
+                cut = true;
+            }
+        });
+        (b, cut)
+    }
+
+    /// Accepts what a replayed band accepted before (`accepted`, in the order of `cells` and
+    /// `band.x`), if the cut still lies as far below the accepted values as the march requires
+    /// of a new band; marks the cells whose value changed.
+    fn take_band(
+        &mut self,
+        phi_ref: f64,
+        cells: &[u32],
+        accepted: &[bool],
+        band: &Band,
+        old_phi: &[f64],
+        dirty: &mut [bool],
+    ) -> bool {
+        let lowest = (0..cells.len())
+            .filter(|&k| accepted[k])
+            .fold(f64::INFINITY, |m: f64, k| m.min(band.x[k]));
+        if !(lowest > 1e-250 && band.felt() <= DEEP_CUT / DEEP_ACCEPT * lowest) {
+            return false;
+        }
+        for (k, &c) in cells.iter().enumerate() {
+            if accepted[k] {
+                let phi = phi_ref - band.x[k].ln();
+                let c = c as usize;
+                dirty[c] |= phi != old_phi[c];
+                self.know(c, phi);
+            }
+        }
+        true
+    }
+
+    /// A planned band whose own cells changed, eliminated again without them.
+    fn rebuilt(
+        &mut self,
+        planned: &PlannedBand,
+        band: &mut Band,
+        degree: f64,
+        old_phi: &[f64],
+        dirty: &mut [bool],
+    ) -> Option<Arc<PlannedBand>> {
+        for &c in &planned.cells {
+            self.local[c as usize] = u32::MAX;
+        }
+        let (cells, accepted): (Vec<u32>, Vec<bool>) = planned
+            .cells
+            .iter()
+            .zip(&planned.accepted)
+            .filter(|&(&c, _)| self.status[c as usize] == UNKNOWN)
+            .map(|(&c, &a)| (c, a))
+            .unzip();
+        for (k, &c) in cells.iter().enumerate() {
+            self.local[c as usize] = k as u32;
+        }
+        let mut ptr = Vec::with_capacity(cells.len() + 1);
+        let mut col = Vec::new();
+        ptr.push(0u32);
+        band.b.clear();
+        band.touches_cut.clear();
+        for &c in &cells {
+            self.dims.for_each_neighbour(c as usize, |_, j| {
+                if self.local[j] != u32::MAX {
+                    col.push(self.local[j]);
+                }
+            });
+            ptr.push(col.len() as u32);
+            let (b, cut) = self.boundary_of(c as usize, planned.phi_ref);
+            band.b.push(b);
+            band.touches_cut.push(cut);
+        }
+        band.x.clear();
+        band.x.resize(cells.len(), 0.0);
+        let solved = self
+            .eliminator
+            .solve(&ptr, &col, degree, &band.b, &mut band.x)
+            .is_ok();
+        self.stats.bands += 1;
+        self.stats.eliminated_bands += 1;
+        self.stats.work += cells.len() as f64;
+        let phi_ref = planned.phi_ref;
+        let taken = solved && self.take_band(phi_ref, &cells, &accepted, band, old_phi, dirty);
+        for &c in &cells {
+            self.local[c as usize] = u32::MAX;
+        }
+        taken.then(|| {
+            Arc::new(PlannedBand {
+                phi_ref: planned.phi_ref,
+                cells,
+                accepted,
+                factor: self.eliminator.factor(),
+            })
+        })
     }
 
     /// Takes the old values as guesses, and keeps those the changes cannot have moved.
@@ -330,6 +599,9 @@ impl<'a> March<'a> {
     }
 
     fn run(&mut self) -> Result<(), HarmonicError> {
+        if self.unknown == 0 {
+            return Ok(());
+        }
         for i in 0..self.dims.len() {
             if self.status[i] == KNOWN && self.has_unknown_neighbour(i) {
                 self.heap.push(Front {
@@ -358,6 +630,14 @@ impl<'a> March<'a> {
                 if self.eliminated_band(&seeds, phi_ref, &mut band) {
                     self.deep_failures = 0;
                     self.accept(&band, phi_ref, &seeds, DEEP_ACCEPT, DEEP_CUT);
+                    if self.recording {
+                        self.plan.bands.push(Arc::new(PlannedBand {
+                            phi_ref,
+                            cells: band.cells.clone(),
+                            accepted: band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
+                            factor: self.eliminator.factor(),
+                        }));
+                    }
                     continue;
                 }
                 self.deep_failures += 1;
@@ -375,6 +655,7 @@ impl<'a> March<'a> {
                 }
             }
             self.deep_skip = self.deep_skip.saturating_sub(1);
+            self.recording = false;
             self.take_seeds(phi_ref + SEED_WINDOW, &mut seeds);
             loop {
                 self.build_band(&seeds, phi_ref, self.depth_limit, true, &mut band);
@@ -411,6 +692,19 @@ impl<'a> March<'a> {
     /// [`DEEP_CUT`]. False if the band's graph is too dense for it (nothing is changed then).
     fn eliminated_band(&mut self, seeds: &[u32], phi_ref: f64, band: &mut Band) -> bool {
         let degree = (2 * self.dims.rank()) as f64;
+        if self.deep_failures > 0 || self.stats.eliminated_bands == 0 {
+            self.build_band(seeds, phi_ref, TRIAL_DEPTH, false, band);
+            let a = &band.matrix;
+            let trial = self
+                .eliminator
+                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x);
+            for &i in &band.cells {
+                self.local[i as usize] = u32::MAX;
+            }
+            if trial.is_err() {
+                return false;
+            }
+        }
         loop {
             self.build_band(seeds, phi_ref, self.deep_limit, false, band);
             let a = &band.matrix;

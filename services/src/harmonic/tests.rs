@@ -398,7 +398,7 @@ proptest! {
 fn a_warm_start_after_a_small_change_solves_less_and_agrees() {
     for (grid, config) in [
         maps::scattered(Dims::new_2d(96, 96).unwrap(), 0.25, 11).unwrap(),
-        maps::maze(Dims::new_2d(64, 64).unwrap(), 3, 1, 12).unwrap(),
+        maps::maze(Dims::new_2d(96, 96).unwrap(), 1, 1, 12).unwrap(),
         maps::maze(Dims::new_3d(20, 20, 20).unwrap(), 2, 1, 13).unwrap(),
     ]
     .into_iter()
@@ -423,7 +423,7 @@ fn a_warm_start_after_a_small_change_solves_less_and_agrees() {
             w.work < c.work || w.cycles < c.cycles,
             "warm {w:?} vs cold {c:?}"
         );
-        assert!(w.kept > 0);
+        assert!(w.kept > 0 || w.reused_bands > 0, "{w:?}");
         let (err, _) = max_phi_error(&warm, cold.values());
         assert!(err < 1e-5, "warm and cold differ by {err}");
         assert_sound(&warm);
@@ -593,4 +593,49 @@ fn a_budget_too_small_to_converge_is_an_error() {
         solve(&grid, &c, None),
         Err(HarmonicError::NotConverged { .. })
     ));
+}
+
+#[test]
+fn a_replan_reuses_the_bands_a_new_obstacle_leaves_alone_and_finds_what_it_cuts_off() {
+    // One-cell corridors: blocking one cuts off everything behind it.
+    let grid = maps::maze(Dims::new_2d(96, 96).unwrap(), 1, 1, 21).unwrap();
+    let config = SolverConfig::default();
+    let before = solve(&grid, &config, None).unwrap();
+    assert!(before.plan_bytes() > 0);
+    let multigrid = SolverConfig::default().with_elimination(false);
+    assert_eq!(solve(&grid, &multigrid, None).unwrap().plan_bytes(), 0);
+    let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
+        .filter(|&i| grid.cells()[i] == CellState::Free && before.values()[i].is_finite())
+        .map(|i| (before.values()[i], i))
+        .collect();
+    free.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for quantile in [0.3, 0.6, 0.9] {
+        let index = free[(free.len() as f64 * quantile) as usize].1;
+        let mut changed = grid.clone();
+        changed
+            .set(grid.dims().cell(index).unwrap(), CellState::Obstacle)
+            .unwrap();
+        let cold = solve(&changed, &config, None).unwrap();
+        let warm = solve(&changed, &config, Some(&before)).unwrap();
+        assert!(warm.stats().reused_bands > 0, "{:?}", warm.stats());
+        // The same cells cut off (infinite), the rest within rounding of the cold solve.
+        let (err, top) = max_phi_error(&warm, cold.values());
+        assert!(
+            err < 1e-9 * top,
+            "warm and cold differ by {err} (max phi {top})"
+        );
+        assert!(
+            cold.values().iter().filter(|p| p.is_infinite()).count()
+                > changed
+                    .cells()
+                    .iter()
+                    .filter(|&&c| c == CellState::Obstacle)
+                    .count()
+        );
+        assert_sound(&warm);
+        // And a replan from the replan.
+        let again = solve(&grid, &config, Some(&warm)).unwrap();
+        let (err, top) = max_phi_error(&again, before.values());
+        assert!(err < 1e-6 * top.max(1.0), "back differs by {err}");
+    }
 }
