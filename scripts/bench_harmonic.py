@@ -87,7 +87,9 @@ def main():
         print(f"  pyamg (SA + CG): {amg_s:.3f} s, max residual {res_amg:.1e} (ours {target:.1e}), flat in {flat_fraction(u_amg, a, b):.4f}")
         if ours:
             print(f"  ours: {ours:.3f} s, usable gradient in {meta['ours_usable']:.4f} of free cells")
-            print(f"  ours / scipy direct = {ours / direct_s:.2f}, ours / pyamg = {ours / amg_s:.2f} (target: below 1)")
+            best = min(direct_s, amg_s)
+            print(f"  ours / scipy direct = {ours / direct_s:.2f}, ours / pyamg = {ours / amg_s:.2f}, "
+                  f"ours / the better = {ours / best:.2f} (target on the two mazes: at most 0.20, 5x faster)")
 
 
 if __name__ == "__main__":

@@ -81,9 +81,16 @@
 //! occupancy of a frame's cells comes from a parry collision world (`crate::world`).
 //!
 //! # Replanning
-//! Given the potential before a small change, [`solve`] keeps the cells the change cannot have
-//! moved by more than `1e-12` relative (by fact 2, those far below it in `phi`) and starts the
-//! rest from their old values.
+//! A potential keeps the factors of its eliminated bands, in the march's order (its plan:
+//! [`Potential::plan_bytes`], about 70 bytes a free cell on the mazes). Given the potential
+//! before a change that only adds obstacles, [`solve`] takes the bands again in order: a band
+//! nothing of which changed is copied; one whose boundary values changed is solved again with
+//! its stored factor (a substitution, no elimination); one whose own cells changed is
+//! eliminated again without them. A taken band must still hold its cut `1e-10` below the values
+//! it accepts, as a new band must; at the first that does not, or at the plan's end, the march
+//! goes on from there. For other changes (obstacles removed, goals moved) [`solve`] keeps the
+//! cells the change cannot have moved by more than `1e-12` relative (by fact 2, those far below
+//! it in `phi`) and starts the rest from their old values.
 //!
 //! # Example
 //! ```
