@@ -247,12 +247,29 @@ struct PlannedBand {
     factor: Factor,
 }
 
+/// The cells whose value or state a replan changed: a flag per cell, and the list of them.
+struct Dirty {
+    flags: Vec<bool>,
+    list: Vec<u32>,
+}
+
+impl Dirty {
+    fn mark(&mut self, i: usize) {
+        if !self.flags[i] {
+            self.flags[i] = true;
+            self.list.push(i as u32);
+        }
+    }
+}
+
 /// The state of the march: what is known, the frontier, the guesses for the rest.
 struct March<'a> {
     dims: Dims,
     config: &'a SolverConfig,
     status: Vec<u8>,
     phi: Vec<f64>,
+    /// The guesses of unknown cells (`+inf`: none), allocated when the first is made (a replan
+    /// that takes every band again makes none).
     guess: Vec<f64>,
     unknown: usize,
     heap: BinaryHeap<Front>,
@@ -293,7 +310,7 @@ impl<'a> March<'a> {
             config,
             status,
             phi,
-            guess: vec![f64::INFINITY; n],
+            guess: Vec::new(),
             unknown,
             heap: BinaryHeap::new(),
             stats: SolveStats::default(),
@@ -322,35 +339,60 @@ impl<'a> March<'a> {
         }
         let old_phi = old.values();
         let n = self.dims.len();
-        let mut dirty = vec![false; n];
+        let mut dirty = Dirty {
+            flags: vec![false; n],
+            list: Vec::new(),
+        };
         for (i, (&was, &is)) in old.grid().cells().iter().zip(grid.cells()).enumerate() {
             match (was, is) {
                 _ if was == is => {}
-                (CellState::Free, CellState::Obstacle) => dirty[i] = true,
+                (CellState::Free, CellState::Obstacle) => dirty.mark(i),
                 _ => return false,
             }
         }
         // Cells the new obstacles cut off are no longer unknown: their bands change too.
-        for i in 0..n {
-            if old_phi[i].is_finite() && self.status[i] == OUTSIDE {
-                dirty[i] = true;
+        for (i, p) in old_phi.iter().enumerate() {
+            if p.is_finite() && self.status[i] == OUTSIDE {
+                dirty.mark(i);
             }
         }
         let degree = (2 * self.dims.rank()) as f64;
         let mut band = Band::default();
         let mut taken = 0;
         for planned in &plan.bands {
-            let own_changed = planned.cells.iter().any(|&c| dirty[c as usize]);
             for (k, &c) in planned.cells.iter().enumerate() {
                 self.local[c as usize] = k as u32;
             }
-            let inputs_changed = planned.cells.iter().any(|&c| {
-                let mut any = false;
-                self.dims.for_each_neighbour(c as usize, |_, j| {
-                    any |= self.local[j] == u32::MAX && dirty[j];
-                });
-                any
-            });
+            // Whether the band has a changed cell, or one next to it: from the changed cells
+            // while they are fewer than the band's, else from the band's cells.
+            let changed = dirty.list.len();
+            let (own_changed, inputs_changed) =
+                if changed * 2 * self.dims.rank() < planned.cells.len() {
+                    let own = dirty
+                        .list
+                        .iter()
+                        .any(|&d| self.local[d as usize] != u32::MAX);
+                    let inputs = dirty.list.iter().any(|&d| {
+                        let mut any = false;
+                        if self.local[d as usize] == u32::MAX {
+                            self.dims.for_each_neighbour(d as usize, |_, j| {
+                                any |= self.local[j] != u32::MAX;
+                            });
+                        }
+                        any
+                    });
+                    (own, inputs)
+                } else {
+                    let own = planned.cells.iter().any(|&c| dirty.flags[c as usize]);
+                    let inputs = planned.cells.iter().any(|&c| {
+                        let mut any = false;
+                        self.dims.for_each_neighbour(c as usize, |_, j| {
+                            any |= self.local[j] == u32::MAX && dirty.flags[j];
+                        });
+                        any
+                    });
+                    (own, inputs)
+                };
             let outcome = if !own_changed && !inputs_changed {
                 for (k, &c) in planned.cells.iter().enumerate() {
                     if planned.accepted[k] {
@@ -388,11 +430,22 @@ impl<'a> March<'a> {
             // The march goes on from here: the old values are its start.
             for (i, &p) in old_phi.iter().enumerate() {
                 if self.status[i] == UNKNOWN {
-                    self.guess[i] = p;
+                    self.set_guess(i, p);
                 }
             }
         }
         taken > 0
+    }
+
+    fn set_guess(&mut self, i: usize, phi: f64) {
+        if self.guess.is_empty() {
+            self.guess = vec![f64::INFINITY; self.dims.len()];
+        }
+        self.guess[i] = phi;
+    }
+
+    fn guess_of(&self, i: usize) -> f64 {
+        self.guess.get(i).copied().unwrap_or(f64::INFINITY)
     }
 
     /// A cell becomes known with potential `phi`.
@@ -445,7 +498,7 @@ impl<'a> March<'a> {
         accepted: &[bool],
         band: &Band,
         old_phi: &[f64],
-        dirty: &mut [bool],
+        dirty: &mut Dirty,
     ) -> bool {
         let lowest = (0..cells.len())
             .filter(|&k| accepted[k])
@@ -457,7 +510,9 @@ impl<'a> March<'a> {
             if accepted[k] {
                 let phi = phi_ref - band.x[k].ln();
                 let c = c as usize;
-                dirty[c] |= phi != old_phi[c];
+                if phi != old_phi[c] {
+                    dirty.mark(c);
+                }
                 self.know(c, phi);
             }
         }
@@ -471,7 +526,7 @@ impl<'a> March<'a> {
         band: &mut Band,
         degree: f64,
         old_phi: &[f64],
-        dirty: &mut [bool],
+        dirty: &mut Dirty,
     ) -> Option<Arc<PlannedBand>> {
         for &c in &planned.cells {
             self.local[c as usize] = u32::MAX;
@@ -577,7 +632,7 @@ impl<'a> March<'a> {
                 self.unknown -= 1;
                 self.stats.kept += 1;
             } else {
-                self.guess[i] = p;
+                self.set_guess(i, p);
             }
         }
     }
@@ -744,7 +799,7 @@ impl<'a> March<'a> {
     /// Leaves a band unsolved, its values kept as the next band's start.
     fn forget(&mut self, band: &Band, phi_ref: f64) {
         for (k, &i) in band.cells.iter().enumerate() {
-            self.guess[i as usize] = log_guess(phi_ref, band.x[k]);
+            self.set_guess(i as usize, log_guess(phi_ref, band.x[k]));
             self.local[i as usize] = u32::MAX;
         }
     }
@@ -821,7 +876,7 @@ impl<'a> March<'a> {
             band.b.push(b);
             band.touches_cut.push(cut);
             band.x.push(if guesses {
-                f64::min(1.0, (phi_ref - self.guess[i as usize]).exp())
+                f64::min(1.0, (phi_ref - self.guess_of(i as usize)).exp())
             } else {
                 0.0
             });
@@ -868,7 +923,7 @@ impl<'a> March<'a> {
                 self.phi[i] = phi_ref - x.ln();
                 self.unknown -= 1;
             } else {
-                self.guess[i] = log_guess(phi_ref, x);
+                self.set_guess(i, log_guess(phi_ref, x));
             }
             if x > cut {
                 deepest_felt = deepest_felt.max(band.depth[k]);
