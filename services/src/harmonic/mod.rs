@@ -175,15 +175,17 @@ pub(crate) fn reachable(grid: &Grid) -> Vec<bool> {
     let dims = grid.dims();
     let cells = grid.cells();
     let mut seen: Vec<bool> = cells.iter().map(|&c| c == CellState::Goal).collect();
-    let mut queue: Vec<usize> = (0..cells.len()).filter(|&i| seen[i]).collect();
+    let mut queue: Vec<u32> = (0..cells.len() as u32)
+        .filter(|&i| seen[i as usize])
+        .collect();
     let mut head = 0;
     while head < queue.len() {
-        let i = queue[head];
+        let i = queue[head] as usize;
         head += 1;
         dims.for_each_neighbour(i, |_, j| {
             if !seen[j] && cells[j] == CellState::Free {
                 seen[j] = true;
-                queue.push(j);
+                queue.push(j as u32);
             }
         });
     }
