@@ -98,6 +98,14 @@ impl Factor {
         }
     }
 
+    fn reserve(&mut self, pivots: usize, entries: usize) {
+        self.order.reserve(pivots);
+        self.pivot.reserve(pivots);
+        self.fptr.reserve(pivots + 1);
+        self.fcol.reserve(entries);
+        self.fval.reserve(entries);
+    }
+
     fn clear(&mut self) {
         self.order.clear();
         self.pivot.clear();
@@ -144,6 +152,9 @@ impl Eliminator {
         self.lowest = 0;
         self.factor.clear();
         self.rhs.clear();
+        // About four couplings a pivot on the maps of the benchmarks: grown once, not doubled.
+        self.factor.reserve(m, 4 * m);
+        self.rhs.reserve(m);
         for k in 0..m {
             let row = &col[ptr[k] as usize..ptr[k + 1] as usize];
             let slots = &mut self.slots[k];

@@ -84,11 +84,15 @@
 //! A potential keeps the factors of its eliminated bands, in the march's order (its plan:
 //! [`Potential::plan_bytes`], about 70 bytes a free cell on the mazes). Given the potential
 //! before a change that only adds obstacles, [`solve`] takes the bands again in order: a band
-//! nothing of which changed is copied; one whose boundary values changed is solved again with
-//! its stored factor (a substitution, no elimination); one whose own cells changed is
-//! eliminated again without them. A taken band must still hold its cut `1e-10` below the values
-//! it accepts, as a new band must; at the first that does not, or at the plan's end, the march
-//! goes on from there. For other changes (obstacles removed, goals moved) [`solve`] keeps the
+//! nothing of which changed is copied; one whose boundary values all changed by the same factor
+//! (to `1e-12`: what lies beyond a change a few cells on) is copied with `phi` offset, since a
+//! band's values are linear and positive in its boundary values; one whose boundary values
+//! changed otherwise is solved again with its stored factor (a substitution, no elimination);
+//! one whose own cells changed is eliminated again without them. A taken band must still hold
+//! its cut `1e-10` below the values it accepts, as a new band must. The replan does not first
+//! search the grid for cells the change cut off: the first band holding one finds what it
+//! accepted at 0 and cannot be taken. Whenever a band cannot be taken, the solve starts again
+//! with that search, takes the bands again up to that one, and marches on from there. For other changes (obstacles removed, goals moved) [`solve`] keeps the
 //! cells the change cannot have moved by more than `1e-12` relative (by fact 2, those far below
 //! it in `phi`) and starts the rest from their old values.
 //!

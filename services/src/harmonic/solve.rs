@@ -133,6 +133,9 @@ pub struct SolveStats {
     /// Bands of a warm start's plan taken again with their stored factors (by substitution, or
     /// copied where nothing they depend on changed): not counted in [`SolveStats::bands`].
     pub reused_bands: usize,
+    /// Of those, bands whose inputs all changed by the same factor, so that their values did
+    /// too: taken with `phi` offset, without solving.
+    pub shifted_bands: usize,
     /// The largest final residual of any band, relative to its scale.
     pub max_band_residual: f64,
 }
@@ -193,13 +196,20 @@ pub fn solve(
             got: w.grid().dims().shape(),
         });
     }
-    let mut march = March::new(grid, config);
-    if let Some(w) = warm_start
-        && !march.replay(w, grid)
-    {
-        march.keep_from(w, grid);
-    }
-    march.run()?;
+    let replanned = warm_start.and_then(|w| March::replanned(grid, config, w));
+    let march = match replanned {
+        Some(march) => march,
+        None => {
+            let mut march = March::new(grid, config);
+            if let Some(w) = warm_start
+                && !march.replay(w, grid)
+            {
+                march.keep_from(w, grid);
+            }
+            march.run()?;
+            march
+        }
+    };
     let March {
         phi,
         mut stats,
@@ -244,7 +254,16 @@ struct PlannedBand {
     cells: Vec<u32>,
     /// Which of them the band accepted.
     accepted: Vec<bool>,
+    /// The known cells next to it (sorted, once each): what its values depend on.
+    inputs: Vec<u32>,
     factor: Factor,
+}
+
+/// See [`March::input_change`].
+enum InputChange {
+    None,
+    Shift(f64),
+    Other,
 }
 
 /// The cells whose value or state a replan changed: a flag per cell, and the list of them.
@@ -290,9 +309,13 @@ struct March<'a> {
 
 impl<'a> March<'a> {
     fn new(grid: &Grid, config: &'a SolverConfig) -> Self {
+        Self::with_reach(grid, config, &super::reachable(grid))
+    }
+
+    /// The march with `reach` as the cells connected to a goal.
+    fn with_reach(grid: &Grid, config: &'a SolverConfig, reach: &[bool]) -> Self {
         let dims = grid.dims();
         let n = dims.len();
-        let reach = super::reachable(grid);
         let mut status = vec![OUTSIDE; n];
         let mut phi = vec![f64::INFINITY; n];
         let mut unknown = 0;
@@ -323,6 +346,25 @@ impl<'a> March<'a> {
             plan: Plan::default(),
             recording: true,
         }
+    }
+
+    /// The whole potential by [`March::replay`] alone, without searching the grid for the
+    /// cells a change cut off: the cells the old potential reached are taken as reached. If a
+    /// new obstacle did cut some off, the band that holds the first of them finds its accepted
+    /// values at 0 (nothing feeds them any more), the replay stops, and this gives `None`: the
+    /// caller solves with the search. `None` too if the replay stops for any other reason.
+    fn replanned(grid: &Grid, config: &'a SolverConfig, old: &Potential) -> Option<Self> {
+        if old.plan().bands.is_empty() || old.grid().dims() != grid.dims() {
+            return None;
+        }
+        let reach: Vec<bool> = old
+            .values()
+            .iter()
+            .zip(grid.cells())
+            .map(|(p, &c)| p.is_finite() && c != CellState::Obstacle)
+            .collect();
+        let mut march = Self::with_reach(grid, config, &reach);
+        (march.replay(old, grid) && march.unknown == 0).then_some(march)
     }
 
     /// Replans from `old`'s plan when the only changes are new obstacles: its bands are taken
@@ -357,70 +399,66 @@ impl<'a> March<'a> {
             }
         }
         let degree = (2 * self.dims.rank()) as f64;
+        // A band's own cells can have changed only by the new obstacles (or what they cut
+        // off): the cells a replay changes are ones earlier bands accepted, never one of a
+        // later band's.
+        let own_changed: Vec<bool> = plan
+            .bands
+            .iter()
+            .map(|b| b.cells.iter().any(|&c| dirty.flags[c as usize]))
+            .collect();
         let mut band = Band::default();
         let mut taken = 0;
-        for planned in &plan.bands {
-            for (k, &c) in planned.cells.iter().enumerate() {
-                self.local[c as usize] = k as u32;
-            }
-            // Whether the band has a changed cell, or one next to it: from the changed cells
-            // while they are fewer than the band's, else from the band's cells.
-            let changed = dirty.list.len();
-            let (own_changed, inputs_changed) =
-                if changed * 2 * self.dims.rank() < planned.cells.len() {
-                    let own = dirty
-                        .list
-                        .iter()
-                        .any(|&d| self.local[d as usize] != u32::MAX);
-                    let inputs = dirty.list.iter().any(|&d| {
-                        let mut any = false;
-                        if self.local[d as usize] == u32::MAX {
-                            self.dims.for_each_neighbour(d as usize, |_, j| {
-                                any |= self.local[j] != u32::MAX;
-                            });
+        for (planned, &own) in plan.bands.iter().zip(&own_changed) {
+            let outcome = if own {
+                self.rebuilt(planned, &mut band, degree, old_phi, &mut dirty)
+            } else {
+                match self.input_change(planned, old_phi, &dirty) {
+                    InputChange::None => {
+                        for (k, &c) in planned.cells.iter().enumerate() {
+                            if planned.accepted[k] {
+                                self.know(c as usize, old_phi[c as usize]);
+                                self.stats.kept += 1;
+                            }
                         }
-                        any
-                    });
-                    (own, inputs)
-                } else {
-                    let own = planned.cells.iter().any(|&c| dirty.flags[c as usize]);
-                    let inputs = planned.cells.iter().any(|&c| {
-                        let mut any = false;
-                        self.dims.for_each_neighbour(c as usize, |_, j| {
-                            any |= self.local[j] == u32::MAX && dirty.flags[j];
-                        });
-                        any
-                    });
-                    (own, inputs)
-                };
-            let outcome = if !own_changed && !inputs_changed {
-                for (k, &c) in planned.cells.iter().enumerate() {
-                    if planned.accepted[k] {
-                        self.know(c as usize, old_phi[c as usize]);
-                        self.stats.kept += 1;
+                        Some(Arc::clone(planned))
+                    }
+                    InputChange::Shift(delta) => {
+                        // Every input's value changed by the same factor, so the band's did
+                        // too (it is linear and positive in them): only phi's offset moves.
+                        for (k, &c) in planned.cells.iter().enumerate() {
+                            if planned.accepted[k] {
+                                let c = c as usize;
+                                self.know(c, old_phi[c] + delta);
+                                dirty.mark(c);
+                            }
+                        }
+                        self.stats.shifted_bands += 1;
+                        Some(Arc::clone(planned))
+                    }
+                    InputChange::Other => {
+                        for (k, &c) in planned.cells.iter().enumerate() {
+                            self.local[c as usize] = k as u32;
+                        }
+                        self.boundary(planned, &mut band);
+                        band.x.resize(planned.cells.len(), 0.0);
+                        planned.factor.substitute(&mut band.b, &mut band.x);
+                        let (phi_ref, cells) = (planned.phi_ref, &planned.cells);
+                        let taken = self.take_band(
+                            phi_ref,
+                            cells,
+                            &planned.accepted,
+                            &band,
+                            old_phi,
+                            &mut dirty,
+                        );
+                        for &c in &planned.cells {
+                            self.local[c as usize] = u32::MAX;
+                        }
+                        taken.then(|| Arc::clone(planned))
                     }
                 }
-                Some(Arc::clone(planned))
-            } else if !own_changed {
-                self.boundary(planned, &mut band);
-                band.x.resize(planned.cells.len(), 0.0);
-                planned.factor.substitute(&mut band.b, &mut band.x);
-                let (phi_ref, cells) = (planned.phi_ref, &planned.cells);
-                self.take_band(
-                    phi_ref,
-                    cells,
-                    &planned.accepted,
-                    &band,
-                    old_phi,
-                    &mut dirty,
-                )
-                .then(|| Arc::clone(planned))
-            } else {
-                self.rebuilt(planned, &mut band, degree, old_phi, &mut dirty)
             };
-            for &c in &planned.cells {
-                self.local[c as usize] = u32::MAX;
-            }
             let Some(taken_band) = outcome else { break };
             self.plan.bands.push(taken_band);
             taken += 1;
@@ -435,6 +473,30 @@ impl<'a> March<'a> {
             }
         }
         taken > 0
+    }
+
+    /// How a planned band's inputs changed in the replan so far: not at all, all by the same
+    /// offset in `phi` (to `1e-12`: a relative change of that much in every value), or
+    /// otherwise.
+    fn input_change(&self, planned: &PlannedBand, old_phi: &[f64], dirty: &Dirty) -> InputChange {
+        if !planned.inputs.iter().any(|&j| dirty.flags[j as usize]) {
+            return InputChange::None;
+        }
+        let (mut low, mut high) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &j in &planned.inputs {
+            let j = j as usize;
+            if self.status[j] != KNOWN {
+                return InputChange::Other;
+            }
+            let d = self.phi[j] - old_phi[j];
+            low = low.min(d);
+            high = high.max(d);
+        }
+        if high - low <= 1e-12 {
+            InputChange::Shift(0.5 * (low + high))
+        } else {
+            InputChange::Other
+        }
     }
 
     fn set_guess(&mut self, i: usize, phi: f64) {
@@ -462,14 +524,15 @@ impl<'a> March<'a> {
     fn boundary(&self, planned: &PlannedBand, band: &mut Band) {
         band.b.clear();
         band.touches_cut.clear();
+        band.inputs.clear();
         for &c in &planned.cells {
-            let (b, cut) = self.boundary_of(c as usize, planned.phi_ref);
+            let (b, cut) = self.boundary_of(c as usize, planned.phi_ref, &mut band.inputs);
             band.b.push(b);
             band.touches_cut.push(cut);
         }
     }
 
-    fn boundary_of(&self, i: usize, phi_ref: f64) -> (f64, bool) {
+    fn boundary_of(&self, i: usize, phi_ref: f64, inputs: &mut Vec<u32>) -> (f64, bool) {
         let mut b = 0.0;
         let mut cut = false;
         self.dims.for_each_neighbour(i, |_, j| {
@@ -477,6 +540,7 @@ impl<'a> March<'a> {
                 return;
             }
             if self.status[j] == KNOWN {
+                inputs.push(j as u32);
                 let scaled = phi_ref - self.phi[j];
                 if scaled > -708.0 {
                     b += scaled.exp();
@@ -546,6 +610,7 @@ impl<'a> March<'a> {
         ptr.push(0u32);
         band.b.clear();
         band.touches_cut.clear();
+        band.inputs.clear();
         for &c in &cells {
             self.dims.for_each_neighbour(c as usize, |_, j| {
                 if self.local[j] != u32::MAX {
@@ -553,7 +618,7 @@ impl<'a> March<'a> {
                 }
             });
             ptr.push(col.len() as u32);
-            let (b, cut) = self.boundary_of(c as usize, planned.phi_ref);
+            let (b, cut) = self.boundary_of(c as usize, planned.phi_ref, &mut band.inputs);
             band.b.push(b);
             band.touches_cut.push(cut);
         }
@@ -576,6 +641,7 @@ impl<'a> March<'a> {
                 phi_ref: planned.phi_ref,
                 cells,
                 accepted,
+                inputs: distinct(&band.inputs),
                 factor: self.eliminator.factor(),
             })
         })
@@ -690,6 +756,7 @@ impl<'a> March<'a> {
                             phi_ref,
                             cells: band.cells.clone(),
                             accepted: band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
+                            inputs: distinct(&band.inputs),
                             factor: self.eliminator.factor(),
                         }));
                     }
@@ -856,6 +923,7 @@ impl<'a> March<'a> {
         band.b.clear();
         band.touches_cut.clear();
         band.x.clear();
+        band.inputs.clear();
         for &i in &band.cells {
             let mut b = 0.0;
             let mut cut = false;
@@ -863,6 +931,7 @@ impl<'a> March<'a> {
                 if self.local[j] != u32::MAX {
                     a.col.push(self.local[j]);
                 } else if self.status[j] == KNOWN {
+                    band.inputs.push(j as u32);
                     let scaled = phi_ref - self.phi[j];
                     // Below this the term is not a normal f64: nothing the band accepts.
                     if scaled > -708.0 {
@@ -946,6 +1015,8 @@ impl<'a> March<'a> {
 #[derive(Debug, Default)]
 struct Band {
     cells: Vec<u32>,
+    /// The known cells next to the band (with repeats): its Dirichlet values come from them.
+    inputs: Vec<u32>,
     depth: Vec<u32>,
     touches_cut: Vec<bool>,
     matrix: Csr,
@@ -962,6 +1033,14 @@ impl Band {
             .filter(|&(_, &t)| t)
             .fold(0.0, |m: f64, (&x, _)| m.max(x))
     }
+}
+
+/// `cells` sorted, each once.
+fn distinct(cells: &[u32]) -> Vec<u32> {
+    let mut v = cells.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    v
 }
 
 /// The potential a band value stands for, as a guess: `+inf` (no guess) where rounding left the

@@ -609,7 +609,7 @@ fn a_replan_reuses_the_bands_a_new_obstacle_leaves_alone_and_finds_what_it_cuts_
         .map(|i| (before.values()[i], i))
         .collect();
     free.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for quantile in [0.3, 0.6, 0.9] {
+    for quantile in [0.1, 0.3, 0.6, 0.9] {
         let index = free[(free.len() as f64 * quantile) as usize].1;
         let mut changed = grid.clone();
         changed
@@ -638,4 +638,33 @@ fn a_replan_reuses_the_bands_a_new_obstacle_leaves_alone_and_finds_what_it_cuts_
         let (err, top) = max_phi_error(&again, before.values());
         assert!(err < 1e-6 * top.max(1.0), "back differs by {err}");
     }
+}
+
+#[test]
+fn a_replan_offsets_the_bands_beyond_a_change_and_agrees_with_a_cold_solve() {
+    // Corridors three wide: one new obstacle cuts nothing off, and what lies beyond it changes
+    // by one factor a few cells on.
+    let grid = maps::maze(Dims::new_2d(128, 128).unwrap(), 3, 1, 22).unwrap();
+    let config = SolverConfig::default();
+    let before = solve(&grid, &config, None).unwrap();
+    let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
+        .filter(|&i| grid.cells()[i] == CellState::Free && before.values()[i].is_finite())
+        .map(|i| (before.values()[i], i))
+        .collect();
+    free.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let index = free[free.len() / 10].1;
+    let mut changed = grid.clone();
+    changed
+        .set(grid.dims().cell(index).unwrap(), CellState::Obstacle)
+        .unwrap();
+    let cold = solve(&changed, &config, None).unwrap();
+    let warm = solve(&changed, &config, Some(&before)).unwrap();
+    let st = warm.stats();
+    assert!(st.shifted_bands > 0 && st.bands <= 2, "{st:?}");
+    let (err, top) = max_phi_error(&warm, cold.values());
+    assert!(
+        err < 1e-9 * top,
+        "warm and cold differ by {err} (max phi {top})"
+    );
+    assert_sound(&warm);
 }
