@@ -124,6 +124,22 @@ fn solve_each(grid: &Grid) -> [Potential; 2] {
     configs().map(|c| solve(grid, &c, None).unwrap())
 }
 
+/// `grid` with the free cell at `quantile` of `potential`'s values (0: the lowest) made an
+/// obstacle.
+fn blocked_at(grid: &Grid, potential: &Potential, quantile: f64) -> Grid {
+    let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
+        .filter(|&i| grid.cells()[i] == CellState::Free && potential.values()[i].is_finite())
+        .map(|i| (potential.values()[i], i))
+        .collect();
+    free.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let index = free[(free.len() as f64 * quantile) as usize].1;
+    let mut changed = grid.clone();
+    changed
+        .set(grid.dims().cell(index).unwrap(), CellState::Obstacle)
+        .unwrap();
+    changed
+}
+
 fn corridor(n: usize) -> Grid {
     let cells = (0..n)
         .map(|i| {
@@ -407,14 +423,7 @@ fn a_warm_start_after_a_small_change_solves_less_and_agrees() {
         let solve_with = |g: &Grid, warm: Option<&Potential>| solve(g, &config, warm).unwrap();
         let before = solve_with(&grid, None);
         // The free cell of median potential becomes an obstacle, then is freed again.
-        let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
-            .filter(|&i| grid.cells()[i] == CellState::Free && before.values()[i].is_finite())
-            .map(|i| (before.values()[i], i))
-            .collect();
-        free.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let cell = grid.dims().cell(free[free.len() / 2].1).unwrap();
-        let mut changed = grid.clone();
-        changed.set(cell, CellState::Obstacle).unwrap();
+        let changed = blocked_at(&grid, &before, 0.5);
         let cold = solve_with(&changed, None);
         let warm = solve_with(&changed, Some(&before));
         // Work is per free cell of the map: fewer cells solved, or as many in fewer cycles.
@@ -604,17 +613,8 @@ fn a_replan_reuses_the_bands_a_new_obstacle_leaves_alone_and_finds_what_it_cuts_
     assert!(before.plan_bytes() > 0);
     let multigrid = SolverConfig::default().with_elimination(false);
     assert_eq!(solve(&grid, &multigrid, None).unwrap().plan_bytes(), 0);
-    let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
-        .filter(|&i| grid.cells()[i] == CellState::Free && before.values()[i].is_finite())
-        .map(|i| (before.values()[i], i))
-        .collect();
-    free.sort_by(|a, b| a.0.total_cmp(&b.0));
     for quantile in [0.1, 0.3, 0.6, 0.9] {
-        let index = free[(free.len() as f64 * quantile) as usize].1;
-        let mut changed = grid.clone();
-        changed
-            .set(grid.dims().cell(index).unwrap(), CellState::Obstacle)
-            .unwrap();
+        let changed = blocked_at(&grid, &before, quantile);
         let cold = solve(&changed, &config, None).unwrap();
         let warm = solve(&changed, &config, Some(&before)).unwrap();
         assert!(warm.stats().reused_bands > 0, "{:?}", warm.stats());
@@ -647,16 +647,7 @@ fn a_replan_offsets_the_bands_beyond_a_change_and_agrees_with_a_cold_solve() {
     let grid = maps::maze(Dims::new_2d(128, 128).unwrap(), 3, 1, 22).unwrap();
     let config = SolverConfig::default();
     let before = solve(&grid, &config, None).unwrap();
-    let mut free: Vec<(f64, usize)> = (0..grid.cells().len())
-        .filter(|&i| grid.cells()[i] == CellState::Free && before.values()[i].is_finite())
-        .map(|i| (before.values()[i], i))
-        .collect();
-    free.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let index = free[free.len() / 10].1;
-    let mut changed = grid.clone();
-    changed
-        .set(grid.dims().cell(index).unwrap(), CellState::Obstacle)
-        .unwrap();
+    let changed = blocked_at(&grid, &before, 0.1);
     let cold = solve(&changed, &config, None).unwrap();
     let warm = solve(&changed, &config, Some(&before)).unwrap();
     let st = warm.stats();
