@@ -256,7 +256,45 @@ struct PlannedBand {
     accepted: Vec<bool>,
     /// The known cells next to it (sorted, once each): what its values depend on.
     inputs: Vec<u32>,
-    factor: Factor,
+    factor: Arc<Factor>,
+    /// A cell of the band that has since become an obstacle, solved around with the same
+    /// factor (see [`PlannedBand::solve`]).
+    deleted: Option<Deleted>,
+}
+
+/// A band cell an obstacle now fills: its local index, and the band's response to a unit
+/// source there, `z = A^-1 e`.
+#[derive(Debug)]
+struct Deleted {
+    local: u32,
+    z: Vec<f64>,
+}
+
+impl PlannedBand {
+    /// Solves the band for the right-hand side `b` (overwritten) into `x`. With a deleted
+    /// cell, the solution of the band without it: `x - (x_d / z_d) z` is the vector that is 0
+    /// at `d` and meets every other row. That subtracts, so it is refused (false) where it
+    /// would lose more than three digits of an accepted value: there, and for a cell the
+    /// obstacle cut off (whose value falls to 0), the band must be eliminated again.
+    fn solve(&self, b: &mut [f64], x: &mut [f64]) -> bool {
+        self.factor.substitute(b, x);
+        let Some(Deleted { local, z }) = &self.deleted else {
+            return true;
+        };
+        let d = *local as usize;
+        let alpha = x[d] / z[d];
+        for k in 0..x.len() {
+            let corrected = x[k] - alpha * z[k];
+            // Written so that a NaN refuses too.
+            let keeps_digits = corrected >= 1e-3 * x[k];
+            if self.accepted[k] && !keeps_digits {
+                return false;
+            }
+            x[k] = corrected.max(0.0);
+        }
+        x[d] = 0.0;
+        true
+    }
 }
 
 /// See [`March::input_change`].
@@ -411,7 +449,8 @@ impl<'a> March<'a> {
         let mut taken = 0;
         for (planned, &own) in plan.bands.iter().zip(&own_changed) {
             let outcome = if own {
-                self.rebuilt(planned, &mut band, degree, old_phi, &mut dirty)
+                self.deleted(planned, &mut band, old_phi, &mut dirty)
+                    .or_else(|| self.rebuilt(planned, &mut band, degree, old_phi, &mut dirty))
             } else {
                 match self.input_change(planned, old_phi, &dirty) {
                     InputChange::None => {
@@ -442,20 +481,27 @@ impl<'a> March<'a> {
                         }
                         self.boundary(planned, &mut band);
                         band.x.resize(planned.cells.len(), 0.0);
-                        planned.factor.substitute(&mut band.b, &mut band.x);
+                        let solved = planned.solve(&mut band.b, &mut band.x);
                         let (phi_ref, cells) = (planned.phi_ref, &planned.cells);
-                        let taken = self.take_band(
-                            phi_ref,
-                            cells,
-                            &planned.accepted,
-                            &band,
-                            old_phi,
-                            &mut dirty,
-                        );
+                        let taken = solved
+                            && self.take_band(
+                                phi_ref,
+                                cells,
+                                &planned.accepted,
+                                &band,
+                                old_phi,
+                                &mut dirty,
+                            );
                         for &c in &planned.cells {
                             self.local[c as usize] = u32::MAX;
                         }
-                        taken.then(|| Arc::clone(planned))
+                        if taken {
+                            Some(Arc::clone(planned))
+                        } else if solved {
+                            None
+                        } else {
+                            self.rebuilt(planned, &mut band, degree, old_phi, &mut dirty)
+                        }
                     }
                 }
             };
@@ -583,6 +629,69 @@ impl<'a> March<'a> {
         true
     }
 
+    /// A planned band one of whose cells (and nothing else of it) has become an obstacle,
+    /// solved around that cell with its stored factor (see [`PlannedBand::solve`]). `None`
+    /// where that does not do: more than one changed cell, a cell deleted before, or an
+    /// answer that would lose digits or does not hold its cut.
+    fn deleted(
+        &mut self,
+        planned: &PlannedBand,
+        band: &mut Band,
+        old_phi: &[f64],
+        dirty: &mut Dirty,
+    ) -> Option<Arc<PlannedBand>> {
+        if planned.deleted.is_some() {
+            return None;
+        }
+        let mut changed = planned
+            .cells
+            .iter()
+            .enumerate()
+            .filter(|&(_, &c)| self.status[c as usize] != UNKNOWN);
+        let (d, _) = changed.next()?;
+        if changed.next().is_some() {
+            return None;
+        }
+        let m = planned.cells.len();
+        let mut unit = vec![0.0; m];
+        unit[d] = 1.0;
+        let mut z = vec![0.0; m];
+        planned.factor.substitute(&mut unit, &mut z);
+        let mut accepted = planned.accepted.clone();
+        accepted[d] = false;
+        let mut trial = PlannedBand {
+            phi_ref: planned.phi_ref,
+            cells: planned.cells.clone(),
+            accepted,
+            inputs: planned.inputs.clone(),
+            factor: Arc::clone(&planned.factor),
+            deleted: Some(Deleted { local: d as u32, z }),
+        };
+        for (k, &c) in planned.cells.iter().enumerate() {
+            self.local[c as usize] = k as u32;
+        }
+        self.boundary(&trial, band);
+        band.x.resize(m, 0.0);
+        let solved = trial.solve(&mut band.b, &mut band.x);
+        let taken = solved
+            && self.take_band(
+                trial.phi_ref,
+                &trial.cells,
+                &trial.accepted,
+                band,
+                old_phi,
+                dirty,
+            );
+        for &c in &planned.cells {
+            self.local[c as usize] = u32::MAX;
+        }
+        if !taken {
+            return None;
+        }
+        trial.inputs = distinct(&band.inputs);
+        Some(Arc::new(trial))
+    }
+
     /// A planned band whose own cells changed, eliminated again without them.
     fn rebuilt(
         &mut self,
@@ -642,7 +751,8 @@ impl<'a> March<'a> {
                 cells,
                 accepted,
                 inputs: distinct(&band.inputs),
-                factor: self.eliminator.factor(),
+                factor: Arc::new(self.eliminator.factor()),
+                deleted: None,
             })
         })
     }
@@ -757,7 +867,8 @@ impl<'a> March<'a> {
                             cells: band.cells.clone(),
                             accepted: band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
                             inputs: distinct(&band.inputs),
-                            factor: self.eliminator.factor(),
+                            factor: Arc::new(self.eliminator.factor()),
+                            deleted: None,
                         }));
                     }
                     continue;

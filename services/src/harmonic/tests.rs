@@ -651,11 +651,37 @@ fn a_replan_offsets_the_bands_beyond_a_change_and_agrees_with_a_cold_solve() {
     let cold = solve(&changed, &config, None).unwrap();
     let warm = solve(&changed, &config, Some(&before)).unwrap();
     let st = warm.stats();
-    assert!(st.shifted_bands > 0 && st.bands <= 2, "{st:?}");
+    // The band the obstacle fell in is solved around it with its stored factor: nothing is
+    // eliminated again.
+    assert!(st.shifted_bands > 0 && st.bands == 0, "{st:?}");
     let (err, top) = max_phi_error(&warm, cold.values());
     assert!(
         err < 1e-9 * top,
         "warm and cold differ by {err} (max phi {top})"
     );
     assert_sound(&warm);
+    // A second obstacle next to the first, replanned from the replan: that band has a deleted
+    // cell already, so it is eliminated again; the answer still agrees.
+    let mut twice = changed.clone();
+    let first = (0..changed.cells().len())
+        .find(|&i| changed.cells()[i] != grid.cells()[i])
+        .unwrap();
+    let mut next = None;
+    changed.dims().for_each_neighbour(first, |_, j| {
+        if next.is_none() && changed.cells()[j] == CellState::Free {
+            next = Some(j);
+        }
+    });
+    twice
+        .set(
+            changed.dims().cell(next.unwrap()).unwrap(),
+            CellState::Obstacle,
+        )
+        .unwrap();
+    let cold = solve(&twice, &config, None).unwrap();
+    let again = solve(&twice, &config, Some(&warm)).unwrap();
+    assert!(again.stats().reused_bands > 0, "{:?}", again.stats());
+    let (err, top) = max_phi_error(&again, cold.values());
+    assert!(err < 1e-9 * top, "twice: warm and cold differ by {err}");
+    assert_sound(&again);
 }
