@@ -88,7 +88,10 @@
 //! (to `1e-12`: what lies beyond a change a few cells on) is copied with `phi` offset, since a
 //! band's values are linear and positive in its boundary values; one whose boundary values
 //! changed otherwise is solved again with its stored factor (a substitution, no elimination);
-//! one whose own cells changed is eliminated again without them. A taken band must still hold
+//! one a single cell of which became an obstacle is solved around that cell with the same
+//! factor (`x - (x_d / z_d) z`, `z` its response to a unit source at the cell, refused where
+//! the subtraction would cost more than three digits); one whose own cells changed otherwise
+//! is eliminated again without them. A taken band must still hold
 //! its cut `1e-10` below the values it accepts, as a new band must. The replan does not first
 //! search the grid for cells the change cut off: the first band holding one finds what it
 //! accepted at 0 and cannot be taken. Whenever a band cannot be taken, the solve starts again
