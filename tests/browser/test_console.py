@@ -603,6 +603,14 @@ class Console(unittest.TestCase):
         self.stop_all()
         self.open_page()
         self.item("effectors", "dexter/right_arm")
+        # The view shows whichever robot's picture came first (uBot-5's is served too): show
+        # Dexter's, the robot that goes.
+        dexter = "cb/dexter/robot/dexter"
+        self.wait(
+            lambda b: b.find_elements(By.CSS_SELECTOR, f'#robot-choice option[value="{dexter}"]'),
+            "the view never offers dexter",
+        )
+        Select(self.browser.find_element(By.ID, "robot-choice")).select_by_value(dexter)
         type(self).sim.kill()
         robot_time = self.browser.find_element(By.ID, "robot-time")
         self.wait(
