@@ -43,6 +43,7 @@ impl Shipped {
 pub enum Rule {
     Q,
     Sarsa,
+    Model,
 }
 
 /// `cb learn`: a spec (shipped or a file), with any of its learning settings overridden.
@@ -122,6 +123,10 @@ pub struct Settings {
     epsilon: Option<f64>,
     #[arg(long)]
     epsilon_end: Option<f64>,
+    /// The model learner's exploration bonus: it acts on values raised by BONUS/sqrt(n) for an
+    /// action taken n times (`--algorithm model`).
+    #[arg(long)]
+    bonus: Option<f64>,
     /// Episodes of the long run whose model's optimal values judge the runs (for a spec with
     /// no known optimal policy).
     #[arg(long)]
@@ -144,12 +149,14 @@ impl Settings {
             gamma,
             lambda,
             epsilon,
-            epsilon_end
+            epsilon_end,
+            bonus
         );
         if let Some(a) = self.algorithm {
             l.algorithm = match a {
                 Rule::Q => AlgorithmSpec::Q,
                 Rule::Sarsa => AlgorithmSpec::Sarsa,
+                Rule::Model => AlgorithmSpec::Model,
             };
         }
         if self.constant_step {

@@ -157,6 +157,7 @@ impl Default for RewardSpec {
 pub enum AlgorithmSpec {
     Q,
     Sarsa,
+    Model,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -174,6 +175,8 @@ pub struct LearningSpec {
     /// Exploration at the first episode, falling linearly to `epsilon_end` at the last.
     pub epsilon: f64,
     pub epsilon_end: f64,
+    /// The model learner's exploration bonus (`algorithm = "model"`).
+    pub bonus: f64,
     /// Learning episodes per run.
     pub episodes: usize,
     /// Independent runs (seeds `first_seed..first_seed + seeds`).
@@ -194,6 +197,7 @@ impl Default for LearningSpec {
             lambda: 0.7,
             epsilon: 0.5,
             epsilon_end: 0.1,
+            bonus: 0.0,
             episodes: 40,
             seeds: 20,
             first_seed: 0,
@@ -209,6 +213,7 @@ impl LearningSpec {
             algorithm: match self.algorithm {
                 AlgorithmSpec::Q => Algorithm::QLearning,
                 AlgorithmSpec::Sarsa => Algorithm::Sarsa,
+                AlgorithmSpec::Model => Algorithm::Model,
             },
             alpha: self.alpha,
             averaging: self.averaging,
@@ -220,6 +225,7 @@ impl LearningSpec {
                 end: self.epsilon_end,
                 episodes: u32::try_from(self.episodes).unwrap_or(u32::MAX),
             },
+            bonus: self.bonus,
         };
         config.check()?;
         Ok(config)

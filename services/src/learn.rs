@@ -34,6 +34,14 @@ pub enum Algorithm {
     QLearning,
     /// SARSA(lambda) with replacing eligibility traces (on-policy).
     Sarsa,
+    /// Certainty equivalence: after every step the values are the optimal values of the model
+    /// the experience so far defines (each action's observed next states at their observed
+    /// frequencies, its mean observed reward, nothing beyond a terminal state), by value
+    /// iteration warm-started from the last values. No step size: an outcome seen once counts
+    /// once however long ago, so estimates do not wobble with the latest outcomes, and a state
+    /// every action of which loops back to it takes its true value (never reaching a goal) as
+    /// soon as each action has been tried there, whatever `initial` is.
+    Model,
 }
 
 /// Exploration: epsilon falls linearly from `start` to `end` over `episodes` episodes.
@@ -73,9 +81,15 @@ pub struct LearnConfig {
     pub initial: f64,
     /// Discount, in [0, 1].
     pub gamma: f64,
-    /// Trace decay for SARSA(lambda), in [0, 1] (unused by Q-learning).
+    /// Trace decay for SARSA(lambda), in [0, 1] (unused by the others).
     pub lambda: f64,
     pub epsilon: Epsilon,
+    /// [`Algorithm::Model`]'s exploration bonus: the learner acts on values optimistic by
+    /// `bonus / sqrt(n)` for an action taken `n` times, carried back through the model (an
+    /// action never taken in a state is taken before any other there). 0: plain
+    /// epsilon-greedy on the model's values.
+    #[serde(default)]
+    pub bonus: f64,
 }
 
 impl Default for LearnConfig {
@@ -92,6 +106,7 @@ impl Default for LearnConfig {
                 end: 0.05,
                 episodes: 20,
             },
+            bonus: 0.0,
         }
     }
 }
@@ -152,6 +167,12 @@ impl LearnConfig {
             "(-1e6, 1e6)",
             self.initial,
             self.initial.abs() < 1e6,
+        )?;
+        within(
+            "bonus",
+            "[0, 1e6)",
+            self.bonus,
+            (0.0..1e6).contains(&self.bonus),
         )
     }
 }
@@ -259,6 +280,12 @@ pub struct Learner {
     current: Option<(State, usize)>,
     /// SARSA(lambda)'s eligibility traces.
     traces: BTreeMap<(State, usize), f64>,
+    /// The model's rewards: their sum over each `(state, action)`'s visits.
+    rewards: BTreeMap<(State, usize), f64>,
+    /// The model's terminal states: those an episode was seen to terminate in.
+    terminal: std::collections::BTreeSet<State>,
+    /// The model's values with the exploration bonus, which the learner acts on.
+    optimistic: BTreeMap<State, Vec<f64>>,
 }
 
 impl Learner {
@@ -277,6 +304,9 @@ impl Learner {
             episode: 0,
             current: None,
             traces: BTreeMap::new(),
+            rewards: BTreeMap::new(),
+            terminal: std::collections::BTreeSet::new(),
+            optimistic: BTreeMap::new(),
         })
     }
 
@@ -326,6 +356,19 @@ impl Learner {
         let epsilon = self.config.epsilon.at(self.episode);
         if self.rng.r#gen::<f64>() < epsilon {
             allowed[self.rng.gen_range(0..allowed.len())]
+        } else if self.config.algorithm == Algorithm::Model && self.config.bonus > 0.0 {
+            // Untried first, then the most optimistic (lowest index on ties).
+            let untried = allowed
+                .iter()
+                .copied()
+                .find(|&a| self.table.visits(s, a) == 0);
+            untried.unwrap_or_else(|| {
+                let q = |a: usize| self.optimistic.get(s).map_or(f64::NEG_INFINITY, |v| v[a]);
+                allowed
+                    .iter()
+                    .copied()
+                    .fold(allowed[0], |b, a| if q(a) > q(b) { a } else { b })
+            })
         } else {
             self.table.greedy(s, allowed).expect("allowed is not empty")
         }
@@ -366,6 +409,14 @@ impl Learner {
             End::Continue => Some(self.choose(next, allowed)),
             _ => None,
         };
+        if c.algorithm == Algorithm::Model {
+            *self.rewards.entry((s.clone(), a)).or_default() += reward;
+            if end == End::Terminated {
+                self.terminal.insert(next.clone());
+            }
+            self.solve_model();
+            return Ok(self.next(next, next_action));
+        }
         let beyond = match (end, c.algorithm) {
             (End::Terminated, _) => 0.0,
             (_, Algorithm::QLearning) => self.table.max(next, next_allowed),
@@ -374,6 +425,7 @@ impl Learner {
             }
             // Truncated: bootstrap from the greedy value, the policy's best estimate.
             (End::Truncated, Algorithm::Sarsa) => self.table.max(next, next_allowed),
+            (_, Algorithm::Model) => unreachable!("the model is solved above"),
         };
         let delta = reward + c.gamma * beyond - self.table.q(&s, a);
         let step = |table: &Table, s: &State, a: usize| {
@@ -384,7 +436,8 @@ impl Learner {
             }
         };
         match c.algorithm {
-            Algorithm::QLearning => {
+            Algorithm::QLearning | Algorithm::Model => {
+                // (The model returned above.)
                 let alpha = step(&self.table, &s, a);
                 *self.table.q_mut(&s, a) += alpha * delta;
             }
@@ -404,19 +457,86 @@ impl Learner {
                 self.traces = fresh;
             }
         }
-        match next_action {
-            Some(a2) => {
-                self.current = Some((next.clone(), a2));
-                Ok(Some(a2))
-            }
+        Ok(self.next(next, next_action))
+    }
+
+    /// Goes on with `action` in `next`, or ends the episode.
+    fn next(&mut self, next: &State, action: Option<usize>) -> Option<usize> {
+        match action {
+            Some(a) => self.current = Some((next.clone(), a)),
             None => {
                 self.episode += 1;
                 self.traces.clear();
-                Ok(None)
+            }
+        }
+        action
+    }
+
+    /// [`Algorithm::Model`]: the model's optimal values by value iteration (Gauss-Seidel
+    /// sweeps, in state order, from the values so far) until no value moves by more than
+    /// [`MODEL_TOLERANCE`] or [`MODEL_SWEEPS`] sweeps. An action never taken in a state keeps
+    /// `initial`.
+    fn solve_model(&mut self) {
+        let mut values = std::mem::take(&mut self.table.values);
+        self.sweep_model(&mut values, 0.0);
+        self.table.values = values;
+        if self.config.bonus > 0.0 {
+            let mut optimistic = std::mem::take(&mut self.optimistic);
+            self.sweep_model(&mut optimistic, self.config.bonus);
+            self.optimistic = optimistic;
+        }
+    }
+
+    /// Value iteration on the model into `values`, each action's value raised by
+    /// `bonus / sqrt(visits)`.
+    fn sweep_model(&self, values: &mut BTreeMap<State, Vec<f64>>, bonus: f64) {
+        let gamma = self.config.gamma;
+        let (actions, initial) = (self.table.actions, self.table.initial);
+        let value_of = |values: &BTreeMap<State, Vec<f64>>, t: &State| {
+            values.get(t).map_or(initial, |q| {
+                q.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            })
+        };
+        for _ in 0..MODEL_SWEEPS {
+            let mut change = 0.0f64;
+            for (s, by_action) in &self.table.transitions {
+                for (&a, next) in by_action {
+                    let total: u64 = next.values().sum();
+                    if total == 0 || a >= actions {
+                        continue;
+                    }
+                    let n = total as f64;
+                    let reward = self.rewards.get(&(s.clone(), a)).copied().unwrap_or(0.0) / n;
+                    let future: f64 = next
+                        .iter()
+                        .map(|(t, &count)| {
+                            let v = if self.terminal.contains(t) {
+                                0.0
+                            } else {
+                                value_of(values, t)
+                            };
+                            count as f64 / n * v
+                        })
+                        .sum();
+                    let q = reward + bonus / n.sqrt() + gamma * future;
+                    let slot = &mut values
+                        .entry(s.clone())
+                        .or_insert_with(|| vec![initial; actions])[a];
+                    change = change.max((q - *slot).abs());
+                    *slot = q;
+                }
+            }
+            if change <= MODEL_TOLERANCE {
+                break;
             }
         }
     }
 }
+
+/// [`Algorithm::Model`]'s value iteration stops when no value moves by more than this...
+pub const MODEL_TOLERANCE: f64 = 1e-9;
+/// ...or after this many sweeps (each shrinks an error by `gamma`).
+pub const MODEL_SWEEPS: usize = 500;
 
 #[cfg(test)]
 mod tests {
@@ -485,6 +605,62 @@ mod tests {
             assert!(
                 (v - expected).abs() < 0.05,
                 "{algorithm:?}: {v} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_model_learner_learns_the_corridor_exactly() {
+        for bonus in [0.0, 0.5] {
+            let config = LearnConfig {
+                algorithm: Algorithm::Model,
+                bonus,
+                ..LearnConfig::default()
+            };
+            let (learner, _) = corridor(config, 1, 40);
+            for s in ["X-", "-0", "00", "01"] {
+                assert_eq!(learner.table().greedy(&state(s), &[0, 1]), Some(1), "{s}");
+            }
+            // The model is deterministic, so its values are the exact ones.
+            let expected = -0.05 * (1.0 + 0.9 + 0.81) + 0.9f64.powi(3) * 0.95;
+            let v = learner.table().max(&state("X-"), &[0, 1]);
+            assert!(
+                (v - expected).abs() < 1e-6,
+                "bonus {bonus}: {v} vs {expected}"
+            );
+        }
+    }
+
+    /// A state every action of which loops back to it is worth never reaching a goal,
+    /// `step / (1 - gamma)`, as soon as each action has been tried there: even with optimistic
+    /// initial values, which running estimates take many visits to unlearn.
+    #[test]
+    fn the_model_values_a_dead_end_at_once() {
+        let config = LearnConfig {
+            algorithm: Algorithm::Model,
+            initial: 1.0,
+            bonus: 0.5,
+            epsilon: GREEDY,
+            ..LearnConfig::default()
+        };
+        let mut l = Learner::new(3, config, 0).unwrap();
+        let stuck = state("1-");
+        let mut a = l.begin(&stuck, &[]).unwrap();
+        let mut tried = Vec::new();
+        for _ in 0..3 {
+            tried.push(a);
+            a = l
+                .observe(-0.1, &stuck, End::Continue, &[])
+                .unwrap()
+                .unwrap();
+        }
+        tried.sort_unstable();
+        assert_eq!(tried, [0, 1, 2], "each untried action first");
+        for a in 0..3 {
+            assert!(
+                (l.table().q(&stuck, a) + 1.0).abs() < 1e-6,
+                "{:?}",
+                l.table()
             );
         }
     }

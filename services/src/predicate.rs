@@ -14,13 +14,27 @@
 //! centimetre away at a few centimetres per second gives `|phidot|` of 1e-3 and more). A lost
 //! stimulus or a restart forgets the history, so a controller must converge again.
 //!
+//! **Stalls.** Noise in a large potential hides a stop: a reach toward a ball beyond the arm's
+//! span ends with the arm stretched and `phi` near 5e-3, but the ball's triangulated position
+//! jitters by millimetres, so `phi` jitters by 3e-4 and `|phidot|` stays near 5e-3 — far above
+//! `epsilon`, though the controller makes no progress at all. So a controller is also quiescent
+//! when it has **stalled**: for `window` seconds, its rate filtered over `window` (time constant)
+//! has stayed within `stall` standard deviations of that filtered rate's own noise, estimated
+//! from the spread of the raw rate about it. A controller converging without noise never stalls
+//! (the raw rate then stays near the filtered one, so the noise estimate is a small fraction of
+//! the rate), and one whose target moves is active again as soon as its filtered rate leaves
+//! the band. `stall = 0` turns the test off.
+//!
 //! Defaults, and why: `epsilon = 1e-5` potential units per second resolves the last millimetre of
 //! a Cartesian reach (`phi = |e|^2 / 2` is 5e-7 m^2 at 1 mm, and a reach converging at a rate of a
 //! few per second moves `phi` by 1e-6 per second there), while a controller pinned at a constrained
 //! minimum (an inferior objective in a superior's nullspace) also settles below it — quiescence is
 //! "lack of progress", not "phi = 0", as in the paper. `tau = 0.05 s` spans a few control cycles at
 //! 100 Hz; `warmup = 3` samples keeps a just-started controller from reading as converged before
-//! the filter holds a real derivative.
+//! the filter holds a real derivative. `window = 0.25 s` and `stall = 3`: the out-of-reach reach
+//! above reads quiescent about a second after the arm stops (its filtered rate settles within
+//! 1e-3 of zero, against a band of 4e-3), while a stall must outlast a quarter second, so a
+//! filtered rate that only passes through zero (a turn) is not one.
 
 use std::fmt;
 use std::str::FromStr;
@@ -205,6 +219,11 @@ pub struct PredicateConfig {
     /// A quiescent controller becomes active again only when `|phidot|` exceeds
     /// `release * epsilon` (values below 1 count as 1: no hysteresis).
     pub release: f64,
+    /// A stall: the rate filtered over `window` within this many of its noise's standard
+    /// deviations for `window` seconds (0: no stall test).
+    pub stall: f64,
+    /// The stall test's time constant and duration, seconds.
+    pub window: f64,
 }
 
 impl Default for PredicateConfig {
@@ -214,6 +233,8 @@ impl Default for PredicateConfig {
             tau: 0.05,
             warmup: 3,
             release: 50.0,
+            stall: 3.0,
+            window: 0.25,
         }
     }
 }
@@ -226,6 +247,12 @@ pub struct PhiDot {
     samples: u32,
     /// Quiescent at the last sample (the hysteresis's memory).
     quiescent: bool,
+    /// The raw rate filtered over the stall window.
+    slow: f64,
+    /// The filtered mean square of the raw rate about `slow`.
+    spread: f64,
+    /// Seconds the stall test has held without a break.
+    stalled: f64,
 }
 
 impl PhiDot {
@@ -242,11 +269,21 @@ impl PhiDot {
         if let Some(last) = self.last {
             let raw = (phi - last) / dt;
             let alpha = dt / (config.tau.max(0.0) + dt);
-            self.rate = if self.samples <= 1 {
-                raw
+            let beta = dt / (config.window.max(0.0) + dt);
+            if self.samples <= 1 {
+                self.rate = raw;
+                self.slow = raw;
             } else {
-                self.rate + alpha * (raw - self.rate)
-            };
+                self.rate += alpha * (raw - self.rate);
+                let deviation = raw - self.slow;
+                self.slow += beta * deviation;
+                self.spread += beta * (deviation * deviation - self.spread);
+                // White noise of deviation s in phi gives the raw rate a spread of 2 (s/dt)^2
+                // and the slow rate a deviation of about beta * s / dt.
+                let noise = beta * (self.spread / 2.0).sqrt();
+                let still = config.stall > 0.0 && self.slow.abs() <= config.stall * noise;
+                self.stalled = if still { self.stalled + dt } else { 0.0 };
+            }
         }
         self.last = Some(phi);
         self.samples = self.samples.saturating_add(1);
@@ -255,7 +292,9 @@ impl PhiDot {
         } else {
             config.epsilon
         };
-        self.quiescent = self.samples >= config.warmup.max(2) && self.rate.abs() < threshold;
+        let stalled = config.stall > 0.0 && self.stalled >= config.window;
+        self.quiescent =
+            self.samples >= config.warmup.max(2) && (self.rate.abs() < threshold || stalled);
         self.rate
     }
 
@@ -383,6 +422,78 @@ mod tests {
             flips > 10,
             "without hysteresis the same noise chatters ({flips} flips)"
         );
+    }
+
+    /// Seeded uniform noise in [-1, 1).
+    fn noise(x: &mut u64) -> f64 {
+        *x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0
+    }
+
+    /// A reach stopped short of a target out of range: `phi` flat at 5e-3 under noise of 5e-4,
+    /// so `|phidot|` stays far above `epsilon` but where its filtered value crosses zero. It
+    /// stalls, and reads quiescent within a second and from then on; without the stall test it
+    /// reads quiescent only at the odd crossing. Once the target moves away it is active again.
+    #[test]
+    fn a_stalled_controller_is_quiescent_under_noise() {
+        let config = PredicateConfig::default();
+        // The first sample read quiescent, and the share of the last 250 that did.
+        let run = |config: &PredicateConfig| {
+            let mut d = PhiDot::new();
+            let mut x = 7u64;
+            let (mut first, mut late) = (None, 0);
+            for k in 0..400 {
+                d.update(5e-3 + 5e-4 * noise(&mut x), 0.01, config);
+                let q = d.predicate() == Predicate::Converged;
+                if q && first.is_none() {
+                    first = Some(k);
+                }
+                late += usize::from(q && k >= 150);
+            }
+            (first, late as f64 / 250.0, d)
+        };
+        let (first, late, mut d) = run(&config);
+        let first = first.expect("the stalled controller reads quiescent");
+        assert!(first <= 100, "quiescent after {first} samples");
+        assert!(late > 0.95, "quiescent in {late} of the late samples");
+        let (_, chatter, _) = run(&PredicateConfig {
+            stall: 0.0,
+            ..config
+        });
+        assert!(chatter < 0.2, "without the stall test: {chatter}");
+        // The target moves away at 2e-2 per second, well inside the noise per sample.
+        let mut x = 9u64;
+        let mut phi = 5e-3;
+        for _ in 0..50 {
+            phi += 2e-4;
+            d.update(phi + 5e-4 * noise(&mut x), 0.01, &config);
+        }
+        assert_eq!(
+            d.predicate(),
+            Predicate::Active,
+            "a moving target is activity"
+        );
+    }
+
+    /// Progress without noise never reads as a stall, however slow: a decay at a rate of 0.5
+    /// per second stays active until the rate test says otherwise.
+    #[test]
+    fn progress_without_noise_is_not_a_stall() {
+        let config = PredicateConfig::default();
+        let plain = PredicateConfig {
+            stall: 0.0,
+            ..config
+        };
+        let (mut d, mut e) = (PhiDot::new(), PhiDot::new());
+        let mut phi = 1.0;
+        for _ in 0..3000 {
+            d.update(phi, 0.01, &config);
+            e.update(phi, 0.01, &plain);
+            assert_eq!(d.predicate(), e.predicate(), "phi {phi}");
+            phi *= 1.0 - 0.005;
+        }
     }
 
     #[test]

@@ -17,7 +17,7 @@ use cb_actors::contract::Address;
 use cb_actors::memory::{MemoryError, Provenance, Schema};
 use cb_actors::spec::{Judge, SchemaSpec};
 use cb_services::State;
-use cb_services::learn::{Epsilon, LearnConfig, Table};
+use cb_services::learn::{Algorithm, Epsilon, LearnConfig, Table};
 
 use crate::model::Model;
 use crate::specs::{self, SimSpec, SpecBindError};
@@ -141,7 +141,11 @@ pub fn learn(
         Judge::Reference { episodes: long } => {
             let long = *long;
             let mut env = environment(actors, &model, &blank, lookup, placement)?;
+            // The judge is the same whatever the runs learn with: Q-learning's exploration
+            // spreads over near-equal actions, so each is counted often enough to be judged
+            // (a learner that exploits its own model would count the one it prefers).
             let steady = LearnConfig {
+                algorithm: Algorithm::QLearning,
                 epsilon: Epsilon {
                     start: REFERENCE_EPSILON,
                     end: REFERENCE_EPSILON,
