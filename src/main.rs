@@ -71,7 +71,7 @@ enum Command {
     /// controllers added by priority, laws run and changed while their potentials are plotted.
     Console(console::ConsoleArgs),
     /// Learn a schema with the developmental assembler, store it, plot its learning curve.
-    Learn(learn::LearnArgs),
+    Learn(Box<learn::LearnArgs>),
     /// The main job: Dexter learns SEARCHTRACK, stores it, transfers it, runs it, plots it.
     Demo(learn::DemoArgs),
     /// The schema store: list, show, graph, transfer, run, remove.
@@ -103,7 +103,7 @@ fn main() -> ExitCode {
         Command::Seq(args) => seq::seq(args),
         Command::Stop(args) => live::stop(args),
         Command::Console(args) => console::console(args),
-        Command::Learn(args) => learn::learn(args),
+        Command::Learn(args) => learn::learn(*args),
         Command::Demo(args) => learn::demo(args),
         Command::Schema { command } => learn::schema(command),
     };
