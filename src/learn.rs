@@ -568,15 +568,17 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             let store = SchemaStore::open(store)?;
             let s = store.load(&name)?;
             let seeds: Vec<u64> = (0..episodes).map(|k| 2_000_000 + k).collect();
-            let rate = if robot_file.is_none() {
-                learning::evaluate(&s, &[], &lookup(&store), &seeds, !direct)?
-            } else {
-                let model = robot_file.model(None)?;
-                learning::evaluate_on(&model, &s, &lookup(&store), &seeds, !direct)?
+            let model = match robot_file.is_none() {
+                true => learning::robot_of(&s, &[])?,
+                false => robot_file.model(None)?,
             };
+            let outcomes = learning::evaluate_on(&model, &s, &lookup(&store), &seeds, !direct)?;
+            let split = cb_sim::tasks::reachable(&model, &s, &seeds)?
+                .map(|reachable| format!(" ({})", learning::Split::of(&outcomes, &reachable)));
             println!(
-                "{name}: reached its goal in {:.0}% of {episodes} episodes",
-                rate * 100.0
+                "{name}: reached its goal in {:.0}% of {episodes} episodes{}",
+                learning::rate(&outcomes) * 100.0,
+                split.unwrap_or_default()
             );
             Ok(())
         }
@@ -648,7 +650,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             }
         }
         Event::Trial(t) => println!(
-            "   {} reaches its goal in {:.0}% of {} fresh episodes{}",
+            "   {} reaches its goal in {:.0}% of {} fresh episodes{}{}",
             t.name,
             t.rate * 100.0,
             t.episodes,
@@ -656,7 +658,8 @@ pub fn demo(args: DemoArgs) -> Result<()> {
                 " (actor trees)"
             } else {
                 " (direct)"
-            }
+            },
+            t.split.map_or(String::new(), |s| format!(": {s}"))
         ),
         Event::Transferred { from, saved, robot } => {
             println!("   {from} -> {} on {robot}", saved.join(" + "))

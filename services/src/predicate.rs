@@ -23,7 +23,8 @@
 //! from the spread of the raw rate about it. A controller converging without noise never stalls
 //! (the raw rate then stays near the filtered one, so the noise estimate is a small fraction of
 //! the rate), and one whose target moves is active again as soon as its filtered rate leaves
-//! the band. `stall = 0` turns the test off.
+//! the band. `stall = 0` turns the test off. At a slow cycle the window widens to
+//! [`STALL_SAMPLES`] samples: fewer cannot tell noise from a trend.
 //!
 //! Defaults, and why: `epsilon = 1e-5` potential units per second resolves the last millimetre of
 //! a Cartesian reach (`phi = |e|^2 / 2` is 5e-7 m^2 at 1 mm, and a reach converging at a rate of a
@@ -251,9 +252,15 @@ pub struct PhiDot {
     slow: f64,
     /// The filtered mean square of the raw rate about `slow`.
     spread: f64,
-    /// Seconds the stall test has held without a break.
+    /// Seconds the stall test has held without a break...
     stalled: f64,
+    /// ...and samples.
+    still: u32,
 }
+
+/// The fewest samples a stall is judged on: the window over which the noise is estimated, and
+/// the stall's duration, are at least this many samples, however slow the cycle.
+pub const STALL_SAMPLES: u32 = 16;
 
 impl PhiDot {
     pub fn new() -> Self {
@@ -269,7 +276,9 @@ impl PhiDot {
         if let Some(last) = self.last {
             let raw = (phi - last) / dt;
             let alpha = dt / (config.tau.max(0.0) + dt);
-            let beta = dt / (config.window.max(0.0) + dt);
+            // At a slow cycle the window holds too few samples to tell noise: it widens to
+            // STALL_SAMPLES.
+            let beta = (dt / (config.window.max(0.0) + dt)).min(1.0 / STALL_SAMPLES as f64);
             if self.samples <= 1 {
                 self.rate = raw;
                 self.slow = raw;
@@ -283,6 +292,11 @@ impl PhiDot {
                 let noise = beta * (self.spread / 2.0).sqrt();
                 let still = config.stall > 0.0 && self.slow.abs() <= config.stall * noise;
                 self.stalled = if still { self.stalled + dt } else { 0.0 };
+                self.still = if still {
+                    self.still.saturating_add(1)
+                } else {
+                    0
+                };
             }
         }
         self.last = Some(phi);
@@ -292,7 +306,8 @@ impl PhiDot {
         } else {
             config.epsilon
         };
-        let stalled = config.stall > 0.0 && self.stalled >= config.window;
+        let stalled =
+            config.stall > 0.0 && self.stalled >= config.window && self.still >= STALL_SAMPLES;
         self.quiescent =
             self.samples >= config.warmup.max(2) && (self.rate.abs() < threshold || stalled);
         self.rate

@@ -53,6 +53,8 @@ pub struct Trial {
     pub name: String,
     /// The fraction of episodes that reached a goal.
     pub rate: f64,
+    /// For a schema that reaches, the successes within the arm's reach and beyond it.
+    pub split: Option<learning::Split>,
     pub episodes: u64,
     /// Whether the episodes ran as actor trees.
     pub actors: bool,
@@ -198,6 +200,11 @@ pub fn own_robots() -> Vec<Model> {
     .collect()
 }
 
+/// ` (… within reach, … beyond)` for a trial of a schema that reaches.
+fn split_text(t: &Trial) -> String {
+    t.split.map_or(String::new(), |s| format!(" ({s})"))
+}
+
 /// Runs the demo (see the module documentation) with its schemas in `store`, telling `event`
 /// of each step.
 pub fn run(
@@ -210,10 +217,16 @@ pub fn run(
     let lookup = |name: &str| store.load_used(name);
     let trial = |name: &str, episodes: u64, event: &mut dyn FnMut(Event<'_>)| {
         let schema = store.load(name)?;
-        let rate = learning::evaluate(&schema, &own, &lookup, &trial_seeds(episodes), true)?;
+        let seeds = trial_seeds(episodes);
+        let outcomes = learning::evaluate(&schema, &own, &lookup, &seeds, true)?;
+        let robot = learning::robot_of(&schema, &own)?;
+        let split = crate::tasks::reachable(&robot, &schema, &seeds)
+            .map_err(EvalError::from)?
+            .map(|reachable| learning::Split::of(&outcomes, &reachable));
         let t = Trial {
             name: name.to_string(),
-            rate,
+            rate: learning::rate(&outcomes),
+            split,
             episodes,
             actors: true,
         };
@@ -254,10 +267,11 @@ pub fn run(
         event(Event::Learned(&learned));
         let t = trial(name, config.trials, &mut event)?;
         reports.push(Report(format!(
-            "{}: {}; greedy success {:.0}%",
+            "{}: {}; greedy success {:.0}%{}",
             name.to_uppercase(),
             summary(&learned.to_optimal),
-            t.rate * 100.0
+            t.rate * 100.0,
+            split_text(&t)
         )));
     }
     event(Event::Step {
@@ -280,8 +294,9 @@ pub fn run(
                 });
                 let t = trial(to, config.trials, &mut event)?;
                 reports.push(Report(format!(
-                    "{to} (transferred from {from}): greedy success {:.0}%",
-                    t.rate * 100.0
+                    "{to} (transferred from {from}): greedy success {:.0}%{}",
+                    t.rate * 100.0,
+                    split_text(&t)
                 )));
             }
             Err(error) => {

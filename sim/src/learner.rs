@@ -462,7 +462,9 @@ impl Job {
                 &lookup,
                 &[TRIAL_SEEDS + k],
                 self.actors,
-            ) {
+            )
+            .map(|o| learning::rate(&o))
+            {
                 Ok(rate) => {
                     let mut s = lock(&self.status);
                     s.episode = usize::try_from(k + 1).unwrap_or(usize::MAX);

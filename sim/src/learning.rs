@@ -365,14 +365,14 @@ pub fn robot_of(schema: &Schema, robots: &[Model]) -> Result<Model, EvalError> {
 
 /// Runs `schema`'s greedy policy (the schemas it uses from `lookup`) on a fresh episode of the
 /// robot it is bound to (one of `robots`, or a built-in one) for each of `seeds`, on the direct
-/// path or as actor trees; the fraction of episodes that reached a goal.
+/// path or as actor trees; whether each episode reached a goal ([`rate`] gives the fraction).
 pub fn evaluate(
     schema: &Schema,
     robots: &[Model],
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     seeds: &[u64],
     actors: bool,
-) -> Result<f64, EvalError> {
+) -> Result<Vec<bool>, EvalError> {
     evaluate_on(&robot_of(schema, robots)?, schema, lookup, seeds, actors)
 }
 
@@ -383,7 +383,7 @@ pub fn evaluate_on(
     lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
     seeds: &[u64],
     actors: bool,
-) -> Result<f64, EvalError> {
+) -> Result<Vec<bool>, EvalError> {
     let node = node_of(schema)?;
     if node != model.name() {
         return Err(EvalError::OtherRobot {
@@ -401,11 +401,63 @@ pub fn evaluate_on(
         step_reward: -0.1,
         max_actions: 8,
     };
-    let mut reached = 0;
+    let mut reached = Vec::with_capacity(seeds.len());
     for &s in seeds {
-        reached += usize::from(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
+        reached.push(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
     }
-    Ok(reached as f64 / seeds.len().max(1) as f64)
+    Ok(reached)
+}
+
+/// The fraction of `outcomes` that reached a goal.
+pub fn rate(outcomes: &[bool]) -> f64 {
+    outcomes.iter().filter(|r| **r).count() as f64 / outcomes.len().max(1) as f64
+}
+
+/// A schema's greedy success apart over the placements within the arm's reach (by the oracle
+/// of [`crate::tasks::reachable`]) and those beyond.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Split {
+    /// Episodes that reached a goal, of those whose ball was within reach.
+    pub reachable: (usize, usize),
+    /// The same of those whose ball was beyond it.
+    pub beyond: (usize, usize),
+}
+
+impl Split {
+    /// `outcomes` (one per episode) split by `reachable` (one per episode).
+    pub fn of(outcomes: &[bool], reachable: &[bool]) -> Self {
+        let count = |want: bool| {
+            let of: Vec<bool> = outcomes
+                .iter()
+                .zip(reachable)
+                .filter(|(_, r)| **r == want)
+                .map(|(o, _)| *o)
+                .collect();
+            (of.iter().filter(|o| **o).count(), of.len())
+        };
+        Self {
+            reachable: count(true),
+            beyond: count(false),
+        }
+    }
+}
+
+impl std::fmt::Display for Split {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let share = |(n, of): (usize, usize)| {
+            if of == 0 {
+                "none".to_string()
+            } else {
+                format!("{:.0}% of {of}", n as f64 * 100.0 / of as f64)
+            }
+        };
+        write!(
+            f,
+            "{} within reach, {} beyond",
+            share(self.reachable),
+            share(self.beyond)
+        )
+    }
 }
 
 /// Median, quartiles and range of the episodes each run took until its greedy policy was optimal
@@ -558,7 +610,7 @@ mod tests {
         searchtrack.learning.episodes = 6;
         let learned = learn(&searchtrack, &[], &none, false, 1, |_| true).unwrap();
         assert_eq!(robot_of(&learned.schema, &[]).unwrap().name(), "dexter");
-        let rate = evaluate(&learned.schema, &[], &none, &[5, 6, 7], false).unwrap();
+        let rate = super::rate(&evaluate(&learned.schema, &[], &none, &[5, 6, 7], false).unwrap());
         assert!((0.0..=1.0).contains(&rate));
         assert!(rate > 0.5, "a learned SEARCHTRACK finds the ball: {rate}");
         let text = serde_json::to_string(&learned.schema).unwrap();

@@ -72,6 +72,26 @@ const STEPS_PER_CYCLE: u64 = 2;
 const SUB_ACTIONS: usize = 8;
 
 impl Placement {
+    /// Where an episode drawn from `seed` puts the red ball.
+    pub fn ball(&self, seed: u64) -> [f64; 3] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA4C4);
+        let (x, y) = (
+            rng.gen_range(self.x.0..self.x.1),
+            rng.gen_range(self.y.0..self.y.1),
+        );
+        [x, y, self.z]
+    }
+
+    /// `model`'s world with the red ball where an episode drawn from `seed` puts it.
+    pub fn world(&self, model: &Model, seed: u64) -> Result<cb_services::world::World, SimError> {
+        let mut world = model.default_world();
+        let [x, y, z] = self.ball(seed);
+        world
+            .set_pose("red_ball", Isometry3::translation(x, y, z))
+            .map_err(|e| SimError::Config(e.to_string()))?;
+        Ok(world)
+    }
+
     /// Where `schema`'s episodes put the ball on `model`: within (and beyond) the arm's span
     /// when the schema controls a link's position, anywhere the robot can look otherwise.
     pub fn for_schema(model: &Model, schema: &Schema) -> Result<Self, BindError> {
@@ -455,13 +475,7 @@ impl Environment for SchemaEnv {
             seed,
             ..SimConfig::default()
         };
-        let mut world = model.default_world();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA4C4);
-        let p = self.placement;
-        let (x, y) = (rng.gen_range(p.x.0..p.x.1), rng.gen_range(p.y.0..p.y.1));
-        world
-            .set_pose("red_ball", Isometry3::translation(x, y, p.z))
-            .map_err(|e| SimError::Config(e.to_string()))?;
+        let world = self.placement.world(&model, seed)?;
         self.past_steps += self.body.sim().steps();
         // In place: on the actor-tree path the robot's services serve whatever it holds.
         *self.body.sim() = Sim::new(&model, world, config)?;
@@ -486,6 +500,7 @@ impl Environment for SchemaEnv {
 mod episode;
 mod paper;
 mod program;
+mod reachable;
 #[cfg(test)]
 mod tests;
 
@@ -494,3 +509,4 @@ pub use paper::{
     reachgrab_schema, reachgrab_task, searchtrack_optimal, searchtrack_schema, searchtrack_task,
 };
 use program::Program;
+pub use reachable::{REACH_TOLERANCE, reachable};

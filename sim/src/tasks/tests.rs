@@ -301,3 +301,25 @@ fn reachgrab_learning_as_actor_trees_is_the_direct_learning_bit_for_bit() {
     }
     assert_eq!(l.table(), d.table());
 }
+
+/// The reach oracle: REACHGRAB's placements on Dexter fall both within the right arm's reach and
+/// beyond it (its `reach` region spans past the arm), at the ball reset places; a schema that
+/// reaches with no arm has no oracle.
+#[test]
+fn the_reach_oracle_tells_reachable_placements_from_the_others() {
+    let model = Model::dexter();
+    let schema = reachgrab_schema(1).unwrap();
+    let seeds: Vec<u64> = (0..12).collect();
+    let within = reachable(&model, &schema, &seeds).unwrap().unwrap();
+    assert_eq!(within.len(), seeds.len());
+    assert!(within.iter().any(|r| *r), "{within:?}");
+    assert!(within.iter().any(|r| !*r), "{within:?}");
+    // The same placements as the episodes': the ball the oracle reaches for is the one reset
+    // places.
+    let placement = Placement::for_schema(&model, &schema).unwrap();
+    let world = placement.world(&model, 3).unwrap();
+    let at = world.get("red_ball").unwrap().pose().translation.vector;
+    assert_eq!([at.x, at.y, at.z], placement.ball(3));
+    let st = searchtrack_schema(&model, "left_camera").unwrap();
+    assert_eq!(reachable(&model, &st, &[0]).unwrap(), None);
+}
