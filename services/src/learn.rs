@@ -723,6 +723,7 @@ mod tests {
             })
             .contains("lambda")
         );
+        assert!(bad(LearnConfig { bonus: -0.5, ..d }).contains("bonus"));
         assert!(Learner::new(0, d, 0).is_err());
         let mut l = Learner::new(2, d, 0).unwrap();
         assert!(

@@ -12,7 +12,7 @@ use crate::resource::{ControllerSpec, EffectorMap, ResourceName, ResourceSet, Ty
 use crate::signal::Signal;
 
 use super::compose::{RowBasis, Task, TaskJacobian, bounded_sum_into, contributions_into};
-use super::damping::positive;
+use super::damping::{non_negative, positive};
 use super::law::{ControlLaw, LawError};
 
 /// A Jacobian a [`Plant`] lends from wherever it keeps it: a whole matrix, or some rows of a
@@ -325,6 +325,8 @@ impl BoundLaw {
         positive("the gain", s.gain)?;
         positive("the step bound", s.max_step)?;
         positive("the quiescence threshold", s.predicates.epsilon)?;
+        non_negative("the stall test's deviations", s.predicates.stall)?;
+        non_negative("the stall test's window", s.predicates.window)?;
         let mut controllers = Vec::with_capacity(law.controllers.len());
         let mut motors: Vec<Motor> = Vec::new();
         let mut dim = 0;

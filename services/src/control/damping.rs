@@ -15,6 +15,16 @@ pub enum SettingsError {
     NotPositive { name: &'static str, value: f64 },
     #[error("the damping maximum ({max}) must be at least the damping threshold ({threshold})")]
     DampingBelowThreshold { threshold: f64, max: f64 },
+    #[error("{name} must be a finite number of at least zero, got {value}")]
+    Negative { name: &'static str, value: f64 },
+}
+
+pub(super) fn non_negative(name: &'static str, value: f64) -> Result<f64, SettingsError> {
+    if value >= 0.0 && value.is_finite() {
+        Ok(value)
+    } else {
+        Err(SettingsError::Negative { name, value })
+    }
 }
 
 pub(super) fn positive(name: &'static str, value: f64) -> Result<f64, SettingsError> {

@@ -458,6 +458,25 @@ fn bad_laws_and_bad_plant_data_are_refused() {
         Err(LawError::Settings(_))
     ));
     law.settings.gain = 0.3;
+    // The stall test's settings: at least zero (zero turns it off), finite.
+    for (stall, window) in [
+        (-1.0, 0.25),
+        (f64::NAN, 0.25),
+        (3.0, -0.1),
+        (3.0, f64::INFINITY),
+    ] {
+        let mut bad = law.clone();
+        bad.settings.predicates.stall = stall;
+        bad.settings.predicates.window = window;
+        let err = BoundLaw::bind(bad, &resources).unwrap_err().to_string();
+        assert!(
+            err.contains("must be a finite number of at least zero"),
+            "{err}"
+        );
+    }
+    let mut off = law.clone();
+    off.settings.predicates.stall = 0.0;
+    assert!(BoundLaw::bind(off, &resources).is_ok());
     let mut bound = BoundLaw::bind(law.clone(), &resources).unwrap();
     assert_eq!(bound.step(&plant, 0.0).unwrap_err(), StepError::Period(0.0));
     assert!(bound.step(&plant, f64::NAN).is_err());

@@ -323,3 +323,41 @@ fn the_reach_oracle_tells_reachable_placements_from_the_others() {
     let st = searchtrack_schema(&model, "left_camera").unwrap();
     assert_eq!(reachable(&model, &st, &[0]).unwrap(), None);
 }
+
+/// Reachability in the state, as in the paper (issue 15): once SEARCHTRACK has the ball, a
+/// reach toward a ball beyond the arm stops and reads converged without contact (`11-`, the
+/// paper's `X1-`: the stall test, since the triangulated ball jitters), and `grab <| reach`
+/// toward a ball within reach ends grasped (`111`, the paper's `X11`).
+#[test]
+fn out_of_reach_reads_x1_and_within_reach_the_composite_grasps() {
+    let (_, searchtrack) = learned_searchtrack(1, 10);
+    let model = Model::dexter();
+    let schema = reachgrab_schema(2).unwrap();
+    let lookup = |n: &str| {
+        (n == "searchtrack")
+            .then(|| searchtrack.clone())
+            .ok_or_else(|| MemoryError::Missing(n.to_string()))
+    };
+    let placement = model.placement(true).unwrap();
+    let mut env = SchemaEnv::new(&model, &schema, &lookup, placement).unwrap();
+    let seeds: Vec<u64> = (0..12).collect();
+    let within = reachable(&model, &schema, &seeds).unwrap().unwrap();
+    let beyond = seeds[within
+        .iter()
+        .position(|r| !*r)
+        .expect("a ball beyond reach")];
+    let inside = seeds[within.iter().position(|r| *r).expect("a ball within reach")];
+    let found = |env: &mut SchemaEnv, seed: u64| {
+        env.reset(seed).unwrap();
+        let s = env.act(0).unwrap();
+        assert_eq!(s, state("1X-"), "SEARCHTRACK found the ball of seed {seed}");
+    };
+    found(&mut env, beyond);
+    assert_eq!(env.act(1).unwrap(), state("11-"), "seed {beyond}: reach");
+    found(&mut env, inside);
+    assert_eq!(
+        env.act(3).unwrap(),
+        state("111"),
+        "seed {inside}: grab <| reach"
+    );
+}
