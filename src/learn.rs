@@ -228,7 +228,7 @@ impl LearnBar {
                     let names: Vec<String> = judged_in.iter().map(State::to_string).collect();
                     self.bar.suspend(|| {
                         eprintln!(
-                            "reference: the model of {episodes} episodes (epsilon 0.3); the policy is judged in {}",
+                            "reference: the model of {episodes} episodes (Q-learning, epsilon 0.3); the policy is judged in {}",
                             names.join(", ")
                         )
                     });

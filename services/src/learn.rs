@@ -310,7 +310,8 @@ impl Learner {
         })
     }
 
-    /// A learner that continues from a stored table.
+    /// A learner that continues from a stored table. (A table keeps no rewards, so the model
+    /// learner counts the stored transitions' rewards as 0: continue it from its own runs.)
     pub fn with_table(table: Table, config: LearnConfig, seed: u64) -> Result<Self, LearnError> {
         let mut l = Self::new(table.actions, config, seed)?;
         l.table = table;
@@ -436,11 +437,11 @@ impl Learner {
             }
         };
         match c.algorithm {
-            Algorithm::QLearning | Algorithm::Model => {
-                // (The model returned above.)
+            Algorithm::QLearning => {
                 let alpha = step(&self.table, &s, a);
                 *self.table.q_mut(&s, a) += alpha * delta;
             }
+            Algorithm::Model => unreachable!("the model is solved above"),
             Algorithm::Sarsa => {
                 // Replacing traces: the pair just taken is fully eligible.
                 self.traces.insert((s.clone(), a), 1.0);
