@@ -432,7 +432,7 @@ async fn fitting(
     }
     let references = set.resources().iter().filter(|r| {
         r.role == cb_services::Role::Reference
-            && potential.needs_reference()
+            && potential.takes_reference()
             && potential.accepts(&r.ty)
     });
     let fit: Vec<String> = set

@@ -33,6 +33,7 @@ use cb_runtime::node::{
 use cb_runtime::wire::{Contract, Uri};
 use cb_services::Chain;
 use cb_services::math::DMatrix;
+use cb_services::world::Occupancy;
 use cb_services::{PotentialKind, ResourceName, ResourceSet, Role, Signal, SignalType};
 use serde_json::Value;
 
@@ -77,6 +78,13 @@ pub trait Robot: Send + 'static {
     /// The kinematic chain an effector drives, for in-process plants ([`crate::law::Snapshot::of_robot`]);
     /// the one [`kinematics`](Self::kinematics) describes. `None` (the default) when it has none.
     fn chain(&self, _effector: &ResourceName) -> Option<Arc<Chain>> {
+        None
+    }
+    /// The occupancy of the robot's world over a position sensor's space, on which harmonic
+    /// controllers with a goal plan (for in-process plants, and the robot service's
+    /// `planning`); the same `Arc` while the world's obstacles stay put. `None` (the default)
+    /// when it has none.
+    fn occupancy(&self, _sensor: &ResourceName) -> Option<Arc<Occupancy>> {
         None
     }
 }
@@ -319,7 +327,8 @@ pub fn potential_info(p: PotentialKind) -> PotentialInfo {
             "phi = 1/2 sum(((q - mid) / half_width)^2): joint-range centring",
         ),
         PotentialKind::Harmonic => (
-            "a Cartesian position with a planned field",
+            "a Cartesian position, with a goal position (planned over the robot's world) or a \
+             field the plant gives",
             "phi = -ln(1 - u): a collision-free harmonic-function path",
         ),
         _ => ("see the cb-services documentation", ""),
@@ -327,7 +336,8 @@ pub fn potential_info(p: PotentialKind) -> PotentialInfo {
     PotentialInfo {
         potential: p,
         accepts: accepts.into(),
-        needs_reference: p == PotentialKind::Hooke,
+        needs_reference: p.needs_reference(),
+        takes_reference: p.takes_reference(),
         description: description.into(),
     }
 }
@@ -561,9 +571,13 @@ impl<R: Robot> Service for RobotService<R> {
         ServiceKind::Robot.as_str().into()
     }
     fn get(&self) -> Value {
-        let (time, scene) = {
+        let (time, scene, planning) = {
             let robot = lock(&self.robot);
-            (robot.time(), robot.scene())
+            (
+                robot.time(),
+                robot.scene(),
+                planning(&*robot, &self.sensors),
+            )
         };
         to_json(&RobotInfo {
             frame: self.feed.uri().frame_key(),
@@ -575,6 +589,7 @@ impl<R: Robot> Service for RobotService<R> {
             effectors: self.effectors.clone(),
             scene,
             kinematics: self.kinematics.clone(),
+            planning,
         })
     }
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
@@ -587,6 +602,27 @@ impl<R: Robot> Service for RobotService<R> {
             "a robot's service lives as long as the robot: a client cannot drop it",
         ))
     }
+}
+
+/// The planning grids of `sensors` on `robot`: one per occupancy they share.
+fn planning(robot: &dyn Robot, sensors: &[String]) -> Vec<crate::contract::RobotPlanning> {
+    let mut grids: Vec<(Arc<Occupancy>, Vec<String>)> = Vec::new();
+    for name in sensors {
+        let Some(o) = ResourceName::new(name.as_str())
+            .ok()
+            .and_then(|n| robot.occupancy(&n))
+        else {
+            continue;
+        };
+        match grids.iter_mut().find(|(g, _)| Arc::ptr_eq(g, &o)) {
+            Some((_, names)) => names.push(name.clone()),
+            None => grids.push((o, vec![name.clone()])),
+        }
+    }
+    grids
+        .into_iter()
+        .map(|(o, names)| crate::contract::RobotPlanning::of(names, &o))
+        .collect()
 }
 
 /// A robot's services; dropping this withdraws them and ends its frames.

@@ -7,7 +7,8 @@
 //! ```
 //!
 //! A controller is `potential(feedback, effector)`, or `potential(feedback, reference, effector)`
-//! for a potential that needs a reference (Hooke's law). `a <| b` is the paper's `a ◁ b`, "a
+//! for a potential that needs a reference (Hooke's law) or may take one (the harmonic
+//! potential's goal). `a <| b` is the paper's `a ◁ b`, "a
 //! subject-to b": `b` is superior, and `a` acts in its nullspace. The operator chains, most
 //! inferior first, so `c <| b <| a` is the law whose controllers are `[a, b, c]` in decreasing
 //! priority. `◁` may be written for `<|`. Whitespace is free.
@@ -41,10 +42,6 @@ fn potential_names() -> String {
         .map(|p| p.name())
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-fn needs_reference(p: PotentialKind) -> bool {
-    p == PotentialKind::Hooke
 }
 
 /// Parses a law in the textual syntax (default settings).
@@ -88,22 +85,28 @@ fn controller(text: &str) -> Result<ControllerSpec, SyntaxError> {
         .split(',')
         .map(|a| ResourceName::new(a.trim()).map_err(|e| bad(e.to_string())))
         .collect::<Result<Vec<_>, _>>()?;
-    let want = if needs_reference(potential) { 3 } else { 2 };
-    if names.len() != want {
-        let shape = if want == 3 {
-            "(feedback, reference, effector)"
-        } else {
-            "(feedback, effector)"
+    // Hooke's law takes a reference, the harmonic potential may (its goal), the others none.
+    let (least, most) = match (potential.needs_reference(), potential.takes_reference()) {
+        (true, _) => (3, 3),
+        (false, true) => (2, 3),
+        (false, false) => (2, 2),
+    };
+    if !(least..=most).contains(&names.len()) {
+        let shape = match (least, most) {
+            (3, _) => "3 resources (feedback, reference, effector)",
+            (_, 3) => "2 or 3 resources (feedback, [goal,] effector)",
+            _ => "2 resources (feedback, effector)",
         };
         return Err(bad(format!(
-            "{} takes {want} resources {shape}, got {}",
+            "{} takes {shape}, got {}",
             potential.name(),
             names.len()
         )));
     }
+    let with_reference = names.len() == 3;
     let mut names = names.into_iter();
     let feedback = names.next().expect("counted above");
-    let reference = if want == 3 { names.next() } else { None };
+    let reference = if with_reference { names.next() } else { None };
     let effector = names.next().expect("counted above");
     Ok(ControllerSpec {
         potential,
@@ -179,6 +182,8 @@ mod tests {
             ("spring(a/b, a/c)", "the potentials are hooke"),
             ("hooke(a/b, a/c)", "takes 3 resources"),
             ("joint_centring(a/b, a/c, a/d)", "takes 2 resources"),
+            ("harmonic(a/b)", "takes 2 or 3 resources"),
+            ("harmonic(a/b, a/c, a/d, a/e)", "takes 2 or 3 resources"),
             ("hooke(a/b, a/c, a/d", "not closed"),
             ("hooke a/b", "write `potential("),
             ("hooke(a/b, a c, a/d)", "invalid resource name"),
@@ -196,15 +201,23 @@ mod tests {
     }
 
     fn spec() -> impl Strategy<Value = ControllerSpec> {
-        (0..PotentialKind::ALL.len(), name(), name(), name()).prop_map(|(p, f, r, e)| {
-            let potential = PotentialKind::ALL[p];
-            ControllerSpec {
-                potential,
-                feedback: f,
-                reference: needs_reference(potential).then_some(r),
-                effector: e,
-            }
-        })
+        (
+            0..PotentialKind::ALL.len(),
+            name(),
+            name(),
+            name(),
+            any::<bool>(),
+        )
+            .prop_map(|(p, f, r, e, goal)| {
+                let potential = PotentialKind::ALL[p];
+                let with = potential.needs_reference() || (goal && potential.takes_reference());
+                ControllerSpec {
+                    potential,
+                    feedback: f,
+                    reference: with.then_some(r),
+                    effector: e,
+                }
+            })
     }
 
     proptest! {

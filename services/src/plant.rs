@@ -13,7 +13,8 @@
 //! with Jacobians declared from `arm` to the tip position (linear rows) and orientation (angular
 //! rows), plus any reference signals added with [`ChainPlant::set_reference`]. A harmonic field
 //! set with [`ChainPlant::set_field`] is the field of `arm/position`, for
-//! `c(harmonic, arm/position, arm)`.
+//! `c(harmonic, arm/position, arm)`; an occupancy set with [`ChainPlant::set_occupancy`] is the
+//! world `c(harmonic, arm/position, goal, arm)` plans over toward a position reference `goal`.
 
 use std::sync::Arc;
 
@@ -22,6 +23,7 @@ use crate::harmonic::HarmonicField;
 use crate::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
 use crate::resource::{NameError, Resource, ResourceName, ResourceSet, Role};
 use crate::signal::{Signal, SignalType};
+use crate::world::Occupancy;
 
 /// Why a plant could not be made or changed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -53,6 +55,8 @@ pub struct ChainPlant {
     references: Vec<(ResourceName, Signal)>,
     /// The harmonic field over the tip position (shared: plants are cloned freely).
     field: Option<Arc<HarmonicField>>,
+    /// The occupancy of the tip position's space, for harmonic controllers with a goal.
+    occupancy: Option<Arc<Occupancy>>,
 }
 
 impl ChainPlant {
@@ -81,6 +85,7 @@ impl ChainPlant {
             own,
             references: Vec::new(),
             field: None,
+            occupancy: None,
         })
     }
 
@@ -127,6 +132,12 @@ impl ChainPlant {
     /// Removes the harmonic field: harmonic controllers read absent.
     pub fn clear_field(&mut self) {
         self.field = None;
+    }
+
+    /// Sets the occupancy of the tip position's space (replacing any earlier one): harmonic
+    /// controllers with a goal reference plan their fields over it.
+    pub fn set_occupancy(&mut self, occupancy: impl Into<Arc<Occupancy>>) {
+        self.occupancy = Some(occupancy.into());
     }
 
     /// The typed resources, with the Jacobian mappings declared.
@@ -252,5 +263,11 @@ impl Plant for ChainPlant {
         } else {
             None
         }
+    }
+
+    fn occupancy(&self, feedback: &ResourceName) -> Option<&Arc<Occupancy>> {
+        (feedback == &self.position)
+            .then_some(self.occupancy.as_ref())
+            .flatten()
     }
 }

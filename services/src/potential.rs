@@ -31,10 +31,13 @@ pub enum PotentialKind {
     /// the half-width of joint `i`'s range; unbounded joints do not count.
     JointCentring,
     /// The collision-free harmonic potential (log form, `phi = -ln(1 - u)`) of a planned field
-    /// over Cartesian positions: a hand through its arm's Jacobian, or a base's position. No
-    /// reference: the goal is in the field, which the plant supplies ([`crate::Plant::field`];
-    /// without one the controller reads absent). The controller descends the field's direction
-    /// with a bounded step ([`HarmonicField::descent`]).
+    /// over Cartesian positions: a hand through its arm's Jacobian, or a base's position. With a
+    /// reference (a position: a triangulated ball) the goal is that position, and the controller
+    /// plans its field toward it over the occupancy of the robot's world the plant supplies
+    /// ([`crate::Plant::occupancy`], [`crate::world::FieldPlanner`]); without one the goal is in
+    /// a field the plant supplies ([`crate::Plant::field`]). Without either the controller reads
+    /// absent. It descends the field's direction with a bounded step
+    /// ([`HarmonicField::descent`]).
     Harmonic,
 }
 
@@ -78,6 +81,12 @@ impl PotentialKind {
     /// Whether the potential compares its feedback against a reference signal.
     pub fn needs_reference(self) -> bool {
         self == Self::Hooke
+    }
+
+    /// Whether the potential may take a reference: Hooke's law must, the harmonic potential may
+    /// (its goal).
+    pub fn takes_reference(self) -> bool {
+        matches!(self, Self::Hooke | Self::Harmonic)
     }
 
     /// Whether the effector must be the very configuration the potential is defined on (no

@@ -8,8 +8,9 @@
 //!
 //! The rules:
 //! 1. the potential accepts the feedback's type;
-//! 2. a potential that needs a reference has one of the feedback's type (any sensor, feedback or
-//!    reference, other than the feedback itself); one that does not, has none;
+//! 2. a potential that needs a reference (Hooke's law) has one of the feedback's type (any
+//!    sensor, feedback or reference, other than the feedback itself); the harmonic potential may
+//!    have one, a goal of the same kind; the others have none;
 //! 3. the effector either has the feedback's type (the potential's output is then already in
 //!    motor coordinates), or the model declares a Jacobian from the effector to the feedback;
 //!    conditioning and centring potentials take only the first form.
@@ -371,8 +372,8 @@ impl ResourceSet {
                 ),
             });
         }
-        match (&spec.reference, potential.needs_reference()) {
-            (None, true) => {
+        match (&spec.reference, potential.takes_reference()) {
+            (None, _) if potential.needs_reference() => {
                 return Err(TypeError::MissingReference {
                     potential,
                     ty: feedback.ty.clone(),
@@ -397,7 +398,7 @@ impl ResourceSet {
                     });
                 }
             }
-            (None, false) => {}
+            (None, _) => {}
         }
         let effector = self.require(&spec.effector, Role::Effector)?;
         let Some(map) = self.effector_map(potential, feedback, effector) else {
@@ -433,13 +434,17 @@ impl ResourceSet {
         let mut out = Vec::new();
         for &potential in potentials {
             for feedback in self.fits(potential) {
-                let references: Vec<Option<ResourceName>> = if potential.needs_reference() {
-                    self.references_for(feedback)
-                        .map(|r| Some(r.name.clone()))
-                        .collect()
-                } else {
-                    vec![None]
-                };
+                // Without a reference first where one may be left out (a harmonic field the
+                // plant supplies), then each that fits.
+                let references: Vec<Option<ResourceName>> = (!potential.needs_reference())
+                    .then_some(None)
+                    .into_iter()
+                    .chain(
+                        self.references_for(feedback)
+                            .filter(|_| potential.takes_reference())
+                            .map(|r| Some(r.name.clone())),
+                    )
+                    .collect();
                 for reference in references {
                     for effector in self.with_role(Role::Effector) {
                         if self.effector_map(potential, feedback, effector).is_some() {
@@ -688,6 +693,7 @@ mod tests {
                 "c(manipulability, right_arm_joints, right_arm)",
                 "c(joint_centring, right_arm_joints, right_arm)",
                 "c(harmonic, hand_position, right_arm)",
+                "c(harmonic, hand_position - hue_position, right_arm)",
             ]
         );
         // Exhaustively: nothing outside the list type-checks.
@@ -714,18 +720,35 @@ mod tests {
         assert_eq!(legal, all.len());
     }
 
-    /// Issue 5: the harmonic potential takes a position, no reference, and an effector that is
-    /// the position itself or maps to it (the hand through the arm, not the head).
+    /// Issue 5: the harmonic potential takes a position, a goal position or none, and an
+    /// effector that is the position itself or maps to it (the hand through the arm, not the
+    /// head).
     #[test]
     fn harmonic_controllers_are_typed() {
         let mut set = dexter();
         let reach = spec(PotentialKind::Harmonic, "hand_position", None, "right_arm");
         assert_eq!(set.check(&reach).unwrap().map, EffectorMap::Jacobian);
+        let to_ball = spec(
+            PotentialKind::Harmonic,
+            "hand_position",
+            Some("hue_position"),
+            "right_arm",
+        );
+        assert_eq!(set.check(&to_ball).unwrap().map, EffectorMap::Jacobian);
         let err = set
             .check(&spec(
                 PotentialKind::Harmonic,
                 "hand_position",
-                Some("hue_position"),
+                Some("hue_heading"),
+                "right_arm",
+            ))
+            .unwrap_err();
+        assert!(matches!(err, TypeError::Reference { .. }), "{err}");
+        let err = set
+            .check(&spec(
+                PotentialKind::JointCentring,
+                "right_arm_joints",
+                Some("right_arm_joints"),
                 "right_arm",
             ))
             .unwrap_err();
@@ -772,8 +795,14 @@ mod tests {
         .unwrap();
         let drive = spec(PotentialKind::Harmonic, "base_position", None, "base");
         assert_eq!(set.check(&drive).unwrap().map, EffectorMap::Direct);
+        let legal = set.legal_controllers(&[PotentialKind::Harmonic]);
+        // Each without a goal, and with each other position as its goal.
+        assert_eq!(legal.len(), 4 * 3);
         assert_eq!(
-            set.legal_controllers(&[PotentialKind::Harmonic]),
+            legal
+                .into_iter()
+                .filter(|c| c.reference.is_none())
+                .collect::<Vec<_>>(),
             vec![
                 reach,
                 spec(PotentialKind::Harmonic, "hand_position", None, "base"),

@@ -28,12 +28,17 @@ struct Rig {
 }
 
 fn rig(kind: Model, tag: &str) -> Result<Rig> {
+    let world = kind.default_world();
+    rig_in(kind, world, tag)
+}
+
+fn rig_in(kind: Model, world: cb_services::world::World, tag: &str) -> Result<Rig> {
     let node = Arc::new(Node::start(&NodeConfig::new(
         kind.name(),
         &[&socket(tag)],
         &[],
     ))?);
-    let sim = Sim::new(&kind, kind.default_world(), SimConfig::default())?;
+    let sim = Sim::new(&kind, world, SimConfig::default())?;
     let host = SimHost::start(&node, sim, Pace::Lockstep)?;
     Ok(Rig {
         node,
@@ -442,5 +447,198 @@ fn the_actor_path_gives_the_direct_trajectory_bit_for_bit() -> Result<()> {
     for (i, (d, l)) in direct.iter().zip(&live).enumerate() {
         assert_eq!(d, l, "cycle {i}: the paths part");
     }
+    Ok(())
+}
+
+/// Issue 15, item 3: the harmonic potential on the robots through their services. The law
+/// takes each robot's planning grid from its robot service and plans toward a sensed goal
+/// (Dexter's triangulated ball; on uBot-5 a reference at the ball): the hand descends the
+/// field to the ball and comes to rest within the margin of the table it lies on, never in the
+/// table; the first value is the direct path's (the robot's own grid). With manipulability,
+/// joint centring and Hooke's law (the tests above), every potential runs on both robots.
+#[test]
+fn harmonic_reaches_the_ball_on_each_robot_through_its_services() -> Result<()> {
+    use cb_actors::Robot;
+    use cb_actors::law::Snapshot;
+    use cb_services::BoundLaw;
+    for (model, goal) in [(Model::dexter(), "stereo.red"), (Model::ubot5(), "target")] {
+        let node = model.name().to_string();
+        let mut rig = rig(model.clone(), &format!("harmonic-{node}"))?;
+        let target = ball(&rig);
+        if node == "dexter" {
+            look_at_ball(&rig)?;
+        } else {
+            rig.reference("target", Signal::position(&target)?)?;
+        }
+        let table = rig.host.with(|s| {
+            let t = s.world().get("table").unwrap();
+            t.shape().compute_aabb(t.pose()).maxs.z
+        });
+        let text = format!("harmonic({node}/right_hand.position, {node}/{goal}, {node}/right_arm)");
+        let (phis, state) = block_on(async {
+            let law = syntax::parse(&text)?;
+            let mut runner = LawRunner::bind(Arc::clone(&rig.node), law, LawConfig::default())
+                .await
+                .context("bind")?;
+            let mut phis = Vec::new();
+            let mut state = State(Vec::new());
+            for _ in 0..3000 {
+                match timeout(LIMIT, runner.cycle()).await? {
+                    Cycle::Stepped(step) => {
+                        phis.push(
+                            step.controllers[0]
+                                .phi
+                                .with_context(|| format!("{text}: absent ({})", step.state))?,
+                        );
+                        state = step.state.clone();
+                        if phase_of(&step.state) == LawPhase::Quiescent {
+                            break;
+                        }
+                    }
+                    Cycle::Idle => {}
+                    other => anyhow::bail!("{text}: {other:?}"),
+                }
+                rig.host.step(2);
+                let h = hand(&rig, "right_hand.position");
+                anyhow::ensure!(h.z > table, "{text}: the hand went into the table at {h}");
+            }
+            anyhow::Ok((phis, state))
+        })?;
+        assert_eq!(
+            state.0[0],
+            cb_services::Predicate::Converged,
+            "{text}: {state}"
+        );
+        let miss = (hand(&rig, "right_hand.position") - target).norm();
+        assert!(miss < 0.09, "{text}: the hand ended {miss} m from the ball");
+        assert!(
+            phis.last() < phis.first() && *phis.last().unwrap() < 0.1,
+            "{text}: phi falls to the goal: {:?} .. {:?}",
+            phis.first(),
+            phis.last()
+        );
+        // The direct path: the same first value from the robot's own grid.
+        let mut sim = Sim::new(&model, model.default_world(), SimConfig::default())?;
+        let local = if node == "dexter" {
+            sim.place("head", &[-0.35, 0.95])?;
+            sim.step(1);
+            syntax::parse("harmonic(right_hand.position, stereo.red, right_arm)")?
+        } else {
+            syntax::parse("harmonic(right_hand.position, target, right_arm)")?
+        };
+        let mut resources = sim.resources();
+        let mut snapshot = Snapshot::of_robot(&sim, &resources);
+        if node != "dexter" {
+            resources.add(cb_services::Resource::new(
+                cb_services::ResourceName::new("target")?,
+                cb_services::Role::Reference,
+                SignalType::Position,
+            ))?;
+            snapshot.insert_signal(
+                cb_services::ResourceName::new("target")?,
+                Signal::position(&target)?,
+            );
+        }
+        let mut bound = BoundLaw::bind(local, &resources)?;
+        let step = bound.step(&snapshot, 0.01)?;
+        let first = step.controllers[0]
+            .phi
+            .context("the direct path reads absent")?;
+        assert!(
+            (first - phis[0]).abs() <= 1e-9 * first.abs().max(1.0),
+            "{text}: direct {first}, through services {}",
+            phis[0]
+        );
+    }
+    Ok(())
+}
+
+/// Issue 15, item 4 (the first part): uBot-5 drives. A ball beyond arm's length, on a far table
+/// behind a wall: the harmonic controller on the base's position, planned over the floor's grid
+/// toward the ball, drives the base around the wall (its footprint never touching it) and
+/// stops beside the far table; from there Hooke's law reaches the ball with the right arm.
+#[test]
+fn ubot5_drives_around_a_wall_to_a_ball_beyond_its_reach_and_reaches_it() -> Result<()> {
+    use cb_services::math::{Isometry3, Vector3};
+    use cb_services::world::{Body, cuboid};
+    let model = Model::ubot5();
+    let mut world = model.default_world();
+    let far = Isometry3::translation(1.7, -0.1, 0.28);
+    world.add(Body::obstacle(
+        "far_table",
+        cuboid(Vector3::new(0.2, 0.3, 0.02))?,
+        far,
+    )?)?;
+    let wall = Isometry3::translation(0.85, -0.3, 0.5);
+    world.add(Body::obstacle(
+        "wall",
+        cuboid(Vector3::new(0.05, 0.8, 0.5))?,
+        wall,
+    )?)?;
+    let ball = Vector3::new(1.53, -0.15, 0.335);
+    world.set_pose("red_ball", Isometry3::translation(ball.x, ball.y, ball.z))?;
+    let mut rig = rig_in(model, world.clone(), "drive")?;
+    rig.reference("target", Signal::position(&ball)?)?;
+    let reach_before = (hand(&rig, "right_hand.position") - ball).norm();
+    let drive = "harmonic(ubot5/base.position, ubot5/target, ubot5/base)";
+    let (state, widest) = block_on(async {
+        let law = syntax::parse(drive)?;
+        let mut runner = LawRunner::bind(Arc::clone(&rig.node), law, LawConfig::default())
+            .await
+            .context("bind")?;
+        let mut state = State(Vec::new());
+        let mut widest = f64::NEG_INFINITY;
+        for _ in 0..6000 {
+            match timeout(LIMIT, runner.cycle()).await? {
+                Cycle::Stepped(step) => {
+                    state = step.state.clone();
+                    if phase_of(&step.state) == LawPhase::Quiescent {
+                        break;
+                    }
+                }
+                Cycle::Idle => {}
+                other => anyhow::bail!("{drive}: {other:?}"),
+            }
+            rig.host.step(2);
+            let base = hand(&rig, "base.position");
+            widest = widest.max(base.y);
+            let p = cb_services::math::Point3::new(base.x, base.y, 0.3);
+            for b in ["wall", "table", "far_table"] {
+                let d = world.get(b).unwrap().distance_to_point(&p);
+                anyhow::ensure!(
+                    d >= 0.18,
+                    "{drive}: the base came {d} m from the {b} at {base}"
+                );
+            }
+        }
+        anyhow::Ok((state, widest))
+    })?;
+    let base = hand(&rig, "base.position");
+    assert_eq!(
+        state.0[0],
+        cb_services::Predicate::Converged,
+        "{drive}: {state}"
+    );
+    let apart = ((base - ball).xy()).norm();
+    assert!(
+        apart < 0.4,
+        "{drive}: the base stopped {apart} m from the ball, at {base}"
+    );
+    assert!(
+        widest > 0.5 + 0.18,
+        "{drive}: went round the wall? widest y {widest}"
+    );
+    assert!(
+        reach_before > 1.0,
+        "the ball started beyond reach ({reach_before} m)"
+    );
+    let reach = "joint_centring(ubot5/right_arm.joints, ubot5/right_arm) \
+                 <| hooke(ubot5/right_hand.position, ubot5/target, ubot5/right_arm)";
+    let state = block_on(async { timeout(LIMIT, rig.run(reach, 3000, 2)).await? })?;
+    let miss = (hand(&rig, "right_hand.position") - ball).norm();
+    assert!(
+        miss < 0.01,
+        "the hand is {miss} m from the ball (state {state})"
+    );
     Ok(())
 }

@@ -164,8 +164,10 @@ struct Item {
 /// The paper's four boxes, each entry legal or not given the choices made.
 #[derive(Debug, Serialize)]
 struct Boxes {
-    /// Whether the chosen potential takes a reference (`null` before one is chosen).
+    /// Whether the chosen potential needs a reference (`null` before one is chosen).
     needs_reference: Option<bool>,
+    /// Whether it may take one (the harmonic potential's goal is optional).
+    takes_reference: Option<bool>,
     potentials: Vec<Item>,
     feedback: Vec<Item>,
     references: Vec<Item>,
@@ -253,7 +255,7 @@ fn boxes(snapshot: &Snapshot, choice: &Choice) -> Result<Boxes, String> {
         .map(|r| {
             let reason = match (potential, feedback) {
                 (None, _) => Some("choose a potential first".to_string()),
-                (Some(p), _) if !p.needs_reference() => Some(format!("{p} takes no reference")),
+                (Some(p), _) if !p.takes_reference() => Some(format!("{p} takes no reference")),
                 (Some(_), None) => Some("choose a feedback sensor first".to_string()),
                 (Some(_), Some(f)) if f.signal != r.signal => {
                     Some(format!("this is {}; the feedback is {}", r.ty, f.ty))
@@ -292,6 +294,7 @@ fn boxes(snapshot: &Snapshot, choice: &Choice) -> Result<Boxes, String> {
         .collect::<Result<_, String>>()?;
     Ok(Boxes {
         needs_reference: potential.map(PotentialKind::needs_reference),
+        takes_reference: potential.map(PotentialKind::takes_reference),
         potentials,
         feedback: feedback_box,
         references,

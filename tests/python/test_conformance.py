@@ -643,6 +643,32 @@ class Frames(Sim):
         self.assertEqual(set(s["references"]), self.names("reference"))
         self.assertEqual(set(s["effectors"]), self.names("effector"))
 
+    def test_robot_planning_grids_cover_its_hands_and_add_up(self):
+        planning = self.get(self.robot)["planning"]
+        self.assertEqual(len(planning), 1, "both hands share one grid")
+        grid = planning[0]
+        self.assertEqual(
+            set(grid),
+            {"sensors", "origin", "cell", "dims", "margin", "goal_within", "runs"},
+            grid.keys(),
+        )
+        self.assertEqual(set(grid["sensors"]), {"right_hand.position", "left_hand.position"})
+        nx, ny, nz = grid["dims"]
+        self.assertEqual(sum(grid["runs"]), nx * ny * nz)
+        self.assertTrue(all(isinstance(r, int) and r >= 0 for r in grid["runs"]))
+        self.assertGreater(sum(grid["runs"][1::2]), 0, "the table occupies cells")
+        # The right hand's home is in a free cell.
+        hand = self.get(self.uri("sensor", "right_hand.position"))["value"]
+        i, j, k = (int((hand[a] - grid["origin"][a]) // grid["cell"]) for a in range(3))
+        index = i + nx * (j + ny * k)
+        seen, occupied = 0, False
+        for r in grid["runs"]:
+            if index < seen + r:
+                break
+            seen += r
+            occupied = not occupied
+        self.assertFalse(occupied, "the hand's cell is free")
+
     def test_robot_refuses_replace_and_drop(self):
         self.error(self.robot, {"v": 1, "op": "replace", "state": {}}, "invalid_state")
         self.error(self.robot, {"v": 1, "op": "drop"}, "forbidden")
@@ -1100,6 +1126,13 @@ class Potentials(Sim):
     def test_hookes_law_needs_a_reference(self):
         self.assertIs(self.get(self.uri("potential", "hooke"))["needs_reference"], True)
         self.assertIs(self.get(self.uri("potential", "joint_centring"))["needs_reference"], False)
+
+    def test_the_harmonic_potential_may_take_a_goal(self):
+        harmonic = self.get(self.uri("potential", "harmonic"))
+        self.assertIs(harmonic["needs_reference"], False)
+        self.assertIs(harmonic["takes_reference"], True)
+        self.assertIs(self.get(self.uri("potential", "hooke"))["takes_reference"], True)
+        self.assertIs(self.get(self.uri("potential", "joint_centring"))["takes_reference"], False)
 
 
 # ==============================================================================================

@@ -8,28 +8,39 @@ use std::time::Duration;
 
 use cb_runtime::node::{Node, NodeError};
 use cb_runtime::wire::Operation;
+use cb_services::world::Occupancy;
 use cb_services::{
     Chain, ControlLaw, Resource, ResourceName, ResourceSet, RobotModel, Role, SignalType,
 };
 
 use super::runner::{Feed, Read, decode};
 use super::{BindError, Bound, Source};
-use crate::contract::{Address, RobotInfo, RobotKinematics, ServiceKind};
+use crate::contract::{Address, RobotInfo, RobotKinematics, RobotPlanning, ServiceKind};
 use crate::robot::RobotFrame;
 
 /// The chains the effectors of the law's robots drive, by the effectors' names.
 pub(super) type Chains = BTreeMap<ResourceName, Arc<Chain>>;
+/// The occupancy of the law's robots' worlds over their position sensors' spaces, by sensor.
+pub(super) type Grids = BTreeMap<ResourceName, Arc<Occupancy>>;
+
+/// What the robots' services say of their bodies and worlds, for the potentials that need more
+/// than signals: the chains (manipulability) and the planning grids (harmonic, with a goal).
+#[derive(Debug, Default)]
+pub(super) struct Models {
+    pub chains: Chains,
+    pub grids: Grids,
+}
 
 /// Finds each resource of `law`, reads its type, and builds the resource set it binds against;
 /// a resource whose robot streams frames is read from them (its feed added to `feeds`, or one
-/// already there reused), any other by requests. Also the chains of the robots' effectors, as
-/// their robot services give them.
+/// already there reused), any other by requests. Also the chains of the robots' effectors and
+/// their planning grids, as their robot services give them.
 pub(super) async fn resolve(
     node: &Arc<Node>,
     law: &ControlLaw,
     timeout: Duration,
     feeds: &mut Vec<Feed>,
-) -> Result<(ResourceSet, Vec<Bound>, Chains), BindError> {
+) -> Result<(ResourceSet, Vec<Bound>, Models), BindError> {
     let mut wanted: BTreeMap<ResourceName, Role> = BTreeMap::new();
     for e in &law.controllers {
         let c = &e.controller;
@@ -117,9 +128,9 @@ pub(super) async fn resolve(
     nodes.sort_unstable();
     nodes.dedup();
     let mut carried: BTreeMap<(String, String), usize> = BTreeMap::new();
-    let mut chains = Chains::new();
+    let mut models = Models::default();
     for on in nodes {
-        for (local, robot) in robots_on(node, on, feeds, &mut chains).await {
+        for (local, robot) in robots_on(node, on, feeds, &mut models).await {
             carried.entry((on.to_string(), local)).or_insert(robot);
         }
     }
@@ -137,7 +148,7 @@ pub(super) async fn resolve(
                 .expect("both resources are in the set");
         }
     }
-    Ok((set, bound, chains))
+    Ok((set, bound, models))
 }
 
 /// The robots on node `on` that stream frames: each subscribed (or its feed in `feeds` reused),
@@ -146,7 +157,7 @@ async fn robots_on(
     node: &Node,
     on: &str,
     feeds: &mut Vec<Feed>,
-    chains: &mut Chains,
+    models: &mut Models,
 ) -> Vec<(String, usize)> {
     let filter = cb_runtime::node::Filter {
         kind: Some(ServiceKind::Robot.to_string()),
@@ -173,8 +184,9 @@ async fn robots_on(
             continue;
         };
         if let Some(k) = &info.kinematics {
-            chains_of(on, k, chains);
+            chains_of(on, k, &mut models.chains);
         }
+        grids_of(on, &info.planning, &mut models.grids);
         let index = match feeds.iter().position(|f| f.uri == robot.uri) {
             Some(i) => i,
             None => match node.subscribe_frames::<RobotFrame>(&robot.uri).await {
@@ -223,6 +235,26 @@ fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
             continue;
         };
         chains.insert(address.name().clone(), Arc::new(chain));
+    }
+}
+
+/// The planning grids a robot on node `on` gives, added to `grids` under its sensors' names
+/// there; one that does not decode is left out (a harmonic controller with a goal on those
+/// sensors then reads absent).
+fn grids_of(on: &str, planning: &[RobotPlanning], grids: &mut Grids) {
+    for p in planning {
+        let occupancy = match p.occupancy() {
+            Ok(o) => Arc::new(o),
+            Err(e) => {
+                tracing::debug!(node = on, "a planning grid does not decode: {e}");
+                continue;
+            }
+        };
+        for sensor in &p.sensors {
+            if let Ok(address) = Address::new(on, sensor) {
+                grids.insert(address.name().clone(), Arc::clone(&occupancy));
+            }
+        }
     }
 }
 

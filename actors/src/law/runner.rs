@@ -21,7 +21,7 @@ use tokio::task::JoinSet;
 use tracing::Instrument;
 
 use super::controller::{self, ControllerActor, Evaluate, Failure};
-use super::resolve::{Chains, resolve};
+use super::resolve::{Chains, Grids, resolve};
 use super::{BindError, Bound, LawConfig, Snapshot, Source};
 use crate::contract::{self, Command, EffectorStatus, SensorState};
 use crate::robot::RobotFrame;
@@ -75,6 +75,9 @@ pub struct LawRunner {
     /// The chains the robots' effectors drive (for manipulability), shared by every cycle's
     /// snapshot.
     chains: Arc<Chains>,
+    /// The planning grids of the robots' position sensors (for harmonic controllers with a
+    /// goal), as the robots gave them when the law was bound.
+    grids: Arc<Grids>,
     feeds: Vec<Feed>,
     /// Command senders of the effectors read from frames, by (qualified) name.
     senders: BTreeMap<ResourceName, CommandSender<Command>>,
@@ -149,7 +152,7 @@ impl LawRunner {
         config: LawConfig,
     ) -> Result<Self, BindError> {
         let mut feeds = Vec::new();
-        let (set, resources, chains) =
+        let (set, resources, models) =
             resolve(&node, &law, config.bind_timeout, &mut feeds).await?;
         let n = law.controllers.len();
         let bound = BoundLaw::bind(law, &set)?;
@@ -174,7 +177,8 @@ impl LawRunner {
             watches,
             siblings: vec![BTreeMap::new(); resources.len()],
             resources,
-            chains: Arc::new(chains),
+            chains: Arc::new(models.chains),
+            grids: Arc::new(models.grids),
         })
     }
 
@@ -221,7 +225,7 @@ impl LawRunner {
         let resolved = resolve(&self.node, &law, self.config.bind_timeout, &mut feeds).await;
         // Resolving only adds robots, so the old resources' indices hold either way.
         self.feeds = feeds;
-        let (set, resources, chains) = resolved?;
+        let (set, resources, models) = resolved?;
         let old: Vec<ControllerSpec> = self.specs();
         self.bound.rebind(law, &set)?;
         // Every controller starts afresh (a restart is a new actor); the law keeps the `phidot`
@@ -241,7 +245,8 @@ impl LawRunner {
         self.set = set;
         self.siblings = vec![BTreeMap::new(); resources.len()];
         self.resources = resources;
-        self.chains = Arc::new(chains);
+        self.chains = Arc::new(models.chains);
+        self.grids = Arc::new(models.grids);
         Ok(())
     }
 
@@ -411,6 +416,7 @@ impl LawRunner {
     async fn step_on(&mut self, reads: Vec<Read>, trace: TraceContext) -> Cycle {
         let mut snapshot = Snapshot {
             chains: Arc::clone(&self.chains),
+            occupancy: Arc::clone(&self.grids),
             ..Snapshot::default()
         };
         let mut time: Option<f64> = None;

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use cb_services::control::{EffectorState, JacobianView};
 use cb_services::kinematics::JointRange;
 use cb_services::math::DMatrix;
+use cb_services::world::Occupancy;
 use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal};
 
 use super::runner::effector_state;
@@ -21,6 +22,8 @@ pub struct Snapshot {
     pub(super) effectors: BTreeMap<ResourceName, (Vec<f64>, Vec<JointRange>)>,
     /// The chains the robots' effectors drive, fixed for the law's binding.
     pub(super) chains: Arc<BTreeMap<ResourceName, Arc<Chain>>>,
+    /// The occupancy of the robots' worlds over their position sensors' spaces, by sensor.
+    pub(super) occupancy: Arc<BTreeMap<ResourceName, Arc<Occupancy>>>,
 }
 
 impl Snapshot {
@@ -48,6 +51,7 @@ impl Snapshot {
     pub fn of_robot(robot: &dyn crate::Robot, resources: &ResourceSet) -> Self {
         let mut snapshot = Self::default();
         let mut chains = BTreeMap::new();
+        let mut occupancy = BTreeMap::new();
         for r in resources.resources() {
             if r.role == Role::Effector {
                 if let Some(e) = robot.effector(&r.name)
@@ -60,6 +64,9 @@ impl Snapshot {
                 }
                 continue;
             }
+            if let Some(o) = robot.occupancy(&r.name) {
+                occupancy.insert(r.name.clone(), o);
+            }
             let Some(sensed) = robot.sense(&r.name) else {
                 continue;
             };
@@ -71,6 +78,7 @@ impl Snapshot {
             }
         }
         snapshot.chains = Arc::new(chains);
+        snapshot.occupancy = Arc::new(occupancy);
         snapshot
     }
 }
@@ -90,5 +98,8 @@ impl Plant for Snapshot {
     }
     fn chain(&self, effector: &ResourceName) -> Option<&Chain> {
         self.chains.get(effector).map(|c| &**c)
+    }
+    fn occupancy(&self, feedback: &ResourceName) -> Option<&Arc<Occupancy>> {
+        self.occupancy.get(feedback)
     }
 }

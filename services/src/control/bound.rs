@@ -1,15 +1,19 @@
 //! A law bound to a robot's resources and stepped against a [`Plant`]: each controller
 //! evaluates itself into a [`Contribution`], and the law composes them into commands.
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use crate::harmonic::HarmonicField;
 use crate::kinematics::{Chain, JointRange};
+use crate::math::Point3;
 use crate::math::{DVector, fit};
 use crate::potential::{self, Evaluation, PotentialKind};
 use crate::predicate::{PhiDot, Predicate, State};
 use crate::resource::{ControllerSpec, EffectorMap, ResourceName, ResourceSet, TypedController};
 use crate::signal::Signal;
+use crate::world::{FieldPlanner, Occupancy};
 
 use super::compose::{RowBasis, Task, TaskJacobian, bounded_sum_into, contributions_into};
 use super::damping::{non_negative, positive};
@@ -34,9 +38,16 @@ pub trait Plant {
     fn chain(&self, _effector: &ResourceName) -> Option<&Chain> {
         None
     }
-    /// The harmonic field planned over a position sensor's space (for the harmonic potential);
-    /// `None` when there is none this cycle (the controller then reads as absent).
+    /// The harmonic field planned over a position sensor's space (for the harmonic potential
+    /// without a goal reference); `None` when there is none this cycle (the controller then
+    /// reads as absent).
     fn field(&self, _feedback: &ResourceName) -> Option<&HarmonicField> {
+        None
+    }
+    /// The occupancy of the robot's world over a position sensor's space (for the harmonic
+    /// potential with a goal reference, which plans its own field on it); `None` when there is
+    /// none (the controller then reads as absent). The same `Arc` while the world is unchanged.
+    fn occupancy(&self, _feedback: &ResourceName) -> Option<&Arc<Occupancy>> {
         None
     }
 }
@@ -103,6 +114,8 @@ pub struct BoundController {
     offset: usize,
     dim: usize,
     gain: f64,
+    /// A harmonic controller's field toward its goal reference, kept between cycles.
+    planner: FieldPlanner,
 }
 
 /// What one controller gives a cycle: its potential's value and gradient, and its task.
@@ -117,9 +130,15 @@ impl BoundController {
         &self.typed.spec
     }
 
+    /// How many fields a harmonic controller with a goal reference has planned (0 for others).
+    pub fn plans(&self) -> u64 {
+        self.planner.plans()
+    }
+
     /// Evaluates the controller on the plant: `None` when its stimulus, effector or Jacobian is
-    /// not available this cycle.
-    pub fn evaluate(&self, plant: &dyn Plant) -> Result<Option<Contribution>, StepError> {
+    /// not available this cycle. A harmonic controller with a goal plans its field here when
+    /// the goal's cell or the world's occupancy changed (see [`FieldPlanner`]).
+    pub fn evaluate(&mut self, plant: &dyn Plant) -> Result<Option<Contribution>, StepError> {
         let mut out = Contribution::empty();
         Ok(self.evaluate_into(plant, &mut out)?.then_some(out))
     }
@@ -129,7 +148,7 @@ impl BoundController {
     /// centring it allocates nothing once `out` has held this controller's contribution; the
     /// harmonic and manipulability potentials still allocate their own evaluations.
     pub fn evaluate_into(
-        &self,
+        &mut self,
         plant: &dyn Plant,
         out: &mut Contribution,
     ) -> Result<bool, StepError> {
@@ -180,8 +199,18 @@ impl BoundController {
         match (spec.potential, reference) {
             (PotentialKind::Hooke, Some(r)) => potential::hooke_between_into(feedback, r, eval)
                 .map_err(|e| bad(&spec.feedback, e.to_string()))?,
-            (PotentialKind::Harmonic, _) => {
-                let Some(field) = plant.field(&spec.feedback) else {
+            (PotentialKind::Harmonic, goal) => {
+                let field = match goal {
+                    None => plant.field(&spec.feedback),
+                    // A goal the planner refuses (outside the grid, no free cell near it) is
+                    // no stimulus; so is a world the plant has no occupancy of.
+                    Some(goal) => plant.occupancy(&spec.feedback).and_then(|occupancy| {
+                        let v = goal.values();
+                        let point = Point3::new(v[0], v[1], v[2]);
+                        self.planner.field(occupancy, &point).ok().map(|f| &**f)
+                    }),
+                };
+                let Some(field) = field else {
                     return Ok(false);
                 };
                 // Outside the grid, in an occupied cell or cut off from the goal the field has
@@ -366,6 +395,7 @@ impl BoundLaw {
                 offset,
                 dim: d,
                 gain: entry.gain.unwrap_or(s.gain),
+                planner: FieldPlanner::default(),
             });
         }
         let phidot = vec![PhiDot::new(); controllers.len()];
@@ -380,16 +410,18 @@ impl BoundLaw {
         })
     }
 
-    /// Replaces the law between steps; controllers that stay keep their `phidot` history.
+    /// Replaces the law between steps; controllers that stay keep their `phidot` history and
+    /// their planned field.
     pub fn rebind(&mut self, law: ControlLaw, resources: &ResourceSet) -> Result<(), LawError> {
         let mut next = Self::bind(law, resources)?;
-        for (i, c) in next.controllers.iter().enumerate() {
+        for (i, c) in next.controllers.iter_mut().enumerate() {
             if let Some(j) = self
                 .controllers
                 .iter()
                 .position(|o| o.typed.spec == c.typed.spec)
             {
                 next.phidot[i] = self.phidot[j].clone();
+                c.planner = self.controllers[j].planner.clone();
             }
         }
         *self = next;
@@ -479,7 +511,7 @@ impl BoundLaw {
         dt: f64,
         out: &mut Step,
     ) -> Result<(), StepError> {
-        for (i, c) in self.controllers.iter().enumerate() {
+        for (i, c) in self.controllers.iter_mut().enumerate() {
             self.scratch.present[i] = c.evaluate_into(plant, &mut self.scratch.contributions[i])?;
         }
         self.compose_present(plant, dt, out)

@@ -221,3 +221,130 @@ fn no_field_reads_absent() {
     arm.clear_field();
     assert_eq!(bound.step(&arm, 0.01).unwrap().state.to_string(), "-");
 }
+
+fn harmonic_to(chain: &str, goal: &str) -> ControllerSpec {
+    ControllerSpec {
+        reference: Some(name(goal)),
+        ..harmonic(chain)
+    }
+}
+
+fn goal_signal(p: &Point3<f64>) -> crate::signal::Signal {
+    crate::signal::Signal::new(crate::signal::SignalType::Position, vec![p.x, p.y, p.z]).unwrap()
+}
+
+/// Issue 15, item 3: with a goal reference the controller plans its own field over the world's
+/// occupancy the plant gives, reaches the goal over the wall as with a field given whole, and
+/// plans again only when the goal moves to another cell or the world changes (from the last
+/// plan: a warm start).
+#[test]
+fn the_hand_plans_its_own_field_toward_a_goal_reference() {
+    let (mut arm, mut world, occupancy, goal) = panda_over_a_wall();
+    let occupancy = std::sync::Arc::new(occupancy);
+    arm.set_occupancy(std::sync::Arc::clone(&occupancy));
+    arm.set_reference("goal", goal_signal(&goal)).unwrap();
+    let law = ControlLaw::prioritized([harmonic_to("arm", "goal")]);
+    let mut bound = BoundLaw::bind(law.clone(), &arm.resources()).unwrap();
+    let mut plant = arm.clone();
+    let mut steps = 0;
+    let mut over = false;
+    while steps < 2000 {
+        let step = bound.step(&plant, 0.01).unwrap();
+        plant.apply(&step).unwrap();
+        steps += 1;
+        let p = position(&plant);
+        over |= p.z > 0.6;
+        let (_, d) = world.nearest_obstacle(&p).unwrap();
+        assert!(d >= 0.03, "step {steps}: {d} m from the wall at {p}");
+        if step.state.to_string() == "1" {
+            break;
+        }
+    }
+    let error = (position(&plant) - goal).norm();
+    assert!(
+        error < 1e-3,
+        "ended {error} m from the goal after {steps} steps"
+    );
+    assert!(over, "did not go over the wall");
+    assert_eq!(
+        bound.controllers()[0].plans(),
+        1,
+        "one plan for a goal that stays"
+    );
+    // Within its cell the goal is the same plan; in another cell, a new one.
+    let mut bound = BoundLaw::bind(law, &arm.resources()).unwrap();
+    bound.step(&arm, 0.01).unwrap();
+    arm.set_reference("goal", goal_signal(&(goal + Vector3::new(0.01, 0.0, 0.0))))
+        .unwrap();
+    bound.step(&arm, 0.01).unwrap();
+    assert_eq!(bound.controllers()[0].plans(), 1);
+    let moved = goal + Vector3::new(0.1, 0.0, 0.0);
+    arm.set_reference("goal", goal_signal(&moved)).unwrap();
+    let step = bound.step(&arm, 0.01).unwrap();
+    assert_eq!(bound.controllers()[0].plans(), 2);
+    let cold = occupancy.plan(&[moved], &SolverConfig::default()).unwrap();
+    let phi = cold.evaluate(&position(&arm)).unwrap().phi;
+    let planned = step.controllers[0].phi.unwrap();
+    assert!(
+        (planned - phi).abs() <= 1e-6 * phi,
+        "the warm plan gives {planned}, a cold one {phi}"
+    );
+    // The world changes (the wall moves): a new occupancy, a new plan.
+    world
+        .set_pose("wall", Isometry3::translation(0.4, 0.05, 0.3))
+        .unwrap();
+    let frame = *occupancy.frame();
+    arm.set_occupancy(world.occupancy(frame, 0.03).unwrap());
+    bound.step(&arm, 0.01).unwrap();
+    assert_eq!(bound.controllers()[0].plans(), 3);
+}
+
+/// A goal the planner cannot take, or no occupancy, reads absent and the arm holds; the law
+/// goes on and plans once the goal is back.
+#[test]
+fn a_goal_outside_the_grid_or_no_world_reads_absent() {
+    let (mut arm, _, occupancy, goal) = panda_over_a_wall();
+    arm.set_reference("goal", goal_signal(&goal)).unwrap();
+    let law = ControlLaw::prioritized([harmonic_to("arm", "goal")]);
+    let mut bound = BoundLaw::bind(law, &arm.resources()).unwrap();
+    let step = bound.step(&arm, 0.01).unwrap();
+    assert_eq!(step.state.to_string(), "-", "no occupancy");
+    assert_eq!(step.commands[0].position, arm.q());
+    arm.set_occupancy(occupancy);
+    for outside in [
+        Point3::new(5.0, 0.0, 0.3),
+        // Deep inside the wall: no free cell near it.
+        Point3::new(0.4, 0.0, 0.3),
+    ] {
+        arm.set_reference("goal", goal_signal(&outside)).unwrap();
+        let step = bound.step(&arm, 0.01).unwrap();
+        assert_eq!(step.state.to_string(), "-", "goal at {outside}");
+        assert_eq!(step.commands[0].position, arm.q());
+    }
+    assert_eq!(bound.controllers()[0].plans(), 0);
+    arm.set_reference("goal", goal_signal(&goal)).unwrap();
+    assert_eq!(bound.step(&arm, 0.01).unwrap().state.to_string(), "0");
+    assert_eq!(bound.controllers()[0].plans(), 1);
+}
+
+/// The harmonic potential's goal is a position: another type is refused at bind time, and the
+/// enumeration offers the harmonic controller with each position reference as well as without.
+#[test]
+fn a_goal_reference_is_a_position() {
+    let (mut arm, _, _, goal) = panda_over_a_wall();
+    arm.set_reference("goal", goal_signal(&goal)).unwrap();
+    let q = arm.q().to_vec();
+    let joints_ty = arm.resources().get(&name("arm/joints")).unwrap().ty.clone();
+    arm.set_reference("posture", crate::signal::Signal::new(joints_ty, q).unwrap())
+        .unwrap();
+    let set = arm.resources();
+    let bad = ControlLaw::prioritized([harmonic_to("arm", "posture")]);
+    let err = BoundLaw::bind(bad, &set).unwrap_err().to_string();
+    assert!(err.contains("posture"), "{err}");
+    let legal = set.legal_controllers(&[PotentialKind::Harmonic]);
+    let refs: Vec<Option<String>> = legal
+        .iter()
+        .map(|c| c.reference.as_ref().map(|r| r.to_string()))
+        .collect();
+    assert_eq!(refs, [None, Some("goal".to_string())], "{legal:?}");
+}

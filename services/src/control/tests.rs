@@ -130,7 +130,7 @@ proptest! {
         let mut law = ControlLaw::prioritized([reach("goal/position"), orient("goal/orientation"), centring()]);
         law.projection = Projection::Task;
         let bound = BoundLaw::bind(law, &plant.resources()).unwrap();
-        let tasks: Vec<Task> = bound.controllers().iter().map(|c| c.evaluate(&plant).unwrap().unwrap().task).collect();
+        let tasks: Vec<Task> = bound.controllers().iter().cloned().map(|mut c| c.evaluate(&plant).unwrap().unwrap().task).collect();
         let d = Damping::default();
         let all = compose(&tasks, 7, Projection::Task, &d);
         let first = compose(&tasks[..1], 7, Projection::Task, &d);

@@ -19,7 +19,7 @@ use parry3d_f64::shape::Shape;
 /// The shape type of bodies (parry's), for callers that keep probe shapes.
 pub use parry3d_f64::shape::SharedShape;
 
-pub use self::raster::{Occupancy, RasterError};
+pub use self::raster::{FieldPlanner, Occupancy, RasterError};
 use crate::math::{Isometry3, Point3, UnitVector3, Vector3};
 use crate::resource::{NameError, ResourceName};
 

@@ -1,5 +1,7 @@
 //! Occupancy of a planning grid from the collision world, and the harmonic field planned on it.
 
+use std::sync::Arc;
+
 use parry3d_f64::bounding_volume::BoundingVolume;
 use parry3d_f64::query;
 use parry3d_f64::shape::Segment;
@@ -49,13 +51,17 @@ pub enum RasterError {
 /// shape distance (2D) queries, after a cull by each obstacle's bounding box loosened by the same
 /// amount. Objects ([`super::BodyKind::Object`]) occupy nothing: they are what a plan reaches.
 ///
+/// A goal in an occupied cell (a ball on a table) is planned to the nearest free cell within
+/// [`goal_within`](Occupancy::goal_within) of it ([`Occupancy::goal_near`]).
+///
 /// **Invariant**: one flag per cell of the frame, in [`harmonic::Dims::index`] order; the
-/// margin is finite and at least 0.
+/// margin and `goal_within` are finite and at least 0.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Occupancy {
     frame: GridFrame,
     margin: f64,
     occupied: Vec<bool>,
+    goal_within: f64,
 }
 
 impl World {
@@ -125,6 +131,7 @@ impl World {
             }
         }
         Ok(Occupancy {
+            goal_within: margin + 2.0 * frame.half_diagonal(),
             frame,
             margin,
             occupied,
@@ -200,5 +207,172 @@ impl Occupancy {
         let grid = self.grid(goals)?;
         let potential = harmonic::solve(&grid, config, None)?;
         Ok(HarmonicField::new(self.frame, potential)?)
+    }
+}
+
+impl Occupancy {
+    /// An occupancy given cell by cell (one flag per cell of `frame`, in [`harmonic::Dims::index`]
+    /// order), as a robot's service sends it: refused when the count is not the frame's or the
+    /// margin is not a finite number at least 0.
+    pub fn from_cells(
+        frame: GridFrame,
+        margin: f64,
+        occupied: Vec<bool>,
+    ) -> Result<Self, RasterError> {
+        if !(margin >= 0.0 && margin.is_finite()) {
+            return Err(RasterError::Margin(margin));
+        }
+        if occupied.len() != frame.dims().len() {
+            return Err(HarmonicError::LengthMismatch {
+                expected: frame.dims().len(),
+                got: occupied.len(),
+            }
+            .into());
+        }
+        Ok(Self {
+            goal_within: margin + 2.0 * frame.half_diagonal(),
+            frame,
+            margin,
+            occupied,
+        })
+    }
+
+    /// How far from a goal point the centre of the free cell it is planned to may be: by
+    /// default `margin + 2 * half_diagonal`, enough for an object resting on an obstacle (its
+    /// cell within the margin); a base that stops beside a table, arm's length from the object
+    /// on it, plans with more. Refused unless finite and at least 0.
+    pub fn with_goal_within(mut self, distance: f64) -> Result<Self, RasterError> {
+        if !(distance >= 0.0 && distance.is_finite()) {
+            return Err(HarmonicError::InvalidSetting {
+                name: "the goal's reach to a free cell",
+                value: distance,
+            }
+            .into());
+        }
+        self.goal_within = distance;
+        Ok(self)
+    }
+
+    /// See [`with_goal_within`](Self::with_goal_within).
+    pub fn goal_within(&self) -> f64 {
+        self.goal_within
+    }
+
+    /// The free cell a goal at `point` is planned to: its own cell, or when that is occupied
+    /// (an object resting on a table lies within the table's inflated margin) the free cell
+    /// nearest the point whose centre is within [`goal_within`](Self::goal_within) of it (ties
+    /// by cell order). Refused outside the grid, or with no free cell that near.
+    pub fn goal_near(&self, point: &Point3<f64>) -> Result<Cell, RasterError> {
+        let p = [point.x, point.y, point.z];
+        let own = self
+            .frame
+            .cell_of(point)
+            .ok_or(RasterError::GoalOutside { point: p })?;
+        if self.is_occupied(own) == Some(false) {
+            return Ok(own);
+        }
+        let reach = self.goal_within;
+        let cells = (reach / self.frame.cell_size()).ceil() as usize;
+        let [nx, ny, nz] = self.frame.dims().shape();
+        let [x, y, z] = own.coords();
+        let span =
+            |c: usize, n: usize| c.saturating_sub(cells)..=c.saturating_add(cells).min(n - 1);
+        let mut best: Option<(f64, Cell)> = None;
+        for k in span(z, nz) {
+            for j in span(y, ny) {
+                for i in span(x, nx) {
+                    let c = Cell::new(i, j, k);
+                    if self.is_occupied(c) != Some(false) {
+                        continue;
+                    }
+                    let Some(centre) = self.frame.centre(c) else {
+                        continue;
+                    };
+                    let mut offset = centre - point;
+                    if self.frame.heights().is_some() {
+                        offset.z = 0.0;
+                    }
+                    let d = offset.norm();
+                    if d <= reach && best.is_none_or(|(b, _)| d < b) {
+                        best = Some((d, c));
+                    }
+                }
+            }
+        }
+        best.map(|(_, c)| c).ok_or(RasterError::GoalInObstacle {
+            point: p,
+            cell: own,
+            margin: self.margin,
+        })
+    }
+}
+
+/// A harmonic field toward a moving goal over an occupancy, kept between cycles: planned when
+/// first asked, planned again only when the goal's cell ([`Occupancy::goal_near`]) or the
+/// occupancy changes, from the last plan's potential (a warm start: [`harmonic::solve`]). A
+/// controller whose goal is a sensed position (a ball triangulated by a stereo head) holds one.
+#[derive(Clone, Debug)]
+pub struct FieldPlanner {
+    config: SolverConfig,
+    last: Option<Planned>,
+    plans: u64,
+}
+
+#[derive(Clone, Debug)]
+struct Planned {
+    occupancy: Arc<Occupancy>,
+    goal: Cell,
+    field: Arc<HarmonicField>,
+}
+
+impl Default for FieldPlanner {
+    fn default() -> Self {
+        Self::new(SolverConfig::default())
+    }
+}
+
+impl FieldPlanner {
+    pub fn new(config: SolverConfig) -> Self {
+        Self {
+            config,
+            last: None,
+            plans: 0,
+        }
+    }
+
+    /// The field toward `goal` over `occupancy`: the last one if neither the goal's cell nor the
+    /// occupancy changed, else a new plan. A refused goal (outside the grid, with no free cell
+    /// near it) or a failed solve leaves the last plan as it was.
+    pub fn field(
+        &mut self,
+        occupancy: &Arc<Occupancy>,
+        goal: &Point3<f64>,
+    ) -> Result<&Arc<HarmonicField>, RasterError> {
+        let cell = occupancy.goal_near(goal)?;
+        let same = self.last.as_ref().is_some_and(|p| {
+            p.goal == cell && (Arc::ptr_eq(&p.occupancy, occupancy) || *p.occupancy == **occupancy)
+        });
+        if !same {
+            let grid = Grid::from_occupancy(occupancy.frame.dims(), &occupancy.occupied, &[cell])?;
+            let warm = self
+                .last
+                .as_ref()
+                .map(|p| p.field.potential())
+                .filter(|p| p.grid().dims() == grid.dims());
+            let potential = harmonic::solve(&grid, &self.config, warm)?;
+            let field = HarmonicField::new(occupancy.frame, potential)?;
+            self.plans += 1;
+            self.last = Some(Planned {
+                occupancy: Arc::clone(occupancy),
+                goal: cell,
+                field: Arc::new(field),
+            });
+        }
+        Ok(&self.last.as_ref().expect("planned above").field)
+    }
+
+    /// How many plans it has made.
+    pub fn plans(&self) -> u64 {
+        self.plans
     }
 }

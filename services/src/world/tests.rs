@@ -333,3 +333,55 @@ fn colours_have_hues() {
     );
     assert!(Colour::from_hue(f64::NAN).is_err());
 }
+
+/// A goal resting on an obstacle (a ball on a table) is planned to the nearest free cell; one
+/// deep inside an obstacle or outside the grid is refused.
+#[test]
+fn a_goal_on_a_table_is_planned_to_the_free_cell_above_it() {
+    let mut world = World::new();
+    let table = cuboid(Vector3::new(0.5, 0.5, 0.02)).unwrap();
+    world
+        .add(Body::obstacle("table", table, Isometry3::translation(0.0, 0.0, 0.68)).unwrap())
+        .unwrap();
+    let block = cuboid(Vector3::new(0.15, 0.15, 0.15)).unwrap();
+    world
+        .add(Body::obstacle("block", block, Isometry3::translation(0.3, 0.3, 0.9)).unwrap())
+        .unwrap();
+    let frame = GridFrame::volume(Point3::new(-0.6, -0.6, 0.5), 0.04, [30, 30, 15]).unwrap();
+    let occupancy = world.occupancy(frame, 0.02).unwrap();
+    // A 3.5 cm ball resting on the top (z = 0.70): its centre's cell is within the margin.
+    let ball = Point3::new(0.01, 0.01, 0.735);
+    let own = frame.cell_of(&ball).unwrap();
+    assert_eq!(occupancy.is_occupied(own), Some(true));
+    let goal = occupancy.goal_near(&ball).unwrap();
+    assert_eq!(occupancy.is_occupied(goal), Some(false));
+    let centre = frame.centre(goal).unwrap();
+    assert!(centre.z > ball.z, "{centre} is above the ball");
+    assert!((centre - ball).norm() < 0.02 + 2.0 * frame.half_diagonal());
+    let field = crate::world::FieldPlanner::default()
+        .field(&std::sync::Arc::new(occupancy.clone()), &ball)
+        .map(|f| f.evaluate(&centre).unwrap().phi)
+        .unwrap();
+    assert_eq!(field, 0.0, "the goal cell has phi 0");
+    for (point, outside) in [
+        (Point3::new(0.3, 0.3, 0.9), false),
+        (Point3::new(3.0, 0.0, 0.74), true),
+    ] {
+        let err = occupancy.goal_near(&point).unwrap_err();
+        assert_eq!(
+            matches!(err, RasterError::GoalOutside { .. }),
+            outside,
+            "{point}: {err}"
+        );
+    }
+}
+
+/// An occupancy sent cell by cell is refused with the wrong count or a bad margin.
+#[test]
+fn an_occupancy_from_cells_is_checked() {
+    let frame = GridFrame::volume(Point3::origin(), 0.1, [2, 2, 2]).unwrap();
+    assert!(Occupancy::from_cells(frame, 0.0, vec![false; 8]).is_ok());
+    assert!(Occupancy::from_cells(frame, 0.0, vec![false; 7]).is_err());
+    assert!(Occupancy::from_cells(frame, -1.0, vec![false; 8]).is_err());
+    assert!(Occupancy::from_cells(frame, f64::NAN, vec![false; 8]).is_err());
+}

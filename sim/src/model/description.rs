@@ -19,7 +19,7 @@ use cb_services::{ResourceName, RobotModel};
 use serde::Deserialize;
 
 use super::bodies::{BodySpec, world_of};
-use super::{EffectorSpec, Inner, Model, Placement, SensorSpec};
+use super::{EffectorSpec, Inner, Model, Placement, Planning, SensorSpec};
 
 /// The most fingertips a hand may have.
 pub const MAX_TIPS: usize = 5;
@@ -67,6 +67,35 @@ struct File {
     bodies: Vec<BodySpec>,
     #[serde(default)]
     placement: Option<PlacementFile>,
+    #[serde(default)]
+    planning: Vec<PlanningFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanningFile {
+    #[serde(default)]
+    sensors: Option<Vec<String>>,
+    #[serde(default = "default_cell")]
+    cell: f64,
+    #[serde(default = "default_margin")]
+    margin: f64,
+    #[serde(default)]
+    min: Option<[f64; 3]>,
+    #[serde(default)]
+    max: Option<[f64; 3]>,
+    #[serde(default)]
+    slab: Option<[f64; 2]>,
+    #[serde(default)]
+    goal_within: Option<f64>,
+}
+
+fn default_cell() -> f64 {
+    Planning::CELL
+}
+
+fn default_margin() -> f64 {
+    Planning::MARGIN
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -434,6 +463,40 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
         }
         None => (None, None),
     };
+    let positions: Vec<&str> = sensors
+        .iter()
+        .filter_map(|s| match s {
+            SensorSpec::Position { name, .. } => Some(name.as_str()),
+            _ => None,
+        })
+        .collect();
+    let planning = if file.planning.is_empty() {
+        vec![Planning::default()]
+    } else {
+        let grids = file
+            .planning
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| planning(i, p, &positions))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut named: Vec<&str> = Vec::new();
+        for g in &grids {
+            for s in g.sensors.iter().flatten() {
+                if named.contains(&s.as_str()) {
+                    return Err(invalid(format!(
+                        "planning: `{s}` is in two grids; a sensor plans on one"
+                    )));
+                }
+                named.push(s);
+            }
+        }
+        if grids.iter().filter(|g| g.sensors.is_none()).count() > 1 {
+            return Err(invalid(
+                "planning: two grids name no sensors; give each but one its `sensors`",
+            ));
+        }
+        grids
+    };
     Ok(Model {
         inner: Arc::new(Inner {
             name: file.name,
@@ -445,6 +508,89 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
             world,
             look,
             reach,
+            planning,
         }),
+    })
+}
+
+/// The `i`-th `[[planning]]` grid checked: sensors that are position sensors, a cell above
+/// zero, a margin at least zero, a slab bottom to top, and a box given whole (`min` and `max`),
+/// low below high, of at most [`Planning::MAX_CELLS`] cells.
+fn planning(i: usize, p: PlanningFile, positions: &[&str]) -> Result<Planning, DescriptionError> {
+    let what = format!("planning[{i}]");
+    finite(&what, &[p.cell, p.margin])?;
+    if p.cell <= 0.0 {
+        return Err(invalid(format!(
+            "{what}: the cell size must be above zero, got {}",
+            p.cell
+        )));
+    }
+    if p.margin < 0.0 {
+        return Err(invalid(format!(
+            "{what}: the margin must be at least zero, got {}",
+            p.margin
+        )));
+    }
+    for s in p.sensors.iter().flatten() {
+        if !positions.contains(&s.as_str()) {
+            return Err(invalid(format!(
+                "{what}: `{s}` is not a position sensor; the position sensors: {}",
+                positions.join(", ")
+            )));
+        }
+    }
+    if let Some(g) = p.goal_within {
+        finite(&what, &[g])?;
+        if g < 0.0 {
+            return Err(invalid(format!(
+                "{what}: goal_within must be at least zero, got {g}"
+            )));
+        }
+    }
+    if let Some(slab) = p.slab {
+        finite(&what, &slab)?;
+        if slab[0] > slab[1] {
+            return Err(invalid(format!(
+                "{what}: the slab is [bottom, top], got {slab:?}"
+            )));
+        }
+    }
+    let bounds = match (p.min, p.max) {
+        (None, None) => None,
+        (Some(min), Some(max)) => {
+            finite(&what, &min)?;
+            finite(&what, &max)?;
+            let axes = if p.slab.is_some() { 2 } else { 3 };
+            if (0..axes).any(|a| min[a] >= max[a]) {
+                return Err(invalid(format!(
+                    "{what}: the box is [min, max] with min below max on each axis, got min \
+                     {min:?}, max {max:?}"
+                )));
+            }
+            let cells: f64 = (0..axes)
+                .map(|a| ((max[a] - min[a]) / p.cell).ceil())
+                .product();
+            if cells > Planning::MAX_CELLS as f64 {
+                return Err(invalid(format!(
+                    "{what}: the box holds {cells} cells of {} m, more than {}",
+                    p.cell,
+                    Planning::MAX_CELLS
+                )));
+            }
+            Some([min, max])
+        }
+        _ => {
+            return Err(invalid(format!(
+                "{what}: give both `min` and `max` of the box, or neither"
+            )));
+        }
+    };
+    Ok(Planning {
+        sensors: p.sensors,
+        cell: p.cell,
+        margin: p.margin,
+        bounds,
+        slab: p.slab,
+        goal_within: p.goal_within,
     })
 }

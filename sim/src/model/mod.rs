@@ -67,6 +67,51 @@ pub struct Placement {
     pub z: f64,
 }
 
+/// A planning grid over some position sensors' space, on which harmonic controllers with a goal
+/// plan (the world's obstacles rasterized, [`cb_services::world::Occupancy`]): a volume for
+/// hands, or a planar slab for a base's footprint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Planning {
+    /// The position sensors it serves; `None`: every one no other grid names.
+    pub sensors: Option<Vec<String>>,
+    /// The side of a cell (metres).
+    pub cell: f64,
+    /// How far every free cell stays from the obstacles (metres): a base's radius.
+    pub margin: f64,
+    /// The box covered, world frame (a planar grid ignores `z`); `None`: the episodes'
+    /// placement region and its sensors' homes, with [`Planning::PAD`] around them.
+    pub bounds: Option<[[f64; 3]; 2]>,
+    /// For a planar grid, the slab `[bottom, top]` its footprint stands for; `None`: a volume.
+    pub slab: Option<[f64; 2]>,
+    /// How far from a goal the free cell it is planned to may be; `None`: the grid's default
+    /// (`margin` and a cell's diagonal: an object resting on an obstacle).
+    pub goal_within: Option<f64>,
+}
+
+impl Planning {
+    /// A cell's side when the description gives none.
+    pub const CELL: f64 = 0.04;
+    /// The margin when the description gives none.
+    pub const MARGIN: f64 = 0.02;
+    /// The room left around the default box.
+    pub const PAD: f64 = 0.15;
+    /// The most cells a grid may have.
+    pub const MAX_CELLS: usize = 1 << 20;
+}
+
+impl Default for Planning {
+    fn default() -> Self {
+        Self {
+            sensors: None,
+            cell: Self::CELL,
+            margin: Self::MARGIN,
+            bounds: None,
+            slab: None,
+            goal_within: None,
+        }
+    }
+}
+
 /// A robot the simulator can run: its URDF, effectors, sensors, mount and scene (see the
 /// module documentation). Cheap to clone.
 #[derive(Clone, Debug)]
@@ -85,6 +130,7 @@ struct Inner {
     world: World,
     look: Option<Placement>,
     reach: Option<Placement>,
+    planning: Vec<Planning>,
 }
 
 /// The robots the simulator knows by name, with their description files.
@@ -170,6 +216,12 @@ impl Model {
     /// The scene the robot starts in when none is given.
     pub fn default_world(&self) -> World {
         self.inner.world.clone()
+    }
+
+    /// The planning grids over its position sensors' spaces (one volume over every one, when
+    /// the description gives none).
+    pub fn planning(&self) -> &[Planning] {
+        &self.inner.planning
     }
 
     /// Where episodes put the red ball: for tasks that `reach`, within (and beyond) the arm's

@@ -245,6 +245,51 @@ fn bad_descriptions_are_refused_with_the_reason() {
         let got = err(from, to);
         assert!(got.contains(reason), "{from} -> {to}: {got}");
     }
+    // A `[[planning]]` grid appended, each with its reason.
+    for (grid, reason) in [
+        (
+            "cell = 0.0",
+            "planning[0]: the cell size must be above zero",
+        ),
+        (
+            "margin = -0.1",
+            "planning[0]: the margin must be at least zero",
+        ),
+        (
+            "min = [0.0, 0.0, 0.0]",
+            "planning[0]: give both `min` and `max`",
+        ),
+        (
+            "min = [1.0, 0.0, 0.0]\nmax = [0.0, 1.0, 1.0]",
+            "planning[0]: the box is [min, max] with min below max",
+        ),
+        (
+            "cell = 0.001\nmin = [0.0, 0.0, 0.0]\nmax = [1.0, 1.0, 1.0]",
+            "more than 1048576",
+        ),
+        (
+            "sensors = [\"camera.red\"]",
+            "`camera.red` is not a position sensor; the position sensors: hand.position",
+        ),
+        ("slab = [0.5, 0.0]", "the slab is [bottom, top]"),
+        ("cell = nan", "is not a finite number"),
+        ("sensor = [\"hand.position\"]", "unknown field `sensor`"),
+    ] {
+        let text = format!("{PEDESTAL}\n[[planning]]\n{grid}\n");
+        let got = description::parse(&text, PEDESTAL_URDF)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(got.contains(reason), "{grid}: {got}");
+    }
+    let twice = format!(
+        "{PEDESTAL}\n[[planning]]\nsensors = [\"hand.position\"]\n\n[[planning]]\nsensors = [\"hand.position\"]\n"
+    );
+    let got = description::parse(&twice, PEDESTAL_URDF)
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert!(got.contains("`hand.position` is in two grids"), "{got}");
     let no_effectors = "name = \"x\"\neffectors = []\n";
     assert!(
         description::parse(no_effectors, PEDESTAL_URDF)

@@ -228,3 +228,47 @@ fn ubot5_drives_its_base_and_sees_with_one_camera() {
     let x = sim.effector(&r("base")).unwrap().position[0];
     assert!(x > 0.0 && x <= 0.05 + 1e-12, "{x}");
 }
+
+/// Issue 15, item 3: the hands plan on one grid covering their homes and the placement region,
+/// the table on it; a ball placed anew leaves it as it is, an obstacle moved rasterizes it again.
+#[test]
+fn the_planning_grid_covers_the_hands_and_follows_the_obstacles() {
+    let mut sim = dexter();
+    let grid = Arc::clone(sim.occupancy("right_hand.position").unwrap());
+    assert!(Arc::ptr_eq(
+        &grid,
+        sim.occupancy("left_hand.position").unwrap()
+    ));
+    assert!(sim.occupancy("right_arm.joints").is_none());
+    assert!(sim.occupancy("stereo.red").is_none());
+    for hand in ["right_hand.position", "left_hand.position"] {
+        let v = sim.reading(hand).unwrap().value.clone().unwrap();
+        let p = Point3::new(v.values()[0], v.values()[1], v.values()[2]);
+        let cell = grid.frame().cell_of(&p).expect("the hand is on the grid");
+        assert_eq!(grid.is_occupied(cell), Some(false), "{hand} at {p}");
+    }
+    let under_table = Point3::new(0.7, 0.0, 0.68);
+    let cell = grid.frame().cell_of(&under_table).unwrap();
+    assert_eq!(
+        grid.is_occupied(cell),
+        Some(true),
+        "the table occupies its cells"
+    );
+    sim.world_mut()
+        .set_pose("red_ball", Isometry3::translation(0.6, 0.1, 0.74))
+        .unwrap();
+    sim.step(1);
+    assert!(Arc::ptr_eq(
+        &grid,
+        sim.occupancy("right_hand.position").unwrap()
+    ));
+    sim.world_mut()
+        .set_pose("post", Isometry3::translation(0.6, 0.3, 0.9))
+        .unwrap();
+    sim.step(1);
+    let moved = sim.occupancy("right_hand.position").unwrap();
+    assert!(!Arc::ptr_eq(&grid, moved));
+    let post = moved.frame().cell_of(&Point3::new(0.6, 0.3, 0.9)).unwrap();
+    assert_eq!(moved.is_occupied(post), Some(true));
+    assert_eq!(grid.is_occupied(post), Some(false));
+}

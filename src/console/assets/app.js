@@ -14,6 +14,7 @@ const state = {
   // The choices made in the four boxes (names, or null).
   choice: { potential: null, feedback: null, reference: null, effector: null },
   needsReference: null,
+  takesReference: null,
   // The controllers of the law being built, most superior first.
   draft: [],
   // Each law seen: uri -> { card, status, plot, data, key, ended }.
@@ -128,6 +129,7 @@ async function refreshBoxes() {
       boxes = await api("POST", "/api/options", {});
     }
     state.needsReference = boxes.needs_reference;
+    state.takesReference = boxes.takes_reference;
     for (const [box, slot] of BOXES) renderBox(box, slot, boxes[box]);
     updateAdd();
   } catch (e) {
@@ -198,7 +200,7 @@ function updateSetPoint() {
   const feedback = state.choice.feedback;
   const resource =
     feedback && state.directory && state.directory.resources.find((r) => r.name === feedback);
-  const usable = Boolean(resource && state.needsReference);
+  const usable = Boolean(resource && state.takesReference);
   $("#ref-serve").disabled = !usable;
   $("#ref-hint").textContent = usable
     ? `a set-point of ${resource.type}, served on ${feedback.split("/")[0]}`
@@ -241,7 +243,7 @@ function updateAdd() {
 function current() {
   const c = state.choice;
   const spec = { potential: c.potential, feedback: c.feedback, effector: c.effector };
-  if (state.needsReference) spec.reference = c.reference;
+  if (state.takesReference && c.reference) spec.reference = c.reference;
   return spec;
 }
 
