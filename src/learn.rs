@@ -667,6 +667,15 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         Event::Refused { from, to, error } => {
             println!("   {from} -> {to}: refused by the type check: {error}")
         }
+        Event::Fetched(f) => println!(
+            "   the base drove {:.1} m in {:.1} s, its centre never nearer than {:.2} m to an \
+             obstacle, and stopped {:.2} m from the ball; the hand then reached it ({:.1} mm)",
+            f.path,
+            f.seconds,
+            f.clearance,
+            f.apart,
+            f.miss * 1000.0
+        ),
     })?;
     if let Some(e) = failed {
         return Err(e);

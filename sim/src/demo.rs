@@ -4,7 +4,8 @@
 //! type-checked substitution (SEARCHTRACK to Dexter's other camera, REACHGRAB to Dexter's left
 //! arm, to uBot-5 and to pedestal6, a robot of a user's own from `examples/robots/`), and the
 //! transfers are run; the transfer onto desk5 (a fixed camera, a two-jaw gripper) and an
-//! ill-typed substitution are refused.
+//! ill-typed substitution are refused. Last, uBot-5 drives round a box to a ball beyond its
+//! reach and reaches it, by control laws ([`drive::fetch`]).
 //!
 //! Every stored schema is judged, and every transfer run, on episodes as actor trees (the robot
 //! served on a node, each episode a supervisor tree; `cb_sim::tasks`). The learning runs are on
@@ -23,6 +24,7 @@ use cb_actors::spec::SchemaSpec;
 use crate::learning::{self, EvalError, Learned, LearningError, Progress, summary};
 use crate::model::Model;
 use crate::specs::{self, SpecBindError};
+use crate::tasks::drive::{self, Fetch, FetchError};
 
 /// How many runs, from which seed, and how many fresh episodes judge each stored schema.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -85,6 +87,8 @@ pub enum Event<'a> {
         to: &'a str,
         error: &'a MemoryError,
     },
+    /// uBot-5 drove to a ball beyond its reach and reached it.
+    Fetched(&'a Fetch),
 }
 
 /// One line of the demo's summary.
@@ -105,6 +109,8 @@ pub enum DemoError {
     Map(#[from] MapError),
     #[error(transparent)]
     Robot(#[from] SpecBindError),
+    #[error(transparent)]
+    Fetch(#[from] FetchError),
     #[error(
         "the head's saccade was accepted on an arm: the type check let an ill-typed transfer through"
     )]
@@ -320,16 +326,30 @@ pub fn run(
     )?;
     let resources = specs::robot_resources(&Model::dexter(), "dexter")?;
     match store.transfer_tree("searchtrack", "searchtrack_arm", &map, &resources) {
-        Ok(_) => Err(DemoError::IllTypedAccepted),
-        Err(error) => {
-            event(Event::Refused {
-                from: "searchtrack",
-                to: "searchtrack_arm",
-                error: &error,
-            });
-            Ok(reports)
-        }
+        Ok(_) => return Err(DemoError::IllTypedAccepted),
+        Err(error) => event(Event::Refused {
+            from: "searchtrack",
+            to: "searchtrack_arm",
+            error: &error,
+        }),
     }
+    event(Event::Step {
+        number: 5,
+        title: "uBot-5 drives round a box to a ball beyond its reach, then reaches it (control laws: the harmonic potential on the floor's grid, the head tracking; then Hooke's law)",
+    });
+    let f = drive::fetch()?;
+    event(Event::Fetched(&f));
+    reports.push(Report(format!(
+        "uBot-5 fetch: drove {:.1} m in {:.1} s round the obstacles (never nearer than {:.2} m), \
+         stopped {:.2} m from the ball, the hand then {:.1} mm from it{}",
+        f.path,
+        f.seconds,
+        f.clearance,
+        f.apart,
+        f.miss * 1000.0,
+        if f.converged { "" } else { " (not converged)" }
+    )));
+    Ok(reports)
 }
 
 #[cfg(test)]
@@ -359,6 +379,7 @@ mod tests {
             Event::Trial(t) => seen.push(format!("trial {} {}", t.name, t.actors)),
             Event::Transferred { saved, .. } => seen.push(format!("saved {}", saved.join("+"))),
             Event::Refused { to, .. } => seen.push(format!("refused {to}")),
+            Event::Fetched(f) => seen.push(format!("fetched {}", f.converged)),
         })
         .unwrap();
         assert_eq!(
@@ -384,9 +405,15 @@ mod tests {
                 "refused reachgrab_desk5",
                 "step 4",
                 "refused searchtrack_arm",
+                "step 5",
+                "fetched true",
             ]
         );
-        assert_eq!(reports.len(), 7, "{reports:?}");
+        assert_eq!(reports.len(), 8, "{reports:?}");
+        assert!(
+            reports[7].0.starts_with("uBot-5 fetch: drove"),
+            "{reports:?}"
+        );
         assert!(
             reports[6].0.starts_with("reachgrab_desk5: refused"),
             "{reports:?}"

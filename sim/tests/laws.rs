@@ -553,41 +553,29 @@ fn harmonic_reaches_the_ball_on_each_robot_through_its_services() -> Result<()> 
     Ok(())
 }
 
-/// Issue 15, item 4 (the first part): uBot-5 drives. A ball beyond arm's length, on a far table
-/// behind a wall: the harmonic controller on the base's position, planned over the floor's grid
-/// toward the ball, drives the base around the wall (its footprint never touching it) and
-/// stops beside the far table; from there Hooke's law reaches the ball with the right arm.
+/// Issue 15, item 4 (the first part): uBot-5 drives. A ball beyond arm's length, on the far
+/// table past the low box: the harmonic controller on the base's position, planned over the
+/// floor's grid toward the ball, drives the base around the near table and the box (its
+/// footprint never touching them) and stops beside the far table; from there Hooke's law
+/// reaches the ball with the right arm.
 #[test]
-fn ubot5_drives_around_a_wall_to_a_ball_beyond_its_reach_and_reaches_it() -> Result<()> {
-    use cb_services::math::{Isometry3, Vector3};
-    use cb_services::world::{Body, cuboid};
+fn ubot5_drives_around_the_box_to_a_ball_beyond_its_reach_and_reaches_it() -> Result<()> {
+    use cb_services::math::{Isometry3, Point3, Vector3};
     let model = Model::ubot5();
     let mut world = model.default_world();
-    let far = Isometry3::translation(1.7, -0.1, 0.28);
-    world.add(Body::obstacle(
-        "far_table",
-        cuboid(Vector3::new(0.2, 0.3, 0.02))?,
-        far,
-    )?)?;
-    let wall = Isometry3::translation(0.85, -0.3, 0.5);
-    world.add(Body::obstacle(
-        "wall",
-        cuboid(Vector3::new(0.05, 0.8, 0.5))?,
-        wall,
-    )?)?;
     let ball = Vector3::new(1.53, -0.15, 0.335);
     world.set_pose("red_ball", Isometry3::translation(ball.x, ball.y, ball.z))?;
     let mut rig = rig_in(model, world.clone(), "drive")?;
     rig.reference("target", Signal::position(&ball)?)?;
     let reach_before = (hand(&rig, "right_hand.position") - ball).norm();
     let drive = "harmonic(ubot5/base.position, ubot5/target, ubot5/base)";
-    let (state, widest) = block_on(async {
+    let (state, [lowest, highest]) = block_on(async {
         let law = syntax::parse(drive)?;
         let mut runner = LawRunner::bind(Arc::clone(&rig.node), law, LawConfig::default())
             .await
             .context("bind")?;
         let mut state = State(Vec::new());
-        let mut widest = f64::NEG_INFINITY;
+        let mut span = [f64::INFINITY, f64::NEG_INFINITY];
         for _ in 0..6000 {
             match timeout(LIMIT, runner.cycle()).await? {
                 Cycle::Stepped(step) => {
@@ -601,32 +589,36 @@ fn ubot5_drives_around_a_wall_to_a_ball_beyond_its_reach_and_reaches_it() -> Res
             }
             rig.host.step(2);
             let base = hand(&rig, "base.position");
-            widest = widest.max(base.y);
-            let p = cb_services::math::Point3::new(base.x, base.y, 0.3);
-            for b in ["wall", "table", "far_table"] {
-                let d = world.get(b).unwrap().distance_to_point(&p);
+            span = [span[0].min(base.y), span[1].max(base.y)];
+            let p = Point3::new(base.x, base.y, 0.1);
+            for b in ["box", "table", "far_table"] {
+                let body = world.get(b).unwrap();
+                // The footprint's distance, whatever the body's height: on the floor's plane.
+                let top = body.pose().translation.vector.z;
+                let d = body.distance_to_point(&Point3::new(p.x, p.y, top));
                 anyhow::ensure!(
                     d >= 0.18,
                     "{drive}: the base came {d} m from the {b} at {base}"
                 );
             }
         }
-        anyhow::Ok((state, widest))
+        anyhow::Ok((state, span))
     })?;
-    let base = hand(&rig, "base.position");
     assert_eq!(
         state.0[0],
         cb_services::Predicate::Converged,
         "{drive}: {state}"
     );
-    let apart = ((base - ball).xy()).norm();
+    let base = hand(&rig, "base.position");
+    let apart = (base - ball).xy().norm();
     assert!(
         apart < 0.4,
         "{drive}: the base stopped {apart} m from the ball, at {base}"
     );
+    // The box spans y -0.7..0.3: round it one way or the other.
     assert!(
-        widest > 0.5 + 0.18,
-        "{drive}: went round the wall? widest y {widest}"
+        highest > 0.3 + 0.18 || lowest < -0.7 - 0.18,
+        "{drive}: did not go round the box: y {lowest}..{highest}"
     );
     assert!(
         reach_before > 1.0,

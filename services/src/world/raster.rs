@@ -308,9 +308,11 @@ impl Occupancy {
 }
 
 /// A harmonic field toward a moving goal over an occupancy, kept between cycles: planned when
-/// first asked, planned again only when the goal's cell ([`Occupancy::goal_near`]) or the
-/// occupancy changes, from the last plan's potential (a warm start: [`harmonic::solve`]). A
-/// controller whose goal is a sensed position (a ball triangulated by a stereo head) holds one.
+/// first asked, planned again only when the occupancy changes or the goal has moved more than a
+/// cell from where the plan was made for and into another cell ([`Occupancy::goal_near`]),
+/// from the last plan's potential (a warm start: [`harmonic::solve`]). A controller whose goal
+/// is a sensed position (a ball triangulated by a stereo head, jittering by a centimetre or
+/// so) holds one: the hysteresis keeps the jitter from flipping the plan between two cells.
 #[derive(Clone, Debug)]
 pub struct FieldPlanner {
     config: SolverConfig,
@@ -321,6 +323,8 @@ pub struct FieldPlanner {
 #[derive(Clone, Debug)]
 struct Planned {
     occupancy: Arc<Occupancy>,
+    /// The goal point the plan was made for, and its cell.
+    at: Point3<f64>,
     goal: Cell,
     field: Arc<HarmonicField>,
 }
@@ -340,18 +344,36 @@ impl FieldPlanner {
         }
     }
 
-    /// The field toward `goal` over `occupancy`: the last one if neither the goal's cell nor the
-    /// occupancy changed, else a new plan. A refused goal (outside the grid, with no free cell
-    /// near it) or a failed solve leaves the last plan as it was.
+    /// The field toward `goal` over `occupancy`: the last one if the occupancy is the same and
+    /// the goal is within a cell of where that plan was made for or in the same cell, else a
+    /// new plan. A refused goal (outside the grid, with no free cell near it) or a failed solve
+    /// leaves the last plan as it was.
     pub fn field(
         &mut self,
         occupancy: &Arc<Occupancy>,
         goal: &Point3<f64>,
     ) -> Result<&Arc<HarmonicField>, RasterError> {
+        let same_world =
+            |p: &Planned| Arc::ptr_eq(&p.occupancy, occupancy) || *p.occupancy == **occupancy;
+        let offset = |p: &Planned| {
+            let mut d = goal - p.at;
+            if occupancy.frame.heights().is_some() {
+                d.z = 0.0;
+            }
+            d.norm()
+        };
+        if self
+            .last
+            .as_ref()
+            .is_some_and(|p| same_world(p) && offset(p) <= occupancy.frame.cell_size())
+        {
+            return Ok(&self.last.as_ref().expect("checked above").field);
+        }
         let cell = occupancy.goal_near(goal)?;
-        let same = self.last.as_ref().is_some_and(|p| {
-            p.goal == cell && (Arc::ptr_eq(&p.occupancy, occupancy) || *p.occupancy == **occupancy)
-        });
+        let same = self
+            .last
+            .as_ref()
+            .is_some_and(|p| p.goal == cell && same_world(p));
         if !same {
             let grid = Grid::from_occupancy(occupancy.frame.dims(), &occupancy.occupied, &[cell])?;
             let warm = self
@@ -364,6 +386,7 @@ impl FieldPlanner {
             self.plans += 1;
             self.last = Some(Planned {
                 occupancy: Arc::clone(occupancy),
+                at: *goal,
                 goal: cell,
                 field: Arc::new(field),
             });

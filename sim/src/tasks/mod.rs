@@ -497,6 +497,7 @@ impl Environment for SchemaEnv {
     }
 }
 
+pub mod drive;
 mod episode;
 mod paper;
 mod program;
