@@ -37,7 +37,8 @@ pub enum PotentialKind {
     /// ([`crate::Plant::occupancy`], [`crate::world::FieldPlanner`]); without one the goal is in
     /// a field the plant supplies ([`crate::Plant::field`]). Without either the controller reads
     /// absent. It descends the field's direction with a bounded step
-    /// ([`HarmonicField::descent`]).
+    /// ([`HarmonicField::descent`]), and converges only in the goal cell (a navigation
+    /// function's one rest; see [`crate::control::Contribution::away`]).
     Harmonic,
 }
 

@@ -123,6 +123,10 @@ pub struct BoundController {
 pub struct Contribution {
     pub eval: Evaluation,
     pub task: Task,
+    /// A harmonic controller outside its field's goal cell. A navigation function's one rest
+    /// is its goal: where the field is flat (a cul-de-sac, far down a corridor) phi falls
+    /// slowly enough to look quiescent, so such a controller reads active, not converged.
+    pub away: bool,
 }
 
 impl BoundController {
@@ -192,7 +196,8 @@ impl BoundController {
             return Ok(false);
         };
         check_effector(&spec.effector, &effector, self.dim)?;
-        let Contribution { eval, task } = out;
+        let Contribution { eval, task, away } = out;
+        *away = false;
         // The harmonic controller descends its field's direction by a bounded step, not along
         // the log-form gradient itself (see `HarmonicField::descent`).
         let mut descent = None;
@@ -218,6 +223,12 @@ impl BoundController {
                 let Ok(e) = potential::harmonic(field, feedback.values()) else {
                     return Ok(false);
                 };
+                let v = feedback.values();
+                *away = field
+                    .frame()
+                    .cell_of(&Point3::new(v[0], v[1], v[2]))
+                    .and_then(|c| field.potential().grid().get(c))
+                    != Some(crate::harmonic::CellState::Goal);
                 descent = Some(field.descent(&e));
                 *eval = e;
             }
@@ -302,6 +313,7 @@ impl Contribution {
         Self {
             eval: Evaluation::empty(),
             task: Task::empty(),
+            away: false,
         }
     }
 }
@@ -602,7 +614,12 @@ impl BoundLaw {
             let predicate = match phi {
                 Some(phi) => {
                     estimator.update(phi, dt, &settings.predicates);
-                    estimator.predicate()
+                    match estimator.predicate() {
+                        Predicate::Converged if self.scratch.contributions[i].away => {
+                            Predicate::Active
+                        }
+                        p => p,
+                    }
                 }
                 None => {
                     estimator.reset();

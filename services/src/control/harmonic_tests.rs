@@ -348,3 +348,25 @@ fn a_goal_reference_is_a_position() {
         .collect();
     assert_eq!(refs, [None, Some("goal".to_string())], "{legal:?}");
 }
+
+/// A harmonic controller rests only at its goal: held still away from it (phi constant, as
+/// where a field is flat) it reads active, never converged; at the goal it converges.
+#[test]
+fn a_harmonic_controller_converges_only_at_its_goal() {
+    let (mut arm, world, occupancy, goal) = panda_over_a_wall();
+    arm.set_field(occupancy.plan(&[goal], &SolverConfig::default()).unwrap());
+    let mut bound =
+        BoundLaw::bind(ControlLaw::prioritized([harmonic("arm")]), &arm.resources()).unwrap();
+    for _ in 0..200 {
+        let step = bound.step(&arm, 0.01).unwrap();
+        assert_eq!(
+            step.state.to_string(),
+            "0",
+            "the arm never moves, phi never falls"
+        );
+    }
+    let law = ControlLaw::prioritized([harmonic("arm")]);
+    let (steps, _, _) = run_clear(&mut arm, law, &occupancy, &world, 0.03, 2000);
+    assert!(steps < 2000, "converged at the goal");
+    assert!((position(&arm) - goal).norm() < 1e-3);
+}
