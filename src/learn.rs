@@ -27,6 +27,9 @@ pub enum Shipped {
     /// REACHGRAB on Dexter's right arm and hand, using the stored SEARCHTRACK as an action
     /// (`specs/reachgrab.toml`).
     Reachgrab,
+    /// FETCH on uBot-5: drive to a ball beyond reach, then the REACHGRAB transferred onto it
+    /// (`specs/fetch.toml`; `cb demo` stores `reachgrab_ubot5`).
+    Fetch,
 }
 
 impl Shipped {
@@ -34,6 +37,7 @@ impl Shipped {
         let name = match self {
             Self::Searchtrack => "searchtrack",
             Self::Reachgrab => "reachgrab",
+            Self::Fetch => "fetch",
         };
         cb_sim::specs::shipped(name).expect("a shipped spec")
     }
@@ -496,9 +500,11 @@ pub fn schema(command: SchemaCommand) -> Result<()> {
             println!("goals: {}", goals.join(", "));
             for (i, a) in s.actions.iter().enumerate() {
                 match a {
-                    Action::Law { name, law } => {
-                        println!("action {i} {name}: {}", syntax::print(law))
-                    }
+                    Action::Law { name, law, limit } => println!(
+                        "action {i} {name}: {}{}",
+                        syntax::print(law),
+                        limit.map_or(String::new(), |l| format!(" (at most {l} s)"))
+                    ),
                     Action::Schema { name } => println!("action {i}: the schema {name}"),
                 }
             }

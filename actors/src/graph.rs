@@ -141,6 +141,7 @@ mod tests {
             references: Vec::new(),
             convergence: Default::default(),
             table,
+            placement: None,
             provenance: Provenance {
                 robot: "r".into(),
                 seed: 0,

@@ -37,8 +37,15 @@ pub const MAX_DEPTH: usize = 8;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Action {
-    /// A control law (a primitive or a subject-to composition).
-    Law { name: String, law: ControlLaw },
+    /// A control law (a primitive or a subject-to composition), run until nothing in it is
+    /// active, the state changes, or `limit` simulated seconds (the runner's default when
+    /// `None`; a drive across a room takes longer than a reach).
+    Law {
+        name: String,
+        law: ControlLaw,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        limit: Option<f64>,
+    },
     /// Another stored schema, run as a temporally extended action.
     Schema { name: String },
 }
@@ -142,6 +149,11 @@ pub struct Schema {
     /// the defaults); see `cb_services::learn::convergence`.
     #[serde(default, skip_serializing_if = "Convergence::is_default")]
     pub convergence: Convergence,
+    /// Where its episodes put the ball (its robot's world frame), when its spec said
+    /// (`placement`); absent: the robot's own. A transfer drops it: another robot, another
+    /// world.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub placement: Option<crate::spec::PlacementSpec>,
     pub table: Table,
     pub provenance: Provenance,
 }
@@ -164,6 +176,8 @@ pub enum SchemaError {
     Values(State),
     #[error("{0}")]
     Convergence(String),
+    #[error("{0}")]
+    Placement(String),
 }
 
 /// Why a schema could not be stored, read or transferred.
@@ -294,6 +308,9 @@ impl Schema {
             return Err(SchemaError::NoActions);
         }
         self.convergence.check().map_err(SchemaError::Convergence)?;
+        if let Some(p) = &self.placement {
+            p.check().map_err(SchemaError::Placement)?;
+        }
         if self.table.actions != self.actions.len() {
             return Err(SchemaError::Table {
                 table: self.table.actions,
@@ -404,6 +421,8 @@ impl Schema {
             })?;
         }
         out.provenance.transferred_from = Some(self.name.clone());
+        // A placement is in the old robot's world.
+        out.placement = None;
         Ok(out)
     }
 }

@@ -78,7 +78,14 @@ pub struct SchemaSpec {
 pub struct ActionSpec {
     pub name: String,
     pub law: String,
+    /// Simulated seconds the action may run (at most [`MAX_ACTION_LIMIT`]); by default the
+    /// runner's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit: Option<f64>,
 }
+
+/// The longest time limit an action may have (simulated seconds).
+pub const MAX_ACTION_LIMIT: f64 = 60.0;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -260,6 +267,25 @@ pub struct PlacementSpec {
     pub z: f64,
 }
 
+impl PlacementSpec {
+    /// Finite values within a kilometre, each range low below high.
+    pub fn check(&self) -> Result<(), String> {
+        let all = [self.x[0], self.x[1], self.y[0], self.y[1], self.z];
+        if let Some(v) = all.iter().find(|v| !v.is_finite() || v.abs() > 1e3) {
+            return Err(format!(
+                "placement: {v} is not a finite number within 1000 m"
+            ));
+        }
+        if self.x[0] >= self.x[1] || self.y[0] >= self.y[1] {
+            return Err(format!(
+                "placement: each range is [low, high] with low below high, got x {:?}, y {:?}",
+                self.x, self.y
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// How runs are judged, resolved against the schema's states and actions.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Judge {
@@ -416,9 +442,19 @@ impl SchemaSpec {
             });
         }
         for ((what, law), a) in action_laws.iter().zip(&self.actions) {
+            if let Some(limit) = a.limit
+                && !(limit > 0.0 && limit <= MAX_ACTION_LIMIT)
+            {
+                return Err(SpecError::Invalid(format!(
+                    "action `{}`: limit is in simulated seconds, above 0 and at most \
+                     {MAX_ACTION_LIMIT}, got {limit}",
+                    a.name
+                )));
+            }
             actions.push(Action::Law {
                 name: a.name.clone(),
                 law: bind(what, law.clone())?,
+                limit: a.limit,
             });
         }
         if let Some(assemble) = &self.assemble {
@@ -431,6 +467,7 @@ impl SchemaSpec {
             actions.extend(laws.into_iter().map(|(name, law)| Action::Law {
                 name,
                 law: learning_law(law),
+                limit: None,
             }));
         }
         if actions.is_empty() {
@@ -500,6 +537,13 @@ impl SchemaSpec {
             actions,
             goals: goals.clone(),
             references,
+            placement: match self.placement {
+                Some(p) => {
+                    p.check().map_err(SpecError::Invalid)?;
+                    Some(p)
+                }
+                None => None,
+            },
             provenance: Provenance {
                 robot: node.into(),
                 seed: 0,

@@ -29,6 +29,7 @@ fn schema(name: &str) -> Schema {
         references: Vec::new(),
         convergence: Default::default(),
         table: Table::new(1),
+        placement: None,
         provenance: Provenance {
             robot: "dexter".into(),
             seed: 4,

@@ -349,15 +349,46 @@ pub fn run(
         f.miss * 1000.0,
         if f.converged { "" } else { " (not converged)" }
     )));
+    event(Event::Step {
+        number: 6,
+        title: "simulated uBot-5 learns FETCH: the drive (as in 5) and a grab as actions, with the transferred REACHGRAB and its SEARCHTRACK; the ball always beyond its reach",
+    });
+    let mut spec = specs::shipped("fetch").expect("a shipped spec");
+    spec.learning.seeds = config.seeds.min(FETCH_SEEDS);
+    spec.learning.first_seed = config.first_seed;
+    event(Event::Learning(&spec));
+    let learned = learning::learn(
+        &spec,
+        &[],
+        &lookup,
+        config.learn_as_actors,
+        learning::workers(),
+        |p| {
+            event(Event::Progress(p));
+            true
+        },
+    )?;
+    store.save(&learned.schema)?;
+    event(Event::Learned(&learned));
+    let t = trial("fetch", config.trials, &mut event)?;
+    reports.push(Report(format!(
+        "FETCH: {}; greedy success {:.0}% (the ball beyond the arm's reach from the start)",
+        summary(&learned.to_optimal),
+        t.rate * 100.0,
+    )));
     Ok(reports)
 }
+
+/// FETCH's runs (its episodes are the longest: a drive across the room).
+const FETCH_SEEDS: u64 = 10;
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The whole demo on one seed, every episode an actor tree: every step reported in order,
-    /// both schemas and the four transfers that fit stored, the ill-typed ones refused and not
+    /// The whole demo on one seed, every trial an actor tree (learning on the direct path, which
+    /// gives the same episodes: FETCH's drives are long): every step reported in order, the
+    /// schemas and the four transfers that fit stored, the ill-typed ones refused and not
     /// stored.
     #[test]
     fn the_demo_learns_stores_transfers_and_refuses_the_ill_typed() {
@@ -368,7 +399,7 @@ mod tests {
             seeds: 1,
             first_seed: 0,
             trials: 2,
-            learn_as_actors: true,
+            learn_as_actors: false,
         };
         let mut seen = Vec::new();
         let reports = run(&store, config, |e| match e {
@@ -407,9 +438,17 @@ mod tests {
                 "refused searchtrack_arm",
                 "step 5",
                 "fetched true",
+                "step 6",
+                "learn fetch",
+                "learned fetch",
+                "trial fetch true",
             ]
         );
-        assert_eq!(reports.len(), 8, "{reports:?}");
+        assert_eq!(reports.len(), 9, "{reports:?}");
+        assert!(
+            reports[8].0.starts_with("FETCH: episodes until"),
+            "{reports:?}"
+        );
         assert!(
             reports[7].0.starts_with("uBot-5 fetch: drove"),
             "{reports:?}"

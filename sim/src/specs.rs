@@ -13,9 +13,10 @@ use crate::tasks::Placement;
 
 /// The specs shipped in `specs/`, by name: SEARCHTRACK on Dexter, and REACHGRAB on Dexter's
 /// right arm (which uses a stored SEARCHTRACK).
-pub const SHIPPED: [(&str, &str); 2] = [
+pub const SHIPPED: [(&str, &str); 3] = [
     ("searchtrack", include_str!("../../specs/searchtrack.toml")),
     ("reachgrab", include_str!("../../specs/reachgrab.toml")),
+    ("fetch", include_str!("../../specs/fetch.toml")),
 ];
 
 /// The shipped spec named `name`, if there is one.
@@ -212,6 +213,59 @@ value = [0.0, 0.0]
         assert_eq!(
             built.judge,
             cb_actors::spec::Judge::Reference { episodes: 400 }
+        );
+    }
+
+    /// An action's time limit and a placement: refused out of range (a backwards range would
+    /// have panicked drawing a ball); taken, the placement is stored with the schema, its
+    /// episodes use it, a tampered one in a schema file is refused, and a transfer drops it.
+    #[test]
+    fn action_limits_and_placements_are_checked_and_the_placement_stored() {
+        let with = |extra: &str, limit: &str| {
+            BASE.replace("goals = [\"1\"]", &format!("goals = [\"1\"]\n{extra}"))
+                .replace(
+                    "law = \"hooke(left_camera.red, centre, head)\"",
+                    &format!("law = \"hooke(left_camera.red, centre, head)\"\n{limit}"),
+                )
+        };
+        for limit in ["limit = 0.0", "limit = -1.0", "limit = 61.0", "limit = nan"] {
+            has(
+                &refused(&with("", limit)),
+                &["action `track`: limit is in simulated seconds"],
+            );
+        }
+        for placement in [
+            "placement = { x = [0.9, 0.5], y = [-0.2, 0.2], z = 0.74 }",
+            "placement = { x = [0.5, 0.5], y = [-0.2, 0.2], z = 0.74 }",
+            "placement = { x = [0.5, 0.9], y = [-0.2, 0.2], z = inf }",
+        ] {
+            has(&refused(&with(placement, "")), &["placement: "]);
+        }
+        let text = with(
+            "placement = { x = [0.5, 0.6], y = [-0.2, 0.2], z = 0.74 }",
+            "limit = 10.0",
+        );
+        let bound = bind(&SchemaSpec::from_toml(&text).unwrap(), &[]).unwrap();
+        let schema = &bound.built.schema;
+        assert!(matches!(
+            schema.actions[0],
+            cb_actors::memory::Action::Law { limit: Some(l), .. } if l == 10.0
+        ));
+        let stored = schema.placement.expect("stored with the schema");
+        assert_eq!(stored.x, [0.5, 0.6]);
+        let placement = crate::tasks::Placement::for_schema(&Model::dexter(), schema).unwrap();
+        assert_eq!(placement, bound.placement);
+        let mut tampered = schema.clone();
+        tampered.placement = Some(cb_actors::spec::PlacementSpec {
+            x: [0.6, 0.5],
+            ..stored
+        });
+        assert!(
+            tampered
+                .check()
+                .unwrap_err()
+                .to_string()
+                .contains("placement")
         );
     }
 

@@ -39,6 +39,7 @@ fn schema(n: &str) -> Schema {
             Action::Law {
                 name: "reach".into(),
                 law: ControlLaw::prioritized([reach("right")]),
+                limit: None,
             },
             Action::Schema {
                 name: "searchtrack".into(),
@@ -48,6 +49,7 @@ fn schema(n: &str) -> Schema {
         references: Vec::new(),
         convergence: Default::default(),
         table: learner.into_table(),
+        placement: None,
         provenance: Provenance {
             robot: "dexter".into(),
             seed: 3,
@@ -173,7 +175,12 @@ fn unreadable_files_are_listed_with_the_reason_and_kept() {
 
 #[test]
 fn transfer_renames_resources_and_refuses_what_does_not_fit() {
-    let s = schema("rg");
+    let mut s = schema("rg");
+    s.placement = Some(crate::spec::PlacementSpec {
+        x: [0.4, 0.6],
+        y: [-0.2, 0.2],
+        z: 0.74,
+    });
     let mut set = ResourceSet::new();
     set.add(Resource::new(
         name("r/left_hand.position"),
@@ -213,6 +220,10 @@ fn transfer_renames_resources_and_refuses_what_does_not_fit() {
     assert_eq!(controller.effector.as_str(), "r/left_arm");
     assert_eq!(left.table, s.table, "the learned values go along");
     assert_eq!(left.provenance.transferred_from.as_deref(), Some("rg"));
+    assert_eq!(
+        left.placement, None,
+        "a placement is in the old robot's world"
+    );
     let bad: BTreeMap<_, _> = [
         (name("r/right_hand.position"), name("r/left_hand.position")),
         (name("r/right_arm"), name("r/head")),
@@ -289,6 +300,7 @@ fn the_bindings_of_a_tree_are_its_own_and_those_of_every_schema_it_uses() {
     sub.actions = vec![Action::Law {
         name: "reach".into(),
         law: ControlLaw::prioritized([reach("left")]),
+        limit: None,
     }];
     sub.table = Table::new(1);
     store.save(&sub).unwrap();

@@ -92,9 +92,17 @@ impl Placement {
         Ok(world)
     }
 
-    /// Where `schema`'s episodes put the ball on `model`: within (and beyond) the arm's span
-    /// when the schema controls a link's position, anywhere the robot can look otherwise.
+    /// Where `schema`'s episodes put the ball on `model`: where its spec said (the schema's
+    /// `placement`), else within (and beyond) the arm's span when the schema controls a link's
+    /// position, anywhere the robot can look otherwise.
     pub fn for_schema(model: &Model, schema: &Schema) -> Result<Self, BindError> {
+        if let Some(p) = schema.placement {
+            return Ok(Self {
+                x: (p.x[0], p.x[1]),
+                y: (p.y[0], p.y[1]),
+                z: p.z,
+            });
+        }
         let reaches = schema.bindings().iter().any(|b| {
             let local = b.as_str().split_once('/').map_or(b.as_str(), |(_, l)| l);
             model

@@ -82,10 +82,12 @@ pub fn searchtrack_schema(model: &Model, camera: &str) -> Result<Schema, BindErr
                 law: law(&format!(
                     "hooke({node}/head.joints, {node}/glance, {node}/head)"
                 )),
+                limit: None,
             },
             Action::Law {
                 name: "track".into(),
                 law: track,
+                limit: None,
             },
         ],
         goals: searchtrack_task().goals,
@@ -115,6 +117,7 @@ pub fn searchtrack_schema(model: &Model, camera: &str) -> Result<Schema, BindErr
         ],
         convergence: Default::default(),
         table: Table::new(2),
+        placement: None,
         provenance: blank_provenance(node),
     })
 }
@@ -199,6 +202,7 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
             .map(|(name, law)| Action::Law {
                 name,
                 law: learning_law(law),
+                limit: None,
             }),
     );
     let mut state = vec![Element::Schema {
@@ -220,6 +224,7 @@ pub fn reachgrab_schema(depth: usize) -> Result<Schema, BindError> {
             value: Some(vec![1.0; 3]),
             search: None,
         }],
+        placement: None,
         provenance: blank_provenance(node),
     })
 }

@@ -3,6 +3,7 @@
 //! run greedily), its searched references.
 
 use super::*;
+use cb_actors::spec::MAX_ACTION_LIMIT;
 use cb_services::learn::Convergence;
 use cb_services::learn::convergence;
 
@@ -28,6 +29,8 @@ pub(super) enum Act {
         slots: Vec<Option<usize>>,
         /// The searched references its controllers use.
         draws: Vec<ResourceName>,
+        /// How long it may run (simulated seconds).
+        limit: f64,
     },
     Schema {
         sub: usize,
@@ -41,6 +44,8 @@ pub(super) struct Start {
     others: Vec<usize>,
     state: State,
     t0: f64,
+    /// The action's time limit (simulated seconds).
+    limit: f64,
 }
 
 /// One schema bound to the body.
@@ -206,7 +211,21 @@ impl Program {
         let mut actions = Vec::new();
         for a in &schema.actions {
             actions.push(match a {
-                Action::Law { name, law } => {
+                Action::Law { name, law, limit } => {
+                    let limit = match *limit {
+                        None => ACTION_LIMIT,
+                        Some(l) if l > 0.0 && l <= MAX_ACTION_LIMIT => l,
+                        Some(l) => {
+                            return Err(BindError::Law {
+                                schema: schema.name.clone(),
+                                action: name.clone(),
+                                reason: format!(
+                                    "its limit must be above 0 and at most {MAX_ACTION_LIMIT} \
+                                     simulated seconds, got {l}"
+                                ),
+                            });
+                        }
+                    };
                     let spec = law.clone();
                     let mut bound = law.clone();
                     for e in &mut bound.controllers {
@@ -245,6 +264,7 @@ impl Program {
                         spec,
                         slots,
                         draws,
+                        limit,
                     }
                 }
                 Action::Schema { name } => Act::Schema {
@@ -350,6 +370,7 @@ impl Program {
             others,
             state: start,
             t0,
+            limit,
         } = self.start_law(action, body)?;
         let dt = body.dt();
         loop {
@@ -362,7 +383,9 @@ impl Program {
                 }
                 sim.step(STEPS_PER_CYCLE);
             }
-            if let Some(now) = self.after_cycle(&step.state, &slots, &others, &start, t0, body) {
+            if let Some(now) =
+                self.after_cycle(&step.state, &slots, &others, &start, (t0, limit), body)
+            {
                 hold(&law, body)?;
                 return Ok(now);
             }
@@ -371,7 +394,13 @@ impl Program {
 
     /// Starts a law action: draws its searched references, and notes where it starts from.
     pub(super) fn start_law(&self, action: usize, body: &mut Body) -> Result<Start, RunError> {
-        let Act::Law { slots, draws, .. } = &self.actions[action] else {
+        let Act::Law {
+            slots,
+            draws,
+            limit,
+            ..
+        } = &self.actions[action]
+        else {
             unreachable!("a law action");
         };
         for d in draws {
@@ -384,6 +413,7 @@ impl Program {
             slots: slots.clone(),
             state: self.observe(&body.snapshot()),
             t0: body.sim().time(),
+            limit: *limit,
         })
     }
 
@@ -395,7 +425,7 @@ impl Program {
         slots: &[Option<usize>],
         others: &[usize],
         start: &State,
-        t0: f64,
+        (t0, limit): (f64, f64),
         body: &Body,
     ) -> Option<State> {
         for (p, slot) in predicates.0.iter().zip(slots) {
@@ -411,7 +441,7 @@ impl Program {
             .iter()
             .all(|p| matches!(p, Predicate::Converged | Predicate::Absent));
         let moved = others.iter().any(|&i| now.0[i] != start.0[i]);
-        (idle || moved || body.sim().time() - t0 > ACTION_LIMIT).then_some(now)
+        (idle || moved || body.sim().time() - t0 > limit).then_some(now)
     }
 
     /// [`run_law`](Self::run_law) as an actor tree: the episode's supervisor starts the
@@ -431,6 +461,7 @@ impl Program {
             others,
             state: start,
             t0,
+            limit,
         } = self.start_law(action, body)?;
         let live = body.live.as_mut().expect("the actor-tree path");
         let (node, config) = (Arc::clone(&live.node), live.config);
@@ -464,7 +495,9 @@ impl Program {
             };
             let predicates = status.state;
             live.host.step(STEPS_PER_CYCLE);
-            if let Some(now) = self.after_cycle(&predicates, &slots, &others, &start, t0, body) {
+            if let Some(now) =
+                self.after_cycle(&predicates, &slots, &others, &start, (t0, limit), body)
+            {
                 break Ok(now);
             }
         };
