@@ -16,7 +16,8 @@
 //!
 //! **Actions.** A law runs until no controller in it is active (each is quiescent or without a
 //! stimulus), until a state element it does not run changes (a fingertip comes into range, the
-//! ball comes into view), or for [`ACTION_LIMIT`] simulated seconds. A schema runs its greedy
+//! ball comes into view), or for [`ACTION_LIMIT`] simulated seconds (or the action's own
+//! `limit`, at most 60: a drive across a room takes longer than a reach). A schema runs its greedy
 //! policy until its goal or its own action limit: a temporally extended action. A [`Search`]
 //! reference is drawn anew whenever a law that uses it starts, and a schema that reaches its goal
 //! remembers where (SEARCH's saccades to where the cue was seen before).
