@@ -239,23 +239,11 @@ pub fn run(
         event(Event::Trial(&t));
         Ok::<_, DemoError>(t)
     };
-    let steps = [
-        (
-            "searchtrack",
-            "simulated Dexter learns SEARCHTRACK (search: saccade to where red was seen; track: centre it)",
-        ),
-        (
-            "reachgrab",
-            "simulated Dexter learns REACHGRAB: SEARCHTRACK as one action, reach and grab and their subject-to compositions as the others",
-        ),
-    ];
-    for (number, (name, title)) in steps.into_iter().enumerate() {
-        event(Event::Step {
-            number: number + 1,
-            title,
-        });
+    // A shipped spec learned over `seeds` runs from the first seed, stored, and its schema run
+    // on fresh episodes.
+    let learn_shipped = |name: &str, seeds: u64, event: &mut (dyn FnMut(Event<'_>) + Send)| {
         let mut spec = specs::shipped(name).expect("a shipped spec");
-        spec.learning.seeds = config.seeds;
+        spec.learning.seeds = seeds;
         spec.learning.first_seed = config.first_seed;
         event(Event::Learning(&spec));
         let learned = learning::learn(
@@ -271,7 +259,25 @@ pub fn run(
         )?;
         store.save(&learned.schema)?;
         event(Event::Learned(&learned));
-        let t = trial(name, config.trials, &mut event)?;
+        let t = trial(name, config.trials, event)?;
+        Ok::<_, DemoError>((learned, t))
+    };
+    let steps = [
+        (
+            "searchtrack",
+            "simulated Dexter learns SEARCHTRACK (search: saccade to where red was seen; track: centre it)",
+        ),
+        (
+            "reachgrab",
+            "simulated Dexter learns REACHGRAB: SEARCHTRACK as one action, reach and grab and their subject-to compositions as the others",
+        ),
+    ];
+    for (number, (name, title)) in steps.into_iter().enumerate() {
+        event(Event::Step {
+            number: number + 1,
+            title,
+        });
+        let (learned, t) = learn_shipped(name, config.seeds, &mut event)?;
         reports.push(Report(format!(
             "{}: {}; greedy success {:.0}%{}",
             name.to_uppercase(),
@@ -353,24 +359,7 @@ pub fn run(
         number: 6,
         title: "simulated uBot-5 learns FETCH: the drive (as in 5) and a grab as actions, with the transferred REACHGRAB and its SEARCHTRACK; the ball always beyond its reach",
     });
-    let mut spec = specs::shipped("fetch").expect("a shipped spec");
-    spec.learning.seeds = config.seeds.min(FETCH_SEEDS);
-    spec.learning.first_seed = config.first_seed;
-    event(Event::Learning(&spec));
-    let learned = learning::learn(
-        &spec,
-        &[],
-        &lookup,
-        config.learn_as_actors,
-        learning::workers(),
-        |p| {
-            event(Event::Progress(p));
-            true
-        },
-    )?;
-    store.save(&learned.schema)?;
-    event(Event::Learned(&learned));
-    let t = trial("fetch", config.trials, &mut event)?;
+    let (learned, t) = learn_shipped("fetch", config.seeds.min(FETCH_SEEDS), &mut event)?;
     reports.push(Report(format!(
         "FETCH: {}; greedy success {:.0}% (the ball beyond the arm's reach from the start)",
         summary(&learned.to_optimal),

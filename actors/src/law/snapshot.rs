@@ -7,7 +7,7 @@ use cb_services::control::{EffectorState, JacobianView};
 use cb_services::kinematics::JointRange;
 use cb_services::math::DMatrix;
 use cb_services::world::Occupancy;
-use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal};
+use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal, SignalType};
 
 use super::runner::effector_state;
 
@@ -64,7 +64,10 @@ impl Snapshot {
                 }
                 continue;
             }
-            if let Some(o) = robot.occupancy(&r.name) {
+            // Only a position plans (the harmonic potential's feedback).
+            if r.ty == SignalType::Position
+                && let Some(o) = robot.occupancy(&r.name)
+            {
                 occupancy.insert(r.name.clone(), o);
             }
             let Some(sensed) = robot.sense(&r.name) else {

@@ -263,14 +263,10 @@ impl Occupancy {
     /// nearest the point whose centre is within [`goal_within`](Self::goal_within) of it (ties
     /// by cell order). Refused outside the grid, or with no free cell that near.
     pub fn goal_near(&self, point: &Point3<f64>) -> Result<Cell, RasterError> {
-        let p = [point.x, point.y, point.z];
-        let own = self
-            .frame
-            .cell_of(point)
-            .ok_or(RasterError::GoalOutside { point: p })?;
-        if self.is_occupied(own) == Some(false) {
-            return Ok(own);
-        }
+        let own = match self.goal_cell(point) {
+            Err(RasterError::GoalInObstacle { cell, .. }) => cell,
+            free_or_outside => return free_or_outside,
+        };
         let reach = self.goal_within;
         let cells = (reach / self.frame.cell_size()).ceil() as usize;
         let [nx, ny, nz] = self.frame.dims().shape();
@@ -300,7 +296,7 @@ impl Occupancy {
             }
         }
         best.map(|(_, c)| c).ok_or(RasterError::GoalInObstacle {
-            point: p,
+            point: [point.x, point.y, point.z],
             cell: own,
             margin: self.margin,
         })
