@@ -175,6 +175,8 @@ enum Source {
         frame: usize,
         hue: &'static str,
     },
+    /// The solids of an effector.
+    Collision(usize),
 }
 
 #[derive(Clone, Debug)]
@@ -210,6 +212,10 @@ pub struct Sim {
     planning: Vec<planning::Planned>,
     /// Whether the world may have changed since the grids were rasterized.
     world_changed: bool,
+    /// The robot's solid parts (see [`body`]).
+    solids: Vec<body::Solid>,
+    /// Every joint's value before this step's motion.
+    before: Vec<f64>,
 }
 
 impl Sim {
@@ -247,8 +253,12 @@ impl Sim {
             chains: Vec::new(),
             planning: Vec::new(),
             world_changed: false,
+            solids: Vec::new(),
+            before: Vec::new(),
         };
         sim.build(model)?;
+        sim.compute_frames();
+        sim.settle_solids();
         sim.refresh();
         sim.planning = sim.plan_grids()?;
         Ok(sim)
@@ -299,6 +309,11 @@ impl Sim {
                 _ => {}
             }
         }
+        for e in spec.effectors() {
+            for b in &e.bodies {
+                links.extend([b.from.as_str(), b.to.as_str()]);
+            }
+        }
         for link in &links {
             frame(self, link)?;
         }
@@ -340,6 +355,20 @@ impl Sim {
                 last_command: None,
                 holding: true,
             });
+            let effector = self.effectors.len() - 1;
+            for b in &e.bodies {
+                let (from, to) = (frame_of[&b.from], frame_of[&b.to]);
+                self.solids
+                    .push(body::Solid::new(effector, from, to, b.radius));
+            }
+        }
+        for s in 0..self.solids.len() {
+            let (from, to) = (self.solids[s].from, self.solids[s].to);
+            let mut movers = self.moved_by(from);
+            movers.extend(self.moved_by(to));
+            movers.sort_unstable();
+            movers.dedup();
+            self.solids[s].movers = movers;
         }
         let hues = self.hues();
         for s in spec.sensors() {
@@ -408,6 +437,17 @@ impl Sim {
                             maps: Vec::new(),
                         });
                     }
+                }
+                SensorSpec::Collision { effector } => {
+                    let e = self.effector_index(effector)?;
+                    let count = self.solids.iter().filter(|s| s.effector == e).count();
+                    self.sensors.push(Sensor {
+                        name: name(&format!("{effector}.collision")),
+                        role: Role::Feedback,
+                        ty: SignalType::Contact { points: count },
+                        source: Source::Collision(e),
+                        maps: Vec::new(),
+                    });
                 }
                 SensorSpec::Depth { camera } => {
                     let link = camera_link(spec, camera)?;
@@ -528,6 +568,8 @@ impl Sim {
     fn step_once(&mut self) {
         let dt = self.config.dt;
         let now = self.time();
+        self.before.clear();
+        self.before.extend(self.joints.iter().map(|j| j.q));
         for e in &mut self.effectors {
             let stale = e
                 .last_command
@@ -545,14 +587,36 @@ impl Sim {
             }
         }
         self.steps += 1;
-        self.refresh();
+        if self.world_changed {
+            self.world_moved();
+        }
+        self.compute_frames();
+        if !self.solids.is_empty() {
+            let before = std::mem::take(&mut self.before);
+            self.stop_at_obstacles(&before);
+            self.before = before;
+        }
+        self.read_all();
+    }
+
+    /// What follows a change to the world: the grids rasterized again, the solids' depths
+    /// measured again (the frames are where the last step left them).
+    fn world_moved(&mut self) {
+        self.replan_grids();
+        self.settle_solids();
     }
 
     /// Recomputes every frame and reads every sensor.
     fn refresh(&mut self) {
         if self.world_changed {
-            self.replan_grids();
+            self.world_moved();
         }
+        self.compute_frames();
+        self.read_all();
+    }
+
+    /// Every frame's kinematics at the joints' values.
+    fn compute_frames(&mut self) {
         let mut q = Vec::new();
         for f in &mut self.frames {
             q.clear();
@@ -561,6 +625,23 @@ impl Sim {
                 .compute(&q, &mut f.kin)
                 .expect("joint values are finite and of the chain's length");
         }
+    }
+
+    /// Frames `frames`' kinematics at the joints' values.
+    fn compute_some(&mut self, frames: &[usize]) {
+        let mut q = Vec::new();
+        for &f in frames {
+            let f = &mut self.frames[f];
+            q.clear();
+            q.extend(f.joints.iter().map(|&j| self.joints[j].q));
+            f.chain
+                .compute(&q, &mut f.kin)
+                .expect("joint values are finite and of the chain's length");
+        }
+    }
+
+    /// Reads every sensor where the frames are.
+    fn read_all(&mut self) {
         self.seen.clear();
         let readings = (0..self.sensors.len()).map(|i| self.read(i)).collect();
         self.readings = readings;
@@ -750,6 +831,7 @@ impl Robot for Sim {
     }
 }
 
+mod body;
 mod planning;
 mod sensing;
 

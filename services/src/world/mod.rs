@@ -14,10 +14,11 @@
 
 mod raster;
 
-use parry3d_f64::query::{self, Contact, Ray};
-use parry3d_f64::shape::Shape;
+use parry3d_f64::bounding_volume::BoundingVolume;
+use parry3d_f64::query::{self, Contact, PointQuery, Ray, RayCast};
 /// The shape type of bodies (parry's), for callers that keep probe shapes.
 pub use parry3d_f64::shape::SharedShape;
+use parry3d_f64::shape::{Capsule, Shape};
 
 pub use self::raster::{FieldPlanner, Occupancy, RasterError};
 use crate::math::{Isometry3, Point3, UnitVector3, Vector3};
@@ -76,6 +77,59 @@ pub fn capsule(half_height: f64, radius: f64) -> Result<SharedShape, WorldError>
 pub fn cylinder(half_height: f64, radius: f64) -> Result<SharedShape, WorldError> {
     let h = dimension("a half-height", half_height)?;
     Ok(SharedShape::cylinder(h, dimension("a radius", radius)?))
+}
+
+/// A capsule between two points in the world frame: the solid part of a robot's link, which
+/// moves every step (so it is kept as its two ends, not as a shape at a pose).
+#[derive(Clone, Copy, Debug)]
+pub struct Segment {
+    capsule: Capsule,
+}
+
+impl Segment {
+    /// The points within `radius` of the segment from `a` to `b`; `None` unless the ends are
+    /// finite and the radius is a number above 0.
+    pub fn new(a: &Point3<f64>, b: &Point3<f64>, radius: f64) -> Option<Self> {
+        let finite = a.iter().chain(b.iter()).all(|v| v.is_finite());
+        (finite && radius > 0.0 && radius.is_finite()).then(|| Self {
+            capsule: Capsule::new(*a, *b, radius),
+        })
+    }
+
+    /// Whether `point` is inside it.
+    pub fn contains(&self, point: &Point3<f64>) -> bool {
+        self.capsule.contains_local_point(point)
+    }
+
+    /// How far along a ray from `origin` (unit `direction`) it first meets the capsule, within
+    /// `max_distance`; `None` if it does not.
+    pub fn cast_ray(
+        &self,
+        origin: &Point3<f64>,
+        direction: &UnitVector3,
+        max_distance: f64,
+    ) -> Option<f64> {
+        let ray = Ray::new(*origin, direction.into_inner());
+        self.capsule.cast_local_ray(&ray, max_distance, true)
+    }
+
+    /// The deepest obstacle it is inside of and how deep (metres, above 0); `None` when it
+    /// touches none. Objects do not count: a hand meets those with its fingertips.
+    pub fn penetration<'a>(&self, world: &'a World) -> Option<(&'a Body, f64)> {
+        let identity = Isometry3::identity();
+        let aabb = self.capsule.compute_aabb(&identity);
+        world
+            .obstacles()
+            .filter(|b| b.shape.compute_aabb(&b.pose).intersects(&aabb))
+            .filter_map(|b| {
+                let c = query::contact(&identity, &self.capsule, &b.pose, b.shape.as_ref(), 0.0);
+                match c {
+                    Ok(Some(c)) if c.dist < 0.0 => Some((b, -c.dist)),
+                    _ => None,
+                }
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
 }
 
 /// A colour, `r`, `g` and `b` in `[0, 1]`.

@@ -19,7 +19,7 @@ use cb_services::{ResourceName, RobotModel};
 use serde::Deserialize;
 
 use super::bodies::{BodySpec, world_of};
-use super::{EffectorSpec, Inner, Model, Placement, Planning, SensorSpec};
+use super::{EffectorSpec, Inner, LinkBody, Model, Placement, Planning, SensorSpec};
 
 /// The most fingertips a hand may have.
 pub const MAX_TIPS: usize = 5;
@@ -124,7 +124,22 @@ struct EffectorFile {
     home: Option<Vec<f64>>,
     #[serde(default)]
     space: Option<String>,
+    #[serde(default)]
+    bodies: Vec<LinkBodyFile>,
 }
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LinkBodyFile {
+    from: String,
+    to: String,
+    radius: f64,
+}
+
+/// The most solid parts one effector may have.
+pub const MAX_LINK_BODIES: usize = 16;
+/// The largest radius of a link's solid part, m.
+pub const MAX_LINK_RADIUS: f64 = 0.5;
 
 fn default_gain() -> f64 {
     20.0
@@ -247,6 +262,55 @@ fn joints_between(
     Ok(chain.joints().iter().map(|j| j.name.clone()).collect())
 }
 
+/// An effector's solid parts, checked: each end a URDF link, at least one end moved by one of
+/// `joints` (the effector's), a positive radius of at most [`MAX_LINK_RADIUS`].
+fn link_bodies(
+    model: &RobotModel,
+    what: &str,
+    bodies: &[LinkBodyFile],
+    joints: &[String],
+) -> Result<Vec<LinkBody>, DescriptionError> {
+    if bodies.len() > MAX_LINK_BODIES {
+        return Err(invalid(format!(
+            "{what}: at most {MAX_LINK_BODIES} bodies, got {}",
+            bodies.len()
+        )));
+    }
+    bodies
+        .iter()
+        .map(|b| {
+            let what = format!("{what}: body `{}`..`{}`", b.from, b.to);
+            link_of(model, &what, &b.from)?;
+            link_of(model, &what, &b.to)?;
+            if b.from == b.to {
+                return Err(invalid(format!("{what}: its two ends are one link")));
+            }
+            if !(b.radius > 0.0 && b.radius <= MAX_LINK_RADIUS) {
+                return Err(invalid(format!(
+                    "{what}: radius must be above 0 and at most {MAX_LINK_RADIUS} m, got {}",
+                    b.radius
+                )));
+            }
+            let moved = [&b.from, &b.to].into_iter().any(|end| {
+                model
+                    .chain(end)
+                    .is_ok_and(|c| c.joints().iter().any(|j| joints.contains(&j.name)))
+            });
+            if !moved {
+                return Err(invalid(format!(
+                    "{what}: neither end is moved by the effector's joints ({})",
+                    joints.join(", ")
+                )));
+            }
+            Ok(LinkBody {
+                from: b.from.clone(),
+                to: b.to.clone(),
+                radius: b.radius,
+            })
+        })
+        .collect()
+}
+
 fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
     let model = RobotModel::from_urdf_str(urdf).map_err(DescriptionError::Urdf)?;
     Address::new(&file.name, "x").map_err(|_| {
@@ -278,6 +342,7 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
     };
     let mut effectors = Vec::new();
     let mut hands = Vec::new();
+    let mut collisions = Vec::new();
     let mut claimed: BTreeSet<String> = BTreeSet::new();
     for e in file.effectors {
         let what = format!("effector `{}`", e.name);
@@ -353,6 +418,13 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
         if let Some(space) = &e.space {
             resource_name(&format!("{what}: space"), space)?;
         }
+        let bodies = link_bodies(&model, &what, &e.bodies, &joints)?;
+        if !bodies.is_empty() {
+            claim(&what, format!("{}.collision", e.name))?;
+            collisions.push(SensorSpec::Collision {
+                effector: e.name.clone(),
+            });
+        }
         effectors.push(EffectorSpec {
             name: e.name,
             joints,
@@ -361,6 +433,7 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
             home,
             space: e.space,
             chain,
+            bodies,
         });
     }
     let mut sensors: Vec<SensorSpec> = effectors
@@ -379,6 +452,7 @@ fn build(file: File, urdf: &str) -> Result<Model, DescriptionError> {
         });
     }
     sensors.extend(hands);
+    sensors.extend(collisions);
     let mut depth = Vec::new();
     for c in &file.cameras {
         let what = format!("camera `{}`", c.name);

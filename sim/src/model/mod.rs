@@ -37,6 +37,19 @@ pub struct EffectorSpec {
     pub space: Option<String>,
     /// The links of the chain it drives, base and tip (`None` for a hand, whose joints branch).
     pub chain: Option<(String, String)>,
+    /// The solid parts of its links ([`LinkBody`]): they stop its motion into obstacles, are
+    /// sensed as `<effector>.collision`, and occlude the cameras.
+    pub bodies: Vec<LinkBody>,
+}
+
+/// A capsule between the origins of two URDF links (the ends of one rigid part: an upper arm
+/// from the shoulder's link frame to the elbow's), moved by its effector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkBody {
+    pub from: String,
+    pub to: String,
+    /// Its radius, m.
+    pub radius: f64,
 }
 
 /// A sensor and where its signal comes from.
@@ -56,6 +69,9 @@ pub enum SensorSpec {
     /// The 3D position of each saturated hue one camera sees, from its depth channel (an RGB-D
     /// camera): `depth.<hue>`.
     Depth { camera: String },
+    /// The force with which each of an effector's [`LinkBody`]s pushes into an obstacle (its
+    /// motion there stopped): `<effector>.collision`.
+    Collision { effector: String },
 }
 
 /// Where an episode puts the red ball.
@@ -154,6 +170,24 @@ impl Model {
     /// Dexter: two 7-DOF arms with three-finger hands, a pan/tilt stereo head; fixed base.
     pub fn dexter() -> Self {
         Self::builtin("dexter").expect("dexter is built in")
+    }
+
+    /// Dexter with solid arms: each upper arm (5 cm radius) and forearm (4 cm) a [`LinkBody`].
+    /// The built-in Dexter's arms are not solid yet: its position-only reach, stopped at the
+    /// table's edge, slides along it too slowly for the 4 s an action has (`BENCHMARKS.md`,
+    /// "Solid links"). The tests and the simulation bench use this one.
+    pub fn dexter_solid_arms() -> Self {
+        let (_, text, urdf) = BUILTIN[0];
+        let mut text = text.to_string();
+        for side in ["right", "left"] {
+            let tip = format!("tip = \"{side}_grasp\"\n");
+            let bodies = format!(
+                "{tip}bodies = [{{ from = \"{side}_l3\", to = \"{side}_l4\", radius = 0.05 }}, \
+                 {{ from = \"{side}_l4\", to = \"{side}_l5\", radius = 0.04 }}]\n"
+            );
+            text = text.replacen(&tip, &bodies, 1);
+        }
+        description::parse(&text, urdf).expect("Dexter with solid arms reads (a test checks)")
     }
 
     /// uBot-5: a planar base (x, y, yaw; velocity controlled), two 4-DOF arms with three-finger

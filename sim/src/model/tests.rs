@@ -157,6 +157,46 @@ fn bad_descriptions_are_refused_with_the_reason() {
             "effector `arm`: home has 2 values for its 6 joints",
         ),
         (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"upper_arm_link\", to = \"elbow\", radius = 0.04 }]",
+            "effector `arm`: body `upper_arm_link`..`elbow`: the URDF has no link `elbow`",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"forearm_link\", to = \"forearm_link\", radius = 0.04 }]",
+            "body `forearm_link`..`forearm_link`: its two ends are one link",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.0 }]",
+            "radius must be above 0 and at most 0.5 m, got 0",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"upper_arm_link\", to = \"forearm_link\", radius = nan }]",
+            "radius must be above 0 and at most 0.5 m, got NaN",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"upper_arm_link\", to = \"forearm_link\", radius = 2.0 }]",
+            "radius must be above 0 and at most 0.5 m, got 2",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"base_link\", to = \"mast\", radius = 0.04 }]",
+            "body `base_link`..`mast`: neither end is moved by the effector's joints",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"upper_arm_link\", radius = 0.04 }]",
+            "missing field `to`",
+        ),
+        (
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]",
+            "home = [0.0, 0.5, 1.2, 0.8, 0.0, 0.0]\nbodies = [{ from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }, { from = \"upper_arm_link\", to = \"forearm_link\", radius = 0.04 }]",
+            "effector `arm`: at most 16 bodies, got 17",
+        ),
+        (
             "base = \"palm\"",
             "base = \"wrist_2_link\"",
             "effector `hand`: joint `wrist_3` is already moved by another effector",

@@ -4,7 +4,7 @@
 
 use cb_actors::Sensed;
 use cb_services::kinematics::Kinematics;
-use cb_services::math::{DMatrix, Point3, UnitVector3, Vector3};
+use cb_services::math::{DMatrix, Point3, Vector3};
 use cb_services::world::BodyKind;
 use cb_services::{Signal, stereo};
 use rand::Rng;
@@ -95,6 +95,18 @@ impl Sim {
                     jacobians: Vec::new(),
                 }
             }
+            Source::Collision(e) => {
+                let forces: Vec<f64> = self
+                    .solids
+                    .iter()
+                    .filter(|s| s.effector == e)
+                    .map(|s| s.force)
+                    .collect();
+                Sensed {
+                    value: Signal::new(self.sensors[i].ty.clone(), forces).ok(),
+                    jacobians: Vec::new(),
+                }
+            }
             Source::Depth { frame, hue } => {
                 let value = self.seen(frame, hue).and_then(|p| {
                     let c = self.frames[frame].kin.position().to_owned();
@@ -177,7 +189,8 @@ impl Sim {
     }
 
     /// The centre of the nearest object of `hue` that frame `f`'s camera sees: in front, within
-    /// the field of view, and reached first by the ray from the camera.
+    /// the field of view, and not hidden by another body or the robot's solid parts
+    /// ([`Sim::sees_body`]).
     fn sees(&self, f: usize, hue: &str) -> Option<Point3<f64>> {
         let kin = &self.frames[f].kin;
         let c = Point3::from(*kin.position());
@@ -195,9 +208,7 @@ impl Sim {
                 if !in_view {
                     return None;
                 }
-                let dir = UnitVector3::new_normalize(p - c);
-                let hit = self.world.cast_ray(&c, &dir, (p - c).norm())?;
-                (hit.body.name() == b.name()).then_some((p, pc.x))
+                self.sees_body(&c, &p, b).then_some((p, pc.x))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(p, _)| p)

@@ -272,3 +272,164 @@ fn the_planning_grid_covers_the_hands_and_follows_the_obstacles() {
     assert_eq!(moved.is_occupied(post), Some(true));
     assert_eq!(grid.is_occupied(post), Some(false));
 }
+
+/// Hooke's law takes Dexter's right hand toward `goal` for `seconds`; after each cycle `each`
+/// sees the simulation.
+fn reach_for(sim: &mut Sim, goal: [f64; 3], seconds: f64, mut each: impl FnMut(&Sim)) {
+    use cb_actors::law::Snapshot;
+    use cb_services::{BoundLaw, Resource, Signal};
+    let all = sim.resources();
+    let mut set = ResourceSet::new();
+    for n in ["right_hand.position", "right_arm"] {
+        set.add(all.get(&r(n)).unwrap().clone()).unwrap();
+    }
+    set.declare_jacobian(&r("right_hand.position"), &r("right_arm"))
+        .unwrap();
+    set.add(Resource::new(
+        r("goal"),
+        Role::Reference,
+        SignalType::Position,
+    ))
+    .unwrap();
+    let law = cb_actors::syntax::parse("hooke(right_hand.position, goal, right_arm)").unwrap();
+    let mut law = BoundLaw::bind(law, &set).unwrap();
+    let goal = Signal::position(&Vector3::from(goal)).unwrap();
+    let steps = 2;
+    let dt = sim.config().dt * steps as f64;
+    for _ in 0..(seconds / dt).ceil() as usize {
+        let mut snapshot = Snapshot::of_robot(sim, &set);
+        snapshot.insert_signal(r("goal"), goal.clone());
+        for c in &law.step(&snapshot, dt).unwrap().commands {
+            sim.command(&c.effector, &c.position).unwrap();
+        }
+        sim.step(steps);
+        each(sim);
+    }
+}
+
+/// The deepest any of `sim`'s solids would be in an obstacle with its arms at `of`'s joints.
+fn solid_depth(of: &Sim) -> f64 {
+    let model = Model::dexter_solid_arms();
+    let mut probe = Sim::new(&model, of.world().clone(), SimConfig::default()).unwrap();
+    for arm in ["right_arm", "left_arm"] {
+        probe.place(arm, &of.joints_of(arm).unwrap()).unwrap();
+    }
+    (0..probe.solids.len())
+        .map(|s| probe.depth(s))
+        .fold(0.0, f64::max)
+}
+
+/// Issue 15, item 5: Dexter's solid forearm, sent by Hooke's law to a point just above the
+/// table, meets the table's edge and slides along it, never into it, sensing the push on
+/// `right_arm.collision`; the same law on arms that are not solid puts the forearm centimetres
+/// into the table. Sent home again, it moves freely. Deterministic.
+#[test]
+fn a_solid_forearm_stops_at_the_table_slides_along_it_and_senses_it() {
+    let goal = [0.75, -0.25, 0.715];
+    let mut plain = dexter();
+    reach_for(&mut plain, goal, 3.0, |_| {});
+    let through = solid_depth(&plain);
+    assert!(
+        through > 0.01,
+        "the arm that is not solid goes {through} m in"
+    );
+    let run = || {
+        let model = Model::dexter_solid_arms();
+        let mut sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+        let (mut deepest, mut pushed) = (0.0f64, 0.0f64);
+        reach_for(&mut sim, goal, 3.0, |sim| {
+            deepest = deepest.max(
+                (0..sim.solids.len())
+                    .map(|s| sim.depth(s))
+                    .fold(0.0, f64::max),
+            );
+            let forces = sim
+                .reading("right_arm.collision")
+                .unwrap()
+                .value
+                .clone()
+                .unwrap();
+            pushed = pushed.max(forces.values().iter().copied().fold(0.0, f64::max));
+        });
+        (sim, deepest, pushed)
+    };
+    let (mut sim, deepest, pushed) = run();
+    assert!(deepest <= 1e-6, "the solid forearm went {deepest} m in");
+    assert!(pushed > 0.0, "the push into the table is sensed");
+    let hand = sim
+        .reading("right_hand.position")
+        .unwrap()
+        .value
+        .clone()
+        .unwrap();
+    let miss = (Vector3::from_column_slice(hand.values()) - Vector3::from(goal)).norm();
+    let (again, ..) = run();
+    assert_eq!(
+        again.joints_of("right_arm").unwrap(),
+        sim.joints_of("right_arm").unwrap(),
+        "the same run, bit for bit"
+    );
+    assert!(
+        miss > 0.05,
+        "the table's edge keeps the hand from the goal ({miss} m)"
+    );
+    let home = vec![0.0; 7];
+    for _ in 0..200 {
+        sim.command(&r("right_arm"), &home).unwrap();
+        sim.step(1);
+        let forces = sim
+            .reading("right_arm.collision")
+            .unwrap()
+            .value
+            .clone()
+            .unwrap();
+        assert!(forces.values().iter().all(|f| *f == 0.0), "{forces:?}");
+    }
+    let back = sim.joints_of("right_arm").unwrap();
+    assert!(back.iter().all(|q| q.abs() < 1e-3), "{back:?}");
+}
+
+/// Issue 15, item 5: a solid forearm hides a ball behind it from the camera (the arm that is not
+/// solid does not), and a ball only partly behind it is still seen.
+#[test]
+fn a_solid_forearm_hides_the_ball_behind_it() {
+    let model = Model::dexter_solid_arms();
+    let mut sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+    reach_for(&mut sim, [0.7, 0.0, 1.45], 3.0, |_| {});
+    let camera = sim
+        .sensors
+        .iter()
+        .find_map(|s| match s.source {
+            Source::Camera { frame, .. } if s.name.as_str() == "left_camera.red" => Some(frame),
+            _ => None,
+        })
+        .unwrap();
+    let c = *sim.frames[camera].kin.position();
+    let forearm = sim.segment(1).unwrap();
+    // A point on the forearm near the wrist (its other end is out of view).
+    let (elbow, wrist) = (
+        sim.frames[sim.solids[1].from].kin.position(),
+        sim.frames[sim.solids[1].to].kin.position(),
+    );
+    let m = elbow + (wrist - elbow) * 0.8;
+    assert!(forearm.contains(&Point3::from(m)));
+    let seen = |behind: Vector3<f64>, solid: bool| {
+        let mut s = if solid { sim.clone() } else { dexter() };
+        if !solid {
+            s.place("right_arm", &sim.joints_of("right_arm").unwrap())
+                .unwrap();
+        }
+        let at = c + (m - c) * 2.0 + behind;
+        s.world_mut()
+            .set_pose("red_ball", Isometry3::translation(at.x, at.y, at.z))
+            .unwrap();
+        s.step(1);
+        s.reading("left_camera.red").unwrap().value.is_some()
+    };
+    let centre = Vector3::zeros();
+    assert!(seen(centre, false), "in view of the camera");
+    assert!(!seen(centre, true), "hidden by the forearm");
+    // Far enough to the side that only part of the ball is behind the forearm.
+    let side = (m - c).cross(&Vector3::z()).normalize() * 0.1;
+    assert!(seen(side, true), "partly hidden is still seen");
+}

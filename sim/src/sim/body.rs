@@ -1,0 +1,217 @@
+//! The robot's solid parts in the world: a capsule between two link origins for each
+//! [`LinkBody`](crate::model::LinkBody) of an effector. A step that would push one deeper into
+//! an obstacle is slid along it: the step's joints move back along the gradient of the body's
+//! depth (finite differences) by the least change that brings it back to its last depth, so the
+//! part of the motion along the obstacle's surface stays (a forearm slides along a table's
+//! edge). What sliding cannot fix is refused for the effectors that moved it: they stay where
+//! they were, their targets stand, so they press again next step. The push is sensed as
+//! `<effector>.collision` (`contact(n)`, one force per body: [`CONTACT_STIFFNESS`] times how
+//! much deeper the step would have pushed it, 0 when it moved freely), and the bodies occlude
+//! the cameras. Objects do not stop them: a hand meets those with its fingertips.
+
+use cb_services::math::{Point3, UnitVector3, Vector3};
+use cb_services::world::{Body, Segment};
+
+use super::{CONTACT_STIFFNESS, Sim};
+
+/// Deeper than its last pose by more than this (m) is pushing in.
+const DEEPER: f64 = 1e-6;
+/// Passes over the solids a step may take: slides, then a check.
+const PASSES: usize = 3;
+/// The joint step (rad or m) of a depth gradient's finite differences.
+const SLIDE_STEP: f64 = 1e-6;
+
+/// One solid part: a capsule from frame `from`'s origin to frame `to`'s.
+#[derive(Clone, Debug)]
+pub(super) struct Solid {
+    /// The effector whose `collision` sensor reports it.
+    pub(super) effector: usize,
+    pub(super) from: usize,
+    pub(super) to: usize,
+    pub(super) radius: f64,
+    /// The effectors whose joints move it.
+    pub(super) movers: Vec<usize>,
+    /// How deep it is in an obstacle at its present pose (0 outside every one).
+    depth: f64,
+    /// This step's refused push, N.
+    pub(super) force: f64,
+}
+
+impl Solid {
+    pub(super) fn new(effector: usize, from: usize, to: usize, radius: f64) -> Self {
+        Self {
+            effector,
+            from,
+            to,
+            radius,
+            movers: Vec::new(),
+            depth: 0.0,
+            force: 0.0,
+        }
+    }
+}
+
+impl Sim {
+    /// Solid `s` where the frames are now.
+    pub(super) fn segment(&self, s: usize) -> Option<Segment> {
+        let s = &self.solids[s];
+        let a = Point3::from(*self.frames[s.from].kin.position());
+        let b = Point3::from(*self.frames[s.to].kin.position());
+        Segment::new(&a, &b, s.radius)
+    }
+
+    /// How deep solid `s` is in an obstacle now.
+    pub(super) fn depth(&self, s: usize) -> f64 {
+        self.segment(s)
+            .and_then(|seg| seg.penetration(&self.world))
+            .map_or(0.0, |(_, d)| d)
+    }
+
+    /// Every solid's depth where it is (at the start, and when the world has changed).
+    pub(super) fn settle_solids(&mut self) {
+        for s in 0..self.solids.len() {
+            self.solids[s].depth = self.depth(s);
+        }
+    }
+
+    /// After the motors moved from `before` (every joint's value) and the frames were
+    /// computed: refuses the motion of every effector that pushed a solid deeper into an
+    /// obstacle, and recomputes the frames if any was refused.
+    pub(super) fn stop_at_obstacles(&mut self, before: &[f64]) {
+        for s in &mut self.solids {
+            s.force = 0.0;
+        }
+        let moved: Vec<bool> = self
+            .effectors
+            .iter()
+            .map(|e| e.joints.iter().any(|&j| self.joints[j].q != before[j]))
+            .collect();
+        if !moved.iter().any(|m| *m) {
+            return;
+        }
+        let mut stopped = vec![false; self.effectors.len()];
+        let moving = |stopped: &[bool], m: usize| moved[m] && !stopped[m];
+        // A slide moves joints other solids share, so each pass checks them all again; the
+        // last pass only refuses.
+        for pass in 0..PASSES {
+            let (mut slid, mut refused) = (false, false);
+            for s in 0..self.solids.len() {
+                if !self.solids[s].movers.iter().any(|&m| moving(&stopped, m)) {
+                    continue;
+                }
+                let mut depth = self.depth(s);
+                let last = self.solids[s].depth;
+                if depth > last + DEEPER && pass + 1 < PASSES {
+                    self.solids[s].force = CONTACT_STIFFNESS * (depth - last);
+                    let joints: Vec<usize> = self.solids[s]
+                        .movers
+                        .iter()
+                        .filter(|&&m| moving(&stopped, m))
+                        .flat_map(|&m| self.effectors[m].joints.iter().copied())
+                        .collect();
+                    depth = self.slide(s, &joints, depth);
+                    slid = true;
+                }
+                if depth > last + DEEPER {
+                    self.solids[s].force = CONTACT_STIFFNESS * (depth - last);
+                    for &m in &self.solids[s].movers {
+                        stopped[m] |= moved[m];
+                    }
+                    refused = true;
+                }
+            }
+            if refused {
+                for (e, _) in stopped.iter().enumerate().filter(|(_, s)| **s) {
+                    for &j in &self.effectors[e].joints {
+                        self.joints[j].q = before[j];
+                    }
+                }
+                self.compute_frames();
+            }
+            if !(slid || refused) {
+                break;
+            }
+        }
+        for s in 0..self.solids.len() {
+            if self.solids[s].movers.iter().any(|&m| moved[m]) {
+                self.solids[s].depth = self.depth(s);
+            }
+        }
+    }
+
+    /// Slides solid `s` out of what its motion pushed it into: moves `joints` back along the
+    /// gradient of its depth (the least change that brings it to its last depth, to first
+    /// order; twice, for the curvature), leaving the motion along the surface. Returns its
+    /// depth then.
+    fn slide(&mut self, s: usize, joints: &[usize], mut depth: f64) -> f64 {
+        let h = SLIDE_STEP;
+        let frames = [self.solids[s].from, self.solids[s].to];
+        let mut gradient = vec![0.0; joints.len()];
+        for _ in 0..2 {
+            for (k, &j) in joints.iter().enumerate() {
+                let q = self.joints[j].q;
+                self.joints[j].q = q + h;
+                self.compute_some(&frames);
+                gradient[k] = (self.depth(s) - depth) / h;
+                self.joints[j].q = q;
+            }
+            let norm2: f64 = gradient.iter().map(|g| g * g).sum();
+            if norm2 < 1e-12 {
+                break;
+            }
+            let back = (depth - self.solids[s].depth) / norm2;
+            for (k, &j) in joints.iter().enumerate() {
+                let joint = &mut self.joints[j];
+                joint.q = joint.range.clamp(joint.q - back * gradient[k]);
+            }
+            self.compute_some(&frames);
+            depth = self.depth(s);
+            if depth <= self.solids[s].depth + DEEPER {
+                break;
+            }
+        }
+        self.compute_frames();
+        depth
+    }
+
+    /// Whether a ray from camera point `c` toward `target` reaches `body` first: no other body
+    /// of the world and no solid part of the robot is nearer along it (the parts the camera
+    /// sits in do not count).
+    fn reaches(&self, c: &Point3<f64>, target: &Point3<f64>, body: &Body) -> bool {
+        let Some(dir) = UnitVector3::try_new(target - c, 1e-12) else {
+            return false;
+        };
+        let Some(hit) = self.world.cast_ray(c, &dir, (target - c).norm()) else {
+            return false;
+        };
+        hit.body.name() == body.name()
+            && (0..self.solids.len()).all(|s| {
+                self.segment(s).is_none_or(|seg| {
+                    seg.contains(c) || seg.cast_ray(c, &dir, hit.distance).is_none()
+                })
+            })
+    }
+
+    /// Whether the camera at `c` sees `body` (its centre `p`): the ray to its centre reaches it,
+    /// or, with the centre hidden, a ray to one of four points well inside its outline does (a
+    /// colour blob partly hidden is still found, at its centre).
+    pub(super) fn sees_body(&self, c: &Point3<f64>, p: &Point3<f64>, body: &Body) -> bool {
+        if self.reaches(c, p, body) {
+            return true;
+        }
+        let Some(d) = UnitVector3::try_new(p - c, 1e-12) else {
+            return false;
+        };
+        let other = if d.z.abs() < 0.9 {
+            Vector3::z()
+        } else {
+            Vector3::x()
+        };
+        let u = d.cross(&other).normalize();
+        let v = d.cross(&u);
+        let inner = 0.7 * body.shape().compute_local_aabb().half_extents().min();
+        [u, -u, v, -v]
+            .iter()
+            .any(|w| self.reaches(c, &(p + w * inner), body))
+    }
+}
