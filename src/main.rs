@@ -72,7 +72,7 @@ enum Command {
     Console(console::ConsoleArgs),
     /// Learn a schema with the developmental assembler, store it, plot its learning curve.
     Learn(Box<learn::LearnArgs>),
-    /// The main job: Dexter learns SEARCHTRACK, stores it, transfers it, runs it, plots it.
+    /// The main job: Dexter learns SEARCHTRACK and REACHGRAB, they are transferred to other robots and run, uBot-5 fetches a ball and learns FETCH.
     Demo(learn::DemoArgs),
     /// The schema store: list, show, graph, transfer, run, remove.
     Schema {

@@ -26,8 +26,12 @@
 //! - depth, `position` per hue (a reference resource; uBot-5's RGB-D camera): the point one
 //!   camera sees, with the same noise on its bearing and 1% of its range.
 //!
-//! The robot's own links do not collide or occlude: the world is the table, obstacles and
-//! objects, and the fingertips are the only parts of the robot that touch it.
+//! - `<effector>.collision`, `contact(n)`: the pushes of an effector's solid links into the
+//!   obstacles ([`body`]: capsules that slide along an obstacle or stop at it, and occlude the
+//!   cameras).
+//!
+//! Links that are no effector's body do not collide or occlude, and bodies do not collide with
+//! each other; the fingertips are the only parts of the robot that touch objects.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -257,8 +261,6 @@ impl Sim {
             before: Vec::new(),
         };
         sim.build(model)?;
-        sim.compute_frames();
-        sim.settle_solids();
         sim.refresh();
         sim.planning = sim.plan_grids()?;
         Ok(sim)
@@ -606,12 +608,14 @@ impl Sim {
         self.settle_solids();
     }
 
-    /// Recomputes every frame and reads every sensor.
+    /// Recomputes every frame, measures the solids where they now are (the robot was placed,
+    /// not moved) and reads every sensor.
     fn refresh(&mut self) {
         if self.world_changed {
-            self.world_moved();
+            self.replan_grids();
         }
         self.compute_frames();
+        self.settle_solids();
         self.read_all();
     }
 

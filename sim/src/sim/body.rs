@@ -174,34 +174,39 @@ impl Sim {
         depth
     }
 
-    /// Whether a ray from camera point `c` toward `target` reaches `body` first: no other body
-    /// of the world and no solid part of the robot is nearer along it (the parts the camera
-    /// sits in do not count).
-    fn reaches(&self, c: &Point3<f64>, target: &Point3<f64>, body: &Body) -> bool {
-        let Some(dir) = UnitVector3::try_new(target - c, 1e-12) else {
-            return false;
-        };
-        let Some(hit) = self.world.cast_ray(c, &dir, (target - c).norm()) else {
-            return false;
-        };
-        hit.body.name() == body.name()
-            && (0..self.solids.len()).all(|s| {
-                self.segment(s).is_none_or(|seg| {
-                    seg.contains(c) || seg.cast_ray(c, &dir, hit.distance).is_none()
-                })
-            })
+    /// Whether a ray from camera point `c` toward `target` reaches `body` before any other body
+    /// of the world: its direction and the distance to where it meets `body`.
+    fn world_reaches(
+        &self,
+        c: &Point3<f64>,
+        target: &Point3<f64>,
+        body: &Body,
+    ) -> Option<(UnitVector3, f64)> {
+        let dir = UnitVector3::try_new(target - c, 1e-12)?;
+        let hit = self.world.cast_ray(c, &dir, (target - c).norm())?;
+        (hit.body.name() == body.name()).then_some((dir, hit.distance))
     }
 
-    /// Whether the camera at `c` sees `body` (its centre `p`): the ray to its centre reaches it,
-    /// or, with the centre hidden, a ray to one of four points well inside its outline does (a
-    /// colour blob partly hidden is still found, at its centre).
+    /// Whether a solid part of the robot is on the ray from `c` along `dir` within `distance`
+    /// (the parts the camera sits in do not count).
+    fn solid_hides(&self, c: &Point3<f64>, dir: &UnitVector3, distance: f64) -> bool {
+        (0..self.solids.len()).any(|s| {
+            self.segment(s)
+                .is_some_and(|seg| !seg.contains(c) && seg.cast_ray(c, dir, distance).is_some())
+        })
+    }
+
+    /// Whether the camera at `c` sees `body` (its centre `p`): the ray to its centre reaches it
+    /// before any other body of the world and any solid part of the robot. With its centre
+    /// hidden by a solid part only, a ray to one of four points well inside its outline that
+    /// reaches it will do (a colour blob partly behind an arm is still found, at its centre).
     pub(super) fn sees_body(&self, c: &Point3<f64>, p: &Point3<f64>, body: &Body) -> bool {
-        if self.reaches(c, p, body) {
-            return true;
-        }
-        let Some(d) = UnitVector3::try_new(p - c, 1e-12) else {
+        let Some((d, distance)) = self.world_reaches(c, p, body) else {
             return false;
         };
+        if !self.solid_hides(c, &d, distance) {
+            return true;
+        }
         let other = if d.z.abs() < 0.9 {
             Vector3::z()
         } else {
@@ -210,8 +215,9 @@ impl Sim {
         let u = d.cross(&other).normalize();
         let v = d.cross(&u);
         let inner = 0.7 * body.shape().compute_local_aabb().half_extents().min();
-        [u, -u, v, -v]
-            .iter()
-            .any(|w| self.reaches(c, &(p + w * inner), body))
+        [u, -u, v, -v].iter().any(|w| {
+            self.world_reaches(c, &(p + w * inner), body)
+                .is_some_and(|(dir, distance)| !self.solid_hides(c, &dir, distance))
+        })
     }
 }
