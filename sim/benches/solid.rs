@@ -1,5 +1,6 @@
-//! The simulation step of Dexter with solid arms beside the built-in Dexter's, in the same run
-//! (issue 15, item 5: at least 300x real time). Hooke's law on the right hand, each cycle two
+//! The simulation step of Dexter with solid arms (`Model::dexter_solid_arms`) beside the
+//! built-in Dexter's, whose links pass through the world, in the same run (issue 15, item 5: at
+//! least 300x real time). Hooke's law on the right hand, each cycle two
 //! steps, toward two goals: one in free space (the arms touch nothing: the cost of checking)
 //! and one just above the table's far side (the forearm meets the table's edge and slides
 //! along it: the cost of sliding). Only `Sim::step` is timed; each pair alternates five times
@@ -79,7 +80,7 @@ fn main() {
         }
         let (a, b) = (median(a), median(b));
         println!(
-            "  {what}: built-in {:6.1} us ({:4.0}x real time)   solid arms {:6.1} us ({:4.0}x real time)   solid / built-in {:.2}",
+            "  {what}: no solid links {:6.1} us ({:4.0}x real time)   solid arms {:6.1} us ({:4.0}x real time)   solid / not {:.2}",
             a * 1e6,
             dt / a,
             b * 1e6,

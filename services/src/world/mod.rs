@@ -116,6 +116,13 @@ impl Segment {
     /// The deepest obstacle it is inside of and how deep (metres, above 0); `None` when it
     /// touches none. Objects do not count: a hand meets those with its fingertips.
     pub fn penetration<'a>(&self, world: &'a World) -> Option<(&'a Body, f64)> {
+        self.deepest(world).map(|c| (c.body, c.depth))
+    }
+
+    /// [`penetration`](Self::penetration) with where and along which direction: the deepest
+    /// point of the capsule in the obstacle and the unit normal along which moving that point
+    /// pushes it deeper.
+    pub fn deepest<'a>(&self, world: &'a World) -> Option<Penetration<'a>> {
         let identity = Isometry3::identity();
         let aabb = self.capsule.compute_aabb(&identity);
         world
@@ -124,12 +131,29 @@ impl Segment {
             .filter_map(|b| {
                 let c = query::contact(&identity, &self.capsule, &b.pose, b.shape.as_ref(), 0.0);
                 match c {
-                    Ok(Some(c)) if c.dist < 0.0 => Some((b, -c.dist)),
+                    Ok(Some(c)) if c.dist < 0.0 => Some(Penetration {
+                        body: b,
+                        depth: -c.dist,
+                        point: c.point1,
+                        normal: c.normal1.into_inner(),
+                    }),
                     _ => None,
                 }
             })
-            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .max_by(|a, b| a.depth.total_cmp(&b.depth))
     }
+}
+
+/// How a [`Segment`] is inside an obstacle.
+#[derive(Clone, Copy, Debug)]
+pub struct Penetration<'a> {
+    pub body: &'a Body,
+    /// Metres, above 0.
+    pub depth: f64,
+    /// The segment's deepest point in the obstacle.
+    pub point: Point3<f64>,
+    /// Moving `point` along it pushes the segment deeper.
+    pub normal: Vector3<f64>,
 }
 
 /// A colour, `r`, `g` and `b` in `[0, 1]`.

@@ -385,3 +385,59 @@ fn an_occupancy_from_cells_is_checked() {
     assert!(Occupancy::from_cells(frame, -1.0, vec![false; 8]).is_err());
     assert!(Occupancy::from_cells(frame, f64::NAN, vec![false; 8]).is_err());
 }
+
+/// A robot link's capsule in a table: how deep, where, and which way is deeper; a bad capsule
+/// is refused; one above the table, or in an object, touches nothing.
+#[test]
+fn a_segment_in_an_obstacle_says_how_deep_and_which_way_is_deeper() {
+    let mut world = World::new();
+    let top = cuboid(Vector3::new(0.5, 0.5, 0.02)).unwrap();
+    world
+        .add(Body::obstacle("table", top, Isometry3::translation(0.0, 0.0, 0.68)).unwrap())
+        .unwrap();
+    world
+        .add(
+            Body::object(
+                "ball",
+                ball(0.05).unwrap(),
+                Isometry3::translation(0.0, 0.3, 0.8),
+                Colour::rgb(0.9, 0.1, 0.1).unwrap(),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+    let at =
+        |z: f64| Segment::new(&Point3::new(-0.2, 0.0, z), &Point3::new(0.2, 0.0, z), 0.04).unwrap();
+    // The table's top is at 0.70: a capsule of radius 0.04 along z = 0.72 is 2 cm in.
+    let p = at(0.72).deepest(&world).unwrap();
+    assert_eq!(p.body.name().as_str(), "table");
+    assert!((p.depth - 0.02).abs() < 1e-9, "{}", p.depth);
+    assert!(
+        (p.normal - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9,
+        "{}",
+        p.normal
+    );
+    let deeper = at(0.72 - 1e-3).penetration(&world).unwrap().1;
+    assert!(deeper > p.depth);
+    assert!(at(0.75).penetration(&world).is_none(), "above the table");
+    // Through the ball (an object): nothing.
+    let through = Segment::new(
+        &Point3::new(0.0, 0.2, 0.8),
+        &Point3::new(0.0, 0.4, 0.8),
+        0.01,
+    );
+    assert!(through.unwrap().penetration(&world).is_none());
+    let origin = Point3::origin();
+    for radius in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(Segment::new(&origin, &origin, radius).is_none(), "{radius}");
+    }
+    let nan = Point3::new(f64::NAN, 0.0, 0.0);
+    assert!(Segment::new(&nan, &origin, 0.1).is_none());
+    // A ray from above meets the capsule's top.
+    let down = UnitVector3::new_normalize(Vector3::new(0.0, 0.0, -1.0));
+    let hit = at(0.75)
+        .cast_ray(&Point3::new(0.0, 0.0, 1.0), &down, 1.0)
+        .unwrap();
+    assert!((hit - 0.21).abs() < 1e-9, "{hit}");
+    assert!(at(0.75).contains(&Point3::new(0.1, 0.0, 0.76)));
+}

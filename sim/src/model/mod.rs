@@ -173,9 +173,10 @@ impl Model {
     }
 
     /// Dexter with solid arms: each upper arm (5 cm radius) and forearm (4 cm) a [`LinkBody`].
-    /// The built-in Dexter's arms are not solid yet: its position-only reach, stopped at the
-    /// table's edge, slides along it too slowly for the 4 s an action has (`BENCHMARKS.md`,
-    /// "Solid links"). The tests and the simulation bench use this one.
+    /// The built-in Dexter's arms are not solid yet (`docs/ROBOT_DESCRIPTION.md`, Solid links):
+    /// at its table's height a solid forearm meets the table's edge on most reaches, and with
+    /// the table lowered clear of it REACHGRAB learns slower (`BENCHMARKS.md`, Solid links).
+    /// The tests and the simulation bench of solid links use this one.
     pub fn dexter_solid_arms() -> Self {
         let (_, text, urdf) = BUILTIN[0];
         let mut text = text.to_string();

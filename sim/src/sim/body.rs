@@ -1,7 +1,7 @@
 //! The robot's solid parts in the world: a capsule between two link origins for each
 //! [`LinkBody`](crate::model::LinkBody) of an effector. A step that would push one deeper into
 //! an obstacle is slid along it: the step's joints move back along the gradient of the body's
-//! depth (finite differences) by the least change that brings it back to its last depth, so the
+//! depth (the contact normal through the link's Jacobian) by the least change that brings it back to its last depth, so the
 //! part of the motion along the obstacle's surface stays (a forearm slides along a table's
 //! edge). What sliding cannot fix is refused for the effectors that moved it: they stay where
 //! they were, their targets stand, so they press again next step. The push is sensed as
@@ -18,8 +18,6 @@ use super::{CONTACT_STIFFNESS, Sim};
 const DEEPER: f64 = 1e-6;
 /// Passes over the solids a step may take: slides, then a check.
 const PASSES: usize = 3;
-/// The joint step (rad or m) of a depth gradient's finite differences.
-const SLIDE_STEP: f64 = 1e-6;
 
 /// One solid part: a capsule from frame `from`'s origin to frame `to`'s.
 #[derive(Clone, Debug)]
@@ -143,30 +141,49 @@ impl Sim {
     /// gradient of its depth (the least change that brings it to its last depth, to first
     /// order; twice, for the curvature), leaving the motion along the surface. Returns its
     /// depth then.
+    ///
+    /// The gradient is the contact normal times the velocity of the deepest point per joint:
+    /// the point moves with link `from` (the body is rigid between its two link origins), so
+    /// by that frame's Jacobian, `v + w x (p - origin)`.
     fn slide(&mut self, s: usize, joints: &[usize], mut depth: f64) -> f64 {
-        let h = SLIDE_STEP;
-        let frames = [self.solids[s].from, self.solids[s].to];
+        let (from, to) = (self.solids[s].from, self.solids[s].to);
+        let last = self.solids[s].depth;
         let mut gradient = vec![0.0; joints.len()];
         for _ in 0..2 {
+            let Some((point, normal)) = self
+                .segment(s)
+                .and_then(|seg| seg.deepest(&self.world))
+                .map(|c| (c.point, c.normal))
+            else {
+                break;
+            };
+            let frame = &self.frames[from];
+            let jacobian = frame.kin.jacobian();
+            let arm = point.coords - frame.kin.position();
             for (k, &j) in joints.iter().enumerate() {
-                let q = self.joints[j].q;
-                self.joints[j].q = q + h;
-                self.compute_some(&frames);
-                gradient[k] = (self.depth(s) - depth) / h;
-                self.joints[j].q = q;
+                gradient[k] = frame
+                    .joints
+                    .iter()
+                    .position(|&f| f == j)
+                    .map_or(0.0, |col| {
+                        let c = jacobian.column(col);
+                        let v = Vector3::new(c[0], c[1], c[2]);
+                        let w = Vector3::new(c[3], c[4], c[5]);
+                        normal.dot(&(v + w.cross(&arm)))
+                    });
             }
             let norm2: f64 = gradient.iter().map(|g| g * g).sum();
             if norm2 < 1e-12 {
                 break;
             }
-            let back = (depth - self.solids[s].depth) / norm2;
+            let back = (depth - last) / norm2;
             for (k, &j) in joints.iter().enumerate() {
                 let joint = &mut self.joints[j];
                 joint.q = joint.range.clamp(joint.q - back * gradient[k]);
             }
-            self.compute_some(&frames);
+            self.compute_some(&[from, to]);
             depth = self.depth(s);
-            if depth <= self.solids[s].depth + DEEPER {
+            if depth <= last + DEEPER {
                 break;
             }
         }
