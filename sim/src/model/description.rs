@@ -5,7 +5,9 @@
 //! entry and says what is wrong and what would fit: unknown fields, links the URDF does not
 //! have, a tip that is not below its base, an effector with no moving joint, a joint claimed by
 //! two effectors, a home pose of the wrong length, names that are not resource names or are
-//! used twice, a stereo pair or placement that names nothing, scene bodies that do not build.
+//! used twice, a stereo pair or placement that names nothing, scene bodies that do not build,
+//! an effector's solid link bodies naming links the URDF lacks or not moved by it, or of a
+//! radius out of range.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

@@ -1,9 +1,9 @@
 //! The robot's solid parts in the world: a capsule between two link origins for each
 //! [`LinkBody`](crate::model::LinkBody) of an effector. A step that would push one deeper into
 //! an obstacle is slid along it: the step's joints move back along the gradient of the body's
-//! depth (the contact normal through the link's Jacobian) by the least change that brings it back to its last depth, so the
-//! part of the motion along the obstacle's surface stays (a forearm slides along a table's
-//! edge). What sliding cannot fix is refused for the effectors that moved it: they stay where
+//! depth (the contact normal through the link's Jacobian) by the least change that brings it
+//! back to its last depth, so the part of the motion along the obstacle's surface stays (a
+//! forearm slides along a table's edge). What sliding cannot fix is refused for the effectors that moved it: they stay where
 //! they were, their targets stand, so they press again next step. The push is sensed as
 //! `<effector>.collision` (`contact(n)`, one force per body: [`CONTACT_STIFFNESS`] times how
 //! much deeper the step would have pushed it, 0 when it moved freely), and the bodies occlude
@@ -65,7 +65,8 @@ impl Sim {
             .map_or(0.0, |(_, d)| d)
     }
 
-    /// Every solid's depth where it is (at the start, and when the world has changed).
+    /// Every solid's depth where it is (at the start, when the robot is placed, and when the
+    /// world has changed).
     pub(super) fn settle_solids(&mut self) {
         for s in 0..self.solids.len() {
             self.solids[s].depth = self.depth(s);
@@ -73,8 +74,9 @@ impl Sim {
     }
 
     /// After the motors moved from `before` (every joint's value) and the frames were
-    /// computed: refuses the motion of every effector that pushed a solid deeper into an
-    /// obstacle, and recomputes the frames if any was refused.
+    /// computed: slides every solid the motion pushed deeper into an obstacle, refuses the
+    /// motion of the effectors that moved one sliding could not fix, and leaves the frames
+    /// where the joints end.
     pub(super) fn stop_at_obstacles(&mut self, before: &[f64]) {
         for s in &mut self.solids {
             s.force = 0.0;
