@@ -279,7 +279,7 @@ pub fn learn_schema(
 }
 
 /// Loads the schemas a schema uses from `store`.
-fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, MemoryError> + '_ {
+fn lookup(store: &SchemaStore) -> impl Fn(&str) -> Result<Schema, MemoryError> + Sync + '_ {
     move |name: &str| store.load_used(name)
 }
 

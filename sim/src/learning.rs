@@ -3,10 +3,10 @@
 //! against the policy the spec knows to be optimal, or else against the optimal values of the
 //! model a long reference run's transition counts define, in the states where the choice
 //! matters. [`evaluate`] runs a stored schema's greedy policy on fresh episodes of the robot it
-//! is bound to, without learning.
+//! is bound to, without learning, each from the schema as stored, over the cores.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Mutex, PoisonError};
 
 use cb_actors::assembler::{
@@ -20,6 +20,7 @@ use cb_services::State;
 use cb_services::learn::{Algorithm, Epsilon, LearnConfig, Table};
 
 use crate::model::Model;
+pub use crate::parallel::workers;
 use crate::specs::{self, SimSpec, SpecBindError};
 use crate::tasks::{BindError, Placement, SchemaEnv};
 
@@ -230,42 +231,11 @@ pub fn learn(
     };
     // A failed run lets the runs in progress finish (a serial run would have finished the
     // seeds before it) and starts no more.
-    let failed = AtomicBool::new(false);
-    let next = AtomicUsize::new(0);
-    let mut runs: Vec<(usize, Result<SeedRun, LearningError>)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..workers.clamp(1, seeds.len().max(1)))
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut done = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::SeqCst);
-                        if i >= seeds.len()
-                            || stopped.load(Ordering::SeqCst)
-                            || failed.load(Ordering::SeqCst)
-                        {
-                            return done;
-                        }
-                        let result = run(seeds[i]);
-                        if result.is_err() {
-                            failed.store(true, Ordering::SeqCst);
-                        }
-                        done.push((i, result));
-                    }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| w.join().expect("a learning run does not panic"))
-            .collect()
-    });
-    // In seed order, as a serial run has them; the first seed's error if any failed.
-    runs.sort_by_key(|(i, _)| *i);
+    let runs = crate::parallel::over(&seeds, workers, &|| Ok(()), &|_, seed| run(seed))?;
     let mut curves = Vec::new();
     let mut kept = None;
     let mut steps = 0u64;
-    for (_, run) in runs {
-        let run = run?;
+    for run in runs {
         steps += run.steps;
         kept = kept.or(run.schema);
         curves.push(run.curve);
@@ -300,11 +270,6 @@ struct SeedRun {
 
 fn lock<T: ?Sized>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
-}
-
-/// The number of seeds [`learn`] runs at once by default: one per core.
-pub fn workers() -> usize {
-    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 /// Why a stored schema could not be run.
@@ -366,10 +331,14 @@ pub fn robot_of(schema: &Schema, robots: &[Model]) -> Result<Model, EvalError> {
 /// Runs `schema`'s greedy policy (the schemas it uses from `lookup`) on a fresh episode of the
 /// robot it is bound to (one of `robots`, or a built-in one) for each of `seeds`, on the direct
 /// path or as actor trees; whether each episode reached a goal ([`rate`] gives the fraction).
+///
+/// Every episode starts from the schema as stored, its searches remembering what it stored
+/// (what one episode finds does not help the next), so the episodes are independent and run
+/// over the cores ([`workers`]), with the outcomes of a serial run.
 pub fn evaluate(
     schema: &Schema,
     robots: &[Model],
-    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    lookup: &(dyn Fn(&str) -> Result<Schema, MemoryError> + Sync),
     seeds: &[u64],
     actors: bool,
 ) -> Result<Vec<bool>, EvalError> {
@@ -380,9 +349,21 @@ pub fn evaluate(
 pub fn evaluate_on(
     model: &Model,
     schema: &Schema,
-    lookup: &dyn Fn(&str) -> Result<Schema, MemoryError>,
+    lookup: &(dyn Fn(&str) -> Result<Schema, MemoryError> + Sync),
     seeds: &[u64],
     actors: bool,
+) -> Result<Vec<bool>, EvalError> {
+    evaluate_over(model, schema, lookup, seeds, actors, workers())
+}
+
+/// [`evaluate_on`], `workers` episodes at a time.
+pub fn evaluate_over(
+    model: &Model,
+    schema: &Schema,
+    lookup: &(dyn Fn(&str) -> Result<Schema, MemoryError> + Sync),
+    seeds: &[u64],
+    actors: bool,
+    workers: usize,
 ) -> Result<Vec<bool>, EvalError> {
     let node = node_of(schema)?;
     if node != model.name() {
@@ -393,7 +374,6 @@ pub fn evaluate_on(
         });
     }
     let placement = Placement::for_schema(model, schema)?;
-    let mut env = environment(actors, model, schema, lookup, placement)?;
     // The task's rewards do not change a greedy episode; its length is a learning run's.
     let task = Task {
         goals: schema.goals.clone(),
@@ -401,11 +381,13 @@ pub fn evaluate_on(
         step_reward: -0.1,
         max_actions: 8,
     };
-    let mut reached = Vec::with_capacity(seeds.len());
-    for &s in seeds {
-        reached.push(greedy_episode(&mut env, &schema.table, &task, s)?.reached);
-    }
-    Ok(reached)
+    let make = || -> Result<SchemaEnv, EvalError> {
+        Ok(environment(actors, model, schema, lookup, placement)?)
+    };
+    crate::parallel::over(seeds, workers, &make, &|env, seed| {
+        env.restore_memory();
+        Ok(greedy_episode(env, &schema.table, &task, seed)?.reached)
+    })
 }
 
 /// The fraction of `outcomes` that reached a goal.
@@ -613,6 +595,43 @@ mod tests {
         let rate = super::rate(&evaluate(&learned.schema, &[], &none, &[5, 6, 7], false).unwrap());
         assert!((0.0..=1.0).contains(&rate));
         assert!(rate > 0.5, "a learned SEARCHTRACK finds the ball: {rate}");
+        // Each fresh episode starts from the schema as stored: an episode after others is the
+        // episode alone, so they run over the cores with a serial run's outcomes.
+        let schema = &learned.schema;
+        let model = Model::dexter();
+        let placement = Placement::for_schema(&model, schema).unwrap();
+        let task = Task {
+            goals: schema.goals.clone(),
+            goal_reward: 1.0,
+            step_reward: -0.1,
+            max_actions: 8,
+        };
+        let episode = |env: &mut SchemaEnv, seed: u64| {
+            env.restore_memory();
+            let e = greedy_episode(env, &schema.table, &task, seed).unwrap();
+            (e.states, e.taken, e.ret.to_bits())
+        };
+        let mut fresh = environment(false, &model, schema, &none, placement).unwrap();
+        let alone = episode(&mut fresh, 7);
+        let mut used = environment(false, &model, schema, &none, placement).unwrap();
+        for seed in [5, 6, 8, 9] {
+            episode(&mut used, seed);
+        }
+        assert!(
+            !used.memory().values().all(Vec::is_empty),
+            "the episodes before remembered where the ball was"
+        );
+        assert_eq!(
+            episode(&mut used, 7),
+            alone,
+            "an episode after others is the same"
+        );
+        let seeds: Vec<u64> = (10..22).collect();
+        let serial = evaluate_over(&model, schema, &none, &seeds, false, 1).unwrap();
+        for workers in [2, 5] {
+            let parallel = evaluate_over(&model, schema, &none, &seeds, false, workers).unwrap();
+            assert_eq!(parallel, serial, "{workers} workers");
+        }
         let text = serde_json::to_string(&learned.schema).unwrap();
         let elsewhere: Schema = serde_json::from_str(&text.replace("dexter/", "mars/")).unwrap();
         let err = evaluate(&elsewhere, &[], &none, &[1], false).unwrap_err();

@@ -36,6 +36,7 @@ pub mod host;
 pub mod learner;
 pub mod learning;
 pub mod model;
+pub mod parallel;
 pub mod sim;
 pub mod specs;
 pub mod tasks;

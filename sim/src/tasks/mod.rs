@@ -353,6 +353,8 @@ pub struct SchemaEnv {
     placement: Placement,
     /// Simulation steps of the episodes before the current one.
     past_steps: u64,
+    /// What the searches remembered when the schemas were bound.
+    bound: BTreeMap<ResourceName, Search>,
 }
 
 impl SchemaEnv {
@@ -377,6 +379,7 @@ impl SchemaEnv {
         };
         let program = Program::bind(schema, lookup, &mut body, &all, 0)?;
         Ok(Self {
+            bound: body.searches.clone(),
             body,
             program,
             placement,
@@ -449,6 +452,12 @@ impl SchemaEnv {
                     .map(|s| (n.to_string(), s.memory.clone()))
             })
             .collect()
+    }
+
+    /// Forgets what the searches have remembered since the schemas were bound: the next episode
+    /// starts from the schemas as stored.
+    pub fn restore_memory(&mut self) {
+        self.body.searches.clone_from(&self.bound);
     }
 
     /// `schema` with its searches' memory replaced by what this environment has learned.

@@ -26,11 +26,11 @@ pub fn reachable(
         return Ok(None);
     };
     let placement = Placement::for_schema(model, schema)?;
-    let mut out = Vec::with_capacity(seeds.len());
-    for &seed in seeds {
-        out.push(reaches(model, &placement, seed, &sensor, &arm)?);
-    }
-    Ok(Some(out))
+    // Each placement on a simulation of its own: over the cores, as a serial run gives them.
+    crate::parallel::over(seeds, crate::parallel::workers(), &|| Ok(()), &|_, seed| {
+        reaches(model, &placement, seed, &sensor, &arm)
+    })
+    .map(Some)
 }
 
 /// The first controller of `schema` (its state, then its laws) whose feedback is one of
