@@ -97,6 +97,10 @@ fn each_arm_is_served_listed_and_reaches_a_set_point() {
             "position",
         ]);
         assert!(fits.contains(&format!("{robot}/depth.red")), "{fits}");
+        // pedestal6's arm is solid: its pushes into the table are a sensor of its own.
+        if robot == "pedestal6" {
+            assert!(listed.contains("pedestal6/arm.collision"), "{listed}");
+        }
         let out = ok(&[
             "run",
             "--connect",

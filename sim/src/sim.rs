@@ -216,8 +216,9 @@ pub struct Sim {
     planning: Vec<planning::Planned>,
     /// Whether the world may have changed since the grids were rasterized.
     world_changed: bool,
-    /// The robot's solid parts (see [`body`]).
+    /// The robot's solid parts (see [`body`]), and the frames at their ends.
     solids: Vec<body::Solid>,
+    solid_frames: Vec<usize>,
     /// Every joint's value before this step's motion.
     before: Vec<f64>,
 }
@@ -258,6 +259,7 @@ impl Sim {
             planning: Vec::new(),
             world_changed: false,
             solids: Vec::new(),
+            solid_frames: Vec::new(),
             before: Vec::new(),
         };
         sim.build(model)?;
@@ -371,7 +373,10 @@ impl Sim {
             movers.sort_unstable();
             movers.dedup();
             self.solids[s].movers = movers;
+            self.solid_frames.extend([from, to]);
         }
+        self.solid_frames.sort_unstable();
+        self.solid_frames.dedup();
         let hues = self.hues();
         for s in spec.sensors() {
             match s {
@@ -592,12 +597,14 @@ impl Sim {
         if self.world_changed {
             self.world_moved();
         }
-        self.compute_frames();
         if !self.solids.is_empty() {
+            // The solids' frames first: a slide or a refusal moves joints again.
+            self.compute_solid_frames();
             let before = std::mem::take(&mut self.before);
             self.stop_at_obstacles(&before);
             self.before = before;
         }
+        self.compute_frames();
         self.read_all();
     }
 

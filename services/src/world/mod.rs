@@ -121,26 +121,96 @@ impl Segment {
 
     /// [`penetration`](Self::penetration) with where and along which direction: the deepest
     /// point of the capsule in the obstacle and the unit normal along which moving that point
-    /// pushes it deeper.
+    /// pushes it deeper. The depth is that of the capsule's deepest point: its radius past the
+    /// obstacle's surface when the segment is outside it, and more (the segment's own depth
+    /// added) when the segment is inside.
     pub fn deepest<'a>(&self, world: &'a World) -> Option<Penetration<'a>> {
         let identity = Isometry3::identity();
         let aabb = self.capsule.compute_aabb(&identity);
         world
             .obstacles()
             .filter(|b| b.shape.compute_aabb(&b.pose).intersects(&aabb))
-            .filter_map(|b| {
-                let c = query::contact(&identity, &self.capsule, &b.pose, b.shape.as_ref(), 0.0);
-                match c {
-                    Ok(Some(c)) if c.dist < 0.0 => Some(Penetration {
-                        body: b,
-                        depth: -c.dist,
-                        point: c.point1,
-                        normal: c.normal1.into_inner(),
-                    }),
-                    _ => None,
+            .filter_map(|b| match self.convex_penetration(b) {
+                Some(p) => p,
+                None => {
+                    let c =
+                        query::contact(&identity, &self.capsule, &b.pose, b.shape.as_ref(), 0.0);
+                    match c {
+                        Ok(Some(c)) if c.dist < 0.0 => Some(Penetration {
+                            body: b,
+                            depth: -c.dist,
+                            point: c.point1,
+                            normal: c.normal1.into_inner(),
+                        }),
+                        _ => None,
+                    }
                 }
             })
             .max_by(|a, b| a.depth.total_cmp(&b.depth))
+    }
+
+    /// The penetration into a convex body without a general contact query: the signed
+    /// distance from the body is convex along the segment, so a golden-section search finds
+    /// its least value (to 1e-6 of the segment's length), and its gradient there is the normal.
+    /// `None` when the body is not convex or the normal is not defined there (the segment's
+    /// nearest point on the body's surface): the caller asks parry then. `Some(None)`: it
+    /// touches the body nowhere.
+    fn convex_penetration<'a>(&self, body: &'a Body) -> Option<Option<Penetration<'a>>> {
+        if !body.shape.is_convex() {
+            return None;
+        }
+        // In the body's frame: one transform, not one per point.
+        let a = body.pose.inverse_transform_point(&self.capsule.segment.a);
+        let b = body.pose.inverse_transform_point(&self.capsule.segment.b);
+        let at = |t: f64| a + (b - a) * t;
+        let signed = |p: &Point3<f64>| {
+            let proj = body.shape.project_local_point(p, false);
+            let d = (p - proj.point).norm();
+            if proj.is_inside { -d } else { d }
+        };
+        const GOLDEN: f64 = 0.618_033_988_749_894_9;
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        let (mut x1, mut x2) = (hi - GOLDEN * (hi - lo), lo + GOLDEN * (hi - lo));
+        let (mut f1, mut f2) = (signed(&at(x1)), signed(&at(x2)));
+        while hi - lo > 1e-6 {
+            if f1 <= f2 {
+                hi = x2;
+                (x2, f2) = (x1, f1);
+                x1 = hi - GOLDEN * (hi - lo);
+                f1 = signed(&at(x1));
+            } else {
+                lo = x1;
+                (x1, f1) = (x2, f2);
+                x2 = lo + GOLDEN * (hi - lo);
+                f2 = signed(&at(x2));
+            }
+        }
+        // A least value at an end is approached within the tolerance.
+        let t = (lo + hi) / 2.0;
+        let least = signed(&at(t));
+        let radius = self.capsule.radius;
+        if least >= radius {
+            return Some(None);
+        }
+        let c = at(t);
+        let proj = body.shape.project_local_point(&c, false);
+        let towards = proj.point - c;
+        let d = towards.norm();
+        if d < 1e-12 {
+            return None;
+        }
+        // Deeper is toward the surface point from outside, away from it from inside.
+        let local = if proj.is_inside {
+            -towards / d
+        } else {
+            towards / d
+        };
+        Some(Some(Penetration {
+            body,
+            depth: radius - least,
+            point: body.pose.transform_point(&(c + local * radius)),
+            normal: body.pose.rotation * local,
+        }))
     }
 }
 

@@ -441,3 +441,56 @@ fn a_segment_in_an_obstacle_says_how_deep_and_which_way_is_deeper() {
     assert!((hit - 0.21).abs() < 1e-9, "{hit}");
     assert!(at(0.75).contains(&Point3::new(0.1, 0.0, 0.76)));
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 256,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5E6),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    /// The search along a segment in a convex body agrees with parry's contact query.
+    #[test]
+    fn a_segments_depth_in_a_box_is_parrys(
+        a in proptest::array::uniform3(-0.6f64..0.6),
+        b in proptest::array::uniform3(-0.6f64..0.6),
+        radius in 0.01f64..0.1,
+        half in proptest::array::uniform3(0.05f64..0.4),
+    ) {
+        let mut world = World::new();
+        let shape = cuboid(Vector3::from(half)).unwrap();
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.05, -0.02, 0.01),
+            UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7),
+        );
+        world.add(Body::obstacle("box", shape.clone(), pose).unwrap()).unwrap();
+        let (a, b) = (Point3::from(a), Point3::from(b));
+        let segment = Segment::new(&a, &b, radius).unwrap();
+        let body = &world.bodies()[0];
+        let parry = query::contact(
+            &Isometry3::identity(),
+            &segment.capsule,
+            &pose,
+            shape.as_ref(),
+            0.0,
+        )
+        .unwrap()
+        .filter(|c| c.dist < 0.0)
+        .map(|c| -c.dist);
+        match segment.convex_penetration(body) {
+            Some(None) => prop_assert!(parry.is_none_or(|d| d < 1e-6), "{parry:?}"),
+            // With the segment itself outside the box the depth is parry's, the capsule's
+            // surface dipping in; with the segment inside, it is its deepest point's depth
+            // (parry's is the translation that would part them, larger for a segment through
+            // the box): both say it is in.
+            Some(Some(p)) if p.depth < radius => {
+                let want = parry.unwrap_or(0.0);
+                prop_assert!((p.depth - want).abs() < 1e-6, "{} vs {want}", p.depth);
+                prop_assert!((p.normal.norm() - 1.0).abs() < 1e-9);
+            }
+            Some(Some(_)) => prop_assert!(parry.is_some()),
+            None => {}
+        }
+    }
+}

@@ -33,6 +33,8 @@ pub(super) struct Solid {
     depth: f64,
     /// This step's refused push, N.
     pub(super) force: f64,
+    /// Its depth as measured this step, and after how many changes of the joints.
+    measured: Option<(f64, usize)>,
 }
 
 impl Solid {
@@ -45,6 +47,7 @@ impl Solid {
             movers: Vec::new(),
             depth: 0.0,
             force: 0.0,
+            measured: None,
         }
     }
 }
@@ -73,10 +76,10 @@ impl Sim {
         }
     }
 
-    /// After the motors moved from `before` (every joint's value) and the frames were
-    /// computed: slides every solid the motion pushed deeper into an obstacle, refuses the
-    /// motion of the effectors that moved one sliding could not fix, and leaves the frames
-    /// where the joints end.
+    /// After the motors moved from `before` (every joint's value) and the solids' frames were
+    /// computed: slides every solid the motion pushed deeper into an obstacle and refuses the
+    /// motion of the effectors that moved one sliding could not fix. The other frames are the
+    /// caller's to compute.
     pub(super) fn stop_at_obstacles(&mut self, before: &[f64]) {
         for s in &mut self.solids {
             s.force = 0.0;
@@ -91,6 +94,12 @@ impl Sim {
         }
         let mut stopped = vec![false; self.effectors.len()];
         let moving = |stopped: &[bool], m: usize| moved[m] && !stopped[m];
+        // Each solid's depth as last measured this step, and at which change of the joints: a
+        // measure is good until the next slide or refusal.
+        for s in &mut self.solids {
+            s.measured = None;
+        }
+        let mut changes = 0;
         // A slide moves joints other solids share, so each pass checks them all again; the
         // last pass only refuses.
         for pass in 0..PASSES {
@@ -99,8 +108,11 @@ impl Sim {
                 if !self.solids[s].movers.iter().any(|&m| moving(&stopped, m)) {
                     continue;
                 }
-                let mut depth = self.depth(s);
                 let last = self.solids[s].depth;
+                let mut depth = match self.solids[s].measured {
+                    Some((depth, at)) if at == changes => depth,
+                    _ => self.depth(s),
+                };
                 if depth > last + DEEPER && pass + 1 < PASSES {
                     self.solids[s].force = CONTACT_STIFFNESS * (depth - last);
                     let joints: Vec<usize> = self.solids[s]
@@ -110,8 +122,10 @@ impl Sim {
                         .flat_map(|&m| self.effectors[m].joints.iter().copied())
                         .collect();
                     depth = self.slide(s, &joints, depth);
+                    changes += 1;
                     slid = true;
                 }
+                self.solids[s].measured = Some((depth, changes));
                 if depth > last + DEEPER {
                     self.solids[s].force = CONTACT_STIFFNESS * (depth - last);
                     for &m in &self.solids[s].movers {
@@ -126,17 +140,29 @@ impl Sim {
                         self.joints[j].q = before[j];
                     }
                 }
-                self.compute_frames();
+                self.compute_solid_frames();
+                changes += 1;
             }
             if !(slid || refused) {
                 break;
             }
         }
         for s in 0..self.solids.len() {
-            if self.solids[s].movers.iter().any(|&m| moved[m]) {
-                self.solids[s].depth = self.depth(s);
+            if !self.solids[s].movers.iter().any(|&m| moved[m]) {
+                continue;
             }
+            self.solids[s].depth = match self.solids[s].measured {
+                Some((depth, at)) if at == changes => depth,
+                _ => self.depth(s),
+            };
         }
+    }
+
+    /// The kinematics of the frames at the solids' ends (enough to measure them again).
+    pub(super) fn compute_solid_frames(&mut self) {
+        let ends = std::mem::take(&mut self.solid_frames);
+        self.compute_some(&ends);
+        self.solid_frames = ends;
     }
 
     /// Slides solid `s` out of what its motion pushed it into: moves `joints` back along the
@@ -151,12 +177,14 @@ impl Sim {
         let (from, to) = (self.solids[s].from, self.solids[s].to);
         let last = self.solids[s].depth;
         let mut gradient = vec![0.0; joints.len()];
+        let deepest = |sim: &Self| {
+            sim.segment(s)
+                .and_then(|seg| seg.deepest(&sim.world))
+                .map(|c| (c.depth, c.point, c.normal))
+        };
+        let mut contact = deepest(self);
         for _ in 0..2 {
-            let Some((point, normal)) = self
-                .segment(s)
-                .and_then(|seg| seg.deepest(&self.world))
-                .map(|c| (c.point, c.normal))
-            else {
+            let Some((_, point, normal)) = contact else {
                 break;
             };
             let frame = &self.frames[from];
@@ -184,12 +212,14 @@ impl Sim {
                 joint.q = joint.range.clamp(joint.q - back * gradient[k]);
             }
             self.compute_some(&[from, to]);
-            depth = self.depth(s);
+            contact = deepest(self);
+            depth = contact.map_or(0.0, |(d, ..)| d);
             if depth <= last + DEEPER {
                 break;
             }
         }
-        self.compute_frames();
+        // The joints moved: every solid is measured again where they are now.
+        self.compute_solid_frames();
         depth
     }
 
