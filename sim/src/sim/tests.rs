@@ -36,6 +36,19 @@ fn dexter_has_its_resources() {
     assert!(set.maps(&r("left_camera.red"), &r("head")));
 }
 
+/// Where Dexter's left camera is.
+fn left_camera(sim: &Sim) -> Vector3<f64> {
+    let camera = sim
+        .sensors
+        .iter()
+        .find_map(|s| match s.source {
+            Source::Camera { frame, .. } if s.name.as_str() == "left_camera.red" => Some(frame),
+            _ => None,
+        })
+        .unwrap();
+    *sim.frames[camera].kin.position()
+}
+
 fn r(n: &str) -> ResourceName {
     ResourceName::new(n).unwrap()
 }
@@ -152,15 +165,7 @@ fn cameras_see_only_what_is_in_view_and_unoccluded() {
         .pose()
         .translation
         .vector;
-    let camera = sim
-        .sensors
-        .iter()
-        .find_map(|s| match s.source {
-            Source::Camera { frame, .. } if s.name.as_str() == "left_camera.red" => Some(frame),
-            _ => None,
-        })
-        .unwrap();
-    let c = *sim.frames[camera].kin.position();
+    let c = left_camera(&sim);
     let mid = (c + ball) * 0.5;
     let screen = world::Body::obstacle(
         "screen",
@@ -389,15 +394,7 @@ fn a_solid_forearm_hides_the_ball_behind_it() {
     let model = Model::dexter_solid_arms();
     let mut sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
     reach_for(&mut sim, [0.7, 0.0, 1.45], 3.0, |_| {});
-    let camera = sim
-        .sensors
-        .iter()
-        .find_map(|s| match s.source {
-            Source::Camera { frame, .. } if s.name.as_str() == "left_camera.red" => Some(frame),
-            _ => None,
-        })
-        .unwrap();
-    let c = *sim.frames[camera].kin.position();
+    let c = left_camera(&sim);
     let forearm = sim.segment(1).unwrap();
     // A point on the forearm near the wrist (its other end is out of view).
     let (elbow, wrist) = (
