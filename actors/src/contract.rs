@@ -552,6 +552,21 @@ pub struct Scene {
     pub links: Vec<SceneLink>,
     pub bodies: Vec<SceneBody>,
     pub cameras: Vec<SceneCamera>,
+    /// The robot's solid parts (its effectors' bodies), if it has any.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub solids: Vec<SceneSolid>,
+}
+
+/// One solid part of a robot in a [`Scene`]: a capsule from `a` to `b`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneSolid {
+    /// The effector whose part it is (its `<effector>.collision` reports it).
+    pub effector: String,
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+    pub radius: f64,
+    /// Whether it pushed against an obstacle this step.
+    pub pressing: bool,
 }
 
 /// One chain of a [`Scene`].

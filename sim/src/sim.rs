@@ -38,6 +38,7 @@ use std::sync::Arc;
 
 use cb_actors::contract::{
     ChainLinks, EffectorStatus, Range, RobotKinematics, Scene, SceneBody, SceneCamera, SceneLink,
+    SceneSolid,
 };
 use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
@@ -834,10 +835,22 @@ impl Robot for Sim {
                 _ => None,
             })
             .collect();
+        let solids = self
+            .solids
+            .iter()
+            .map(|s| SceneSolid {
+                effector: self.effectors[s.effector].name.to_string(),
+                a: point(self.frames[s.from].kin.position()),
+                b: point(self.frames[s.to].kin.position()),
+                radius: s.radius,
+                pressing: s.force > 0.0,
+            })
+            .collect();
         Some(Scene {
             links,
             bodies,
             cameras,
+            solids,
         })
     }
 }

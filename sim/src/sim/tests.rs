@@ -341,7 +341,7 @@ fn a_solid_forearm_stops_at_the_table_slides_along_it_and_senses_it() {
     let run = || {
         let model = Model::dexter_solid_arms();
         let mut sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
-        let (mut deepest, mut pushed) = (0.0f64, 0.0f64);
+        let (mut deepest, mut pushed, mut shown) = (0.0f64, 0.0f64, false);
         reach_for(&mut sim, goal, 3.0, |sim| {
             deepest = deepest.max(
                 (0..sim.solids.len())
@@ -355,7 +355,13 @@ fn a_solid_forearm_stops_at_the_table_slides_along_it_and_senses_it() {
                 .clone()
                 .unwrap();
             pushed = pushed.max(forces.values().iter().copied().fold(0.0, f64::max));
+            let solids = sim.scene().unwrap().solids;
+            assert_eq!(solids.len(), 4, "both arms' upper arms and forearms");
+            shown |= solids
+                .iter()
+                .any(|s| s.pressing && s.effector == "right_arm" && s.radius == 0.04);
         });
+        assert!(shown, "the scene shows the forearm pressing");
         (sim, deepest, pushed)
     };
     let (mut sim, deepest, pushed) = run();

@@ -1151,6 +1151,19 @@ function drawView(canvas, scene, ax, ay, bounds) {
       g.fillRect(Math.min(x0, x1), Math.min(y0, y1), Math.abs(x1 - x0), Math.abs(y1 - y0));
     }
   }
+  // The robot's solid parts, each a capsule drawn to its width; red while it presses on an
+  // obstacle.
+  g.lineCap = "round";
+  for (const solid of scene.solids || []) {
+    g.globalAlpha = 0.35;
+    g.strokeStyle = solid.pressing ? "#d92d20" : "#667085";
+    g.lineWidth = Math.max(3, 2 * solid.radius * scale);
+    g.beginPath();
+    g.moveTo(x(solid.a), y(solid.a));
+    g.lineTo(x(solid.b), y(solid.b));
+    g.stroke();
+  }
+  g.lineCap = "butt";
   g.globalAlpha = 1;
   g.lineWidth = 3;
   g.lineJoin = "round";
