@@ -36,10 +36,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use cb_actors::contract::{
-    ChainLinks, EffectorStatus, Range, RobotKinematics, Scene, SceneBody, SceneCamera, SceneLink,
-    SceneSolid,
-};
+use cb_actors::contract::{ChainLinks, EffectorStatus, Range, RobotKinematics, Scene};
 use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
 use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
@@ -576,8 +573,10 @@ impl Sim {
     fn step_once(&mut self) {
         let dt = self.config.dt;
         let now = self.time();
-        self.before.clear();
-        self.before.extend(self.joints.iter().map(|j| j.q));
+        if !self.solids.is_empty() {
+            self.before.clear();
+            self.before.extend(self.joints.iter().map(|j| j.q));
+        }
         for e in &mut self.effectors {
             let stale = e
                 .last_command
@@ -601,9 +600,7 @@ impl Sim {
         if !self.solids.is_empty() {
             // The solids' frames first: a slide or a refusal moves joints again.
             self.compute_solid_frames();
-            let before = std::mem::take(&mut self.before);
-            self.stop_at_obstacles(&before);
-            self.before = before;
+            self.stop_at_obstacles();
         }
         self.compute_frames();
         self.read_all();
@@ -630,12 +627,8 @@ impl Sim {
     /// Every frame's kinematics at the joints' values.
     fn compute_frames(&mut self) {
         let mut q = Vec::new();
-        for f in &mut self.frames {
-            q.clear();
-            q.extend(f.joints.iter().map(|&j| self.joints[j].q));
-            f.chain
-                .compute(&q, &mut f.kin)
-                .expect("joint values are finite and of the chain's length");
+        for f in 0..self.frames.len() {
+            self.compute_frame(f, &mut q);
         }
     }
 
@@ -643,13 +636,18 @@ impl Sim {
     fn compute_some(&mut self, frames: &[usize]) {
         let mut q = Vec::new();
         for &f in frames {
-            let f = &mut self.frames[f];
-            q.clear();
-            q.extend(f.joints.iter().map(|&j| self.joints[j].q));
-            f.chain
-                .compute(&q, &mut f.kin)
-                .expect("joint values are finite and of the chain's length");
+            self.compute_frame(f, &mut q);
         }
+    }
+
+    /// Frame `f`'s kinematics at the joints' values (`q`: a buffer for them).
+    fn compute_frame(&mut self, f: usize, q: &mut Vec<f64>) {
+        let f = &mut self.frames[f];
+        q.clear();
+        q.extend(f.joints.iter().map(|&j| self.joints[j].q));
+        f.chain
+            .compute(q, &mut f.kin)
+            .expect("joint values are finite and of the chain's length");
     }
 
     /// Reads every sensor where the frames are.
@@ -782,81 +780,13 @@ impl Robot for Sim {
     }
 
     fn scene(&self) -> Option<Scene> {
-        let point = |v: &cb_services::math::Vector3<f64>| [v.x, v.y, v.z];
-        let links = self
-            .frames
-            .iter()
-            .map(|f| {
-                let mut points = vec![point(&self.model.mount().translation.vector)];
-                points.extend(f.kin.joint_origins().iter().map(point));
-                points.push(point(f.kin.position()));
-                SceneLink {
-                    name: f.chain.tip().to_string(),
-                    points,
-                }
-            })
-            .collect();
-        let bodies = self
-            .world
-            .bodies()
-            .iter()
-            .map(|b| {
-                let aabb = b.shape().compute_aabb(b.pose());
-                let centre = b.pose().translation.vector;
-                SceneBody {
-                    name: b.name().to_string(),
-                    kind: match b.kind() {
-                        world::BodyKind::Obstacle => "obstacle",
-                        world::BodyKind::Object => "object",
-                        _ => "other",
-                    }
-                    .to_string(),
-                    centre: point(&centre),
-                    min: point(&aabb.mins.coords),
-                    max: point(&aabb.maxs.coords),
-                    radius: b.shape().as_ball().map(|ball| ball.radius),
-                    colour: b.colour().components(),
-                }
-            })
-            .collect();
-        let cameras = self
-            .sensors
-            .iter()
-            .zip(&self.readings)
-            .filter_map(|(s, reading)| match s.source {
-                Source::Camera { frame, .. } => Some(SceneCamera {
-                    name: s.name.to_string(),
-                    position: point(self.frames[frame].kin.position()),
-                    heading: reading
-                        .value
-                        .as_ref()
-                        .and_then(|v| <[f64; 2]>::try_from(v.values()).ok()),
-                }),
-                _ => None,
-            })
-            .collect();
-        let solids = self
-            .solids
-            .iter()
-            .map(|s| SceneSolid {
-                effector: self.effectors[s.effector].name.to_string(),
-                a: point(self.frames[s.from].kin.position()),
-                b: point(self.frames[s.to].kin.position()),
-                radius: s.radius,
-                pressing: s.force > 0.0,
-            })
-            .collect();
-        Some(Scene {
-            links,
-            bodies,
-            cameras,
-            solids,
-        })
+        Some(self.picture())
     }
 }
 
 mod body;
 mod planning;
+mod scene;
 mod sensing;
 
 #[cfg(test)]

@@ -130,23 +130,31 @@ impl Segment {
         world
             .obstacles()
             .filter(|b| b.shape.compute_aabb(&b.pose).intersects(&aabb))
-            .filter_map(|b| match self.convex_penetration(b) {
-                Some(p) => p,
-                None => {
-                    let c =
-                        query::contact(&identity, &self.capsule, &b.pose, b.shape.as_ref(), 0.0);
-                    match c {
-                        Ok(Some(c)) if c.dist < 0.0 => Some(Penetration {
-                            body: b,
-                            depth: -c.dist,
-                            point: c.point1,
-                            normal: c.normal1.into_inner(),
-                        }),
-                        _ => None,
-                    }
-                }
+            .filter_map(|b| {
+                self.convex_penetration(b)
+                    .unwrap_or_else(|| self.parry_penetration(b))
             })
             .max_by(|a, b| a.depth.total_cmp(&b.depth))
+    }
+
+    /// The penetration into `body` by parry's contact query (any shape parry can measure).
+    fn parry_penetration<'a>(&self, body: &'a Body) -> Option<Penetration<'a>> {
+        let identity = Isometry3::identity();
+        match query::contact(
+            &identity,
+            &self.capsule,
+            &body.pose,
+            body.shape.as_ref(),
+            0.0,
+        ) {
+            Ok(Some(c)) if c.dist < 0.0 => Some(Penetration {
+                body,
+                depth: -c.dist,
+                point: c.point1,
+                normal: c.normal1.into_inner(),
+            }),
+            _ => None,
+        }
     }
 
     /// The penetration into a convex body without a general contact query: the signed
@@ -163,11 +171,14 @@ impl Segment {
         let a = body.pose.inverse_transform_point(&self.capsule.segment.a);
         let b = body.pose.inverse_transform_point(&self.capsule.segment.b);
         let at = |t: f64| a + (b - a) * t;
-        let signed = |p: &Point3<f64>| {
+        // The surface point nearest `p`, the way to it and the signed distance to it.
+        let nearest = |p: &Point3<f64>| {
             let proj = body.shape.project_local_point(p, false);
-            let d = (p - proj.point).norm();
-            if proj.is_inside { -d } else { d }
+            let towards = proj.point - p;
+            let d = towards.norm();
+            (towards, d, if proj.is_inside { -d } else { d })
         };
+        let signed = |p: &Point3<f64>| nearest(p).2;
         const GOLDEN: f64 = 0.618_033_988_749_894_9;
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
         let (mut x1, mut x2) = (hi - GOLDEN * (hi - lo), lo + GOLDEN * (hi - lo));
@@ -186,21 +197,17 @@ impl Segment {
             }
         }
         // A least value at an end is approached within the tolerance.
-        let t = (lo + hi) / 2.0;
-        let least = signed(&at(t));
+        let c = at((lo + hi) / 2.0);
+        let (towards, d, least) = nearest(&c);
         let radius = self.capsule.radius;
         if least >= radius {
             return Some(None);
         }
-        let c = at(t);
-        let proj = body.shape.project_local_point(&c, false);
-        let towards = proj.point - c;
-        let d = towards.norm();
         if d < 1e-12 {
             return None;
         }
         // Deeper is toward the surface point from outside, away from it from inside.
-        let local = if proj.is_inside {
+        let local = if least < 0.0 {
             -towards / d
         } else {
             towards / d

@@ -37,8 +37,8 @@ pub struct EffectorSpec {
     pub space: Option<String>,
     /// The links of the chain it drives, base and tip (`None` for a hand, whose joints branch).
     pub chain: Option<(String, String)>,
-    /// The solid parts of its links ([`LinkBody`]): they stop its motion into obstacles, are
-    /// sensed as `<effector>.collision`, and occlude the cameras.
+    /// The solid parts of its links ([`LinkBody`]): they slide along obstacles or stop there,
+    /// are sensed as `<effector>.collision`, and occlude the cameras.
     pub bodies: Vec<LinkBody>,
 }
 
@@ -70,7 +70,7 @@ pub enum SensorSpec {
     /// camera): `depth.<hue>`.
     Depth { camera: String },
     /// The force with which each of an effector's [`LinkBody`]s pushes into an obstacle (its
-    /// motion there stopped): `<effector>.collision`.
+    /// motion there slid or stopped): `<effector>.collision`.
     Collision { effector: String },
 }
 

@@ -3,8 +3,9 @@
 //! an obstacle is slid along it: the step's joints move back along the gradient of the body's
 //! depth (the contact normal through the link's Jacobian) by the least change that brings it
 //! back to its last depth, so the part of the motion along the obstacle's surface stays (a
-//! forearm slides along a table's edge). What sliding cannot fix is refused for the effectors that moved it: they stay where
-//! they were, their targets stand, so they press again next step. The push is sensed as
+//! forearm slides along a table's edge). What sliding cannot fix is refused for the effectors
+//! that moved it: they stay where they were, their targets stand, so they press again next
+//! step. The push is sensed as
 //! `<effector>.collision` (`contact(n)`, one force per body: [`CONTACT_STIFFNESS`] times how
 //! much deeper the step would have pushed it, 0 when it moved freely), and the bodies occlude
 //! the cameras. Objects do not stop them: a hand meets those with its fingertips.
@@ -76,18 +77,18 @@ impl Sim {
         }
     }
 
-    /// After the motors moved from `before` (every joint's value) and the solids' frames were
-    /// computed: slides every solid the motion pushed deeper into an obstacle and refuses the
-    /// motion of the effectors that moved one sliding could not fix. The other frames are the
-    /// caller's to compute.
-    pub(super) fn stop_at_obstacles(&mut self, before: &[f64]) {
+    /// After the motors moved from `self.before` (every joint's value) and the solids' frames
+    /// were computed: slides every solid the motion pushed deeper into an obstacle and refuses
+    /// the motion of the effectors that moved one sliding could not fix. The other frames are
+    /// the caller's to compute.
+    pub(super) fn stop_at_obstacles(&mut self) {
         for s in &mut self.solids {
             s.force = 0.0;
         }
         let moved: Vec<bool> = self
             .effectors
             .iter()
-            .map(|e| e.joints.iter().any(|&j| self.joints[j].q != before[j]))
+            .map(|e| e.joints.iter().any(|&j| self.joints[j].q != self.before[j]))
             .collect();
         if !moved.iter().any(|m| *m) {
             return;
@@ -109,10 +110,7 @@ impl Sim {
                     continue;
                 }
                 let last = self.solids[s].depth;
-                let mut depth = match self.solids[s].measured {
-                    Some((depth, at)) if at == changes => depth,
-                    _ => self.depth(s),
-                };
+                let mut depth = self.depth_after(s, changes);
                 if depth > last + DEEPER && pass + 1 < PASSES {
                     self.solids[s].force = CONTACT_STIFFNESS * (depth - last);
                     let joints: Vec<usize> = self.solids[s]
@@ -137,7 +135,7 @@ impl Sim {
             if refused {
                 for (e, _) in stopped.iter().enumerate().filter(|(_, s)| **s) {
                     for &j in &self.effectors[e].joints {
-                        self.joints[j].q = before[j];
+                        self.joints[j].q = self.before[j];
                     }
                 }
                 self.compute_solid_frames();
@@ -151,10 +149,16 @@ impl Sim {
             if !self.solids[s].movers.iter().any(|&m| moved[m]) {
                 continue;
             }
-            self.solids[s].depth = match self.solids[s].measured {
-                Some((depth, at)) if at == changes => depth,
-                _ => self.depth(s),
-            };
+            self.solids[s].depth = self.depth_after(s, changes);
+        }
+    }
+
+    /// Solid `s`'s depth after `changes` changes of the joints this step: as measured, if it was
+    /// measured since the last one.
+    fn depth_after(&self, s: usize, changes: usize) -> f64 {
+        match self.solids[s].measured {
+            Some((depth, at)) if at == changes => depth,
+            _ => self.depth(s),
         }
     }
 
