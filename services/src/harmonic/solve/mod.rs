@@ -262,11 +262,12 @@ struct March<'a> {
 
 impl<'a> March<'a> {
     fn new(grid: &Grid, config: &'a SolverConfig) -> Self {
-        Self::with_reach(grid, config, &super::reachable(grid))
+        let reach = super::reachable(grid);
+        Self::with_reach(grid, config, |i| reach[i])
     }
 
     /// The march with `reach` as the cells connected to a goal.
-    fn with_reach(grid: &Grid, config: &'a SolverConfig, reach: &[bool]) -> Self {
+    fn with_reach(grid: &Grid, config: &'a SolverConfig, reach: impl Fn(usize) -> bool) -> Self {
         let dims = grid.dims();
         let n = dims.len();
         let mut status = vec![OUTSIDE; n];
@@ -276,7 +277,7 @@ impl<'a> March<'a> {
             if c == CellState::Goal {
                 status[i] = KNOWN;
                 phi[i] = 0.0;
-            } else if c == CellState::Free && reach[i] {
+            } else if c == CellState::Free && reach(i) {
                 status[i] = UNKNOWN;
                 unknown += 1;
             }
@@ -417,14 +418,14 @@ impl<'a> March<'a> {
                     self.deep_failures = 0;
                     self.accept(&band, phi_ref, &seeds, DEEP_ACCEPT, DEEP_CUT);
                     if self.recording {
-                        self.plan.bands.push(Arc::new(PlannedBand {
+                        self.plan.bands.push(Arc::new(PlannedBand::new(
                             phi_ref,
-                            cells: band.cells.clone(),
-                            accepted: band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
-                            inputs: distinct(&band.inputs),
-                            factor: Arc::new(self.eliminator.factor()),
-                            deleted: None,
-                        }));
+                            band.cells.clone(),
+                            band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
+                            distinct(&band.inputs),
+                            Arc::new(self.eliminator.factor()),
+                            None,
+                        )));
                     }
                     continue;
                 }

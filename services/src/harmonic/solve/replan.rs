@@ -19,7 +19,7 @@ impl Plan {
     pub(crate) fn bytes(&self) -> usize {
         self.bands
             .iter()
-            .map(|b| b.factor.bytes() + 5 * b.cells.len())
+            .map(|b| b.factor.bytes() + 5 * b.cells.len() + 4 * b.kept.len())
             .sum()
     }
 }
@@ -32,6 +32,8 @@ pub(super) struct PlannedBand {
     pub(super) cells: Vec<u32>,
     /// Which of them the band accepted.
     pub(super) accepted: Vec<bool>,
+    /// The accepted cells in grid order: a copy of the band then walks every array forward.
+    kept: Vec<u32>,
     /// The known cells next to it (sorted, once each): what its values depend on.
     pub(super) inputs: Vec<u32>,
     pub(super) factor: Arc<Factor>,
@@ -49,6 +51,31 @@ pub(super) struct Deleted {
 }
 
 impl PlannedBand {
+    pub(super) fn new(
+        phi_ref: f64,
+        cells: Vec<u32>,
+        accepted: Vec<bool>,
+        inputs: Vec<u32>,
+        factor: Arc<Factor>,
+        deleted: Option<Deleted>,
+    ) -> Self {
+        let mut kept: Vec<u32> = cells
+            .iter()
+            .zip(&accepted)
+            .filter_map(|(&c, &a)| a.then_some(c))
+            .collect();
+        kept.sort_unstable();
+        Self {
+            phi_ref,
+            cells,
+            accepted,
+            kept,
+            inputs,
+            factor,
+            deleted,
+        }
+    }
+
     /// Solves the band for the right-hand side `b` (overwritten) into `x`. With a deleted
     /// cell, the solution of the band without it: `x - (x_d / z_d) z` is the vector that is 0
     /// at `d` and meets every other row. That subtracts, so it is refused (false) where it
@@ -82,18 +109,14 @@ pub(super) enum InputChange {
     Other,
 }
 
-/// The cells whose value or state a replan changed: a flag per cell, and the list of them.
+/// The cells whose value or state a replan changed: a flag per cell.
 pub(super) struct Dirty {
     flags: Vec<bool>,
-    list: Vec<u32>,
 }
 
 impl Dirty {
     fn mark(&mut self, i: usize) {
-        if !self.flags[i] {
-            self.flags[i] = true;
-            self.list.push(i as u32);
-        }
+        self.flags[i] = true;
     }
 }
 
@@ -111,13 +134,9 @@ impl<'a> March<'a> {
         if old.plan().bands.is_empty() || old.grid().dims() != grid.dims() {
             return None;
         }
-        let reach: Vec<bool> = old
-            .values()
-            .iter()
-            .zip(grid.cells())
-            .map(|(p, &c)| p.is_finite() && c != CellState::Obstacle)
-            .collect();
-        let mut march = Self::with_reach(grid, config, &reach);
+        // Free cells only reach this test, so an old value is enough.
+        let old_phi = old.values();
+        let mut march = Self::with_reach(grid, config, |i| old_phi[i].is_finite());
         (march.replay(old, grid) && march.unknown == 0).then_some(march)
     }
 
@@ -137,19 +156,18 @@ impl<'a> March<'a> {
         let n = self.dims.len();
         let mut dirty = Dirty {
             flags: vec![false; n],
-            list: Vec::new(),
         };
-        for (i, (&was, &is)) in old.grid().cells().iter().zip(grid.cells()).enumerate() {
+        let cells = old.grid().cells().iter().zip(grid.cells());
+        for (i, ((&was, &is), p)) in cells.zip(old_phi).enumerate() {
             match (was, is) {
-                _ if was == is => {}
+                // Cells the new obstacles cut off are no longer unknown: their bands change too.
+                _ if was == is => {
+                    if p.is_finite() && self.status[i] == OUTSIDE {
+                        dirty.mark(i);
+                    }
+                }
                 (CellState::Free, CellState::Obstacle) => dirty.mark(i),
                 _ => return false,
-            }
-        }
-        // Cells the new obstacles cut off are no longer unknown: their bands change too.
-        for (i, p) in old_phi.iter().enumerate() {
-            if p.is_finite() && self.status[i] == OUTSIDE {
-                dirty.mark(i);
             }
         }
         let degree = (2 * self.dims.rank()) as f64;
@@ -170,23 +188,16 @@ impl<'a> March<'a> {
             } else {
                 match self.input_change(planned, old_phi, &dirty) {
                     InputChange::None => {
-                        for (k, &c) in planned.cells.iter().enumerate() {
-                            if planned.accepted[k] {
-                                self.know(c as usize, old_phi[c as usize]);
-                                self.stats.kept += 1;
-                            }
-                        }
+                        self.know_all(&planned.kept, |c| old_phi[c]);
+                        self.stats.kept += planned.kept.len();
                         Some(Arc::clone(planned))
                     }
                     InputChange::Shift(delta) => {
                         // Every input's value changed by the same factor, so the band's did
                         // too (it is linear and positive in them): only phi's offset moves.
-                        for (k, &c) in planned.cells.iter().enumerate() {
-                            if planned.accepted[k] {
-                                let c = c as usize;
-                                self.know(c, old_phi[c] + delta);
-                                dirty.mark(c);
-                            }
+                        self.know_all(&planned.kept, |c| old_phi[c] + delta);
+                        for &c in &planned.kept {
+                            dirty.mark(c as usize);
                         }
                         self.stats.shifted_bands += 1;
                         Some(Arc::clone(planned))
@@ -259,6 +270,20 @@ impl<'a> March<'a> {
         } else {
             InputChange::Other
         }
+    }
+
+    /// [`know`](Self::know) for each of `cells`, with the potential `phi` gives it.
+    fn know_all(&mut self, cells: &[u32], phi: impl Fn(usize) -> f64) {
+        let mut known = 0;
+        for &c in cells {
+            let c = c as usize;
+            if self.status[c] == UNKNOWN {
+                self.status[c] = KNOWN;
+                self.phi[c] = phi(c);
+                known += 1;
+            }
+        }
+        self.unknown -= known;
     }
 
     /// A cell becomes known with potential `phi`.
@@ -364,14 +389,14 @@ impl<'a> March<'a> {
         planned.factor.substitute(&mut unit, &mut z);
         let mut accepted = planned.accepted.clone();
         accepted[d] = false;
-        let mut trial = PlannedBand {
-            phi_ref: planned.phi_ref,
-            cells: planned.cells.clone(),
+        let mut trial = PlannedBand::new(
+            planned.phi_ref,
+            planned.cells.clone(),
             accepted,
-            inputs: planned.inputs.clone(),
-            factor: Arc::clone(&planned.factor),
-            deleted: Some(Deleted { local: d as u32, z }),
-        };
+            planned.inputs.clone(),
+            Arc::clone(&planned.factor),
+            Some(Deleted { local: d as u32, z }),
+        );
         for (k, &c) in planned.cells.iter().enumerate() {
             self.local[c as usize] = k as u32;
         }
@@ -451,14 +476,14 @@ impl<'a> March<'a> {
             self.local[c as usize] = u32::MAX;
         }
         taken.then(|| {
-            Arc::new(PlannedBand {
-                phi_ref: planned.phi_ref,
+            Arc::new(PlannedBand::new(
+                planned.phi_ref,
                 cells,
                 accepted,
-                inputs: distinct(&band.inputs),
-                factor: Arc::new(self.eliminator.factor()),
-                deleted: None,
-            })
+                distinct(&band.inputs),
+                Arc::new(self.eliminator.factor()),
+                None,
+            ))
         })
     }
 }
