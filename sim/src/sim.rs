@@ -77,7 +77,16 @@ pub const HUES: [(&str, f64); 6] = [
 /// The name of a hue angle (the nearest of [`HUES`]).
 pub fn hue_name(degrees: f64) -> &'static str {
     let d = |h: f64| {
-        let x = (degrees - h).rem_euclid(360.0);
+        // `rem_euclid` without its division where the difference is already in range (the
+        // same value: a hue is in [0, 360)).
+        let x = degrees - h;
+        let x = if (0.0..360.0).contains(&x) {
+            x
+        } else if (-360.0..0.0).contains(&x) {
+            x + 360.0
+        } else {
+            x.rem_euclid(360.0)
+        };
         x.min(360.0 - x)
     };
     HUES.iter()
@@ -153,6 +162,9 @@ struct Frame {
     chain: Chain,
     joints: Vec<usize>,
     kin: Kinematics,
+    /// The joints' values `kin` was computed at, bit for bit (`None`: never computed): a frame
+    /// whose joints did not move is not computed again.
+    at: Option<Vec<u64>>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -296,7 +308,12 @@ impl Sim {
                 joints.push(i);
             }
             let kin = chain.workspace();
-            sim.frames.push(Frame { chain, joints, kin });
+            sim.frames.push(Frame {
+                chain,
+                joints,
+                kin,
+                at: None,
+            });
             frame_of.insert(link.to_string(), sim.frames.len() - 1);
             Ok(sim.frames.len() - 1)
         };
@@ -640,14 +657,23 @@ impl Sim {
         }
     }
 
-    /// Frame `f`'s kinematics at the joints' values (`q`: a buffer for them).
+    /// Frame `f`'s kinematics at the joints' values (`q`: a buffer for them), unless they are
+    /// the values it was last computed at.
     fn compute_frame(&mut self, f: usize, q: &mut Vec<f64>) {
         let f = &mut self.frames[f];
         q.clear();
         q.extend(f.joints.iter().map(|&j| self.joints[j].q));
+        if let Some(at) = &f.at
+            && at.iter().copied().eq(q.iter().map(|v| v.to_bits()))
+        {
+            return;
+        }
         f.chain
             .compute(q, &mut f.kin)
             .expect("joint values are finite and of the chain's length");
+        let at = f.at.get_or_insert_with(Vec::new);
+        at.clear();
+        at.extend(q.iter().map(|v| v.to_bits()));
     }
 
     /// Reads every sensor where the frames are.

@@ -554,13 +554,34 @@ impl World {
         pose: &Isometry3<f64>,
         prediction: f64,
     ) -> Result<Vec<(&Body, Contact)>, WorldError> {
+        self.contacts_among(self.bodies.iter(), probe, pose, prediction)
+    }
+
+    /// [`contacts`](Self::contacts) with the objects only (what a fingertip feels), the
+    /// obstacles not queried at all.
+    pub fn object_contacts(
+        &self,
+        probe: &dyn Shape,
+        pose: &Isometry3<f64>,
+        prediction: f64,
+    ) -> Result<Vec<(&Body, Contact)>, WorldError> {
+        self.contacts_among(self.objects(), probe, pose, prediction)
+    }
+
+    fn contacts_among<'a>(
+        &self,
+        bodies: impl Iterator<Item = &'a Body>,
+        probe: &dyn Shape,
+        pose: &Isometry3<f64>,
+        prediction: f64,
+    ) -> Result<Vec<(&'a Body, Contact)>, WorldError> {
         let prediction = if prediction >= 0.0 && prediction.is_finite() {
             prediction
         } else {
             0.0
         };
         let mut out = Vec::new();
-        for body in &self.bodies {
+        for body in bodies {
             match query::contact(pose, probe, &body.pose, body.shape.as_ref(), prediction) {
                 Ok(Some(contact)) => out.push((body, contact)),
                 Ok(None) => {}

@@ -303,6 +303,20 @@ fn bodies_are_checked_and_found() {
     assert_eq!(contacts.len(), 1);
     assert_eq!(contacts[0].0.name().as_str(), "red_ball");
     assert!(contacts[0].1.dist < 0.0);
+    // What a fingertip feels is the objects only: the rock is not queried.
+    let felt = world
+        .object_contacts(&tip, &at(2.0, 0.0, 0.105), 0.001)
+        .unwrap();
+    assert_eq!(felt.len(), 1);
+    assert_eq!(felt[0].1.dist, contacts[0].1.dist);
+    let on_rock = at(0.0, 1.0, 0.105);
+    assert_eq!(world.contacts(&tip, &on_rock, 0.001).unwrap().len(), 1);
+    assert!(
+        world
+            .object_contacts(&tip, &on_rock, 0.001)
+            .unwrap()
+            .is_empty()
+    );
     assert!(
         world
             .contacts(&tip, &at(5.0, 5.0, 5.0), 0.001)

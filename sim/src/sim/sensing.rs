@@ -5,7 +5,6 @@
 use cb_actors::Sensed;
 use cb_services::kinematics::Kinematics;
 use cb_services::math::{DMatrix, Point3, Vector3};
-use cb_services::world::BodyKind;
 use cb_services::{Signal, stereo};
 use rand::Rng;
 
@@ -241,11 +240,10 @@ impl Sim {
         let pose = self.frames[f].kin.pose();
         let contacts = self
             .world
-            .contacts(self.tip_shape.as_ref(), &pose, CONTACT_RANGE)
+            .object_contacts(self.tip_shape.as_ref(), &pose, CONTACT_RANGE)
             .unwrap_or_default();
         let gap = contacts
             .iter()
-            .filter(|(b, _)| b.kind() == BodyKind::Object)
             .map(|(_, c)| c.dist)
             .fold(CONTACT_RANGE, f64::min);
         -CONTACT_STIFFNESS * gap
