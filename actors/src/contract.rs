@@ -411,6 +411,15 @@ pub struct FrameState {
     pub time: f64,
     pub sensors: std::collections::BTreeMap<String, SensorState>,
     pub effectors: std::collections::BTreeMap<String, EffectorStatus>,
+    /// How many times the robot's planning grids have changed since it started (absent while
+    /// 0): a law that plans on them fetches them again when it moves.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub planning_revision: u64,
+}
+
+/// Serde's test for a count left out of the JSON while it is 0.
+pub(crate) fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// A command to an effector: the body of an `update` (`{"command": [...]}`) or the `state` of a

@@ -34,6 +34,9 @@ use crate::robot::{RobotFrame, Sensed, SensorReading};
 pub struct PackedLayout {
     pub sensors: Vec<SensorSlot>,
     pub effectors: Vec<EffectorSlot>,
+    /// The frame's `planning_revision` (absent while it is 0).
+    #[serde(default, skip_serializing_if = "crate::contract::is_zero")]
+    pub planning_revision: u64,
 }
 
 /// A sensor's or reference's place in a packed frame.
@@ -108,7 +111,11 @@ impl PackedLayout {
                 target: e.target.len(),
             })
             .collect();
-        Self { sensors, effectors }
+        Self {
+            sensors,
+            effectors,
+            planning_revision: frame.planning_revision,
+        }
     }
 
     /// Whether `frame` has this layout (compared in place: nothing allocated).
@@ -136,6 +143,7 @@ impl PackedLayout {
                             })
                 });
         sensors
+            && self.planning_revision == frame.planning_revision
             && self.effectors.len() == frame.effectors.len()
             && self
                 .effectors
@@ -157,6 +165,7 @@ impl PackedLayout {
 struct Typed {
     sensors: Vec<TypedSensor>,
     effectors: Vec<(ResourceName, EffectorSlot)>,
+    planning_revision: u64,
     /// How many numbers a frame of this layout has.
     values: usize,
 }
@@ -221,6 +230,7 @@ impl Typed {
         Ok(Self {
             sensors,
             effectors,
+            planning_revision: layout.planning_revision,
             values,
         })
     }
@@ -398,6 +408,7 @@ fn build(typed: &Typed, numbers: &[f64]) -> Result<RobotFrame, Refused> {
         time,
         sensors,
         effectors,
+        planning_revision: typed.planning_revision,
     })
 }
 
@@ -502,6 +513,7 @@ mod tests {
             .into_iter()
             .collect(),
             effectors: [(name("arm"), effector)].into_iter().collect(),
+            planning_revision: 0,
         }
     }
 
@@ -539,6 +551,46 @@ mod tests {
         // time, joints 2, ball 0, hand 3 + 6, arm 2 + 2 + holding + time.
         let values = (gone.len() - 4 - layout_of(&gone).len()) / 8;
         assert_eq!(values, 1 + 2 + 3 + 6 + 2 + 2 + 2);
+    }
+
+    /// A frame's planning revision travels in its layout: left out while it is 0 (the bytes
+    /// of a robot whose grids never change stay as they were), the layout sent again once when
+    /// it moves, and unpacked, in place too.
+    #[test]
+    fn the_planning_revision_travels_in_the_layout() {
+        let (mut packer, mut unpacker) = (FramePacking::default(), FramePacking::default());
+        let before = pack(&mut packer, &frame(0.01, true));
+        assert!(!String::from_utf8_lossy(layout_of(&before)).contains("planning"));
+        let mut moved = frame(0.02, true);
+        moved.planning_revision = 3;
+        let after = pack(&mut packer, &moved);
+        assert_ne!(layout_of(&after), layout_of(&before));
+        let layout: PackedLayout = serde_json::from_slice(layout_of(&after)).unwrap();
+        assert_eq!(layout.planning_revision, 3);
+        assert_eq!(unpacker.unpack(&after).unwrap(), moved);
+        let mut into = frame(0.0, true);
+        unpacker.unpack_into(&after, &mut into).unwrap();
+        assert_eq!(into, moved);
+        let mut again = moved.clone();
+        again.time = 0.03;
+        let next = pack(&mut packer, &again);
+        assert_eq!(layout_of(&next), layout_of(&after));
+        unpacker.unpack_into(&next, &mut into).unwrap();
+        assert_eq!(into, again);
+    }
+
+    /// The JSON frame carries the revision too, left out while it is 0.
+    #[test]
+    fn the_planning_revision_is_in_the_json_frame_once_it_moves() {
+        use cb_runtime::node::Message;
+        let still = serde_json::to_value(frame(0.01, true).to_wire()).unwrap();
+        assert!(still.get("planning_revision").is_none(), "{still}");
+        let mut moved = frame(0.01, true);
+        moved.planning_revision = 2;
+        let json = serde_json::to_value(moved.to_wire()).unwrap();
+        assert_eq!(json["planning_revision"], 2);
+        let back = RobotFrame::from_wire(serde_json::from_value(json).unwrap()).unwrap();
+        assert_eq!(back, moved);
     }
 
     /// Issue 13: a frame unpacked into the storage of an earlier one is the same, bit for bit,

@@ -87,6 +87,13 @@ pub trait Robot: Send + 'static {
     fn occupancy(&self, _sensor: &ResourceName) -> Option<Arc<Occupancy>> {
         None
     }
+    /// How many times the [`occupancy`](Self::occupancy) grids have changed since the robot
+    /// started (the world's obstacles moved, came or went). Every frame carries it, so a law
+    /// in another process fetches the grids again when it moves. 0 (the default) for a robot
+    /// whose grids never change.
+    fn planning_revision(&self) -> u64 {
+        0
+    }
 }
 
 /// Why a robot refused a position command.
@@ -372,6 +379,8 @@ pub struct RobotFrame {
     pub time: f64,
     pub sensors: BTreeMap<ResourceName, SensorReading>,
     pub effectors: BTreeMap<ResourceName, EffectorStatus>,
+    /// [`Robot::planning_revision`] at this step.
+    pub planning_revision: u64,
 }
 
 impl RobotFrame {
@@ -401,6 +410,7 @@ impl RobotFrame {
             time: robot.time(),
             sensors,
             effectors,
+            planning_revision: robot.planning_revision(),
         }
     }
 }
@@ -426,6 +436,7 @@ impl Message for RobotFrame {
                 .iter()
                 .map(|(name, e)| (name.to_string(), e.clone()))
                 .collect(),
+            planning_revision: self.planning_revision,
         }
     }
 
@@ -474,6 +485,7 @@ impl Message for RobotFrame {
             time: wire.time,
             sensors,
             effectors,
+            planning_revision: wire.planning_revision,
         })
     }
 }
@@ -571,12 +583,13 @@ impl<R: Robot> Service for RobotService<R> {
         ServiceKind::Robot.as_str().into()
     }
     fn get(&self) -> Value {
-        let (time, scene, planning) = {
+        let (time, scene, planning, planning_revision) = {
             let robot = lock(&self.robot);
             (
                 robot.time(),
                 robot.scene(),
                 planning(&*robot, &self.sensors),
+                robot.planning_revision(),
             )
         };
         to_json(&RobotInfo {
@@ -590,6 +603,7 @@ impl<R: Robot> Service for RobotService<R> {
             scene,
             kinematics: self.kinematics.clone(),
             planning,
+            planning_revision,
         })
     }
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {

@@ -226,6 +226,9 @@ pub struct Sim {
     planning: Vec<planning::Planned>,
     /// Whether the world may have changed since the grids were rasterized.
     world_changed: bool,
+    /// How many times a planning grid was rasterized again since the start (the robot's
+    /// `planning_revision`, which its frames carry).
+    planning_revision: u64,
     /// The robot's solid parts (see [`body`]), and the frames at their ends.
     solids: Vec<body::Solid>,
     solid_frames: Vec<usize>,
@@ -268,6 +271,7 @@ impl Sim {
             chains: Vec::new(),
             planning: Vec::new(),
             world_changed: false,
+            planning_revision: 0,
             solids: Vec::new(),
             solid_frames: Vec::new(),
             before: Vec::new(),
@@ -803,6 +807,10 @@ impl Robot for Sim {
 
     fn occupancy(&self, sensor: &ResourceName) -> Option<Arc<world::Occupancy>> {
         Sim::occupancy(self, sensor.as_str()).cloned()
+    }
+
+    fn planning_revision(&self) -> u64 {
+        self.planning_revision
     }
 
     fn scene(&self) -> Option<Scene> {

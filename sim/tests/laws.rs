@@ -553,6 +553,84 @@ fn harmonic_reaches_the_ball_on_each_robot_through_its_services() -> Result<()> 
     Ok(())
 }
 
+/// A running law plans on its robot's grids as they are now: an obstacle added under it is in
+/// the next cycle's field (the robot's frames carry its planning revision, and the law fetches
+/// the grids again when it moves), as it is at once on the direct path, which reads the robot's
+/// own grids. The obstacle stands behind the ball, out of the cameras' way, and changes the
+/// field at the hand.
+#[test]
+fn a_running_harmonic_law_plans_on_the_grids_after_the_world_changes() -> Result<()> {
+    use cb_actors::Robot;
+    use cb_actors::law::Snapshot;
+    use cb_services::BoundLaw;
+    use cb_services::math::{Isometry3, Vector3};
+    use cb_services::world::{Body, cuboid};
+    let rig = rig(Model::dexter(), "harmonic-replan")?;
+    look_at_ball(&rig)?;
+    // The direct path's value on a simulation as it stands.
+    let direct = |sim: &Sim| -> Result<f64> {
+        let resources = sim.resources();
+        let law = syntax::parse("harmonic(right_hand.position, stereo.red, right_arm)")?;
+        let mut bound = BoundLaw::bind(law, &resources)?;
+        let step = bound.step(&Snapshot::of_robot(sim, &resources), 0.01)?;
+        step.controllers[0]
+            .phi
+            .context("the direct path reads absent")
+    };
+    let text = "harmonic(dexter/right_hand.position, dexter/stereo.red, dexter/right_arm)";
+    block_on(async {
+        let law = syntax::parse(text)?;
+        let mut runner = LawRunner::bind(Arc::clone(&rig.node), law, LawConfig::default())
+            .await
+            .context("bind")?;
+        let first = first_phi(&mut runner).await?;
+        anyhow::ensure!(
+            (first - rig.host.with(|s| direct(s))?).abs() <= 1e-9 * first.abs().max(1.0),
+            "the paths agree before the change"
+        );
+        let before = rig.host.with(|s| s.planning_revision());
+        // The same simulation without the obstacle, stepped alike: the field the law would
+        // keep if it did not fetch the grids again.
+        let mut without = rig.host.with(|s| s.clone());
+        let at = ball(&rig) + Vector3::new(0.14, 0.0, 0.02);
+        rig.host
+            .with(|s| -> Result<(), cb_services::world::WorldError> {
+                s.world_mut().add(Body::obstacle(
+                    "crate",
+                    cuboid(Vector3::new(0.05, 0.05, 0.05))?,
+                    Isometry3::translation(at.x, at.y, at.z),
+                )?)
+            })?;
+        rig.host.step(2);
+        without.step(2);
+        anyhow::ensure!(
+            rig.host.with(|s| s.planning_revision()) > before,
+            "the grid was rasterized again"
+        );
+        let (new, old) = (rig.host.with(|s| direct(s))?, direct(&without)?);
+        anyhow::ensure!(
+            (new - old).abs() > 1e-6 * new.abs().max(1e-3),
+            "the obstacle changes the field at the hand: {old} then {new}"
+        );
+        let live = first_phi(&mut runner).await?;
+        anyhow::ensure!(
+            (live - new).abs() <= 1e-9 * new.abs().max(1.0),
+            "the law plans on the new grid: {live}, the direct path {new} (the old grid {old})"
+        );
+        anyhow::Ok(())
+    })
+}
+
+/// One cycle of `runner`: its first controller's value.
+async fn first_phi(runner: &mut LawRunner) -> Result<f64> {
+    match timeout(LIMIT, runner.cycle()).await? {
+        Cycle::Stepped(step) => step.controllers[0]
+            .phi
+            .with_context(|| format!("absent ({})", step.state)),
+        other => anyhow::bail!("{other:?}"),
+    }
+}
+
 /// Issue 15, item 4 (the first part): uBot-5 drives. A ball beyond arm's length, on the far
 /// table past the low box: the harmonic controller on the base's position, planned over the
 /// floor's grid toward the ball, drives the base around the near table and the box (its

@@ -692,7 +692,12 @@ class Frames(Sim):
 
     def test_frame_holds_every_sensor_and_reference_in_the_sensor_state_shape(self):
         state = self.frames(1)[0]["state"]
-        self.assertEqual(set(state), {"time", "sensors", "effectors"})
+        # `planning_revision` is there once the robot's planning grids have changed.
+        self.assertLessEqual({"time", "sensors", "effectors"}, set(state))
+        self.assertLessEqual(set(state), {"time", "sensors", "effectors", "planning_revision"})
+        if "planning_revision" in state:
+            self.assertIsInstance(state["planning_revision"], int)
+            self.assertGreater(state["planning_revision"], 0)
         self.assertEqual(set(state["sensors"]), self.names("sensor") | self.names("reference"))
         for name, s in state["sensors"].items():
             with self.subTest(sensor=name):

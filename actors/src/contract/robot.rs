@@ -34,6 +34,10 @@ pub struct RobotInfo {
     /// with a goal; empty for a robot that gives none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub planning: Vec<RobotPlanning>,
+    /// How many times `planning` has changed since the robot started (absent while 0); each
+    /// frame carries the same count.
+    #[serde(default, skip_serializing_if = "super::is_zero")]
+    pub planning_revision: u64,
 }
 
 /// A planning grid over the space of some position sensors, with the robot's obstacles on it

@@ -188,13 +188,17 @@ async fn robots_on(
         }
         grids_of(on, &info.planning, &mut models.grids);
         let index = match feeds.iter().position(|f| f.uri == robot.uri) {
-            Some(i) => i,
+            Some(i) => {
+                feeds[i].planning_revision = info.planning_revision;
+                i
+            }
             None => match node.subscribe_frames::<RobotFrame>(&robot.uri).await {
                 Ok(stream) => {
                     feeds.push(Feed {
                         uri: robot.uri.clone(),
                         stream,
                         used: None,
+                        planning_revision: info.planning_revision,
                     });
                     feeds.len() - 1
                 }
@@ -241,7 +245,7 @@ fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
 /// The planning grids a robot on node `on` gives, added to `grids` under its sensors' names
 /// there; one that does not decode is left out (a harmonic controller with a goal on those
 /// sensors then reads absent).
-fn grids_of(on: &str, planning: &[RobotPlanning], grids: &mut Grids) {
+pub(super) fn grids_of(on: &str, planning: &[RobotPlanning], grids: &mut Grids) {
     for p in planning {
         let occupancy = match p.occupancy() {
             Ok(o) => Arc::new(o),

@@ -21,9 +21,9 @@ use tokio::task::JoinSet;
 use tracing::Instrument;
 
 use super::controller::{self, ControllerActor, Evaluate, Failure};
-use super::resolve::{Chains, Grids, resolve};
+use super::resolve::{Chains, Grids, grids_of, resolve};
 use super::{BindError, Bound, LawConfig, Snapshot, Source};
-use crate::contract::{self, Command, EffectorStatus, SensorState};
+use crate::contract::{self, Address, Command, EffectorStatus, SensorState};
 use crate::robot::RobotFrame;
 use crate::syntax;
 
@@ -61,6 +61,9 @@ pub(super) struct Feed {
     pub(super) stream: FrameStream<RobotFrame>,
     /// The sequence number of the frame the last cycle used.
     pub(super) used: Option<u64>,
+    /// The robot's planning revision the law's grids are of (see
+    /// [`crate::robot::Robot::planning_revision`]).
+    pub(super) planning_revision: u64,
 }
 
 /// One law's control cycle against services (see the module documentation).
@@ -308,6 +311,45 @@ impl LawRunner {
         }
     }
 
+    /// Fetches the planning grids of feed `k`'s robot again, its frames having said they
+    /// changed (to `revision`): the robot's other grids are replaced by the ones its service
+    /// gives now. If it does not answer in time, the law keeps the grids it has until they
+    /// change again (a cycle is not held up by asking on every frame).
+    async fn replan(&mut self, k: usize, revision: u64) {
+        let uri = self.feeds[k].uri.clone();
+        self.feeds[k].planning_revision = revision;
+        let reply = tokio::time::timeout(
+            self.config.call_timeout,
+            self.node.call(&uri, Operation::Get),
+        )
+        .await;
+        let info = match reply {
+            Ok(Ok(v)) => {
+                serde_json::from_value::<contract::RobotInfo>(v).map_err(|e| e.to_string())
+            }
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(_) => Err("no answer in time".to_string()),
+        };
+        let info = match info {
+            Ok(info) => info,
+            Err(e) => {
+                tracing::warn!(%uri, "its planning grids changed but cannot be fetched: {e}");
+                return;
+            }
+        };
+        let on = uri.node.as_str();
+        let mut grids: Grids = self
+            .grids
+            .iter()
+            .filter(|(name, _)| Address::parse(name).is_ok_and(|a| a.node().as_str() != on))
+            .map(|(name, g)| (name.clone(), Arc::clone(g)))
+            .collect();
+        grids_of(on, &info.planning, &mut grids);
+        self.feeds[k].planning_revision = info.planning_revision;
+        self.grids = Arc::new(grids);
+        tracing::debug!(%uri, revision = info.planning_revision, "planning grids fetched again");
+    }
+
     /// Reads every resource: each robot's latest frame (if not stale), and every other resource
     /// by a request, all at once, each under the call timeout.
     async fn gather(&mut self) -> Vec<Read> {
@@ -325,6 +367,13 @@ impl LawRunner {
         self.frame_trace = frames.iter().flatten().map(|f| f.trace).next();
         let frames: Vec<Option<Arc<RobotFrame>>> =
             frames.into_iter().map(|f| f.map(|f| f.frame)).collect();
+        for (k, frame) in frames.iter().enumerate() {
+            if let Some(f) = frame
+                && f.planning_revision != self.feeds[k].planning_revision
+            {
+                self.replan(k, f.planning_revision).await;
+            }
+        }
         // A watched reference is asked again once its answer is older than the staleness
         // limit (never in lockstep: its notifications say everything).
         let due = |w: &Watched| stale_after.is_some_and(|limit| w.asked.elapsed() > limit);

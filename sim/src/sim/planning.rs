@@ -145,6 +145,7 @@ impl Sim {
                 Ok(occupancy) => {
                     planned.occupancy = Arc::new(occupancy);
                     planned.obstacles = obstacles.clone();
+                    self.planning_revision += 1;
                 }
                 // Only a body added since the grid was made can be one parry cannot measure;
                 // the grid then keeps what it had.
