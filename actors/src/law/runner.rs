@@ -315,7 +315,7 @@ impl LawRunner {
     /// changed (to `revision`): the robot's other grids are replaced by the ones its service
     /// gives now. If it does not answer in time, the law keeps the grids it has until they
     /// change again (a cycle is not held up by asking on every frame).
-    async fn replan(&mut self, k: usize, revision: u64) {
+    async fn fetch_grids(&mut self, k: usize, revision: u64) {
         let uri = self.feeds[k].uri.clone();
         self.feeds[k].planning_revision = revision;
         let reply = tokio::time::timeout(
@@ -371,7 +371,7 @@ impl LawRunner {
             if let Some(f) = frame
                 && f.planning_revision != self.feeds[k].planning_revision
             {
-                self.replan(k, f.planning_revision).await;
+                self.fetch_grids(k, f.planning_revision).await;
             }
         }
         // A watched reference is asked again once its answer is older than the staleness

@@ -51,6 +51,7 @@ pub(super) struct Deleted {
 }
 
 impl PlannedBand {
+    /// A band of a plan, as eliminated (or solved around `deleted`).
     pub(super) fn new(
         phi_ref: f64,
         cells: Vec<u32>,
@@ -134,7 +135,7 @@ impl<'a> March<'a> {
         if old.plan().bands.is_empty() || old.grid().dims() != grid.dims() {
             return None;
         }
-        // Free cells only reach this test, so an old value is enough.
+        // Asked only of the cells free in the new grid: those the old potential reached.
         let old_phi = old.values();
         let mut march = Self::with_reach(grid, config, |i| old_phi[i].is_finite());
         (march.replay(old, grid) && march.unknown == 0).then_some(march)
