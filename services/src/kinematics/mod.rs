@@ -166,7 +166,7 @@ impl Frame {
 ///
 /// Its angle (or travel) is `multiplier * q[input] + offset`: `1 * q[i] + 0` for the chain's own
 /// joint `i`, the `<mimic>` coefficients for a joint that mimics the chain's joint `input`.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 struct Segment {
     origin: Frame,
     rot_k: Matrix3<f64>,
@@ -203,6 +203,10 @@ pub struct Kinematics {
     /// World-frame axis and origin of each moving joint (mimic joints included).
     axes: Vec<Vector3<f64>>,
     origins: Vec<Vector3<f64>>,
+    /// With [`Kinematics::keeping_partials`]: the rotation and position the forward pass had
+    /// on reaching each segment, and last before the tip offset (one more than the
+    /// segments), from which [`Chain::compute_from`] continues a longer chain. Empty otherwise.
+    partial: Vec<(Matrix3<f64>, Vector3<f64>)>,
 }
 
 impl Kinematics {
@@ -219,7 +223,20 @@ impl Kinematics {
             jacobian: Jacobian::zeros(dof),
             axes: vec![Vector3::zeros(); segments],
             origins: vec![Vector3::zeros(); segments],
+            partial: Vec::new(),
         }
+    }
+
+    /// This workspace, keeping the forward pass's partial transforms too, so that chains
+    /// extending its own can continue from it ([`Chain::compute_from`]).
+    pub fn keeping_partials(mut self) -> Self {
+        self.partial = vec![(Matrix3::identity(), Vector3::zeros()); self.axes.len() + 1];
+        self
+    }
+
+    /// Whether it was made [`keeping_partials`](Self::keeping_partials).
+    pub fn keeps_partials(&self) -> bool {
+        !self.partial.is_empty()
     }
 
     /// The tip pose in the base frame.
@@ -403,12 +420,99 @@ impl Chain {
     /// [`Kinematics::new`] with this chain's dof).
     pub fn compute(&self, q: &[f64], out: &mut Kinematics) -> Result<(), KinematicsError> {
         self.check(q)?;
-        if out.axes.len() != self.segments.len() || out.jacobian.ncols() != self.dof() {
-            *out = self.workspace();
+        self.fit(out);
+        self.forward_from(q, out, 0, Matrix3::identity(), Vector3::zeros());
+        Ok(())
+    }
+
+    /// How many leading segments this chain and `other` share, neither with mimic joints: the
+    /// same joints from the same base, placed alike (compared bit for bit).
+    pub fn shared_prefix(&self, other: &Chain) -> usize {
+        if !self.direct || !other.direct || self.base != other.base {
+            return 0;
         }
-        let mut rot = Matrix3::identity();
-        let mut pos = Vector3::zeros();
-        for (i, seg) in self.segments.iter().enumerate() {
+        self.segments
+            .iter()
+            .zip(&other.segments)
+            .take_while(|(a, b)| a == b)
+            .count()
+    }
+
+    /// [`compute`](Self::compute), continuing from `parent`: the kinematics another chain
+    /// left, computed with [`Kinematics::keeping_partials`], whose first `shared` segments
+    /// this chain has too ([`shared_prefix`](Self::shared_prefix)) at the same values of `q`.
+    /// The shared segments are not computed again, and the result is the same bit for bit.
+    /// `shared` is the caller's to get right (at most `shared_prefix`, the values the same);
+    /// beyond this chain's segments or the parent's partial transforms (none kept, or fewer),
+    /// it computes from the base.
+    pub fn compute_from(
+        &self,
+        q: &[f64],
+        out: &mut Kinematics,
+        parent: &Kinematics,
+        shared: usize,
+    ) -> Result<(), KinematicsError> {
+        self.check(q)?;
+        self.fit(out);
+        let fits = self.direct && shared <= self.segments.len();
+        let Some(&(rot, pos)) = parent.partial.get(shared).filter(|_| fits) else {
+            self.forward_from(q, out, 0, Matrix3::identity(), Vector3::zeros());
+            return Ok(());
+        };
+        out.axes[..shared].copy_from_slice(&parent.axes[..shared]);
+        out.origins[..shared].copy_from_slice(&parent.origins[..shared]);
+        if !out.partial.is_empty() {
+            out.partial[..shared].copy_from_slice(&parent.partial[..shared]);
+        }
+        self.forward_from(q, out, shared, rot, pos);
+        Ok(())
+    }
+
+    /// Sizes `out` for this chain (keeping its partial transforms if it kept them).
+    #[inline]
+    fn fit(&self, out: &mut Kinematics) {
+        if out.axes.len() != self.segments.len() || out.jacobian.ncols() != self.dof() {
+            let fresh = self.workspace();
+            *out = if out.partial.is_empty() {
+                fresh
+            } else {
+                fresh.keeping_partials()
+            };
+        }
+    }
+
+    /// The forward pass from segment `start` on, at rotation `rot` and position `pos`, then the
+    /// tip and the Jacobian (`q` checked, `out` sized).
+    #[inline(always)]
+    fn forward_from(
+        &self,
+        q: &[f64],
+        out: &mut Kinematics,
+        start: usize,
+        rot: Matrix3<f64>,
+        pos: Vector3<f64>,
+    ) {
+        // Two copies of the pass, so that one that keeps nothing tests nothing per segment.
+        if out.partial.len() == self.segments.len() + 1 {
+            self.pass::<true>(q, out, start, rot, pos);
+        } else {
+            self.pass::<false>(q, out, start, rot, pos);
+        }
+    }
+
+    #[inline(always)]
+    fn pass<const KEEP: bool>(
+        &self,
+        q: &[f64],
+        out: &mut Kinematics,
+        start: usize,
+        mut rot: Matrix3<f64>,
+        mut pos: Vector3<f64>,
+    ) {
+        for (i, seg) in self.segments.iter().enumerate().skip(start) {
+            if KEEP {
+                out.partial[i] = (rot, pos);
+            }
             let qi = if self.direct {
                 q[i]
             } else {
@@ -428,6 +532,9 @@ impl Chain {
                 out.origins[i] = pos;
                 pos += axis * qi;
             }
+        }
+        if KEEP {
+            out.partial[self.segments.len()] = (rot, pos);
         }
         pos += rot * self.tip_offset.pos;
         rot *= self.tip_offset.rot;
@@ -452,7 +559,6 @@ impl Chain {
                 col += column;
             }
         }
-        Ok(())
     }
 
     /// The tip pose at `q`.

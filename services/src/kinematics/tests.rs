@@ -584,3 +584,84 @@ fn mimics_of_mimics_compose() {
     assert!((a.translation.vector - b.translation.vector).norm() < 1e-12);
     check_finite_differences(&chain, &[q]);
 }
+
+/// A chain continued from another that shares its first joints (a fingertip from its hand)
+/// is the same, bit for bit, as computed from its base; a parent that kept no partial
+/// transforms, or a prefix longer than either chain has, falls back to the whole computation.
+#[test]
+fn a_chain_continued_from_a_shared_prefix_is_the_same_bit_for_bit() {
+    let dexter = RobotModel::from_urdf_str(include_str!("../../../models/dexter.urdf")).unwrap();
+    let mixed = RobotModel::from_urdf_str(MIXED).unwrap();
+    let pairs = [
+        (
+            dexter.chain("right_grasp").unwrap(),
+            dexter.chain("right_f1_tip").unwrap(),
+        ),
+        (
+            dexter.chain("right_f1_tip").unwrap(),
+            dexter.chain("right_f2_tip").unwrap(),
+        ),
+        (mixed.chain("camera").unwrap(), mixed.chain("tool").unwrap()),
+        (mixed.chain("slider").unwrap(), mixed.chain("tool").unwrap()),
+    ];
+    let bits = |k: &Kinematics| -> Vec<u64> {
+        let mut v: Vec<f64> = k.rotation().iter().copied().collect();
+        v.extend(k.position().iter());
+        v.extend(k.jacobian().iter());
+        v.extend(k.axes.iter().flat_map(|a| a.iter().copied()));
+        v.extend(k.joint_origins().iter().flat_map(|o| o.iter().copied()));
+        v.into_iter().map(f64::to_bits).collect()
+    };
+    for (parent, child) in pairs {
+        let shared = child.shared_prefix(&parent);
+        assert!(
+            shared > 0,
+            "{} and {} share joints",
+            parent.tip(),
+            child.tip()
+        );
+        assert_eq!(shared, parent.shared_prefix(&child));
+        for k in 0..20 {
+            let qp: Vec<f64> = (0..parent.dof())
+                .map(|i| (0.37 * (k * 7 + i) as f64).sin())
+                .collect();
+            let mut qc: Vec<f64> = (0..child.dof())
+                .map(|i| (0.53 * (k * 5 + i) as f64).cos())
+                .collect();
+            qc[..shared].copy_from_slice(&qp[..shared]);
+            let mut pk = parent.workspace().keeping_partials();
+            parent.compute(&qp, &mut pk).unwrap();
+            let mut whole = child.workspace();
+            child.compute(&qc, &mut whole).unwrap();
+            let mut continued = child.workspace();
+            child
+                .compute_from(&qc, &mut continued, &pk, shared)
+                .unwrap();
+            assert_eq!(
+                bits(&continued),
+                bits(&whole),
+                "{} from {}",
+                child.tip(),
+                parent.tip()
+            );
+            // Without partials, or asked for more than the parent has: the whole pass.
+            let mut plain = parent.workspace();
+            parent.compute(&qp, &mut plain).unwrap();
+            let mut fallback = child.workspace();
+            child
+                .compute_from(&qc, &mut fallback, &plain, shared)
+                .unwrap();
+            assert_eq!(bits(&fallback), bits(&whole));
+            for beyond in [parent.dof() + 1, child.dof() + 1] {
+                child.compute_from(&qc, &mut fallback, &pk, beyond).unwrap();
+                assert_eq!(bits(&fallback), bits(&whole), "{beyond}");
+            }
+        }
+    }
+    // Chains from different bases share nothing.
+    let head = dexter.chain_between("right_palm", "right_f1_tip").unwrap();
+    assert_eq!(
+        head.shared_prefix(&dexter.chain("right_f1_tip").unwrap()),
+        0
+    );
+}
