@@ -82,7 +82,7 @@ pub fn hue_name(degrees: f64) -> &'static str {
         let x = degrees - h;
         let x = if (0.0..360.0).contains(&x) {
             x
-        } else if (-360.0..0.0).contains(&x) {
+        } else if x > -360.0 && x < 0.0 {
             x + 360.0
         } else {
             x.rem_euclid(360.0)

@@ -429,3 +429,26 @@ fn a_solid_forearm_hides_the_ball_behind_it() {
     let side = (m - c).cross(&Vector3::z()).normalize() * 0.1;
     assert!(seen(side, true), "partly hidden is still seen");
 }
+
+/// A hue's name is the nearest named hue's, as `rem_euclid` gives the distance round the
+/// circle, for every hue in [0, 360) and a few outside.
+#[test]
+fn a_hue_is_named_as_the_circular_distance_says() {
+    let by_rem_euclid = |degrees: f64| {
+        let d = |h: f64| {
+            let x = (degrees - h).rem_euclid(360.0);
+            x.min(360.0 - x)
+        };
+        HUES.iter()
+            .min_by(|a, b| d(a.1).total_cmp(&d(b.1)))
+            .map(|(n, _)| *n)
+            .unwrap()
+    };
+    let mut degrees: Vec<f64> = (0..3600).map(|k| f64::from(k) * 0.1).collect();
+    degrees.extend(HUES.iter().map(|h| h.1));
+    degrees.extend([-0.0, 359.999_999_999, -30.0, 725.0, -725.0]);
+    for d in degrees {
+        assert_eq!(hue_name(d), by_rem_euclid(d), "{d}");
+    }
+    assert_eq!(hue_name(0.0), "red");
+}
