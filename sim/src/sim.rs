@@ -39,7 +39,7 @@ use std::sync::Arc;
 use cb_actors::contract::{ChainLinks, EffectorStatus, Range, RobotKinematics, Scene};
 use cb_actors::robot::CommandError;
 use cb_actors::{Robot, Sensed};
-use cb_services::kinematics::{Chain, JointRange, Kinematics, KinematicsError};
+use cb_services::kinematics::{Chain, JointRange, KinematicsError};
 use cb_services::math::{Isometry3, Point3};
 use cb_services::resource::Resource;
 use cb_services::signal::HeadingFrame;
@@ -50,6 +50,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::model::description::MAX_TIPS;
 use crate::model::{Model, SensorSpec};
+use frames::Frame;
 
 /// Fingertip contact stiffness, N/m.
 pub const CONTACT_STIFFNESS: f64 = 500.0;
@@ -154,21 +155,6 @@ struct Effector {
     max_velocity: f64,
     last_command: Option<f64>,
     holding: bool,
-}
-
-/// A chain from the root to a link, with its joints' places in the joint state.
-#[derive(Clone, Debug)]
-struct Frame {
-    chain: Chain,
-    joints: Vec<usize>,
-    kin: Kinematics,
-    /// The joints' values `kin` was computed at, bit for bit (`None`: never computed): a frame
-    /// whose joints did not move is not computed again.
-    at: Option<Vec<u64>>,
-    /// A frame whose chain begins as this one's does (a hand's, for a fingertip), and how
-    /// many segments they share: this one's kinematics continue from it
-    /// ([`Chain::compute_from`]), the same bit for bit.
-    parent: Option<(usize, usize)>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -316,14 +302,7 @@ impl Sim {
                 });
                 joints.push(i);
             }
-            let kin = chain.workspace();
-            sim.frames.push(Frame {
-                chain,
-                joints,
-                kin,
-                at: None,
-                parent: None,
-            });
+            sim.frames.push(Frame::new(chain, joints));
             frame_of.insert(link.to_string(), sim.frames.len() - 1);
             Ok(sim.frames.len() - 1)
         };
@@ -651,92 +630,6 @@ impl Sim {
         self.read_all();
     }
 
-    /// Every frame's kinematics at the joints' values.
-    fn compute_frames(&mut self) {
-        let mut q = Vec::new();
-        for f in 0..self.frames.len() {
-            self.compute_frame(f, &mut q);
-        }
-    }
-
-    /// Frames `frames`' kinematics at the joints' values.
-    fn compute_some(&mut self, frames: &[usize]) {
-        let mut q = Vec::new();
-        for &f in frames {
-            self.compute_frame(f, &mut q);
-        }
-    }
-
-    /// Gives each frame the one whose chain it shares most of, if any: one with fewer
-    /// segments, or as many and made before it, so no frame continues from itself in the end.
-    fn share_prefixes(&mut self) {
-        let n = self.frames.len();
-        for f in 0..n {
-            let (len, mut best) = (self.frames[f].chain.dof(), None);
-            for p in (0..n).filter(|&p| p != f) {
-                let plen = self.frames[p].chain.dof();
-                if plen > len || (plen == len && p > f) {
-                    continue;
-                }
-                let shared = self.frames[f].chain.shared_prefix(&self.frames[p].chain);
-                // A direct chain's segment `i` is its joint `i`.
-                let same_joints =
-                    self.frames[f].joints[..shared] == self.frames[p].joints[..shared];
-                if shared > 0 && same_joints && best.is_none_or(|(_, s)| shared > s) {
-                    best = Some((p, shared));
-                }
-            }
-            self.frames[f].parent = best;
-        }
-        for f in 0..n {
-            if let Some((p, _)) = self.frames[f].parent
-                && !self.frames[p].kin.keeps_partials()
-            {
-                self.frames[p].kin = self.frames[p].chain.workspace().keeping_partials();
-            }
-        }
-    }
-
-    /// Frame `f`'s kinematics at the joints' values (`q`: a buffer for them), unless they are
-    /// the values it was last computed at; its parent's first, if it continues from one.
-    fn compute_frame(&mut self, f: usize, q: &mut Vec<f64>) {
-        let parent = self.frames[f].parent;
-        if let Some((p, _)) = parent {
-            self.compute_frame(p, q);
-        }
-        let frame = &self.frames[f];
-        q.clear();
-        q.extend(frame.joints.iter().map(|&j| self.joints[j].q));
-        if let Some(at) = &frame.at
-            && at.iter().copied().eq(q.iter().map(|v| v.to_bits()))
-        {
-            return;
-        }
-        let (frame, from) = match parent {
-            Some((p, shared)) if p < f => {
-                let (before, rest) = self.frames.split_at_mut(f);
-                (&mut rest[0], Some((&before[p], shared)))
-            }
-            Some((p, shared)) => {
-                let (before, rest) = self.frames.split_at_mut(p);
-                (&mut before[f], Some((&rest[0], shared)))
-            }
-            None => (&mut self.frames[f], None),
-        };
-        match from {
-            Some((parent, shared)) => {
-                frame
-                    .chain
-                    .compute_from(q, &mut frame.kin, &parent.kin, shared)
-            }
-            None => frame.chain.compute(q, &mut frame.kin),
-        }
-        .expect("joint values are finite and of the chain's length");
-        let at = frame.at.get_or_insert_with(Vec::new);
-        at.clear();
-        at.extend(q.iter().map(|v| v.to_bits()));
-    }
-
     /// Reads every sensor where the frames are.
     fn read_all(&mut self) {
         self.seen.clear();
@@ -876,6 +769,7 @@ impl Robot for Sim {
 }
 
 mod body;
+mod frames;
 mod planning;
 mod scene;
 mod sensing;

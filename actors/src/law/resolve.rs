@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use cb_runtime::node::{Node, NodeError};
-use cb_runtime::wire::Operation;
+use cb_runtime::wire::{Operation, Uri};
 use cb_services::world::Occupancy;
 use cb_services::{
     Chain, ControlLaw, Resource, ResourceName, ResourceSet, RobotModel, Role, SignalType,
@@ -172,16 +172,12 @@ async fn robots_on(
     };
     let mut carried = Vec::new();
     for robot in robots.into_iter().filter(|i| i.uri.node.as_str() == on) {
-        let info = match node.call(&robot.uri, Operation::Get).await {
-            Ok(v) => serde_json::from_value::<RobotInfo>(v),
+        let info = match robot_info(node, &robot.uri).await {
+            Ok(info) => info,
             Err(e) => {
-                tracing::debug!(uri = %robot.uri, "robot does not answer: {e}");
+                tracing::debug!(uri = %robot.uri, "{e}; its resources are requested");
                 continue;
             }
-        };
-        let Ok(info) = info else {
-            tracing::debug!(uri = %robot.uri, "not a robot's state; its resources are requested");
-            continue;
         };
         if let Some(k) = &info.kinematics {
             chains_of(on, k, &mut models.chains);
@@ -220,6 +216,15 @@ async fn robots_on(
     carried
 }
 
+/// What the robot service at `uri` says of itself, or why it says nothing useful.
+pub(super) async fn robot_info(node: &Node, uri: &Uri) -> Result<RobotInfo, String> {
+    let value = node
+        .call(uri, Operation::Get)
+        .await
+        .map_err(|e| format!("the robot does not answer: {e}"))?;
+    serde_json::from_value(value).map_err(|e| format!("not a robot's state: {e}"))
+}
+
 /// The chains `kinematics` describes, added to `chains` under node `on`'s names; one that does
 /// not build is left out (a controller that needs it then says the plant has no chain).
 fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
@@ -242,10 +247,22 @@ fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
     }
 }
 
+/// `grids` with node `on`'s replaced by those `planning` gives (a robot's grids fetched
+/// again).
+pub(super) fn regrid(grids: &Grids, on: &str, planning: &[RobotPlanning]) -> Grids {
+    let mut kept: Grids = grids
+        .iter()
+        .filter(|(name, _)| Address::parse(name).is_ok_and(|a| a.node().as_str() != on))
+        .map(|(name, g)| (name.clone(), Arc::clone(g)))
+        .collect();
+    grids_of(on, planning, &mut kept);
+    kept
+}
+
 /// The planning grids a robot on node `on` gives, added to `grids` under its sensors' names
 /// there; one that does not decode is left out (a harmonic controller with a goal on those
 /// sensors then reads absent).
-pub(super) fn grids_of(on: &str, planning: &[RobotPlanning], grids: &mut Grids) {
+fn grids_of(on: &str, planning: &[RobotPlanning], grids: &mut Grids) {
     for p in planning {
         let occupancy = match p.occupancy() {
             Ok(o) => Arc::new(o),

@@ -21,9 +21,9 @@ use tokio::task::JoinSet;
 use tracing::Instrument;
 
 use super::controller::{self, ControllerActor, Evaluate, Failure};
-use super::resolve::{Chains, Grids, grids_of, resolve};
+use super::resolve::{Chains, Grids, regrid, resolve, robot_info};
 use super::{BindError, Bound, LawConfig, Snapshot, Source};
-use crate::contract::{self, Address, Command, EffectorStatus, SensorState};
+use crate::contract::{self, Command, EffectorStatus, SensorState};
 use crate::robot::RobotFrame;
 use crate::syntax;
 
@@ -318,35 +318,20 @@ impl LawRunner {
     async fn fetch_grids(&mut self, k: usize, revision: u64) {
         let uri = self.feeds[k].uri.clone();
         self.feeds[k].planning_revision = revision;
-        let reply = tokio::time::timeout(
-            self.config.call_timeout,
-            self.node.call(&uri, Operation::Get),
-        )
-        .await;
-        let info = match reply {
-            Ok(Ok(v)) => {
-                serde_json::from_value::<contract::RobotInfo>(v).map_err(|e| e.to_string())
-            }
-            Ok(Err(e)) => Err(e.to_string()),
-            Err(_) => Err("no answer in time".to_string()),
-        };
-        let info = match info {
-            Ok(info) => info,
-            Err(e) => {
+        let reply = tokio::time::timeout(self.config.call_timeout, robot_info(&self.node, &uri));
+        let info = match reply.await {
+            Ok(Ok(info)) => info,
+            Ok(Err(e)) => {
                 tracing::warn!(%uri, "its planning grids changed but cannot be fetched: {e}");
                 return;
             }
+            Err(_) => {
+                tracing::warn!(%uri, "its planning grids changed but it gave none in time");
+                return;
+            }
         };
-        let on = uri.node.as_str();
-        let mut grids: Grids = self
-            .grids
-            .iter()
-            .filter(|(name, _)| Address::parse(name).is_ok_and(|a| a.node().as_str() != on))
-            .map(|(name, g)| (name.clone(), Arc::clone(g)))
-            .collect();
-        grids_of(on, &info.planning, &mut grids);
         self.feeds[k].planning_revision = info.planning_revision;
-        self.grids = Arc::new(grids);
+        self.grids = Arc::new(regrid(&self.grids, uri.node.as_str(), &info.planning));
         tracing::debug!(%uri, revision = info.planning_revision, "planning grids fetched again");
     }
 
