@@ -191,12 +191,13 @@ fn main() {
         }
         let st = ours.stats();
         println!(
-            "    ours:    residual {:.1e} (relative {:.1e}), usable gradient in {:.4} of free cells; {} bands ({} eliminated), {} cycles, work {:.2} x one solve",
+            "    ours:    residual {:.1e} (relative {:.1e}), usable gradient in {:.4} of free cells; {} bands ({} eliminated, {} of them in two sides at once), {} cycles, work {:.2} x one solve",
             ours.residual(),
             ours.relative_residual(),
             ours.usable_fraction(),
             st.bands,
             st.eliminated_bands,
+            st.split_bands,
             st.cycles,
             st.work
         );

@@ -17,10 +17,19 @@
 //! [`CAP`] neighbours, the elimination gives up ([`TooDense`]) and the caller takes a multigrid
 //! band instead.
 
+use std::ops::Range;
+use std::sync::{OnceLock, mpsc};
+
 /// Neighbour slots per node.
 const CAP: usize = 16;
 /// The largest pivot degree eliminated; beyond it a multigrid band is cheaper.
 const MAX_PIVOT_DEGREE: usize = 12;
+/// The smallest band split in two sides eliminated side by side (smaller ones are not worth
+/// the hand-off to the other core).
+const MIN_SPLIT: usize = 512;
+/// The largest separator a band is split at: its nodes become a clique once both sides are
+/// eliminated, so it must stay well within [`CAP`] and [`MAX_PIVOT_DEGREE`].
+const MAX_SEPARATOR: usize = 8;
 
 /// The band's graph grew too dense for elimination to pay.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,9 +52,49 @@ impl Default for Slots {
     }
 }
 
-/// Buffers of the elimination, kept from band to band.
+/// Where a band may be split to be eliminated on two cores: `depth` is each node's distance
+/// from the band's boundary, in order (nodes numbered in breadth-first order, so every layer of
+/// equal depth is a run of consecutive nodes). A layer separates the nodes before it from those
+/// after it (an edge joins nodes at most one layer apart); the layer of at most
+/// [`MAX_SEPARATOR`] nodes that leaves the two sides most even, each between 35% and 65% of the
+/// band. `None`
+/// for a band too small to split or without such a layer.
+pub(crate) fn separator(depth: &[u32]) -> Option<Range<usize>> {
+    let m = depth.len();
+    if m < MIN_SPLIT {
+        return None;
+    }
+    let (lo, hi) = (m * 35 / 100, m * 65 / 100);
+    let mut best: Option<Range<usize>> = None;
+    let mut start = 0;
+    while start < m {
+        let mut end = start + 1;
+        while end < m && depth[end] == depth[start] {
+            end += 1;
+        }
+        debug_assert!(end == m || depth[end] > depth[start], "depths in order");
+        if start >= lo && end <= hi && end - start <= MAX_SEPARATOR {
+            // The larger side is what the two cores wait for.
+            let larger = |s: usize, e: usize| s.max(m - e);
+            let better = best
+                .as_ref()
+                .is_none_or(|b| larger(start, end) < larger(b.start, b.end));
+            if better {
+                best = Some(start..end);
+            }
+        }
+        if start > hi {
+            break;
+        }
+        start = end;
+    }
+    best
+}
+
+/// The state of one elimination: a whole band, or one side of a split band (indexed by the
+/// band's node numbers; a side touches only its own nodes and the separator's).
 #[derive(Debug, Default)]
-pub(crate) struct Eliminator {
+struct Part {
     len: Vec<u8>,
     slots: Vec<Slots>,
     excess: Vec<f64>,
@@ -70,6 +119,18 @@ pub(crate) struct Factor {
     fptr: Vec<u32>,
     fcol: Vec<u32>,
     fval: Vec<f64>,
+    /// For a band eliminated in two sides: see [`Split`].
+    split: Option<Split>,
+}
+
+/// How a split band was eliminated: the first side's pivots, then the second side's (`second`,
+/// by pivot index), which added into the separator's right-hand sides (`separator`, by node)
+/// in an accumulator of their own that was added to the first side's at the end; then the
+/// separator's pivots.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Split {
+    second: Range<usize>,
+    separator: Range<usize>,
 }
 
 impl Factor {
@@ -77,12 +138,29 @@ impl Factor {
     /// the same order, as the elimination did, so the same `b` gives the same `x` bit for bit.
     pub(crate) fn substitute(&self, b: &mut [f64], x: &mut [f64]) {
         let mut rhs = Vec::with_capacity(self.order.len());
+        let (second, separator) = match &self.split {
+            Some(s) => (s.second.clone(), s.separator.clone()),
+            None => (0..0, 0..0),
+        };
+        let mut side = vec![0.0; separator.len()];
         for (idx, &k) in self.order.iter().enumerate() {
+            if idx == second.end && !separator.is_empty() {
+                for (s, &add) in separator.clone().zip(&side) {
+                    b[s] += add;
+                }
+            }
             let bk = b[k as usize];
             rhs.push(bk);
             let dk = self.pivot[idx];
+            let into_side = second.contains(&idx);
             for e in self.fptr[idx] as usize..self.fptr[idx + 1] as usize {
-                b[self.fcol[e] as usize] += self.fval[e] / dk * bk;
+                let c = self.fcol[e] as usize;
+                let add = self.fval[e] / dk * bk;
+                if into_side && separator.contains(&c) {
+                    side[c - separator.start] += add;
+                } else {
+                    b[c] += add;
+                }
             }
         }
         self.back_substitute(&rhs, x);
@@ -113,6 +191,25 @@ impl Factor {
         self.fptr.push(0);
         self.fcol.clear();
         self.fval.clear();
+        self.split = None;
+    }
+
+    /// Appends `other`'s pivots after this factor's.
+    fn append(&mut self, other: &Factor) {
+        let base = *self.fptr.last().expect("fptr starts at 0");
+        self.order.extend_from_slice(&other.order);
+        self.pivot.extend_from_slice(&other.pivot);
+        self.fptr.extend(other.fptr[1..].iter().map(|&p| base + p));
+        self.fcol.extend_from_slice(&other.fcol);
+        self.fval.extend_from_slice(&other.fval);
+    }
+
+    fn shrink_to_fit(&mut self) {
+        self.order.shrink_to_fit();
+        self.pivot.shrink_to_fit();
+        self.fptr.shrink_to_fit();
+        self.fcol.shrink_to_fit();
+        self.fval.shrink_to_fit();
     }
 
     /// Bytes held.
@@ -122,29 +219,20 @@ impl Factor {
     }
 }
 
-impl Eliminator {
-    /// Solves `(degree * I - A) x = b`, where `A` is the band's adjacency in compressed rows
-    /// (`ptr`, `col`: every entry 1, symmetric) and `b >= 0`. Returns the fill (couplings
-    /// created), or [`TooDense`] with `x` untouched.
-    pub(crate) fn solve(
-        &mut self,
-        ptr: &[u32],
-        col: &[u32],
-        degree: f64,
-        b: &[f64],
-        x: &mut [f64],
-    ) -> Result<usize, TooDense> {
-        let m = b.len();
+impl Part {
+    /// Empties the buffers for a band of `m` nodes.
+    fn reset(&mut self, m: usize) {
         self.len.clear();
         self.len.resize(m, 0);
         if self.slots.len() < m {
             self.slots.resize(m, Slots::default());
         }
         self.excess.clear();
+        self.excess.resize(m, 0.0);
+        self.b.clear();
+        self.b.resize(m, 0.0);
         self.done.clear();
         self.done.resize(m, false);
-        self.b.clear();
-        self.b.extend_from_slice(b);
         self.buckets.resize_with(CAP + 1, Vec::new);
         for bucket in &mut self.buckets {
             bucket.clear();
@@ -155,17 +243,31 @@ impl Eliminator {
         // About four couplings a pivot on the maps of the benchmarks: grown once, not doubled.
         self.factor.reserve(m, 4 * m);
         self.rhs.reserve(m);
-        for k in 0..m {
-            let row = &col[ptr[k] as usize..ptr[k + 1] as usize];
-            let slots = &mut self.slots[k];
-            for (t, &c) in row.iter().enumerate() {
-                slots.nbr[t] = c;
-                slots.w[t] = 1.0;
-            }
-            self.len[k] = row.len() as u8;
-            self.excess.push(degree - row.len() as f64);
-            self.buckets[row.len()].push(k as u32);
+    }
+
+    /// Node `k` with the neighbours `row` (weights 1), its excess and right-hand side; a node
+    /// to eliminate (`pivot`) goes in its degree's bucket, any other is held back.
+    fn load(&mut self, k: usize, row: impl Iterator<Item = u32>, excess: f64, b: f64, pivot: bool) {
+        let slots = &mut self.slots[k];
+        let mut n = 0;
+        for c in row {
+            slots.nbr[n] = c;
+            slots.w[n] = 1.0;
+            n += 1;
         }
+        self.len[k] = n as u8;
+        self.excess[k] = excess;
+        self.b[k] = b;
+        if pivot {
+            self.buckets[n].push(k as u32);
+        } else {
+            // Held back (a separator's node): never popped, never bucketed, until released.
+            self.done[k] = true;
+        }
+    }
+
+    /// Eliminates the nodes in the buckets, lowest degree first. Returns the fill.
+    fn run(&mut self) -> Result<usize, TooDense> {
         let mut fill = 0usize;
         while let Some(k) = self.pop_lowest() {
             if usize::from(self.len[k]) > MAX_PIVOT_DEGREE {
@@ -173,14 +275,7 @@ impl Eliminator {
             }
             fill += self.eliminate(k)?;
         }
-        self.factor.back_substitute(&self.rhs, x);
         Ok(fill)
-    }
-
-    /// A copy of the factor of the last successful [`Eliminator::solve`], exactly sized (the
-    /// buffers stay here, grown, for the next band).
-    pub(crate) fn factor(&self) -> Factor {
-        self.factor.clone()
     }
 
     /// The node of lowest degree not yet eliminated (the last pushed among equals).
@@ -235,25 +330,263 @@ impl Eliminator {
                     continue;
                 }
                 let j = pivot.nbr[u];
-                let add = f * pivot.w[u];
-                match row.nbr[..li].iter().position(|&c| c == j) {
-                    Some(p) => row.w[p] += add,
-                    None => {
-                        if li == CAP {
-                            return Err(TooDense);
-                        }
-                        row.nbr[li] = j;
-                        row.w[li] = add;
-                        li += 1;
-                        fill += 1;
-                    }
-                }
+                fill += add_coupling(row, &mut li, j, f * pivot.w[u])?;
             }
             self.len[i] = li as u8;
-            self.buckets[li].push(i as u32);
-            self.lowest = self.lowest.min(li);
+            if !self.done[i] {
+                self.buckets[li].push(i as u32);
+                self.lowest = self.lowest.min(li);
+            }
         }
         Ok(fill)
+    }
+}
+
+/// Adds `w` to the coupling with `j` in `row` (of `len` entries), making it if it is new.
+/// Returns the couplings created.
+fn add_coupling(row: &mut Slots, len: &mut usize, j: u32, w: f64) -> Result<usize, TooDense> {
+    match row.nbr[..*len].iter().position(|&c| c == j) {
+        Some(p) => {
+            row.w[p] += w;
+            Ok(0)
+        }
+        None => {
+            if *len == CAP {
+                return Err(TooDense);
+            }
+            row.nbr[*len] = j;
+            row.w[*len] = w;
+            *len += 1;
+            Ok(1)
+        }
+    }
+}
+
+/// The second side of a split band, as sent to the other core and back: its buffers, the
+/// band's matrix and right-hand side, and what became of it.
+#[derive(Debug, Default)]
+struct Side {
+    part: Part,
+    ptr: Vec<u32>,
+    col: Vec<u32>,
+    b: Vec<f64>,
+    degree: f64,
+    separator: Range<usize>,
+    outcome: Option<Result<usize, TooDense>>,
+}
+
+impl Side {
+    /// The band to take the second side of, after `separator`.
+    fn prepare(
+        &mut self,
+        ptr: &[u32],
+        col: &[u32],
+        b: &[f64],
+        degree: f64,
+        separator: Range<usize>,
+    ) {
+        self.ptr.clear();
+        self.ptr.extend_from_slice(ptr);
+        self.col.clear();
+        self.col.extend_from_slice(col);
+        self.b.clear();
+        self.b.extend_from_slice(b);
+        self.degree = degree;
+        self.separator = separator;
+        self.outcome = None;
+    }
+
+    /// Eliminates the nodes after the separator; the separator's nodes gather their couplings,
+    /// excess and right-hand side from these alone (starting at 0).
+    fn run(&mut self) {
+        let m = self.b.len();
+        let sep = self.separator.clone();
+        self.part.reset(m);
+        let row = |k: usize| &self.col[self.ptr[k] as usize..self.ptr[k + 1] as usize];
+        for k in sep.end..m {
+            let r = row(k);
+            let excess = self.degree - r.len() as f64;
+            self.part
+                .load(k, r.iter().copied(), excess, self.b[k], true);
+        }
+        for k in sep.clone() {
+            let r = row(k).iter().copied().filter(|&c| c as usize >= sep.end);
+            self.part.load(k, r, 0.0, 0.0, false);
+        }
+        self.outcome = Some(self.part.run());
+    }
+}
+
+/// The other core's thread, started with the first split band and ended with its eliminator.
+#[derive(Debug)]
+struct Helper {
+    sides: mpsc::Sender<Side>,
+    done: mpsc::Receiver<Side>,
+}
+
+impl Helper {
+    fn start() -> Option<Self> {
+        static CORES: OnceLock<usize> = OnceLock::new();
+        let cores =
+            *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, usize::from));
+        if cores < 2 {
+            return None;
+        }
+        let (sides, inbox) = mpsc::channel::<Side>();
+        let (outbox, done) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("cb-harmonic".into())
+            .spawn(move || {
+                for mut side in inbox {
+                    side.run();
+                    if outbox.send(side).is_err() {
+                        break;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Self { sides, done })
+    }
+}
+
+/// Buffers of the elimination, kept from band to band.
+#[derive(Debug, Default)]
+pub(crate) struct Eliminator {
+    main: Part,
+    /// The second side's buffers while no band is split.
+    side: Option<Side>,
+    helper: Option<Helper>,
+    /// Whether the helper could not be started (or stopped): split bands are then eliminated
+    /// one side after the other here, with the same results.
+    alone: bool,
+}
+
+impl Eliminator {
+    /// Solves `(degree * I - A) x = b`, where `A` is the band's adjacency in compressed rows
+    /// (`ptr`, `col`: every entry 1, symmetric) and `b >= 0`. Returns the fill (couplings
+    /// created), or [`TooDense`] with `x` untouched.
+    ///
+    /// With a `separator` (see [`separator`]), the nodes before it and those after it are
+    /// eliminated side by side, on two cores where there are two, then the separator's: the
+    /// results are the same whether or not the two sides ran at once.
+    pub(crate) fn solve(
+        &mut self,
+        ptr: &[u32],
+        col: &[u32],
+        degree: f64,
+        b: &[f64],
+        x: &mut [f64],
+        separator: Option<Range<usize>>,
+    ) -> Result<usize, TooDense> {
+        let m = b.len();
+        let row = |k: usize| &col[ptr[k] as usize..ptr[k + 1] as usize];
+        let Some(sep) = separator.filter(|s| !s.is_empty() && s.end < m && s.start > 0) else {
+            self.main.reset(m);
+            for (k, &bk) in b.iter().enumerate() {
+                let r = row(k);
+                let excess = degree - r.len() as f64;
+                self.main.load(k, r.iter().copied(), excess, bk, true);
+            }
+            let fill = self.main.run()?;
+            self.main.factor.back_substitute(&self.main.rhs, x);
+            return Ok(fill);
+        };
+        // The second side goes to the other core while this one eliminates the first.
+        let mut side = self.side.take().unwrap_or_default();
+        side.prepare(ptr, col, b, degree, sep.clone());
+        if !self.alone && self.helper.is_none() {
+            self.helper = Helper::start();
+            self.alone = self.helper.is_none();
+        }
+        let mut here = None;
+        match &self.helper {
+            Some(helper) => {
+                if let Err(mpsc::SendError(back)) = helper.sides.send(side) {
+                    here = Some(back);
+                }
+            }
+            None => here = Some(side),
+        }
+        self.main.reset(m);
+        for (k, &bk) in b[..sep.start].iter().enumerate() {
+            let r = row(k);
+            let excess = degree - r.len() as f64;
+            self.main.load(k, r.iter().copied(), excess, bk, true);
+        }
+        for k in sep.clone() {
+            // The separator's couplings to the second side are that side's.
+            let r = row(k);
+            let first = r.iter().copied().filter(|&c| (c as usize) < sep.end);
+            self.main
+                .load(k, first, degree - r.len() as f64, b[k], false);
+        }
+        let first = self.main.run();
+        let mut side = match here {
+            Some(mut side) => {
+                side.run();
+                side
+            }
+            None => match self.helper.as_ref().map(|h| h.done.recv()) {
+                Some(Ok(side)) => side,
+                // The helper is gone (it panicked): this core does it all again.
+                _ => {
+                    self.helper = None;
+                    self.alone = true;
+                    return self.solve(ptr, col, degree, b, x, Some(sep));
+                }
+            },
+        };
+        let second = side.outcome.take().expect("the side ran");
+        let merged = match (first, second) {
+            (Ok(a), Ok(b)) => self.merge(&side.part, sep).map(|c| a + b + c),
+            _ => Err(TooDense),
+        };
+        self.side = Some(side);
+        let fill = merged? + self.main.run()?;
+        self.main.factor.back_substitute(&self.main.rhs, x);
+        Ok(fill)
+    }
+
+    /// Takes the second side's contributions into the separator's rows, its pivots after the
+    /// first side's, and buckets the separator's nodes to be eliminated last.
+    fn merge(&mut self, other: &Part, sep: Range<usize>) -> Result<usize, TooDense> {
+        let main = &mut self.main;
+        let mut fill = 0;
+        for s in sep.clone() {
+            let mut li = usize::from(main.len[s]);
+            let theirs = &other.slots[s];
+            for t in 0..usize::from(other.len[s]) {
+                debug_assert!(
+                    sep.contains(&(theirs.nbr[t] as usize)),
+                    "only the separator is left"
+                );
+                fill += add_coupling(&mut main.slots[s], &mut li, theirs.nbr[t], theirs.w[t])?;
+            }
+            main.len[s] = li as u8;
+            main.excess[s] += other.excess[s];
+            main.b[s] += other.b[s];
+        }
+        let first = main.factor.order.len();
+        main.factor.append(&other.factor);
+        main.rhs.extend_from_slice(&other.rhs);
+        main.factor.split = Some(Split {
+            second: first..main.factor.order.len(),
+            separator: sep.clone(),
+        });
+        main.lowest = 0;
+        for s in sep {
+            main.done[s] = false;
+            main.buckets[usize::from(main.len[s])].push(s as u32);
+        }
+        Ok(fill)
+    }
+
+    /// The factor of the last successful [`Eliminator::solve`] (the buffers are made again for
+    /// the next band).
+    pub(crate) fn take_factor(&mut self) -> Factor {
+        let mut factor = std::mem::take(&mut self.main.factor);
+        factor.shrink_to_fit();
+        factor
     }
 }
 
@@ -285,7 +618,7 @@ mod tests {
         let (ptr, col, b) = path(n);
         let mut x = vec![0.0; n];
         Eliminator::default()
-            .solve(&ptr, &col, 4.0, &b, &mut x)
+            .solve(&ptr, &col, 4.0, &b, &mut x, None)
             .unwrap();
         // The exact ratios, by the backward recursion r_k = 1 / (4 - r_{k+1}) with r_n = 0.
         let mut r = vec![0.0f64; n + 1];
@@ -305,8 +638,8 @@ mod tests {
         let (ptr, col, b) = path(50);
         let mut x = vec![0.0; 50];
         let mut e = Eliminator::default();
-        e.solve(&ptr, &col, 4.0, &b, &mut x).unwrap();
-        let factor = e.factor();
+        e.solve(&ptr, &col, 4.0, &b, &mut x, None).unwrap();
+        let factor = e.take_factor();
         let mut again = vec![0.0; 50];
         factor.substitute(&mut b.clone(), &mut again);
         assert_eq!(again, x);
@@ -318,6 +651,94 @@ mod tests {
             assert!((again[k] / again[49 - k] - 1.0).abs() < 1e-13);
         }
         assert!(factor.bytes() > 0);
+    }
+
+    /// A `w x h` grid graph in breadth-first order from its first column, with each node's
+    /// depth (its column plus one) and `b = 1` on the first column.
+    fn strip(w: usize, h: usize) -> (Vec<u32>, Vec<u32>, Vec<f64>, Vec<u32>) {
+        // Node (x, y) is numbered x * h + y: columns are the layers.
+        let id = |x: usize, y: usize| (x * h + y) as u32;
+        let (mut ptr, mut col, mut b, mut depth) = (vec![0u32], Vec::new(), Vec::new(), Vec::new());
+        for x in 0..w {
+            for y in 0..h {
+                if x > 0 {
+                    col.push(id(x - 1, y));
+                }
+                if x + 1 < w {
+                    col.push(id(x + 1, y));
+                }
+                if y > 0 {
+                    col.push(id(x, y - 1));
+                }
+                if y + 1 < h {
+                    col.push(id(x, y + 1));
+                }
+                ptr.push(col.len() as u32);
+                b.push(if x == 0 { 1.0 } else { 0.0 });
+                depth.push(x as u32 + 1);
+            }
+        }
+        (ptr, col, b, depth)
+    }
+
+    #[test]
+    fn a_band_split_in_two_sides_solves_as_a_whole_one_does() {
+        let (w, h) = (300, 3);
+        let (ptr, col, b, depth) = strip(w, h);
+        let sep = separator(&depth).expect("a 900-node strip splits");
+        assert_eq!(sep.len(), h, "one column separates");
+        assert!(sep.start >= 900 * 35 / 100 && sep.end <= 900 * 65 / 100);
+        let mut whole = vec![0.0; w * h];
+        Eliminator::default()
+            .solve(&ptr, &col, 4.0, &b, &mut whole, None)
+            .unwrap();
+        let mut split = vec![0.0; w * h];
+        let mut e = Eliminator::default();
+        e.solve(&ptr, &col, 4.0, &b, &mut split, Some(sep.clone()))
+            .unwrap();
+        // Another order of the same cancellation-free elimination: every value to a few
+        // rounding errors relative, down to the smallest.
+        for k in 0..w * h {
+            assert!(
+                (split[k] / whole[k] - 1.0).abs() < 1e-12,
+                "node {k}: {} vs {}",
+                split[k],
+                whole[k]
+            );
+        }
+        assert!(whole[w * h - 1] < 1e-90, "{}", whole[w * h - 1]);
+        // The same on one core, bit for bit; and the factor solves it again bit for bit.
+        let mut alone = Eliminator {
+            alone: true,
+            ..Eliminator::default()
+        };
+        let mut one_core = vec![0.0; w * h];
+        alone
+            .solve(&ptr, &col, 4.0, &b, &mut one_core, Some(sep))
+            .unwrap();
+        assert_eq!(one_core, split);
+        let factor = e.take_factor();
+        let mut again = vec![0.0; w * h];
+        factor.substitute(&mut b.clone(), &mut again);
+        assert_eq!(again, split);
+    }
+
+    #[test]
+    fn a_split_band_too_dense_on_one_side_is_given_up() {
+        // A strip 40 wide: no layer is small enough to split at, and a dense second side
+        // given as the split makes the whole band too dense, with x untouched.
+        let (ptr, col, b, depth) = strip(40, 40);
+        assert_eq!(separator(&depth), None);
+        let mut x = vec![0.5; 1600];
+        let got = Eliminator::default().solve(&ptr, &col, 4.0, &b, &mut x, Some(800..840));
+        assert_eq!(got, Err(TooDense));
+        assert!(x.iter().all(|&v| v == 0.5));
+    }
+
+    #[test]
+    fn a_small_band_is_not_split() {
+        let (_, _, _, depth) = strip(100, 3);
+        assert_eq!(separator(&depth), None);
     }
 
     #[test]
@@ -346,7 +767,7 @@ mod tests {
         }
         let b = vec![1.0; side * side];
         let mut x = vec![0.5; side * side];
-        let got = Eliminator::default().solve(&ptr, &col, 4.0, &b, &mut x);
+        let got = Eliminator::default().solve(&ptr, &col, 4.0, &b, &mut x, None);
         assert_eq!(got, Err(TooDense));
         assert!(x.iter().all(|&v| v == 0.5));
     }

@@ -647,6 +647,9 @@ fn a_replan_offsets_the_bands_beyond_a_change_and_agrees_with_a_cold_solve() {
     let grid = maps::maze(Dims::new_2d(128, 128).unwrap(), 3, 1, 22).unwrap();
     let config = SolverConfig::default();
     let before = solve(&grid, &config, None).unwrap();
+    // Its bands are large enough to be eliminated in two sides: the replan takes their
+    // factors too.
+    assert!(before.stats().split_bands > 0, "{:?}", before.stats());
     let changed = blocked_at(&grid, &before, 0.1);
     let cold = solve(&changed, &config, None).unwrap();
     let warm = solve(&changed, &config, Some(&before)).unwrap();

@@ -135,6 +135,8 @@ pub struct SolveStats {
     pub kept: usize,
     /// Bands solved by elimination (no cycles), among [`SolveStats::bands`].
     pub eliminated_bands: usize,
+    /// Of those, bands eliminated in two sides at once (on two cores where there are two).
+    pub split_bands: usize,
     /// Bands of a warm start's plan taken again with their stored factors (by substitution, or
     /// copied where nothing they depend on changed): not counted in [`SolveStats::bands`].
     pub reused_bands: usize,
@@ -423,7 +425,7 @@ impl<'a> March<'a> {
                             band.cells.clone(),
                             band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
                             distinct(&band.inputs),
-                            Arc::new(self.eliminator.factor()),
+                            Arc::new(self.eliminator.take_factor()),
                             None,
                         )));
                     }
@@ -486,7 +488,7 @@ impl<'a> March<'a> {
             let a = &band.matrix;
             let trial = self
                 .eliminator
-                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x);
+                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x, None);
             for &i in &band.cells {
                 self.local[i as usize] = u32::MAX;
             }
@@ -497,9 +499,11 @@ impl<'a> March<'a> {
         loop {
             self.build_band(seeds, phi_ref, self.deep_limit, false, band);
             let a = &band.matrix;
+            let separator = super::eliminate::separator(&band.depth);
+            let split = separator.is_some();
             match self
                 .eliminator
-                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x)
+                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x, separator)
             {
                 Ok(_) => {}
                 Err(TooDense) => {
@@ -511,6 +515,7 @@ impl<'a> March<'a> {
             }
             self.stats.bands += 1;
             self.stats.eliminated_bands += 1;
+            self.stats.split_bands += usize::from(split);
             self.stats.work += band.cells.len() as f64;
             if band.felt() <= DEEP_CUT {
                 break;
@@ -561,42 +566,39 @@ impl<'a> March<'a> {
                 }
             });
         }
+        // Breadth first, each cell's row made as it is reached: its neighbours in the band
+        // (the unknown ones not yet in it join it, unless the cell is as deep as the band
+        // goes), and its boundary.
+        let degree = (2 * self.dims.rank()) as f64;
+        let old = std::mem::take(&mut band.matrix);
+        let (mut ptr, mut col) = (old.ptr, old.col);
+        ptr.clear();
+        col.clear();
+        ptr.push(0);
+        band.b.clear();
+        band.touches_cut.clear();
+        band.x.clear();
+        band.inputs.clear();
         let mut head = 0;
         while head < band.cells.len() {
             let i = band.cells[head] as usize;
             let d = band.depth[head];
             head += 1;
-            if d as usize >= depth_limit {
-                continue;
-            }
-            self.dims.for_each_neighbour(i, |_, j| {
-                if self.status[j] == UNKNOWN && self.local[j] == u32::MAX {
-                    self.local[j] = band.cells.len() as u32;
-                    band.cells.push(j as u32);
-                    band.depth.push(d + 1);
-                }
-            });
-        }
-        let m = band.cells.len();
-        let degree = (2 * self.dims.rank()) as f64;
-        let mut a = Csr {
-            ptr: Vec::with_capacity(m + 1),
-            col: Vec::with_capacity(m * 2 * self.dims.rank()),
-            val: Vec::new(),
-            diag: vec![degree; m],
-            unit: true,
-        };
-        a.ptr.push(0);
-        band.b.clear();
-        band.touches_cut.clear();
-        band.x.clear();
-        band.inputs.clear();
-        for &i in &band.cells {
+            let deeper = (d as usize) < depth_limit;
             let mut b = 0.0;
             let mut cut = false;
-            self.dims.for_each_neighbour(i as usize, |_, j| {
-                if self.local[j] != u32::MAX {
-                    a.col.push(self.local[j]);
+            self.dims.for_each_neighbour(i, |_, j| {
+                if self.status[j] == UNKNOWN {
+                    if self.local[j] == u32::MAX {
+                        if !deeper {
+                            cut = true;
+                            return;
+                        }
+                        self.local[j] = band.cells.len() as u32;
+                        band.cells.push(j as u32);
+                        band.depth.push(d + 1);
+                    }
+                    col.push(self.local[j]);
                 } else if self.status[j] == KNOWN {
                     band.inputs.push(j as u32);
                     let scaled = phi_ref - self.phi[j];
@@ -604,19 +606,25 @@ impl<'a> March<'a> {
                     if scaled > -708.0 {
                         b += scaled.exp();
                     }
-                } else if self.status[j] == UNKNOWN {
-                    cut = true;
                 }
             });
-            a.ptr.push(a.col.len() as u32);
+            ptr.push(col.len() as u32);
             band.b.push(b);
             band.touches_cut.push(cut);
             band.x.push(if guesses {
-                f64::min(1.0, (phi_ref - self.guess_of(i as usize)).exp())
+                f64::min(1.0, (phi_ref - self.guess_of(i)).exp())
             } else {
                 0.0
             });
         }
+        let m = band.cells.len();
+        let a = Csr {
+            ptr,
+            col,
+            val: Vec::new(),
+            diag: vec![degree; m],
+            unit: true,
+        };
         band.matrix = a;
     }
 

@@ -466,7 +466,7 @@ impl<'a> March<'a> {
         band.x.resize(cells.len(), 0.0);
         let solved = self
             .eliminator
-            .solve(&ptr, &col, degree, &band.b, &mut band.x)
+            .solve(&ptr, &col, degree, &band.b, &mut band.x, None)
             .is_ok();
         self.stats.bands += 1;
         self.stats.eliminated_bands += 1;
@@ -482,7 +482,7 @@ impl<'a> March<'a> {
                 cells,
                 accepted,
                 distinct(&band.inputs),
-                Arc::new(self.eliminator.factor()),
+                Arc::new(self.eliminator.take_factor()),
                 None,
             ))
         })
