@@ -297,9 +297,9 @@ impl Part {
     fn eliminate(&mut self, k: usize) -> Result<usize, TooDense> {
         self.done[k] = true;
         let n = usize::from(self.len[k]);
-        let pivot = self.slots[k];
         let sk = self.excess[k];
         let bk = self.b[k];
+        let pivot = &self.slots[k];
         let dk = sk + pivot.w[..n].iter().sum::<f64>();
         let factor = &mut self.factor;
         factor.order.push(k as u32);
@@ -313,11 +313,15 @@ impl Part {
         factor.fptr.push(factor.fcol.len() as u32);
         let mut fill = 0;
         for t in 0..n {
-            let i = pivot.nbr[t] as usize;
+            let i = self.slots[k].nbr[t] as usize;
+            // A node is never its own neighbour.
+            let [pivot, row] = self
+                .slots
+                .get_disjoint_mut([k, i])
+                .expect("a neighbour is another node");
             let f = pivot.w[t] / dk;
             self.excess[i] += f * sk;
             self.b[i] += f * bk;
-            let row = &mut self.slots[i];
             let mut li = usize::from(self.len[i]);
             // k leaves i's list (swap with the last).
             if let Some(p) = row.nbr[..li].iter().position(|&c| c as usize == k) {

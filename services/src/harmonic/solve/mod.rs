@@ -531,7 +531,7 @@ impl<'a> March<'a> {
             .zip(&band.x)
             .filter(|&(_, &x)| x > DEEP_CUT)
             .fold(0, |m, (&d, _)| m.max(d as usize));
-        self.deep_limit = DEEP_START_DEPTH.max((deepest * 9).div_ceil(8) + 2);
+        self.deep_limit = DEEP_START_DEPTH.max((deepest * 17).div_ceil(16) + 2);
         true
     }
 
