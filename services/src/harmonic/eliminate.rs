@@ -16,6 +16,16 @@
 //! once the lowest degree left passes [`MAX_PIVOT_DEGREE`], or a node would have more than
 //! [`CAP`] neighbours, the elimination gives up ([`TooDense`]) and the caller takes a multigrid
 //! band instead.
+//!
+//! Two cores: a band of at least [`MIN_SPLIT`] nodes with a small layer near its middle
+//! ([`separator`]) is eliminated in two sides at once. The nodes before the layer are
+//! eliminated here and those after it on a helper thread (started by the first such band,
+//! ended with the eliminator), each side adding into the layer's rows in its own buffers (the
+//! layer's nodes held back); then the second side's additions are summed into the first's and
+//! the layer is eliminated. It is the same cancellation-free elimination in another order, and
+//! its factor replays it exactly ([`Factor::substitute`]), so a band gives the same values
+//! whether the sides ran at once or one after the other (as they do where there is one core, or
+//! if the helper is gone).
 
 use std::ops::Range;
 use std::sync::{OnceLock, mpsc};
@@ -240,8 +250,9 @@ impl Part {
         self.lowest = 0;
         self.factor.clear();
         self.rhs.clear();
-        // About four couplings a pivot on the maps of the benchmarks: grown once, not doubled.
-        self.factor.reserve(m, 4 * m);
+        // Three to a little over four couplings a pivot on the maps of the benchmarks (2D and
+        // 3D mazes): made once, never grown by copying.
+        self.factor.reserve(m, 5 * m);
         self.rhs.reserve(m);
     }
 

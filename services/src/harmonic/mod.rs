@@ -45,11 +45,14 @@
 //! solved first by sparse elimination in minimum-degree order in the cancellation-free
 //! (Grassmann–Taksar–Heyman) form, which keeps every value's *relative* accuracy: such a band
 //! accepts values down to `1e-150` of its scale (cut where it has fallen to `1e-160`), so it
-//! spans 345 in `phi` instead of 16, each cell is solved about 1.2 times instead of 3, and no
+//! spans 345 in `phi` instead of 16, each cell is solved about 1.15 times instead of 3, and no
 //! cycles are needed. Along a corridor the fill stays about the cross-section; where the band
 //! opens into a room the degrees grow, the elimination gives up, and the band is taken by
 //! multigrid as below (it waits longer after each failure, and stops trying after four in a
-//! row).
+//! row). A large band is split at its smallest layer near the middle (a layer of equal depth
+//! separates the cells before it from those after): the two sides are eliminated at once, the
+//! second on another core, then the layer; the result does not depend on whether the sides ran
+//! at once.
 //!
 //! A multigrid band is solved by aggregation multigrid: blocks of the next
 //! coarser grid split into their connected parts (so thin walls survive coarsening), Galerkin
@@ -173,8 +176,6 @@ pub enum HarmonicError {
     MapTooSmall { shape: [usize; 3] },
     #[error("a sub-problem did not converge: residual {residual:e} after {cycles} cycles")]
     NotConverged { residual: f64, cycles: usize },
-    #[error("internal error: {reason}")]
-    Internal { reason: &'static str },
 }
 
 /// Which cells are free and connected to a goal (through face neighbours), or goals.

@@ -263,12 +263,13 @@ struct March<'a> {
 }
 
 impl<'a> March<'a> {
+    /// The march over every free cell: those not connected to a goal are never reached (the
+    /// march ends when its frontier does) and stay infinite.
     fn new(grid: &Grid, config: &'a SolverConfig) -> Self {
-        let reach = super::reachable(grid);
-        Self::with_reach(grid, config, |i| reach[i])
+        Self::with_reach(grid, config, |_| true)
     }
 
-    /// The march with `reach` as the cells connected to a goal.
+    /// The march over the free cells `reach` admits (at least those connected to a goal).
     fn with_reach(grid: &Grid, config: &'a SolverConfig, reach: impl Fn(usize) -> bool) -> Self {
         let dims = grid.dims();
         let n = dims.len();
@@ -405,9 +406,8 @@ impl<'a> March<'a> {
             // The lowest frontier cell still next to unknown space sets the band's scale.
             let phi_ref = loop {
                 let Some(top) = self.heap.peek().copied() else {
-                    return Err(HarmonicError::Internal {
-                        reason: "the frontier emptied before the potential was complete",
-                    });
+                    // Nothing known borders what is left: it is not connected to a goal.
+                    return Ok(());
                 };
                 if self.has_unknown_neighbour(top.cell as usize) {
                     break top.phi;
