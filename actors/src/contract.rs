@@ -431,6 +431,24 @@ pub struct Command {
     pub command: Vec<f64>,
 }
 
+/// A change to a robot's world: the body of an `update` on its robot service. `move` puts the
+/// body named `body` (an obstacle or an object) at `position` (world frame, metres), turned as
+/// it was.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotUpdate {
+    #[serde(rename = "move")]
+    pub move_body: MoveBody,
+}
+
+/// See [`RobotUpdate`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoveBody {
+    pub body: String,
+    pub position: [f64; 3],
+}
+
 /// A reference's new value: the body of a `replace` or `update` on a reference service
 /// (`{"value": [...]}` or `{"value": null}` to clear it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -38,8 +38,8 @@ use cb_services::{PotentialKind, ResourceName, ResourceSet, Role, Signal, Signal
 use serde_json::Value;
 
 use crate::contract::{
-    self, Command, EffectorStatus, FrameState, JacobianBlock, Matrix, PotentialInfo, RobotInfo,
-    SensorState, ServiceKind, SetReference,
+    self, Command, EffectorStatus, FrameState, JacobianBlock, Matrix, MoveBody, PotentialInfo,
+    RobotInfo, SensorState, ServiceKind, SetReference,
 };
 
 /// What a sensor reads now.
@@ -93,6 +93,14 @@ pub trait Robot: Send + 'static {
     /// whose grids never change.
     fn planning_revision(&self) -> u64 {
         0
+    }
+    /// Moves a body of the robot's world (an obstacle or an object) to `position`, turned as it
+    /// was: a client's change to the world (the robot service's `update`). What follows from
+    /// it (grids rasterized again, a new [`planning_revision`](Self::planning_revision)) shows
+    /// from the next step on. An error says what is wrong; the default refuses, for a robot
+    /// whose world a client cannot change.
+    fn move_body(&mut self, _body: &str, _position: [f64; 3]) -> Result<(), String> {
+        Err("this robot has no world a client can change".into())
     }
 }
 
@@ -608,8 +616,26 @@ impl<R: Robot> Service for RobotService<R> {
     }
     fn replace(&mut self, _: Value) -> Result<(), ServiceError> {
         Err(ServiceError::invalid_state(
-            "a robot service is read-only: command its effectors",
+            "a robot service cannot be replaced: command its effectors, or update it with \
+             {\"move\": {\"body\": ..., \"position\": [x, y, z]}} to move a body of its world",
         ))
+    }
+    /// `{"move": {"body": ..., "position": [x, y, z]}}` moves a body of the robot's world.
+    fn update(&mut self, patch: Value) -> Result<(), ServiceError> {
+        let update: contract::RobotUpdate = serde_json::from_value(patch).map_err(|e| {
+            ServiceError::invalid_state(format!(
+                "a robot service takes {{\"move\": {{\"body\": ..., \"position\": [x, y, z]}}}}: {e}"
+            ))
+        })?;
+        let MoveBody { body, position } = update.move_body;
+        if !position.iter().all(|p| p.is_finite()) {
+            return Err(ServiceError::invalid_state(format!(
+                "`{body}` cannot move to {position:?}: not a finite position"
+            )));
+        }
+        lock(&self.robot)
+            .move_body(&body, position)
+            .map_err(ServiceError::invalid_state)
     }
     fn on_drop(&mut self) -> Result<(), ServiceError> {
         Err(ServiceError::forbidden(

@@ -763,6 +763,12 @@ impl Robot for Sim {
         self.planning_revision
     }
 
+    fn move_body(&mut self, body: &str, position: [f64; 3]) -> Result<(), String> {
+        self.world_mut()
+            .move_to(body, Point3::from(position))
+            .map_err(|e| e.to_string())
+    }
+
     fn scene(&self) -> Option<Scene> {
         Some(self.picture())
     }

@@ -712,3 +712,111 @@ fn ubot5_drives_around_the_box_to_a_ball_beyond_its_reach_and_reaches_it() -> Re
     );
     Ok(())
 }
+
+/// A client changes the robot's world through its robot service (`update` with `move`): an
+/// obstacle moved into the arm's grid is rasterized again from the next step (a new planning
+/// revision, which every frame carries); an object moved is where it was put, turned as it
+/// was. Bad moves are refused with what is wrong, and nothing changes.
+#[test]
+fn a_client_moves_the_robots_world_through_its_robot_service() -> Result<()> {
+    use cb_actors::Robot;
+    use cb_runtime::node::NodeError;
+    use cb_runtime::wire::{ErrorCode, Operation, Uri};
+    use serde_json::json;
+    let rig = rig(Model::dexter(), "move-body")?;
+    let robot = Uri::new("dexter", "robot", "dexter")?;
+    let update = |patch: serde_json::Value| Operation::Update { patch };
+    block_on(async {
+        let before = rig.host.with(|s| s.planning_revision());
+        rig.node
+            .call(
+                &robot,
+                update(json!({"move": {"body": "post", "position": [0.62, -0.3, 0.9]}})),
+            )
+            .await?;
+        rig.host.step(1);
+        let after = rig.host.with(|s| s.planning_revision());
+        anyhow::ensure!(
+            after > before,
+            "the grids follow the post: {before} then {after}"
+        );
+        let info = rig.node.call(&robot, Operation::Get).await?;
+        anyhow::ensure!(
+            info["planning_revision"] == json!(after),
+            "{}",
+            info["planning_revision"]
+        );
+
+        let turned = rig
+            .host
+            .with(|s| s.world().get("blue_block").map(|b| b.pose().rotation));
+        rig.node
+            .call(
+                &robot,
+                update(json!({"move": {"body": "blue_block", "position": [0.6, 0.1, 0.73]}})),
+            )
+            .await?;
+        rig.host.step(1);
+        let moved = rig
+            .host
+            .with(|s| s.world().get("blue_block").map(|b| *b.pose()));
+        let moved = moved.context("the block is there")?;
+        anyhow::ensure!(
+            (moved.translation.vector - cb_services::math::Vector3::new(0.6, 0.1, 0.73)).norm()
+                < 1e-12
+                && Some(moved.rotation) == turned,
+            "the block moved, turned as it was: {moved:?}"
+        );
+        anyhow::ensure!(
+            rig.host.with(|s| s.planning_revision()) == after,
+            "an object occupies no grid"
+        );
+
+        for (patch, expected) in [
+            (
+                json!({"move": {"body": "unicorn", "position": [0.6, 0.0, 0.8]}}),
+                "no body named `unicorn`; the bodies are: table, red_ball",
+            ),
+            (
+                json!({"move": {"body": "post", "position": [0.6, 0.0]}}),
+                "a robot service takes",
+            ),
+            (
+                json!({"move": {"body": "post"}}),
+                "missing field `position`",
+            ),
+            (
+                json!({"move": {"body": "post", "position": [0.6, 0.0, 0.8], "spin": 1}}),
+                "unknown field `spin`",
+            ),
+            (json!({"teleport": {}}), "unknown field `teleport`"),
+            (json!("post"), "a robot service takes"),
+        ] {
+            match rig.node.call(&robot, update(patch.clone())).await {
+                Err(NodeError::Remote { error, .. }) => {
+                    anyhow::ensure!(error.code == ErrorCode::InvalidState, "{patch}: {error:?}");
+                    anyhow::ensure!(
+                        error.message.contains(expected),
+                        "{patch}: {}",
+                        error.message
+                    );
+                }
+                other => anyhow::bail!("{patch} was not refused: {other:?}"),
+            }
+        }
+        rig.host.step(1);
+        anyhow::ensure!(
+            rig.host.with(|s| s.planning_revision()) == after,
+            "a refused move changes nothing"
+        );
+        match rig
+            .node
+            .call(&robot, Operation::Replace { state: json!({}) })
+            .await
+        {
+            Err(NodeError::Remote { error, .. }) if error.code == ErrorCode::InvalidState => {}
+            other => anyhow::bail!("a replace was not refused: {other:?}"),
+        }
+        anyhow::Ok(())
+    })
+}

@@ -674,6 +674,26 @@ class Frames(Sim):
         self.error(self.robot, {"v": 1, "op": "drop"}, "forbidden")
         self.assertTrue(self.is_live(self.robot))
 
+    def test_robot_update_moves_a_body_and_refuses_bad_moves(self):
+        def move(patch):
+            return {"v": 1, "op": "update", "patch": patch}
+        bodies = {b["name"]: b for b in self.get(self.robot)["scene"]["bodies"]}
+        block = bodies["blue_block"]["centre"]
+        # Where it is: a move the robot takes, and nothing else in the suite sees change.
+        self.ok(self.robot, move({"move": {"body": "blue_block", "position": block}}))
+        message = self.error(self.robot, move({"move": {"body": "unicorn", "position": [0.6, 0, 0.8]}}),
+                             "invalid_state")
+        self.assertIn("unicorn", message)
+        self.assertIn("blue_block", message, "the refusal lists the bodies there are")
+        for bad in [{"move": {"body": "post", "position": [0.6, 0.0]}},
+                    {"move": {"body": "post"}},
+                    {"move": {"body": "post", "position": ["a", 0, 0]}},
+                    {"teleport": {}}, "post", None]:
+            self.error(self.robot, move(bad), "invalid_state")
+        after = {b["name"]: b for b in self.get(self.robot)["scene"]["bodies"]}
+        self.assertEqual(after["post"], bodies["post"], "a refused move changes nothing")
+        self.assertTrue(self.is_live(self.robot))
+
     def test_frames_are_envelopes_with_seq_rising_by_one_per_frame(self):
         frames = self.frames(20)
         for f in frames:

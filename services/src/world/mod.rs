@@ -500,6 +500,18 @@ impl World {
         Ok(())
     }
 
+    /// Moves a body to `position`, turned as it was.
+    pub fn move_to(&mut self, name: &str, position: Point3<f64>) -> Result<(), WorldError> {
+        let pose = self
+            .get(name)
+            .map(|b| *b.pose())
+            .ok_or_else(|| self.unknown(name))?;
+        self.set_pose(
+            name,
+            Isometry3::from_parts(position.coords.into(), pose.rotation),
+        )
+    }
+
     /// Removes a body and returns it.
     pub fn remove(&mut self, name: &str) -> Result<Body, WorldError> {
         let i = self
