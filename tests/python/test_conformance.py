@@ -694,6 +694,33 @@ class Frames(Sim):
         self.assertEqual(after["post"], bodies["post"], "a refused move changes nothing")
         self.assertTrue(self.is_live(self.robot))
 
+    def test_robot_update_moves_an_obstacle_and_its_grids_follow(self):
+        post = {b["name"]: b for b in self.get(self.robot)["scene"]["bodies"]}["post"]["centre"]
+
+        def revision():
+            return self.get(self.robot).get("planning_revision", 0)
+
+        def moved_to(position):
+            before = revision()
+            self.ok(self.robot, {"v": 1, "op": "update",
+                                 "patch": {"move": {"body": "post", "position": position}}})
+            deadline = time.monotonic() + 10
+            while revision() <= before:
+                self.assertLess(time.monotonic(), deadline, "the grids follow the post within 10 s")
+                time.sleep(0.05)
+            return revision()
+
+        try:
+            moved = moved_to([0.62, -0.3, 0.9])
+            bodies = {b["name"]: b for b in self.get(self.robot)["scene"]["bodies"]}
+            self.assertAlmostEqual(bodies["post"]["centre"][1], -0.3, places=9)
+            # Frames carry the new revision.
+            frame = self.frames(1)[0]["state"]
+            self.assertGreaterEqual(frame.get("planning_revision", 0), moved)
+        finally:
+            # Back where it was, for the rest of the suite.
+            moved_to(post)
+
     def test_frames_are_envelopes_with_seq_rising_by_one_per_frame(self):
         frames = self.frames(20)
         for f in frames:
