@@ -67,8 +67,7 @@ impl Default for Slots {
 /// equal depth is a run of consecutive nodes). A layer separates the nodes before it from those
 /// after it (an edge joins nodes at most one layer apart); the layer of at most
 /// [`MAX_SEPARATOR`] nodes that leaves the two sides most even, each between 35% and 65% of the
-/// band. `None`
-/// for a band too small to split or without such a layer.
+/// band. `None` for a band too small to split or without such a layer.
 pub(crate) fn separator(depth: &[u32]) -> Option<Range<usize>> {
     let m = depth.len();
     if m < MIN_SPLIT {
