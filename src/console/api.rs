@@ -68,6 +68,7 @@ pub fn routes(console: Console) -> Router {
         .merge(super::references::routes())
         .merge(super::schemas::routes())
         .merge(super::sequences::routes())
+        .merge(super::world::routes())
         .fallback(|| async { refuse(StatusCode::NOT_FOUND, "no such page or route") })
         .layer(axum::middleware::from_fn(json_only))
         .with_state(console)

@@ -16,6 +16,7 @@
 //! - `sequences`: laws run one after another, each until quiescent or lost (the sequence tab).
 //! - `schemas`: the schema routes: the stores' schemas and their policy graphs, learning a
 //!   schema spec on a node's learner.
+//! - `world`: a body of a robot's world moved through its robot service.
 
 use std::io::Write;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -31,6 +32,7 @@ mod directory;
 mod references;
 mod schemas;
 mod sequences;
+mod world;
 
 /// The port `cb console` serves on unless told otherwise.
 pub const DEFAULT_PORT: u16 = 7880;

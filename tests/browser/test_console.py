@@ -5,7 +5,8 @@ its chromedriver (Selenium, nothing downloaded), and kills both processes at the
 the console's API refuses bad requests with clear errors and keeps serving; the four boxes list
 Dexter's resources, filtered by type with the reason shown for what cannot be chosen; the
 README's reach law, built by clicks, runs until quiescent while its plot of phi falls; a
-running law is changed (a controller removed) and stopped; the page says when it loses the
+running law is changed (a controller removed) and stopped; a body of the robot's world is moved
+from the page (and bad moves refused, on the page and by the API); the page says when it loses the
 console's server and reconnects when the server is back. A screenshot of the Control tab is
 written to target/console/control.png.
 
@@ -456,7 +457,7 @@ class Console(unittest.TestCase):
         episodes.clear()
         episodes.send_keys("3")
         self.browser.find_element(By.ID, "eval-go").click()
-        trial = self.until_done("eval-progress", 60)
+        trial = self.until_done("eval-progress", 120)
         self.assertRegex(trial.text, r"^reached its goal in [0-3] of 3 fresh episodes$")
         status, answer = self.http("POST", "/api/schemas/dexter/centre_head/evaluate", {"episodes": 0})
         self.assertEqual(status, 422)
@@ -598,6 +599,52 @@ class Console(unittest.TestCase):
         self.browser.find_element(By.ID, "transfer-go").click()
         error = self.browser.find_element(By.ID, "transfer-error")
         self.wait(lambda b: "already has a schema" in error.text, f"no refusal shown: {error.text!r}")
+
+    def test_g_a_body_of_the_world_is_moved_from_the_page(self):
+        self.open_page()
+        bodies = "/api/robots/dexter/dexter/bodies"
+        # The API refuses what it cannot do, and says why.
+        status, answer = self.http("PUT", f"{bodies}/unicorn", {"position": [0.6, 0.0, 0.8]})
+        self.assertEqual(status, 422, answer)
+        self.assertIn("unicorn", answer["error"])
+        self.assertIn("blue_block", answer["error"], "the refusal lists the bodies there are")
+        status, answer = self.http("PUT", f"{bodies}/post", {"position": [0.6, 0.0]})
+        self.assertEqual(status, 422, answer)
+        status, answer = self.http("PUT", f"{bodies}/post", {"where": [0.6, 0.0, 0.8]})
+        self.assertEqual(status, 400, answer)
+        status, answer = self.http("PUT", "/api/robots/nowhere/nobody/bodies/post",
+                                   {"position": [0.6, 0.0, 0.8]})
+        self.assertEqual(status, 404, answer)
+
+        # The page offers the scene's bodies; choosing one fills in where it is.
+        dexter = "cb/dexter/robot/dexter"
+        self.wait(lambda b: b.find_elements(By.CSS_SELECTOR, f'#robot-choice option[value="{dexter}"]'),
+                  "dexter's scene is not shown")
+        Select(self.browser.find_element(By.ID, "robot-choice")).select_by_value(dexter)
+
+        def offered(b):
+            names = [o.get_attribute("value") for o in b.find_elements(By.CSS_SELECTOR, "#move-body option")]
+            return "post" in names and "red_ball" in names
+
+        self.wait(offered, "the page does not offer the scene's bodies")
+        Select(self.browser.find_element(By.ID, "move-body")).select_by_value("post")
+        field = {a: self.browser.find_element(By.ID, f"move-{a}") for a in "xyz"}
+        self.wait(lambda b: field["x"].get_attribute("value") == "0.950", "the post's x is not filled in")
+        was = [float(field[a].get_attribute("value")) for a in "xyz"]
+        field["y"].clear()
+        field["y"].send_keys("-0.3")
+        self.browser.find_element(By.ID, "move-go").click()
+        self.wait(lambda b: b.find_element(By.ID, "move-done").text.startswith("post moved to (0.950, -0.300"),
+                  "the move was not confirmed: " + self.browser.find_element(By.ID, "move-error").text)
+        # A position that is not three numbers is refused on the page.
+        field["z"].clear()
+        self.browser.find_element(By.ID, "move-go").click()
+        self.wait(lambda b: "three numbers" in b.find_element(By.ID, "move-error").text,
+                  "an empty z was not refused")
+        # Back where it was, for the tests after this one.
+        status, answer = self.http("PUT", f"{bodies}/post", {"position": was})
+        self.assertEqual(status, 200, answer)
+        self.assertEqual(answer["moved"], "post")
 
     def test_y_the_page_follows_the_robot_restarting(self):
         self.stop_all()

@@ -1093,6 +1093,7 @@ function showScene(uri, time, scene) {
   }
   $("#no-robot").hidden = true;
   if (choice.value !== uri) return;
+  offerBodies(scene);
   if (!view.bounds.has(uri)) view.bounds.set(uri, boundsOf(scene));
   $("#robot-time").textContent = `t ${time.toFixed(2)} s`;
   const b = view.bounds.get(uri);
@@ -1231,6 +1232,56 @@ function markGoneRobots() {
     }
   }
 }
+
+// ---- Moving a body of the robot's world ------------------------------------------------------
+
+// The bodies of the chosen robot's scene, offered to move; choosing one fills in where it is.
+function offerBodies(scene) {
+  const select = $("#move-body");
+  const names = scene.bodies.map((b) => b.name);
+  if (names.join("\n") === [...select.options].map((o) => o.value).join("\n")) return;
+  const chosen = select.value;
+  select.replaceChildren(...names.map((n) => el("option", { value: n }, n)));
+  if (names.includes(chosen)) select.value = chosen;
+  fillBodyPosition();
+}
+
+function fillBodyPosition() {
+  const latest = view.robots.get($("#robot-choice").value);
+  const body = latest && latest.scene.bodies.find((b) => b.name === $("#move-body").value);
+  if (!body) return;
+  ["x", "y", "z"].forEach((axis, i) => {
+    $(`#move-${axis}`).value = body.centre[i].toFixed(3);
+  });
+}
+
+$("#move-body").addEventListener("change", fillBodyPosition);
+
+$("#move-go").addEventListener("click", async () => {
+  const error = $("#move-error");
+  const done = $("#move-done");
+  error.textContent = "";
+  done.textContent = "";
+  const uri = $("#robot-choice").value;
+  const name = $("#move-body").value;
+  const fields = ["x", "y", "z"].map((axis) => $(`#move-${axis}`).value.trim());
+  const position = fields.map(Number);
+  if (!uri || !name) {
+    error.textContent = "no robot or body to move";
+    return;
+  }
+  if (fields.some((f) => f === "") || position.some((p) => !Number.isFinite(p))) {
+    error.textContent = "a position is three numbers: x, y and z in metres, in the world frame";
+    return;
+  }
+  const [, node, , robot] = uri.split("/");
+  try {
+    await api("PUT", `/api/robots/${node}/${robot}/bodies/${encodeURIComponent(name)}`, { position });
+    done.textContent = `${name} moved to (${position.map((p) => p.toFixed(3)).join(", ")})`;
+  } catch (e) {
+    error.textContent = e.message;
+  }
+});
 
 $("#robot-choice").addEventListener("change", () => {
   const uri = $("#robot-choice").value;
