@@ -1287,6 +1287,8 @@ $("#robot-choice").addEventListener("change", () => {
   const uri = $("#robot-choice").value;
   const latest = view.robots.get(uri);
   if (latest) showScene(uri, latest.time, latest.scene);
+  // Another robot's bodies may share the names: where they are is its own.
+  fillBodyPosition();
 });
 
 renderDraft();
