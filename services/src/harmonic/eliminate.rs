@@ -276,6 +276,22 @@ impl Part {
         }
     }
 
+    /// Nodes `nodes` of the band `(ptr, col, b)` with every coupling they have, to eliminate.
+    fn load_pivots(
+        &mut self,
+        ptr: &[u32],
+        col: &[u32],
+        b: &[f64],
+        degree: f64,
+        nodes: Range<usize>,
+    ) {
+        for k in nodes {
+            let row = &col[ptr[k] as usize..ptr[k + 1] as usize];
+            let excess = degree - row.len() as f64;
+            self.load(k, row.iter().copied(), excess, b[k], true);
+        }
+    }
+
     /// Eliminates the nodes in the buckets, lowest degree first. Returns the fill.
     fn run(&mut self) -> Result<usize, TooDense> {
         let mut fill = 0usize;
@@ -416,16 +432,12 @@ impl Side {
         let m = self.b.len();
         let sep = self.separator.clone();
         self.part.reset(m);
-        let row = |k: usize| &self.col[self.ptr[k] as usize..self.ptr[k + 1] as usize];
-        for k in sep.end..m {
-            let r = row(k);
-            let excess = self.degree - r.len() as f64;
-            self.part
-                .load(k, r.iter().copied(), excess, self.b[k], true);
-        }
+        self.part
+            .load_pivots(&self.ptr, &self.col, &self.b, self.degree, sep.end..m);
         for k in sep.clone() {
-            let r = row(k).iter().copied().filter(|&c| c as usize >= sep.end);
-            self.part.load(k, r, 0.0, 0.0, false);
+            let row = &self.col[self.ptr[k] as usize..self.ptr[k + 1] as usize];
+            let theirs = row.iter().copied().filter(|&c| c as usize >= sep.end);
+            self.part.load(k, theirs, 0.0, 0.0, false);
         }
         self.outcome = Some(self.part.run());
     }
@@ -469,10 +481,19 @@ pub(crate) struct Eliminator {
     main: Part,
     /// The second side's buffers while no band is split.
     side: Option<Side>,
-    helper: Option<Helper>,
-    /// Whether the helper could not be started (or stopped): split bands are then eliminated
-    /// one side after the other here, with the same results.
-    alone: bool,
+    helper: HelperState,
+}
+
+/// The helper thread of an eliminator.
+#[derive(Debug, Default)]
+enum HelperState {
+    /// Not needed yet: started by the first split band.
+    #[default]
+    Unstarted,
+    Running(Helper),
+    /// It could not be started (one core), or it stopped: split bands are then eliminated one
+    /// side after the other here, with the same results.
+    Alone,
 }
 
 impl Eliminator {
@@ -493,14 +514,9 @@ impl Eliminator {
         separator: Option<Range<usize>>,
     ) -> Result<usize, TooDense> {
         let m = b.len();
-        let row = |k: usize| &col[ptr[k] as usize..ptr[k + 1] as usize];
         let Some(sep) = separator.filter(|s| !s.is_empty() && s.end < m && s.start > 0) else {
             self.main.reset(m);
-            for (k, &bk) in b.iter().enumerate() {
-                let r = row(k);
-                let excess = degree - r.len() as f64;
-                self.main.load(k, r.iter().copied(), excess, bk, true);
-            }
+            self.main.load_pivots(ptr, col, b, degree, 0..m);
             let fill = self.main.run()?;
             self.main.factor.back_substitute(&self.main.rhs, x);
             return Ok(fill);
@@ -508,31 +524,21 @@ impl Eliminator {
         // The second side goes to the other core while this one eliminates the first.
         let mut side = self.side.take().unwrap_or_default();
         side.prepare(ptr, col, b, degree, sep.clone());
-        if !self.alone && self.helper.is_none() {
-            self.helper = Helper::start();
-            self.alone = self.helper.is_none();
+        if matches!(self.helper, HelperState::Unstarted) {
+            self.helper = Helper::start().map_or(HelperState::Alone, HelperState::Running);
         }
-        let mut here = None;
-        match &self.helper {
-            Some(helper) => {
-                if let Err(mpsc::SendError(back)) = helper.sides.send(side) {
-                    here = Some(back);
-                }
-            }
-            None => here = Some(side),
-        }
+        let here = match &self.helper {
+            HelperState::Running(helper) => helper.sides.send(side).err().map(|e| e.0),
+            _ => Some(side),
+        };
         self.main.reset(m);
-        for (k, &bk) in b[..sep.start].iter().enumerate() {
-            let r = row(k);
-            let excess = degree - r.len() as f64;
-            self.main.load(k, r.iter().copied(), excess, bk, true);
-        }
+        self.main.load_pivots(ptr, col, b, degree, 0..sep.start);
         for k in sep.clone() {
             // The separator's couplings to the second side are that side's.
-            let r = row(k);
-            let first = r.iter().copied().filter(|&c| (c as usize) < sep.end);
+            let row = &col[ptr[k] as usize..ptr[k + 1] as usize];
+            let ours = row.iter().copied().filter(|&c| (c as usize) < sep.end);
             self.main
-                .load(k, first, degree - r.len() as f64, b[k], false);
+                .load(k, ours, degree - row.len() as f64, b[k], false);
         }
         let first = self.main.run();
         let mut side = match here {
@@ -540,12 +546,11 @@ impl Eliminator {
                 side.run();
                 side
             }
-            None => match self.helper.as_ref().map(|h| h.done.recv()) {
-                Some(Ok(side)) => side,
+            None => match &self.helper {
+                HelperState::Running(helper) if let Ok(side) = helper.done.recv() => side,
                 // The helper is gone (it panicked): this core does it all again.
                 _ => {
-                    self.helper = None;
-                    self.alone = true;
+                    self.helper = HelperState::Alone;
                     return self.solve(ptr, col, degree, b, x, Some(sep));
                 }
             },
@@ -723,7 +728,7 @@ mod tests {
         assert!(whole[w * h - 1] < 1e-90, "{}", whole[w * h - 1]);
         // The same on one core, bit for bit; and the factor solves it again bit for bit.
         let mut alone = Eliminator {
-            alone: true,
+            helper: HelperState::Alone,
             ..Eliminator::default()
         };
         let mut one_core = vec![0.0; w * h];
