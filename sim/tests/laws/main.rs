@@ -79,12 +79,7 @@ fn track_centres_the_red_ball_in_the_left_camera() -> Result<()> {
     block_on(async {
         let mut rig = rig(Model::dexter(), "track")?;
         rig.host.with(|s| s.place("head", &[-0.2, 0.8]))?;
-        let centre = Signal::new(
-            SignalType::Heading {
-                frame: HeadingFrame::ImagePlane,
-            },
-            [0.0, 0.0],
-        )?;
+        let centre = image_centre()?;
         rig.reference("centre", centre)?;
         let seen = rig
             .host
@@ -112,6 +107,14 @@ fn track_centres_the_red_ball_in_the_left_camera() -> Result<()> {
 }
 
 /// Puts the head where both cameras see the red ball.
+/// The centre of a camera's image: the reference a tracking law holds a heading at.
+fn image_centre() -> Result<Signal> {
+    let heading = SignalType::Heading {
+        frame: HeadingFrame::ImagePlane,
+    };
+    Ok(Signal::new(heading, [0.0, 0.0])?)
+}
+
 fn look_at_ball(rig: &Rig) -> Result<()> {
     rig.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
     rig.host.step(1);
@@ -213,12 +216,7 @@ fn the_same_reach_binds_to_ubot5() -> Result<()> {
 fn out_of_view_the_tracker_reads_absent_and_the_head_holds() -> Result<()> {
     block_on(async {
         let mut rig = rig(Model::dexter(), "lost")?;
-        let centre = Signal::new(
-            SignalType::Heading {
-                frame: HeadingFrame::ImagePlane,
-            },
-            [0.0, 0.0],
-        )?;
+        let centre = image_centre()?;
         rig.reference("centre", centre)?;
         let before = rig.host.with(|s| s.joints_of("head"))?;
         let state = timeout(
@@ -240,12 +238,7 @@ fn out_of_view_the_tracker_reads_absent_and_the_head_holds() -> Result<()> {
 fn ill_typed_and_unknown_resources_are_refused_at_bind_time() -> Result<()> {
     block_on(async {
         let mut rig = rig(Model::dexter(), "refuse")?;
-        let centre = Signal::new(
-            SignalType::Heading {
-                frame: HeadingFrame::ImagePlane,
-            },
-            [0.0, 0.0],
-        )?;
+        let centre = image_centre()?;
         rig.reference("centre", centre)?;
         let bind = |text: &str| {
             let node = Arc::clone(&rig.node);
