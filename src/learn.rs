@@ -131,6 +131,10 @@ pub struct Settings {
     /// action taken n times (`--algorithm model`).
     #[arg(long)]
     bonus: Option<f64>,
+    /// Whether the model learner takes the chance of a dead end in a state from every action
+    /// that met one there, while their counts agree (`--algorithm model`).
+    #[arg(long, value_name = "BOOL")]
+    share_dead_ends: Option<bool>,
     /// Episodes of the long run whose model's optimal values judge the runs (for a spec with
     /// no known optimal policy).
     #[arg(long)]
@@ -154,7 +158,8 @@ impl Settings {
             lambda,
             epsilon,
             epsilon_end,
-            bonus
+            bonus,
+            share_dead_ends
         );
         if let Some(a) = self.algorithm {
             l.algorithm = match a {

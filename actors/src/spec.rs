@@ -184,6 +184,9 @@ pub struct LearningSpec {
     pub epsilon_end: f64,
     /// The model learner's exploration bonus (`algorithm = "model"`).
     pub bonus: f64,
+    /// The model learner takes the chance of a dead end from all the actions that met one in
+    /// a state, as a fact of the episode (`algorithm = "model"`).
+    pub share_dead_ends: bool,
     /// Learning episodes per run.
     pub episodes: usize,
     /// Independent runs (seeds `first_seed..first_seed + seeds`).
@@ -205,6 +208,7 @@ impl Default for LearningSpec {
             epsilon: 0.5,
             epsilon_end: 0.1,
             bonus: 0.0,
+            share_dead_ends: false,
             episodes: 40,
             seeds: 20,
             first_seed: 0,
@@ -233,6 +237,7 @@ impl LearningSpec {
                 episodes: u32::try_from(self.episodes).unwrap_or(u32::MAX),
             },
             bonus: self.bonus,
+            share_dead_ends: self.share_dead_ends,
         };
         config.check()?;
         Ok(config)

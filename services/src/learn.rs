@@ -23,7 +23,9 @@ use serde::{Deserialize, Serialize};
 use crate::predicate::State;
 
 pub mod convergence;
+mod model;
 pub use convergence::Convergence;
+pub use model::{MODEL_SWEEPS, MODEL_TOLERANCE, SHARING_REFUSED_AT};
 
 /// Which update rule.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -90,6 +92,11 @@ pub struct LearnConfig {
     /// epsilon-greedy on the model's values.
     #[serde(default)]
     pub bonus: f64,
+    /// [`Algorithm::Model`]: where several actions of a state have led to dead ends (states
+    /// nothing gets out of), their chance of one is taken from their counts together, as a fact
+    /// of the episode rather than of the action, while the counts agree (`learn/model.rs` says how).
+    #[serde(default)]
+    pub share_dead_ends: bool,
 }
 
 impl Default for LearnConfig {
@@ -107,6 +114,7 @@ impl Default for LearnConfig {
                 episodes: 20,
             },
             bonus: 0.0,
+            share_dead_ends: false,
         }
     }
 }
@@ -280,8 +288,10 @@ pub struct Learner {
     current: Option<(State, usize)>,
     /// SARSA(lambda)'s eligibility traces.
     traces: BTreeMap<(State, usize), f64>,
-    /// The model's rewards: their sum over each `(state, action)`'s visits.
+    /// The model's rewards: their sum over each `(state, action)`'s visits...
     rewards: BTreeMap<(State, usize), f64>,
+    /// ...and over those that led to each next state.
+    outcome_rewards: BTreeMap<(State, usize), BTreeMap<State, f64>>,
     /// The model's terminal states: those an episode was seen to terminate in.
     terminal: std::collections::BTreeSet<State>,
     /// The model's values with the exploration bonus, which the learner acts on.
@@ -305,6 +315,7 @@ impl Learner {
             current: None,
             traces: BTreeMap::new(),
             rewards: BTreeMap::new(),
+            outcome_rewards: BTreeMap::new(),
             terminal: std::collections::BTreeSet::new(),
             optimistic: BTreeMap::new(),
         })
@@ -412,6 +423,12 @@ impl Learner {
         };
         if c.algorithm == Algorithm::Model {
             *self.rewards.entry((s.clone(), a)).or_default() += reward;
+            *self
+                .outcome_rewards
+                .entry((s.clone(), a))
+                .or_default()
+                .entry(next.clone())
+                .or_default() += reward;
             if end == End::Terminated {
                 self.terminal.insert(next.clone());
             }
@@ -472,72 +489,7 @@ impl Learner {
         }
         action
     }
-
-    /// [`Algorithm::Model`]: the model's optimal values by value iteration (Gauss-Seidel
-    /// sweeps, in state order, from the values so far) until no value moves by more than
-    /// [`MODEL_TOLERANCE`] or [`MODEL_SWEEPS`] sweeps. An action never taken in a state keeps
-    /// `initial`.
-    fn solve_model(&mut self) {
-        let mut values = std::mem::take(&mut self.table.values);
-        self.sweep_model(&mut values, 0.0);
-        self.table.values = values;
-        if self.config.bonus > 0.0 {
-            let mut optimistic = std::mem::take(&mut self.optimistic);
-            self.sweep_model(&mut optimistic, self.config.bonus);
-            self.optimistic = optimistic;
-        }
-    }
-
-    /// Value iteration on the model into `values`, each action's value raised by
-    /// `bonus / sqrt(visits)`.
-    fn sweep_model(&self, values: &mut BTreeMap<State, Vec<f64>>, bonus: f64) {
-        let gamma = self.config.gamma;
-        let (actions, initial) = (self.table.actions, self.table.initial);
-        let value_of = |values: &BTreeMap<State, Vec<f64>>, t: &State| {
-            values.get(t).map_or(initial, |q| {
-                q.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-            })
-        };
-        for _ in 0..MODEL_SWEEPS {
-            let mut change = 0.0f64;
-            for (s, by_action) in &self.table.transitions {
-                for (&a, next) in by_action {
-                    let total: u64 = next.values().sum();
-                    if total == 0 || a >= actions {
-                        continue;
-                    }
-                    let n = total as f64;
-                    let reward = self.rewards.get(&(s.clone(), a)).copied().unwrap_or(0.0) / n;
-                    let future: f64 = next
-                        .iter()
-                        .map(|(t, &count)| {
-                            let v = if self.terminal.contains(t) {
-                                0.0
-                            } else {
-                                value_of(values, t)
-                            };
-                            count as f64 / n * v
-                        })
-                        .sum();
-                    let q = reward + bonus / n.sqrt() + gamma * future;
-                    let slot = &mut values
-                        .entry(s.clone())
-                        .or_insert_with(|| vec![initial; actions])[a];
-                    change = change.max((q - *slot).abs());
-                    *slot = q;
-                }
-            }
-            if change <= MODEL_TOLERANCE {
-                break;
-            }
-        }
-    }
 }
-
-/// [`Algorithm::Model`]'s value iteration stops when no value moves by more than this...
-pub const MODEL_TOLERANCE: f64 = 1e-9;
-/// ...or after this many sweeps (each shrinks an error by `gamma`).
-pub const MODEL_SWEEPS: usize = 500;
 
 #[cfg(test)]
 mod tests {
