@@ -3,7 +3,8 @@
 //! The state is the tuple of predicates of a chosen set of controllers ([`State`]); an action is
 //! an index into a fixed action space (primitives, compositions, stored schemas — what they are
 //! is the caller's). [`Learner`] keeps a table of action values and learns it with one-step
-//! Q-learning or SARSA(lambda) with replacing traces, acting epsilon-greedily on a schedule.
+//! Q-learning, SARSA(lambda) with replacing traces, or as the optimal values of the model its
+//! counts define (`model`), acting epsilon-greedily on a schedule.
 //!
 //! An episode ends in one of two ways, kept apart: **terminated** (a goal or dead-end state: the
 //! value beyond it is zero) or **truncated** (a time limit: the value beyond it is bootstrapped
