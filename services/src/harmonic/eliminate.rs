@@ -25,10 +25,13 @@
 //! the layer is eliminated. It is the same cancellation-free elimination in another order, and
 //! its factor replays it exactly ([`Factor::substitute`]), so a band gives the same values
 //! whether the sides ran at once or one after the other (as they do where there is one core, or
-//! if the helper is gone).
+//! if the helper is gone). The solve's thread waits for the second side spinning for a moment
+//! ([`SPIN`]) before it sleeps: waking would cost more than the wait.
 
 use std::ops::Range;
-use std::sync::{OnceLock, mpsc};
+use std::sync::OnceLock;
+use std::sync::mpsc::{self, TryRecvError};
+use std::time::{Duration, Instant};
 
 /// Neighbour slots per node.
 const CAP: usize = 16;
@@ -40,6 +43,12 @@ const MIN_SPLIT: usize = 512;
 /// The largest separator a band is split at: its nodes become a clique once both sides are
 /// eliminated, so it must stay well within [`CAP`] and [`MAX_PIVOT_DEGREE`].
 const MAX_SEPARATOR: usize = 8;
+
+/// How long the solve's thread spins for the second side before it sleeps. By the time the
+/// first side is done the second is nearly so, and a thread woken from sleep takes tens of
+/// microseconds to run again on a busy machine: on the 64³ maze that was a tenth of the solve.
+/// The spin is bounded, and only ever waits on work in progress.
+const SPIN: Duration = Duration::from_millis(1);
 
 /// The band's graph grew too dense for elimination to pay.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -475,6 +484,22 @@ impl Helper {
     }
 }
 
+impl Helper {
+    /// The side sent last, back from the helper thread: spinning for up to [`SPIN`], then
+    /// sleeping. `None` if the helper is gone.
+    fn receive(&self) -> Option<Side> {
+        let until = Instant::now() + SPIN;
+        loop {
+            match self.done.try_recv() {
+                Ok(side) => return Some(side),
+                Err(TryRecvError::Disconnected) => return None,
+                Err(TryRecvError::Empty) if Instant::now() < until => std::hint::spin_loop(),
+                Err(TryRecvError::Empty) => return self.done.recv().ok(),
+            }
+        }
+    }
+}
+
 /// Buffers of the elimination, kept from band to band.
 #[derive(Debug, Default)]
 pub(crate) struct Eliminator {
@@ -547,7 +572,7 @@ impl Eliminator {
                 side
             }
             None => match &self.helper {
-                HelperState::Running(helper) if let Ok(side) = helper.done.recv() => side,
+                HelperState::Running(helper) if let Some(side) = helper.receive() => side,
                 // The helper is gone (it panicked): this core does it all again.
                 _ => {
                     self.helper = HelperState::Alone;
