@@ -94,8 +94,9 @@ pub struct LearnConfig {
     #[serde(default)]
     pub bonus: f64,
     /// [`Algorithm::Model`]: where several actions of a state have led to dead ends (states
-    /// nothing gets out of), their chance of one is taken from their counts together, as a fact
-    /// of the episode rather than of the action, while the counts agree (`learn/model.rs` says how).
+    /// nothing gets out of), their chance of one is taken from their counts together, as a
+    /// fact of the episode rather than of the action, while the counts agree (as
+    /// `learn/model.rs` says).
     #[serde(default)]
     pub share_dead_ends: bool,
 }

@@ -12,8 +12,10 @@
 //! the episode (where the ball lies), not of the action: their chance of a dead end is the
 //! one their counts give together, and each keeps its own outcomes otherwise. An action's value
 //! is then judged by what it does when it can do anything, not by how many dead ends its own
-//! few samples happened to hold. Two actions that differ by 0.1 in value, whose outcomes are
-//! a goal or a dead end, are told apart in a few samples each rather than hundreds.
+//! few samples happened to hold. Where the actions differ only in what they do short of a
+//! dead end, that difference no longer drowns in the spread of each one's own dead-end count
+//! (REACHGRAB's compositions and `reach` differ by 0.11 in value, and a sample of either spreads
+//! by about 0.65 with a ball out of reach 28% of the time).
 //!
 //! The counts are shared only while they agree: when a chi-square test of homogeneity rejects
 //! one rate for all the actions in a state at [`SHARING_REFUSED_AT`] (the actions really do
