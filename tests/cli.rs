@@ -576,6 +576,17 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
             &[
                 "learn",
                 "reachgrab",
+                "--share-dead-ends",
+                "maybe",
+                "--store",
+                store,
+            ],
+            "invalid value 'maybe' for '--share-dead-ends <BOOL>'",
+        ),
+        (
+            &[
+                "learn",
+                "reachgrab",
                 "--store",
                 dir.join("empty").to_str().unwrap(),
             ],

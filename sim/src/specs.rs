@@ -151,6 +151,9 @@ mod tests {
             reachgrab.placement,
             Model::dexter().placement(true).unwrap()
         );
+        // REACHGRAB's model learner shares its dead ends (a ball out of reach).
+        let config = reachgrab.built.config;
+        assert!(config.share_dead_ends && config.bonus == 2.0, "{config:?}");
     }
 }
 
