@@ -43,7 +43,7 @@ impl Shipped {
     }
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Rule {
     Q,
     Sarsa,
@@ -132,7 +132,8 @@ pub struct Settings {
     #[arg(long)]
     bonus: Option<f64>,
     /// Whether the model learner takes the chance of a dead end in a state from every action
-    /// that met one there, while their counts agree (`--algorithm model`).
+    /// that met one there, while their counts agree (`--algorithm model`; another
+    /// `--algorithm` turns it off).
     #[arg(long, value_name = "BOOL")]
     share_dead_ends: Option<bool>,
     /// Episodes of the long run whose model's optimal values judge the runs (for a spec with
@@ -167,6 +168,11 @@ impl Settings {
                 Rule::Sarsa => AlgorithmSpec::Sarsa,
                 Rule::Model => AlgorithmSpec::Model,
             };
+            // Sharing dead ends is the model learner's: another learner asked for goes without
+            // it, unless it is asked for too (and refused).
+            if a != Rule::Model && self.share_dead_ends.is_none() {
+                l.share_dead_ends = false;
+            }
         }
         if self.constant_step {
             l.averaging = false;

@@ -110,8 +110,56 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", report(&err));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// An error and its causes, `: ` between them, leaving out a cause whose message is already
+/// in what comes before it (many of our errors say their cause in their own message).
+fn report(err: &anyhow::Error) -> String {
+    let mut out = err.to_string();
+    for cause in err.chain().skip(1) {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod report_tests {
+    use super::report;
+
+    /// An error that says its cause in its own message, as many of ours do.
+    #[derive(Debug)]
+    struct Saying(std::io::Error);
+
+    impl std::fmt::Display for Saying {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "bad learning parameters: {}", self.0)
+        }
+    }
+
+    impl std::error::Error for Saying {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            Some(&self.0)
+        }
+    }
+
+    #[test]
+    fn a_cause_already_said_is_not_said_again() {
+        let inner = std::io::Error::other("alpha must be in (0, 1], got 2");
+        let err = anyhow::Error::new(Saying(inner)).context("spec `searchtrack`");
+        assert_eq!(
+            report(&err),
+            "spec `searchtrack`: bad learning parameters: alpha must be in (0, 1], got 2"
+        );
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let err = anyhow::Error::new(io).context("cannot read `x.toml`");
+        assert_eq!(report(&err), "cannot read `x.toml`: no such file");
     }
 }

@@ -587,6 +587,19 @@ fn learn_stores_a_schema_that_schema_commands_show_transfer_and_run() {
             &[
                 "learn",
                 "reachgrab",
+                "--algorithm",
+                "q",
+                "--share-dead-ends",
+                "true",
+                "--store",
+                store,
+            ],
+            "sharing dead ends applies only to the model learner",
+        ),
+        (
+            &[
+                "learn",
+                "reachgrab",
                 "--store",
                 dir.join("empty").to_str().unwrap(),
             ],

@@ -131,6 +131,8 @@ pub enum LearnError {
         range: &'static str,
         value: f64,
     },
+    #[error("{setting} applies only to the model learner (algorithm \"model\")")]
+    ModelOnly { setting: &'static str },
     #[error("the action space is empty")]
     NoActions,
     #[error("action {action} is outside the action space of {actions}")]
@@ -183,7 +185,13 @@ impl LearnConfig {
             "[0, 1e6)",
             self.bonus,
             (0.0..1e6).contains(&self.bonus),
-        )
+        )?;
+        if self.share_dead_ends && self.algorithm != Algorithm::Model {
+            return Err(LearnError::ModelOnly {
+                setting: "sharing dead ends",
+            });
+        }
+        Ok(())
     }
 }
 
@@ -679,6 +687,13 @@ mod tests {
             .contains("lambda")
         );
         assert!(bad(LearnConfig { bonus: -0.5, ..d }).contains("bonus"));
+        assert_eq!(
+            bad(LearnConfig {
+                share_dead_ends: true,
+                ..d
+            }),
+            "sharing dead ends applies only to the model learner (algorithm \"model\")"
+        );
         assert!(Learner::new(0, d, 0).is_err());
         let mut l = Learner::new(2, d, 0).unwrap();
         assert!(

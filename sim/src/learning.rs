@@ -147,6 +147,7 @@ pub fn learn(
             // (a learner that exploits its own model would count the one it prefers).
             let steady = LearnConfig {
                 algorithm: Algorithm::QLearning,
+                share_dead_ends: false,
                 epsilon: Epsilon {
                     start: REFERENCE_EPSILON,
                     end: REFERENCE_EPSILON,
