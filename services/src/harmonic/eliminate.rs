@@ -482,9 +482,7 @@ impl Helper {
             .ok()?;
         Some(Self { sides, done })
     }
-}
 
-impl Helper {
     /// The side sent last, back from the helper thread: spinning for up to [`SPIN`], then
     /// sleeping. `None` if the helper is gone.
     fn receive(&self) -> Option<Side> {
