@@ -298,9 +298,10 @@ pub struct Learner {
     current: Option<(State, usize)>,
     /// SARSA(lambda)'s eligibility traces.
     traces: BTreeMap<(State, usize), f64>,
-    /// The model's rewards: their sum over each `(state, action)`'s visits...
+    /// The model's rewards: their sum over each `(state, action)`'s visits, in the order they
+    /// came (what the model's mean rewards are, bit for bit, where nothing is shared)...
     rewards: BTreeMap<(State, usize), f64>,
-    /// ...and over those that led to each next state.
+    /// ...and over those that led to each next state (what sharing dead ends reweighs).
     outcome_rewards: BTreeMap<(State, usize), BTreeMap<State, f64>>,
     /// The model's terminal states: those an episode was seen to terminate in.
     terminal: std::collections::BTreeSet<State>,

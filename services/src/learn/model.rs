@@ -130,10 +130,12 @@ impl Learner {
         let Some(by_action) = self.table.transitions.get(s) else {
             return;
         };
+        // A dead end reached from `s` (not `s` itself, if it is one).
+        let strands = |t: &State| t != s && dead.contains(t);
         let dead_count = |a: usize| -> u64 {
             by_action[&a]
                 .iter()
-                .filter(|(t, _)| *t != s && dead.contains(*t))
+                .filter(|(t, _)| strands(t))
                 .map(|(_, c)| c)
                 .sum()
         };
@@ -163,7 +165,7 @@ impl Learner {
         let mut into: BTreeMap<&State, (f64, f64)> = BTreeMap::new();
         for &(a, _, _) in &pool {
             for (t, &c) in &by_action[&a] {
-                if t != s && dead.contains(t) {
+                if strands(t) {
                     let e = into.entry(t).or_default();
                     e.0 += c as f64;
                     e.1 += self.outcome_reward(s, a, t);
@@ -180,10 +182,7 @@ impl Learner {
             let own = &by_action[&o.action];
             let mut next = Vec::with_capacity(own.len());
             let mut reward = 0.0;
-            for (t, &c) in own {
-                if t != s && dead.contains(t) {
-                    continue;
-                }
+            for (t, &c) in own.iter().filter(|(t, _)| !strands(t)) {
                 let p = (1.0 - rate) * c as f64 / (n - d);
                 reward += p * self.outcome_reward(s, o.action, t) / c as f64;
                 next.push((t.clone(), p));

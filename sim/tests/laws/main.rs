@@ -106,7 +106,6 @@ fn track_centres_the_red_ball_in_the_left_camera() -> Result<()> {
     })
 }
 
-/// Puts the head where both cameras see the red ball.
 /// The centre of a camera's image: the reference a tracking law holds a heading at.
 fn image_centre() -> Result<Signal> {
     let heading = SignalType::Heading {
@@ -115,6 +114,7 @@ fn image_centre() -> Result<Signal> {
     Ok(Signal::new(heading, [0.0, 0.0])?)
 }
 
+/// Puts the head where both cameras see the red ball.
 fn look_at_ball(rig: &Rig) -> Result<()> {
     rig.host.with(|s| s.place("head", &[-0.35, 0.95]))?;
     rig.host.step(1);
