@@ -10,7 +10,8 @@
 //!    Zenoh (unix socket). The child steps whenever a command arrives and publishes the frame,
 //!    so one timed iteration is a whole cycle across the link and back; beside it, in the same
 //!    run, a raw Zenoh put/subscribe ping-pong with the same payload sizes (a command out, a
-//!    frame's bytes back) through the same link.
+//!    frame's bytes back) through the same link, the two in alternate blocks of 300 (the
+//!    ratio of one after the other moved by 1.5x with the machine's speed).
 //!
 //! Each cycle is timed on its own; the program prints the rate, p50 and p99, and the ratios
 //! against the direct call (and the ping-pong) measured in the same run. In 1 and 2 the
@@ -43,6 +44,8 @@ use zenoh::Wait;
 
 const CYCLES: usize = 3000;
 const WARMUP: usize = 200;
+/// Cycles of each block of the law and of the ping-pong across processes, taken in turn.
+const BLOCK: usize = 300;
 const LOCAL: &str = "joint_centring(right_arm.joints, right_arm) \
                      <| hooke(right_hand.position, stereo.red, right_arm)";
 
@@ -219,12 +222,18 @@ fn robot_uri() -> Uri {
 /// The law against a child that steps its simulation each time a command arrives and publishes
 /// the frame: one iteration is one whole cycle (the frame over the link and decoded, the law
 /// stepped, the command put back, the robot stepped and its frame published). Beside it, in
-/// the same run, the raw Zenoh ping-pong with the same payloads (a command out, a frame back).
+/// the same run, the raw Zenoh ping-pong with the same payloads (a command out, a frame back),
+/// the two taken in alternate blocks of [`BLOCK`] so that a machine that changes speed during
+/// the run (these shared ones do, by up to 1.5x) weighs on both alike.
 fn across_processes() -> (Figures, Figures) {
     let link = socket("remote");
     let _guard = child("--react", &link);
     let node = connect(&link);
     let law = syntax::parse(&law_on("remote")).unwrap();
+    let blocks = CYCLES.div_ceil(BLOCK);
+    // The law and the bench take turns: the law's block done, then the ping-pong's.
+    let (law_done, law_turns) = std::sync::mpsc::channel::<()>();
+    let (pong_done, mut pong_turns) = tokio::sync::mpsc::unbounded_channel::<()>();
     // The law runs on its node's arbiter, as a law's supervisor does.
     let (node2, done) = (Arc::clone(&node), tokio::sync::oneshot::channel());
     node.arbiter().spawn(async move {
@@ -237,18 +246,31 @@ fn across_processes() -> (Figures, Figures) {
             .subscribe_frames::<RobotFrame>(&robot_uri())
             .await
             .unwrap();
-        let mut times = Vec::with_capacity(CYCLES + WARMUP);
+        let mut times = Vec::with_capacity(CYCLES);
         let mut stalls = 0;
-        let mut in_law = Vec::with_capacity(CYCLES + WARMUP);
-        while times.len() < CYCLES + WARMUP {
-            let t = Instant::now();
-            if !runner.wait_frame(Some(Duration::from_millis(50))).await {
-                stalls += 1;
+        let mut in_law = Vec::with_capacity(CYCLES);
+        for block in 0..=blocks {
+            // The first block warms up; the first cycles of each block after a pause find
+            // their frame waiting and are not timed.
+            let (skip, timed) = if block == 0 { (WARMUP, 0) } else { (2, BLOCK) };
+            let mut k = 0;
+            while k < skip + timed {
+                let t = Instant::now();
+                if !runner.wait_frame(Some(Duration::from_millis(50))).await {
+                    stalls += 1;
+                }
+                let woke = Instant::now();
+                if matches!(runner.cycle().await, Cycle::Stepped(_)) {
+                    if k >= skip {
+                        times.push(t.elapsed().as_secs_f64());
+                        in_law.push(woke.elapsed().as_secs_f64());
+                    }
+                    k += 1;
+                }
             }
-            let woke = Instant::now();
-            if matches!(runner.cycle().await, Cycle::Stepped(_)) {
-                times.push(t.elapsed().as_secs_f64());
-                in_law.push(woke.elapsed().as_secs_f64());
+            if block < blocks {
+                law_done.send(()).unwrap();
+                pong_turns.recv().await.unwrap();
             }
         }
         in_law.sort_by(f64::total_cmp);
@@ -259,7 +281,6 @@ fn across_processes() -> (Figures, Figures) {
         if stalls > 0 {
             println!("  ({stalls} cycles found no frame within 50 ms: a command was lost)");
         }
-        times.drain(..WARMUP);
         // The payloads of one cycle, for the baseline: the frame as it crosses (packed).
         let latest = stream.latest().expect("frames arrived");
         let pack = |codec: &mut FramePacking| {
@@ -316,66 +337,115 @@ fn across_processes() -> (Figures, Figures) {
              unpacked (checked, typed) in {unpacked:.1} us, in place in {in_place:.1} us; as JSON ({json_bytes} bytes): \
              encoded in {encoded:.1} us, decoded in {decoded:.1} us"
         );
-        let command = cb_actors::contract::Command {
-            command: vec![0.123_456_789_012_345; 7],
-        };
-        let _ = done
-            .0
-            .send((times, frame_bytes, encode_envelope(1, &command).len()));
+        let _ = done.0.send(times);
     });
-    let (times, frame_bytes, command_bytes) = block_on(done.1).expect("the law ran");
-    println!(
-        "  a packed Dexter frame is {frame_bytes} bytes on the wire; a 7-joint command {command_bytes}"
-    );
-    let raw = pingpong(&node, command_bytes, frame_bytes);
+    // The payloads of the baseline: a 7-joint command out, a packed Dexter frame back (its
+    // size is the layout's, the same for every frame).
+    let command = cb_actors::contract::Command {
+        command: vec![0.123_456_789_012_345; 7],
+    };
+    let command_bytes = encode_envelope(1, &command).len();
+    let mut pingpong = PingPong::new(&node, command_bytes);
+    let mut raw = Vec::with_capacity(CYCLES);
+    for _ in 0..blocks {
+        law_turns.recv().expect("the law ran its block");
+        if pingpong.frame_bytes.is_none() {
+            let mut stream = block_on(node.subscribe_frames::<RobotFrame>(&robot_uri())).unwrap();
+            let latest = stream.latest().expect("frames arrived");
+            let mut bytes = Vec::with_capacity(4096);
+            pack_frame(
+                latest.seq,
+                &*latest.frame,
+                &mut FramePacking::default(),
+                &mut bytes,
+            );
+            println!(
+                "  a packed Dexter frame is {} bytes on the wire; a 7-joint command {command_bytes}",
+                bytes.len()
+            );
+            pingpong.frame_bytes = Some(bytes.len());
+        }
+        raw.extend(pingpong.block(BLOCK));
+        pong_done.send(()).unwrap();
+    }
+    let times = block_on(done.1).expect("the law ran");
     (
         Figures {
             name: "actors, two processes",
             times,
         },
-        raw,
+        Figures {
+            name: "raw zenoh ping-pong",
+            times: raw,
+        },
     )
 }
 
 /// Raw Zenoh put/subscribe ping-pong over the same link: `out` bytes to the child, which
-/// answers with `back` bytes.
-fn pingpong(node: &Node, out: usize, back: usize) -> Figures {
-    let session = node.session().clone();
-    // Raw Zenoh on a multi-thread runtime of its own, as a plain Zenoh user's would be.
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let times = rt.block_on(async {
-        let pong = session.declare_subscriber("bench/pong").await.unwrap();
-        let ping = session.declare_publisher("bench/ping").await.unwrap();
-        let mut payload = vec![b' '; out.max(8)];
+/// answers with as many bytes as asked (a frame's).
+struct PingPong {
+    rt: tokio::runtime::Runtime,
+    ping: zenoh::pubsub::Publisher<'static>,
+    pong: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    out: usize,
+    frame_bytes: Option<usize>,
+    warm: bool,
+}
+
+impl PingPong {
+    fn new(node: &Node, out: usize) -> Self {
+        let session = node.session().clone();
+        // Raw Zenoh on a multi-thread runtime of its own, as a plain Zenoh user's would be.
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let (ping, pong) = rt.block_on(async {
+            let pong = session.declare_subscriber("bench/pong").await.unwrap();
+            let ping = session.declare_publisher("bench/ping").await.unwrap();
+            (ping, pong)
+        });
+        Self {
+            rt,
+            ping,
+            pong,
+            out,
+            frame_bytes: None,
+            warm: false,
+        }
+    }
+
+    /// `n` timed round trips (after a warm-up, the first time).
+    fn block(&mut self, n: usize) -> Vec<f64> {
+        let back = self.frame_bytes.expect("the frame's size is known");
+        let mut payload = vec![b' '; self.out.max(8)];
         payload[..8].copy_from_slice(&(back as u64).to_le_bytes());
-        loop {
-            ping.put(payload.clone()).await.unwrap();
-            if tokio::time::timeout(Duration::from_millis(100), pong.recv_async())
-                .await
-                .is_ok()
-            {
-                break;
+        let (ping, pong) = (&self.ping, &self.pong);
+        let warmup = if self.warm { 2 } else { WARMUP };
+        self.warm = true;
+        self.rt.block_on(async {
+            loop {
+                ping.put(payload.clone()).await.unwrap();
+                if tokio::time::timeout(Duration::from_millis(100), pong.recv_async())
+                    .await
+                    .is_ok()
+                {
+                    break;
+                }
             }
-        }
-        while pong.try_recv().ok().flatten().is_some() {}
-        let mut times = Vec::with_capacity(CYCLES);
-        for i in 0..CYCLES + WARMUP {
-            let t = Instant::now();
-            ping.put(payload.clone()).await.unwrap();
-            pong.recv_async().await.unwrap();
-            if i >= WARMUP {
-                times.push(t.elapsed().as_secs_f64());
+            while pong.try_recv().ok().flatten().is_some() {}
+            let mut times = Vec::with_capacity(n);
+            for i in 0..n + warmup {
+                let t = Instant::now();
+                ping.put(payload.clone()).await.unwrap();
+                pong.recv_async().await.unwrap();
+                if i >= warmup {
+                    times.push(t.elapsed().as_secs_f64());
+                }
             }
-        }
-        times
-    });
-    Figures {
-        name: "raw zenoh ping-pong",
-        times,
+            times
+        })
     }
 }
 
