@@ -343,9 +343,29 @@ pub fn train<E: Environment + ?Sized>(
         progress(w.episode, w.learned);
         true
     };
+    let optimal = |t: &Table| optimal(t);
     train_watched(
-        env, config, task, seed, episodes, evaluation, optimal, &mut watch,
+        env, config, task, seed, episodes, evaluation, &optimal, &mut watch,
     )
+}
+
+/// How [`train_watched`] judges whether each episode's greedy policy is optimal: at once, or
+/// (where what it is judged against is still being made, a reference run on another core)
+/// once it can, before the last episode is shown.
+pub trait Judging {
+    /// Whether `table`'s greedy policy is optimal, or `None` if that cannot be told yet.
+    fn now(&self, table: &Table) -> Option<bool>;
+    /// The same, waiting until it can be told.
+    fn at_last(&self, table: &Table) -> bool;
+}
+
+impl<F: Fn(&Table) -> bool> Judging for F {
+    fn now(&self, table: &Table) -> Option<bool> {
+        Some(self(table))
+    }
+    fn at_last(&self, table: &Table) -> bool {
+        self(table)
+    }
 }
 
 /// What [`train_watched`] shows after each episode.
@@ -361,7 +381,9 @@ pub struct Watch<'a> {
 }
 
 /// [`train`], showing `watch` each episode's outcome, the curve so far and the table; it stops
-/// early (with what was learned) when `watch` returns `false`.
+/// early (with what was learned) when `watch` returns `false`. Episodes `optimal` cannot judge
+/// yet read as not optimal in the curve until it can: every one is judged before the last
+/// episode is shown (or the run returns).
 #[allow(clippy::too_many_arguments)]
 pub fn train_watched<E: Environment + ?Sized>(
     env: &mut E,
@@ -370,7 +392,7 @@ pub fn train_watched<E: Environment + ?Sized>(
     seed: u64,
     episodes: usize,
     evaluation: &[u64],
-    optimal: &dyn Fn(&Table) -> bool,
+    optimal: &dyn Judging,
     watch: &mut dyn FnMut(Watch<'_>) -> bool,
 ) -> Result<(Table, Curve), EpisodeError> {
     let mut learner = Learner::new(env.actions(), config, seed)?;
@@ -380,6 +402,8 @@ pub fn train_watched<E: Environment + ?Sized>(
         success: Vec::with_capacity(episodes),
         optimal: Vec::with_capacity(episodes),
     };
+    // Episodes not judged yet, with their tables.
+    let mut pending: Vec<(usize, Table)> = Vec::new();
     for k in 0..episodes {
         let episode = learn_episode(
             env,
@@ -397,7 +421,16 @@ pub fn train_watched<E: Environment + ?Sized>(
         let n = evaluation.len().max(1) as f64;
         curve.returns.push(total / n);
         curve.success.push(reached as f64 / n);
-        curve.optimal.push(optimal(learner.table()));
+        match optimal.now(learner.table()) {
+            Some(judged) => curve.optimal.push(judged),
+            None => {
+                pending.push((k, learner.table().clone()));
+                curve.optimal.push(false);
+            }
+        }
+        if k + 1 == episodes {
+            settle(optimal, &mut pending, &mut curve);
+        }
         let go_on = watch(Watch {
             episode: k,
             learned: &episode,
@@ -408,7 +441,15 @@ pub fn train_watched<E: Environment + ?Sized>(
             break;
         }
     }
+    settle(optimal, &mut pending, &mut curve);
     Ok((learner.into_table(), curve))
+}
+
+/// Judges the episodes whose judgement was put off, waiting until `optimal` can.
+fn settle(optimal: &dyn Judging, pending: &mut Vec<(usize, Table)>, curve: &mut Curve) {
+    for (k, table) in pending.drain(..) {
+        curve.optimal[k] = optimal.at_last(&table);
+    }
 }
 
 #[cfg(test)]

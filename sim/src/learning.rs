@@ -7,10 +7,10 @@
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Mutex, PoisonError};
+use std::sync::{Mutex, OnceLock, PoisonError};
 
 use cb_actors::assembler::{
-    Curve, EpisodeError, Task, Watch, decisive_states, greedy_episode, matches_reference,
+    Curve, EpisodeError, Judging, Task, Watch, decisive_states, greedy_episode, matches_reference,
     model_values, train, train_watched,
 };
 use cb_actors::contract::Address;
@@ -107,15 +107,18 @@ pub fn environment(
 /// run it stops ends with [`LearningError::Stopped`] after the episodes in progress).
 ///
 /// The seeds' runs go `workers` at a time ([`workers`]: one per core), each on an environment
-/// of its own: what is learned is the same, bit for bit, for any number of workers (a test
-/// checks it); only the order in which `progress` hears of the seeds' episodes interleaves.
+/// of its own, and the reference run (where the spec judges by one) first among them: a seed's
+/// episodes are judged as soon as the reference model is there, and all of them before its last
+/// episode is reported. What is learned and how it is judged are the same, bit for bit, for any
+/// number of workers (a test checks it); only the order in which `progress` hears of the
+/// reference and the seeds' episodes interleaves (with one worker, the reference comes first).
 pub fn learn(
     spec: &SchemaSpec,
     robots: &[Model],
     lookup: &(dyn Fn(&str) -> Result<Schema, MemoryError> + Sync),
     actors: bool,
     workers: usize,
-    mut progress: impl FnMut(Progress<'_>) -> bool + Send,
+    progress: impl FnMut(Progress<'_>) -> bool + Send,
 ) -> Result<Learned, LearningError> {
     let SimSpec {
         model,
@@ -136,66 +139,76 @@ pub fn learn(
     let learning = spec.learning;
     let episodes = learning.episodes;
     let evaluation: Vec<u64> = (0..learning.evaluations).map(|k| 1_000_000 + k).collect();
-    let all: Vec<usize> = (0..blank.actions.len()).collect();
-    let reference = match &built.judge {
-        Judge::Optimal(_) => None,
-        Judge::Reference { episodes: long } => {
-            let long = *long;
-            let mut env = environment(actors, &model, &blank, lookup, placement)?;
-            // The judge is the same whatever the runs learn with: Q-learning's exploration
-            // spreads over near-equal actions, so each is counted often enough to be judged
-            // (a learner that exploits its own model would count the one it prefers).
-            let steady = LearnConfig {
-                algorithm: Algorithm::QLearning,
-                share_dead_ends: false,
-                epsilon: Epsilon {
-                    start: REFERENCE_EPSILON,
-                    end: REFERENCE_EPSILON,
-                    episodes: u32::try_from(long).unwrap_or(u32::MAX),
-                },
-                ..config
-            };
-            let mut starts: BTreeMap<State, usize> = BTreeMap::new();
-            let (experience, _) = train(
-                &mut env,
-                steady,
-                &task,
-                REFERENCE_SEED,
-                long,
-                &[],
-                &|_| false,
-                |_, e| {
-                    if let Some(s) = e.states.first() {
-                        *starts.entry(s.clone()).or_default() += 1;
-                    }
-                },
-            )?;
-            // Where episodes usually start (one in twenty or more).
-            let starts: Vec<State> = starts
-                .into_iter()
-                .filter(|(_, n)| *n * 20 >= long)
-                .map(|(s, _)| s)
-                .collect();
-            let table = model_values(&experience, &task, config.gamma);
-            let states = decisive_states(&table, &starts, 0.05);
-            if !progress(Progress::Reference {
-                episodes: long,
-                judged_in: states.clone(),
-            }) {
-                return Err(LearningError::Stopped);
-            }
-            Some((table, states))
-        }
-    };
-    let judge = |t: &Table| match (&reference, &built.judge) {
-        (Some((best, states)), _) => matches_reference(t, best, states, TOLERANCE),
-        (None, Judge::Optimal(pairs)) => pairs.iter().all(|(s, a)| t.greedy(s, &all) == Some(*a)),
-        (None, Judge::Reference { .. }) => false,
-    };
     let first = learning.first_seed;
     let seeds: Vec<u64> = (first..first.saturating_add(learning.seeds)).collect();
     let progress = Mutex::new(progress);
     let stopped = AtomicBool::new(false);
+    // The reference model, once its run is done (`None` if it failed): the seeds' runs start
+    // beside it, on the other cores, and judge their episodes when it is there.
+    let reference: OnceLock<Option<(Table, Vec<State>)>> = OnceLock::new();
+    let reference_run = |long: usize| -> Result<(), LearningError> {
+        // Set on every way out, so that no seed waits for it for ever.
+        struct Done<'a>(&'a OnceLock<Option<(Table, Vec<State>)>>);
+        impl Drop for Done<'_> {
+            fn drop(&mut self) {
+                let _ = self.0.set(None);
+            }
+        }
+        let done = Done(&reference);
+        let mut env = environment(actors, &model, &blank, lookup, placement)?;
+        // The judge is the same whatever the runs learn with: Q-learning's exploration
+        // spreads over near-equal actions, so each is counted often enough to be judged
+        // (a learner that exploits its own model would count the one it prefers).
+        let steady = LearnConfig {
+            algorithm: Algorithm::QLearning,
+            share_dead_ends: false,
+            epsilon: Epsilon {
+                start: REFERENCE_EPSILON,
+                end: REFERENCE_EPSILON,
+                episodes: u32::try_from(long).unwrap_or(u32::MAX),
+            },
+            ..config
+        };
+        let mut starts: BTreeMap<State, usize> = BTreeMap::new();
+        let (experience, _) = train(
+            &mut env,
+            steady,
+            &task,
+            REFERENCE_SEED,
+            long,
+            &[],
+            &|_| false,
+            |_, e| {
+                if let Some(s) = e.states.first() {
+                    *starts.entry(s.clone()).or_default() += 1;
+                }
+            },
+        )?;
+        // Where episodes usually start (one in twenty or more).
+        let starts: Vec<State> = starts
+            .into_iter()
+            .filter(|(_, n)| *n * 20 >= long)
+            .map(|(s, _)| s)
+            .collect();
+        let table = model_values(&experience, &task, config.gamma);
+        let states = decisive_states(&table, &starts, 0.05);
+        let _ = done.0.set(Some((table, states.clone())));
+        let go = !stopped.load(Ordering::SeqCst)
+            && lock(&progress)(Progress::Reference {
+                episodes: long,
+                judged_in: states,
+            });
+        if !go {
+            stopped.store(true, Ordering::SeqCst);
+            return Err(LearningError::Stopped);
+        }
+        Ok(())
+    };
+    let judge = Judged {
+        judge: &built.judge,
+        reference: &reference,
+        all: (0..blank.actions.len()).collect(),
+    };
     // One seed's run, on an environment of its own: independent of every other seed's.
     let run = |seed: u64| -> Result<SeedRun, LearningError> {
         let mut env = environment(actors, &model, &blank, lookup, placement)?;
@@ -230,9 +243,25 @@ pub fn learn(
             steps: env.total_steps(),
         })
     };
-    // A failed run lets the runs in progress finish (a serial run would have finished the
-    // seeds before it) and starts no more.
-    let runs = crate::parallel::over(&seeds, workers, &|| Ok(()), &|_, seed| run(seed))?;
+    // The reference run (where the spec needs one) is the first job, then the seeds'. A failed
+    // job lets the jobs in progress finish (a serial run would have finished the ones before
+    // it) and starts no more; the first error in that order wins.
+    let long = match &built.judge {
+        Judge::Reference { episodes } => Some(*episodes),
+        Judge::Optimal(_) => None,
+    };
+    let jobs: Vec<u64> = (0..seeds.len() as u64 + u64::from(long.is_some())).collect();
+    let job = |_: &mut (), k: u64| -> Result<Option<SeedRun>, LearningError> {
+        match (long, k) {
+            (Some(long), 0) => reference_run(long).map(|()| None),
+            (Some(_), k) => run(seeds[k as usize - 1]).map(Some),
+            (None, k) => run(seeds[k as usize]).map(Some),
+        }
+    };
+    let runs: Vec<SeedRun> = crate::parallel::over(&jobs, workers, &|| Ok(()), &job)?
+        .into_iter()
+        .flatten()
+        .collect();
     let mut curves = Vec::new();
     let mut kept = None;
     let mut steps = 0u64;
@@ -259,6 +288,44 @@ pub fn learn(
         to_optimal,
         steps,
     })
+}
+
+/// How the seeds' runs are judged: by the spec's known optimal policy, or against the
+/// reference model once its run (beside them, on another core) is done.
+struct Judged<'a> {
+    judge: &'a Judge,
+    reference: &'a OnceLock<Option<(Table, Vec<State>)>>,
+    all: Vec<usize>,
+}
+
+impl Judged<'_> {
+    fn of(&self, reference: Option<&Option<(Table, Vec<State>)>>, t: &Table) -> Option<bool> {
+        match self.judge {
+            Judge::Optimal(pairs) => Some(
+                pairs
+                    .iter()
+                    .all(|(s, a)| t.greedy(s, &self.all) == Some(*a)),
+            ),
+            Judge::Reference { .. } => match reference? {
+                Some((best, states)) => Some(matches_reference(t, best, states, TOLERANCE)),
+                // The reference run failed: the learning run fails with it.
+                None => Some(false),
+            },
+        }
+    }
+}
+
+impl Judging for Judged<'_> {
+    fn now(&self, t: &Table) -> Option<bool> {
+        self.of(self.reference.get(), t)
+    }
+    fn at_last(&self, t: &Table) -> bool {
+        let reference = match self.judge {
+            Judge::Optimal(_) => None,
+            Judge::Reference { .. } => Some(self.reference.wait()),
+        };
+        self.of(reference, t).unwrap_or(false)
+    }
 }
 
 /// One seed's training run.
@@ -539,22 +606,52 @@ mod tests {
         let mut searchtrack = shipped("searchtrack");
         searchtrack.judge.optimal.clear();
         searchtrack.judge.reference_episodes = 40;
-        searchtrack.learning.seeds = 1;
+        searchtrack.learning.seeds = 2;
         searchtrack.learning.episodes = 6;
         let mut judged = None;
-        learn(&searchtrack, &[], &none, false, 1, |p| {
-            if let Progress::Reference {
-                episodes,
-                judged_in,
-            } = p
-            {
-                assert_eq!(episodes, 40);
-                judged = Some(judged_in);
+        let mut before = 0;
+        let serial = learn(&searchtrack, &[], &none, false, 1, |p| {
+            match p {
+                Progress::Reference {
+                    episodes,
+                    judged_in,
+                } => {
+                    assert_eq!(episodes, 40);
+                    judged = Some(judged_in);
+                }
+                Progress::Episode { .. } => before += usize::from(judged.is_none()),
             }
             true
         })
         .unwrap();
         assert!(judged.is_some_and(|states| !states.is_empty()));
+        assert_eq!(before, 0, "with one worker the reference comes first");
+        // With the reference run beside the seeds' runs, the same judgements; every one made
+        // by the time a seed's last episode is reported.
+        for workers in [2, 3] {
+            let mut last = Vec::new();
+            let parallel = learn(&searchtrack, &[], &none, false, workers, |p| {
+                if let Progress::Episode { watch, .. } = p
+                    && watch.episode + 1 == 6
+                {
+                    last.push((watch.curve.seed, watch.curve.optimal.clone()));
+                }
+                true
+            })
+            .unwrap();
+            let optimal = |l: &Learned| -> Vec<Vec<bool>> {
+                l.curves.iter().map(|c| c.optimal.clone()).collect()
+            };
+            assert_eq!(optimal(&parallel), optimal(&serial), "{workers} workers");
+            assert_eq!(parallel.to_optimal, serial.to_optimal);
+            last.sort();
+            let returned: Vec<(u64, Vec<bool>)> = serial
+                .curves
+                .iter()
+                .map(|c| (c.seed, c.optimal.clone()))
+                .collect();
+            assert_eq!(last, returned, "judged before the last episode is shown");
+        }
     }
 
     #[test]
