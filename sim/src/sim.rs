@@ -206,6 +206,8 @@ pub struct Sim {
     readings: Vec<Sensed>,
     /// What each camera frame sees of each hue, this refresh (see [`Sim::seen`]).
     seen: Vec<(usize, &'static str, Option<Point3<f64>>)>,
+    /// Values gathered for a reading (kept from step to step).
+    scratch: Vec<f64>,
     steps: u64,
     rng: ChaCha8Rng,
     tip_shape: world::SharedShape,
@@ -255,6 +257,7 @@ impl Sim {
             sensors: Vec::new(),
             readings: Vec::new(),
             seen: Vec::new(),
+            scratch: Vec::new(),
             steps: 0,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             tip_shape: world::ball(TIP_RADIUS).expect("a positive radius"),
@@ -633,7 +636,16 @@ impl Sim {
     /// Reads every sensor where the frames are.
     fn read_all(&mut self) {
         self.seen.clear();
-        let readings = (0..self.sensors.len()).map(|i| self.read(i)).collect();
+        // Into the readings of the step before: the same values, nothing allocated where
+        // their shapes did not change.
+        let mut readings = std::mem::take(&mut self.readings);
+        readings.resize_with(self.sensors.len(), || Sensed {
+            value: None,
+            jacobians: Vec::new(),
+        });
+        for (i, reading) in readings.iter_mut().enumerate() {
+            self.read_into(i, reading);
+        }
         self.readings = readings;
     }
 }

@@ -5,11 +5,12 @@
 use cb_actors::Sensed;
 use cb_services::kinematics::Kinematics;
 use cb_services::math::{DMatrix, Point3, Vector3};
-use cb_services::{Signal, stereo};
+use cb_services::{ResourceName, Signal, SignalType, stereo};
 use rand::Rng;
 
 use super::{
-    CONTACT_RANGE, CONTACT_STIFFNESS, FINGER_LENGTH, HALF_FOV_TAN, SATURATED, Sim, Source, hue_name,
+    CONTACT_RANGE, CONTACT_STIFFNESS, Effector, FINGER_LENGTH, HALF_FOV_TAN, MAX_TIPS, SATURATED,
+    Sim, Source, hue_name,
 };
 
 impl Sim {
@@ -23,157 +24,161 @@ impl Sim {
         sd * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
-    pub(super) fn read(&mut self, i: usize) -> Sensed {
+    /// Reads sensor `i` into `out`, its reading of the step before: values and Jacobians are
+    /// written where they were (a reading of the same shape allocates nothing), and are the
+    /// same, bit for bit, as a reading made afresh.
+    pub(super) fn read_into(&mut self, i: usize, out: &mut Sensed) {
         match self.sensors[i].source {
             Source::Joints(e) => {
                 let noise = self.config.encoder_noise;
-                let mut q = Vec::with_capacity(self.effectors[e].joints.len());
-                for k in 0..self.effectors[e].joints.len() {
+                let n = self.effectors[e].joints.len();
+                self.scratch.clear();
+                for k in 0..n {
                     let j = self.effectors[e].joints[k];
-                    q.push(self.joints[j].q + self.gauss(noise));
+                    let q = self.joints[j].q + self.gauss(noise);
+                    self.scratch.push(q);
                 }
-                Sensed {
-                    value: Signal::new(self.sensors[i].ty.clone(), q).ok(),
-                    jacobians: Vec::new(),
-                }
+                set_value(&mut out.value, &self.sensors[i].ty, &self.scratch);
+                out.jacobians.clear();
             }
             Source::Position(f) => {
-                let kin = &self.frames[f].kin;
-                let value = Signal::position(kin.position()).ok();
-                let jacobians = self.sensors[i]
-                    .maps
-                    .iter()
-                    .map(|&e| (self.effectors[e].name.clone(), self.columns(f, e, 0)))
-                    .collect();
-                Sensed { value, jacobians }
+                let p = *self.frames[f].kin.position();
+                set_value(&mut out.value, &SignalType::Position, p.as_slice());
+                let sensor = &self.sensors[i];
+                set_jacobians(&mut out.jacobians, &sensor.maps, &self.effectors, |e, m| {
+                    self.columns_into(f, e, 0, m)
+                });
             }
             Source::Contact { hand, tips, count } => {
                 let tips = &tips[..count];
-                let forces: Vec<f64> = tips.iter().map(|&t| self.tip_force(t)).collect();
+                let mut forces = [0.0; MAX_TIPS];
+                for (force, &t) in forces.iter_mut().zip(tips) {
+                    *force = self.tip_force(t);
+                }
+                let forces = &forces[..count];
                 let k = CONTACT_STIFFNESS * FINGER_LENGTH;
                 let near = forces
                     .iter()
                     .any(|&f| f > -CONTACT_STIFFNESS * CONTACT_RANGE);
-                Sensed {
-                    value: near
-                        .then(|| Signal::new(self.sensors[i].ty.clone(), forces).ok())
-                        .flatten(),
-                    jacobians: vec![(
-                        self.effectors[hand].name.clone(),
-                        self.contact_jacobian(hand, tips, k),
-                    )],
+                if near {
+                    set_value(&mut out.value, &self.sensors[i].ty, forces);
+                } else {
+                    out.value = None;
                 }
+                set_jacobians(&mut out.jacobians, &[hand], &self.effectors, |_, m| {
+                    self.contact_jacobian_into(hand, tips, k, m)
+                });
             }
             Source::Camera { frame, hue } => match self.seen(frame, hue) {
                 Some(p) => {
                     let noise = self.config.camera_noise;
                     let (u, v) = image(&self.frames[frame].kin, &p);
                     let (u, v) = (u + self.gauss(noise), v + self.gauss(noise));
-                    let value = Signal::new(self.sensors[i].ty.clone(), [u, v]).ok();
-                    let jacobians = self.sensors[i]
-                        .maps
-                        .iter()
-                        .map(|&e| {
-                            (
-                                self.effectors[e].name.clone(),
-                                self.image_jacobian(frame, e, &p),
-                            )
-                        })
-                        .collect();
-                    Sensed { value, jacobians }
+                    set_value(&mut out.value, &self.sensors[i].ty, &[u, v]);
+                    let sensor = &self.sensors[i];
+                    set_jacobians(&mut out.jacobians, &sensor.maps, &self.effectors, |e, m| {
+                        self.image_jacobian_into(frame, e, &p, m)
+                    });
                 }
-                None => Sensed {
-                    value: None,
-                    jacobians: Vec::new(),
-                },
+                None => {
+                    out.value = None;
+                    out.jacobians.clear();
+                }
             },
             Source::Stereo { left, right, hue } => {
-                let value = self.triangulate(left, right, hue);
-                Sensed {
-                    value,
-                    jacobians: Vec::new(),
+                match self.triangulate(left, right, hue) {
+                    Some(point) => set_value(&mut out.value, &SignalType::Position, &point),
+                    None => out.value = None,
                 }
+                out.jacobians.clear();
             }
             Source::Collision(e) => {
-                let forces: Vec<f64> = self
-                    .solids
-                    .iter()
-                    .filter(|s| s.effector == e)
-                    .map(|s| s.force)
-                    .collect();
-                Sensed {
-                    value: Signal::new(self.sensors[i].ty.clone(), forces).ok(),
-                    jacobians: Vec::new(),
+                self.scratch.clear();
+                for s in self.solids.iter().filter(|s| s.effector == e) {
+                    self.scratch.push(s.force);
                 }
+                set_value(&mut out.value, &self.sensors[i].ty, &self.scratch);
+                out.jacobians.clear();
             }
             Source::Depth { frame, hue } => {
-                let value = self.seen(frame, hue).and_then(|p| {
+                let point = self.seen(frame, hue).map(|p| {
                     let c = self.frames[frame].kin.position().to_owned();
                     let ray = p.coords - c;
                     let noise = self.config.camera_noise;
                     let scale = 1.0 + 0.01 * self.gauss(1.0);
                     let jitter = Vector3::new(0.0, self.gauss(noise), self.gauss(noise));
-                    let point =
-                        c + ray * scale + self.frames[frame].kin.rotation() * jitter * ray.norm();
-                    Signal::position(&point).ok()
+                    c + ray * scale + self.frames[frame].kin.rotation() * jitter * ray.norm()
                 });
-                Sensed {
-                    value,
-                    jacobians: Vec::new(),
+                match point {
+                    Some(point) => {
+                        set_value(&mut out.value, &SignalType::Position, point.as_slice())
+                    }
+                    None => out.value = None,
                 }
+                out.jacobians.clear();
             }
         }
     }
 
     /// The compliant-grasp Jacobian of hand `hand`'s fingertips `tips`: closing any joint of a
     /// finger presses its tip in, `k` per radian (the diagonal for one joint per finger).
-    fn contact_jacobian(&self, hand: usize, tips: &[usize], k: f64) -> DMatrix<f64> {
+    fn contact_jacobian_into(&self, hand: usize, tips: &[usize], k: f64, m: &mut DMatrix<f64>) {
         let joints = &self.effectors[hand].joints;
-        DMatrix::from_fn(tips.len(), joints.len(), |r, c| {
-            if self.frames[tips[r]].joints.contains(&joints[c]) {
-                k
-            } else {
-                0.0
+        shape(m, tips.len(), joints.len());
+        for c in 0..joints.len() {
+            for (r, &tip) in tips.iter().enumerate() {
+                m[(r, c)] = if self.frames[tip].joints.contains(&joints[c]) {
+                    k
+                } else {
+                    0.0
+                };
             }
-        })
+        }
+    }
+
+    /// Column `c` of effector `e`'s joints in rows `row..row+3` of frame `f`'s Jacobian (zero
+    /// for a joint off the chain).
+    fn column(&self, f: usize, e: usize, row: usize, c: usize) -> [f64; 3] {
+        let frame = &self.frames[f];
+        let j = frame.kin.jacobian();
+        let joint = self.effectors[e].joints[c];
+        match frame.joints.iter().position(|&k| k == joint) {
+            Some(k) => [j[(row, k)], j[(row + 1, k)], j[(row + 2, k)]],
+            None => [0.0; 3],
+        }
     }
 
     /// Rows `row..row+3` of frame `f`'s Jacobian for effector `e`'s joints (zero for joints off
     /// the chain).
-    fn columns(&self, f: usize, e: usize, row: usize) -> DMatrix<f64> {
-        let frame = &self.frames[f];
-        let j = frame.kin.jacobian();
-        let joints = &self.effectors[e].joints;
-        DMatrix::from_fn(3, joints.len(), |r, c| {
-            frame
-                .joints
-                .iter()
-                .position(|&k| k == joints[c])
-                .map_or(0.0, |k| j[(row + r, k)])
-        })
+    fn columns_into(&self, f: usize, e: usize, row: usize, m: &mut DMatrix<f64>) {
+        let n = self.effectors[e].joints.len();
+        shape(m, 3, n);
+        for c in 0..n {
+            let col = self.column(f, e, row, c);
+            for r in 0..3 {
+                m[(r, c)] = col[r];
+            }
+        }
     }
 
     /// `d(u, v)/d(effector)` of a world point `p` seen from frame `f`: the point in the camera
     /// frame moves as `-R^T (v_j + w_j x (p - c))` per joint.
-    fn image_jacobian(&self, f: usize, e: usize, p: &Point3<f64>) -> DMatrix<f64> {
+    fn image_jacobian_into(&self, f: usize, e: usize, p: &Point3<f64>, m: &mut DMatrix<f64>) {
         let kin = &self.frames[f].kin;
         let rt = kin.rotation().transpose();
         let c = kin.position();
         let pc = rt * (p.coords - c);
-        let lin = self.columns(f, e, 0);
-        let ang = self.columns(f, e, 3);
         let (x, y, z) = (pc.x, pc.y, pc.z);
-        DMatrix::from_fn(2, lin.ncols(), |r, col| {
-            let v = Vector3::new(lin[(0, col)], lin[(1, col)], lin[(2, col)]);
-            let w = Vector3::new(ang[(0, col)], ang[(1, col)], ang[(2, col)]);
+        let n = self.effectors[e].joints.len();
+        shape(m, 2, n);
+        for col in 0..n {
+            let v = Vector3::from(self.column(f, e, 0, col));
+            let w = Vector3::from(self.column(f, e, 3, col));
             let d = -(rt * (v + w.cross(&(p.coords - c))));
-            if r == 0 {
-                // u = -y/x
-                -(d.y * x - y * d.x) / (x * x)
-            } else {
-                -(d.z * x - z * d.x) / (x * x)
-            }
-        })
+            // u = -y/x, v = -z/x
+            m[(0, col)] = -(d.y * x - y * d.x) / (x * x);
+            m[(1, col)] = -(d.z * x - z * d.x) / (x * x);
+        }
     }
 
     /// [`sees`](Self::sees), computed once per frame and hue in a refresh (the world and the
@@ -214,7 +219,7 @@ impl Sim {
     }
 
     /// The hue's point triangulated from both cameras' (noisy) image headings.
-    fn triangulate(&mut self, left: usize, right: usize, hue: &'static str) -> Option<Signal> {
+    fn triangulate(&mut self, left: usize, right: usize, hue: &'static str) -> Option<[f64; 3]> {
         let l = self.seen(left, hue)?;
         let r = self.seen(right, hue)?;
         let noise = self.config.camera_noise;
@@ -229,7 +234,7 @@ impl Sim {
         let hr = heading(self, right, &r);
         let poses = [self.frames[left].kin.pose(), self.frames[right].kin.pose()];
         let t = stereo::triangulate([&poses[0], &poses[1]], [hl, hr]).ok()?;
-        Signal::position(&t.point.coords).ok()
+        Some([t.point.x, t.point.y, t.point.z])
     }
 
     /// The contact magnitude at fingertip frame `f`: stiffness times its deepest penetration
@@ -247,6 +252,46 @@ impl Sim {
             .map(|(_, c)| c.dist)
             .fold(CONTACT_RANGE, f64::min);
         -CONTACT_STIFFNESS * gap
+    }
+}
+
+/// `value` set to `values` of type `ty`: in place where it holds a signal of that type, else
+/// made; `None` where the values do not check (as `Signal::new(..).ok()` gives).
+fn set_value(value: &mut Option<Signal>, ty: &SignalType, values: &[f64]) {
+    match value {
+        Some(signal) if signal.ty() == ty => {
+            if signal.set(values).is_err() {
+                *value = None;
+            }
+        }
+        _ => *value = Signal::new(ty.clone(), values).ok(),
+    }
+}
+
+/// `jacobians` set to one matrix per effector of `maps`, in order, each written by `fill`
+/// (effector index, matrix): in place where the entry names the same effector.
+fn set_jacobians(
+    jacobians: &mut Vec<(ResourceName, DMatrix<f64>)>,
+    maps: &[usize],
+    effectors: &[Effector],
+    mut fill: impl FnMut(usize, &mut DMatrix<f64>),
+) {
+    jacobians.truncate(maps.len());
+    for (k, &e) in maps.iter().enumerate() {
+        let name = &effectors[e].name;
+        if k == jacobians.len() {
+            jacobians.push((name.clone(), DMatrix::zeros(0, 0)));
+        } else if jacobians[k].0 != *name {
+            jacobians[k].0 = name.clone();
+        }
+        fill(e, &mut jacobians[k].1);
+    }
+}
+
+/// `m` made `rows x cols` (its values then all written by the caller).
+fn shape(m: &mut DMatrix<f64>, rows: usize, cols: usize) {
+    if m.shape() != (rows, cols) {
+        *m = DMatrix::zeros(rows, cols);
     }
 }
 

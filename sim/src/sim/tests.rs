@@ -452,3 +452,41 @@ fn a_hue_is_named_as_the_circular_distance_says() {
     }
     assert_eq!(hue_name(0.0), "red");
 }
+
+/// Each step's readings are written into the step before's: the same, bit for bit, as
+/// readings made afresh, as the arm moves, the ball comes into view and leaves it, and the
+/// solid arm's collision forces change (no noise, so a reading can be made again).
+#[test]
+fn readings_written_in_place_are_those_made_afresh() {
+    let model = Model::dexter_solid_arms();
+    let quiet = SimConfig {
+        encoder_noise: 0.0,
+        camera_noise: 0.0,
+        ..SimConfig::default()
+    };
+    let mut sim = Sim::new(&model, model.default_world(), quiet).unwrap();
+    let arm = ResourceName::new("right_arm").unwrap();
+    let mut checked = 0;
+    for k in 0..12 {
+        let head = if k % 3 == 2 {
+            [1.2, 0.0]
+        } else {
+            [-0.35, 0.95]
+        };
+        sim.place("head", &head).unwrap();
+        let q = if k % 2 == 0 { [0.4; 7] } else { [-0.3; 7] };
+        sim.command(&arm, &q).unwrap();
+        sim.step(25);
+        for i in 0..sim.sensors.len() {
+            let mut fresh = Sensed {
+                value: None,
+                jacobians: Vec::new(),
+            };
+            sim.seen.clear();
+            sim.read_into(i, &mut fresh);
+            assert_eq!(fresh, sim.readings[i], "{} at k = {k}", sim.sensors[i].name);
+            checked += usize::from(fresh.value.is_some());
+        }
+    }
+    assert!(checked > 0);
+}
