@@ -456,7 +456,7 @@ impl<'a> March<'a> {
                 }
                 // Too shallow: the cut is still felt. Keep the values as a start, go deeper.
                 self.forget(&band, phi_ref);
-                self.depth_limit *= 2;
+                self.depth_limit = deeper(self.depth_limit, band.felt(), self.config.cut());
             }
             let deepest = self.accept(&band, phi_ref, &seeds, ACCEPT, self.config.cut());
             // The next band needs about as much depth as this one's values reached.
@@ -710,6 +710,20 @@ impl Band {
     }
 }
 
+/// The depth to try after a band `depth` deep felt its cut at `felt` (above `cut`): where the
+/// values, falling exponentially at the rate this band's did, would be below `cut`, and a
+/// quarter more; at least twice as deep. In open space, where they fall slowly, that takes the
+/// rest of the map at once rather than doubling the depth several times over.
+fn deeper(depth: usize, felt: f64, cut: f64) -> usize {
+    let factor = if felt > 0.0 && felt < 1.0 {
+        (1.25 * cut.ln() / felt.ln()).max(2.0)
+    } else {
+        2.0
+    };
+    // A band cannot be deeper than the map has cells.
+    (depth as f64 * factor).min(u32::MAX as f64) as usize
+}
+
 /// `cells` sorted, each once.
 fn distinct(cells: &[u32]) -> Vec<u32> {
     let mut v = cells.to_vec();
@@ -725,5 +739,39 @@ fn log_guess(phi_ref: f64, x: f64) -> f64 {
         phi_ref - x.ln()
     } else {
         f64::INFINITY
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::harmonic::maps;
+
+    #[test]
+    fn a_band_too_shallow_goes_as_deep_as_its_values_fall() {
+        // Fallen to 1e-3 at depth 32: 1e-12 lies about four times as deep, and a quarter more.
+        assert_eq!(deeper(32, 1e-3, 1e-12), 160);
+        // Barely fallen (open space): far deeper at once.
+        assert!(deeper(32, 0.5, 1e-12) > 1000);
+        // Nearly fallen enough: still twice as deep.
+        assert_eq!(deeper(32, 1e-11, 1e-12), 64);
+        // Nothing to go by: twice as deep.
+        assert_eq!(deeper(32, 0.0, 1e-12), 64);
+        assert_eq!(deeper(32, 1.0, 1e-12), 64);
+        assert_eq!(deeper(usize::MAX / 2, 0.5, 1e-12), u32::MAX as usize);
+    }
+
+    /// An open floor (a mobile base's 80 x 60 grid with scattered obstacles): its first band
+    /// feels the cut and the second takes the rest of the map at once, where doubling the depth
+    /// took two retries.
+    #[test]
+    fn an_open_floor_is_solved_deeper_once() {
+        let grid = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
+        let potential = solve(&grid, &SolverConfig::default(), None).unwrap();
+        let stats = potential.stats();
+        assert_eq!(stats.eliminated_bands, 0, "open space is multigrid's");
+        assert_eq!(stats.bands, 3, "{stats:?}");
+        assert!(stats.work < 2.0, "{stats:?}");
+        assert_eq!(potential.usable_fraction(), 1.0);
     }
 }
