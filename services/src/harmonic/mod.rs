@@ -36,7 +36,9 @@
 //! `exp(phi_ref - phi) <= 1` and obstacles and the cut at 0 — a plain, well-scaled problem. The
 //! band is made deeper until `w` next to the cut is at most `1e-12` (each time as deep as the
 //! rate at which its values fell says is needed, at least twice as deep: in open space, where
-//! they fall slowly, the second try takes the rest of a small map); then every band cell with
+//! they fall slowly, the second try takes the rest of a small map; a band whose values next to
+//! the cut are still above `1e-4` once its residual is down to `1e-8` is not solved further);
+//! then every band cell with
 //! `w >= 1e-7` becomes known with `phi = phi_ref - ln w`, an absolute error of about the
 //! tolerance (`1e-14`) being a relative one below `1e-7`. The rest of the band is the next
 //! band's starting guess. Errors add up along the march, not multiply: on the tests' references

@@ -131,12 +131,19 @@ pub(crate) struct Multigrid {
     coarsest: Coarsest,
 }
 
+/// When a solve may stop unfinished: the residual it must be down to, and the test of the
+/// iterate (see [`Multigrid::solve_unless`]).
+pub(crate) type Early<'a> = (f64, &'a dyn Fn(&[f64]) -> bool);
+
 /// What a solve did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Outcome {
     pub(crate) iterations: usize,
-    /// `max |b - A x|` at the end (recomputed, not the recursive estimate).
+    /// `max |b - A x|` at the end (recomputed, not the recursive estimate; the estimate when
+    /// `stopped`).
     pub(crate) residual: f64,
+    /// Stopped early, unfinished (see [`Multigrid::solve_unless`]).
+    pub(crate) stopped: bool,
 }
 
 impl Multigrid {
@@ -210,12 +217,27 @@ impl Multigrid {
 
     /// Solves `A x = b` from the initial guess in `x` by flexible conjugate gradients
     /// preconditioned with the K-cycle, until `max |b - A x| <= tolerance` or `max_iterations`.
+    #[cfg(test)]
     pub(crate) fn solve(
         &mut self,
         b: &[f64],
         x: &mut [f64],
         tolerance: f64,
         max_iterations: usize,
+    ) -> Outcome {
+        self.solve_unless(b, x, tolerance, max_iterations, (0.0, &|_| false))
+    }
+
+    /// [`solve`](Self::solve), but stopping early once `max |b - A x| <= early.0` and
+    /// `early.1(x)` says the solve is not worth finishing (a band that will be made deeper
+    /// anyway); the outcome then says so.
+    pub(crate) fn solve_unless(
+        &mut self,
+        b: &[f64],
+        x: &mut [f64],
+        tolerance: f64,
+        max_iterations: usize,
+        early: Early<'_>,
     ) -> Outcome {
         let n = b.len();
         let mut r = vec![0.0; n];
@@ -228,6 +250,7 @@ impl Multigrid {
             return Outcome {
                 iterations: 1,
                 residual: max_abs(&r),
+                stopped: false,
             };
         }
         self.fine().residual(x, b, &mut r);
@@ -269,11 +292,19 @@ impl Multigrid {
             }
             rz_old = rz;
             iterations += 1;
+            if rnorm <= early.0 && rnorm > tolerance && (early.1)(x) {
+                return Outcome {
+                    iterations,
+                    residual: rnorm,
+                    stopped: true,
+                };
+            }
         }
         self.fine().residual(x, b, &mut r);
         Outcome {
             iterations,
             residual: max_abs(&r),
+            stopped: false,
         }
     }
 

@@ -39,6 +39,12 @@ const DEEP_START_DEPTH: usize = 128;
 /// The depth of the trial band eliminated first while elimination has not yet succeeded in a
 /// row: cheap, and in open space it gives up as surely as a deep band would.
 const TRIAL_DEPTH: usize = 24;
+/// A multigrid band whose residual is down to this (relative to its scale, 1) and whose values
+/// next to the cut are still above [`FELT_FAR_ABOVE`] is not finished: it is made deeper. The
+/// values' error is then far below their distance from the cut (`1e-12`).
+const EARLY_RESIDUAL: f64 = 1e-8;
+/// See [`EARLY_RESIDUAL`].
+const FELT_FAR_ABOVE: f64 = 1e-4;
 /// After this many eliminations given up in a row, the march stops trying them.
 const DEEP_GIVE_UP: u32 = 4;
 
@@ -632,16 +638,24 @@ impl<'a> March<'a> {
         let degree = (2 * self.dims.rank()) as f64;
         let keys = band.cells.iter().map(|&i| self.key(i as usize)).collect();
         let mut mg = Multigrid::new(std::mem::take(&mut band.matrix), keys);
-        let outcome = mg.solve(
+        // Once the values next to the cut are known to be far above it, the band will be made
+        // deeper whatever the last digits: it is left there, its values the next one's start.
+        let touches = &band.touches_cut;
+        let felt_far_above = |x: &[f64]| felt(x, touches) > FELT_FAR_ABOVE;
+        let outcome = mg.solve_unless(
             &band.b,
             &mut band.x,
             self.config.tolerance * degree,
             self.config.max_cycles,
+            (EARLY_RESIDUAL * degree, &felt_far_above),
         );
         let residual = outcome.residual / degree;
         self.stats.cycles += outcome.iterations;
         self.stats.bands += 1;
         self.stats.work += band.cells.len() as f64;
+        if outcome.stopped {
+            return Ok(());
+        }
         self.stats.max_band_residual = self.stats.max_band_residual.max(residual);
         if residual <= 10.0 * self.config.tolerance {
             Ok(())
@@ -702,12 +716,16 @@ struct Band {
 impl Band {
     /// The largest value next to the cut: how much the cut can have lowered the rest.
     fn felt(&self) -> f64 {
-        self.x
-            .iter()
-            .zip(&self.touches_cut)
-            .filter(|&(_, &t)| t)
-            .fold(0.0, |m: f64, (&x, _)| m.max(x))
+        felt(&self.x, &self.touches_cut)
     }
+}
+
+/// The largest of `x` where `touches_cut`.
+fn felt(x: &[f64], touches_cut: &[bool]) -> f64 {
+    x.iter()
+        .zip(touches_cut)
+        .filter(|&(_, &t)| t)
+        .fold(0.0, |m: f64, (&x, _)| m.max(x))
 }
 
 /// The depth to try after a band `depth` deep felt its cut at `felt` (above `cut`): where the
@@ -763,7 +781,7 @@ mod tests {
 
     /// An open floor (a mobile base's 80 x 60 grid with scattered obstacles): its first band
     /// feels the cut and the second takes the rest of the map at once, where doubling the depth
-    /// took two retries.
+    /// took two retries (4 bands and 46 cycles before, 3 and 29 now).
     #[test]
     fn an_open_floor_is_solved_deeper_once() {
         let grid = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
@@ -772,6 +790,8 @@ mod tests {
         assert_eq!(stats.eliminated_bands, 0, "open space is multigrid's");
         assert_eq!(stats.bands, 3, "{stats:?}");
         assert!(stats.work < 2.0, "{stats:?}");
+        // The first band is left once its values next to the cut are known to be far above it.
+        assert!(stats.cycles <= 30, "{stats:?}");
         assert_eq!(potential.usable_fraction(), 1.0);
     }
 }
