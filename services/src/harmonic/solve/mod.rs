@@ -218,6 +218,9 @@ pub fn solve(
                 && !march.replay(w, grid)
             {
                 march.keep_from(w, grid);
+                if let Some(depth) = w.plan().first_depth {
+                    march.depth_limit = depth;
+                }
             }
             march.run()?;
             march
@@ -464,6 +467,7 @@ impl<'a> March<'a> {
                 self.forget(&band, phi_ref);
                 self.depth_limit = deeper(self.depth_limit, band.felt(), self.config.cut());
             }
+            self.plan.first_depth.get_or_insert(self.depth_limit);
             let deepest = self.accept(&band, phi_ref, &seeds, ACCEPT, self.config.cut());
             // The next band needs about as much depth as this one's values reached.
             self.depth_limit = MIN_DEPTH.max((deepest * 3).div_ceil(2) + 2);
@@ -793,5 +797,48 @@ mod tests {
         // The first band is left once its values next to the cut are known to be far above it.
         assert!(stats.cycles <= 30, "{stats:?}");
         assert_eq!(potential.usable_fraction(), 1.0);
+    }
+
+    /// A replan after the goal moved a cell (a sensed ball drifting) starts its first band as
+    /// deep as the last solve's had to be, and agrees with a cold solve.
+    #[test]
+    fn a_moved_goal_is_replanned_as_deep_as_before() {
+        let floor = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
+        let dims = floor.dims();
+        let free: Vec<CellState> = floor
+            .cells()
+            .iter()
+            .map(|&c| {
+                if c == CellState::Goal {
+                    CellState::Free
+                } else {
+                    c
+                }
+            })
+            .collect();
+        let with_goal = |x: usize| {
+            let i = dims.index(crate::harmonic::Cell::xy(x, 30)).unwrap();
+            assert_eq!(free[i], CellState::Free);
+            let mut cells = free.clone();
+            cells[i] = CellState::Goal;
+            Grid::new(dims, cells).unwrap()
+        };
+        let config = SolverConfig::default();
+        let before = solve(&with_goal(52), &config, None).unwrap();
+        let moved = with_goal(53);
+        let cold = solve(&moved, &config, None).unwrap();
+        let warm = solve(&moved, &config, Some(&before)).unwrap();
+        assert!(
+            warm.stats().bands < cold.stats().bands,
+            "{:?} against {:?}",
+            warm.stats(),
+            cold.stats()
+        );
+        for (w, c) in warm.values().iter().zip(cold.values()) {
+            assert!(
+                w == c || (w - c).abs() <= 1e-6 * (1.0 + c.abs()),
+                "{w} against {c}"
+            );
+        }
     }
 }

@@ -12,6 +12,9 @@ use crate::harmonic::{CellState, Grid, Potential, SolverConfig};
 #[derive(Debug, Default)]
 pub(crate) struct Plan {
     pub(super) bands: Vec<Arc<PlannedBand>>,
+    /// How deep the first multigrid band had to be: where a replan's first one starts (a goal
+    /// moved a little needs about as much depth), instead of being found too shallow again.
+    pub(super) first_depth: Option<usize>,
 }
 
 impl Plan {
