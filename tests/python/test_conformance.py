@@ -859,12 +859,19 @@ class Frames(Sim):
         law = f"joint_centring({self.res('head.joints')}, {self.res('head')})"
         self.running_law("perframe", law)
 
-        def count():
-            return self.get(self.uri("law", "perframe"))["cycle"], self.get(self.robot)["frames"]
+        def cycle():
+            return self.get(self.uri("law", "perframe"))["cycle"]
 
-        (c0, f0) = count()
+        def frame():
+            return self.get(self.robot)["frames"]
+
+        # The law's count is read inside the robot's (frames first at the start, last at the
+        # end): at some 900 frames a second, the time between two reads is a frame or two.
+        f0 = frame()
+        c0 = cycle()
         time.sleep(1.0)
-        (c1, f1) = count()
+        c1 = cycle()
+        f1 = frame()
         cycles, frames = c1 - c0, f1 - f0
         self.assertGreater(frames, 0)
         # No more cycles than frames; fewer only when the law was too slow for some (it then

@@ -104,7 +104,8 @@
 //! accepted at 0 and cannot be taken. Whenever a band cannot be taken, the solve starts again
 //! with that search, takes the bands again up to that one, and marches on from there. For other changes (obstacles removed, goals moved) [`solve`] keeps the
 //! cells the change cannot have moved by more than `1e-12` relative (by fact 2, those far below
-//! it in `phi`) and starts the rest from their old values.
+//! it in `phi`) and starts the rest from their old values, its first multigrid band as deep as
+//! the old solve's first one had to be.
 //!
 //! # Example
 //! ```
