@@ -299,32 +299,31 @@ struct Judged<'a> {
 }
 
 impl Judged<'_> {
-    fn of(&self, reference: Option<&Option<(Table, Vec<State>)>>, t: &Table) -> Option<bool> {
+    /// Whether `t` is judged optimal against the reference model (`None`: its run failed, and
+    /// the learning run fails with it).
+    fn against(reference: &Option<(Table, Vec<State>)>, t: &Table) -> bool {
+        reference
+            .as_ref()
+            .is_some_and(|(best, states)| matches_reference(t, best, states, TOLERANCE))
+    }
+}
+
+impl Judging for Judged<'_> {
+    fn now(&self, t: &Table) -> Option<bool> {
         match self.judge {
             Judge::Optimal(pairs) => Some(
                 pairs
                     .iter()
                     .all(|(s, a)| t.greedy(s, &self.all) == Some(*a)),
             ),
-            Judge::Reference { .. } => match reference? {
-                Some((best, states)) => Some(matches_reference(t, best, states, TOLERANCE)),
-                // The reference run failed: the learning run fails with it.
-                None => Some(false),
-            },
+            Judge::Reference { .. } => self.reference.get().map(|r| Self::against(r, t)),
         }
     }
-}
-
-impl Judging for Judged<'_> {
-    fn now(&self, t: &Table) -> Option<bool> {
-        self.of(self.reference.get(), t)
-    }
     fn at_last(&self, t: &Table) -> bool {
-        let reference = match self.judge {
-            Judge::Optimal(_) => None,
-            Judge::Reference { .. } => Some(self.reference.wait()),
-        };
-        self.of(reference, t).unwrap_or(false)
+        match self.judge {
+            Judge::Optimal(_) => self.now(t).unwrap_or(false),
+            Judge::Reference { .. } => Self::against(self.reference.wait(), t),
+        }
     }
 }
 

@@ -9,9 +9,11 @@ use std::sync::Arc;
 use super::eliminate::{Eliminator, TooDense};
 use super::multigrid::{Csr, Multigrid};
 
+mod config;
 mod replan;
 
 use super::{CellState, Dims, Grid, HarmonicError, Potential};
+pub use config::{SolveStats, SolverConfig};
 pub(crate) use replan::Plan;
 use replan::PlannedBand;
 
@@ -47,111 +49,6 @@ const EARLY_RESIDUAL: f64 = 1e-8;
 const FELT_FAR_ABOVE: f64 = 1e-4;
 /// After this many eliminations given up in a row, the march stops trying them.
 const DEEP_GIVE_UP: u32 = 4;
-
-/// Settings of [`solve`].
-///
-/// **Invariant**: `0 < tolerance <= 1e-10` and `max_cycles >= 1`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SolverConfig {
-    tolerance: f64,
-    max_cycles: usize,
-    elimination: bool,
-}
-
-impl SolverConfig {
-    /// `tolerance` bounds the residual `max |w_i - mean of w over i's neighbours|` of each
-    /// scaled sub-problem, whose largest boundary value is 1; `max_cycles` bounds the multigrid
-    /// cycles of each. A band is cut where its values fall below `100 * tolerance` (at least
-    /// `1e-12`), and values below `1e-7` are left to the next band, so the relative accuracy of
-    /// `1 - u` is about `1e7 * tolerance` per band.
-    pub fn new(tolerance: f64, max_cycles: usize) -> Result<Self, HarmonicError> {
-        if !(tolerance > 0.0 && tolerance <= 1e-10) {
-            return Err(HarmonicError::InvalidSetting {
-                name: "the tolerance",
-                value: tolerance,
-            });
-        }
-        if max_cycles == 0 {
-            return Err(HarmonicError::InvalidSetting {
-                name: "the cycle budget",
-                value: 0.0,
-            });
-        }
-        Ok(Self {
-            tolerance,
-            max_cycles,
-            elimination: true,
-        })
-    }
-
-    /// Whether thin parts of the map (corridors) are solved by elimination in bands reaching
-    /// down to `1e-100` (on by default), or every band by multigrid. Open space is solved by
-    /// multigrid either way: there elimination gives up.
-    pub fn with_elimination(self, elimination: bool) -> Self {
-        Self {
-            elimination,
-            ..self
-        }
-    }
-
-    /// See [`SolverConfig::with_elimination`].
-    pub fn elimination(&self) -> bool {
-        self.elimination
-    }
-
-    /// The residual tolerance of each scaled sub-problem.
-    pub fn tolerance(&self) -> f64 {
-        self.tolerance
-    }
-
-    /// The multigrid cycle budget of each scaled sub-problem.
-    pub fn max_cycles(&self) -> usize {
-        self.max_cycles
-    }
-
-    /// Where a band may be cut: its values next to the cut must be at most this.
-    fn cut(&self) -> f64 {
-        f64::max(1e-12, 100.0 * self.tolerance)
-    }
-}
-
-impl Default for SolverConfig {
-    /// `1e-14` and 100 cycles: within two orders of magnitude of rounding, and far more cycles
-    /// than a sub-problem takes (20 from scratch at most, on the maps of the tests and benches).
-    fn default() -> Self {
-        Self {
-            tolerance: 1e-14,
-            max_cycles: 100,
-            elimination: true,
-        }
-    }
-}
-
-/// What a solve did.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct SolveStats {
-    /// Multigrid cycles (outer Krylov iterations), summed over all bands.
-    pub cycles: usize,
-    /// Bands solved, retries with a deeper band included.
-    pub bands: usize,
-    /// Unknowns summed over all bands, per free cell connected to a goal: the work of the march
-    /// relative to one solve of the whole map.
-    pub work: f64,
-    /// Cells taken unchanged from the warm start (far enough from every change).
-    pub kept: usize,
-    /// Bands solved by elimination (no cycles), among [`SolveStats::bands`].
-    pub eliminated_bands: usize,
-    /// Of those, bands eliminated in two sides at once (on two cores where there are two).
-    pub split_bands: usize,
-    /// Bands of a warm start's plan taken again with their stored factors (by substitution, or
-    /// copied where nothing they depend on changed): not counted in [`SolveStats::bands`].
-    pub reused_bands: usize,
-    /// Of those, bands whose inputs all changed by the same factor, so that their values did
-    /// too: taken with `phi` offset, without solving.
-    pub shifted_bands: usize,
-    /// The largest final residual of any band, relative to its scale.
-    pub max_band_residual: f64,
-}
 
 const UNKNOWN: u8 = 0;
 const KNOWN: u8 = 1;
@@ -307,7 +204,7 @@ impl<'a> March<'a> {
             depth_limit: START_DEPTH,
             deep_limit: DEEP_START_DEPTH,
             deep_failures: 0,
-            deep_skip: if config.elimination { 0 } else { usize::MAX },
+            deep_skip: if config.elimination() { 0 } else { usize::MAX },
             eliminator: Eliminator::default(),
             plan: Plan::default(),
             recording: true,
@@ -649,8 +546,8 @@ impl<'a> March<'a> {
         let outcome = mg.solve_unless(
             &band.b,
             &mut band.x,
-            self.config.tolerance * degree,
-            self.config.max_cycles,
+            self.config.tolerance() * degree,
+            self.config.max_cycles(),
             (EARLY_RESIDUAL * degree, &felt_far_above),
         );
         let residual = outcome.residual / degree;
@@ -661,7 +558,7 @@ impl<'a> March<'a> {
             return Ok(());
         }
         self.stats.max_band_residual = self.stats.max_band_residual.max(residual);
-        if residual <= 10.0 * self.config.tolerance {
+        if residual <= 10.0 * self.config.tolerance() {
             Ok(())
         } else {
             Err(HarmonicError::NotConverged {
@@ -765,80 +662,4 @@ fn log_guess(phi_ref: f64, x: f64) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::harmonic::maps;
-
-    #[test]
-    fn a_band_too_shallow_goes_as_deep_as_its_values_fall() {
-        // Fallen to 1e-3 at depth 32: 1e-12 lies about four times as deep, and a quarter more.
-        assert_eq!(deeper(32, 1e-3, 1e-12), 160);
-        // Barely fallen (open space): far deeper at once.
-        assert!(deeper(32, 0.5, 1e-12) > 1000);
-        // Nearly fallen enough: still twice as deep.
-        assert_eq!(deeper(32, 1e-11, 1e-12), 64);
-        // Nothing to go by: twice as deep.
-        assert_eq!(deeper(32, 0.0, 1e-12), 64);
-        assert_eq!(deeper(32, 1.0, 1e-12), 64);
-        assert_eq!(deeper(usize::MAX / 2, 0.5, 1e-12), u32::MAX as usize);
-    }
-
-    /// An open floor (a mobile base's 80 x 60 grid with scattered obstacles): its first band
-    /// feels the cut and the second takes the rest of the map at once, where doubling the depth
-    /// took two retries (4 bands and 46 cycles before, 3 and 29 now).
-    #[test]
-    fn an_open_floor_is_solved_deeper_once() {
-        let grid = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
-        let potential = solve(&grid, &SolverConfig::default(), None).unwrap();
-        let stats = potential.stats();
-        assert_eq!(stats.eliminated_bands, 0, "open space is multigrid's");
-        assert_eq!(stats.bands, 3, "{stats:?}");
-        assert!(stats.work < 2.0, "{stats:?}");
-        // The first band is left once its values next to the cut are known to be far above it.
-        assert!(stats.cycles <= 30, "{stats:?}");
-        assert_eq!(potential.usable_fraction(), 1.0);
-    }
-
-    /// A replan after the goal moved a cell (a sensed ball drifting) starts its first band as
-    /// deep as the last solve's had to be, and agrees with a cold solve.
-    #[test]
-    fn a_moved_goal_is_replanned_as_deep_as_before() {
-        let floor = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
-        let dims = floor.dims();
-        let free: Vec<CellState> = floor
-            .cells()
-            .iter()
-            .map(|&c| {
-                if c == CellState::Goal {
-                    CellState::Free
-                } else {
-                    c
-                }
-            })
-            .collect();
-        let with_goal = |x: usize| {
-            let i = dims.index(crate::harmonic::Cell::xy(x, 30)).unwrap();
-            assert_eq!(free[i], CellState::Free);
-            let mut cells = free.clone();
-            cells[i] = CellState::Goal;
-            Grid::new(dims, cells).unwrap()
-        };
-        let config = SolverConfig::default();
-        let before = solve(&with_goal(52), &config, None).unwrap();
-        let moved = with_goal(53);
-        let cold = solve(&moved, &config, None).unwrap();
-        let warm = solve(&moved, &config, Some(&before)).unwrap();
-        assert!(
-            warm.stats().bands < cold.stats().bands,
-            "{:?} against {:?}",
-            warm.stats(),
-            cold.stats()
-        );
-        for (w, c) in warm.values().iter().zip(cold.values()) {
-            assert!(
-                w == c || (w - c).abs() <= 1e-6 * (1.0 + c.abs()),
-                "{w} against {c}"
-            );
-        }
-    }
-}
+mod tests;

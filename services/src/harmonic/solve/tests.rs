@@ -1,0 +1,77 @@
+//! The march's depth rule, and open floors solved and replanned.
+
+use super::*;
+use crate::harmonic::maps;
+
+#[test]
+fn a_band_too_shallow_goes_as_deep_as_its_values_fall() {
+    // Fallen to 1e-3 at depth 32: 1e-12 lies about four times as deep, and a quarter more.
+    assert_eq!(deeper(32, 1e-3, 1e-12), 160);
+    // Barely fallen (open space): far deeper at once.
+    assert!(deeper(32, 0.5, 1e-12) > 1000);
+    // Nearly fallen enough: still twice as deep.
+    assert_eq!(deeper(32, 1e-11, 1e-12), 64);
+    // Nothing to go by: twice as deep.
+    assert_eq!(deeper(32, 0.0, 1e-12), 64);
+    assert_eq!(deeper(32, 1.0, 1e-12), 64);
+    assert_eq!(deeper(usize::MAX / 2, 0.5, 1e-12), u32::MAX as usize);
+}
+
+/// An open floor (a mobile base's 80 x 60 grid with scattered obstacles): its first band
+/// feels the cut and the second takes the rest of the map at once, where doubling the depth
+/// took two retries (4 bands and 46 cycles before, 3 and 29 now).
+#[test]
+fn an_open_floor_is_solved_deeper_once() {
+    let grid = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
+    let potential = solve(&grid, &SolverConfig::default(), None).unwrap();
+    let stats = potential.stats();
+    assert_eq!(stats.eliminated_bands, 0, "open space is multigrid's");
+    assert_eq!(stats.bands, 3, "{stats:?}");
+    assert!(stats.work < 2.0, "{stats:?}");
+    // The first band is left once its values next to the cut are known to be far above it.
+    assert!(stats.cycles <= 30, "{stats:?}");
+    assert_eq!(potential.usable_fraction(), 1.0);
+}
+
+/// A replan after the goal moved a cell (a sensed ball drifting) starts its first band as
+/// deep as the last solve's had to be, and agrees with a cold solve.
+#[test]
+fn a_moved_goal_is_replanned_as_deep_as_before() {
+    let floor = maps::scattered(Dims::new_2d(80, 60).unwrap(), 0.05, 3).unwrap();
+    let dims = floor.dims();
+    let free: Vec<CellState> = floor
+        .cells()
+        .iter()
+        .map(|&c| {
+            if c == CellState::Goal {
+                CellState::Free
+            } else {
+                c
+            }
+        })
+        .collect();
+    let with_goal = |x: usize| {
+        let i = dims.index(crate::harmonic::Cell::xy(x, 30)).unwrap();
+        assert_eq!(free[i], CellState::Free);
+        let mut cells = free.clone();
+        cells[i] = CellState::Goal;
+        Grid::new(dims, cells).unwrap()
+    };
+    let config = SolverConfig::default();
+    let before = solve(&with_goal(52), &config, None).unwrap();
+    let moved = with_goal(53);
+    let cold = solve(&moved, &config, None).unwrap();
+    let warm = solve(&moved, &config, Some(&before)).unwrap();
+    assert!(
+        warm.stats().bands < cold.stats().bands,
+        "{:?} against {:?}",
+        warm.stats(),
+        cold.stats()
+    );
+    for (w, c) in warm.values().iter().zip(cold.values()) {
+        assert!(
+            w == c || (w - c).abs() <= 1e-6 * (1.0 + c.abs()),
+            "{w} against {c}"
+        );
+    }
+}
