@@ -43,12 +43,46 @@ use crate::contract::{
 };
 
 /// What a sensor reads now.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct Sensed {
     /// `None` when the stimulus is absent (out of view, occluded) or the data is lost.
     pub value: Option<Signal>,
     /// The Jacobians with respect to the effectors it maps to, when they can be had.
     pub jacobians: Vec<(ResourceName, DMatrix<f64>)>,
+}
+
+impl Clone for Sensed {
+    fn clone(&self) -> Self {
+        Self {
+            value: self.value.clone(),
+            jacobians: self.jacobians.clone(),
+        }
+    }
+
+    /// Copies `source` into this reading's own storage (a frame's reading of the step before):
+    /// nothing allocated where the value's type, the effectors and the Jacobians' shapes are
+    /// the same.
+    fn clone_from(&mut self, source: &Self) {
+        match (&mut self.value, &source.value) {
+            (Some(value), Some(from)) => value.clone_from(from),
+            (value, from) => *value = from.clone(),
+        }
+        self.jacobians.truncate(source.jacobians.len());
+        for (k, (effector, j)) in source.jacobians.iter().enumerate() {
+            let Some((to_effector, to)) = self.jacobians.get_mut(k) else {
+                self.jacobians.push((effector.clone(), j.clone()));
+                continue;
+            };
+            if to_effector != effector {
+                to_effector.clone_from(effector);
+            }
+            if to.shape() == j.shape() {
+                to.copy_from(j);
+            } else {
+                *to = j.clone();
+            }
+        }
+    }
 }
 
 /// A robot the actor layer can serve: typed resources under local names (single URI segments,
@@ -61,8 +95,19 @@ pub trait Robot: Send + 'static {
     fn time(&self) -> f64;
     /// The current reading of a sensor or reference; `None` if the robot has no such resource.
     fn sense(&self, sensor: &ResourceName) -> Option<Sensed>;
+    /// [`sense`](Self::sense) into `out` (the reading of the frame before, which a robot that
+    /// keeps its readings overwrites in place, allocating nothing); `false`, and `out` as it
+    /// was, if the robot has no such resource. The default reads afresh.
+    fn sense_into(&self, sensor: &ResourceName, out: &mut Sensed) -> bool {
+        self.sense(sensor).map(|reading| *out = reading).is_some()
+    }
     /// The state of an effector; `None` if the robot has no such effector.
     fn effector(&self, name: &ResourceName) -> Option<EffectorStatus>;
+    /// [`effector`](Self::effector) into `out` (the state of the frame before), as
+    /// [`sense_into`](Self::sense_into) is to `sense`.
+    fn effector_into(&self, name: &ResourceName, out: &mut EffectorStatus) -> bool {
+        self.effector(name).map(|status| *out = status).is_some()
+    }
     /// Sets an effector's position target (clamped to its ranges); an error names what is wrong.
     fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), CommandError>;
     /// A picture of the robot in its world for viewers (the robot service's `scene`); `None`
@@ -382,7 +427,7 @@ pub struct SensorReading {
 
 /// A robot's state at one control step, typed (see the module documentation); its wire form is
 /// [`FrameState`]. Names are the robot's own (local) ones.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct RobotFrame {
     pub time: f64,
     pub sensors: BTreeMap<ResourceName, SensorReading>,
@@ -419,6 +464,33 @@ impl RobotFrame {
             sensors,
             effectors,
             planning_revision: robot.planning_revision(),
+        }
+    }
+
+    /// Reads every resource of `layout` on `robot` into this frame (one read before, or an
+    /// empty one): in place when it holds every resource of the layout and the robot still
+    /// has them all, so a robot that keeps its readings allocates nothing; afresh otherwise.
+    fn read_again(&mut self, robot: &dyn Robot, layout: &Layout) {
+        // The layout is in the maps' order (by name), so the two go side by side.
+        let in_place = self.sensors.len() == layout.sensors.len()
+            && self.effectors.len() == layout.effectors.len()
+            && self
+                .sensors
+                .iter_mut()
+                .zip(&layout.sensors)
+                .all(|((name, r), (slot, _, _))| {
+                    name == slot && robot.sense_into(name, &mut r.sensed)
+                })
+            && self
+                .effectors
+                .iter_mut()
+                .zip(&layout.effectors)
+                .all(|((name, e), slot)| name == slot && robot.effector_into(name, e));
+        if in_place {
+            self.time = robot.time();
+            self.planning_revision = robot.planning_revision();
+        } else {
+            *self = Self::of(robot, layout);
         }
     }
 }
@@ -510,7 +582,7 @@ impl Message for Command {
 }
 
 /// What a frame holds, fixed for the robot's life: sensors and references with their types and
-/// Jacobian mappings, then effectors.
+/// Jacobian mappings, then effectors, each by name (a frame's maps' order).
 #[derive(Debug)]
 struct Layout {
     sensors: Vec<(ResourceName, SignalType, Vec<ResourceName>)>,
@@ -519,13 +591,13 @@ struct Layout {
 
 impl Layout {
     fn of(resources: &ResourceSet) -> Self {
-        let effectors: Vec<ResourceName> = resources
+        let mut effectors: Vec<ResourceName> = resources
             .resources()
             .iter()
             .filter(|r| r.role == Role::Effector)
             .map(|r| r.name.clone())
             .collect();
-        let sensors = resources
+        let mut sensors = resources
             .resources()
             .iter()
             .filter(|r| r.role != Role::Effector)
@@ -537,15 +609,24 @@ impl Layout {
                     .collect();
                 (r.name.clone(), r.ty.clone(), maps)
             })
-            .collect();
+            .collect::<Vec<_>>();
+        sensors.sort_by(|a, b| a.0.cmp(&b.0));
+        effectors.sort();
         Self { sensors, effectors }
     }
 }
 
+/// Frames a feed keeps after publishing them, to read the next ones into once nothing else
+/// holds them (a subscriber in the node may hold the latest one or two while it works).
+const SPARE_FRAMES: usize = 3;
+
 /// Publishes a robot's frames: call [`publish`](Self::publish) after every control step.
 pub struct FrameFeed {
-    read: Box<dyn Fn() -> RobotFrame + Send + Sync>,
+    /// Reads the robot into a frame (see [`RobotFrame::read_again`]).
+    read: Box<dyn Fn(&mut RobotFrame) + Send + Sync>,
     publisher: FramePublisher<RobotFrame>,
+    /// Frames published before, oldest first.
+    spares: Mutex<std::collections::VecDeque<Arc<RobotFrame>>>,
 }
 
 impl std::fmt::Debug for FrameFeed {
@@ -557,9 +638,22 @@ impl std::fmt::Debug for FrameFeed {
 }
 
 impl FrameFeed {
-    /// Reads the robot and publishes its frame; returns the frame's sequence number.
+    /// Reads the robot and publishes its frame; returns the frame's sequence number. The frame
+    /// is read into one published before that nothing holds any more, if there is one.
     pub fn publish(&self) -> u64 {
-        self.publisher.publish(Arc::new((self.read)()))
+        let mut frame = {
+            let mut spares = lock(&self.spares);
+            let free = spares.iter_mut().position(|f| Arc::get_mut(f).is_some());
+            free.and_then(|i| spares.remove(i)).unwrap_or_default()
+        };
+        (self.read)(Arc::get_mut(&mut frame).expect("nothing else holds it"));
+        let seq = self.publisher.publish(Arc::clone(&frame));
+        let mut spares = lock(&self.spares);
+        spares.push_back(frame);
+        if spares.len() > SPARE_FRAMES {
+            spares.pop_front();
+        }
+        seq
     }
 
     /// Frames published so far.
@@ -758,8 +852,9 @@ pub fn serve_robot<R: Robot>(
     let kinematics = lock(robot).kinematics();
     let reader = Arc::clone(robot);
     let feed = Arc::new(FrameFeed {
-        read: Box::new(move || RobotFrame::of(&*lock(&reader), &layout)),
+        read: Box::new(move |frame| frame.read_again(&*lock(&reader), &layout)),
         publisher: node.publish_frames(&uri)?,
+        spares: Mutex::default(),
     });
     handles.push(node.serve_as_actor(
         ServiceKind::Robot.as_str(),

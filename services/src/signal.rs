@@ -177,10 +177,28 @@ pub enum SignalError {
 ///
 /// **Invariant**: `values.len() == ty.dim()`, every value is finite, and an orientation is a unit
 /// quaternion (normalized on construction when within 1e-3 of unit norm).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Debug, PartialEq, Serialize)]
 pub struct Signal {
     ty: SignalType,
     values: Vec<f64>,
+}
+
+impl Clone for Signal {
+    fn clone(&self) -> Self {
+        Self {
+            ty: self.ty.clone(),
+            values: self.values.clone(),
+        }
+    }
+
+    /// Copies `source` into this signal's own storage: nothing allocated when the two have the
+    /// same type (a sensor's reading of the step before).
+    fn clone_from(&mut self, source: &Self) {
+        if self.ty != source.ty {
+            self.ty.clone_from(&source.ty);
+        }
+        self.values.clone_from(&source.values);
+    }
 }
 
 impl Signal {

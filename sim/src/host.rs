@@ -147,3 +147,62 @@ async fn pace_loop(sim: Arc<Mutex<Sim>>, feed: Arc<FrameFeed>, dt: f64, factor: 
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use cb_actors::{Robot, RobotFrame};
+    use cb_runtime::node::NodeConfig;
+    use cb_services::ResourceName;
+    use cb_testkit::block_on;
+
+    use super::*;
+    use crate::{Model, SimConfig};
+
+    /// Frames are read into frames published before once nothing holds those: each is what the
+    /// robot reads at its step, and a frame a subscriber still holds is never written again.
+    #[test]
+    fn frames_read_in_place_are_what_the_robot_reads_and_held_ones_stay_as_they_were() {
+        let node = Node::start(&NodeConfig::new("host-frames", &[], &[])).unwrap();
+        let model = Model::dexter();
+        let sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+        let host = SimHost::start(&node, sim, Pace::Lockstep).unwrap();
+        let uri = host.services().feed().uri().clone();
+        let mut stream = block_on(node.subscribe_frames::<RobotFrame>(&uri)).unwrap();
+        let arm = ResourceName::new("right_arm").unwrap();
+        let mut held: Vec<(usize, Arc<RobotFrame>, RobotFrame)> = Vec::new();
+        let mut seen = (0, 0);
+        for k in 0..60 {
+            // The head turns away from the ball and back: readings come and go.
+            let head = if k % 7 < 3 { [1.2, 0.0] } else { [-0.35, 0.95] };
+            host.with(|s| s.place("head", &head)).unwrap();
+            let q = if k % 10 < 5 { [0.4; 7] } else { [-0.3; 7] };
+            host.with(|s| s.command(&arm, &q)).unwrap();
+            host.step(2);
+            let frame = stream.latest().expect("a frame").frame;
+            host.with(|sim| {
+                assert_eq!(frame.time, sim.time());
+                for (name, reading) in &frame.sensors {
+                    let now = sim.sense(name).expect("the robot has it");
+                    assert_eq!(reading.sensed, now, "`{name}` at k = {k}");
+                    if now.value.is_some() {
+                        seen.0 += 1;
+                    } else {
+                        seen.1 += 1;
+                    }
+                }
+                for (name, status) in &frame.effectors {
+                    assert_eq!(Some(status), sim.effector(name).as_ref(), "`{name}`");
+                }
+            });
+            // A subscriber holds every third frame for the next four steps.
+            if k % 3 == 0 {
+                held.push((k, Arc::clone(&frame), (*frame).clone()));
+            }
+            held.retain(|(at, frame, copy)| {
+                assert_eq!(**frame, *copy, "a held frame was written again");
+                at + 4 > k
+            });
+        }
+        assert!(seen.0 > 0 && seen.1 > 0, "readings came and went: {seen:?}");
+    }
+}

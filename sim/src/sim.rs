@@ -3,8 +3,11 @@
 //! Time is the simulator's own: `steps * dt`, advanced only by [`Sim::step`], so a run is
 //! deterministic for a seed whatever the wall clock does. Each step the motors servo toward
 //! their targets (velocity `gain * (target - q)`, bounded, within joint ranges), effectors whose
-//! last command is older than the watchdog hold where they are, and every sensor is read once
-//! (with seeded Gaussian noise) into a cache that [`Robot::sense`] serves until the next step.
+//! last command is older than the watchdog hold where they are. After the last of the steps one
+//! call to [`Sim::step`] makes, every sensor is read once (with seeded Gaussian noise) into a
+//! cache that [`Robot::sense`] serves until the next call. The noise of a reading is drawn from
+//! a stream of its own, numbered by the step it is made at, so a reading depends only on the
+//! seed, the state and the step: stepping twice in one call or in two gives the same readings.
 //!
 //! Sensors (see [`crate::model::SensorSpec`]):
 //! - joint encoders, `configuration(<robot>.<effector>, n)`, or of the shared design's space
@@ -572,10 +575,14 @@ impl Sim {
         Some(&self.readings[i])
     }
 
-    /// Advances time by `n` steps.
+    /// Advances time by `n` steps, then reads every sensor (once, after the last: what a law
+    /// cycling every `n` steps sees).
     pub fn step(&mut self, n: u64) {
         for _ in 0..n {
             self.step_once();
+        }
+        if n > 0 {
+            self.read_all();
         }
     }
 
@@ -612,7 +619,6 @@ impl Sim {
             self.stop_at_obstacles();
         }
         self.compute_frames();
-        self.read_all();
     }
 
     /// What follows a change to the world: the grids rasterized again, the solids' depths
@@ -636,6 +642,10 @@ impl Sim {
     /// Reads every sensor where the frames are.
     fn read_all(&mut self) {
         self.seen.clear();
+        // The noise of this step's readings: the seed's stream numbered by the step, from its
+        // start (whether or not the steps before were read).
+        self.rng.set_stream(self.steps);
+        self.rng.set_word_pos(0);
         // Into the readings of the step before: the same values, nothing allocated where
         // their shapes did not change.
         let mut readings = std::mem::take(&mut self.readings);
@@ -682,6 +692,26 @@ fn check(e: &Effector, q: &[f64]) -> Result<(), CommandError> {
     Ok(())
 }
 
+impl Sim {
+    /// Writes effector `e`'s state into `out`, in place (nothing allocated where `out` has room).
+    fn status_into(&self, e: &Effector, out: &mut EffectorStatus) {
+        if out.ty != e.ty {
+            out.ty.clone_from(&e.ty);
+        }
+        let joints = e.joints.iter().map(|&j| &self.joints[j]);
+        out.position.clear();
+        out.position.extend(joints.clone().map(|j| j.q));
+        out.ranges.clear();
+        out.ranges
+            .extend(joints.clone().map(|j| Range::from_range(&j.range)));
+        out.target.clear();
+        out.target.extend(joints.map(|j| j.target));
+        out.holding = e.holding;
+        out.watchdog = self.config.watchdog;
+        out.time = self.time();
+    }
+}
+
 impl Robot for Sim {
     fn resources(&self) -> ResourceSet {
         let mut set = ResourceSet::new();
@@ -711,21 +741,35 @@ impl Robot for Sim {
         Some(self.readings[i].clone())
     }
 
+    fn sense_into(&self, sensor: &ResourceName, out: &mut Sensed) -> bool {
+        let Some(i) = self.sensors.iter().position(|s| &s.name == sensor) else {
+            return false;
+        };
+        out.clone_from(&self.readings[i]);
+        true
+    }
+
     fn effector(&self, name: &ResourceName) -> Option<EffectorStatus> {
         let e = self.effectors.iter().find(|e| &e.name == name)?;
-        Some(EffectorStatus {
+        let mut status = EffectorStatus {
             ty: e.ty.clone(),
-            position: e.joints.iter().map(|&j| self.joints[j].q).collect(),
-            ranges: e
-                .joints
-                .iter()
-                .map(|&j| Range::from_range(&self.joints[j].range))
-                .collect(),
-            target: e.joints.iter().map(|&j| self.joints[j].target).collect(),
-            holding: e.holding,
-            watchdog: self.config.watchdog,
-            time: self.time(),
-        })
+            position: Vec::new(),
+            ranges: Vec::new(),
+            target: Vec::new(),
+            holding: false,
+            watchdog: 0.0,
+            time: 0.0,
+        };
+        self.status_into(e, &mut status);
+        Some(status)
+    }
+
+    fn effector_into(&self, name: &ResourceName, out: &mut EffectorStatus) -> bool {
+        let Some(e) = self.effectors.iter().find(|e| &e.name == name) else {
+            return false;
+        };
+        self.status_into(e, out);
+        true
     }
 
     fn command(&mut self, effector: &ResourceName, position: &[f64]) -> Result<(), CommandError> {

@@ -1,4 +1,4 @@
-//! Reading the simulated sensors each step: encoders, link positions with their Jacobians,
+//! Reading the simulated sensors after a step: encoders, link positions with their Jacobians,
 //! fingertip contacts, cameras (what each sees of a hue, with the image Jacobian), stereo
 //! triangulation and depth, each with its seeded noise.
 

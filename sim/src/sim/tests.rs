@@ -490,3 +490,26 @@ fn readings_written_in_place_are_those_made_afresh() {
     }
     assert!(checked > 0);
 }
+
+#[test]
+fn a_reading_is_the_same_whether_or_not_the_steps_before_it_were_read() {
+    let model = Model::dexter();
+    let mut once = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+    let mut each = once.clone();
+    let arm = ResourceName::new("right_arm").unwrap();
+    let joints = ResourceName::new("right_arm.joints").unwrap();
+    let mut last = None;
+    for k in 0..40 {
+        let q = if k % 10 < 5 { [0.4; 7] } else { [-0.3; 7] };
+        once.command(&arm, &q).unwrap();
+        each.command(&arm, &q).unwrap();
+        once.step(2);
+        each.step(1);
+        each.step(1);
+        assert_eq!(once.readings, each.readings, "after step {}", once.steps());
+        // The noise is drawn afresh at every step: the arm at rest reads differently.
+        let reading = once.sense(&joints).unwrap().value;
+        assert_ne!(Some(&reading), last.as_ref(), "after step {}", once.steps());
+        last = Some(reading);
+    }
+}
