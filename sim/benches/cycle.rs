@@ -256,7 +256,10 @@ fn across_processes() -> (Figures, Figures) {
             let mut k = 0;
             while k < skip + timed {
                 let t = Instant::now();
-                if !runner.wait_frame(Some(Duration::from_millis(50))).await {
+                // The law's first wait finds no frame (the robot published its first before
+                // the law subscribed; the child steps again after 100 ms without a command):
+                // only a wait after that is a command lost.
+                if !runner.wait_frame(Some(Duration::from_millis(50))).await && block + k > 0 {
                     stalls += 1;
                 }
                 let woke = Instant::now();
