@@ -43,7 +43,7 @@ use crate::contract::{
 };
 
 /// What a sensor reads now.
-#[derive(Debug, PartialEq)]
+#[derive(Debug, Default, PartialEq)]
 pub struct Sensed {
     /// `None` when the stimulus is absent (out of view, occluded) or the data is lost.
     pub value: Option<Signal>,

@@ -9,7 +9,8 @@ use cb_services::math::DMatrix;
 use cb_services::world::Occupancy;
 use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal, SignalType};
 
-use super::runner::effector_state;
+use crate::contract::EffectorStatus;
+use crate::robot::Sensed;
 
 /// A cycle's view of the robot: signals, Jacobians and effector states, as the law's [`Plant`].
 /// The runner gathers it from services; [`Snapshot::of_robot`] reads it straight from a robot
@@ -24,6 +25,9 @@ pub struct Snapshot {
     pub(super) chains: Arc<BTreeMap<ResourceName, Arc<Chain>>>,
     /// The occupancy of the robots' worlds over their position sensors' spaces, by sensor.
     pub(super) occupancy: Arc<BTreeMap<ResourceName, Arc<Occupancy>>>,
+    /// What [`read_robot`](Self::read_robot) reads each resource into (kept from cycle to cycle).
+    pub(super) reading: Sensed,
+    pub(super) status: Option<EffectorStatus>,
 }
 
 impl Snapshot {
@@ -31,6 +35,17 @@ impl Snapshot {
     /// robot.
     pub fn insert_signal(&mut self, name: ResourceName, signal: Signal) {
         self.signals.insert(name, signal);
+    }
+
+    /// [`insert_signal`](Self::insert_signal) of a copy of `signal`, written into the signal of
+    /// that name if there is one (nothing allocated when it has the same type).
+    pub fn set_signal(&mut self, name: &ResourceName, signal: &Signal) {
+        match self.signals.get_mut(name) {
+            Some(s) => s.clone_from(signal),
+            None => {
+                self.signals.insert(name.clone(), signal.clone());
+            }
+        }
     }
 
     /// Adds (or replaces) `d(signal)/d(effector)`.
@@ -50,39 +65,133 @@ impl Snapshot {
     /// (local) names; a resource the robot does not have is left out (it reads as absent).
     pub fn of_robot(robot: &dyn crate::Robot, resources: &ResourceSet) -> Self {
         let mut snapshot = Self::default();
+        snapshot.read_robot(robot, resources);
+        snapshot
+    }
+
+    /// [`of_robot`](Self::of_robot) into this snapshot, which is empty or was read from the
+    /// same robot and resources before (the signals [`set_signal`](Self::set_signal) added stay,
+    /// as they would be added again): the same snapshot, with every value, Jacobian and
+    /// effector state written where it was, so a robot that keeps its readings
+    /// ([`Robot::sense_into`](crate::Robot::sense_into)) allocates nothing once each reading's
+    /// shape has been seen. For a loop that reads the same robot every cycle.
+    pub fn read_robot(&mut self, robot: &dyn crate::Robot, resources: &ResourceSet) {
+        for r in resources.resources() {
+            if r.role == Role::Effector {
+                self.read_effector(robot, &r.name);
+                continue;
+            }
+            if !robot.sense_into(&r.name, &mut self.reading) {
+                self.signals.remove(&r.name);
+                self.jacobians.remove(&r.name);
+                continue;
+            }
+            match &self.reading.value {
+                Some(value) => match self.signals.get_mut(&r.name) {
+                    Some(s) => s.clone_from(value),
+                    None => {
+                        self.signals.insert(r.name.clone(), value.clone());
+                    }
+                },
+                None => {
+                    self.signals.remove(&r.name);
+                }
+            }
+            let jacobians = &self.reading.jacobians;
+            if jacobians.is_empty() {
+                self.jacobians.remove(&r.name);
+                continue;
+            }
+            let by_effector = self.jacobians.entry(r.name.clone()).or_default();
+            let same_effectors = by_effector.len() == jacobians.len()
+                && jacobians.iter().all(|(e, _)| by_effector.contains_key(e));
+            if !same_effectors {
+                by_effector.clear();
+            }
+            for (effector, j) in jacobians {
+                match by_effector.get_mut(effector) {
+                    Some(to) if to.shape() == j.shape() => to.copy_from(j),
+                    Some(to) => *to = j.clone(),
+                    None => {
+                        by_effector.insert(effector.clone(), j.clone());
+                    }
+                }
+            }
+        }
+        self.read_worlds(robot, resources);
+    }
+
+    /// An effector's state into its entry (left out if its ranges do not convert, as
+    /// [`of_robot`](Self::of_robot) leaves it out).
+    fn read_effector(&mut self, robot: &dyn crate::Robot, name: &ResourceName) {
+        let read = match &mut self.status {
+            Some(status) => robot.effector_into(name, status),
+            None => {
+                self.status = robot.effector(name);
+                self.status.is_some()
+            }
+        };
+        let status = self.status.as_ref().filter(|_| read);
+        let Some(status) = status else {
+            self.effectors.remove(name);
+            return;
+        };
+        let (position, ranges) = self.effectors.entry(name.clone()).or_default();
+        position.clone_from(&status.position);
+        ranges.clear();
+        for r in &status.ranges {
+            match r.to_range() {
+                Ok(range) => ranges.push(range),
+                Err(_) => {
+                    self.effectors.remove(name);
+                    return;
+                }
+            }
+        }
+    }
+
+    /// The chains and occupancy of `robot`'s resources, kept while they are the same `Arc`s.
+    fn read_worlds(&mut self, robot: &dyn crate::Robot, resources: &ResourceSet) {
+        let (mut chains, mut worlds) = (0, 0);
+        let mut same = true;
+        for r in resources.resources() {
+            if r.role == Role::Effector {
+                let chain = robot.chain(&r.name);
+                chains += usize::from(chain.is_some());
+                same &= match (&chain, self.chains.get(&r.name)) {
+                    (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                    (None, None) => true,
+                    _ => false,
+                };
+            } else if r.ty == SignalType::Position {
+                let world = robot.occupancy(&r.name);
+                worlds += usize::from(world.is_some());
+                same &= match (&world, self.occupancy.get(&r.name)) {
+                    (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                    (None, None) => true,
+                    _ => false,
+                };
+            }
+        }
+        if same && chains == self.chains.len() && worlds == self.occupancy.len() {
+            return;
+        }
         let mut chains = BTreeMap::new();
         let mut occupancy = BTreeMap::new();
         for r in resources.resources() {
             if r.role == Role::Effector {
-                if let Some(e) = robot.effector(&r.name)
-                    && let Ok(state) = effector_state(&e)
-                {
-                    snapshot.effectors.insert(r.name.clone(), state);
-                }
                 if let Some(chain) = robot.chain(&r.name) {
                     chains.insert(r.name.clone(), chain);
                 }
-                continue;
-            }
-            // Only a position plans (the harmonic potential's feedback).
-            if r.ty == SignalType::Position
+            } else if r.ty == SignalType::Position
                 && let Some(o) = robot.occupancy(&r.name)
             {
+                // Only a position plans (the harmonic potential's feedback).
                 occupancy.insert(r.name.clone(), o);
             }
-            let Some(sensed) = robot.sense(&r.name) else {
-                continue;
-            };
-            if let Some(value) = sensed.value {
-                snapshot.signals.insert(r.name.clone(), value);
-            }
-            for (effector, j) in sensed.jacobians {
-                snapshot.insert_jacobian(r.name.clone(), effector, j);
-            }
         }
-        snapshot.chains = Arc::new(chains);
-        snapshot.occupancy = Arc::new(occupancy);
-        snapshot
+        self.chains = Arc::new(chains);
+        self.occupancy = Arc::new(occupancy);
     }
 }
 

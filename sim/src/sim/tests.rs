@@ -513,3 +513,58 @@ fn a_reading_is_the_same_whether_or_not_the_steps_before_it_were_read() {
         last = Some(reading);
     }
 }
+
+/// A snapshot read into the last cycle's is the one read afresh, as readings come and go (the
+/// head turns from the ball and back) and the arm moves.
+#[test]
+fn a_snapshot_read_in_place_is_the_one_read_afresh() {
+    use cb_actors::law::Snapshot;
+    use cb_services::Plant;
+    let model = Model::dexter();
+    let mut sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+    let all = sim.resources();
+    let names: Vec<ResourceName> = all.resources().iter().map(|r| r.name.clone()).collect();
+    let effectors: Vec<ResourceName> = all
+        .resources()
+        .iter()
+        .filter(|r| r.role == Role::Effector)
+        .map(|r| r.name.clone())
+        .collect();
+    let arm = r("right_arm");
+    let mut kept = Snapshot::default();
+    let (mut present, mut absent) = (0, 0);
+    for k in 0..40 {
+        let head = if k % 7 < 3 { [1.2, 0.0] } else { [-0.35, 0.95] };
+        sim.place("head", &head).unwrap();
+        let q = if k % 10 < 5 { [0.4; 7] } else { [-0.3; 7] };
+        sim.command(&arm, &q).unwrap();
+        sim.step(2);
+        kept.read_robot(&sim, &all);
+        let fresh = Snapshot::of_robot(&sim, &all);
+        for n in &names {
+            assert_eq!(kept.signal(n), fresh.signal(n), "`{n}` at k = {k}");
+            if fresh.signal(n).is_some() {
+                present += 1;
+            } else {
+                absent += 1;
+            }
+            for e in &effectors {
+                let (a, b) = (kept.jacobian(n, e), fresh.jacobian(n, e));
+                assert_eq!(
+                    a.map(|j| j.into_owned()),
+                    b.map(|j| j.into_owned()),
+                    "d`{n}`/d`{e}` at k = {k}"
+                );
+            }
+        }
+        for e in &effectors {
+            let (a, b) = (kept.effector(e).unwrap(), fresh.effector(e).unwrap());
+            assert_eq!((a.position, a.ranges), (b.position, b.ranges), "`{e}`");
+            assert_eq!(kept.chain(e).is_some(), fresh.chain(e).is_some());
+        }
+        for n in &names {
+            assert_eq!(kept.occupancy(n).is_some(), fresh.occupancy(n).is_some());
+        }
+    }
+    assert!(present > 0 && absent > 0, "readings came and went");
+}

@@ -136,9 +136,10 @@ fn run(
     let mut bound = BoundLaw::bind(law, resources).map_err(Box::new)?;
     let dt = sim.config().dt * STEPS_PER_CYCLE as f64;
     let t0 = sim.time();
+    let mut snapshot = Snapshot::default();
     while sim.time() - t0 < LIMIT {
-        let mut snapshot = Snapshot::of_robot(&*sim, resources);
-        snapshot.insert_signal(centre.clone(), centred.clone());
+        snapshot.read_robot(&*sim, resources);
+        snapshot.set_signal(centre, centred);
         let step = bound.step(&snapshot, dt)?;
         for c in &step.commands {
             sim.command(&c.effector, &c.position)?;

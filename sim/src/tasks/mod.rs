@@ -33,6 +33,7 @@
 //! same episodes, bit for bit, for a seed (a test checks it, and the `episodes` bench on every
 //! run).
 
+use std::cell::{Ref, RefCell};
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::Duration;
@@ -280,6 +281,8 @@ struct Body {
     values: BTreeMap<ResourceName, Signal>,
     searches: BTreeMap<ResourceName, Search>,
     rng: ChaCha8Rng,
+    /// The last cycle's snapshot, which the next is read into (see [`Body::snapshot`]).
+    view: RefCell<Snapshot>,
 }
 
 impl Body {
@@ -287,10 +290,26 @@ impl Body {
         self.sim.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    fn snapshot(&self) -> Snapshot {
+    /// The robot's resources and the references now, read into the last snapshot
+    /// ([`Snapshot::read_robot`]: the same snapshot as one read afresh, without allocating).
+    /// Panics if the last one is still borrowed.
+    fn snapshot(&self) -> Ref<'_, Snapshot> {
+        {
+            let mut view = self.view.borrow_mut();
+            view.read_robot(&*self.sim(), &self.resources);
+            for (n, v) in &self.values {
+                view.set_signal(n, v);
+            }
+        }
+        self.view.borrow()
+    }
+
+    /// [`snapshot`](Self::snapshot) as a value of its own, for a caller that goes on to
+    /// change the body.
+    fn fresh_snapshot(&self) -> Snapshot {
         let mut s = Snapshot::of_robot(&*self.sim(), &self.resources);
         for (n, v) in &self.values {
-            s.insert_signal(n.clone(), v.clone());
+            s.set_signal(n, v);
         }
         s
     }
@@ -376,6 +395,7 @@ impl SchemaEnv {
             values: BTreeMap::new(),
             searches: BTreeMap::new(),
             rng: ChaCha8Rng::seed_from_u64(0),
+            view: RefCell::default(),
         };
         let program = Program::bind(schema, lookup, &mut body, &all, 0)?;
         Ok(Self {
@@ -508,7 +528,7 @@ impl Environment for SchemaEnv {
     fn act(&mut self, action: usize) -> Result<State, RunError> {
         let s = self.program.act(action, &mut self.body)?;
         if self.program.goals.is_goal(&s) {
-            let snapshot = self.body.snapshot();
+            let snapshot = self.body.fresh_snapshot();
             self.program.remember(&mut self.body, &snapshot);
         }
         Ok(s)

@@ -374,8 +374,7 @@ impl Program {
         } = self.start_law(action, body)?;
         let dt = body.dt();
         loop {
-            let snapshot = body.snapshot();
-            let step = law.step(&snapshot, dt)?;
+            let step = law.step(&*body.snapshot(), dt)?;
             {
                 let mut sim = body.sim();
                 for c in &step.commands {
@@ -521,7 +520,7 @@ impl Program {
             s = self.act(a, body)?;
         }
         if self.goals.is_goal(&s) {
-            let snapshot = body.snapshot();
+            let snapshot = body.fresh_snapshot();
             self.remember(body, &snapshot);
         }
         Ok(s)

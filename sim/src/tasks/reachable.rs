@@ -111,9 +111,10 @@ fn reaches(
     })?;
     let dt = sim.config().dt * STEPS_PER_CYCLE as f64;
     let cycles = (ORACLE_SECONDS / dt).ceil() as usize;
+    let mut snapshot = Snapshot::default();
     for _ in 0..cycles {
-        let mut snapshot = Snapshot::of_robot(&sim, &set);
-        snapshot.insert_signal(target.clone(), goal.clone());
+        snapshot.read_robot(&sim, &set);
+        snapshot.set_signal(&target, &goal);
         let Ok(step) = law.step(&snapshot, dt) else {
             return Ok(false);
         };
@@ -124,7 +125,7 @@ fn reaches(
         }
         sim.step(STEPS_PER_CYCLE);
     }
-    let snapshot = Snapshot::of_robot(&sim, &set);
+    snapshot.read_robot(&sim, &set);
     let Some(hand) = snapshot.signal(sensor) else {
         return Ok(false);
     };
