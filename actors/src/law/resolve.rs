@@ -3,7 +3,7 @@
 //! subscribed to.
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use cb_runtime::node::{Node, NodeError};
@@ -228,7 +228,7 @@ pub(super) async fn robot_info(node: &Node, uri: &Uri) -> Result<RobotInfo, Stri
 /// The chains `kinematics` describes, added to `chains` under node `on`'s names; one that does
 /// not build is left out (a controller that needs it then says the plant has no chain).
 fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
-    let model = match RobotModel::from_urdf_str(&kinematics.urdf) {
+    let model = match URDFS.get(&kinematics.urdf) {
         Ok(m) => m,
         Err(e) => {
             tracing::debug!(node = on, "the robot's URDF does not read: {e}");
@@ -244,6 +244,44 @@ fn chains_of(on: &str, kinematics: &RobotKinematics, chains: &mut Chains) {
             continue;
         };
         chains.insert(address.name().clone(), Arc::new(chain));
+    }
+}
+
+/// How many parsed URDFs [`Urdfs`] keeps.
+const URDFS_KEPT: usize = 4;
+
+/// The robot models the last few URDFs describe, each parsed once (keyed by the text), the
+/// most recently used last.
+struct Urdfs(Mutex<Vec<(String, Arc<RobotModel>)>>);
+
+/// The process's parsed URDFs: a law binds again for every action of an episode, and reading
+/// the robot's URDF was most of a bind's work.
+static URDFS: Urdfs = Urdfs::new();
+
+impl Urdfs {
+    const fn new() -> Self {
+        Self(Mutex::new(Vec::new()))
+    }
+
+    /// The model `urdf` describes. A URDF that does not read is not kept.
+    fn get(&self, urdf: &str) -> Result<Arc<RobotModel>, cb_services::kinematics::KinematicsError> {
+        let kept = || self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        {
+            let mut kept = kept();
+            if let Some(i) = kept.iter().position(|(text, _)| text == urdf) {
+                let hit = kept.remove(i);
+                let model = Arc::clone(&hit.1);
+                kept.push(hit);
+                return Ok(model);
+            }
+        }
+        let model = Arc::new(RobotModel::from_urdf_str(urdf)?);
+        let mut kept = kept();
+        kept.push((urdf.to_string(), Arc::clone(&model)));
+        if kept.len() > URDFS_KEPT {
+            kept.remove(0);
+        }
+        Ok(model)
     }
 }
 
@@ -292,5 +330,30 @@ async fn known(node: &Node, on: &str, kind: ServiceKind) -> Vec<String> {
             .filter_map(|i| Some(format!("{} ({})", Address::of(&i.uri).ok()?, i.ty)))
             .collect(),
         Err(_) => Vec::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_urdf_is_read_once_while_it_is_among_the_last_few_and_a_bad_one_is_not_kept() {
+        let (panda, elbow) = (
+            include_str!("../../../models/panda.urdf"),
+            include_str!("../../../models/elbow.urdf"),
+        );
+        let models = Urdfs::new();
+        let first = models.get(panda).unwrap();
+        assert!(Arc::ptr_eq(&first, &models.get(panda).unwrap()));
+        assert!(models.get("<robot name=").is_err());
+        assert!(
+            models.get("<robot name=").is_err(),
+            "still refused, not kept"
+        );
+        let other = models.get(elbow).unwrap();
+        assert!(!Arc::ptr_eq(&first, &other));
+        assert!(Arc::ptr_eq(&first, &models.get(panda).unwrap()));
+        assert_eq!(models.0.lock().unwrap().len(), 2);
     }
 }
