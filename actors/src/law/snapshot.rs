@@ -158,19 +158,11 @@ impl Snapshot {
             if r.role == Role::Effector {
                 let chain = robot.chain(&r.name);
                 chains += usize::from(chain.is_some());
-                same &= match (&chain, self.chains.get(&r.name)) {
-                    (Some(a), Some(b)) => Arc::ptr_eq(a, b),
-                    (None, None) => true,
-                    _ => false,
-                };
+                same &= same_arc(chain.as_ref(), self.chains.get(&r.name));
             } else if r.ty == SignalType::Position {
                 let world = robot.occupancy(&r.name);
                 worlds += usize::from(world.is_some());
-                same &= match (&world, self.occupancy.get(&r.name)) {
-                    (Some(a), Some(b)) => Arc::ptr_eq(a, b),
-                    (None, None) => true,
-                    _ => false,
-                };
+                same &= same_arc(world.as_ref(), self.occupancy.get(&r.name));
             }
         }
         if same && chains == self.chains.len() && worlds == self.occupancy.len() {
@@ -192,6 +184,14 @@ impl Snapshot {
         }
         self.chains = Arc::new(chains);
         self.occupancy = Arc::new(occupancy);
+    }
+}
+
+/// Whether both are the same `Arc`, or both are absent.
+fn same_arc<T>(a: Option<&Arc<T>>, b: Option<&Arc<T>>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+        (a, b) => a.is_none() && b.is_none(),
     }
 }
 
