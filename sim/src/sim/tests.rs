@@ -1,4 +1,5 @@
 use super::*;
+use cb_services::ResourceSet;
 use cb_services::math::Vector3;
 
 fn dexter() -> Sim {
