@@ -16,7 +16,8 @@
 //! Each cycle is timed on its own; the program prints the rate, p50 and p99, and the ratios
 //! against the direct call (and the ping-pong) measured in the same run. In 1 and 2 the
 //! simulation steps between cycles, untimed. Then the law against a child paced at 1,000
-//! frames a second: cycles run and frames skipped.
+//! frames a second: cycles run, frames skipped, and the pause before each cycle that skipped;
+//! beside it, a bare thread sleeping to the same deadlines, and how often it woke a period late.
 //!
 //! (Learning episodes per second, on both paths, are the `episodes` bench's.)
 //!
@@ -471,11 +472,25 @@ fn at_one_khz() {
         }
         let (skipped, first) = (runner.skipped_frames(), runner.time());
         let (mut stepped, start) = (0u64, Instant::now());
+        // Beside the law, over the same three seconds: a bare thread sleeping to 1 ms
+        // deadlines, and when it woke more than a period late (the machine's scheduler).
+        let sleeper = sleeper(start, Duration::from_millis(1), Duration::from_secs(3));
+        // The pause before each cycle (from the start of the one before), and when each cycle
+        // that skipped a frame came (since the start) after how long a pause.
+        let (mut last, mut pauses, mut at_skips) = (Instant::now(), Vec::new(), Vec::new());
         while start.elapsed() < Duration::from_secs(3) {
             runner.wait_frame(Some(Duration::from_secs(1))).await;
+            let before = runner.skipped_frames();
+            let now = Instant::now();
             if matches!(runner.cycle().await, Cycle::Stepped(_)) {
                 stepped += 1;
+                let pause = now.duration_since(last).as_secs_f64() * 1e3;
+                pauses.push(pause);
+                if runner.skipped_frames() > before {
+                    at_skips.push((now.duration_since(start).as_secs_f64(), pause));
+                }
             }
+            last = now;
         }
         let wall = start.elapsed().as_secs_f64();
         let simulated = runner.time().unwrap_or(0.0) - first.unwrap_or(0.0);
@@ -485,9 +500,62 @@ fn at_one_khz() {
             stepped as f64 / wall,
             runner.skipped_frames() - skipped,
         );
+        pauses.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            pauses
+                .get((q * pauses.len() as f64) as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        let shown = |v: &[(f64, f64)]| {
+            let v: Vec<String> = v
+                .iter()
+                .map(|(t, p)| format!("{t:.3} s ({p:.2})"))
+                .collect();
+            v.join(", ")
+        };
+        println!(
+            "  pause between cycles: p50 {:.3} ms, p99 {:.3} ms, longest {:.2} ms; the cycles \
+             that skipped came at [{}] (ms since the cycle before)",
+            at(0.5),
+            at(0.99),
+            pauses.last().copied().unwrap_or(0.0),
+            shown(&at_skips),
+        );
+        let late = sleeper.join().expect("the sleeper ran");
+        println!(
+            "  beside it, a bare thread sleeping to 1 ms deadlines woke more than a period late \
+             {} times: at [{}] (ms late)",
+            late.len(),
+            shown(&late),
+        );
         let _ = done.0.send(());
     });
     block_on(done.1).expect("the law ran");
+}
+
+/// A thread that sleeps to each of `period`'s deadlines from `start` for `span`: when it woke
+/// more than a period late (seconds since `start`) and by how much (ms).
+fn sleeper(
+    start: Instant,
+    period: Duration,
+    span: Duration,
+) -> std::thread::JoinHandle<Vec<(f64, f64)>> {
+    std::thread::spawn(move || {
+        let (mut deadline, mut late) = (start, Vec::new());
+        while deadline < start + span {
+            deadline += period;
+            if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            let by = Instant::now().duration_since(deadline);
+            if by > period {
+                let at = deadline.duration_since(start).as_secs_f64();
+                late.push((at, by.as_secs_f64() * 1e3));
+            }
+        }
+        late
+    })
 }
 
 /// The child of [`across_processes`]: Dexter served as node `remote` in lockstep, stepped and

@@ -1,14 +1,19 @@
 //! Serving a simulation on a node: its resources as services ([`cb_actors::serve_robot`]), its
 //! frames published after every step, and a pacer that steps it against the wall clock.
 //!
-//! The pacer keeps simulated time at `factor` times wall time: every tick (a few milliseconds of
-//! wall time) it steps as many fixed steps as are owed, at most a second's worth at once (so a
-//! stalled process catches up without a burst that would starve the laws). In
+//! The pacer keeps simulated time at `factor` times wall time: every tick (one step's worth of
+//! wall time, between 1 and 10 ms) it steps as many fixed steps as are owed, at most a second's
+//! worth at once (so a stalled process catches up without a burst that would starve the laws),
+//! and publishes one frame. It is a thread of its own that sleeps to each tick's deadline, so
+//! its ticks neither drift nor wait for other tasks: a tick of 1 ms is 1,000 frames a second
+//! (on the node's runtime, whose timer rounds up to the millisecond, it was about 885). In
 //! [`Pace::Lockstep`] nothing steps the simulation but its owner, through [`SimHost::step`]:
 //! the deterministic mode for learning, tests and benchmarks.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
-use std::time::Duration;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use cb_actors::{FrameFeed, RobotServices, serve_robot};
 use cb_runtime::node::{Node, NodeError};
@@ -45,6 +50,8 @@ impl Pace {
 pub enum HostError {
     #[error("the simulation's speed factor must be above zero, got {0}")]
     Pace(f64),
+    #[error("cannot start the pacer's thread: {0}")]
+    Pacer(String),
     #[error(transparent)]
     Node(#[from] NodeError),
 }
@@ -54,7 +61,14 @@ pub enum HostError {
 pub struct SimHost {
     sim: Arc<Mutex<Sim>>,
     services: RobotServices,
-    pacer: Option<tokio::task::JoinHandle<()>>,
+    pacer: Option<Pacer>,
+}
+
+/// The pacer's thread, and the flag that stops it.
+#[derive(Debug)]
+struct Pacer {
+    stop: Arc<AtomicBool>,
+    thread: JoinHandle<()>,
 }
 
 impl SimHost {
@@ -84,10 +98,19 @@ impl SimHost {
             .to_string();
         let services = serve_robot(node, &name, &sim)?;
         services.feed().publish();
-        let pacer = pace.factor().map(|factor| {
-            let (sim, feed) = (Arc::clone(&sim), Arc::clone(services.feed()));
-            node.spawn(pace_loop(sim, feed, dt, factor))
-        });
+        let pacer = match pace.factor() {
+            Some(factor) => {
+                let (sim, feed) = (Arc::clone(&sim), Arc::clone(services.feed()));
+                let stop = Arc::new(AtomicBool::new(false));
+                let flag = Arc::clone(&stop);
+                let thread = std::thread::Builder::new()
+                    .name(format!("cb-pacer-{name}"))
+                    .spawn(move || pace_loop(&sim, &feed, dt, factor, &flag))
+                    .map_err(|e| HostError::Pacer(e.to_string()))?;
+                Some(Pacer { stop, thread })
+            }
+            None => None,
+        };
         Ok(Self {
             sim,
             services,
@@ -123,21 +146,37 @@ impl SimHost {
 
 impl Drop for SimHost {
     fn drop(&mut self) {
-        if let Some(p) = self.pacer.take() {
-            p.abort();
+        if let Some(pacer) = self.pacer.take() {
+            pacer.stop.store(true, Ordering::Relaxed);
+            pacer.thread.thread().unpark();
+            // It stops within a step: it is asleep, or stepping at most a second's worth.
+            let _ = pacer.thread.join();
         }
     }
 }
 
-async fn pace_loop(sim: Arc<Mutex<Sim>>, feed: Arc<FrameFeed>, dt: f64, factor: f64) {
+/// The pacer's loop (see the module documentation), until `stop`. Each tick's deadline is the
+/// start plus a whole number of ticks, so lateness never adds up; a tick that comes more than
+/// a tick late steps what is owed and goes on from the next deadline still ahead.
+fn pace_loop(sim: &Mutex<Sim>, feed: &FrameFeed, dt: f64, factor: f64, stop: &AtomicBool) {
     let tick = Duration::from_secs_f64((dt / factor).clamp(0.001, 0.01));
-    let mut ticks = tokio::time::interval(tick);
-    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let start = tokio::time::Instant::now();
+    let start = Instant::now();
+    let mut deadline = start;
     let mut done: u64 = 0;
     let burst = (factor / dt).ceil().max(1.0) as u64;
-    loop {
-        ticks.tick().await;
+    while !stop.load(Ordering::Relaxed) {
+        deadline += tick;
+        let now = Instant::now();
+        if deadline > now {
+            // Woken early (by `drop`, or spuriously): the loop looks at the flag and the time.
+            std::thread::park_timeout(deadline - now);
+            if Instant::now() < deadline {
+                deadline -= tick;
+                continue;
+            }
+        } else if now - deadline > tick {
+            deadline = now;
+        }
         let owed = (start.elapsed().as_secs_f64() * factor / dt) as u64;
         let n = owed.saturating_sub(done).min(burst);
         if n > 0 {
@@ -157,6 +196,35 @@ mod tests {
 
     use super::*;
     use crate::{Model, SimConfig};
+
+    /// A paced host steps on its own thread, never ahead of its factor times wall time, and
+    /// nothing steps or publishes once it is dropped.
+    #[test]
+    fn a_paced_host_steps_on_its_own_and_stops_when_dropped() {
+        let node = Node::start(&NodeConfig::new("host-paced", &[], &[])).unwrap();
+        let model = Model::dexter();
+        let sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+        let dt = sim.config().dt;
+        let started = Instant::now();
+        let host = SimHost::start(&node, sim, Pace::Fast { factor: 10.0 }).unwrap();
+        let (sim, feed) = (Arc::clone(host.sim()), Arc::clone(host.services().feed()));
+        let time = || sim.lock().unwrap().time();
+        while time() < 0.2 && started.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let wall = started.elapsed().as_secs_f64();
+        assert!(time() >= 0.2, "the pacer stepped: {} s", time());
+        assert!(
+            time() <= 10.0 * wall + dt,
+            "{} s simulated in {wall} s",
+            time()
+        );
+        assert!(feed.published() > 1, "frames were published");
+        drop(host);
+        let (after, frames) = (time(), feed.published());
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!((time(), feed.published()), (after, frames));
+    }
 
     /// Frames are read into frames published before once nothing holds those: each is what the
     /// robot reads at its step, and a frame a subscriber still holds is never written again.
