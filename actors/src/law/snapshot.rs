@@ -102,7 +102,11 @@ impl Snapshot {
                 self.jacobians.remove(&r.name);
                 continue;
             }
-            let by_effector = self.jacobians.entry(r.name.clone()).or_default();
+            // Looked up before inserting: an entry by key would clone the name every cycle.
+            let by_effector = match self.jacobians.get_mut(&r.name) {
+                Some(by_effector) => by_effector,
+                None => self.jacobians.entry(r.name.clone()).or_default(),
+            };
             let same_effectors = by_effector.len() == jacobians.len()
                 && jacobians.iter().all(|(e, _)| by_effector.contains_key(e));
             if !same_effectors {
@@ -136,7 +140,10 @@ impl Snapshot {
             self.effectors.remove(name);
             return;
         };
-        let (position, ranges) = self.effectors.entry(name.clone()).or_default();
+        let (position, ranges) = match self.effectors.get_mut(name) {
+            Some(entry) => entry,
+            None => self.effectors.entry(name.clone()).or_default(),
+        };
         position.clone_from(&status.position);
         ranges.clear();
         for r in &status.ranges {

@@ -304,6 +304,12 @@ impl Body {
         self.view.borrow()
     }
 
+    /// The snapshot [`snapshot`](Self::snapshot) read last, not read again: for a caller that
+    /// knows nothing has changed since (the robot has not stepped, no reference was set).
+    fn last_snapshot(&self) -> Ref<'_, Snapshot> {
+        self.view.borrow()
+    }
+
     /// [`snapshot`](Self::snapshot) as a value of its own, for a caller that goes on to
     /// change the body.
     fn fresh_snapshot(&self) -> Snapshot {

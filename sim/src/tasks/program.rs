@@ -373,8 +373,16 @@ impl Program {
             limit,
         } = self.start_law(action, body)?;
         let dt = body.dt();
+        // After the first cycle, `after_cycle` has read the snapshot since the robot stepped,
+        // and nothing changes before the next cycle: that is the one the law steps on.
+        let mut read = true;
         loop {
-            let step = law.step(&*body.snapshot(), dt)?;
+            let step = if read {
+                law.step(&*body.snapshot(), dt)?
+            } else {
+                law.step(&*body.last_snapshot(), dt)?
+            };
+            read = false;
             {
                 let mut sim = body.sim();
                 for c in &step.commands {
