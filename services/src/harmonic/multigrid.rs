@@ -51,12 +51,13 @@ impl Csr {
         if self.unit { -1.0 } else { self.val[k] }
     }
 
-    /// `sum_j a_ij x_j` over the off-diagonal entries of row `i`.
-    #[inline]
-    fn off_diagonal(&self, i: usize, x: &[f64]) -> f64 {
+    /// `sum_j a_ij x_j` over the off-diagonal entries of row `i`, for a matrix whose `unit`
+    /// is `UNIT` (the row loops below take the branch once, not once a row).
+    #[inline(always)]
+    fn off_diagonal<const UNIT: bool>(&self, i: usize, x: &[f64]) -> f64 {
         let (s, e) = (self.ptr[i] as usize, self.ptr[i + 1] as usize);
         let cols = &self.col[s..e];
-        if self.unit {
+        if UNIT {
             -cols.iter().map(|&c| x[c as usize]).sum::<f64>()
         } else {
             cols.iter()
@@ -68,27 +69,55 @@ impl Csr {
 
     /// `y = A x`.
     fn apply(&self, x: &[f64], y: &mut [f64]) {
-        for (i, yi) in y.iter_mut().enumerate() {
-            *yi = self.diag[i] * x[i] + self.off_diagonal(i, x);
+        fn rows<const UNIT: bool>(a: &Csr, x: &[f64], y: &mut [f64]) {
+            for (i, yi) in y.iter_mut().enumerate() {
+                *yi = a.diag[i] * x[i] + a.off_diagonal::<UNIT>(i, x);
+            }
+        }
+        if self.unit {
+            rows::<true>(self, x, y);
+        } else {
+            rows::<false>(self, x, y);
         }
     }
 
     /// `r = b - A x`.
     fn residual(&self, x: &[f64], b: &[f64], r: &mut [f64]) {
-        for (i, ri) in r.iter_mut().enumerate() {
-            *ri = b[i] - self.diag[i] * x[i] - self.off_diagonal(i, x);
+        fn rows<const UNIT: bool>(a: &Csr, x: &[f64], b: &[f64], r: &mut [f64]) {
+            for (i, ri) in r.iter_mut().enumerate() {
+                *ri = b[i] - a.diag[i] * x[i] - a.off_diagonal::<UNIT>(i, x);
+            }
+        }
+        if self.unit {
+            rows::<true>(self, x, b, r);
+        } else {
+            rows::<false>(self, x, b, r);
         }
     }
 
     fn gauss_seidel_forward(&self, x: &mut [f64], b: &[f64]) {
-        for i in 0..self.n() {
-            x[i] = (b[i] - self.off_diagonal(i, x)) / self.diag[i];
+        fn rows<const UNIT: bool>(a: &Csr, x: &mut [f64], b: &[f64]) {
+            for i in 0..a.n() {
+                x[i] = (b[i] - a.off_diagonal::<UNIT>(i, x)) / a.diag[i];
+            }
+        }
+        if self.unit {
+            rows::<true>(self, x, b);
+        } else {
+            rows::<false>(self, x, b);
         }
     }
 
     fn gauss_seidel_backward(&self, x: &mut [f64], b: &[f64]) {
-        for i in (0..self.n()).rev() {
-            x[i] = (b[i] - self.off_diagonal(i, x)) / self.diag[i];
+        fn rows<const UNIT: bool>(a: &Csr, x: &mut [f64], b: &[f64]) {
+            for i in (0..a.n()).rev() {
+                x[i] = (b[i] - a.off_diagonal::<UNIT>(i, x)) / a.diag[i];
+            }
+        }
+        if self.unit {
+            rows::<true>(self, x, b);
+        } else {
+            rows::<false>(self, x, b);
         }
     }
 }
