@@ -378,11 +378,18 @@ impl TraceContext {
     }
 
     pub fn trace_hex(&self) -> String {
-        format!("{:032x}", self.trace_id)
+        let mut hex = [0u8; 32];
+        write_hex(self.trace_id, &mut hex);
+        String::from_utf8(hex.to_vec()).expect("hex digits are ASCII")
     }
 
+    /// The `traceparent` (every command and frame carries one: written digit by digit, as
+    /// `format!`'s hex of a `u128` was a microsecond of a control cycle).
     pub fn to_traceparent(&self) -> String {
-        format!("00-{:032x}-{:016x}-01", self.trace_id, self.span_id)
+        let mut text = *b"00-00000000000000000000000000000000-0000000000000000-01";
+        write_hex(self.trace_id, &mut text[3..35]);
+        write_hex(u128::from(self.span_id), &mut text[36..52]);
+        String::from_utf8(text.to_vec()).expect("hex digits are ASCII")
     }
 
     /// Parses a `traceparent`; `None` when it is not one (the request is then traced on its own).
@@ -400,6 +407,15 @@ impl TraceContext {
 }
 
 static NEXT_TRACE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+/// `value`'s lowest `out.len()` hex digits into `out`, most significant first, in lower case.
+fn write_hex(value: u128, out: &mut [u8]) {
+    const DIGITS: &[u8; 16] = b"0123456789abcdef";
+    let n = out.len();
+    for (k, digit) in out.iter_mut().enumerate() {
+        *digit = DIGITS[((value >> (4 * (n - 1 - k))) & 0xf) as usize];
+    }
+}
 
 /// Why a message could not be read or an address could not be made.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -621,6 +637,31 @@ mod tests {
         assert_eq!(
             encode(&Reply::error(ErrorCode::NotFound, "x")),
             br#"{"v":1,"error":{"code":"not_found","message":"x"}}"#
+        );
+    }
+
+    #[test]
+    fn a_traceparent_is_the_w3c_text_of_its_ids() {
+        let cases = [
+            (1u128, 1u64),
+            (u128::MAX, u64::MAX),
+            (
+                0x0123_4567_89ab_cdef_fedc_ba98_7654_3210,
+                0x00f0_0000_0000_0a0b,
+            ),
+        ];
+        for (trace_id, span_id) in cases {
+            let t = TraceContext { trace_id, span_id };
+            assert_eq!(
+                t.to_traceparent(),
+                format!("00-{trace_id:032x}-{span_id:016x}-01")
+            );
+            assert_eq!(t.trace_hex(), format!("{trace_id:032x}"));
+        }
+        let t = TraceContext::new_root();
+        assert_eq!(
+            t.to_traceparent(),
+            format!("00-{:032x}-{:016x}-01", t.trace_id, t.span_id)
         );
     }
 
