@@ -383,8 +383,8 @@ impl TraceContext {
         String::from_utf8(hex.to_vec()).expect("hex digits are ASCII")
     }
 
-    /// The `traceparent` (every command and frame carries one: written digit by digit, as
-    /// `format!`'s hex of a `u128` was a microsecond of a control cycle).
+    /// The `traceparent`. Every command and frame carries one, so it is written digit by digit:
+    /// a third of the time `format!`'s hex of a `u128` takes.
     pub fn to_traceparent(&self) -> String {
         let mut text = *b"00-00000000000000000000000000000000-0000000000000000-01";
         write_hex(self.trace_id, &mut text[3..35]);
