@@ -289,6 +289,17 @@ fn the_hand_plans_its_own_field_toward_a_goal_reference() {
         (planned - phi).abs() <= 1e-6 * phi,
         "the warm plan gives {planned}, a cold one {phi}"
     );
+    // Back to the first cell, and to the second again (a goal whose estimate swings between
+    // two cells): the plans kept for them, no new one.
+    for at in [goal, moved, goal] {
+        arm.set_reference("goal", goal_signal(&at)).unwrap();
+        bound.step(&arm, 0.01).unwrap();
+        assert_eq!(
+            bound.controllers()[0].plans(),
+            2,
+            "the plan for {at} was kept"
+        );
+    }
     // The world changes (the wall moves): a new occupancy, a new plan.
     world
         .set_pose("wall", Isometry3::translation(0.4, 0.05, 0.3))

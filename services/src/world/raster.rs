@@ -1,5 +1,6 @@
 //! Occupancy of a planning grid from the collision world, and the harmonic field planned on it.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use parry3d_f64::bounding_volume::BoundingVolume;
@@ -309,12 +310,19 @@ impl Occupancy {
 /// from the last plan's potential (a warm start: [`harmonic::solve`]). A controller whose goal
 /// is a sensed position (a ball triangulated by a stereo head, jittering by a centimetre or
 /// so) holds one: the hysteresis keeps the jitter from flipping the plan between two cells.
+///
+/// It keeps its last two plans, the newest first, and takes any of them that fits:
+/// a goal whose estimate swings between two cells (uBot-5's, as it drives, flipped at every
+/// plan: 451 plans in one seed of FETCH) is planned once for each.
 #[derive(Clone, Debug)]
 pub struct FieldPlanner {
     config: SolverConfig,
-    last: Option<Planned>,
+    recent: VecDeque<Planned>,
     plans: u64,
 }
+
+/// The plans a [`FieldPlanner`] keeps.
+const KEPT_PLANS: usize = 2;
 
 #[derive(Clone, Debug)]
 struct Planned {
@@ -335,15 +343,15 @@ impl FieldPlanner {
     pub fn new(config: SolverConfig) -> Self {
         Self {
             config,
-            last: None,
+            recent: VecDeque::with_capacity(KEPT_PLANS),
             plans: 0,
         }
     }
 
-    /// The field toward `goal` over `occupancy`: the last one if the occupancy is the same and
+    /// The field toward `goal` over `occupancy`: a kept one if the occupancy is the same and
     /// the goal is within a cell of where that plan was made for or in the same cell, else a
-    /// new plan. A refused goal (outside the grid, with no free cell near it) or a failed solve
-    /// leaves the last plan as it was.
+    /// new plan, warm-started from the newest. A refused goal (outside the grid, with no free
+    /// cell near it) or a failed solve leaves the plans as they were.
     pub fn field(
         &mut self,
         occupancy: &Arc<Occupancy>,
@@ -358,36 +366,56 @@ impl FieldPlanner {
             }
             d.norm()
         };
-        if self
-            .last
-            .as_ref()
-            .is_some_and(|p| same_world(p) && offset(p) <= occupancy.frame.cell_size())
-        {
-            return Ok(&self.last.as_ref().expect("checked above").field);
+        let near = self
+            .recent
+            .iter()
+            .position(|p| same_world(p) && offset(p) <= occupancy.frame.cell_size());
+        let found = match near {
+            Some(k) => Some(k),
+            None => {
+                let cell = occupancy.goal_near(goal)?;
+                let same = self
+                    .recent
+                    .iter()
+                    .position(|p| p.goal == cell && same_world(p));
+                if same.is_none() {
+                    self.plan(occupancy, goal, cell)?;
+                }
+                same
+            }
+        };
+        if let Some(k) = found {
+            // The plan taken is the newest: the next warm start, and the first looked at.
+            let taken = self.recent.remove(k).expect("found among the kept plans");
+            self.recent.push_front(taken);
         }
-        let cell = occupancy.goal_near(goal)?;
-        let same = self
-            .last
-            .as_ref()
-            .is_some_and(|p| p.goal == cell && same_world(p));
-        if !same {
-            let grid = Grid::from_occupancy(occupancy.frame.dims(), &occupancy.occupied, &[cell])?;
-            let warm = self
-                .last
-                .as_ref()
-                .map(|p| p.field.potential())
-                .filter(|p| p.grid().dims() == grid.dims());
-            let potential = harmonic::solve(&grid, &self.config, warm)?;
-            let field = HarmonicField::new(occupancy.frame, potential)?;
-            self.plans += 1;
-            self.last = Some(Planned {
-                occupancy: Arc::clone(occupancy),
-                at: *goal,
-                goal: cell,
-                field: Arc::new(field),
-            });
-        }
-        Ok(&self.last.as_ref().expect("planned above").field)
+        Ok(&self.recent.front().expect("planned or found above").field)
+    }
+
+    /// A new plan toward `cell`, warm-started from the newest kept one, kept as the newest.
+    fn plan(
+        &mut self,
+        occupancy: &Arc<Occupancy>,
+        goal: &Point3<f64>,
+        cell: Cell,
+    ) -> Result<(), RasterError> {
+        let grid = Grid::from_occupancy(occupancy.frame.dims(), &occupancy.occupied, &[cell])?;
+        let warm = self
+            .recent
+            .front()
+            .map(|p| p.field.potential())
+            .filter(|p| p.grid().dims() == grid.dims());
+        let potential = harmonic::solve(&grid, &self.config, warm)?;
+        let field = HarmonicField::new(occupancy.frame, potential)?;
+        self.plans += 1;
+        self.recent.truncate(KEPT_PLANS - 1);
+        self.recent.push_front(Planned {
+            occupancy: Arc::clone(occupancy),
+            at: *goal,
+            goal: cell,
+            field: Arc::new(field),
+        });
+        Ok(())
     }
 
     /// How many plans it has made.
