@@ -786,10 +786,21 @@ pub(super) fn decode(role: Role, value: Value) -> Read {
 pub(super) fn effector_state(
     e: &EffectorStatus,
 ) -> Result<(Vec<f64>, Vec<JointRange>), contract::ShapeError> {
-    let ranges = e
-        .ranges
-        .iter()
-        .map(|r| r.to_range())
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok((e.position.clone(), ranges))
+    let mut state = (Vec::new(), Vec::new());
+    effector_state_into(e, &mut state)?;
+    Ok(state)
+}
+
+/// [`effector_state`] written into `state` (its buffers kept); on an error `state` is left
+/// part written.
+pub(super) fn effector_state_into(
+    e: &EffectorStatus,
+    (position, ranges): &mut (Vec<f64>, Vec<JointRange>),
+) -> Result<(), contract::ShapeError> {
+    position.clone_from(&e.position);
+    ranges.clear();
+    for r in &e.ranges {
+        ranges.push(r.to_range()?);
+    }
+    Ok(())
 }

@@ -9,6 +9,7 @@ use cb_services::math::DMatrix;
 use cb_services::world::Occupancy;
 use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal, SignalType};
 
+use super::runner::effector_state_into;
 use crate::contract::EffectorStatus;
 use crate::robot::Sensed;
 
@@ -40,12 +41,7 @@ impl Snapshot {
     /// [`insert_signal`](Self::insert_signal) of a copy of `signal`, written into the signal of
     /// that name if there is one (nothing allocated when it has the same type).
     pub fn set_signal(&mut self, name: &ResourceName, signal: &Signal) {
-        match self.signals.get_mut(name) {
-            Some(s) => s.clone_from(signal),
-            None => {
-                self.signals.insert(name.clone(), signal.clone());
-            }
-        }
+        write_signal(&mut self.signals, name, signal);
     }
 
     /// Adds (or replaces) `d(signal)/d(effector)`.
@@ -87,12 +83,7 @@ impl Snapshot {
                 continue;
             }
             match &self.reading.value {
-                Some(value) => match self.signals.get_mut(&r.name) {
-                    Some(s) => s.clone_from(value),
-                    None => {
-                        self.signals.insert(r.name.clone(), value.clone());
-                    }
-                },
+                Some(value) => write_signal(&mut self.signals, &r.name, value),
                 None => {
                     self.signals.remove(&r.name);
                 }
@@ -140,20 +131,12 @@ impl Snapshot {
             self.effectors.remove(name);
             return;
         };
-        let (position, ranges) = match self.effectors.get_mut(name) {
-            Some(entry) => entry,
+        let state = match self.effectors.get_mut(name) {
+            Some(state) => state,
             None => self.effectors.entry(name.clone()).or_default(),
         };
-        position.clone_from(&status.position);
-        ranges.clear();
-        for r in &status.ranges {
-            match r.to_range() {
-                Ok(range) => ranges.push(range),
-                Err(_) => {
-                    self.effectors.remove(name);
-                    return;
-                }
-            }
+        if effector_state_into(status, state).is_err() {
+            self.effectors.remove(name);
         }
     }
 
@@ -191,6 +174,20 @@ impl Snapshot {
         }
         self.chains = Arc::new(chains);
         self.occupancy = Arc::new(occupancy);
+    }
+}
+
+/// A copy of `signal` as `name`'s, written into the one there if there is one.
+fn write_signal(
+    signals: &mut BTreeMap<ResourceName, Signal>,
+    name: &ResourceName,
+    signal: &Signal,
+) {
+    match signals.get_mut(name) {
+        Some(s) => s.clone_from(signal),
+        None => {
+            signals.insert(name.clone(), signal.clone());
+        }
     }
 }
 
