@@ -97,7 +97,9 @@ impl Factor {
         self.fval.extend_from_slice(&other.fval);
     }
 
-    pub(super) fn shrink_to_fit(&mut self) {
+    /// Gives back the room the elimination's buffers had spare (a factor kept for replanning
+    /// holds only what it needs).
+    pub(crate) fn shrink_to_fit(&mut self) {
         self.order.shrink_to_fit();
         self.pivot.shrink_to_fit();
         self.fptr.shrink_to_fit();

@@ -116,6 +116,21 @@ pub(crate) fn separator(depth: &[u32]) -> Option<Range<usize>> {
     best
 }
 
+/// A band split for two cores: where (see [`separator`]), and what this core does if it
+/// finishes its side first, while the other core finishes (it runs at most once a solve).
+pub(crate) struct TwoSides<'a> {
+    pub(crate) separator: Range<usize>,
+    pub(crate) idle: &'a mut dyn FnMut(),
+}
+
+impl<'a> TwoSides<'a> {
+    /// Split at `separator`, with nothing to do while waiting.
+    #[cfg(test)]
+    fn at(separator: Range<usize>, idle: &'a mut dyn FnMut()) -> Self {
+        Self { separator, idle }
+    }
+}
+
 /// Buffers of the elimination, kept from band to band.
 #[derive(Debug, Default)]
 pub(crate) struct Eliminator {
@@ -152,10 +167,17 @@ impl Eliminator {
         degree: f64,
         b: &[f64],
         x: &mut [f64],
-        separator: Option<Range<usize>>,
+        split: Option<TwoSides<'_>>,
     ) -> Result<usize, TooDense> {
         let m = b.len();
-        let Some(sep) = separator.filter(|s| !s.is_empty() && s.end < m && s.start > 0) else {
+        let Some(TwoSides {
+            separator: sep,
+            idle,
+        }) = split.filter(|s| {
+            let s = &s.separator;
+            !s.is_empty() && s.end < m && s.start > 0
+        })
+        else {
             self.main.reset(m);
             self.main.load_pivots(ptr, col, b, degree, 0..m);
             let fill = self.main.run()?;
@@ -188,11 +210,15 @@ impl Eliminator {
                 side
             }
             None => match &self.helper {
-                HelperState::Running(helper) if let Some(side) = helper.receive() => side,
+                HelperState::Running(helper) if let Some(side) = helper.receive(idle) => side,
                 // The helper is gone (it panicked): this core does it all again.
                 _ => {
                     self.helper = HelperState::Alone;
-                    return self.solve(ptr, col, degree, b, x, Some(sep));
+                    let split = TwoSides {
+                        separator: sep,
+                        idle,
+                    };
+                    return self.solve(ptr, col, degree, b, x, Some(split));
                 }
             },
         };
@@ -242,11 +268,9 @@ impl Eliminator {
     }
 
     /// The factor of the last successful [`Eliminator::solve`] (the buffers are made again for
-    /// the next band).
+    /// the next band), with room to spare: see [`Factor::shrink_to_fit`].
     pub(crate) fn take_factor(&mut self) -> Factor {
-        let mut factor = std::mem::take(&mut self.main.factor);
-        factor.shrink_to_fit();
-        factor
+        std::mem::take(&mut self.main.factor)
     }
 }
 
@@ -354,8 +378,12 @@ mod tests {
             .unwrap();
         let mut split = vec![0.0; w * h];
         let mut e = Eliminator::default();
-        e.solve(&ptr, &col, 4.0, &b, &mut split, Some(sep.clone()))
-            .unwrap();
+        // What the solve's thread does while it waits runs at most once, and changes nothing.
+        let mut idled = 0;
+        let mut count = || idled += 1;
+        let two = TwoSides::at(sep.clone(), &mut count);
+        e.solve(&ptr, &col, 4.0, &b, &mut split, Some(two)).unwrap();
+        assert!(idled <= 1, "idle ran {idled} times");
         // Another order of the same cancellation-free elimination: every value to a few
         // rounding errors relative, down to the smallest.
         for k in 0..w * h {
@@ -374,7 +402,14 @@ mod tests {
         };
         let mut one_core = vec![0.0; w * h];
         alone
-            .solve(&ptr, &col, 4.0, &b, &mut one_core, Some(sep))
+            .solve(
+                &ptr,
+                &col,
+                4.0,
+                &b,
+                &mut one_core,
+                Some(TwoSides::at(sep, &mut || {})),
+            )
             .unwrap();
         assert_eq!(one_core, split);
         let factor = e.take_factor();
@@ -390,7 +425,14 @@ mod tests {
         let (ptr, col, b, depth) = strip(40, 40);
         assert_eq!(separator(&depth), None);
         let mut x = vec![0.5; 1600];
-        let got = Eliminator::default().solve(&ptr, &col, 4.0, &b, &mut x, Some(800..840));
+        let got = Eliminator::default().solve(
+            &ptr,
+            &col,
+            4.0,
+            &b,
+            &mut x,
+            Some(TwoSides::at(800..840, &mut || {})),
+        );
         assert_eq!(got, Err(TooDense));
         assert!(x.iter().all(|&v| v == 0.5));
     }

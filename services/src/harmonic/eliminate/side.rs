@@ -90,9 +90,15 @@ impl Helper {
         Some(Self { sides, done })
     }
 
-    /// The side sent last, back from the helper thread: spinning for up to [`SPIN`], then
-    /// sleeping. `None` if the helper is gone.
-    pub(super) fn receive(&self) -> Option<Side> {
+    /// The side sent last, back from the helper thread. If it is not back yet, `idle` runs
+    /// first (work of this thread's that the wait would otherwise waste); then this thread
+    /// spins for up to [`SPIN`], then sleeps. `None` if the helper is gone.
+    pub(super) fn receive(&self, idle: &mut dyn FnMut()) -> Option<Side> {
+        match self.done.try_recv() {
+            Ok(side) => return Some(side),
+            Err(TryRecvError::Disconnected) => return None,
+            Err(TryRecvError::Empty) => idle(),
+        }
         let until = Instant::now() + SPIN;
         loop {
             match self.done.try_recv() {

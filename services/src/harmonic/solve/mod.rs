@@ -6,7 +6,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::sync::Arc;
 
-use super::eliminate::{Eliminator, TooDense};
+use super::eliminate::{Eliminator, TooDense, TwoSides};
 use super::multigrid::{Csr, Multigrid};
 
 mod config;
@@ -166,6 +166,50 @@ struct March<'a> {
     /// The eliminated bands so far; `recording` until the first multigrid band.
     plan: Plan,
     recording: bool,
+    /// The last eliminated band, still to be added to the plan: see [`PendingBand`].
+    pending: Option<PendingBand>,
+}
+
+/// An eliminated band taken for the plan but not yet in it. Sorting its lists and trimming its
+/// factor waits for the next split band, whose second side the other core eliminates while
+/// this one has nothing to do (or for the next band recorded, or the end of the march).
+struct PendingBand {
+    phi_ref: f64,
+    cells: Vec<u32>,
+    accepted: Vec<bool>,
+    /// The known cells next to it, with repeats.
+    inputs: Vec<u32>,
+    factor: super::eliminate::Factor,
+}
+
+impl PendingBand {
+    fn record(self, plan: &mut Plan) {
+        let Self {
+            phi_ref,
+            cells,
+            accepted,
+            mut inputs,
+            mut factor,
+        } = self;
+        inputs.sort_unstable();
+        inputs.dedup();
+        factor.shrink_to_fit();
+        plan.bands.push(Arc::new(PlannedBand::new(
+            phi_ref,
+            cells,
+            accepted,
+            inputs,
+            Arc::new(factor),
+            None,
+        )));
+    }
+}
+
+/// Adds the pending band, if any, to the plan.
+fn record_pending(plan: &mut Plan, pending: &mut Option<PendingBand>) {
+    if let Some(band) = pending.take() {
+        band.record(plan);
+    }
 }
 
 impl<'a> March<'a> {
@@ -208,6 +252,7 @@ impl<'a> March<'a> {
             eliminator: Eliminator::default(),
             plan: Plan::default(),
             recording: true,
+            pending: None,
         }
     }
 
@@ -294,7 +339,14 @@ impl<'a> March<'a> {
         ]
     }
 
+    /// The march from where it stands to its end.
     fn run(&mut self) -> Result<(), HarmonicError> {
+        let marched = self.march();
+        record_pending(&mut self.plan, &mut self.pending);
+        marched
+    }
+
+    fn march(&mut self) -> Result<(), HarmonicError> {
         if self.unknown == 0 {
             return Ok(());
         }
@@ -322,18 +374,19 @@ impl<'a> March<'a> {
             };
             if self.deep_skip == 0 {
                 self.take_seeds(phi_ref + DEEP_SEED_WINDOW, &mut seeds);
-                if self.eliminated_band(&seeds, phi_ref, &mut band) {
+                let eliminated = self.eliminated_band(&seeds, phi_ref, &mut band);
+                record_pending(&mut self.plan, &mut self.pending);
+                if eliminated {
                     self.deep_failures = 0;
                     self.accept(&band, phi_ref, &seeds, DEEP_ACCEPT, DEEP_CUT);
                     if self.recording {
-                        self.plan.bands.push(Arc::new(PlannedBand::new(
+                        self.pending = Some(PendingBand {
                             phi_ref,
-                            band.cells.clone(),
-                            band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
-                            distinct(&band.inputs),
-                            Arc::new(self.eliminator.take_factor()),
-                            None,
-                        )));
+                            cells: band.cells.clone(),
+                            accepted: band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
+                            inputs: band.inputs.clone(),
+                            factor: self.eliminator.take_factor(),
+                        });
                     }
                     continue;
                 }
@@ -408,9 +461,16 @@ impl<'a> March<'a> {
             let a = &band.matrix;
             let separator = super::eliminate::separator(&band.depth);
             let split = separator.is_some();
+            // The band recorded last is finished while the other core takes this one's second
+            // side.
+            let mut record = || record_pending(&mut self.plan, &mut self.pending);
+            let two = separator.map(|separator| TwoSides {
+                separator,
+                idle: &mut record,
+            });
             match self
                 .eliminator
-                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x, separator)
+                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x, two)
             {
                 Ok(_) => {}
                 Err(TooDense) => {

@@ -480,12 +480,14 @@ impl<'a> March<'a> {
             self.local[c as usize] = u32::MAX;
         }
         taken.then(|| {
+            let mut factor = self.eliminator.take_factor();
+            factor.shrink_to_fit();
             Arc::new(PlannedBand::new(
                 planned.phi_ref,
                 cells,
                 accepted,
                 distinct(&band.inputs),
-                Arc::new(self.eliminator.take_factor()),
+                Arc::new(factor),
                 None,
             ))
         })
