@@ -207,6 +207,11 @@ pub struct Sim {
     readings: Vec<Sensed>,
     /// What each camera frame sees of each hue, this refresh (see [`Sim::seen`]).
     seen: Vec<(usize, &'static str, Option<Point3<f64>>)>,
+    /// What each camera frame saw of each hue when it last looked, kept while nothing it
+    /// depends on moved (see [`Sim::sight`]).
+    sights: Vec<sensing::Sight>,
+    /// Goes up with every change to the world (each [`Sim::world_mut`]).
+    world_epoch: u64,
     /// Values gathered for a reading (kept from step to step).
     scratch: Vec<f64>,
     steps: u64,
@@ -258,6 +263,8 @@ impl Sim {
             sensors: Vec::new(),
             readings: Vec::new(),
             seen: Vec::new(),
+            sights: Vec::new(),
+            world_epoch: 0,
             scratch: Vec::new(),
             steps: 0,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
@@ -534,6 +541,7 @@ impl Sim {
     /// grids follow the obstacles from the next refresh on.
     pub fn world_mut(&mut self) -> &mut World {
         self.world_changed = true;
+        self.world_epoch += 1;
         &mut self.world
     }
 

@@ -14,7 +14,7 @@
 
 mod raster;
 
-use parry3d_f64::bounding_volume::BoundingVolume;
+use parry3d_f64::bounding_volume::{BoundingSphere, BoundingVolume};
 use parry3d_f64::query::{self, Contact, PointQuery, Ray, RayCast};
 /// The shape type of bodies (parry's), for callers that keep probe shapes.
 pub use parry3d_f64::shape::SharedShape;
@@ -331,6 +331,8 @@ pub struct Body {
     shape: SharedShape,
     pose: Isometry3<f64>,
     colour: Colour,
+    /// The shape's bounding sphere, in its own frame: what a query can skip the body by.
+    bound: BoundingSphere,
 }
 
 impl std::fmt::Debug for Body {
@@ -362,12 +364,14 @@ impl Body {
         if !finite_pose(&pose) {
             return Err(WorldError::Pose { name });
         }
+        let bound = shape.compute_local_bounding_sphere();
         Ok(Self {
             name,
             kind,
             shape,
             pose,
             colour,
+            bound,
         })
     }
 
@@ -593,7 +597,11 @@ impl World {
             0.0
         };
         let mut out = Vec::new();
+        let reach = probe.compute_bounding_sphere(pose);
         for body in bodies {
+            if clear_of(&reach, body, prediction) {
+                continue;
+            }
             match query::contact(pose, probe, &body.pose, body.shape.as_ref(), prediction) {
                 Ok(Some(contact)) => out.push((body, contact)),
                 Ok(None) => {}
@@ -602,6 +610,15 @@ impl World {
         }
         Ok(out)
     }
+}
+
+/// Whether `body` is certainly farther than `prediction` from anything inside `sphere`: the
+/// distance between their bounding spheres is, with a margin for rounding (a contact query
+/// would find nothing).
+fn clear_of(sphere: &BoundingSphere, body: &Body, prediction: f64) -> bool {
+    let centre = body.pose * body.bound.center;
+    let gap = (centre - sphere.center).norm() - sphere.radius - body.bound.radius;
+    gap > prediction + 1e-9 * (1.0 + gap.abs())
 }
 
 #[cfg(test)]

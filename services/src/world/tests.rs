@@ -464,6 +464,39 @@ proptest! {
         ..ProptestConfig::default()
     })]
 
+    /// A contact query finds what parry's finds body by body: skipping a body whose bounding
+    /// sphere is beyond the prediction loses nothing, near a box's corners, edges and faces.
+    #[test]
+    fn object_contacts_are_parrys_body_by_body(
+        centre in proptest::array::uniform3(-0.8f64..0.8),
+        radius in 0.005f64..0.05,
+        prediction in 0.0f64..0.2,
+        half in proptest::array::uniform3(0.02f64..0.3),
+    ) {
+        let mut world = World::new();
+        let block = cuboid(Vector3::from(half)).unwrap();
+        let tilted = Isometry3::from_parts(
+            Translation3::new(0.05, -0.02, 0.01),
+            UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7),
+        );
+        let red = Colour::rgb(1.0, 0.0, 0.0).unwrap();
+        world.add(Body::object("block", block, tilted, red).unwrap()).unwrap();
+        let sphere = ball(half[0]).unwrap();
+        world.add(Body::object("ball", sphere, at(-0.3, 0.2, 0.1), red).unwrap()).unwrap();
+        let tip = ball(radius).unwrap();
+        let pose = at(centre[0], centre[1], centre[2]);
+        let found = world.object_contacts(tip.as_ref(), &pose, prediction).unwrap();
+        let mut want = Vec::new();
+        for body in world.objects() {
+            let exact = query::contact(&pose, tip.as_ref(), body.pose(), body.shape().as_ref(), prediction);
+            if let Some(c) = exact.unwrap() {
+                want.push((body.name().to_string(), c.dist.to_bits()));
+            }
+        }
+        let got: Vec<_> = found.iter().map(|(b, c)| (b.name().to_string(), c.dist.to_bits())).collect();
+        prop_assert_eq!(got, want);
+    }
+
     /// The search along a segment in a convex body agrees with parry's contact query.
     #[test]
     fn a_segments_depth_in_a_box_is_parrys(

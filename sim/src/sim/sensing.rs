@@ -4,7 +4,7 @@
 
 use cb_actors::Sensed;
 use cb_services::kinematics::Kinematics;
-use cb_services::math::{DMatrix, Point3, Vector3};
+use cb_services::math::{DMatrix, Matrix3, Point3, Vector3};
 use cb_services::{ResourceName, Signal, SignalType, stereo};
 use rand::Rng;
 
@@ -187,15 +187,53 @@ impl Sim {
         if let Some((_, _, p)) = self.seen.iter().find(|(g, h, _)| *g == f && *h == hue) {
             return *p;
         }
-        let p = self.sees(f, hue);
+        let p = self.sight(f, hue);
         self.seen.push((f, hue, p));
         p
+    }
+
+    /// [`Sim::sees`], taken again from the last time frame `f` looked for `hue` while nothing
+    /// that decides it has moved since: the camera (its frame's position and rotation, exactly),
+    /// the world (no [`Sim::world_mut`] since) and the robot's solid parts (none: they move
+    /// with the joints, so a robot with solid parts always looks again).
+    fn sight(&mut self, f: usize, hue: &'static str) -> Option<Point3<f64>> {
+        let kin = &self.frames[f].kin;
+        let (position, rotation) = (*kin.position(), *kin.rotation());
+        let keep = self.solids.is_empty();
+        let epoch = self.world_epoch;
+        let kept = self
+            .sights
+            .iter()
+            .position(|s| s.frame == f && s.hue == hue);
+        if keep
+            && let Some(k) = kept
+            && let s = &self.sights[k]
+            && s.epoch == epoch
+            && s.position == position
+            && s.rotation == rotation
+        {
+            return s.point;
+        }
+        let point = self.sees(f, hue);
+        let sight = Sight {
+            frame: f,
+            hue,
+            position,
+            rotation,
+            epoch,
+            point,
+        };
+        match kept {
+            Some(k) => self.sights[k] = sight,
+            None => self.sights.push(sight),
+        }
+        point
     }
 
     /// The centre of the nearest object of `hue` that frame `f`'s camera sees: in front, within
     /// the field of view, and not hidden by another body or the robot's solid parts
     /// ([`Sim::sees_body`]).
-    fn sees(&self, f: usize, hue: &str) -> Option<Point3<f64>> {
+    pub(super) fn sees(&self, f: usize, hue: &str) -> Option<Point3<f64>> {
         let kin = &self.frames[f].kin;
         let c = Point3::from(*kin.position());
         let rt = kin.rotation().transpose();
@@ -253,6 +291,18 @@ impl Sim {
             .fold(CONTACT_RANGE, f64::min);
         -CONTACT_STIFFNESS * gap
     }
+}
+
+/// What a camera frame saw of a hue, and where the camera and the world were then (see
+/// [`Sim::sight`]).
+#[derive(Clone, Debug)]
+pub(super) struct Sight {
+    pub(super) frame: usize,
+    pub(super) hue: &'static str,
+    position: Vector3<f64>,
+    rotation: Matrix3<f64>,
+    epoch: u64,
+    pub(super) point: Option<Point3<f64>>,
 }
 
 /// `value` set to `values` of type `ty`: in place where it holds a signal of that type, else

@@ -454,6 +454,51 @@ fn a_hue_is_named_as_the_circular_distance_says() {
     assert_eq!(hue_name(0.0), "red");
 }
 
+/// What a camera saw is kept from step to step only while it is what the camera would see
+/// afresh: as the head turns, the arm moves, and the ball and an obstacle are moved.
+#[test]
+fn kept_sights_are_what_the_cameras_see_afresh() {
+    let model = Model::dexter();
+    let mut sim = Sim::new(&model, model.default_world(), SimConfig::default()).unwrap();
+    assert!(
+        sim.solids.is_empty(),
+        "the built-in Dexter has no solid parts"
+    );
+    let arm = ResourceName::new("right_arm").unwrap();
+    let mut seen = 0;
+    for k in 0..16 {
+        if k % 4 == 1 {
+            let head = if k % 8 == 1 {
+                [1.2, 0.0]
+            } else {
+                [-0.35, 0.95]
+            };
+            sim.place("head", &head).unwrap();
+        }
+        if k % 5 == 3 {
+            let y = if k % 2 == 0 { 0.1 } else { -0.2 };
+            sim.world_mut()
+                .set_pose("red_ball", Isometry3::translation(0.6, y, 0.74))
+                .unwrap();
+        }
+        if k == 9 {
+            // Between the cameras and the ball.
+            sim.world_mut()
+                .set_pose("post", Isometry3::translation(0.35, -0.1, 1.0))
+                .unwrap();
+        }
+        let q = if k % 2 == 0 { [0.4; 7] } else { [-0.3; 7] };
+        sim.command(&arm, &q).unwrap();
+        sim.step(3);
+        assert!(!sim.sights.is_empty(), "the cameras looked");
+        for s in &sim.sights {
+            assert_eq!(s.point, sim.sees(s.frame, s.hue), "{} at k = {k}", s.hue);
+            seen += usize::from(s.point.is_some());
+        }
+    }
+    assert!(seen > 0, "the ball was in view");
+}
+
 /// Each step's readings are written into the step before's: the same, bit for bit, as
 /// readings made afresh, as the arm moves, the ball comes into view and leaves it, and the
 /// solid arm's collision forces change (no noise, so a reading can be made again).
