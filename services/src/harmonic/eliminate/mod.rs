@@ -83,13 +83,22 @@ impl Default for Slots {
 /// equal depth is a run of consecutive nodes). A layer separates the nodes before it from those
 /// after it (an edge joins nodes at most one layer apart); the layer of at most
 /// [`MAX_SEPARATOR`] nodes that leaves the two sides most even, each between 35% and 65% of the
-/// band. `None` for a band too small to split or without such a layer.
+/// band, or failing that between 20% and 80% (a band where a maze branches may have no small
+/// layer near its middle; one core then waits for the other, but both work). `None` for a band
+/// too small to split or without such a layer.
 pub(crate) fn separator(depth: &[u32]) -> Option<Range<usize>> {
     let m = depth.len();
     if m < MIN_SPLIT {
         return None;
     }
-    let (lo, hi) = (m * 35 / 100, m * 65 / 100);
+    layer_between(depth, m * 35 / 100, m * 65 / 100)
+        .or_else(|| layer_between(depth, m * 20 / 100, m * 80 / 100))
+}
+
+/// The layer of at most [`MAX_SEPARATOR`] nodes that leaves the two sides most even, with
+/// every node before it from `lo` on and every node after it up to `hi`.
+fn layer_between(depth: &[u32], lo: usize, hi: usize) -> Option<Range<usize>> {
+    let m = depth.len();
     let mut best: Option<Range<usize>> = None;
     let mut start = 0;
     while start < m {
