@@ -8,6 +8,15 @@ fn at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
     Isometry3::translation(x, y, z)
 }
 
+/// A pose near the origin turned off every axis: a box there shows corners, edges and faces
+/// in every direction.
+fn tilted() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.05, -0.02, 0.01),
+        UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7),
+    )
+}
+
 /// The distance from a point to an axis-aligned box, by hand (independent of parry).
 fn box_distance(p: &Point3<f64>, pose: &Isometry3<f64>, half: &Vector3<f64>) -> f64 {
     let local = pose.inverse_transform_point(p);
@@ -475,12 +484,8 @@ proptest! {
     ) {
         let mut world = World::new();
         let block = cuboid(Vector3::from(half)).unwrap();
-        let tilted = Isometry3::from_parts(
-            Translation3::new(0.05, -0.02, 0.01),
-            UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7),
-        );
         let red = Colour::rgb(1.0, 0.0, 0.0).unwrap();
-        world.add(Body::object("block", block, tilted, red).unwrap()).unwrap();
+        world.add(Body::object("block", block, tilted(), red).unwrap()).unwrap();
         let sphere = ball(half[0]).unwrap();
         world.add(Body::object("ball", sphere, at(-0.3, 0.2, 0.1), red).unwrap()).unwrap();
         let tip = ball(radius).unwrap();
@@ -507,10 +512,7 @@ proptest! {
     ) {
         let mut world = World::new();
         let shape = cuboid(Vector3::from(half)).unwrap();
-        let pose = Isometry3::from_parts(
-            Translation3::new(0.05, -0.02, 0.01),
-            UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7),
-        );
+        let pose = tilted();
         world.add(Body::obstacle("box", shape.clone(), pose).unwrap()).unwrap();
         let (a, b) = (Point3::from(a), Point3::from(b));
         let segment = Segment::new(&a, &b, radius).unwrap();
