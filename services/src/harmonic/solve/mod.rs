@@ -123,17 +123,22 @@ pub fn solve(
             march
         }
     };
+    // Every free cell the march reached became known from unknown, and only those have a
+    // finite potential.
+    let reachable = march.admitted - march.unknown;
     let March {
         phi,
         mut stats,
         plan,
         ..
     } = march;
-    let reachable = phi
-        .iter()
-        .zip(grid.cells())
-        .filter(|&(p, &c)| c == CellState::Free && p.is_finite())
-        .count();
+    debug_assert_eq!(
+        reachable,
+        phi.iter()
+            .zip(grid.cells())
+            .filter(|&(p, &c)| c == CellState::Free && p.is_finite())
+            .count()
+    );
     stats.work = if reachable > 0 {
         stats.work / reachable as f64
     } else {
@@ -152,6 +157,8 @@ struct March<'a> {
     /// that takes every band again makes none).
     guess: Vec<f64>,
     unknown: usize,
+    /// The free cells the march was given (unknown at its start).
+    admitted: usize,
     heap: BinaryHeap<Front>,
     stats: SolveStats,
     /// The band index of each cell in the current band, `u32::MAX` elsewhere.
@@ -242,6 +249,7 @@ impl<'a> March<'a> {
             phi,
             guess: Vec::new(),
             unknown,
+            admitted: unknown,
             heap: BinaryHeap::new(),
             stats: SolveStats::default(),
             local: vec![u32::MAX; n],
