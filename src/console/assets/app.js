@@ -91,6 +91,8 @@ function connect() {
   });
   events.addEventListener("learning", (e) => {
     const { uri, state: run } = JSON.parse(e.data);
+    schemas.events += 1;
+    schemas.latest.set(uri, { run, at: schemas.events });
     showLearning(uri, run);
     showEvaluation(uri, run);
   });
@@ -563,6 +565,11 @@ const schemas = {
   stores: {},
   // The run being watched: { node, run, uri, plot, data }.
   run: null,
+  // Each run's latest state, by URI, and when it came (`learning` events so far): a short run
+  // can end before the request that started it has answered, so its states come before the
+  // page knows to watch it.
+  latest: new Map(),
+  events: 0,
   // Whether the spec text was edited by hand (then the form no longer rewrites it).
   edited: false,
 };
@@ -648,6 +655,7 @@ $("#eval-go").addEventListener("click", async () => {
     return;
   }
   error.textContent = "";
+  const since = schemas.events;
   try {
     const { uri } = await api(
       "POST",
@@ -657,6 +665,8 @@ $("#eval-go").addEventListener("click", async () => {
     schemas.evaluation = uri;
     $("#eval-progress").textContent = `started ${uri}`;
     $("#eval-progress").dataset.phase = "evaluating";
+    const seen = schemas.latest.get(uri);
+    if (seen && seen.at > since) showEvaluation(uri, seen.run);
   } catch (e) {
     error.textContent = e.message;
   }
@@ -921,9 +931,10 @@ $("#schema-form").addEventListener("submit", async (e) => {
   }
   const run = `${spec.name || "run"}-${Date.now() % 100000}`.replace(/[^A-Za-z0-9_.-]/g, "_").slice(0, 64);
   error.textContent = "";
+  const since = schemas.events;
   try {
     const started = await api("POST", "/api/learn", { node, run, spec, direct: true });
-    watchRun(node, run, started.uri);
+    watchRun(node, run, started.uri, since);
   } catch (err) {
     error.textContent = err.message;
   }
@@ -939,7 +950,8 @@ $("#sch-stop").addEventListener("click", async () => {
   }
 });
 
-function watchRun(node, run, uri) {
+// Watches the run at `uri`, started once `since` learning events had come.
+function watchRun(node, run, uri, since) {
   if (schemas.run && schemas.run.plot) schemas.run.plot.destroy();
   const target = $("#sch-curve");
   target.replaceChildren();
@@ -961,6 +973,8 @@ function watchRun(node, run, uri) {
   $("#sch-stop").disabled = false;
   $("#sch-learn").disabled = true;
   $("#sch-progress").textContent = `started ${uri}`;
+  const seen = schemas.latest.get(uri);
+  if (seen && seen.at > since) showLearning(uri, seen.run);
 }
 
 function showLearning(uri, run) {
