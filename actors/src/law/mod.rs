@@ -29,7 +29,9 @@
 //! the law; a law with no controller left fails. Lost data is not a failure (see above).
 //!
 //! Modules: `runner` ([`LawRunner`]: bind, gather, step, command, restart), `resolve` (the
-//! law's resources found by URI, typed, and their robots' frames subscribed), `controller` (each
+//! law's resources found by URI, typed, and their robots' frames subscribed), `read` (what a
+//! cycle reads of each resource, a reply or a frame's part, and how it goes into the
+//! snapshot), `controller` (each
 //! controller as an actix actor on the node's arbiter), `snapshot` ([`Snapshot`], a cycle's view
 //! of the robot as a plant), `supervisor` ([`Law`], its actor and its services, on the same arbiter),
 //! [`faults`] (panics armed in controllers' actors, for tests and fault drills);
@@ -47,6 +49,7 @@ use crate::syntax;
 
 mod controller;
 pub mod faults;
+mod read;
 mod resolve;
 mod runner;
 mod snapshot;

@@ -13,7 +13,8 @@ use cb_services::{
     Chain, ControlLaw, Resource, ResourceName, ResourceSet, RobotModel, Role, SignalType,
 };
 
-use super::runner::{Feed, Read, decode};
+use super::read::{Read, decode};
+use super::runner::Feed;
 use super::{BindError, Bound, Source};
 use crate::contract::{Address, RobotInfo, RobotKinematics, RobotPlanning, ServiceKind};
 use crate::robot::RobotFrame;

@@ -9,7 +9,7 @@ use cb_services::math::DMatrix;
 use cb_services::world::Occupancy;
 use cb_services::{Chain, Plant, ResourceName, ResourceSet, Role, Signal, SignalType};
 
-use super::runner::effector_state_into;
+use super::read::effector_state_into;
 use crate::contract::EffectorStatus;
 use crate::robot::Sensed;
 

@@ -197,16 +197,17 @@ impl Sim {
     /// the world (no [`Sim::world_mut`] since) and the robot's solid parts (none: they move
     /// with the joints, so a robot with solid parts always looks again).
     fn sight(&mut self, f: usize, hue: &'static str) -> Option<Point3<f64>> {
+        if !self.solids.is_empty() {
+            return self.sees(f, hue);
+        }
         let kin = &self.frames[f].kin;
         let (position, rotation) = (*kin.position(), *kin.rotation());
-        let keep = self.solids.is_empty();
         let epoch = self.world_epoch;
         let kept = self
             .sights
             .iter()
             .position(|s| s.frame == f && s.hue == hue);
-        if keep
-            && let Some(k) = kept
+        if let Some(k) = kept
             && let s = &self.sights[k]
             && s.epoch == epoch
             && s.position == position
