@@ -84,9 +84,21 @@ impl Dims {
         [1, self.shape[0], self.shape[0] * self.shape[1]]
     }
 
+    /// The face neighbours of cell `index` into `out`, in the order of
+    /// [`Dims::for_each_neighbour`]; returns how many. For a loop whose body is too large to
+    /// be inlined six times over as a closure (it is then called as a function for each).
+    #[inline]
+    pub(crate) fn neighbours(&self, index: usize, out: &mut [usize; 6]) -> usize {
+        let mut n = 0;
+        self.for_each_neighbour(index, |_, j| {
+            out[n] = j;
+            n += 1;
+        });
+        n
+    }
+
     /// Calls `f(axis, neighbour_index)` for each face neighbour of `index` inside the grid, the
     /// last axis first.
-    #[inline]
     pub(crate) fn for_each_neighbour(&self, index: usize, mut f: impl FnMut(usize, usize)) {
         let [nx, ny, nz] = self.shape;
         // The coordinates by one or two 32-bit divisions (every index fits: MAX_CELLS).

@@ -26,7 +26,8 @@
 //! its factor replays it exactly ([`Factor::substitute`]), so a band gives the same values
 //! whether the sides ran at once or one after the other (as they do where there is one core, or
 //! if the helper is gone). The solve's thread waits for the second side spinning for a moment
-//! ([`SPIN`]) before it sleeps: waking would cost more than the wait.
+//! ([`SPIN`]) before it sleeps, and so does the helper for the next side: waking would cost
+//! more than the wait.
 
 use std::ops::Range;
 use std::time::Duration;
@@ -51,10 +52,12 @@ const MIN_SPLIT: usize = 512;
 /// eliminated, so it must stay well within [`CAP`] and [`MAX_PIVOT_DEGREE`].
 const MAX_SEPARATOR: usize = 8;
 
-/// How long the solve's thread spins for the second side before it sleeps. By the time the
-/// first side is done the second is nearly so, and a thread woken from sleep takes tens of
-/// microseconds to run again on a busy machine: on the 64³ maze that was a tenth of the solve.
-/// The spin is bounded, and only ever waits on work in progress.
+/// How long the solve's thread spins for the second side before it sleeps, and the helper for
+/// the next side. By the time the first side is done the second is nearly so, and a thread
+/// woken from sleep takes tens of microseconds to run again on a busy machine: on the 64³ maze
+/// that was a tenth of the solve. While a solve goes on, the next side comes within a band's
+/// time (about half a millisecond on that maze); after the last band the helper spins once for
+/// this long, then sleeps.
 const SPIN: Duration = Duration::from_millis(1);
 
 /// The band's graph grew too dense for elimination to pay.

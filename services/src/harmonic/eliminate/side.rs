@@ -3,7 +3,7 @@
 use std::ops::Range;
 use std::sync::OnceLock;
 use std::sync::mpsc::{self, TryRecvError};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use super::part::Part;
 use super::{SPIN, TooDense};
@@ -79,7 +79,10 @@ impl Helper {
         std::thread::Builder::new()
             .name("cb-harmonic".into())
             .spawn(move || {
-                for mut side in inbox {
+                // Spinning between sides too: the next band's side comes within a
+                // millisecond while a solve goes on, and a sleeping thread takes tens of
+                // microseconds to wake (and costs the sender a wake-up call).
+                while let Some(mut side) = spin_recv(&inbox, SPIN) {
                     side.run();
                     if outbox.send(side).is_err() {
                         break;
@@ -99,14 +102,20 @@ impl Helper {
             Err(TryRecvError::Disconnected) => return None,
             Err(TryRecvError::Empty) => idle(),
         }
-        let until = Instant::now() + SPIN;
-        loop {
-            match self.done.try_recv() {
-                Ok(side) => return Some(side),
-                Err(TryRecvError::Disconnected) => return None,
-                Err(TryRecvError::Empty) if Instant::now() < until => std::hint::spin_loop(),
-                Err(TryRecvError::Empty) => return self.done.recv().ok(),
-            }
+        spin_recv(&self.done, SPIN)
+    }
+}
+
+/// The next message of `rx`, spinning for up to `spin` before sleeping for it; `None` once
+/// its sender is gone.
+fn spin_recv<T>(rx: &mpsc::Receiver<T>, spin: Duration) -> Option<T> {
+    let until = Instant::now() + spin;
+    loop {
+        match rx.try_recv() {
+            Ok(message) => return Some(message),
+            Err(TryRecvError::Disconnected) => return None,
+            Err(TryRecvError::Empty) if Instant::now() < until => std::hint::spin_loop(),
+            Err(TryRecvError::Empty) => return rx.recv().ok(),
         }
     }
 }

@@ -543,7 +543,9 @@ impl<'a> March<'a> {
         }
         // Breadth first, each cell's row made as it is reached: its neighbours in the band
         // (the unknown ones not yet in it join it, unless the cell is as deep as the band
-        // goes), and its boundary.
+        // goes), and its boundary. A loop over the neighbours, not a closure: this is the
+        // solve's hottest loop outside the elimination, and the closure was called, not
+        // inlined (10% of a 64³ maze's solve).
         let degree = (2 * self.dims.rank()) as f64;
         let old = std::mem::take(&mut band.matrix);
         let (mut ptr, mut col) = (old.ptr, old.col);
@@ -555,6 +557,7 @@ impl<'a> March<'a> {
         band.x.clear();
         band.inputs.clear();
         let mut head = 0;
+        let mut nbrs = [0usize; 6];
         while head < band.cells.len() {
             let i = band.cells[head] as usize;
             let d = band.depth[head];
@@ -562,27 +565,34 @@ impl<'a> March<'a> {
             let deeper = (d as usize) < depth_limit;
             let mut b = 0.0;
             let mut cut = false;
-            self.dims.for_each_neighbour(i, |_, j| {
-                if self.status[j] == UNKNOWN {
-                    if self.local[j] == u32::MAX {
-                        if !deeper {
-                            cut = true;
-                            return;
+            let count = self.dims.neighbours(i, &mut nbrs);
+            for &j in &nbrs[..count] {
+                match self.status[j] {
+                    UNKNOWN => {
+                        let mut l = self.local[j];
+                        if l == u32::MAX {
+                            if !deeper {
+                                cut = true;
+                                continue;
+                            }
+                            l = band.cells.len() as u32;
+                            self.local[j] = l;
+                            band.cells.push(j as u32);
+                            band.depth.push(d + 1);
                         }
-                        self.local[j] = band.cells.len() as u32;
-                        band.cells.push(j as u32);
-                        band.depth.push(d + 1);
+                        col.push(l);
                     }
-                    col.push(self.local[j]);
-                } else if self.status[j] == KNOWN {
-                    band.inputs.push(j as u32);
-                    let scaled = phi_ref - self.phi[j];
-                    // Below this the term is not a normal f64: nothing the band accepts.
-                    if scaled > -708.0 {
-                        b += scaled.exp();
+                    KNOWN => {
+                        band.inputs.push(j as u32);
+                        let scaled = phi_ref - self.phi[j];
+                        // Below this the term is not a normal f64: nothing the band accepts.
+                        if scaled > -708.0 {
+                            b += scaled.exp();
+                        }
                     }
+                    _ => {}
                 }
-            });
+            }
             ptr.push(col.len() as u32);
             band.b.push(b);
             band.touches_cut.push(cut);
