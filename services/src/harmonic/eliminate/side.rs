@@ -8,21 +8,25 @@ use std::time::{Duration, Instant};
 use super::part::Part;
 use super::{SPIN, TooDense};
 
-/// The second side of a split band, as sent to the other core and back: its buffers, the
-/// band's matrix and right-hand side, and what became of it.
+/// The second side of a split band, as sent to the other core and back: its buffers, the rows
+/// of the band's matrix and right-hand side from the separator on, and what became of it.
 #[derive(Debug, Default)]
 pub(super) struct Side {
     pub(super) part: Part,
+    /// The rows from the separator's first node on: `ptr[k - separator.start]` is where the
+    /// band's row `k` starts in `col`, less where the separator's first row starts.
     ptr: Vec<u32>,
     col: Vec<u32>,
     b: Vec<f64>,
+    m: usize,
     degree: f64,
     separator: Range<usize>,
     pub(super) outcome: Option<Result<usize, TooDense>>,
 }
 
 impl Side {
-    /// The band to take the second side of, after `separator`.
+    /// The band to take the second side of, after `separator`: only its rows from the
+    /// separator on are copied.
     pub(super) fn prepare(
         &mut self,
         ptr: &[u32],
@@ -31,12 +35,15 @@ impl Side {
         degree: f64,
         separator: Range<usize>,
     ) {
+        let first = separator.start;
+        let base = ptr[first];
         self.ptr.clear();
-        self.ptr.extend_from_slice(ptr);
+        self.ptr.extend(ptr[first..].iter().map(|&p| p - base));
         self.col.clear();
-        self.col.extend_from_slice(col);
+        self.col.extend_from_slice(&col[base as usize..]);
         self.b.clear();
-        self.b.extend_from_slice(b);
+        self.b.extend_from_slice(&b[first..]);
+        self.m = b.len();
         self.degree = degree;
         self.separator = separator;
         self.outcome = None;
@@ -45,14 +52,19 @@ impl Side {
     /// Eliminates the nodes after the separator; the separator's nodes gather their couplings,
     /// excess and right-hand side from these alone (starting at 0).
     pub(super) fn run(&mut self) {
-        let m = self.b.len();
-        let sep = self.separator.clone();
+        let (m, sep, degree) = (self.m, self.separator.clone(), self.degree);
+        let first = sep.start;
         self.part.reset(m);
-        self.part
-            .load_pivots(&self.ptr, &self.col, &self.b, self.degree, sep.end..m);
+        let (ptr, col) = (&self.ptr, &self.col);
+        let row = |k: usize| &col[ptr[k - first] as usize..ptr[k - first + 1] as usize];
+        for k in sep.end..m {
+            let row = row(k);
+            let excess = degree - row.len() as f64;
+            self.part
+                .load(k, row.iter().copied(), excess, self.b[k - first], true);
+        }
         for k in sep.clone() {
-            let row = &self.col[self.ptr[k] as usize..self.ptr[k + 1] as usize];
-            let theirs = row.iter().copied().filter(|&c| c as usize >= sep.end);
+            let theirs = row(k).iter().copied().filter(|&c| c as usize >= sep.end);
             self.part.load(k, theirs, 0.0, 0.0, false);
         }
         self.outcome = Some(self.part.run());
