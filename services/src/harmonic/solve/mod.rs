@@ -54,6 +54,9 @@ const UNKNOWN: u8 = 0;
 const KNOWN: u8 = 1;
 const OUTSIDE: u8 = 2;
 
+/// In [`March::local`], a known cell already among the inputs of the band being built.
+const INPUT: u32 = u32::MAX - 1;
+
 /// A frontier cell in the min-heap of potentials.
 #[derive(Clone, Copy, Debug)]
 struct Front {
@@ -161,7 +164,8 @@ struct March<'a> {
     admitted: usize,
     heap: BinaryHeap<Front>,
     stats: SolveStats,
-    /// The band index of each cell in the current band, `u32::MAX` elsewhere.
+    /// The band index of each cell in the current band, `u32::MAX` elsewhere (and [`INPUT`]
+    /// for the band's inputs while it is built).
     local: Vec<u32>,
     depth_limit: usize,
     /// The depth of the next eliminated band.
@@ -184,7 +188,7 @@ struct PendingBand {
     phi_ref: f64,
     cells: Vec<u32>,
     accepted: Vec<bool>,
-    /// The known cells next to it, with repeats.
+    /// The known cells next to it, each once.
     inputs: Vec<u32>,
     factor: super::eliminate::Factor,
 }
@@ -195,11 +199,9 @@ impl PendingBand {
             phi_ref,
             cells,
             accepted,
-            mut inputs,
+            inputs,
             mut factor,
         } = self;
-        inputs.sort_unstable();
-        inputs.dedup();
         factor.shrink_to_fit();
         plan.bands.push(Arc::new(PlannedBand::new(
             phi_ref,
@@ -583,7 +585,10 @@ impl<'a> March<'a> {
                         col.push(l);
                     }
                     KNOWN => {
-                        band.inputs.push(j as u32);
+                        if self.local[j] == u32::MAX {
+                            self.local[j] = INPUT;
+                            band.inputs.push(j as u32);
+                        }
                         let scaled = phi_ref - self.phi[j];
                         // Below this the term is not a normal f64: nothing the band accepts.
                         if scaled > -708.0 {
@@ -601,6 +606,9 @@ impl<'a> March<'a> {
             } else {
                 0.0
             });
+        }
+        for &j in &band.inputs {
+            self.local[j as usize] = u32::MAX;
         }
         let m = band.cells.len();
         let a = Csr {
@@ -666,7 +674,31 @@ impl<'a> March<'a> {
                 deepest_felt = deepest_felt.max(band.depth[k]);
             }
         }
-        for &i in band.cells.iter().chain(seeds) {
+        // An accepted band cell has unknown space next to it where the band was cut or a
+        // neighbour in the band was not accepted: an eliminated band's rows say which without a
+        // look at the grid (a multigrid band's rows went to its solver).
+        let rows = &band.matrix;
+        let has_rows = rows.ptr.len() == band.cells.len() + 1;
+        for (k, &i) in band.cells.iter().enumerate() {
+            let i = i as usize;
+            if self.status[i] != KNOWN {
+                continue;
+            }
+            let open = if has_rows {
+                let row = &rows.col[rows.ptr[k] as usize..rows.ptr[k + 1] as usize];
+                band.touches_cut[k] || row.iter().any(|&c| !(band.x[c as usize] >= accept))
+            } else {
+                self.has_unknown_neighbour(i)
+            };
+            debug_assert_eq!(open, self.has_unknown_neighbour(i), "cell {i}");
+            if open {
+                self.heap.push(Front {
+                    phi: self.phi[i],
+                    cell: i as u32,
+                });
+            }
+        }
+        for &i in seeds {
             let i = i as usize;
             if self.status[i] == KNOWN && self.has_unknown_neighbour(i) {
                 self.heap.push(Front {
@@ -683,7 +715,7 @@ impl<'a> March<'a> {
 #[derive(Debug, Default)]
 struct Band {
     cells: Vec<u32>,
-    /// The known cells next to the band (with repeats): its Dirichlet values come from them.
+    /// The known cells next to the band (each once): its Dirichlet values come from them.
     inputs: Vec<u32>,
     depth: Vec<u32>,
     touches_cut: Vec<bool>,

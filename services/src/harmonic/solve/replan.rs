@@ -37,7 +37,7 @@ pub(super) struct PlannedBand {
     pub(super) accepted: Vec<bool>,
     /// The accepted cells in grid order: a copy of the band then walks every array forward.
     kept: Vec<u32>,
-    /// The known cells next to it (sorted, once each): what its values depend on.
+    /// The known cells next to it (once each): what its values depend on.
     pub(super) inputs: Vec<u32>,
     pub(super) factor: Arc<Factor>,
     /// A cell of the band that has since become an obstacle, solved around with the same
