@@ -99,6 +99,7 @@ impl Dims {
 
     /// Calls `f(axis, neighbour_index)` for each face neighbour of `index` inside the grid, the
     /// last axis first.
+    #[inline(always)]
     pub(crate) fn for_each_neighbour(&self, index: usize, mut f: impl FnMut(usize, usize)) {
         let [nx, ny, nz] = self.shape;
         // The coordinates by one or two 32-bit divisions (every index fits: MAX_CELLS).
