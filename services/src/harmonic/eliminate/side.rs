@@ -18,6 +18,7 @@ pub(super) struct Side {
     ptr: Vec<u32>,
     col: Vec<u32>,
     b: Vec<f64>,
+    /// The band's nodes, both sides and the separator.
     m: usize,
     degree: f64,
     separator: Range<usize>,

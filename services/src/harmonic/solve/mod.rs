@@ -181,9 +181,9 @@ struct March<'a> {
     pending: Option<PendingBand>,
 }
 
-/// An eliminated band taken for the plan but not yet in it. Sorting its lists and trimming its
-/// factor waits for the next split band, whose second side the other core eliminates while
-/// this one has nothing to do (or for the next band recorded, or the end of the march).
+/// An eliminated band taken for the plan but not yet in it. Sorting its accepted cells and
+/// trimming its factor wait for the next split band, in case this core has to wait for the
+/// other's side of it (or for the next band recorded, or the end of the march).
 struct PendingBand {
     phi_ref: f64,
     cells: Vec<u32>,
