@@ -679,6 +679,7 @@ impl<'a> March<'a> {
         // look at the grid (a multigrid band's rows went to its solver).
         let rows = &band.matrix;
         let has_rows = rows.ptr.len() == band.cells.len() + 1;
+        let accepted = |x: f64| x >= accept;
         for (k, &i) in band.cells.iter().enumerate() {
             let i = i as usize;
             if self.status[i] != KNOWN {
@@ -686,7 +687,7 @@ impl<'a> March<'a> {
             }
             let open = if has_rows {
                 let row = &rows.col[rows.ptr[k] as usize..rows.ptr[k + 1] as usize];
-                band.touches_cut[k] || row.iter().any(|&c| !(band.x[c as usize] >= accept))
+                band.touches_cut[k] || row.iter().any(|&c| !accepted(band.x[c as usize]))
             } else {
                 self.has_unknown_neighbour(i)
             };
