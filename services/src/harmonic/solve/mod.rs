@@ -2,6 +2,7 @@
 //! multigrid, that keeps every cell's relative accuracy (see the module documentation of
 //! [`crate::harmonic`] for the argument).
 
+use std::cell::RefCell;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::sync::Arc;
@@ -133,6 +134,11 @@ pub fn solve(
         phi,
         mut stats,
         plan,
+        status,
+        local,
+        guess,
+        heap,
+        eliminator,
         ..
     } = march;
     debug_assert_eq!(
@@ -142,6 +148,7 @@ pub fn solve(
             .filter(|&(p, &c)| c == CellState::Free && p.is_finite())
             .count()
     );
+    Spare::keep(status, local, guess, heap, eliminator);
     stats.work = if reachable > 0 {
         stats.work / reachable as f64
     } else {
@@ -150,13 +157,53 @@ pub fn solve(
     Ok(Potential::new(grid.clone(), phi, stats, Arc::new(plan)))
 }
 
+/// A march's buffers as the last solve on this thread left them, for the next one: a new
+/// buffer of a grid's size comes from the system as fresh pages, and touching them cost the
+/// 64³ maze's solve about 5% of its time (1.45 k page faults a solve). The eliminator keeps its
+/// helper thread too. Held per thread, as large as the largest grid the thread solved.
+#[derive(Default)]
+struct Spare {
+    status: Vec<u8>,
+    local: Vec<u32>,
+    guess: Vec<f64>,
+    heap: BinaryHeap<Front>,
+    eliminator: Eliminator,
+}
+
+thread_local! {
+    static SPARE: RefCell<Spare> = RefCell::default();
+}
+
+impl Spare {
+    /// This thread's spare buffers (none if a solve on it has them, or never gave them back).
+    fn take() -> Self {
+        SPARE.with_borrow_mut(std::mem::take)
+    }
+
+    fn keep(
+        status: Vec<u8>,
+        local: Vec<u32>,
+        guess: Vec<f64>,
+        heap: BinaryHeap<Front>,
+        eliminator: Eliminator,
+    ) {
+        SPARE.set(Self {
+            status,
+            local,
+            guess,
+            heap,
+            eliminator,
+        });
+    }
+}
+
 /// The state of the march: what is known, the frontier, the guesses for the rest.
 struct March<'a> {
     dims: Dims,
     config: &'a SolverConfig,
     status: Vec<u8>,
     phi: Vec<f64>,
-    /// The guesses of unknown cells (`+inf`: none), allocated when the first is made (a replan
+    /// The guesses of unknown cells (`+inf`: none), filled when the first is made (a replan
     /// that takes every band again makes none).
     guess: Vec<f64>,
     unknown: usize,
@@ -232,7 +279,19 @@ impl<'a> March<'a> {
     fn with_reach(grid: &Grid, config: &'a SolverConfig, reach: impl Fn(usize) -> bool) -> Self {
         let dims = grid.dims();
         let n = dims.len();
-        let mut status = vec![OUTSIDE; n];
+        let Spare {
+            mut status,
+            mut local,
+            mut guess,
+            mut heap,
+            eliminator,
+        } = Spare::take();
+        status.clear();
+        status.resize(n, OUTSIDE);
+        local.clear();
+        local.resize(n, u32::MAX);
+        guess.clear();
+        heap.clear();
         let mut phi = vec![f64::INFINITY; n];
         let mut unknown = 0;
         for (i, &c) in grid.cells().iter().enumerate() {
@@ -249,17 +308,17 @@ impl<'a> March<'a> {
             config,
             status,
             phi,
-            guess: Vec::new(),
+            guess,
             unknown,
             admitted: unknown,
-            heap: BinaryHeap::new(),
+            heap,
             stats: SolveStats::default(),
-            local: vec![u32::MAX; n],
+            local,
             depth_limit: START_DEPTH,
             deep_limit: DEEP_START_DEPTH,
             deep_failures: 0,
             deep_skip: if config.elimination() { 0 } else { usize::MAX },
-            eliminator: Eliminator::default(),
+            eliminator,
             plan: Plan::default(),
             recording: true,
             pending: None,
@@ -268,7 +327,7 @@ impl<'a> March<'a> {
 
     fn set_guess(&mut self, i: usize, phi: f64) {
         if self.guess.is_empty() {
-            self.guess = vec![f64::INFINITY; self.dims.len()];
+            self.guess.resize(self.dims.len(), f64::INFINITY);
         }
         self.guess[i] = phi;
     }

@@ -141,7 +141,20 @@ impl<'a> March<'a> {
         // Asked only of the cells free in the new grid: those the old potential reached.
         let old_phi = old.values();
         let mut march = Self::with_reach(grid, config, |i| old_phi[i].is_finite());
-        (march.replay(old, grid) && march.unknown == 0).then_some(march)
+        if march.replay(old, grid) && march.unknown == 0 {
+            return Some(march);
+        }
+        // The solve starts again: it takes these buffers.
+        let Self {
+            status,
+            local,
+            guess,
+            heap,
+            eliminator,
+            ..
+        } = march;
+        super::Spare::keep(status, local, guess, heap, eliminator);
+        None
     }
 
     /// Replans from `old`'s plan when the only changes are new obstacles: its bands are taken
