@@ -130,17 +130,7 @@ pub fn solve(
     // Every free cell the march reached became known from unknown, and only those have a
     // finite potential.
     let reachable = march.admitted - march.unknown;
-    let March {
-        phi,
-        mut stats,
-        plan,
-        status,
-        local,
-        guess,
-        heap,
-        eliminator,
-        ..
-    } = march;
+    let (phi, mut stats, plan) = march.finish();
     debug_assert_eq!(
         reachable,
         phi.iter()
@@ -148,7 +138,6 @@ pub fn solve(
             .filter(|&(p, &c)| c == CellState::Free && p.is_finite())
             .count()
     );
-    Spare::keep(status, local, guess, heap, eliminator);
     stats.work = if reachable > 0 {
         stats.work / reachable as f64
     } else {
@@ -180,20 +169,8 @@ impl Spare {
         SPARE.with_borrow_mut(std::mem::take)
     }
 
-    fn keep(
-        status: Vec<u8>,
-        local: Vec<u32>,
-        guess: Vec<f64>,
-        heap: BinaryHeap<Front>,
-        eliminator: Eliminator,
-    ) {
-        SPARE.set(Self {
-            status,
-            local,
-            guess,
-            heap,
-            eliminator,
-        });
+    fn keep(self) {
+        SPARE.set(self);
     }
 }
 
@@ -323,6 +300,31 @@ impl<'a> March<'a> {
             recording: true,
             pending: None,
         }
+    }
+
+    /// Gives this thread the march's buffers back for its next solve; returns the potential's
+    /// values, the statistics and the plan.
+    fn finish(self) -> (Vec<f64>, SolveStats, Plan) {
+        let Self {
+            status,
+            phi,
+            guess,
+            heap,
+            stats,
+            local,
+            eliminator,
+            plan,
+            ..
+        } = self;
+        Spare {
+            status,
+            local,
+            guess,
+            heap,
+            eliminator,
+        }
+        .keep();
+        (phi, stats, plan)
     }
 
     fn set_guess(&mut self, i: usize, phi: f64) {

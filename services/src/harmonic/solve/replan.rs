@@ -144,16 +144,8 @@ impl<'a> March<'a> {
         if march.replay(old, grid) && march.unknown == 0 {
             return Some(march);
         }
-        // The solve starts again: it takes these buffers.
-        let Self {
-            status,
-            local,
-            guess,
-            heap,
-            eliminator,
-            ..
-        } = march;
-        super::Spare::keep(status, local, guess, heap, eliminator);
+        // The solve starts again, with these buffers.
+        march.finish();
         None
     }
 
