@@ -148,7 +148,7 @@ pub fn solve(
 
 /// A march's buffers as the last solve on this thread left them, for the next one: a new
 /// buffer of a grid's size comes from the system as fresh pages, and touching them cost the
-/// 64³ maze's solve about 5% of its time (1.45 k page faults a solve). The eliminator keeps its
+/// 64³ maze's solve 3–5% of its time (1.45 k page faults a solve). The eliminator keeps its
 /// helper thread too. Held per thread, as large as the largest grid the thread solved.
 #[derive(Default)]
 struct Spare {
