@@ -19,6 +19,9 @@ const LIMIT: Duration = Duration::from_secs(10);
 
 /// Conversions to the wire form, counted: a value that stays in its process is never converted.
 static TO_WIRE: AtomicUsize = AtomicUsize::new(0);
+/// Held by each test that encodes `Posture`: the in-process test counts encodings in
+/// `TO_WIRE`, which a test running beside it on another thread would add to.
+static POSTURE_WIRE: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// A posture: three numbers, refused on arrival if any is negative.
 #[derive(Clone, Debug, PartialEq)]
@@ -45,6 +48,7 @@ fn uri(node: &str) -> Uri {
 
 #[test]
 fn in_one_node_frames_and_commands_stay_typed_and_shared() {
+    let _serial = POSTURE_WIRE.lock().unwrap_or_else(|e| e.into_inner());
     let node = Node::start(&NodeConfig::new("solo", &[&socket("solo")], &[])).unwrap();
     let taken = Arc::new(Mutex::new(Vec::new()));
     bounded(LIMIT, "in-process frames", async {
@@ -154,6 +158,7 @@ async fn dropped_and_going_on<T: Message + PartialEq + std::fmt::Debug>(
 
 #[test]
 fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
+    let _serial = POSTURE_WIRE.lock().unwrap_or_else(|e| e.into_inner());
     let link = socket("frames");
     let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
     let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
@@ -239,6 +244,7 @@ fn between_nodes_frames_arrive_decoded_and_bad_commands_are_refused() {
 
 #[test]
 fn a_subscriber_that_never_reads_holds_nothing_up() {
+    let _serial = POSTURE_WIRE.lock().unwrap_or_else(|e| e.into_inner());
     let link = socket("slow");
     let robot = Node::start(&NodeConfig::new("robot", &[&link], &[])).unwrap();
     let law = Node::start(&NodeConfig::new("law", &[], &[&link])).unwrap();
