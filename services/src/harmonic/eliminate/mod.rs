@@ -26,10 +26,12 @@
 //! its factor replays it exactly ([`Factor::substitute`]), so a band gives the same values
 //! whether the sides ran at once or one after the other (as they do where there is one core, or
 //! if the helper is gone). The solve's thread waits for the second side spinning for a moment
-//! ([`SPIN`]) before it sleeps, and so does the helper for the next side: waking would cost
-//! more than the wait.
+//! ([`SPIN`]) before it sleeps, and so does the helper for its next job: waking would cost
+//! more than the wait. Between sides, while the solve's thread builds and takes bands, the
+//! helper runs the solve's chores ([`Eliminator::chore`]: finishing the plan's entries).
 
 use std::ops::Range;
+use std::sync::mpsc;
 use std::time::Duration;
 
 mod factor;
@@ -39,7 +41,7 @@ mod side;
 pub(crate) use factor::Factor;
 use factor::Split;
 use part::{Part, add_coupling};
-use side::{Helper, Side};
+use side::{Helper, Job, Side};
 
 /// Neighbour slots per node.
 const CAP: usize = 16;
@@ -53,7 +55,7 @@ const MIN_SPLIT: usize = 512;
 const MAX_SEPARATOR: usize = 8;
 
 /// How long the solve's thread spins for the second side before it sleeps, and the helper for
-/// the next side. By the time the first side is done the second is nearly so, and a thread
+/// its next job. By the time the first side is done the second is nearly so, and a thread
 /// woken from sleep takes tens of microseconds to run again on a busy machine: on the 64³ maze
 /// that was a tenth of the solve. While a solve goes on, the next side comes within a band's
 /// time (about half a millisecond on that maze); after the last band the helper spins once for
@@ -128,27 +130,13 @@ fn layer_between(depth: &[u32], lo: usize, hi: usize) -> Option<Range<usize>> {
     best
 }
 
-/// A band split for two cores: where (see [`separator`]), and what this core does if it
-/// finishes its side first, while the other core finishes (it runs at most once a solve).
-pub(crate) struct TwoSides<'a> {
-    pub(crate) separator: Range<usize>,
-    pub(crate) idle: &'a mut dyn FnMut(),
-}
-
-impl<'a> TwoSides<'a> {
-    /// Split at `separator`, with nothing to do while waiting.
-    #[cfg(test)]
-    fn at(separator: Range<usize>, idle: &'a mut dyn FnMut()) -> Self {
-        Self { separator, idle }
-    }
-}
-
 /// Buffers of the elimination, kept from band to band.
 #[derive(Debug, Default)]
 pub(crate) struct Eliminator {
     main: Part,
-    /// The second side's buffers while no band is split.
-    side: Option<Side>,
+    /// The second side's buffers while no band is split (boxed: they go to the other core and
+    /// back in a message).
+    side: Option<Box<Side>>,
     helper: HelperState,
 }
 
@@ -179,17 +167,10 @@ impl Eliminator {
         degree: f64,
         b: &[f64],
         x: &mut [f64],
-        split: Option<TwoSides<'_>>,
+        separator: Option<Range<usize>>,
     ) -> Result<usize, TooDense> {
         let m = b.len();
-        let Some(TwoSides {
-            separator: sep,
-            idle,
-        }) = split.filter(|s| {
-            let s = &s.separator;
-            !s.is_empty() && s.end < m && s.start > 0
-        })
-        else {
+        let Some(sep) = separator.filter(|s| !s.is_empty() && s.end < m && s.start > 0) else {
             self.main.reset(m);
             self.main.load_pivots(ptr, col, b, degree, 0..m);
             let fill = self.main.run()?;
@@ -203,7 +184,11 @@ impl Eliminator {
             self.helper = Helper::start().map_or(HelperState::Alone, HelperState::Running);
         }
         let here = match &self.helper {
-            HelperState::Running(helper) => helper.sides.send(side).err().map(|e| e.0),
+            HelperState::Running(helper) => match helper.jobs.send(Job::Side(side)) {
+                Ok(()) => None,
+                Err(mpsc::SendError(Job::Side(side))) => Some(side),
+                Err(_) => unreachable!("a side was sent"),
+            },
             _ => Some(side),
         };
         self.main.reset(m);
@@ -222,15 +207,11 @@ impl Eliminator {
                 side
             }
             None => match &self.helper {
-                HelperState::Running(helper) if let Some(side) = helper.receive(idle) => side,
+                HelperState::Running(helper) if let Some(side) = helper.receive() => side,
                 // The helper is gone (it panicked): this core does it all again.
                 _ => {
                     self.helper = HelperState::Alone;
-                    let split = TwoSides {
-                        separator: sep,
-                        idle,
-                    };
-                    return self.solve(ptr, col, degree, b, x, Some(split));
+                    return self.solve(ptr, col, degree, b, x, Some(sep));
                 }
             },
         };
@@ -277,6 +258,21 @@ impl Eliminator {
             main.buckets[usize::from(main.len[s])].push(s as u32);
         }
         Ok(fill)
+    }
+
+    /// Runs `chore` on the other core if its thread is there (after the jobs sent before it),
+    /// else here and now. For work off this thread's path that sends its own results.
+    pub(crate) fn chore(&mut self, chore: Box<dyn FnOnce() + Send>) {
+        let chore = match &self.helper {
+            HelperState::Running(helper) => match helper.jobs.send(Job::Chore(chore)) {
+                Ok(()) => return,
+                Err(mpsc::SendError(job)) => job,
+            },
+            _ => Job::Chore(chore),
+        };
+        if let Job::Chore(chore) = chore {
+            chore();
+        }
     }
 
     /// The factor of the last successful [`Eliminator::solve`] (the buffers are made again for
@@ -390,12 +386,8 @@ mod tests {
             .unwrap();
         let mut split = vec![0.0; w * h];
         let mut e = Eliminator::default();
-        // What the solve's thread does while it waits runs at most once, and changes nothing.
-        let mut idled = 0;
-        let mut count = || idled += 1;
-        let two = TwoSides::at(sep.clone(), &mut count);
-        e.solve(&ptr, &col, 4.0, &b, &mut split, Some(two)).unwrap();
-        assert!(idled <= 1, "idle ran {idled} times");
+        e.solve(&ptr, &col, 4.0, &b, &mut split, Some(sep.clone()))
+            .unwrap();
         // Another order of the same cancellation-free elimination: every value to a few
         // rounding errors relative, down to the smallest.
         for k in 0..w * h {
@@ -414,14 +406,7 @@ mod tests {
         };
         let mut one_core = vec![0.0; w * h];
         alone
-            .solve(
-                &ptr,
-                &col,
-                4.0,
-                &b,
-                &mut one_core,
-                Some(TwoSides::at(sep, &mut || {})),
-            )
+            .solve(&ptr, &col, 4.0, &b, &mut one_core, Some(sep))
             .unwrap();
         assert_eq!(one_core, split);
         let factor = e.take_factor();
@@ -437,14 +422,7 @@ mod tests {
         let (ptr, col, b, depth) = strip(40, 40);
         assert_eq!(separator(&depth), None);
         let mut x = vec![0.5; 1600];
-        let got = Eliminator::default().solve(
-            &ptr,
-            &col,
-            4.0,
-            &b,
-            &mut x,
-            Some(TwoSides::at(800..840, &mut || {})),
-        );
+        let got = Eliminator::default().solve(&ptr, &col, 4.0, &b, &mut x, Some(800..840));
         assert_eq!(got, Err(TooDense));
         assert!(x.iter().all(|&v| v == 0.5));
     }

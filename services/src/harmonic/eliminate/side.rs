@@ -72,11 +72,28 @@ impl Side {
     }
 }
 
+/// Work for the other core's thread, in the order sent.
+pub(super) enum Job {
+    /// A side to eliminate and send back.
+    Side(Box<Side>),
+    /// Work of the solve's that needs no answer here (it sends its own, if any).
+    Chore(Box<dyn FnOnce() + Send>),
+}
+
 /// The other core's thread, started with the first split band and ended with its eliminator.
 #[derive(Debug)]
 pub(super) struct Helper {
-    pub(super) sides: mpsc::Sender<Side>,
-    pub(super) done: mpsc::Receiver<Side>,
+    pub(super) jobs: mpsc::Sender<Job>,
+    pub(super) done: mpsc::Receiver<Box<Side>>,
+}
+
+impl std::fmt::Debug for Job {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Side(_) => "Job::Side",
+            Self::Chore(_) => "Job::Chore",
+        })
+    }
 }
 
 impl Helper {
@@ -87,34 +104,33 @@ impl Helper {
         if cores < 2 {
             return None;
         }
-        let (sides, inbox) = mpsc::channel::<Side>();
+        let (jobs, inbox) = mpsc::channel::<Job>();
         let (outbox, done) = mpsc::channel();
         std::thread::Builder::new()
             .name("cb-harmonic".into())
             .spawn(move || {
-                // Spinning between sides too: the next band's side comes within a
+                // Spinning between jobs too: the next band's side comes within a
                 // millisecond while a solve goes on, and a sleeping thread takes tens of
                 // microseconds to wake (and costs the sender a wake-up call).
-                while let Some(mut side) = spin_recv(&inbox, SPIN) {
-                    side.run();
-                    if outbox.send(side).is_err() {
-                        break;
+                while let Some(job) = spin_recv(&inbox, SPIN) {
+                    match job {
+                        Job::Side(mut side) => {
+                            side.run();
+                            if outbox.send(side).is_err() {
+                                break;
+                            }
+                        }
+                        Job::Chore(chore) => chore(),
                     }
                 }
             })
             .ok()?;
-        Some(Self { sides, done })
+        Some(Self { jobs, done })
     }
 
-    /// The side sent last, back from the helper thread. If it is not back yet, `idle` runs
-    /// first (work of this thread's that the wait would otherwise waste); then this thread
-    /// spins for up to [`SPIN`], then sleeps. `None` if the helper is gone.
-    pub(super) fn receive(&self, idle: &mut dyn FnMut()) -> Option<Side> {
-        match self.done.try_recv() {
-            Ok(side) => return Some(side),
-            Err(TryRecvError::Disconnected) => return None,
-            Err(TryRecvError::Empty) => idle(),
-        }
+    /// The side sent last, back from the helper thread: this thread spins for up to
+    /// [`SPIN`], then sleeps. `None` if the helper is gone.
+    pub(super) fn receive(&self) -> Option<Box<Side>> {
         spin_recv(&self.done, SPIN)
     }
 }

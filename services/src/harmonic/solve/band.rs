@@ -154,6 +154,17 @@ impl March<'_> {
         cut: f64,
     ) -> usize {
         let accepted = |x: f64| x >= accept;
+        // An accepted band cell has unknown space next to it where the band was cut or a
+        // neighbour in the band was not accepted: an eliminated band's rows say which without a
+        // look at the grid, in the same pass. A multigrid band's rows went to its solver: a
+        // second pass looks at the grid once every state is set (and checks the rows in debug
+        // builds).
+        let rows = &band.matrix;
+        let has_rows = rows.ptr.len() == band.cells.len() + 1;
+        let open_by_rows = |k: usize| {
+            let row = &rows.col[rows.ptr[k] as usize..rows.ptr[k + 1] as usize];
+            band.touches_cut[k] || row.iter().any(|&c| !accepted(band.x[c as usize]))
+        };
         let mut deepest_felt = 0u32;
         for (k, &i) in band.cells.iter().enumerate() {
             let i = i as usize;
@@ -163,6 +174,12 @@ impl March<'_> {
                 self.status[i] = KNOWN;
                 self.phi[i] = phi_ref - x.ln();
                 self.unknown -= 1;
+                if has_rows && open_by_rows(k) {
+                    self.heap.push(Front {
+                        phi: self.phi[i],
+                        cell: i as u32,
+                    });
+                }
             } else {
                 self.set_guess(i, log_guess(phi_ref, x));
             }
@@ -170,28 +187,21 @@ impl March<'_> {
                 deepest_felt = deepest_felt.max(band.depth[k]);
             }
         }
-        // An accepted band cell has unknown space next to it where the band was cut or a
-        // neighbour in the band was not accepted: an eliminated band's rows say which without a
-        // look at the grid (a multigrid band's rows went to its solver).
-        let rows = &band.matrix;
-        let has_rows = rows.ptr.len() == band.cells.len() + 1;
-        for (k, &i) in band.cells.iter().enumerate() {
-            let i = i as usize;
-            if self.status[i] != KNOWN {
-                continue;
-            }
-            let open = if has_rows {
-                let row = &rows.col[rows.ptr[k] as usize..rows.ptr[k + 1] as usize];
-                band.touches_cut[k] || row.iter().any(|&c| !accepted(band.x[c as usize]))
-            } else {
-                self.has_unknown_neighbour(i)
-            };
-            debug_assert_eq!(open, self.has_unknown_neighbour(i), "cell {i}");
-            if open {
-                self.heap.push(Front {
-                    phi: self.phi[i],
-                    cell: i as u32,
-                });
+        if !has_rows || cfg!(debug_assertions) {
+            for (k, &i) in band.cells.iter().enumerate() {
+                let i = i as usize;
+                if self.status[i] != KNOWN {
+                    continue;
+                }
+                let open = self.has_unknown_neighbour(i);
+                if has_rows {
+                    debug_assert_eq!(open_by_rows(k), open, "cell {i}");
+                } else if open {
+                    self.heap.push(Front {
+                        phi: self.phi[i],
+                        cell: i as u32,
+                    });
+                }
             }
         }
         for &i in seeds {

@@ -5,9 +5,9 @@
 use std::cell::RefCell;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
-use std::sync::Arc;
+use std::sync::{Arc, mpsc};
 
-use super::eliminate::{Eliminator, TooDense, TwoSides};
+use super::eliminate::{Eliminator, TooDense};
 use super::multigrid::Multigrid;
 
 mod band;
@@ -203,13 +203,62 @@ struct March<'a> {
     /// The eliminated bands so far; `recording` until the first multigrid band.
     plan: Plan,
     recording: bool,
-    /// The last eliminated band, still to be added to the plan: see [`PendingBand`].
-    pending: Option<PendingBand>,
+    /// The bands the march recorded, finished on the other core: see [`Recorder`].
+    recorder: Recorder,
 }
 
-/// An eliminated band taken for the plan but not yet in it. Sorting its accepted cells and
-/// trimming its factor wait for the next split band, in case this core has to wait for the
-/// other's side of it (or for the next band recorded, or the end of the march).
+/// The march's eliminated bands on their way into the plan. Trimming a band's factor and
+/// sorting its accepted cells (4% of the 64³ maze's solve on the solve's thread) are done by
+/// the eliminator's other core between the sides it eliminates, while this one builds and
+/// accepts bands; each comes back numbered, and the plan takes them in order when the march
+/// ends.
+struct Recorder {
+    sender: Option<mpsc::Sender<(usize, PlannedBand)>>,
+    receiver: mpsc::Receiver<(usize, PlannedBand)>,
+    sent: usize,
+}
+
+impl Recorder {
+    fn new() -> Self {
+        let (sender, receiver) = mpsc::channel();
+        Self {
+            sender: Some(sender),
+            receiver,
+            sent: 0,
+        }
+    }
+
+    /// `band`, finished by `eliminator`'s other core (or here if it has none).
+    fn record(&mut self, band: PendingBand, eliminator: &mut Eliminator) {
+        let Some(sender) = self.sender.clone() else {
+            return;
+        };
+        let k = self.sent;
+        self.sent += 1;
+        eliminator.chore(Box::new(move || {
+            // The receiver is gone only if the solve failed.
+            let _ = sender.send((k, band.finish()));
+        }));
+    }
+
+    /// Waits for every band recorded and adds them to `plan`, in order. A band lost (its
+    /// chore dropped by a helper thread that panicked) ends the plan there: a plan is any
+    /// prefix of the march's eliminated bands.
+    fn finish(&mut self, plan: &mut Plan) {
+        self.sender = None;
+        let mut bands: Vec<(usize, PlannedBand)> = self.receiver.iter().collect();
+        bands.sort_unstable_by_key(|&(k, _)| k);
+        for (expected, (k, band)) in bands.into_iter().enumerate() {
+            if k != expected {
+                break;
+            }
+            plan.bands.push(Arc::new(band));
+        }
+    }
+}
+
+/// An eliminated band taken for the plan, before its factor is trimmed and its accepted cells
+/// sorted.
 struct PendingBand {
     phi_ref: f64,
     cells: Vec<u32>,
@@ -220,7 +269,7 @@ struct PendingBand {
 }
 
 impl PendingBand {
-    fn record(self, plan: &mut Plan) {
+    fn finish(self) -> PlannedBand {
         let Self {
             phi_ref,
             cells,
@@ -229,21 +278,7 @@ impl PendingBand {
             mut factor,
         } = self;
         factor.shrink_to_fit();
-        plan.bands.push(Arc::new(PlannedBand::new(
-            phi_ref,
-            cells,
-            accepted,
-            inputs,
-            Arc::new(factor),
-            None,
-        )));
-    }
-}
-
-/// Adds the pending band, if any, to the plan.
-fn record_pending(plan: &mut Plan, pending: &mut Option<PendingBand>) {
-    if let Some(band) = pending.take() {
-        band.record(plan);
+        PlannedBand::new(phi_ref, cells, accepted, inputs, Arc::new(factor), None)
     }
 }
 
@@ -300,7 +335,7 @@ impl<'a> March<'a> {
             eliminator,
             plan: Plan::default(),
             recording: true,
-            pending: None,
+            recorder: Recorder::new(),
         }
     }
 
@@ -415,7 +450,7 @@ impl<'a> March<'a> {
     /// The march from where it stands to its end.
     fn run(&mut self) -> Result<(), HarmonicError> {
         let marched = self.march();
-        record_pending(&mut self.plan, &mut self.pending);
+        self.recorder.finish(&mut self.plan);
         marched
     }
 
@@ -447,19 +482,18 @@ impl<'a> March<'a> {
             };
             if self.deep_skip == 0 {
                 self.take_seeds(phi_ref + DEEP_SEED_WINDOW, &mut seeds);
-                let eliminated = self.eliminated_band(&seeds, phi_ref, &mut band);
-                record_pending(&mut self.plan, &mut self.pending);
-                if eliminated {
+                if self.eliminated_band(&seeds, phi_ref, &mut band) {
                     self.deep_failures = 0;
                     self.accept(&band, phi_ref, &seeds, DEEP_ACCEPT, DEEP_CUT);
                     if self.recording {
-                        self.pending = Some(PendingBand {
+                        let pending = PendingBand {
                             phi_ref,
                             cells: band.cells.clone(),
                             accepted: band.x.iter().map(|&x| x >= DEEP_ACCEPT).collect(),
                             inputs: band.inputs.clone(),
                             factor: self.eliminator.take_factor(),
-                        });
+                        };
+                        self.recorder.record(pending, &mut self.eliminator);
                     }
                     continue;
                 }
@@ -534,16 +568,9 @@ impl<'a> March<'a> {
             let a = &band.matrix;
             let separator = super::eliminate::separator(&band.depth);
             let split = separator.is_some();
-            // The band recorded last is finished while the other core takes this one's second
-            // side.
-            let mut record = || record_pending(&mut self.plan, &mut self.pending);
-            let two = separator.map(|separator| TwoSides {
-                separator,
-                idle: &mut record,
-            });
             match self
                 .eliminator
-                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x, two)
+                .solve(&a.ptr, &a.col, degree, &band.b, &mut band.x, separator)
             {
                 Ok(_) => {}
                 Err(TooDense) => {

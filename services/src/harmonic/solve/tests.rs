@@ -75,3 +75,52 @@ fn a_moved_goal_is_replanned_as_deep_as_before() {
         );
     }
 }
+
+/// The plan's entries come back from the other core numbered: the plan takes them in order
+/// whatever order they arrive in, and ends before the first one lost (a chore dropped by a
+/// helper thread that panicked), so what it keeps is a prefix of the march's bands.
+#[test]
+fn recorded_bands_enter_the_plan_in_order_and_stop_at_one_lost() {
+    let entry = |phi_ref: f64| {
+        PendingBand {
+            phi_ref,
+            cells: vec![3, 1, 2],
+            accepted: vec![true, true, false],
+            inputs: vec![0],
+            factor: super::super::eliminate::Factor::default(),
+        }
+        .finish()
+    };
+    let mut recorder = Recorder::new();
+    let sender = recorder.sender.clone().unwrap();
+    for k in [2, 0, 1, 4] {
+        sender.send((k, entry(k as f64))).unwrap();
+    }
+    drop(sender);
+    let mut plan = Plan::default();
+    recorder.finish(&mut plan);
+    let refs: Vec<f64> = plan.bands.iter().map(|b| b.phi_ref).collect();
+    assert_eq!(refs, [0.0, 1.0, 2.0], "band 3 was lost: 4 is left out");
+
+    // Recorded through an eliminator whose helper has not started (no band split yet): done
+    // here at once, in order.
+    let mut recorder = Recorder::new();
+    let mut eliminator = Eliminator::default();
+    for k in 0..3 {
+        recorder.record(
+            PendingBand {
+                phi_ref: f64::from(k),
+                cells: vec![1, 2],
+                accepted: vec![true, false],
+                inputs: vec![0],
+                factor: super::super::eliminate::Factor::default(),
+            },
+            &mut eliminator,
+        );
+    }
+    let mut plan = Plan::default();
+    recorder.finish(&mut plan);
+    let refs: Vec<f64> = plan.bands.iter().map(|b| b.phi_ref).collect();
+    assert_eq!(refs, [0.0, 1.0, 2.0]);
+    assert_eq!(plan.bands[2].accepted, [true, false]);
+}
