@@ -186,8 +186,9 @@ struct March<'a> {
     /// that takes every band again makes none).
     guess: Vec<f64>,
     unknown: usize,
-    /// The free cells the march was given (unknown at its start).
+    /// The free cells the march was given (unknown at its start), of the grid's `free_cells`.
     admitted: usize,
+    free_cells: usize,
     heap: BinaryHeap<Front>,
     stats: SolveStats,
     /// The band index of each cell in the current band, `u32::MAX` elsewhere (and [`INPUT`]
@@ -286,11 +287,16 @@ impl<'a> March<'a> {
     /// The march over every free cell: those not connected to a goal are never reached (the
     /// march ends when its frontier does) and stay infinite.
     fn new(grid: &Grid, config: &'a SolverConfig) -> Self {
-        Self::with_reach(grid, config, |_| true)
+        Self::with_reach(grid, config, None)
     }
 
-    /// The march over the free cells `reach` admits (at least those connected to a goal).
-    fn with_reach(grid: &Grid, config: &'a SolverConfig, reach: impl Fn(usize) -> bool) -> Self {
+    /// The march over the free cells `reach` admits (at least those connected to a goal), or
+    /// over every free cell.
+    fn with_reach(
+        grid: &Grid,
+        config: &'a SolverConfig,
+        reach: Option<&dyn Fn(usize) -> bool>,
+    ) -> Self {
         let dims = grid.dims();
         let n = dims.len();
         let Spare {
@@ -307,14 +313,19 @@ impl<'a> March<'a> {
         guess.clear();
         heap.clear();
         let mut phi = vec![f64::INFINITY; n];
-        let mut unknown = 0;
-        for (i, &c) in grid.cells().iter().enumerate() {
-            if c == CellState::Goal {
-                status[i] = KNOWN;
+        let (mut unknown, mut free_cells) = (0, 0);
+        // Without a branch on the cell's state (in a maze, walls and corridors alternate
+        // unpredictably): goals are known, admitted free cells unknown, the rest outside.
+        const _: () = assert!(KNOWN == OUTSIDE - 1 && UNKNOWN == OUTSIDE - 2);
+        for (i, (&c, s)) in grid.cells().iter().zip(&mut status).enumerate() {
+            let goal = c == CellState::Goal;
+            let free = c == CellState::Free;
+            let admitted = free & reach.is_none_or(|reach| reach(i));
+            *s = OUTSIDE - u8::from(goal) - 2 * u8::from(admitted);
+            unknown += usize::from(admitted);
+            free_cells += usize::from(free);
+            if goal {
                 phi[i] = 0.0;
-            } else if c == CellState::Free && reach(i) {
-                status[i] = UNKNOWN;
-                unknown += 1;
             }
         }
         Self {
@@ -325,6 +336,7 @@ impl<'a> March<'a> {
             guess,
             unknown,
             admitted: unknown,
+            free_cells,
             heap,
             stats: SolveStats::default(),
             local,
@@ -350,9 +362,13 @@ impl<'a> March<'a> {
             stats,
             local,
             eliminator,
-            plan,
+            mut plan,
+            admitted,
+            free_cells,
+            unknown,
             ..
         } = self;
+        plan.reached_every_free_cell = admitted == free_cells && unknown == 0;
         Spare {
             status,
             local,

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use super::{Band, DEEP_ACCEPT, DEEP_CUT, KNOWN, March, OUTSIDE, UNKNOWN, distinct};
+use super::{Band, DEEP_ACCEPT, DEEP_CUT, KNOWN, March, UNKNOWN, distinct};
 use crate::harmonic::eliminate::Factor;
 use crate::harmonic::{CellState, Grid, Potential, SolverConfig};
 
@@ -15,6 +15,9 @@ pub(crate) struct Plan {
     /// How deep the first multigrid band had to be: where a replan's first one starts (a goal
     /// moved a little needs about as much depth), instead of being found too shallow again.
     pub(super) first_depth: Option<usize>,
+    /// Whether the solve reached every free cell of its grid (none is cut off from the goals):
+    /// a replan then takes every free cell as reached without reading the old values.
+    pub(super) reached_every_free_cell: bool,
 }
 
 impl Plan {
@@ -140,7 +143,13 @@ impl<'a> March<'a> {
         }
         // Asked only of the cells free in the new grid: those the old potential reached.
         let old_phi = old.values();
-        let mut march = Self::with_reach(grid, config, |i| old_phi[i].is_finite());
+        // Only new obstacles are replanned (the replay refuses any other change), so every
+        // free cell of the new grid was free before, and reached if every one was.
+        let mut march = if old.plan().reached_every_free_cell {
+            Self::new(grid, config)
+        } else {
+            Self::with_reach(grid, config, Some(&|i| old_phi[i].is_finite()))
+        };
         if march.replay(old, grid) && march.unknown == 0 {
             return Some(march);
         }
@@ -167,17 +176,14 @@ impl<'a> March<'a> {
             flags: vec![false; n],
         };
         let cells = old.grid().cells().iter().zip(grid.cells());
-        for (i, ((&was, &is), p)) in cells.zip(old_phi).enumerate() {
-            match (was, is) {
-                // Cells the new obstacles cut off are no longer unknown: their bands change too.
-                _ if was == is => {
-                    if p.is_finite() && self.status[i] == OUTSIDE {
-                        dirty.mark(i);
-                    }
-                }
-                (CellState::Free, CellState::Obstacle) => dirty.mark(i),
-                _ => return false,
+        for (i, (&was, &is)) in cells.enumerate() {
+            if was == is {
+                continue;
             }
+            if (was, is) != (CellState::Free, CellState::Obstacle) {
+                return false;
+            }
+            dirty.mark(i);
         }
         let degree = (2 * self.dims.rank()) as f64;
         // A band's own cells can have changed only by the new obstacles (or what they cut

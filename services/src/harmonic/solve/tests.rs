@@ -124,3 +124,56 @@ fn recorded_bands_enter_the_plan_in_order_and_stop_at_one_lost() {
     assert_eq!(refs, [0.0, 1.0, 2.0]);
     assert_eq!(plan.bands[2].accepted, [true, false]);
 }
+
+/// A plan says whether its solve reached every free cell. A replan from such a potential
+/// admits the new grid's free cells without reading the old values; one from a potential with
+/// a free cell cut off reads them, and leaves that cell unreached. Both agree with a cold
+/// solve.
+#[test]
+fn a_replan_reads_the_old_values_only_where_a_cell_was_cut_off() {
+    let grid = maps::maze(Dims::new_2d(128, 128).unwrap(), 3, 1, 22).unwrap();
+    let dims = grid.dims();
+    let config = SolverConfig::default();
+    let free: Vec<usize> = (0..dims.len())
+        .filter(|&i| grid.cells()[i] == CellState::Free)
+        .collect();
+    let blocked = |grid: &Grid, cells: &[usize]| {
+        let mut g = grid.clone();
+        for &i in cells {
+            g.set(dims.cell(i).unwrap(), CellState::Obstacle).unwrap();
+        }
+        g
+    };
+    let agree = |warm: &Potential, cold: &Potential| {
+        for (w, c) in warm.values().iter().zip(cold.values()) {
+            assert!(
+                w == c || (w - c).abs() <= 1e-9 * c.abs().max(1.0),
+                "{w} against {c}"
+            );
+        }
+    };
+    let before = solve(&grid, &config, None).unwrap();
+    assert!(before.plan().reached_every_free_cell);
+
+    // A free cell walled in on every side: never reached.
+    let pocket = free[free.len() / 2];
+    let mut walls = Vec::new();
+    dims.for_each_neighbour(pocket, |_, j| walls.push(j));
+    let walled = blocked(&grid, &walls);
+    let cut_off = solve(&walled, &config, Some(&before)).unwrap();
+    assert!(cut_off.values()[pocket].is_infinite());
+    assert!(!cut_off.plan().reached_every_free_cell);
+    agree(&cut_off, &solve(&walled, &config, None).unwrap());
+
+    // One more obstacle, far from the pocket, replanned from each.
+    let far = *free
+        .iter()
+        .find(|&&i| !walls.contains(&i) && i != pocket && i > pocket + 10 * 128)
+        .unwrap();
+    for old in [&before, &cut_off] {
+        let changed = blocked(old.grid(), &[far]);
+        let warm = solve(&changed, &config, Some(old)).unwrap();
+        assert!(warm.stats().reused_bands > 0, "{:?}", warm.stats());
+        agree(&warm, &solve(&changed, &config, None).unwrap());
+    }
+}
