@@ -314,18 +314,16 @@ impl<'a> March<'a> {
         heap.clear();
         let mut phi = vec![f64::INFINITY; n];
         let (mut unknown, mut free_cells) = (0, 0);
-        // Without a branch on the cell's state (in a maze, walls and corridors alternate
-        // unpredictably): goals are known, admitted free cells unknown, the rest outside.
-        const _: () = assert!(KNOWN == OUTSIDE - 1 && UNKNOWN == OUTSIDE - 2);
-        for (i, (&c, s)) in grid.cells().iter().zip(&mut status).enumerate() {
-            let goal = c == CellState::Goal;
-            let free = c == CellState::Free;
-            let admitted = free & reach.is_none_or(|reach| reach(i));
-            *s = OUTSIDE - u8::from(goal) - 2 * u8::from(admitted);
-            unknown += usize::from(admitted);
-            free_cells += usize::from(free);
-            if goal {
+        for (i, &c) in grid.cells().iter().enumerate() {
+            if c == CellState::Goal {
+                status[i] = KNOWN;
                 phi[i] = 0.0;
+            } else if c == CellState::Free {
+                free_cells += 1;
+                if reach.is_none_or(|reach| reach(i)) {
+                    status[i] = UNKNOWN;
+                    unknown += 1;
+                }
             }
         }
         Self {
