@@ -80,13 +80,6 @@ pub(super) enum Job {
     Chore(Box<dyn FnOnce() + Send>),
 }
 
-/// The other core's thread, started with the first split band and ended with its eliminator.
-#[derive(Debug)]
-pub(super) struct Helper {
-    pub(super) jobs: mpsc::Sender<Job>,
-    pub(super) done: mpsc::Receiver<Box<Side>>,
-}
-
 impl std::fmt::Debug for Job {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
@@ -94,6 +87,13 @@ impl std::fmt::Debug for Job {
             Self::Chore(_) => "Job::Chore",
         })
     }
+}
+
+/// The other core's thread, started with the first split band and ended with its eliminator.
+#[derive(Debug)]
+pub(super) struct Helper {
+    pub(super) jobs: mpsc::Sender<Job>,
+    pub(super) done: mpsc::Receiver<Box<Side>>,
 }
 
 impl Helper {
