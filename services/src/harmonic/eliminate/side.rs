@@ -80,15 +80,6 @@ pub(super) enum Job {
     Chore(Box<dyn FnOnce() + Send>),
 }
 
-impl std::fmt::Debug for Job {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Side(_) => "Job::Side",
-            Self::Chore(_) => "Job::Chore",
-        })
-    }
-}
-
 /// The other core's thread, started with the first split band and ended with its eliminator.
 #[derive(Debug)]
 pub(super) struct Helper {

@@ -238,7 +238,7 @@ impl Recorder {
         self.sent += 1;
         eliminator.chore(Box::new(move || {
             // The receiver is gone only if the solve failed.
-            let _ = sender.send((k, band.finish()));
+            let _ = sender.send((k, band.into_planned()));
         }));
     }
 
@@ -270,7 +270,7 @@ struct PendingBand {
 }
 
 impl PendingBand {
-    fn finish(self) -> PlannedBand {
+    fn into_planned(self) -> PlannedBand {
         let Self {
             phi_ref,
             cells,

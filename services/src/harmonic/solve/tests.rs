@@ -89,7 +89,7 @@ fn recorded_bands_enter_the_plan_in_order_and_stop_at_one_lost() {
             inputs: vec![0],
             factor: super::super::eliminate::Factor::default(),
         }
-        .finish()
+        .into_planned()
     };
     let mut recorder = Recorder::new();
     let sender = recorder.sender.clone().unwrap();
